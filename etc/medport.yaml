@@ -1,0 +1,65 @@
+# medportd configuration: the one file (default /etc/medport/medport.yaml).
+# Units are SI unless a key's name says otherwise. Every key is optional: what is left out takes
+# the default shown here. Unknown keys are errors. Override any key on the command line with
+# `--set dotted.key=VALUE` (VALUE is YAML).
+
+rt:
+  priority: 80            # SCHED_FIFO priority of the loop process, 1..98
+  cpus: [1]               # CPU affinity (list of CPU numbers; [] leaves it as is)
+  lock_memory: true       # mlockall(MCL_CURRENT|MCL_FUTURE) at start-up
+
+loop:
+  rate_hz: 250.0          # tick rate [Hz]; the period is 1/rate_hz
+  watchdog_late_ticks: 25 # WATCHDOG=1 pings stop after this many consecutive late ticks
+
+recorder:
+  path: /run/medport/recorder.bin   # memory-mapped ring of tick records (read by `medportctl latency`)
+  seconds: 60.0                     # length of the ring [s]
+  dump_dir: /var/lib/medport/flights # flight-recorder dumps land here on abort or crash
+  dump_seconds: 10.0                # history in one dump [s]
+
+control:
+  socket: /run/medport/control.sock # UNIX stream socket for medportctl (directory created if missing)
+  mode: 0660                        # socket file mode (octal: YAML reads a leading 0 as octal)
+  group: null                       # group owning the socket (null: the daemon's own group)
+  max_clients: 8                    # connections served at once; further ones are closed
+  max_line_bytes: 4096              # longest request line [bytes]; longer closes the connection
+  max_bytes_per_tick: 16384         # bytes read from all clients in one tick [bytes]
+
+# ---- devices ------------------------------------------------------------------------------
+devices:
+  qtm: {}       # Qualisys Track Manager RT stream
+  imu: {}       # aircraft IMU over the radio modem
+  yrc: {}       # YRC1000 micro real-time interface
+  gripper: {}   # 4-jaw servo gripper
+
+# ---- frames (calibration) -----------------------------------------------------------------
+frames:
+  station_from_world:     # QTM world frame expressed in the station frame
+    xyz_m: [0.0, 0.0, 0.0]      # [m]
+    rpy_rad: [0.0, 0.0, 0.0]    # roll, pitch, yaw [rad], R = Rz(yaw) Ry(pitch) Rx(roll)
+  station_from_base:      # robot base (controller ROBOT frame) expressed in the station frame
+    xyz_m: [0.0, 0.0, 0.0]      # [m]
+    rpy_rad: [0.0, 0.0, 0.0]    # [rad]
+
+# ---- estimation ---------------------------------------------------------------------------
+filter: {}
+
+# ---- robot model and limits ---------------------------------------------------------------
+robot:
+  joint_names: [joint_1_s, joint_2_l, joint_3_u, joint_4_r, joint_5_b, joint_6_t]
+  joint_lower_rad: [-3.66519, -3.14159, -5.06145, -3.66519, -3.14159, -3.66519] # HC10DTP-B00 URDF [rad]
+  joint_upper_rad: [3.66519, 3.14159, 5.06145, 3.66519, 3.14159, 3.66519]       # [rad]
+  max_velocity_radps: [2.26893, 2.26893, 3.14159, 3.14159, 4.36332, 4.36332]    # HC10DTP spec [rad/s]
+
+# ---- the catch ----------------------------------------------------------------------------
+catch: {}
+
+# ---- simulated station --------------------------------------------------------------------
+sim:
+  seed: 1          # seed of every random process in the simulated station
+  aircraft: {}     # hover-flight model
+  qtm: {}          # QTM server simulator
+  imu: {}          # IMU radio modem simulator
+  robot: {}        # YRC1000 micro controller simulator
+  gripper: {}      # gripper simulator

@@ -1,0 +1,1 @@
+"""Command-line entry points: `medportd` (cli.main) and `medportctl` (cli.ctl)."""

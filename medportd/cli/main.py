@@ -1,0 +1,91 @@
+"""`medportd`: the daemon and its subcommands.
+
+`medportd [options]` runs the daemon. Subcommands are modules in this package, each with
+`add_arguments(parser)` and `run(args, config) -> int`; heavy imports belong inside `run` so
+that `--help` stays fast. Every subcommand takes `--config PATH` and repeatable
+`--set dotted.key=VALUE`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from medportd.config import load_config, resolve_config_path
+from medportd.errors import MedportError
+
+# name -> (module, one-line help)
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "sim": ("medportd.cli.sim", "run the daemon against the simulated station"),
+    "campaign": ("medportd.cli.campaign", "run many simulated catches (Monte Carlo)"),
+    "qtm-dump": ("medportd.cli.qtm_dump", "connect to QTM like the daemon and print poses"),
+    "imu-dump": ("medportd.cli.imu_dump", "read the IMU modem and print samples"),
+    "robot-check": ("medportd.cli.robot_check", "commission the YRC1000 real-time link"),
+    "replay": ("medportd.cli.replay", "run the filter offline over a recorded sensor log"),
+    "export-log": ("medportd.cli.export_log", "export the flight recorder as a replay sensor log"),
+    "taskspace": ("medportd.cli.taskspace", "task-space analysis (reachability, conditioning)"),
+    "kinematics": ("medportd.cli.kinematics", "forward and inverse kinematics helpers"),
+}
+
+
+def add_common_arguments(parser: argparse.ArgumentParser, top_level: bool = True) -> None:
+    # On a subcommand the defaults are suppressed so that options given before the subcommand
+    # name survive; given after it, they win.
+    default_path = None if top_level else argparse.SUPPRESS
+    default_sets = [] if top_level else argparse.SUPPRESS
+    parser.add_argument("--config", metavar="PATH", default=default_path,
+                        help="config file (default /etc/medport/medport.yaml, else the packaged "
+                             "default)")
+    parser.add_argument("--set", metavar="KEY=VALUE", action="append", default=default_sets,
+                        dest="overrides",
+                        help="override a config key (dotted path; VALUE is YAML); repeatable")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from medportd.daemon import add_arguments as add_daemon_arguments
+
+    parser = argparse.ArgumentParser(prog="medportd", description=__doc__.splitlines()[0])
+    add_common_arguments(parser)
+    add_daemon_arguments(parser)
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module_name, help_text) in SUBCOMMANDS.items():
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:
+            if exc.name == module_name:   # not built yet: the subcommand is absent
+                continue
+            raise
+        sub = subparsers.add_parser(name, help=help_text, description=help_text)
+        add_common_arguments(sub, top_level=False)
+        module.add_arguments(sub)
+        sub.set_defaults(_module=module)
+    return parser
+
+
+def load_effective_config(args, prog: str = "medportd"):
+    path, note = resolve_config_path(args.config)
+    if note:
+        print(f"{prog}: {note}", file=sys.stderr)
+    return load_config(path, args.overrides)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        config = load_effective_config(args)
+        module = getattr(args, "_module", None)
+        if module is None:
+            from medportd import daemon
+            return daemon.run(args, config)
+        return module.run(args, config)
+    except MedportError as exc:
+        print(f"medportd: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,468 @@
+"""The one configuration: YAML -> frozen dataclasses, every error naming the file, line and key.
+
+A section is a frozen dataclass whose fields are declared with `setting(...)`: a default, a unit
+and one line of meaning, and optional bounds (`lo`, `hi`), a choice list, or a fixed length for
+tuples. The loader walks the YAML node tree (so it knows each key's line), rejects unknown keys,
+wrong types and out-of-range values with `ConfigError("etc/medport.yaml:12: rt.priority: must be
+1..98, got 120")`, and builds the dataclasses. `--set dotted.key=VALUE` overrides are parsed as
+YAML and validated like the file; their errors name the override instead of a line.
+
+A section may define `check(self) -> list[tuple[str, str]]` for cross-field rules; each returned
+(field name, message) is reported at that field's line.
+
+Supported field types: bool, int, float, str, `X | None`, `tuple[T, ...]`, fixed-length
+`tuple[T, T, T]`, and nested section dataclasses.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import types
+import typing
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from medportd.errors import ConfigError
+
+DEFAULT_CONFIG_PATH = Path("/etc/medport/medport.yaml")
+
+
+def setting(default: Any, doc: str = "", *, unit: str = "", lo: float | None = None,
+            hi: float | None = None, choices: tuple | None = None, length: int | None = None):
+    """Declare a config field. `lo`/`hi` bound numbers (and every element of a numeric tuple)."""
+    meta = {"doc": doc, "unit": unit, "lo": lo, "hi": hi, "choices": choices, "length": length}
+    if dataclasses.is_dataclass(default) or isinstance(default, type):
+        factory = default if isinstance(default, type) else (lambda d=default: d)
+        return dataclasses.field(default_factory=factory, metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def section(cls):
+    """Decorator: a frozen, keyword-only config section."""
+    return dataclass(frozen=True, kw_only=True)(cls)
+
+
+# --------------------------------------------------------------------------------------------
+# Sections. Each one is owned by the subsystem that reads it; etc/medport.yaml documents them.
+# --------------------------------------------------------------------------------------------
+
+@section
+class Pose:
+    """A rigid transform parent <- child: translation then Z-Y-X Euler rotation."""
+    xyz_m: tuple[float, float, float] = setting((0.0, 0.0, 0.0), "translation", unit="m", length=3)
+    rpy_rad: tuple[float, float, float] = setting(
+        (0.0, 0.0, 0.0), "roll, pitch, yaw (R = Rz(yaw) Ry(pitch) Rx(roll))", unit="rad",
+        length=3, lo=-2 * math.pi, hi=2 * math.pi)
+
+
+@section
+class RtConfig:
+    priority: int = setting(80, "SCHED_FIFO priority of the loop", lo=1, hi=98)
+    cpus: tuple[int, ...] = setting((1,), "CPU affinity of the process (empty: leave as is)",
+                                    lo=0, hi=1023)
+    lock_memory: bool = setting(True, "mlockall(MCL_CURRENT|MCL_FUTURE) at start-up")
+
+
+@section
+class LoopConfig:
+    rate_hz: float = setting(250.0, "tick rate", unit="Hz", lo=1.0, hi=2000.0)
+    watchdog_late_ticks: int = setting(
+        25, "consecutive late ticks after which WATCHDOG=1 pings stop", lo=1, hi=100000)
+
+
+@section
+class RecorderConfig:
+    path: str = setting("/run/medport/recorder.bin", "memory-mapped tick ring file")
+    seconds: float = setting(60.0, "length of the ring", unit="s", lo=1.0, hi=3600.0)
+    dump_dir: str = setting("/var/lib/medport/flights",
+                            "where the flight recorder dumps the last seconds on abort or crash")
+    dump_seconds: float = setting(10.0, "how much history a dump holds", unit="s", lo=0.1,
+                                  hi=3600.0)
+
+
+@section
+class ControlConfig:
+    socket: str = setting("/run/medport/control.sock", "UNIX stream socket of medportctl")
+    mode: int = setting(0o660, "file mode of the socket", lo=0, hi=0o777)
+    group: str | None = setting(None, "group that owns the socket (null: the daemon's group)")
+    max_clients: int = setting(8, "connections served at once; more are closed", lo=1, hi=1024)
+    max_line_bytes: int = setting(4096, "longest request line; longer closes the connection",
+                                  unit="bytes", lo=64, hi=1 << 20)
+    max_bytes_per_tick: int = setting(16384, "bytes read from all clients in one tick",
+                                      unit="bytes", lo=64, hi=1 << 22)
+
+
+# ---- devices: each device module owns its subsection --------------------------------------
+
+@section
+class QtmConfig:
+    pass
+
+
+@section
+class ImuConfig:
+    pass
+
+
+@section
+class YrcConfig:
+    pass
+
+
+@section
+class GripperConfig:
+    pass
+
+
+@section
+class DevicesConfig:
+    qtm: QtmConfig = setting(QtmConfig, "Qualisys Track Manager RT stream")
+    imu: ImuConfig = setting(ImuConfig, "aircraft IMU over the radio modem")
+    yrc: YrcConfig = setting(YrcConfig, "YRC1000 micro real-time interface")
+    gripper: GripperConfig = setting(GripperConfig, "4-jaw servo gripper")
+
+
+# ---- frames ---------------------------------------------------------------------------------
+
+@section
+class FramesConfig:
+    station_from_world: Pose = setting(Pose, "QTM (world) frame expressed in the station frame")
+    station_from_base: Pose = setting(
+        Pose, "robot base (controller ROBOT frame) expressed in the station frame")
+
+
+# ---- estimation -----------------------------------------------------------------------------
+
+@section
+class FilterConfig:
+    pass
+
+
+# ---- robot and motion -----------------------------------------------------------------------
+
+HC10DTP_JOINTS = ("joint_1_s", "joint_2_l", "joint_3_u", "joint_4_r", "joint_5_b", "joint_6_t")
+
+
+@section
+class RobotConfig:
+    joint_names: tuple[str, ...] = setting(HC10DTP_JOINTS, "URDF joint names, base to tool",
+                                           length=6)
+    joint_lower_rad: tuple[float, ...] = setting(
+        (-3.66519, -3.14159, -5.06145, -3.66519, -3.14159, -3.66519),
+        "lower joint limits (HC10DTP-B00 URDF)", unit="rad", length=6, lo=-7.0, hi=7.0)
+    joint_upper_rad: tuple[float, ...] = setting(
+        (3.66519, 3.14159, 5.06145, 3.66519, 3.14159, 3.66519),
+        "upper joint limits (HC10DTP-B00 URDF)", unit="rad", length=6, lo=-7.0, hi=7.0)
+    max_velocity_radps: tuple[float, ...] = setting(
+        (2.26893, 2.26893, 3.14159, 3.14159, 4.36332, 4.36332),
+        "joint speed limits (HC10DTP specification)", unit="rad/s", length=6, lo=0.0, hi=10.0)
+
+    def check(self):
+        if any(upper <= lower for lower, upper in zip(self.joint_lower_rad, self.joint_upper_rad)):
+            return [("joint_upper_rad", "must exceed joint_lower_rad on every joint")]
+        return []
+
+
+# ---- the catch ------------------------------------------------------------------------------
+
+@section
+class CatchConfig:
+    pass
+
+
+# ---- simulated station ----------------------------------------------------------------------
+
+@section
+class SimAircraftConfig:
+    pass
+
+
+@section
+class SimQtmConfig:
+    pass
+
+
+@section
+class SimImuConfig:
+    pass
+
+
+@section
+class SimRobotConfig:
+    pass
+
+
+@section
+class SimGripperConfig:
+    pass
+
+
+@section
+class SimConfig:
+    seed: int = setting(1, "seed of every random process in the simulated station", lo=0,
+                        hi=2**63 - 1)
+    aircraft: SimAircraftConfig = setting(SimAircraftConfig, "hover-flight model")
+    qtm: SimQtmConfig = setting(SimQtmConfig, "QTM server simulator")
+    imu: SimImuConfig = setting(SimImuConfig, "IMU radio modem simulator")
+    robot: SimRobotConfig = setting(SimRobotConfig, "YRC1000 micro controller simulator")
+    gripper: SimGripperConfig = setting(SimGripperConfig, "gripper simulator")
+
+
+@section
+class Config:
+    rt: RtConfig = setting(RtConfig, "real-time scheduling and memory")
+    loop: LoopConfig = setting(LoopConfig, "the tick loop")
+    recorder: RecorderConfig = setting(RecorderConfig, "tick ring and flight recorder")
+    control: ControlConfig = setting(ControlConfig, "control socket for medportctl")
+    devices: DevicesConfig = setting(DevicesConfig, "device links")
+    frames: FramesConfig = setting(FramesConfig, "fixed transforms from calibration")
+    filter: FilterConfig = setting(FilterConfig, "two-stage Kalman filter")
+    robot: RobotConfig = setting(RobotConfig, "robot model and limits")
+    catch: CatchConfig = setting(CatchConfig, "catch state machine")
+    sim: SimConfig = setting(SimConfig, "simulated station")
+
+    @property
+    def period_ns(self) -> int:
+        """The tick period in integer nanoseconds."""
+        return round(1e9 / self.loop.rate_hz)
+
+
+# --------------------------------------------------------------------------------------------
+# Loader
+# --------------------------------------------------------------------------------------------
+
+class _Node:
+    """A YAML value with where it came from: `where` is 'file:line' or '--set key=value'."""
+    __slots__ = ("value", "where")
+
+    def __init__(self, value, where):
+        self.value = value
+        self.where = where
+
+
+def _convert(node: yaml.Node, path: str) -> _Node:
+    where = f"{path}:{node.start_mark.line + 1}"
+    if isinstance(node, yaml.MappingNode):
+        out: dict[str, _Node] = {}
+        for key_node, value_node in node.value:
+            key = yaml.SafeLoader.construct_scalar(_SCALAR_LOADER, key_node) \
+                if isinstance(key_node, yaml.ScalarNode) else None
+            if not isinstance(key, str):
+                raise ConfigError(f"{path}:{key_node.start_mark.line + 1}: keys must be strings")
+            if key in out:
+                raise ConfigError(f"{path}:{key_node.start_mark.line + 1}: {key}: duplicate key")
+            out[key] = _convert(value_node, path)
+        return _Node(out, where)
+    if isinstance(node, yaml.SequenceNode):
+        return _Node([_convert(item, path) for item in node.value], where)
+    return _Node(_SCALAR_LOADER.construct_object(node, deep=True), where)
+
+
+_SCALAR_LOADER = yaml.SafeLoader("")
+
+
+def _plain(value: Any, where: str) -> _Node:
+    if isinstance(value, dict):
+        return _Node({str(k): _plain(v, where) for k, v in value.items()}, where)
+    if isinstance(value, list):
+        return _Node([_plain(v, where) for v in value], where)
+    return _Node(value, where)
+
+
+def _describe(value: Any) -> str:
+    if isinstance(value, _Node):
+        value = value.value
+    if isinstance(value, dict):
+        return "a mapping"
+    if isinstance(value, list):
+        return "a list"
+    return repr(value) if isinstance(value, str) else str(value)
+
+
+def _fail(node: _Node, key: str, message: str):
+    raise ConfigError(f"{node.where}: {key}: {message}")
+
+
+def _check_number(node: _Node, key: str, value, meta):
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if isinstance(value, float) and not math.isfinite(value):
+        _fail(node, key, f"must be a finite number, got {value}")
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        lo_s = "" if lo is None else _fmt_bound(lo)
+        hi_s = "" if hi is None else _fmt_bound(hi)
+        _fail(node, key, f"must be {lo_s}..{hi_s}, got {value}")
+
+
+def _fmt_bound(bound) -> str:
+    return str(int(bound)) if float(bound).is_integer() and abs(bound) < 1e15 else f"{bound:g}"
+
+
+def _build_value(tp, node: _Node, key: str, meta):
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        members = [a for a in typing.get_args(tp) if a is not type(None)]
+        if node.value is None:
+            return None
+        return _build_value(members[0], node, key, meta)
+    if dataclasses.is_dataclass(tp):
+        return _build_section(tp, node, key)
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(node.value, list):
+            _fail(node, key, f"must be a list, got {_describe(node)}")
+        items = node.value
+        if len(args) == 2 and args[1] is Ellipsis:
+            item_types = [args[0]] * len(items)
+            length = meta.get("length")
+        else:
+            item_types = list(args)
+            length = len(args)
+        if length is not None and len(items) != length:
+            _fail(node, key, f"must have {length} elements, got {len(items)}")
+        return tuple(_build_value(t, item, f"{key}[{i}]", meta)
+                     for i, (t, item) in enumerate(zip(item_types, items)))
+    value = node.value
+    if tp is bool:
+        if not isinstance(value, bool):
+            _fail(node, key, f"must be true or false, got {_describe(value)}")
+    elif tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            _fail(node, key, f"must be an integer, got {_describe(value)}")
+        _check_number(node, key, value, meta)
+    elif tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            _fail(node, key, f"must be a number, got {_describe(value)}")
+        value = float(value)
+        _check_number(node, key, value, meta)
+    elif tp is str:
+        if not isinstance(value, str):
+            _fail(node, key, f"must be a string, got {_describe(value)}")
+    else:  # pragma: no cover - a schema bug, not a config error
+        raise TypeError(f"unsupported config type {tp!r} at {key}")
+    choices = meta.get("choices")
+    if choices is not None and value not in choices:
+        _fail(node, key, f"must be one of {', '.join(map(str, choices))}, got {_describe(value)}")
+    return value
+
+
+def _build_section(cls, node: _Node, prefix: str):
+    if node.value is None:
+        node = _Node({}, node.where)
+    if not isinstance(node.value, dict):
+        _fail(node, prefix or "(top level)", f"must be a mapping, got {_describe(node)}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for key, child in node.value.items():
+        if key not in fields:
+            dotted = f"{prefix}.{key}" if prefix else key
+            known = ", ".join(fields) or "none"
+            _fail(child, dotted, f"unknown key (known here: {known})")
+    kwargs = {}
+    for name, f in fields.items():
+        if name in node.value:
+            dotted = f"{prefix}.{name}" if prefix else name
+            kwargs[name] = _build_value(hints[name], node.value[name], dotted, f.metadata)
+    instance = cls(**kwargs)
+    check = getattr(instance, "check", None)
+    if check is not None:
+        for name, message in check():
+            child = node.value.get(name, node)
+            _fail(child, f"{prefix}.{name}" if prefix else name, message)
+    return instance
+
+
+def _apply_override(root: _Node, override: str):
+    if "=" not in override:
+        raise ConfigError(f"--set {override}: expected dotted.key=VALUE")
+    dotted, text = override.split("=", 1)
+    dotted = dotted.strip()
+    where = f"--set {override}"
+    try:
+        value = yaml.safe_load(text) if text.strip() else None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{where}: {dotted}: value is not valid YAML ({exc.problem})") from None
+    parts = dotted.split(".")
+    if not all(parts):
+        raise ConfigError(f"{where}: {dotted}: empty key segment")
+    node = root
+    for part in parts[:-1]:
+        child = node.value.get(part)
+        if child is None or not isinstance(child.value, dict):
+            child = _Node({}, where)
+            node.value[part] = child
+        node = child
+    node.value[parts[-1]] = _plain(value, where)
+
+
+def packaged_config_path() -> Path:
+    """The copy of etc/medport.yaml shipped inside the package."""
+    return Path(str(resources.files("medportd") / "data" / "medport.yaml"))
+
+
+def resolve_config_path(path: str | os.PathLike | None) -> tuple[Path, str | None]:
+    """Return (path to read, note). With no explicit path, the default is
+    /etc/medport/medport.yaml, falling back to the packaged copy with a note saying so."""
+    if path is not None:
+        return Path(path), None
+    if DEFAULT_CONFIG_PATH.exists():
+        return DEFAULT_CONFIG_PATH, None
+    packaged = packaged_config_path()
+    return packaged, (f"{DEFAULT_CONFIG_PATH} not found; using the packaged default "
+                      f"configuration {packaged}")
+
+
+def parse_config(text: str, source: str, overrides: typing.Sequence[str] = ()) -> Config:
+    """Parse YAML text (named `source` in messages) plus overrides into a Config."""
+    try:
+        document = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = f":{mark.line + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc)
+        raise ConfigError(f"{source}{line}: not valid YAML: {problem}") from None
+    root = _convert(document, source) if document is not None else _Node({}, f"{source}:1")
+    if not isinstance(root.value, dict):
+        raise ConfigError(f"{root.where}: the top level must be a mapping")
+    for override in overrides:
+        _apply_override(root, override)
+    return _build_section(Config, root, "")
+
+
+def load_config(path: str | os.PathLike, overrides: typing.Sequence[str] = ()) -> Config:
+    """Read and validate a config file. Raises ConfigError naming file, line and key."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the config file: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path}: the config file is not UTF-8 text") from None
+    return parse_config(text, str(path), overrides)
+
+
+def config_as_dict(config) -> dict:
+    """The effective configuration as plain data (for logging it at start-up)."""
+    def plain(value):
+        if dataclasses.is_dataclass(value):
+            return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        if isinstance(value, tuple):
+            return [plain(v) for v in value]
+        return value
+    return plain(config)
+
+
+def iter_settings(cls=Config, prefix: str = ""):
+    """Yield (dotted key, field) for every leaf setting: for documentation and tests."""
+    for f in dataclasses.fields(cls):
+        dotted = f"{prefix}.{f.name}" if prefix else f.name
+        tp = typing.get_type_hints(cls)[f.name]
+        if dataclasses.is_dataclass(tp):
+            yield from iter_settings(tp, dotted)
+        else:
+            yield dotted, f

@@ -1,0 +1,113 @@
+"""The config loader: defaults, overrides, and errors that name file, line and key."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from medportd.config import (Config, config_as_dict, iter_settings, load_config,
+                             packaged_config_path, parse_config, resolve_config_path)
+from medportd.errors import ConfigError
+
+from conftest import CONFIG_PATH
+
+
+def test_shipped_config_loads_and_equals_the_defaults():
+    assert load_config(CONFIG_PATH) == Config()
+
+
+def test_packaged_copy_is_the_shipped_config():
+    assert packaged_config_path().read_text() == CONFIG_PATH.read_text()
+
+
+def test_every_setting_is_documented_in_the_shipped_file():
+    text = CONFIG_PATH.read_text()
+    for dotted, f in iter_settings():
+        assert f.metadata.get("doc"), f"{dotted} has no doc in config.py"
+        assert f"{dotted.split('.')[-1]}:" in text, f"{dotted} missing from etc/medport.yaml"
+
+
+def test_config_is_frozen():
+    config = Config()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        config.rt.priority = 5
+
+
+def test_out_of_range_names_file_line_and_key(tmp_path):
+    path = tmp_path / "m.yaml"
+    path.write_text("rt:\n  cpus: []\n  priority: 120\n")
+    with pytest.raises(ConfigError) as err:
+        load_config(path)
+    assert str(err.value) == f"{path}:3: rt.priority: must be 1..98, got 120"
+
+
+def test_unknown_key_is_rejected_with_its_line():
+    with pytest.raises(ConfigError, match=r"^m.yaml:2: loop.rate: unknown key"):
+        parse_config("loop:\n  rate: 250\n", "m.yaml")
+
+
+def test_unknown_section_is_rejected():
+    with pytest.raises(ConfigError, match=r"^m.yaml:1: robto: unknown key"):
+        parse_config("robto: {}\n", "m.yaml")
+
+
+@pytest.mark.parametrize("text,message", [
+    ("rt:\n  priority: 5.5\n", "m.yaml:2: rt.priority: must be an integer, got 5.5"),
+    ("rt:\n  priority: true\n", "m.yaml:2: rt.priority: must be an integer, got True"),
+    ("rt:\n  lock_memory: 1\n", "m.yaml:2: rt.lock_memory: must be true or false, got 1"),
+    ("loop:\n  rate_hz: fast\n", "m.yaml:2: loop.rate_hz: must be a number, got 'fast'"),
+    ("loop:\n  rate_hz: .nan\n", "m.yaml:2: loop.rate_hz: must be a finite number, got nan"),
+    ("rt: [1]\n", "m.yaml:1: rt: must be a mapping, got a list"),
+    ("rt:\n  cpus: 1\n", "m.yaml:2: rt.cpus: must be a list, got 1"),
+    ("robot:\n  joint_lower_rad: [0, 0]\n",
+     "m.yaml:2: robot.joint_lower_rad: must have 6 elements, got 2"),
+    ("frames:\n  station_from_base:\n    xyz_m: [0, 0, x]\n",
+     "m.yaml:3: frames.station_from_base.xyz_m[2]: must be a number, got 'x'"),
+    ("rt:\n  priority: 1\n  priority: 2\n", "m.yaml:3: priority: duplicate key"),
+])
+def test_wrong_values_are_named(text, message):
+    with pytest.raises(ConfigError) as err:
+        parse_config(text, "m.yaml")
+    assert str(err.value) == message
+
+
+def test_yaml_syntax_error_names_the_line():
+    with pytest.raises(ConfigError, match=r"^m.yaml:3: not valid YAML"):
+        parse_config("rt:\n  priority: 1\n   cpus: 2\n", "m.yaml")
+
+
+def test_cross_field_check_names_the_key():
+    with pytest.raises(ConfigError, match=r"^m.yaml:2: robot.joint_upper_rad: must exceed"):
+        parse_config("robot:\n  joint_upper_rad: [-4, -4, -4, -4, -4, -4]\n", "m.yaml")
+
+
+def test_overrides_are_parsed_as_yaml_and_validated():
+    config = parse_config("", "m.yaml", ["rt.priority=42", "rt.cpus=[0, 1]", "loop.rate_hz=100"])
+    assert config.rt.priority == 42 and config.rt.cpus == (0, 1)
+    assert config.period_ns == 10_000_000
+    with pytest.raises(ConfigError) as err:
+        parse_config("", "m.yaml", ["rt.priority=120"])
+    assert str(err.value) == "--set rt.priority=120: rt.priority: must be 1..98, got 120"
+    with pytest.raises(ConfigError, match="unknown key"):
+        parse_config("", "m.yaml", ["rt.nope=1"])
+    with pytest.raises(ConfigError, match="expected dotted.key=VALUE"):
+        parse_config("", "m.yaml", ["rt.priority"])
+
+
+def test_missing_file_is_a_config_error(tmp_path):
+    with pytest.raises(ConfigError, match="cannot read the config file"):
+        load_config(tmp_path / "absent.yaml")
+
+
+def test_default_path_falls_back_to_the_packaged_copy_and_says_so():
+    path, note = resolve_config_path(None)
+    if note is None:
+        pytest.skip("/etc/medport/medport.yaml exists on this machine")
+    assert path == packaged_config_path() and "packaged" in note
+
+
+def test_effective_config_round_trips_as_plain_data():
+    plain = config_as_dict(Config())
+    assert plain["rt"]["priority"] == 80
+    assert plain["robot"]["joint_names"][0] == "joint_1_s"
