@@ -1,0 +1,1 @@
+"""Device links, one module per device; each device's codec is shared with its simulator."""

@@ -1,0 +1,1 @@
+"""The two-stage decentralized Kalman filter (attitude, then position)."""

@@ -1,0 +1,1 @@
+"""Robot model, inverse kinematics, jerk-limited smoothing and setpoint validation."""

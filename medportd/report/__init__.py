@@ -1,0 +1,1 @@
+"""Reports formatted from recorder data (latency report, plots)."""
