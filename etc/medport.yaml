@@ -51,9 +51,16 @@ robot:
   joint_lower_rad: [-3.66519, -3.14159, -5.06145, -3.66519, -3.14159, -3.66519] # HC10DTP-B00 URDF [rad]
   joint_upper_rad: [3.66519, 3.14159, 5.06145, 3.66519, 3.14159, 3.66519]       # [rad]
   max_velocity_radps: [2.26893, 2.26893, 3.14159, 3.14159, 4.36332, 4.36332]    # HC10DTP spec [rad/s]
+  inc_factor: 0.5     # INC_FACTOR in every command: per-cycle increment cap = maxIncrement * inc_factor, (0, 1]
+  acc_factor: 0.05    # ACC_FACTOR in every command: cap on the increment change = 2 * maxIncrement * acc_factor, (0, 1]
 
 # ---- the catch ----------------------------------------------------------------------------
-catch: {}
+catch:
+  task_space:             # the box T in the station frame where a catch may happen
+    x_m: [0.0, 1.2]       # x range (min, max) [m]
+    y_m: [-1.2, 1.2]      # y range (min, max) [m]
+    z_m: [1.0, 2.0]       # z range (min, max) [m]
+    margin_m: 0.05        # how far the TCP may stray outside T before a setpoint is refused [m]
 
 # ---- simulated station --------------------------------------------------------------------
 sim:

@@ -162,6 +162,12 @@ class RobotConfig:
     max_velocity_radps: tuple[float, ...] = setting(
         (2.26893, 2.26893, 3.14159, 3.14159, 4.36332, 4.36332),
         "joint speed limits (HC10DTP specification)", unit="rad/s", length=6, lo=0.0, hi=10.0)
+    inc_factor: float = setting(
+        0.5, "INC_FACTOR sent in every command: the controller's per-cycle increment cap is "
+        "maxIncrement * inc_factor (medportd.hc10)", lo=1e-3, hi=1.0)
+    acc_factor: float = setting(
+        0.05, "ACC_FACTOR sent in every command: the cap on the change of increment per cycle "
+        "is 2 * maxIncrement * acc_factor (medportd.hc10)", lo=1e-3, hi=1.0)
 
     def check(self):
         if any(upper <= lower for lower, upper in zip(self.joint_lower_rad, self.joint_upper_rad)):
@@ -172,8 +178,22 @@ class RobotConfig:
 # ---- the catch ------------------------------------------------------------------------------
 
 @section
+class TaskSpaceConfig:
+    """The box T in the station frame where a catch may happen."""
+    x_m: tuple[float, float] = setting((0.0, 1.2), "x range (min, max)", unit="m", lo=-5, hi=5)
+    y_m: tuple[float, float] = setting((-1.2, 1.2), "y range (min, max)", unit="m", lo=-5, hi=5)
+    z_m: tuple[float, float] = setting((1.0, 2.0), "z range (min, max)", unit="m", lo=-5, hi=5)
+    margin_m: float = setting(0.05, "how far the TCP may stray outside T before a setpoint is "
+                              "refused", unit="m", lo=0.0, hi=1.0)
+
+    def check(self):
+        return [(name, "must be (min, max) with min < max")
+                for name in ("x_m", "y_m", "z_m") if getattr(self, name)[0] >= getattr(self, name)[1]]
+
+
+@section
 class CatchConfig:
-    pass
+    task_space: TaskSpaceConfig = setting(TaskSpaceConfig, "task space T (station frame)")
 
 
 # ---- simulated station ----------------------------------------------------------------------
