@@ -14,6 +14,11 @@ class ConfigError(MedportError):
     """The configuration is invalid. The message names the file, line and dotted key."""
 
 
+class SetupError(MedportError):
+    """A resource the daemon needs at start-up (a file, a socket) could not be set up. The
+    message names the config key that points at it."""
+
+
 class RealtimeSetupError(MedportError):
     """Real-time set-up (SCHED_FIFO, mlockall, affinity) failed. The message says which rlimit,
     capability or unit setting is missing."""

@@ -15,3 +15,76 @@ def repo_config():
     """The project's etc/medport.yaml, loaded."""
     from medportd.config import load_config
     return load_config(CONFIG_PATH)
+
+
+def _can_realtime() -> bool:
+    import os
+    try:
+        param = os.sched_getparam(0)
+        policy = os.sched_getscheduler(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        os.sched_setscheduler(0, policy, param)
+        return True
+    except (PermissionError, OSError, AttributeError):
+        return False
+
+
+CAN_REALTIME = _can_realtime()
+
+
+class RunningDaemon:
+    """A `python -m medportd --no-devices` subprocess with its files in a temp dir."""
+
+    def __init__(self, tmp_path, *extra, rate_hz=250, env=None):
+        import os
+        import subprocess
+        import sys
+        import time
+        self.socket = tmp_path / "control.sock"
+        self.recorder = tmp_path / "recorder.bin"
+        self.dump_dir = tmp_path / "flights"
+        args = [sys.executable, "-m", "medportd", "--config", str(CONFIG_PATH), "--no-devices",
+                "--set", f"control.socket={self.socket}",
+                "--set", f"recorder.path={self.recorder}",
+                "--set", f"recorder.dump_dir={self.dump_dir}",
+                "--set", f"loop.rate_hz={rate_hz}", *extra]
+        if not CAN_REALTIME:
+            args.append("--no-rt")
+        self.proc = subprocess.Popen(args, cwd=REPO, stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE, text=True,
+                                     env={**os.environ, **(env or {})})
+        deadline = time.monotonic() + 20
+        while not self.socket.exists():
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                out, err = self.proc.communicate(timeout=5)
+                raise RuntimeError(f"daemon did not start: {err}")
+            time.sleep(0.02)
+        # The socket exists before READY; wait until the loop ticks.
+        while self.status().get("ticks", 0) < 1:
+            time.sleep(0.02)
+
+    def status(self) -> dict:
+        from medportd.devices.control import request
+        return request(self.socket, "status", timeout_s=5)
+
+    def stop(self, timeout_s=10):
+        import signal
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        out, err = self.proc.communicate(timeout=timeout_s)
+        return self.proc.returncode, out, err
+
+
+@pytest.fixture
+def daemon(tmp_path):
+    running = []
+
+    def start(*extra, **kwargs):
+        d = RunningDaemon(tmp_path, *extra, **kwargs)
+        running.append(d)
+        return d
+
+    yield start
+    for d in running:
+        if d.proc.poll() is None:
+            d.stop()

@@ -1,0 +1,290 @@
+"""The control socket: line-delimited JSON over a UNIX stream socket, served inside the tick.
+
+Requests are one JSON object per line, `{"cmd": "status" | "arm" | "abort"}`; each gets one JSON
+reply line, `{"ok": true|false, "cmd": ..., ...}` (an error reply has `"error": "reason"`).
+
+Everything is non-blocking and bounded per tick, so no client can cost the loop a deadline:
+- at most `ACCEPTS_PER_TICK` new connections are accepted per tick; when `max_clients`
+  connections are open, the one idle longest is closed to make room (so idle connections can
+  never lock out the operator), and counted as `evicted`;
+- at most `max_bytes_per_tick` bytes are read from all clients together per tick, and at most
+  `MAX_REQUESTS_PER_TICK` requests are answered per tick (clients take turns first; the rest
+  wait in the client's buffer for the next tick);
+- a line longer than `max_line_bytes` gets an error reply and the connection is closed;
+- non-UTF-8, non-JSON or malformed requests get an error reply; the connection stays open;
+- replies queue in a bounded output buffer; a client that does not read its replies and lets
+  more than `MAX_PENDING_REPLY_BYTES` pile up is closed (`closed_unread`).
+
+The socket file is created with the configured mode (and group), in a directory created if
+missing. `close()` is idempotent and removes the socket file.
+"""
+
+from __future__ import annotations
+
+import grp
+import json
+import os
+import select
+import socket
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+ACCEPTS_PER_TICK = 4
+MAX_PENDING_REPLY_BYTES = 65536
+RECV_CHUNK = 4096
+MAX_REQUESTS_PER_TICK = 8
+
+
+@dataclass
+class ControlCounters:
+    accepted: int = 0
+    evicted: int = 0
+    requests: int = 0
+    errors: int = 0            # malformed requests answered with an error
+    closed_oversize: int = 0   # closed for a line longer than max_line_bytes
+    closed_unread: int = 0     # closed for not reading replies
+    closed_by_peer: int = 0
+
+
+class _Client:
+    __slots__ = ("sock", "inbuf", "outbuf", "last_active_ns", "closing")
+
+    def __init__(self, sock: socket.socket, now_ns: int):
+        self.sock = sock
+        self.inbuf = bytearray()
+        self.outbuf = bytearray()
+        self.last_active_ns = now_ns
+        self.closing = False
+
+
+def _error(cmd, reason: str) -> dict:
+    return {"ok": False, "cmd": cmd, "error": reason}
+
+
+class ControlServer:
+    """Serves the control socket. `handle(request: dict) -> dict` produces each reply; it runs
+    inside the tick and must be quick."""
+
+    def __init__(self, config, handle: Callable[[dict], dict]):
+        self.config = config
+        self.path = Path(config.socket)
+        self.handle = handle
+        self.counters = ControlCounters()
+        self._listener: socket.socket | None = None
+        self._clients: list[_Client] = []
+        self._chunk = bytearray(RECV_CHUNK)
+        self._chunk_view = memoryview(self._chunk)
+        self._turn = 0
+        # One poll set over the listener and every client: a quiet tick costs one poll(0).
+        self._poller = select.poll()
+        self._ready: set[int] = set()
+
+    # ---- set-up ---------------------------------------------------------------------------
+
+    def open(self) -> None:
+        """Bind and listen (set-up, outside the tick). Raises OSError with the path in it."""
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if self.path.is_socket() or self.path.exists():
+            self.path.unlink()
+        listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM | socket.SOCK_CLOEXEC)
+        listener.bind(str(self.path))
+        os.chmod(self.path, self.config.mode)
+        if self.config.group is not None:
+            os.chown(self.path, -1, grp.getgrnam(self.config.group).gr_gid)
+        listener.listen(64)
+        listener.setblocking(False)
+        self._listener = listener
+        self._poller.register(listener.fileno(), select.POLLIN)
+
+    def fileno(self) -> int:
+        return self._listener.fileno() if self._listener is not None else -1
+
+    @property
+    def client_count(self) -> int:
+        return len(self._clients)
+
+    # ---- in the tick ----------------------------------------------------------------------
+
+    def receive(self, now_ns: int) -> None:
+        """Read phase: accept, read and answer (replies are queued), all bounded. Never raises
+        on client behaviour."""
+        if self._listener is None:
+            return
+        events = self._poller.poll(0)
+        if not events:
+            return
+        ready = self._ready
+        ready.clear()
+        listener_fd = self._listener.fileno()
+        for fd, _mask in events:
+            if fd == listener_fd:
+                self._accept(now_ns)
+            else:
+                ready.add(fd)
+        if ready:
+            self._read(now_ns)
+
+    def flush(self) -> None:
+        """Write phase: send queued replies without blocking; close what must go."""
+        if self._clients:
+            self._flush()
+
+    def _accept(self, now_ns: int) -> None:
+        for _ in range(ACCEPTS_PER_TICK):
+            try:
+                sock, _ = self._listener.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return
+            sock.setblocking(False)
+            if len(self._clients) >= self.config.max_clients:
+                oldest = min(self._clients, key=lambda c: c.last_active_ns)
+                self._drop(oldest)
+                self.counters.evicted += 1
+            self._clients.append(_Client(sock, now_ns))
+            self._poller.register(sock.fileno(), select.POLLIN)
+            self.counters.accepted += 1
+
+    def _read(self, now_ns: int) -> None:
+        budget = self.config.max_bytes_per_tick
+        allowance = MAX_REQUESTS_PER_TICK
+        n = len(self._clients)
+        start = self._turn % n
+        self._turn += 1
+        for k in range(n):
+            if allowance <= 0:
+                break
+            client = self._clients[(start + k) % n]
+            if client.closing:
+                continue
+            if client.inbuf:     # lines left over from an earlier tick's allowance
+                allowance -= self._lines(client, allowance)
+            if budget <= 0 or allowance <= 0 or client.sock.fileno() not in self._ready:
+                continue
+            want = min(budget, RECV_CHUNK)
+            try:
+                got = client.sock.recv_into(self._chunk_view[:want], want)
+            except (BlockingIOError, InterruptedError):
+                continue
+            except OSError:
+                client.closing = True
+                client.outbuf.clear()
+                continue
+            if got == 0:
+                client.closing = True
+                self.counters.closed_by_peer += 1
+                continue
+            budget -= got
+            client.last_active_ns = now_ns
+            client.inbuf += self._chunk_view[:got]
+            allowance -= self._lines(client, allowance)
+
+    def _lines(self, client: _Client, allowance: int) -> int:
+        """Answer up to `allowance` complete lines of the client's input; returns how many."""
+        limit = self.config.max_line_bytes
+        handled = 0
+        while handled < allowance:
+            end = client.inbuf.find(b"\n")
+            if end < 0 and len(client.inbuf) <= limit:
+                return handled
+            if end < 0 or end > limit:
+                self._queue(client, _error(None, f"line too long (limit {limit} bytes)"))
+                self.counters.closed_oversize += 1
+                client.inbuf.clear()
+                client.closing = True
+                return handled
+            line = bytes(client.inbuf[:end])
+            del client.inbuf[:end + 1]
+            if line.strip():
+                self._queue(client, self._answer(line))
+                handled += 1
+        return handled
+
+    def _answer(self, line: bytes) -> dict:
+        self.counters.requests += 1
+        try:
+            request = json.loads(line.decode("utf-8"))
+        except UnicodeDecodeError:
+            self.counters.errors += 1
+            return _error(None, "request is not UTF-8 text")
+        except ValueError:
+            self.counters.errors += 1
+            return _error(None, "request is not valid JSON")
+        if not isinstance(request, dict) or not isinstance(request.get("cmd"), str):
+            self.counters.errors += 1
+            return _error(None, 'request must be a JSON object with a string "cmd"')
+        try:
+            return self.handle(request)
+        except Exception as exc:    # a handler bug must not leave the tick through a client
+            self.counters.errors += 1
+            return _error(request.get("cmd"), f"internal error: {type(exc).__name__}")
+
+    def _queue(self, client: _Client, reply: dict) -> None:
+        client.outbuf += json.dumps(reply, separators=(",", ":")).encode() + b"\n"
+        if len(client.outbuf) > MAX_PENDING_REPLY_BYTES:
+            client.outbuf.clear()
+            client.closing = True
+            self.counters.closed_unread += 1
+
+    def _flush(self) -> None:
+        keep = []
+        for client in self._clients:
+            if client.outbuf:
+                try:
+                    sent = client.sock.send(client.outbuf)
+                    del client.outbuf[:sent]
+                except (BlockingIOError, InterruptedError):
+                    pass
+                except OSError:
+                    client.outbuf.clear()
+                    client.closing = True
+            if client.closing:    # one attempt at the last reply, then it goes
+                self._forget(client)
+            else:
+                keep.append(client)
+        self._clients[:] = keep
+
+    def _forget(self, client: _Client) -> None:
+        try:
+            self._poller.unregister(client.sock.fileno())
+        except (KeyError, ValueError):
+            pass
+        client.sock.close()
+
+    def _drop(self, client: _Client) -> None:
+        self._forget(client)
+        self._clients.remove(client)
+
+    # ---- shutdown -------------------------------------------------------------------------
+
+    def close(self) -> None:
+        for client in self._clients:
+            self._forget(client)
+        self._clients.clear()
+        if self._listener is not None:
+            self._poller.unregister(self._listener.fileno())
+            self._listener.close()
+            self._listener = None
+            try:
+                self.path.unlink()
+            except FileNotFoundError:
+                pass
+
+
+def request(path: str | os.PathLike, command: str, timeout_s: float = 2.0) -> dict:
+    """Client side (medportctl): send one command, return the reply. Raises OSError/ValueError."""
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as sock:
+        sock.settimeout(timeout_s)
+        sock.connect(str(path))
+        sock.sendall(json.dumps({"cmd": command}).encode() + b"\n")
+        reply = bytearray()
+        while not reply.endswith(b"\n"):
+            chunk = sock.recv(65536)
+            if not chunk:
+                break
+            reply += chunk
+    if not reply:
+        raise ValueError("the daemon closed the connection without a reply")
+    return json.loads(reply.decode("utf-8"))
