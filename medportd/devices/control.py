@@ -79,6 +79,7 @@ class ControlServer:
         # One poll set over the listener and every client: a quiet tick costs one poll(0).
         self._poller = select.poll()
         self._ready: set[int] = set()
+        self._backlog = False      # some client holds complete lines not yet answered
 
     # ---- set-up ---------------------------------------------------------------------------
 
@@ -112,17 +113,17 @@ class ControlServer:
         if self._listener is None:
             return
         events = self._poller.poll(0)
-        if not events:
-            return
         ready = self._ready
         ready.clear()
+        if not events and not self._backlog:
+            return
         listener_fd = self._listener.fileno()
         for fd, _mask in events:
             if fd == listener_fd:
                 self._accept(now_ns)
             else:
                 ready.add(fd)
-        if ready:
+        if ready or self._backlog:
             self._read(now_ns)
 
     def flush(self) -> None:
@@ -180,6 +181,7 @@ class ControlServer:
             client.last_active_ns = now_ns
             client.inbuf += self._chunk_view[:got]
             allowance -= self._lines(client, allowance)
+        self._backlog = any(b"\n" in c.inbuf for c in self._clients if not c.closing)
 
     def _lines(self, client: _Client, allowance: int) -> int:
         """Answer up to `allowance` complete lines of the client's input; returns how many."""
