@@ -16,7 +16,8 @@ recorder:
   path: /run/medport/recorder.bin   # memory-mapped ring of tick records (read by `medportctl latency`)
   seconds: 60.0                     # length of the ring [s]
   dump_dir: /var/lib/medport/flights # flight-recorder dumps land here on abort or crash
-  dump_seconds: 10.0                # history in one dump [s]
+  dump_seconds: 10.0                # history in one dump [s]; also the shortest interval between dumps
+  max_dumps: 50                     # dump files kept in dump_dir; the oldest are removed
 
 control:
   socket: /run/medport/control.sock # UNIX stream socket for medportctl (directory created if missing)

@@ -82,8 +82,15 @@ class RecorderConfig:
     seconds: float = setting(60.0, "length of the ring", unit="s", lo=1.0, hi=3600.0)
     dump_dir: str = setting("/var/lib/medport/flights",
                             "where the flight recorder dumps the last seconds on abort or crash")
-    dump_seconds: float = setting(10.0, "how much history a dump holds", unit="s", lo=0.1,
-                                  hi=3600.0)
+    dump_seconds: float = setting(10.0, "how much history a dump holds; also the shortest "
+                                  "interval between two dumps", unit="s", lo=0.1, hi=3600.0)
+    max_dumps: int = setting(50, "dump files kept in dump_dir; the oldest are removed",
+                             lo=1, hi=100000)
+
+    def check(self):
+        if self.dump_seconds > self.seconds:
+            return [("dump_seconds", f"must not exceed recorder.seconds ({self.seconds:g})")]
+        return []
 
 
 @section
@@ -266,22 +273,39 @@ class _Node:
         self.where = where
 
 
-def _convert(node: yaml.Node, path: str) -> _Node:
+_PLAIN_TAGS = {f"tag:yaml.org,2002:{t}" for t in
+               ("str", "int", "float", "bool", "null", "map", "seq", "timestamp")}
+
+
+def _convert(node: yaml.Node, path: str, dotted: str = "") -> _Node:
+    """YAML node tree -> _Node tree, each value with its 'file:line'. Explicit tags other than
+    the plain YAML types are refused, and values YAML cannot build are ConfigErrors naming
+    the line and key."""
     where = f"{path}:{node.start_mark.line + 1}"
+    name = dotted or "(top level)"
+    if node.tag not in _PLAIN_TAGS:
+        raise ConfigError(f"{where}: {name}: the YAML tag {node.tag} is not allowed here")
     if isinstance(node, yaml.MappingNode):
         out: dict[str, _Node] = {}
         for key_node, value_node in node.value:
-            key = yaml.SafeLoader.construct_scalar(_SCALAR_LOADER, key_node) \
-                if isinstance(key_node, yaml.ScalarNode) else None
-            if not isinstance(key, str):
-                raise ConfigError(f"{path}:{key_node.start_mark.line + 1}: keys must be strings")
+            key = key_node.value if isinstance(key_node, yaml.ScalarNode) else None
+            key_where = f"{path}:{key_node.start_mark.line + 1}"
+            if not isinstance(key, str) or key_node.tag != "tag:yaml.org,2002:str":
+                raise ConfigError(f"{key_where}: {name}: keys must be plain strings")
+            child = f"{dotted}.{key}" if dotted else key
             if key in out:
-                raise ConfigError(f"{path}:{key_node.start_mark.line + 1}: {key}: duplicate key")
-            out[key] = _convert(value_node, path)
+                raise ConfigError(f"{key_where}: {child}: duplicate key")
+            out[key] = _convert(value_node, path, child)
         return _Node(out, where)
     if isinstance(node, yaml.SequenceNode):
-        return _Node([_convert(item, path) for item in node.value], where)
-    return _Node(_SCALAR_LOADER.construct_object(node, deep=True), where)
+        return _Node([_convert(item, path, f"{dotted}[{i}]") for i, item in enumerate(node.value)],
+                     where)
+    try:
+        value = _SCALAR_LOADER.construct_object(node, deep=True)
+    except (yaml.YAMLError, ValueError, OverflowError) as exc:
+        problem = getattr(exc, "problem", None) or str(exc)
+        raise ConfigError(f"{where}: {name}: cannot read the value: {problem}") from None
+    return _Node(value, where)
 
 
 _SCALAR_LOADER = yaml.SafeLoader("")

@@ -29,13 +29,14 @@ from medportd.devices.control import ControlServer
 from medportd.errors import SetupError
 from medportd.loop import TickLoop
 from medportd.rt.clock import MonotonicClock
-from medportd.rt.recorder import Field, FlightDump, Recorder
+from medportd.rt.recorder import Field, FlightDump, Recorder, RecorderBusyError
 from medportd.rt.scheduling import apply_realtime, freeze_gc
 from medportd.rt.sdnotify import SdNotifier
 
 log = logging.getLogger("medportd")
 
-DUMP_RECORDS_PER_TICK = 100
+DUMP_RECORDS_PER_TICK = 25          # 12.6 KB of dump I/O per tick at most
+DUMP_PATHS_IN_STATUS = 10
 
 
 class State(enum.IntEnum):
@@ -51,8 +52,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="development only: skip SCHED_FIFO, mlockall and affinity (logged)")
     parser.add_argument("--no-devices", action="store_true",
                         help="run the bare loop with no device opened (host qualification)")
-    parser.add_argument("--seconds", type=float, default=None, metavar="N",
+    parser.add_argument("--seconds", type=_positive_seconds, default=None, metavar="N",
                         help="stop after N seconds (default: run until SIGTERM/SIGINT)")
+
+
+def _positive_seconds(text: str) -> float:
+    value = float(text)
+    if not (0 < value < 1e7):
+        raise argparse.ArgumentTypeError(f"must be a number of seconds > 0, got {text}")
+    return value
 
 
 class Station:
@@ -73,7 +81,9 @@ class Station:
         self.loop: TickLoop | None = None
         self.control = ControlServer(config.control, self.handle_request)
         self.dump: FlightDump | None = None
-        self.dumps_written: list[str] = []
+        self.dumps_written: list[str] = []     # newest last, at most DUMP_PATHS_IN_STATUS
+        self.dump_counts = {"written": 0, "failed": 0, "skipped": 0}
+        self._last_dump_ns: int | None = None
         self._next_watchdog_ns = 0
 
     # ---- the tick -------------------------------------------------------------------------
@@ -82,6 +92,7 @@ class Station:
         return ()   # the control socket must never pace the loop; the robot link will
 
     def read(self, loop: TickLoop) -> None:
+        self.recorder.scratch_i[Field.state] = self.state   # also right if a later phase faults
         self.control.receive(loop.wake_ns)
 
     def update(self, loop: TickLoop) -> None:
@@ -93,8 +104,7 @@ class Station:
         self.recorder.scratch_i[Field.state] = self.state
         self.control.flush()
         if self.dump is not None and self.dump.step(DUMP_RECORDS_PER_TICK):
-            self.dumps_written.append(str(self.dump.path))
-            self.dump = None
+            self._dump_done()
         notifier = self.notifier
         if notifier.enabled and loop.late_streak < self.config.loop.watchdog_late_ticks:
             if loop.wake_ns >= self._next_watchdog_ns:
@@ -113,16 +123,50 @@ class Station:
         self.start_dump(reason)
 
     def start_dump(self, reason: str) -> None:
+        """Start a flight-recorder dump of the last `recorder.dump_seconds`. At most one dump
+        per `recorder.dump_seconds` (an abort storm must not fill the disk); at most
+        `recorder.max_dumps` dump files are kept, the oldest go first."""
         if self.dump is not None or self.recorder.written == 0:
             return
+        now = self.loop.clock.now_ns() if self.loop is not None else time.monotonic_ns()
+        if (self._last_dump_ns is not None
+                and now - self._last_dump_ns < self.config.recorder.dump_seconds * 1e9):
+            self.dump_counts["skipped"] += 1
+            return
+        self._last_dump_ns = now
         records = round(self.config.recorder.dump_seconds * self.config.loop.rate_hz)
         stamp = time.strftime("%Y%m%dT%H%M%S")
         kind = reason.split(":")[0].replace(" ", "_")
-        path = Path(self.config.recorder.dump_dir) / f"flight-{stamp}-{self.recorder.written}-{kind}.bin"
+        path = (Path(self.config.recorder.dump_dir)
+                / f"flight-{stamp}-{self.recorder.written}-{kind}.bin")
         try:
             self.dump = FlightDump(self.recorder, path, records)
         except OSError:
             self.dump = None   # a full disk must not take the loop down; the ring still has it
+            self.dump_counts["failed"] += 1
+
+    def _dump_done(self) -> None:
+        dump, self.dump = self.dump, None
+        if dump.error is not None:
+            self.dump_counts["failed"] += 1
+            return
+        self.dump_counts["written"] += 1
+        self.dumps_written.append(str(dump.path))
+        del self.dumps_written[:-DUMP_PATHS_IN_STATUS]
+        old = sorted(Path(self.config.recorder.dump_dir).glob("flight-*.bin"),
+                     key=lambda p: p.stat().st_mtime)
+        for stale in old[:-self.config.recorder.max_dumps]:
+            try:
+                stale.unlink()
+            except OSError:
+                pass
+
+    def finish_dump(self) -> None:
+        """Complete a pending dump at once (shutdown and crash paths, outside the tick)."""
+        if self.dump is not None:
+            while not self.dump.step(10_000):
+                pass
+            self._dump_done()
 
     def arm_refusal(self) -> str | None:
         if not self.devices_enabled:
@@ -155,6 +199,7 @@ class Station:
             "ticks": loop.tick + 1 if loop is not None else 0,
             "overruns": loop.overruns if loop is not None else 0,
             "faults": loop.faults if loop is not None else 0,
+            "device_misses": loop.device_misses if loop is not None else 0,
             "gc_collections": loop.gc_collections if loop is not None else 0,
             "period_us": self.config.period_ns / 1000,
             "uptime_s": (now - loop.start_ns) / 1e9 if loop is not None else 0.0,
@@ -163,6 +208,7 @@ class Station:
             "pid": os.getpid(),
             "recorder": str(self.recorder.path),
             "dumps": list(self.dumps_written),
+            "dump_counts": dict(self.dump_counts),
             "control": dict(vars(self.control.counters)),
         }
 
@@ -170,19 +216,34 @@ class Station:
 def _open_recorder(config) -> Recorder:
     capacity = max(1, round(config.recorder.seconds * config.loop.rate_hz))
     try:
-        return Recorder(config.recorder.path, capacity, config.period_ns)
+        recorder = Recorder(config.recorder.path, capacity, config.period_ns)
+    except RecorderBusyError as exc:
+        raise SetupError(f"recorder.path: {exc}; stop it first (systemctl stop medportd) or "
+                         f"give this run its own recorder.path and control.socket") from None
     except OSError as exc:
         raise SetupError(
             f"recorder.path: cannot create {config.recorder.path}: {exc.strerror}. Run as the "
             f"medport service user (the unit's RuntimeDirectory=medport makes /run/medport), or "
             f"point recorder.path somewhere writable (--set recorder.path=...).") from None
+    try:
+        Path(config.recorder.dump_dir).mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        recorder.close()
+        raise SetupError(f"recorder.dump_dir: cannot create {config.recorder.dump_dir}: "
+                         f"{exc.strerror}") from None
+    return recorder
 
 
 def _open_control(station: Station, config) -> None:
     try:
         station.control.open()
     except (OSError, KeyError) as exc:
-        reason = exc.strerror if isinstance(exc, OSError) else f"no group {config.control.group!r}"
+        if isinstance(exc, FileExistsError):
+            reason = str(exc)
+        elif isinstance(exc, OSError):
+            reason = exc.strerror
+        else:
+            reason = f"no group {config.control.group!r}"
         raise SetupError(
             f"control.socket: cannot create {config.control.socket}: {reason}. Point "
             f"control.socket somewhere writable (--set control.socket=...) or fix control.group."
@@ -223,14 +284,15 @@ def run(args, config) -> int:
         try:
             loop.run(until_ns=until_ns)
         except BaseException:
+            notifier.stopping()
+            station.finish_dump()
+            station._last_dump_ns = None
             station.start_dump("crash")
-            if station.dump is not None:
-                station.dump.finish()
+            station.finish_dump()
             raise
         station.state = State.STOPPING
         notifier.stopping()
-        if station.dump is not None:
-            station.dumps_written.append(str(station.dump.finish()))
+        station.finish_dump()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         log.info("stopped after %d ticks, %d overruns, %d faults, %d garbage collections; "

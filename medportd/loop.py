@@ -11,8 +11,10 @@ device):
   `now + period`.
 - A tick woken early by a device re-anchors the grid on the device: the next deadline is the
   wake time plus one period plus `device_slack_ns`, so the next packet, due one period later, is
-  waited for with some slack; when it does not come, the local clock ticks and the handler sees
-  `woken_by_device == False`.
+  waited for with some slack; when it does not come, the local clock ticks, the handler sees
+  `woken_by_device == False`, and the miss is counted in `device_misses`. Descriptors are not
+  looked at before half a period after the last device wake, so a flooding device cannot spin
+  the loop.
 - Overrun: if a tick ends after the next deadline, the missed periods are counted and skipped
   whole: no burst of catch-up ticks.
 
@@ -46,6 +48,7 @@ class TickLoop:
         self.woken_by_device = False
         self.overruns = 0
         self.late_streak = 0          # consecutive ticks that overran
+        self.device_misses = 0       # ticks with device descriptors that the deadline woke
         self.faults = 0
         self.last_fault: BaseException | None = None
         self.gc_collections = 0
@@ -103,8 +106,12 @@ class TickLoop:
         """Wait for the next deadline (or a device) and run one tick."""
         clock = self.clock
         scheduled = self._next_deadline_ns
-        woken = clock.wait_readable(self.handler.wake_fds(), scheduled)
+        fds = self.handler.wake_fds()
+        earliest = self.wake_ns + self.period_ns // 2 if self.woken_by_device else 0
+        woken = clock.wait_readable(fds, scheduled, earliest)
         wake = clock.now_ns()
+        if fds and not woken:
+            self.device_misses += 1
         self.tick += 1
         self.scheduled_ns = scheduled
         self.wake_ns = wake

@@ -64,12 +64,21 @@ def test_unknown_section_is_rejected():
      "m.yaml:2: robot.joint_lower_rad: must have 6 elements, got 2"),
     ("frames:\n  station_from_base:\n    xyz_m: [0, 0, x]\n",
      "m.yaml:3: frames.station_from_base.xyz_m[2]: must be a number, got 'x'"),
-    ("rt:\n  priority: 1\n  priority: 2\n", "m.yaml:3: priority: duplicate key"),
+    ("rt:\n  priority: 1\n  priority: 2\n", "m.yaml:3: rt.priority: duplicate key"),
+    ("rt:\n  priority: !foo 3\n", "m.yaml:2: rt.priority: the YAML tag !foo is not allowed here"),
+    ("rt: !!python/object/apply:os.system [ls]\n",
+     "m.yaml:1: rt: the YAML tag tag:yaml.org,2002:python/object/apply:os.system is not allowed here"),
+    ("rt:\n  priority: " + "9" * 5000 + "\n", None),
+    ("recorder:\n  seconds: 5\n  dump_seconds: 10\n",
+     "m.yaml:3: recorder.dump_seconds: must not exceed recorder.seconds (5)"),
 ])
 def test_wrong_values_are_named(text, message):
     with pytest.raises(ConfigError) as err:
         parse_config(text, "m.yaml")
-    assert str(err.value) == message
+    if message is None:       # only the place is fixed; the wording is YAML's or Python's
+        assert str(err.value).startswith("m.yaml:2: rt.priority: ")
+    else:
+        assert str(err.value) == message
 
 
 def test_yaml_syntax_error_names_the_line():
@@ -111,3 +120,17 @@ def test_effective_config_round_trips_as_plain_data():
     plain = config_as_dict(Config())
     assert plain["rt"]["priority"] == 80
     assert plain["robot"]["joint_names"][0] == "joint_1_s"
+
+
+def test_cli_takes_config_and_set_before_and_after_the_subcommand(tmp_path):
+    from medportd.cli.main import build_parser, load_effective_config
+    args = build_parser().parse_args(["--set", "rt.priority=50", "export-log", "--output", "x",
+                                      "--set", "sim.seed=3", "--config", str(CONFIG_PATH)])
+    config = load_effective_config(args)
+    assert config.rt.priority == 50 and config.sim.seed == 3
+
+
+def test_cli_reports_config_errors_with_exit_status_2(capsys):
+    from medportd.cli.main import main
+    assert main(["--set", "rt.priority=120", "export-log", "--output", "-"]) == 2
+    assert "rt.priority: must be 1..98, got 120" in capsys.readouterr().err

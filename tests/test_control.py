@@ -84,13 +84,95 @@ def test_oversized_line_is_refused_and_closed(server):
     assert server.counters.closed_oversize == 1
 
 
-def test_bytes_read_per_tick_are_bounded(server):
+def test_bytes_read_per_tick_are_bounded(tmp_path):
+    config = dataclasses.replace(Config().control, socket=str(tmp_path / "c.sock"),
+                                 max_line_bytes=8192, max_bytes_per_tick=1024)
+    srv = ControlServer(config, lambda req: {"ok": True, "cmd": req["cmd"]})
+    srv.open()
+    sock = _client(srv)
+    srv.receive(0)                                  # accepts
+    sock.sendall(b"x" * 5000)                       # one long line, not yet ended
+    for tick in range(1, 5):
+        srv.receive(tick)
+        assert len(srv._clients[0].inbuf) == 1024 * tick
+    srv.close()
+
+
+def test_a_client_that_sends_a_burst_and_leaves_costs_nothing(server):
     sock = _client(server)
-    sock.sendall(b'{"cmd":"status"}\n' * 200)      # 3400 bytes
-    server.receive(0)
-    assert server.counters.requests <= 1024 // 17 + 1
-    server.receive(1)
-    assert server.counters.requests <= 2 * (1024 // 17 + 1)
+    _serve(server, 1)
+    sock.sendall(b'{"cmd":"status"}\n' * 50)
+    sock.close()
+    for tick in range(30):                          # must never raise
+        server.receive(tick)
+        server.flush()
+    assert server.client_count == 0
+
+
+def test_deeply_nested_json_gets_an_error_reply(server):
+    sock = _client(server)
+    sock.sendall(b"[" * 250 + b"\n")
+    [reply] = _reply(server, sock)
+    assert reply["ok"] is False
+
+
+def test_deeply_nested_json_within_the_line_limit(tmp_path):
+    config = dataclasses.replace(Config().control, socket=str(tmp_path / "c.sock"))
+    srv = ControlServer(config, lambda req: {"ok": True, "cmd": req["cmd"]})
+    srv.open()
+    sock = _client(srv)
+    sock.sendall(b"[" * 4000 + b"\n")
+    [reply] = _reply(srv, sock)
+    assert reply["ok"] is False and "not valid JSON" in reply["error"]
+    srv.close()
+
+
+def test_a_reply_that_cannot_be_serialised_becomes_an_error_reply(tmp_path):
+    import numpy as np
+    config = dataclasses.replace(Config().control, socket=str(tmp_path / "c.sock"))
+    replies = {"status": {"ok": True, "value": np.float64(1.5), "q": np.zeros(2)},
+               "arm": {"ok": True, "thing": object()}}
+    srv = ControlServer(config, lambda req: replies[req["cmd"]])
+    srv.open()
+    sock = _client(srv)
+    sock.sendall(b'{"cmd": "status"}\n')
+    assert _reply(srv, sock) == [{"ok": True, "value": 1.5, "q": [0.0, 0.0]}]
+    sock.sendall(b'{"cmd": "arm"}\n')
+    [reply] = _reply(srv, sock)
+    assert reply["ok"] is False and "not serialisable" in reply["error"]
+    srv.close()
+
+
+def test_a_second_server_on_a_live_socket_is_refused_and_leaves_it(server):
+    other = ControlServer(server.config, lambda req: {})
+    with pytest.raises(FileExistsError, match="another daemon"):
+        other.open()
+    sock = _client(server)
+    sock.sendall(b'{"cmd": "status"}\n')
+    assert _reply(server, sock) == [{"ok": True, "cmd": "status"}]
+
+
+def test_a_file_that_is_not_a_socket_is_never_removed(tmp_path):
+    precious = tmp_path / "medport.yaml"
+    precious.write_text("rt: {}\n")
+    config = dataclasses.replace(Config().control, socket=str(precious))
+    with pytest.raises(FileExistsError):
+        ControlServer(config, lambda req: {}).open()
+    assert precious.read_text() == "rt: {}\n"
+
+
+def test_a_stale_socket_file_is_replaced(tmp_path):
+    path = tmp_path / "c.sock"
+    dead = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    dead.bind(str(path))
+    dead.close()                                    # the file stays, nobody listens
+    config = dataclasses.replace(Config().control, socket=str(path))
+    srv = ControlServer(config, lambda req: {"ok": True, "cmd": req["cmd"]})
+    srv.open()
+    sock = _client(srv)
+    sock.sendall(b'{"cmd": "status"}\n')
+    assert _reply(srv, sock) == [{"ok": True, "cmd": "status"}]
+    srv.close()
 
 
 def test_requests_answered_per_tick_are_bounded(server):
@@ -155,6 +237,13 @@ def test_abuse_does_not_disturb_the_running_daemon(daemon):
         big.sendall(b"{" * (1 << 20) + b"\n")
     except (BrokenPipeError, ConnectionResetError):
         pass                                    # the daemon closes it part-way: that is right
+    nested = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    nested.connect(str(d.socket))
+    nested.sendall((b"[" * 3000 + b"\n") * 20)    # within the line limit, past the JSON depth
+    burst = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    burst.connect(str(d.socket))
+    burst.sendall(b'{"cmd":"status"}\n' * 100)
+    burst.close()                               # a burst, then gone without reading
     idle = []
     for _ in range(200):
         s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
@@ -172,12 +261,12 @@ def test_abuse_does_not_disturb_the_running_daemon(daemon):
     after = d.status()
     assert after["ok"] and after["state"] == "disarmed"
     assert after["ticks"] > before["ticks"] + 200
-    assert after["overruns"] == before["overruns"]
+    assert after["overruns"] == before["overruns"]   # SCHED_FIFO when root (CI); see README
     assert after["faults"] == 0 and after["gc_collections"] == 0
     counters = after["control"]
     assert counters["evicted"] >= 190
     assert counters["closed_oversize"] >= 1
-    for s in idle + [garbage, big, deaf]:
+    for s in idle + [garbage, big, deaf, nested]:
         s.close()
     rc, _, err = d.stop()
     assert rc == 0, err

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+import time
 import sys
 
 import numpy as np
@@ -83,7 +84,7 @@ def test_garbage_file_is_refused(tmp_path):
 
 def test_another_process_reads_while_the_writer_runs(tmp_path):
     path = tmp_path / "r.bin"
-    rec = Recorder(path, 500, PERIOD)
+    rec = Recorder(path, 5000, PERIOD)
     _write(rec, range(100))
     reader = subprocess.Popen(
         [sys.executable, "-c",
@@ -95,9 +96,10 @@ def test_another_process_reads_while_the_writer_runs(tmp_path):
          "print(json.dumps(out))", str(path)],
         cwd=REPO, stdout=subprocess.PIPE, text=True)
     tick = 100
-    while reader.poll() is None:
+    while reader.poll() is None:      # ~10,000 records/s: the ring laps in 0.5 s, not during a read
         _write(rec, range(tick, tick + 10))
         tick += 10
+        time.sleep(0.001)
     results = json.loads(reader.stdout.read())
     assert all(contiguous and consistent for _, contiguous, consistent in results)
     assert all(n >= 100 for n, _, _ in results)

@@ -42,7 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _config(args):
-    path, _note = resolve_config_path(args.config)
+    path, note = resolve_config_path(args.config)
+    if note:
+        print(f"medportctl: {note}", file=sys.stderr)
     return load_config(path)
 
 

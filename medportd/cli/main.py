@@ -30,15 +30,14 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 
 
 def add_common_arguments(parser: argparse.ArgumentParser, top_level: bool = True) -> None:
-    # On a subcommand the defaults are suppressed so that options given before the subcommand
-    # name survive; given after it, they win.
-    default_path = None if top_level else argparse.SUPPRESS
-    default_sets = [] if top_level else argparse.SUPPRESS
-    parser.add_argument("--config", metavar="PATH", default=default_path,
+    # Both levels take --config and --set: a subcommand's --config wins over the top level's,
+    # and the --set overrides of both levels apply (top level first).
+    parser.add_argument("--config", metavar="PATH",
+                        default=None if top_level else argparse.SUPPRESS,
                         help="config file (default /etc/medport/medport.yaml, else the packaged "
                              "default)")
-    parser.add_argument("--set", metavar="KEY=VALUE", action="append", default=default_sets,
-                        dest="overrides",
+    parser.add_argument("--set", metavar="KEY=VALUE", action="append", default=[],
+                        dest="overrides" if top_level else "sub_overrides",
                         help="override a config key (dotted path; VALUE is YAML); repeatable")
 
 
@@ -67,7 +66,7 @@ def load_effective_config(args, prog: str = "medportd"):
     path, note = resolve_config_path(args.config)
     if note:
         print(f"{prog}: {note}", file=sys.stderr)
-    return load_config(path, args.overrides)
+    return load_config(path, [*args.overrides, *getattr(args, "sub_overrides", [])])
 
 
 def main(argv: list[str] | None = None) -> int:

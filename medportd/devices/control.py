@@ -58,6 +58,13 @@ class _Client:
         self.closing = False
 
 
+def _plain(value):
+    """JSON fallback for numpy scalars and arrays in replies."""
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+
+
 def _error(cmd, reason: str) -> dict:
     return {"ok": False, "cmd": cmd, "error": reason}
 
@@ -80,23 +87,53 @@ class ControlServer:
         self._poller = select.poll()
         self._ready: set[int] = set()
         self._backlog = False      # some client holds complete lines not yet answered
+        self._inode: int | None = None
 
     # ---- set-up ---------------------------------------------------------------------------
 
     def open(self) -> None:
-        """Bind and listen (set-up, outside the tick). Raises OSError with the path in it."""
+        """Bind and listen (set-up, outside the tick).
+
+        A stale socket file left by a dead daemon is replaced; a socket another daemon still
+        answers on, or any file that is not a socket, is refused (FileExistsError) and left as
+        it is. Raises OSError (or KeyError for an unknown group)."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        if self.path.is_socket() or self.path.exists():
-            self.path.unlink()
+        if self.path.exists() or self.path.is_symlink():
+            if not self.path.is_socket():
+                raise FileExistsError(f"{self.path} exists and is not a socket")
+            probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            try:
+                probe.connect(str(self.path))
+            except ConnectionRefusedError:
+                self.path.unlink()          # stale: nobody listens
+            else:
+                raise FileExistsError(f"{self.path}: another daemon is listening on it")
+            finally:
+                probe.close()
         listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM | socket.SOCK_CLOEXEC)
-        listener.bind(str(self.path))
-        os.chmod(self.path, self.config.mode)
-        if self.config.group is not None:
-            os.chown(self.path, -1, grp.getgrnam(self.config.group).gr_gid)
-        listener.listen(64)
-        listener.setblocking(False)
+        try:
+            listener.bind(str(self.path))
+            self._inode = os.stat(self.path).st_ino
+            os.chmod(self.path, self.config.mode)
+            if self.config.group is not None:
+                os.chown(self.path, -1, grp.getgrnam(self.config.group).gr_gid)
+            listener.listen(64)
+            listener.setblocking(False)
+        except BaseException:
+            listener.close()
+            self._unlink_own()
+            raise
         self._listener = listener
         self._poller.register(listener.fileno(), select.POLLIN)
+
+    def _unlink_own(self) -> None:
+        """Remove the socket file only if it is still the one this server bound."""
+        try:
+            if self._inode is not None and os.stat(self.path).st_ino == self._inode:
+                self.path.unlink()
+        except FileNotFoundError:
+            pass
+        self._inode = None
 
     def fileno(self) -> int:
         return self._listener.fileno() if self._listener is not None else -1
@@ -152,6 +189,9 @@ class ControlServer:
         budget = self.config.max_bytes_per_tick
         allowance = MAX_REQUESTS_PER_TICK
         n = len(self._clients)
+        if n == 0:
+            self._backlog = False
+            return
         start = self._turn % n
         self._turn += 1
         for k in range(n):
@@ -207,11 +247,13 @@ class ControlServer:
     def _answer(self, line: bytes) -> dict:
         self.counters.requests += 1
         try:
-            request = json.loads(line.decode("utf-8"))
+            text = line.decode("utf-8")
         except UnicodeDecodeError:
             self.counters.errors += 1
             return _error(None, "request is not UTF-8 text")
-        except ValueError:
+        try:
+            request = json.loads(text)
+        except (ValueError, RecursionError):   # RecursionError: deeply nested input
             self.counters.errors += 1
             return _error(None, "request is not valid JSON")
         if not isinstance(request, dict) or not isinstance(request.get("cmd"), str):
@@ -224,7 +266,17 @@ class ControlServer:
             return _error(request.get("cmd"), f"internal error: {type(exc).__name__}")
 
     def _queue(self, client: _Client, reply: dict) -> None:
-        client.outbuf += json.dumps(reply, separators=(",", ":")).encode() + b"\n"
+        try:
+            line = json.dumps(reply, separators=(",", ":"), default=_plain).encode() + b"\n"
+        except (TypeError, ValueError) as exc:
+            self.counters.errors += 1
+            line = json.dumps(_error(reply.get("cmd") if isinstance(reply, dict) else None,
+                                     f"internal error: reply not serialisable ({exc})")
+                              ).encode() + b"\n"
+        if len(line) > MAX_PENDING_REPLY_BYTES:
+            self.counters.errors += 1
+            line = json.dumps(_error(reply.get("cmd"), "reply too large")).encode() + b"\n"
+        client.outbuf += line
         if len(client.outbuf) > MAX_PENDING_REPLY_BYTES:
             client.outbuf.clear()
             client.closing = True
@@ -247,6 +299,8 @@ class ControlServer:
             else:
                 keep.append(client)
         self._clients[:] = keep
+        if self._backlog:
+            self._backlog = any(b"\n" in c.inbuf for c in self._clients)
 
     def _forget(self, client: _Client) -> None:
         try:
@@ -269,10 +323,7 @@ class ControlServer:
             self._poller.unregister(self._listener.fileno())
             self._listener.close()
             self._listener = None
-            try:
-                self.path.unlink()
-            except FileNotFoundError:
-                pass
+            self._unlink_own()
 
 
 def request(path: str | os.PathLike, command: str, timeout_s: float = 2.0) -> dict:

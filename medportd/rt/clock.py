@@ -6,9 +6,12 @@ Both offer the same three calls:
 - `sleep_until(deadline_ns)`: sleep to an absolute deadline. The monotonic clock uses
   `clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)` through ctypes (Python's `time.sleep` is a
   relative sleep: read-then-sleep races and drifts), retrying on EINTR.
-- `wait_readable(fds, deadline_ns) -> bool`: wait until one of `fds` is readable or the deadline
-  passes; True when a descriptor woke it. With no descriptors it is `sleep_until`. This is how a
-  device (the robot link's state packet) paces the loop (DESIGN.md §5).
+- `wait_readable(fds, deadline_ns, earliest_ns=0) -> bool`: wait until one of `fds` has data
+  or the deadline passes; True when a descriptor woke it. Nothing is looked at before
+  `earliest_ns` (a device that floods cannot spin the loop), and a descriptor that reports an
+  error or hang-up (POLLERR/POLLHUP/POLLNVAL) does not count as a wake: the deadline does.
+  With no descriptors it is `sleep_until`. This is how a device (the robot link's state
+  packet) paces the loop (DESIGN.md §5).
 
 The virtual clock never sleeps: `sleep_until` jumps to the deadline, and `wait_readable` asks
 the descriptors with a zero timeout, then jumps. Its `on_advance` hook lets a simulated world step
@@ -63,31 +66,29 @@ class MonotonicClock:
             if rc != errno.EINTR:   # 0, or an error that retrying cannot fix
                 return
 
-    def wait_readable(self, fds: Sequence[int], deadline_ns: int) -> bool:
+    def wait_readable(self, fds: Sequence[int], deadline_ns: int, earliest_ns: int = 0) -> bool:
         if not fds:
             self.sleep_until(deadline_ns)
             return False
-        fds = tuple(fds)
-        if fds != self._polled:
-            for fd in self._polled:
-                self._poller.unregister(fd)
-            for fd in fds:
-                self._poller.register(fd, select.POLLIN)
-            self._polled = fds
+        _register(self, fds)
+        if earliest_ns > time.monotonic_ns():
+            self.sleep_until(min(earliest_ns, deadline_ns))
         # poll() has millisecond resolution: wait on the descriptors up to the last whole
         # millisecond before the deadline, then finish with an exact absolute sleep.
         remaining_ns = deadline_ns - time.monotonic_ns()
         while remaining_ns > 0:
             timeout_ms = remaining_ns // 1_000_000
-            if self._poller.poll(timeout_ms):
-                return True
+            events = self._poller.poll(timeout_ms)
+            if events:
+                if _has_data(events):
+                    return True
+                break         # error / hang-up only: let the deadline tick, do not spin
             if timeout_ms == 0:
                 break
             remaining_ns = deadline_ns - time.monotonic_ns()
-        if remaining_ns > 0:
+        if deadline_ns > time.monotonic_ns():
             self.sleep_until(deadline_ns)
-            return bool(self._poller.poll(0))
-        return False
+        return _has_data(self._poller.poll(0))
 
 
 class VirtualClock:
@@ -115,15 +116,31 @@ class VirtualClock:
     def sleep_until(self, deadline_ns: int) -> None:
         self.advance_to(deadline_ns)
 
-    def wait_readable(self, fds: Sequence[int], deadline_ns: int) -> bool:
+    def wait_readable(self, fds: Sequence[int], deadline_ns: int, earliest_ns: int = 0) -> bool:
         self.advance_to(deadline_ns)
         if not fds:
             return False
-        fds = tuple(fds)
-        if fds != self._polled:
-            for fd in self._polled:
-                self._poller.unregister(fd)
-            for fd in fds:
-                self._poller.register(fd, select.POLLIN)
-            self._polled = fds
-        return bool(self._poller.poll(0))
+        _register(self, fds)
+        return _has_data(self._poller.poll(0))
+
+
+def _register(clock, fds: Sequence[int]) -> None:
+    fds = tuple(fds)
+    if fds != clock._polled:
+        for fd in clock._polled:
+            clock._poller.unregister(fd)
+        for fd in fds:
+            clock._poller.register(fd, select.POLLIN)
+        clock._polled = fds
+
+
+_BROKEN = select.POLLHUP | select.POLLERR | select.POLLNVAL
+
+
+def _has_data(events) -> bool:
+    """True if some descriptor has data and is healthy. A hung-up stream also reports POLLIN
+    (EOF is readable): it must not pace the loop, so any error or hang-up bit disqualifies."""
+    for _fd, mask in events:
+        if mask & select.POLLIN and not mask & _BROKEN:
+            return True
+    return False

@@ -56,6 +56,7 @@ Record fields (see `FIELDS`; -1 / NaN where a value is not known):
 
 from __future__ import annotations
 
+import fcntl
 import json
 import mmap
 import os
@@ -146,12 +147,23 @@ class Recorder:
         self.period_ns = int(period_ns)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         size = HEADER_SIZE + self.capacity * RECORD_SIZE
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_TRUNC, 0o644)
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
         try:
+            # One writer per file: a second daemon on the same path must not truncate the ring
+            # under the first one's mapping (that would SIGBUS it). The lock lives with the fd.
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise RecorderBusyError(
+                    f"{self.path} is in use by another medportd (pid {_writer_pid(fd)})"
+                ) from None
+            os.ftruncate(fd, 0)
             os.ftruncate(fd, size)
             self._map = mmap.mmap(fd, size, mmap.MAP_SHARED, mmap.PROT_READ | mmap.PROT_WRITE)
-        finally:
+        except BaseException:
             os.close(fd)
+            raise
+        self._lock_fd = fd
         _write_header(self._map, self.capacity, self.period_ns, 0, 0, _SCHEMA)
         self._ring = np.frombuffer(self._map, dtype=np.int64, offset=HEADER_SIZE,
                                    count=self.capacity * WORDS).reshape(self.capacity, WORDS)
@@ -193,6 +205,7 @@ class Recorder:
             self._start_word = None
             self._map.close()
             self._map = None
+            os.close(self._lock_fd)
 
 
 @dataclass
@@ -204,6 +217,18 @@ class RecorderHeader:
     written: int
     pid: int
     fields: tuple[tuple[str, str, int], ...]
+
+
+class RecorderBusyError(OSError):
+    """Another process holds the recorder file's writer lock."""
+
+
+def _writer_pid(fd: int) -> str:
+    try:
+        head = os.pread(fd, _HEADER.size, 0)
+        return str(_HEADER.unpack(head)[8]) if head[:8] == MAGIC else "unknown"
+    except (OSError, struct.error):
+        return "unknown"
 
 
 class RecorderFormatError(Exception):
@@ -277,30 +302,53 @@ class FlightDump:
         if records == 0:
             self._file.write(bytes(RECORD_SIZE))
 
+        self.error: OSError | None = None
+
     @property
     def done(self) -> bool:
         return self._file is None
 
     def step(self, max_records: int = 100) -> bool:
-        """Write up to `max_records` more records; True when the dump is complete."""
+        """Write up to `max_records` more records; True when the dump is over (complete, or
+        abandoned after an I/O error, which is then in `error`). Never raises OSError."""
         if self._file is None:
             return True
-        stop = min(self._end, self._next + max_records)
-        if stop > self._next:
-            first_index = self._end - self.records
-            numbers = np.arange(self._next, stop, dtype=np.int64)
-            rows = self.recorder._ring[numbers % self.recorder.capacity].copy()
-            rows[:, 0] = 2 * (numbers - first_index) + 2
-            self._file.write(rows.tobytes())
-            self._next = stop
-        if self._next >= self._end:
-            self._file.close()
-            self._file = None
-            os.replace(self._tmp, self.path)
+        try:
+            stop = min(self._end, self._next + max_records)
+            if stop > self._next:
+                first_index = self._end - self.records
+                numbers = np.arange(self._next, stop, dtype=np.int64)
+                rows = self.recorder._ring[numbers % self.recorder.capacity].copy()
+                rows[:, 0] = 2 * (numbers - first_index) + 2
+                self._file.write(rows.tobytes())
+                self._next = stop
+            if self._next >= self._end:
+                self._file.close()
+                self._file = None
+                os.replace(self._tmp, self.path)
+            return self._file is None
+        except OSError as exc:
+            self.abandon(exc)
             return True
-        return False
+
+    def abandon(self, error: OSError | None = None) -> None:
+        """Give the dump up: close and remove the partial file."""
+        self.error = error
+        if self._file is not None:
+            try:
+                self._file.close()
+            except OSError:
+                pass
+            self._file = None
+        try:
+            os.unlink(self._tmp)
+        except OSError:
+            pass
 
     def finish(self) -> Path:
+        """Complete the dump at once (outside a tick). Raises the I/O error if it failed."""
         while not self.step(10_000):
             pass
+        if self.error is not None:
+            raise self.error
         return self.path
