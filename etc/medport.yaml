@@ -43,7 +43,25 @@ frames:
     rpy_rad: [0.0, 0.0, 0.0]    # [rad]
 
 # ---- estimation ---------------------------------------------------------------------------
-filter: {}
+filter:                         # two-stage Kalman filter; noise defaults are the source paper's
+  qtm_position_sigma_m: 5.0e-3  # QTM position noise, 1 sigma per axis [m]
+  qtm_attitude_sigma_rad: 5.0e-5 # QTM attitude noise, 1 sigma per Euler angle [rad]
+  gyro_sigma_radps: 3.0e-3      # IMU angular-rate noise, 1 sigma per axis [rad/s]
+  accel_sigma_mps2: 3.0e-2      # IMU specific-force noise, 1 sigma per axis [m/s^2]
+  jerk_psd: 30.0                # process noise: white jerk driving the acceleration states [(m/s^3)^2/Hz]
+  angular_accel_psd: 1.0        # process noise: white angular acceleration driving the body rates [(rad/s^2)^2/Hz]
+  offset_psd: 1.0e-5            # process noise: random walk of the acceleration offsets [(m/s^2)^2/Hz]
+  gravity_mps2: 9.80665         # initial z acceleration offset (gravity) [m/s^2]
+  initial_velocity_sigma_mps: 1.5 # 1 sigma of the velocity at initialisation [m/s]
+  initial_accel_sigma_mps2: 3.5 # 1 sigma of the acceleration at initialisation [m/s^2]
+  initial_offset_sigma_mps2: 0.5 # 1 sigma of the acceleration offsets at initialisation [m/s^2]
+  initial_rate_sigma_radps: 1.0 # 1 sigma of the body rates at initialisation without a gyro sample [rad/s]
+  qtm_gate_chi2: 21.11          # QTM gate: squared Mahalanobis bound (3 dof; 21.11 = P 0.9999); 0 disables
+  imu_gate_chi2: 25.9           # IMU gate (gyro, specific force): the same (25.9 = P 0.99999); 0 disables
+  gate_reset_after: 12          # consecutive rejections after which those states reset to the measurement
+  qtm_stale_s: 0.1              # health flag QTM_STALE after this long without a fused QTM position [s]
+  imu_stale_s: 0.02             # health flag IMU_STALE after this long without a fused IMU sample [s]
+  position_sigma_limit_m: 0.01  # health flag POSITION_UNCERTAIN above this position 1 sigma [m]
 
 # ---- robot model and limits ---------------------------------------------------------------
 robot:
@@ -65,7 +83,17 @@ catch:
 # ---- simulated station --------------------------------------------------------------------
 sim:
   seed: 1          # seed of every random process in the simulated station
-  aircraft: {}     # hover-flight model
+  aircraft:        # hover-flight model (deviation defaults: the source paper at 5.8 m/s wind)
+    setpoint_m: [0.6, 0.0, 1.6]   # hover setpoint in the world (QTM) frame [m]
+    heading_rad: 0.0              # yaw setpoint [rad]
+    wind_mps: 5.8                 # mean wind [m/s]; deviations scale by 0.3 + 0.7 wind/5.8 (rated 10)
+    horizontal_sigma_m: 0.2       # per-axis x/y deviation at 5.8 m/s wind [m]
+    vertical_sigma_m: 0.1         # z deviation at 5.8 m/s wind [m]
+    roll_3sigma_rad: 0.07         # 3 sigma roll deviation [rad]
+    pitch_3sigma_rad: 0.03        # 3 sigma pitch deviation [rad]
+    yaw_3sigma_rad: 0.31          # 3 sigma yaw deviation [rad]
+    approach_from_m: [3.0, 0.0, 1.0] # approach start relative to the setpoint, outside T [m]
+    approach_duration_s: 8.0      # minimum-jerk approach over [0, this] [s]; 0: hover from the start
   qtm: {}          # QTM server simulator
   imu: {}          # IMU radio modem simulator
   robot: {}        # YRC1000 micro controller simulator

@@ -141,7 +141,51 @@ class FramesConfig:
 
 @section
 class FilterConfig:
-    pass
+    """The two-stage Kalman filter (medportd.estimation). Noise defaults: the source paper."""
+    qtm_position_sigma_m: float = setting(5e-3, "QTM position noise, 1 sigma per axis", unit="m",
+                                          lo=1e-6, hi=1.0)
+    qtm_attitude_sigma_rad: float = setting(5e-5, "QTM attitude noise, 1 sigma per Euler angle",
+                                            unit="rad", lo=1e-7, hi=1.0)
+    gyro_sigma_radps: float = setting(3e-3, "IMU angular-rate noise, 1 sigma per axis",
+                                      unit="rad/s", lo=1e-6, hi=10.0)
+    accel_sigma_mps2: float = setting(3e-2, "IMU specific-force noise, 1 sigma per axis",
+                                      unit="m/s^2", lo=1e-5, hi=10.0)
+    jerk_psd: float = setting(30.0, "process noise: white jerk driving the acceleration states",
+                              unit="(m/s^3)^2/Hz", lo=1e-6, hi=1e6)
+    angular_accel_psd: float = setting(
+        1.0, "process noise: white angular acceleration driving the body-rate states",
+        unit="(rad/s^2)^2/Hz", lo=1e-8, hi=1e6)
+    offset_psd: float = setting(
+        1e-5, "process noise: random walk of the acceleration offsets (gravity, QTM tilt, bias)",
+        unit="(m/s^2)^2/Hz", lo=0.0, hi=10.0)
+    gravity_mps2: float = setting(9.80665, "initial z acceleration offset (gravity)",
+                                  unit="m/s^2", lo=9.7, hi=9.9)
+    initial_velocity_sigma_mps: float = setting(1.5, "1 sigma of the velocity at initialisation",
+                                                unit="m/s", lo=1e-3, hi=100.0)
+    initial_accel_sigma_mps2: float = setting(
+        3.5, "1 sigma of the acceleration at initialisation", unit="m/s^2", lo=1e-3, hi=100.0)
+    initial_offset_sigma_mps2: float = setting(
+        0.5, "1 sigma of the acceleration offsets at initialisation", unit="m/s^2", lo=1e-4,
+        hi=10.0)
+    initial_rate_sigma_radps: float = setting(
+        1.0, "1 sigma of the body rates at initialisation without a gyro sample", unit="rad/s",
+        lo=1e-4, hi=100.0)
+    qtm_gate_chi2: float = setting(
+        21.11, "QTM gate: reject a position or attitude whose squared Mahalanobis distance "
+        "exceeds this (3 dof; 21.11 = P 0.9999); 0 disables", lo=0.0, hi=1e6)
+    imu_gate_chi2: float = setting(
+        25.9, "IMU gate: the same for gyro and specific force (25.9 = P 0.99999); 0 disables",
+        lo=0.0, hi=1e6)
+    gate_reset_after: int = setting(
+        12, "consecutive rejections of one measurement after which the filter resets those "
+        "states to the measurement (a real jump, not an outlier)", lo=1, hi=100000)
+    qtm_stale_s: float = setting(0.1, "health flag QTM_STALE when no QTM position was fused "
+                                 "for longer than this", unit="s", lo=0.0, hi=60.0)
+    imu_stale_s: float = setting(0.02, "health flag IMU_STALE when no IMU sample was fused for "
+                                 "longer than this", unit="s", lo=0.0, hi=60.0)
+    position_sigma_limit_m: float = setting(
+        0.01, "health flag POSITION_UNCERTAIN when the position 1 sigma (largest axis) exceeds "
+        "this", unit="m", lo=0.0, hi=10.0)
 
 
 # ---- robot and motion -----------------------------------------------------------------------
@@ -200,7 +244,28 @@ class CatchConfig:
 
 @section
 class SimAircraftConfig:
-    pass
+    """The hover-flight model (medportd.sim.aircraft). Deviation defaults: the source paper."""
+    setpoint_m: tuple[float, float, float] = setting(
+        (0.6, 0.0, 1.6), "hover setpoint in the world (QTM) frame", unit="m", length=3,
+        lo=-100.0, hi=100.0)
+    heading_rad: float = setting(0.0, "yaw setpoint", unit="rad", lo=-math.pi, hi=math.pi)
+    wind_mps: float = setting(5.8, "mean wind; scales every deviation by 0.3 + 0.7 wind/5.8 "
+                              "(5.8 m/s: the paper's data; rated limit 10 m/s)", unit="m/s",
+                              lo=0.0, hi=15.0)
+    horizontal_sigma_m: float = setting(0.2, "per-axis x/y deviation at 5.8 m/s wind", unit="m",
+                                        lo=0.0, hi=5.0)
+    vertical_sigma_m: float = setting(0.1, "z deviation at 5.8 m/s wind", unit="m", lo=0.0,
+                                      hi=5.0)
+    roll_3sigma_rad: float = setting(0.07, "3 sigma roll deviation", unit="rad", lo=0.0, hi=1.0)
+    pitch_3sigma_rad: float = setting(0.03, "3 sigma pitch deviation", unit="rad", lo=0.0,
+                                      hi=1.0)
+    yaw_3sigma_rad: float = setting(0.31, "3 sigma yaw deviation", unit="rad", lo=0.0, hi=3.0)
+    approach_from_m: tuple[float, float, float] = setting(
+        (3.0, 0.0, 1.0), "start of the approach relative to the setpoint (outside the task "
+        "space)", unit="m", length=3, lo=-100.0, hi=100.0)
+    approach_duration_s: float = setting(
+        8.0, "minimum-jerk approach from the start to the setpoint over [0, this]; 0: hover "
+        "from the start", unit="s", lo=0.0, hi=600.0)
 
 
 @section
