@@ -41,13 +41,19 @@ def wrap_pi(angle: float) -> float:
     return wrapped - math.pi
 
 
-def euler_from_rotation(rotation: np.ndarray, out: np.ndarray) -> None:
+def euler_from_rotation(rotation: np.ndarray, out) -> None:
     """Z-Y-X Euler angles (roll, pitch, yaw) [rad] of R_world<-body = Rz(yaw) Ry(pitch) Rx(roll),
-    written into `out` (3,). Pitch is clamped to [-pi/2, pi/2]."""
-    s = -float(rotation[2, 0])
+    written into `out` (3,). Pitch is clamped to [-pi/2, pi/2]. A non-finite element among those
+    used gives NaN angles (which every gate rejects)."""
+    r20, r21, r22 = float(rotation[2, 0]), float(rotation[2, 1]), float(rotation[2, 2])
+    r10, r00 = float(rotation[1, 0]), float(rotation[0, 0])
+    if not math.isfinite(r20 + r21 + r22 + r10 + r00):
+        out[0] = out[1] = out[2] = math.nan
+        return
+    s = -r20
     out[1] = math.asin(1.0 if s > 1.0 else (-1.0 if s < -1.0 else s))
-    out[0] = math.atan2(float(rotation[2, 1]), float(rotation[2, 2]))
-    out[2] = math.atan2(float(rotation[1, 0]), float(rotation[0, 0]))
+    out[0] = math.atan2(r21, r22)
+    out[2] = math.atan2(r10, r00)
 
 
 def rotation_from_euler_into(roll: float, pitch: float, yaw: float, out: np.ndarray) -> None:
