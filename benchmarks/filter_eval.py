@@ -174,17 +174,18 @@ def main(argv=None) -> int:
     bias_world = np.einsum("mij,j->mi", log_b["truth"]["rotation"], np.full(3, 0.05))
     expected = g_qtm + bias_world
     off_err = np.linalg.norm(offset_b - expected, axis=1)
-    settle = np.nonzero(off_err > 0.01)[0]
-    settle_s = (settle[-1] + 1) * PERIOD_S if settle.size else 0.0
+    below = np.nonzero(off_err < 0.01)[0]
+    converged_s = below[0] * PERIOD_S if below.size else math.inf
+    after20 = off_err[int(20 / PERIOD_S):]
     final = offset_b[-1]
     rows.append(("bias+tilt: offset at end [m/s^2] (expected)",
                  "(" + ", ".join(f"{v:.3f}" for v in final) + ") ("
                  + ", ".join(f"{v:.3f}" for v in expected[-1]) + ")", "", True))
-    rows.append(("bias+tilt: offset error after 20 s, median [m/s^2]",
-                 f"{float(np.median(off_err[int(20 / PERIOD_S):])):.4f}", "<= 0.01",
-                 float(np.median(off_err[int(20 / PERIOD_S):])) <= 0.01))
-    rows.append(("bias+tilt: last time the offset error exceeded 0.01 m/s^2",
-                 f"{settle_s:.1f} s", "", True))
+    rows.append(("bias+tilt: offset error first below 0.01 m/s^2 after", f"{converged_s:.1f} s",
+                 "", math.isfinite(converged_s)))
+    rows.append(("bias+tilt: offset error after 20 s, median / p95 [m/s^2]",
+                 f"{float(np.median(after20)):.4f} / {float(np.quantile(after20, 0.95)):.4f}",
+                 "<= 0.01", float(np.median(after20)) <= 0.01))
     curve_c, n_c = gap_experiment(log_b, both=False)
     t_c, hit_c = time_to(curve_c)
     rows.append((f"bias+tilt (a) QTM gap, IMU on: time to 20 mm ({n_c} gaps)",
