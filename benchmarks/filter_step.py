@@ -1,11 +1,13 @@
 """Time one filter tick: both stages, two corrections (QTM and IMU) and one prediction each.
 
-    python benchmarks/filter_step.py [--ticks N]
+    python benchmarks/filter_step.py [--ticks N] [--no-rt]
 
 Prints p50 / p99 / p99.9 / max in microseconds for: the tick with both sources, the tick with
 QTM missing, and `predict(horizon)` (the setpoint prediction the loop makes each tick). The aim
-(issue 5) is tick p99 <= 100 us. The garbage collector is frozen and disabled as in the daemon.
-Samples are a seeded hover flight with the paper's sensor noise.
+(issue 5) is tick p99 <= 100 us. Like the daemon, the measurement runs with the garbage
+collector frozen and disabled and, unless --no-rt, under SCHED_FIFO (priority 80, pinned to the
+last CPU) when the process may; it says which. Samples are a seeded hover flight with the paper's
+sensor noise. The run is short (~2 s) so that real-time priority never starves a shared host.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ def stats(ns):
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ticks", type=int, default=20000)
+    parser.add_argument("--no-rt", action="store_true", help="do not ask for SCHED_FIFO")
     args = parser.parse_args(argv)
     n = args.ticks
     t = np.arange(n) * 0.004
@@ -50,6 +53,15 @@ def main(argv=None) -> int:
     gc.collect()
     gc.freeze()
     gc.disable()
+    rt = "SCHED_OTHER (--no-rt)"
+    if not args.no_rt:
+        try:
+            cpu = max(os.sched_getaffinity(0))
+            os.sched_setaffinity(0, {cpu})
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(80))
+            rt = f"SCHED_FIFO 80 on CPU {cpu}"
+        except (OSError, AttributeError) as exc:
+            rt = f"SCHED_OTHER (SCHED_FIFO refused: {exc})"
     clock = time.perf_counter_ns
     both, qtm_missing, predict = [], [], []
     for i in range(1000, n):
@@ -66,9 +78,14 @@ def main(argv=None) -> int:
         t0 = clock()
         filt.predict(0.044, out)
         predict.append(clock() - t0)
+    if not args.no_rt:
+        try:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        except (OSError, AttributeError):
+            pass
     gc.enable()
     print(f"filter_step: {platform.python_implementation()} {platform.python_version()}, "
-          f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}")
+          f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}, {rt}")
     print(f"tick, QTM + IMU (2 corrections + 1 prediction per stage): {stats(both)}")
     print(f"tick, IMU only:                                            {stats(qtm_missing)}")
     print(f"predict(0.044 s) with covariance:                          {stats(predict)}")
