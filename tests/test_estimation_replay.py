@@ -165,3 +165,30 @@ def test_formatted_rows_parse_back():
     assert record.source == "imu" and record.values == (0.1, 0.2, 0.3, 0.0, 0.1, 9.81)
     with pytest.raises(ValueError):
         format_sensor_row(0.0, "gps")
+
+
+def test_replay_equals_the_filter_run_in_process_on_the_same_samples():
+    from medportd.estimation.filter import TwoStageFilter
+
+    t = np.arange(0.0, 2.0, 0.004)
+    log = ideal_sensor_log(HoverAircraft(seed=6), t, np.random.default_rng(6))
+    lines = [HEADER]
+    for i in range(t.shape[0]):
+        lines.append(format_sensor_row(t[i], "imu",
+                                       imu=(*log["gyro_radps"][i], *log["accel_mps2"][i])))
+        if i % 7:
+            lines.append(format_sensor_row(t[i], "qtm", pose=(*log["qtm_position_m"][i],
+                                                              *log["qtm_euler_rad"][i])))
+    out = io.StringIO()
+    config = Config()
+    replay(lines, out, config, predict_s=0.05)
+    rows = np.array([[float(v) for v in r] for r in csv.reader(io.StringIO(out.getvalue()))
+                     if r[0] != "t_s"])
+    filt = TwoStageFilter.from_config(config)
+    for i in range(t.shape[0]):
+        qtm = (log["qtm_position_m"][i], log["qtm_rotation"][i]) if i % 7 else None
+        filt.tick(i * 0.004, qtm, (log["gyro_radps"][i], log["accel_mps2"][i]))
+        e = filt.estimate
+        expected = [*e.position_m, *e.velocity_mps, *e.euler_rad, *e.position_sigma_m,
+                    *filt.predict(0.05).position_m]
+        np.testing.assert_allclose(rows[i, 1:], expected, rtol=1e-8, atol=1e-12)
