@@ -383,3 +383,21 @@ def test_noise_parameters_come_from_config():
     defaults = FilterConfig()
     assert (defaults.qtm_position_sigma_m, defaults.qtm_attitude_sigma_rad,
             defaults.gyro_sigma_radps, defaults.accel_sigma_mps2) == (5e-3, 5e-5, 3e-3, 3e-2)
+
+
+def test_ticks_off_the_grid_are_resynchronised_and_a_stalled_loop_restarts(flight):
+    filt = TwoStageFilter(FilterConfig(), PERIOD)
+    qtm = (flight["qtm_position_m"][0], flight["qtm_rotation"][0])
+    imu = (flight["gyro_radps"][0], flight["accel_mps2"][0])
+    for i in range(100):
+        filt.tick(i * PERIOD, qtm, imu)
+    filt.tick(100 * PERIOD + 0.002, qtm, imu)          # half a period late
+    assert filt.health.resyncs == 1 and filt.health.restarts == 0
+    filt.tick(99 * PERIOD, qtm, imu)                   # time went backwards
+    assert filt.health.clock_steps_back == 1
+    filt.tick(10.0, None, imu)                         # the loop stalled for ~10 s
+    assert filt.health.restarts == 1 and not filt.initialized
+    assert filt.health.flag_set & HealthFlag.NOT_INITIALIZED
+    filt.tick(10.004, qtm, imu)
+    assert filt.initialized
+    np.testing.assert_allclose(filt.estimate.position_m, qtm[0])

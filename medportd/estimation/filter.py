@@ -24,11 +24,14 @@ consecutive rejections), the prediction with covariance, and health.
 Time: `now_s` is the tick time in seconds (any epoch, monotonic). The prediction advances the
 state to `now_s + period_s`; a tick that arrives off that grid by more than a quarter period first
 propagates the state to `now_s` (counted in `health.resyncs`), and a tick earlier than the state's
-time propagates nothing (counted in `health.clock_steps_back`).
+time propagates nothing (counted in `health.clock_steps_back`). A gap between ticks longer than
+MAX_TICK_GAP_S (the loop itself stalled) is not extrapolated: the filter starts over and the next
+QTM pose initialises it again (counted in `health.restarts`).
 
-Real-time discipline: every array is allocated in `__init__`; a tick and a prediction update them
-in place (tests/test_estimation_realtime.py checks it with tracemalloc). Nothing in a tick raises
-on bad numbers: non-finite samples are dropped and counted.
+Real-time discipline: the state and all scratch (lists of floats in the stages, the arrays of the
+Prediction objects) are allocated in `__init__`; a tick and a prediction update them in place
+(tests/test_estimation_realtime.py checks with tracemalloc that steady-state ticks allocate
+nothing). Nothing in a tick raises on bad numbers: non-finite samples are dropped and counted.
 """
 
 from __future__ import annotations
@@ -53,6 +56,8 @@ class HealthFlag(enum.IntFlag):
     QTM_REJECTED = 16         # this tick's QTM sample was rejected by a gate
     IMU_REJECTED = 32         # this tick's IMU sample was rejected by a gate
 
+
+MAX_TICK_GAP_S = 1.0
 
 # Plain ints for the tick (no enum objects built per tick).
 _NOT_INITIALIZED = int(HealthFlag.NOT_INITIALIZED)
@@ -96,7 +101,7 @@ class FilterHealth:
 
     __slots__ = ("flags", "qtm_position_age_s", "qtm_attitude_age_s", "imu_accel_age_s",
                  "imu_gyro_age_s", "position_sigma_m", "attitude_sigma_rad", "ticks", "resyncs",
-                 "clock_steps_back", "imu_before_init",
+                 "clock_steps_back", "restarts", "imu_before_init",
                  "gates")
 
     def __init__(self, gates: dict[str, Gate]):
@@ -110,6 +115,7 @@ class FilterHealth:
         self.ticks = 0
         self.resyncs = 0
         self.clock_steps_back = 0
+        self.restarts = 0
         self.imu_before_init = 0
         self.gates = gates
 
@@ -128,7 +134,7 @@ class FilterHealth:
             "position_sigma_m": self.position_sigma_m,
             "attitude_sigma_rad": self.attitude_sigma_rad,
             "ticks": self.ticks, "resyncs": self.resyncs,
-            "clock_steps_back": self.clock_steps_back,
+            "clock_steps_back": self.clock_steps_back, "restarts": self.restarts,
             "imu_before_init": self.imu_before_init,
             "gates": {name: {"accepted": g.accepted, "rejected": g.rejected,
                              "nonfinite": g.nonfinite, "resets": g.resets}
@@ -218,9 +224,13 @@ class TwoStageFilter:
         if self.initialized:
             gap = now_s - self._t_state
             if gap > 0.25 * self.period_s:
-                att.predict(gap)
-                pos.predict(gap)
-                health.resyncs += 1
+                if gap > MAX_TICK_GAP_S:
+                    att.initialized = pos.initialized = False
+                    health.restarts += 1
+                else:
+                    att.predict(gap)
+                    pos.predict(gap)
+                    health.resyncs += 1
             elif gap < -0.25 * self.period_s:
                 health.clock_steps_back += 1
 
