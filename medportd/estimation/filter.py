@@ -219,7 +219,7 @@ class TwoStageFilter:
         if imu is not None:
             gyro, accel = imu
         # Non-finite samples need no check here: their Mahalanobis distance is not finite and
-        # every gate rejects it (counted in the gate's `nonfinite`); only initialisation checks them.
+        # every gate rejects it (counted in the gate's `nonfinite`); initialisation checks them.
 
         if self.initialized:
             gap = now_s - self._t_state

@@ -45,10 +45,6 @@ def propagate_axis(x: list, P: list, dt: float, q: float, q_off: float, x_out: l
     h2 = 0.5 * dt * dt
     a, v, p, o = x
     aa, av, ax, ao, vv, vx, vo, xx, xo, oo = P
-    x_out[0] = a
-    x_out[1] = v + a * dt
-    x_out[2] = p + v * dt + a * h2
-    x_out[3] = o
     # u_v = F_v P, u_x = F_x P (rows of F P)
     uva, uvv, uvx, uvo = av + dt * aa, vv + dt * av, vx + dt * ax, vo + dt * ao
     uxa = ax + dt * av + h2 * aa
@@ -56,38 +52,24 @@ def propagate_axis(x: list, P: list, dt: float, q: float, q_off: float, x_out: l
     uxx = xx + dt * vx + h2 * ax
     uxo = xo + dt * vo + h2 * ao
     dt2 = dt * dt
-    dt3 = dt2 * dt
-    P_out[0] = aa + q * dt
-    P_out[1] = av + dt * aa + q * dt2 * 0.5
-    P_out[2] = ax + dt * av + h2 * aa + q * dt3 / 6.0
-    P_out[3] = ao
-    P_out[4] = uvv + dt * uva + q * dt3 / 3.0
-    P_out[5] = uvx + dt * uvv + h2 * uva + q * dt3 * dt / 8.0
-    P_out[6] = uvo
-    P_out[7] = uxx + dt * uxv + h2 * uxa + q * dt3 * dt2 / 20.0
-    P_out[8] = uxo
-    P_out[9] = oo + q_off * dt
+    qdt2 = q * dt2
+    P_out[:] = (aa + q * dt, av + dt * aa + qdt2 * 0.5, ax + dt * av + h2 * aa + qdt2 * dt / 6.0,
+                ao, uvv + dt * uva + qdt2 * dt / 3.0,
+                uvx + dt * uvv + h2 * uva + qdt2 * dt2 / 8.0, uvo,
+                uxx + dt * uxv + h2 * uxa + qdt2 * dt2 * dt / 20.0, uxo, oo + q_off * dt)
+    x_out[:] = (a, v + a * dt, p + v * dt + a * h2, o)
 
 
 def _update_axis(x: list, P: list, ph0: float, ph1: float, ph2: float, ph3: float, s: float,
                  y: float) -> None:
     """Scalar update of one axis: P H^T = (ph0..ph3), innovation variance s, innovation y."""
     g = y / s
-    x[0] += ph0 * g
-    x[1] += ph1 * g
-    x[2] += ph2 * g
-    x[3] += ph3 * g
+    x0, x1, x2, x3 = x
+    x[:] = (x0 + ph0 * g, x1 + ph1 * g, x2 + ph2 * g, x3 + ph3 * g)
     k0, k1, k2, k3 = ph0 / s, ph1 / s, ph2 / s, ph3 / s
-    P[0] -= k0 * ph0
-    P[1] -= k0 * ph1
-    P[2] -= k0 * ph2
-    P[3] -= k0 * ph3
-    P[4] -= k1 * ph1
-    P[5] -= k1 * ph2
-    P[6] -= k1 * ph3
-    P[7] -= k2 * ph2
-    P[8] -= k2 * ph3
-    P[9] -= k3 * ph3
+    aa, av, ax, ao, vv, vx, vo, xx, xo, oo = P
+    P[:] = (aa - k0 * ph0, av - k0 * ph1, ax - k0 * ph2, ao - k0 * ph3, vv - k1 * ph1,
+            vx - k1 * ph2, vo - k1 * ph3, xx - k2 * ph2, xo - k2 * ph3, oo - k3 * ph3)
 
 
 class PositionStage:
