@@ -3,9 +3,10 @@
     python benchmarks/filter_eval.py [--seed N] [--quick] [--plot DIR]
 
 Prints one table with:
-- smoothing without delay: the lag between estimate and truth (the shift of the truth, in ticks,
-  that minimises the RMS difference, per axis) and the position noise against raw QTM (ratio of
-  RMS errors);
+- smoothing without delay: the lag between estimate and truth, as the shift of the truth (in
+  ticks) that minimises the RMS difference and as the sub-tick cross-correlation peak (linearised:
+  tau = sum((truth - est) v) / sum(v^2)), per axis; and the position noise against raw QTM (ratio
+  of RMS errors);
 - gap tolerance, the paper's Fig. 7 experiment: mean |y error| against gap duration for (a) a QTM
   gap with the IMU still streaming and (b) both sources gone; the time until the mean first
   exceeds 20 mm (paper: ~308 ms with no data; aims: (b) >= 308 ms, (a) >= 1.0 s);
@@ -118,8 +119,15 @@ def main(argv=None) -> int:
     rms_est = np.sqrt(np.mean(err ** 2, axis=0))
     rms_raw = np.sqrt(np.mean(raw ** 2, axis=0))
     lags = [lag_ticks(est[sl, a], truth[sl, a]) for a in range(3)]
-    rows.append(("lag estimate vs truth [ticks] x/y/z", "/".join(map(str, lags)), "<= 1",
-                 all(abs(k) <= 1 for k in lags)))
+    rows.append(("lag estimate vs truth: best shift [ticks] x/y/z", "/".join(map(str, lags)),
+                 "<= 1", all(abs(k) <= 1 for k in lags)))
+    # sub-tick lag: the peak of the cross-correlation, linearised: est(t) ~ truth(t - tau)
+    vel = log["truth"]["velocity_mps"][sl]
+    tau = [float(np.sum((truth[sl, a] - est[sl, a]) * vel[:, a]) / np.sum(vel[:, a] ** 2))
+           for a in range(3)]
+    rows.append(("lag estimate vs truth: fitted [ms] x/y/z",
+                 "/".join(f"{v * 1e3:.2f}" for v in tau), "<= 4",
+                 all(abs(v) <= PERIOD_S for v in tau)))
     rows.append(("position RMS error [mm] x/y/z",
                  "/".join(f"{v * 1e3:.2f}" for v in rms_est), "", True))
     rows.append(("raw QTM RMS error [mm] x/y/z",

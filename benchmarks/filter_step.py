@@ -62,9 +62,12 @@ def main(argv=None) -> int:
             rt = f"SCHED_FIFO 80 on CPU {cpu}"
         except (OSError, AttributeError) as exc:
             rt = f"SCHED_OTHER (SCHED_FIFO refused: {exc})"
+    for i in range(1000, 1200):              # settle on the new CPU and scheduling class
+        filt.tick(times[i], qtm[i], imu[i])
+        filt.predict(0.044, out)
     clock = time.perf_counter_ns
     both, qtm_missing, predict = [], [], []
-    for i in range(1000, n):
+    for i in range(1200, n):
         if i % 10 == 0:
             t0 = clock()
             filt.tick(times[i], None, imu[i])
