@@ -192,3 +192,15 @@ def test_replay_equals_the_filter_run_in_process_on_the_same_samples():
         expected = [*e.position_m, *e.velocity_mps, *e.euler_rad, *e.position_sigma_m,
                     *filt.predict(0.05).position_m]
         np.testing.assert_allclose(rows[i, 1:], expected, rtol=1e-8, atol=1e-12)
+
+
+def test_replay_to_stdout_sends_the_json_summary_to_stderr(tmp_path, capsys):
+    _write_log(tmp_path / "log.csv", seconds=0.5)
+    rc = main(["replay", "--config", str(CONFIG_PATH), "--input", str(tmp_path / "log.csv"),
+               "--output", "-", "--json"])
+    assert rc == 0
+    captured = capsys.readouterr()
+    assert captured.out.splitlines()[0] == ",".join(ESTIMATE_COLUMNS)
+    assert json.loads(captured.err.strip().splitlines()[-1])["ticks"] == 126
+    assert main(["replay", "--config", str(CONFIG_PATH), "--input", str(tmp_path / "log.csv"),
+                 "--output", "-", "--predict", "-1"]) == 2

@@ -221,7 +221,7 @@ class TwoStageFilter:
         # Non-finite samples need no check here: their Mahalanobis distance is not finite and
         # every gate rejects it (counted in the gate's `nonfinite`); initialisation checks them.
 
-        if self.initialized:
+        if att.initialized and pos.initialized:
             gap = now_s - self._t_state
             if gap > 0.25 * self.period_s:
                 if gap > MAX_TICK_GAP_S:
@@ -279,7 +279,8 @@ class TwoStageFilter:
                 health.imu_before_init += 1
 
         # ---- the estimate at now_s, then one prediction per stage
-        if self.initialized:
+        initialized = att.initialized and pos.initialized
+        if initialized:
             self._x1[:] = att.x
             for dst, src in zip(self._P1, att.P):
                 dst[:] = src
@@ -304,7 +305,7 @@ class TwoStageFilter:
             flags |= _QTM_STALE
         if health.imu_accel_age_s > cfg.imu_stale_s:
             flags |= _IMU_STALE
-        if self.initialized:
+        if initialized:
             p2 = self._P2
             health.position_sigma_m = math.sqrt(max(p2[0][7], p2[1][7], p2[2][7]))
             p1 = self._P1

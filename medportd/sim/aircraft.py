@@ -13,6 +13,9 @@ How it is built, and why:
   `omega_gust`). A sum of sinusoids can be evaluated at any time and differentiated exactly, so
   velocity and acceleration are the true derivatives of the position and the body rates are the
   true Euler-angle rates mapped into the body frame; the IMU then sees exactly the motion QTM sees.
+- The attitude deviations are modelled independently of the translational ones (the paper gives
+  their spreads, not their coupling); the specific force is nevertheless exact for the motion,
+  so the IMU and QTM always agree.
 - Gustiness is not constant in real wind: a slow log-normal envelope (time scale of a minute)
   modulates all deviations. Calm spells give the paper's presence events of several seconds
   within 0.1 m of the setpoint; gusty spells give its peaks in speed and acceleration.
