@@ -6,7 +6,7 @@ its frame rate, the IMU at 250 Hz) samples one consistent flight. `sample(t_s_ar
 vectorised form for long statistics runs.
 
 How it is built, and why:
-- Each deviation from the setpoint (x, y, z, roll, pitch, yaw) is a stationary Gaussian process
+- Each deviation from the setpoint (x, y, z, roll, pitch, yaw) is a stationary Gaussian process,
   synthesised as a sum of sinusoids with seeded random frequencies and phases (spectral
   synthesis). The spectrum is that of a position-holding controller (a damped second-order
   response, natural frequency `omega_n`, damping `zeta`) driven by low-passed gusts (corner
@@ -23,7 +23,7 @@ How it is built, and why:
   per-axis sigma 0.2 m horizontal and 0.1 m vertical (with the gust envelope's heavier tails this
   gives the paper's P(d <= 0.5 m) ~ 0.93; a plain Gaussian would need 0.21 m), 3-sigma attitude
   roll 0.07, pitch 0.03, yaw 0.31 rad. The spectra are tuned so that the maximum speed over a
-  long flight is ~1 m/s and the maximum acceleration ~3.5 m/s^2.
+  50-minute flight is ~1-1.5 m/s and the maximum acceleration ~3-4 m/s^2 (paper: ~1 and ~3.5).
 - The wind parameter scales every deviation by `0.3 + 0.7 * wind / 5.8`: 0.3 in still air
   (the controller's own wander), 1 at the paper's wind, ~1.5 at the rated 10 m/s, where the
   manufacturer quotes speeds up to 1.5 m/s.
