@@ -401,3 +401,46 @@ def test_ticks_off_the_grid_are_resynchronised_and_a_stalled_loop_restarts(fligh
     filt.tick(10.004, qtm, imu)
     assert filt.initialized
     np.testing.assert_allclose(filt.estimate.position_m, qtm[0])
+
+
+def test_garbage_input_never_raises_and_the_filter_recovers(flight):
+    """Seeded fuzz: NaN, inf, huge, zero and non-orthonormal samples mixed into a flight."""
+    rng = np.random.default_rng(99)
+    filt = TwoStageFilter(FilterConfig(), PERIOD)
+    truth = flight["truth"]["position_m"]
+    kinds = ("nan", "inf", "huge", "zero", "skew", "far")
+
+    def garbage(v, kind):
+        v = np.array(v, dtype=float)
+        if kind == "nan":
+            v.flat[rng.integers(v.size)] = np.nan
+        elif kind == "inf":
+            v.flat[rng.integers(v.size)] = -np.inf
+        elif kind == "huge":
+            v *= 1e300
+        elif kind == "zero":
+            v[...] = 0.0
+        elif kind == "skew":
+            v += rng.normal(0, 1.0, v.shape)
+        else:
+            v += 1e4
+        return v
+
+    for i in range(3000):
+        qpos, qrot = flight["qtm_position_m"][i], flight["qtm_rotation"][i]
+        gyro, acc = flight["gyro_radps"][i], flight["accel_mps2"][i]
+        if 500 <= i < 1500:
+            if rng.random() < 0.3:
+                qpos = garbage(qpos, kinds[rng.integers(6)])
+            if rng.random() < 0.3:
+                qrot = garbage(qrot, kinds[rng.integers(6)])
+            if rng.random() < 0.3:
+                gyro = garbage(gyro, kinds[rng.integers(6)])
+            if rng.random() < 0.3:
+                acc = garbage(acc, kinds[rng.integers(6)])
+        filt.tick(float(flight["t_s"][i]), (qpos, qrot), (gyro, acc))
+        e = filt.estimate
+        assert np.all(np.isfinite(e.position_m)) and np.all(np.isfinite(e.position_cov))
+        assert np.all(np.isfinite(e.euler_rad))
+    assert np.abs(filt.estimate.position_m - truth[2999]).max() < 0.01
+    assert sum(g.rejected + g.nonfinite for g in filt.gates.values()) > 300

@@ -325,13 +325,16 @@ class TwoStageFilter:
     def predict(self, horizon_s: float, out: Prediction | None = None) -> Prediction:
         """The estimate `horizon_s` [s] after the last tick time, with covariance, written into
         `out` (or an internal Prediction reused on every call). `out.valid` is False until the
-        filter is initialised. Allocates nothing."""
+        filter is initialised. A horizon that is not positive gives the estimate itself.
+        Allocates nothing."""
         if out is None:
             out = self._prediction
         if not self.initialized:
             out.valid = False
             return out
         h = float(horizon_s)
+        if not h > 0.0:                  # 0, negative or NaN: the estimate itself
+            h = 0.0
         if h == 0.0:
             self._fill(out, self._t_post, 0.0, self._x1, self._P1, self._x2, self._P2)
             return out
