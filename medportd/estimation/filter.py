@@ -281,16 +281,15 @@ class TwoStageFilter:
         # ---- the estimate at now_s, then one prediction per stage
         initialized = att.initialized and pos.initialized
         if initialized:
-            self._x1[:] = att.x
-            for dst, src in zip(self._P1, att.P):
-                dst[:] = src
-            for dst, src in zip(self._x2, pos.x):
-                dst[:] = src
-            for dst, src in zip(self._P2, pos.P):
-                dst[:] = src
+            # Keep the posterior by swapping buffers with the stages (no copy), then predict
+            # from it into the stages' (swapped-in) state.
+            self._x1, att.x = att.x, self._x1
+            self._P1, att.P = att.P, self._P1
+            self._x2, pos.x = pos.x, self._x2
+            self._P2, pos.P = pos.P, self._P2
             self._t_post = now_s
-            att.predict(self.period_s)
-            pos.predict(self.period_s)
+            att.propagate(self._x1, self._P1, self.period_s, att.x, att.P)
+            pos.propagate(self._x2, self._P2, self.period_s, pos.x, pos.P)
             self._t_state = now_s + self.period_s
         else:
             flags |= _NOT_INITIALIZED
