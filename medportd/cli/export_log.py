@@ -1,19 +1,14 @@
 """`medportd export-log`: the flight recorder as a sensor log that `medportd replay` reads.
 
 Every tick record that holds a fresh QTM pose or IMU sample becomes a row of the replay input
-CSV (`t_s,source,x_m,...,az_mps2`; see README, "Replay"). `t_s` is the sample's host receive
-time (the tick's wake time minus the input's age) relative to the loop start, in seconds. A
-QTM frame that arrived untracked becomes a `qtm` row with empty pose fields.
+CSV (the format of `medportd.estimation.sensor_log`, which writes each row). `t_s` is the
+sample's host receive time (the tick's wake time minus the input's age) relative to the loop
+start, in seconds. A QTM frame that arrived untracked becomes a `qtm` row with empty pose fields.
 """
 
 from __future__ import annotations
 
-import csv
-import math
 import sys
-
-COLUMNS = ("t_s", "source", "x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad",
-           "p_radps", "q_radps", "r_radps", "ax_mps2", "ay_mps2", "az_mps2")
 
 
 def add_arguments(parser) -> None:
@@ -25,37 +20,27 @@ def add_arguments(parser) -> None:
                         help="only the newest SECONDS of ticks")
 
 
-def _fmt(value: float) -> str:
-    return "" if not math.isfinite(value) else repr(float(value))
-
-
-def sensor_rows(header, records):
-    """Yield replay rows (tuples in COLUMNS order), sorted by time."""
+def sensor_samples(header, records):
+    """(t_s, source, pose | None, imu | None) for every fresh sample, sorted by time."""
     start_ns = header.start_ns if header.start_ns else (
         int(records["wake_ns"][0]) if len(records) else 0)
-    rows = []
+    samples = []
     for rec in records:
         wake = int(rec["wake_ns"])
         fresh = int(rec["qtm_fresh"])
         if fresh in (1, 2):
-            age = int(rec["qtm_age_ns"])
-            t = (wake - max(age, 0) - start_ns) / 1e9
-            if fresh == 1:
-                pose = [_fmt(v) for v in (*rec["qtm_position_m"], *rec["qtm_euler_rad"])]
-            else:
-                pose = [""] * 6
-            rows.append((t, "qtm", *pose, *[""] * 6))
+            t_s = (wake - max(int(rec["qtm_age_ns"]), 0) - start_ns) / 1e9
+            pose = (*rec["qtm_position_m"], *rec["qtm_euler_rad"]) if fresh == 1 else None
+            samples.append((t_s, "qtm", pose, None))
         if int(rec["imu_fresh"]) == 1:
-            age = int(rec["imu_age_ns"])
-            t = (wake - max(age, 0) - start_ns) / 1e9
-            rows.append((t, "imu", *[""] * 6,
-                         *[_fmt(v) for v in (*rec["imu_gyro_radps"], *rec["imu_accel_mps2"])]))
-    rows.sort(key=lambda row: row[0])
-    for row in rows:
-        yield (f"{row[0]:.9f}", *row[1:])
+            t_s = (wake - max(int(rec["imu_age_ns"]), 0) - start_ns) / 1e9
+            samples.append((t_s, "imu", None, (*rec["imu_gyro_radps"], *rec["imu_accel_mps2"])))
+    samples.sort(key=lambda sample: sample[0])
+    return samples
 
 
 def run(args, config) -> int:
+    from medportd.estimation.sensor_log import SENSOR_LOG_COLUMNS, format_sensor_row
     from medportd.rt.recorder import RecorderFormatError, read_records
 
     path = args.recorder or config.recorder.path
@@ -69,17 +54,15 @@ def run(args, config) -> int:
         return 2
     if args.last is not None:
         records = records[-max(1, int(round(args.last * 1e9 / header.period_ns))):]
+    samples = sensor_samples(header, records)
     out = sys.stdout if args.output == "-" else open(args.output, "w", newline="")
     try:
-        writer = csv.writer(out, lineterminator="\n")
-        writer.writerow(COLUMNS)
-        count = 0
-        for row in sensor_rows(header, records):
-            writer.writerow(row)
-            count += 1
+        out.write(",".join(SENSOR_LOG_COLUMNS) + "\n")
+        for t_s, source, pose, imu in samples:
+            out.write(format_sensor_row(t_s, source, pose=pose, imu=imu) + "\n")
     finally:
         if out is not sys.stdout:
             out.close()
-    print(f"medportd: exported {count} sensor rows from {len(records)} ticks of {path}",
+    print(f"medportd: exported {len(samples)} sensor rows from {len(records)} ticks of {path}",
           file=sys.stderr)
     return 0
