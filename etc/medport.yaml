@@ -30,8 +30,33 @@ control:
 devices:
   qtm: {}       # Qualisys Track Manager RT stream
   imu: {}       # aircraft IMU over the radio modem
-  yrc: {}       # YRC1000 micro real-time interface
-  gripper: {}   # 4-jaw servo gripper
+  yrc:          # YRC1000 micro real-time interface (the controller is the server on every port)
+    host: 192.168.255.1         # controller IP address, for TCP and UDP
+    motion_port: 50243          # TCP port of START_RT_MODE / STOP_RT_MODE (SimpleMessage MOTION_CTRL)
+    status_port: 50241          # TCP port of ROBOT_STATUS (0: do not read the status)
+    udp_port: 50244             # UDP port of the real-time stream (44-byte command, 272-byte state)
+    connect_timeout_s: 2.0      # TCP connect timeout [s]
+    reply_timeout_s: 1.0        # wait for a MOTION_REPLY [s]
+    busy_retries: 3             # START answered BUSY (stale loop): STOP then START again, this many times
+    hello_delay_s: 0.08         # delay between START's reply and the single UDP hello [s]
+    first_state_timeout_s: 30.0 # wait for the first IDLE state after the hello [s] (start-up takes up to ~20 s)
+    status_timeout_s: 1.0       # wait for the first ROBOT_STATUS message [s]
+    require_motion_possible: true # refuse to start when ROBOT_STATUS says motion_possible = 0 (DEMO_MODE)
+    link_timeout_s: 0.1         # no state packet for this long: health LINK_LOST (a fault) [s]
+    sync_grace_cycles: 4        # cycles after (re)entering RUN before a not-IN_SYNC axis counts as OUT_OF_SYNC
+    follow_tolerance_rad: 0.002 # feedback-follows-command check: allowed |pos_set - pos_fb| at rest [rad]
+    follow_lag_s: 0.1           # allowed lag of pos_fb behind pos_set; adds lag * recent speed to the tolerance [s]
+    follow_fault_s: 0.1         # feedback not following this long: health FEEDBACK_NOT_FOLLOWING (DEMO_MODE) [s]
+    stop_decel_radps2: 10.0     # deceleration cap of the stop ramp before STOP_RT_MODE (also capped by ACC_MAX) [rad/s^2]
+    stop_jerk_radps3: 200.0     # jerk cap of the stop ramp [rad/s^3]
+    stop_timeout_s: 3.0         # close(): longest ramp and settle before STOP_RT_MODE is sent anyway [s]
+    settle_cycles: 5            # cycles at rest (pos_set unchanged) before STOP_RT_MODE is sent
+  gripper:      # 4-jaw servo gripper on its own serial link (framed, CRC-checked; see README)
+    port: /dev/ttyUSB0          # serial device or pyserial URL
+    baudrate: 115200            # serial speed [baud]
+    feedback_timeout_s: 0.1     # no valid feedback frame for this long: health LINK_LOST [s]
+    close_torque: 0.6           # default torque limit of a close command, fraction of the servos' maximum (0, 1]
+    closed_load: 0.5            # a jaw counts as holding when its load reaches this fraction of the torque limit
 
 # ---- frames (calibration) -----------------------------------------------------------------
 frames:
@@ -68,5 +93,26 @@ sim:
   aircraft: {}     # hover-flight model
   qtm: {}          # QTM server simulator
   imu: {}          # IMU radio modem simulator
-  robot: {}        # YRC1000 micro controller simulator
-  gripper: {}      # gripper simulator
+  robot:           # YRC1000 micro controller simulator (python -m medportd.sim.yrc_controller)
+    startup_delay_s: 0.5        # StartTrajMode time between hello and first IDLE state [s] (real: up to ~20 s)
+    hello_timeout_s: 10.0       # the RT task exits when no hello arrives within this time [s]
+    initial_joint_rad: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0] # joint position at simulator start, S L U R B T [rad]
+    initial_sequence: 0         # the controller's u8 sequence counter at boot; it persists across START/STOP
+    servo_dead_time_s: 0.036    # dead time pos_set -> pos_fb [s]; with the 4 ms cycle the >= 40 ms chain
+    servo_lag_s: 0.004          # first-order lag of pos_fb after the dead time (time constant) [s]
+    speed_feedback: true        # speed-feedback registers available (false: vel_fb, acc_*, dbg_* are zero)
+    vel_fb_sign_quirk: true     # report vel_fb without its sign (unsigned join of the speed registers)
+    demo_mode: false            # start-up fails: protocol runs, nothing moves, pos_set shows the integrator
+    alarm_code: 0               # active alarm from start-up on (0: none): start-up fails as in demo_mode
+    alarm_after_s: null         # raise alarm 4321 this long after the loop starts; motion stops [s] (null: never)
+    drop_state_probability: 0.0 # probability that a state packet is not sent (the cycle still runs)
+    delay_state_probability: 0.0 # probability that a state packet is sent late by delay_state_s
+    delay_state_s: 0.003        # delay of a delayed state packet [s]
+    silent_after_s: null        # stop sending state packets this long after the loop starts [s] (null: never)
+    silent_for_s: null          # how long the silence lasts [s] (null: for good)
+    status_server: true         # serve ROBOT_STATUS on the status port
+  gripper:         # gripper simulator over a pty
+    closing_time_s: 0.15        # full open-to-closed travel time of the jaws [s]
+    opening_time_s: 0.15        # full closed-to-open travel time of the jaws [s]
+    contact_position: 0.35      # jaw position (1 open, 0 closed) where the jaws meet the fuselage
+    feedback_rate_hz: 200.0     # feedback frames per second [Hz]

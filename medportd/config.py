@@ -112,12 +112,66 @@ class ImuConfig:
 
 @section
 class YrcConfig:
-    pass
+    """YRC1000 micro real-time link (medportd.devices.yrc); the controller is the server."""
+    host: str = setting("192.168.255.1", "controller IP address (TCP and UDP)")
+    motion_port: int = setting(50243, "TCP port of START/STOP_RT_MODE (MOTION_CTRL)", lo=1,
+                               hi=65535)
+    status_port: int = setting(50241, "TCP port of ROBOT_STATUS (0: do not read the status)",
+                               lo=0, hi=65535)
+    udp_port: int = setting(50244, "UDP port of the real-time stream", lo=1, hi=65535)
+    connect_timeout_s: float = setting(2.0, "TCP connect timeout", unit="s", lo=0.01, hi=60.0)
+    reply_timeout_s: float = setting(1.0, "wait for a MOTION_REPLY", unit="s", lo=0.01, hi=60.0)
+    busy_retries: int = setting(3, "START answered BUSY: STOP then START again, this many times",
+                                lo=0, hi=20)
+    hello_delay_s: float = setting(0.08, "delay between START's reply and the one UDP hello",
+                                   unit="s", lo=0.0, hi=5.0)
+    first_state_timeout_s: float = setting(
+        30.0, "wait for the first IDLE state after the hello (controller start-up takes up to "
+        "~20 s)", unit="s", lo=0.1, hi=120.0)
+    status_timeout_s: float = setting(1.0, "wait for the first ROBOT_STATUS message", unit="s",
+                                      lo=0.01, hi=30.0)
+    require_motion_possible: bool = setting(
+        True, "refuse to start when ROBOT_STATUS says motion_possible = 0 (DEMO_MODE)")
+    link_timeout_s: float = setting(0.1, "no state packet for this long: health LINK_LOST",
+                                    unit="s", lo=0.008, hi=10.0)
+    sync_grace_cycles: int = setting(
+        4, "cycles after (re)entering RUN before a not-IN_SYNC axis counts as OUT_OF_SYNC "
+        "(the controller spends 3 on INIT_0, INIT_1, OUT_OF_SYNC)", lo=0, hi=1000)
+    follow_tolerance_rad: float = setting(
+        0.002, "feedback-follows-command check: allowed |pos_set - pos_fb| at rest", unit="rad",
+        lo=1e-5, hi=1.0)
+    follow_lag_s: float = setting(
+        0.1, "feedback-follows-command check: allowed lag of pos_fb behind pos_set (adds "
+        "lag * recent speed to the tolerance)", unit="s", lo=0.0, hi=2.0)
+    follow_fault_s: float = setting(
+        0.1, "feedback not following for this long: health FEEDBACK_NOT_FOLLOWING (DEMO_MODE)",
+        unit="s", lo=0.004, hi=5.0)
+    stop_decel_radps2: float = setting(
+        10.0, "deceleration cap of the stop ramp (also capped by ACC_MAX)", unit="rad/s^2",
+        lo=0.1, hi=5000.0)
+    stop_jerk_radps3: float = setting(200.0, "jerk cap of the stop ramp", unit="rad/s^3",
+                                      lo=1.0, hi=1e6)
+    stop_timeout_s: float = setting(
+        3.0, "close(): longest ramp-and-settle before STOP_RT_MODE is sent anyway", unit="s",
+        lo=0.01, hi=60.0)
+    settle_cycles: int = setting(
+        5, "cycles at rest (pos_set unchanged) before STOP_RT_MODE is sent", lo=0, hi=1000)
 
 
 @section
 class GripperConfig:
-    pass
+    """The 4-jaw servo gripper on its serial link (medportd.devices.gripper)."""
+    port: str = setting("/dev/ttyUSB0", "serial device (or pyserial URL) of the gripper")
+    baudrate: int = setting(115200, "serial speed", unit="baud", lo=1200, hi=4000000)
+    feedback_timeout_s: float = setting(
+        0.1, "no valid feedback frame for this long: health LINK_LOST", unit="s", lo=0.005,
+        hi=10.0)
+    close_torque: float = setting(
+        0.6, "default torque limit of a close command, fraction of the servos' maximum",
+        lo=0.01, hi=1.0)
+    closed_load: float = setting(
+        0.5, "a jaw counts as holding when its load reaches this fraction of the torque limit",
+        lo=0.05, hi=1.0)
 
 
 @section
@@ -215,12 +269,63 @@ class SimImuConfig:
 
 @section
 class SimRobotConfig:
-    pass
+    """YRC1000 micro controller simulator (medportd.sim.yrc_controller)."""
+    startup_delay_s: float = setting(
+        0.5, "StartTrajMode time between the hello and the first IDLE state (real: up to ~20 s)",
+        unit="s", lo=0.0, hi=60.0)
+    hello_timeout_s: float = setting(10.0, "the RT task exits if no hello arrives in this time",
+                                     unit="s", lo=0.01, hi=60.0)
+    initial_joint_rad: tuple[float, ...] = setting(
+        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0), "joint position at simulator start (S L U R B T)",
+        unit="rad", length=6, lo=-7.0, hi=7.0)
+    initial_sequence: int = setting(
+        0, "value of the controller's u8 sequence counter at boot (it persists across "
+        "START/STOP)", lo=0, hi=255)
+    servo_dead_time_s: float = setting(
+        0.036, "dead time from pos_set to pos_fb (with the 4 ms cycle: the >= 40 ms chain)",
+        unit="s", lo=0.0, hi=1.0)
+    servo_lag_s: float = setting(0.004, "first-order lag of pos_fb after the dead time",
+                                 unit="s", lo=0.0, hi=1.0)
+    speed_feedback: bool = setting(
+        True, "speed-feedback registers available (false: vel_fb, acc_* and dbg_* are zero)")
+    vel_fb_sign_quirk: bool = setting(
+        True, "report vel_fb without its sign (the unsigned join of the speed registers)")
+    demo_mode: bool = setting(
+        False, "start-up fails (e.g. not REMOTE): the protocol runs, nothing moves, pos_set "
+        "reports the integrator; ROBOT_STATUS says motion_possible = 0")
+    alarm_code: int = setting(
+        0, "an active alarm from start-up on (0: none): start-up fails as in demo_mode and "
+        "ROBOT_STATUS reports in_error and error_code", lo=0, hi=9999)
+    alarm_after_s: float | None = setting(
+        None, "raise alarm 4321 this long after the loop starts: motion stops (null: never)",
+        unit="s", lo=0.0, hi=1e6)
+    drop_state_probability: float = setting(
+        0.0, "probability that a state packet is not sent (the cycle still runs)", lo=0.0,
+        hi=1.0)
+    delay_state_probability: float = setting(
+        0.0, "probability that a state packet is sent late by delay_state_s", lo=0.0, hi=1.0)
+    delay_state_s: float = setting(0.003, "delay of a delayed state packet", unit="s", lo=0.0,
+                                   hi=1.0)
+    silent_after_s: float | None = setting(
+        None, "stop sending state packets this long after the loop starts (null: never)",
+        unit="s", lo=0.0, hi=1e6)
+    silent_for_s: float | None = setting(
+        None, "how long the silence lasts (null: for good)", unit="s", lo=0.0, hi=1e6)
+    status_server: bool = setting(True, "serve ROBOT_STATUS on the status port")
 
 
 @section
 class SimGripperConfig:
-    pass
+    """Gripper simulator over a pty (medportd.sim.gripper)."""
+    closing_time_s: float = setting(0.15, "full open-to-closed travel time of the jaws",
+                                    unit="s", lo=0.001, hi=10.0)
+    opening_time_s: float = setting(0.15, "full closed-to-open travel time of the jaws",
+                                    unit="s", lo=0.001, hi=10.0)
+    contact_position: float = setting(
+        0.35, "jaw position (1 = open, 0 = closed) where the jaws meet the fuselage", lo=0.0,
+        hi=1.0)
+    feedback_rate_hz: float = setting(200.0, "feedback frames per second", unit="Hz", lo=1.0,
+                                      hi=2000.0)
 
 
 @section

@@ -1,0 +1,689 @@
+"""YRC1000 micro real-time client (the adv4ncr/motoman_ROS2 MotoPlus server on the controller).
+
+Reference: `reference/yrc1000_rt_interface.md` (client checklist §10.1; every quirk of §13 is
+guarded against here). The controller is the server on every port and its 4 ms clock is the
+master: it sends one 272-byte state per cycle and executes the one 44-byte command that echoes
+that state's sequence number.
+
+Set-up, outside the tick (`start()`; bounded waits; raises DeviceError, ProtocolError or
+DeviceTimeout with what to do):
+  TCP :50243 START_RT_MODE (BUSY = a stale loop: STOP, then START again), replies read by their
+  length prefix (the reference client's 72-of-76-byte bug is not repeated); one UDP hello after
+  `hello_delay_s` (never again: any datagram accepted in RUN is executed); wait up to
+  `first_state_timeout_s` for the first IDLE state (on timeout: STOP, then raise); seed the
+  setpoint from `pos_set` (no step of even a few pulses); read ROBOT_STATUS on :50241 when it
+  answers and refuse to go on when `motion_possible` is 0 (DEMO_MODE).
+
+In the tick:
+  `fileno()` is the UDP socket for the loop's select (the state's arrival paces the loop);
+  `poll()` drains it, drops and counts datagrams from any other address, of the wrong length,
+  malformed, duplicate or stale, and returns the newest state (a StateSample, valid until the
+  next poll) or None; it never raises. `command(q_setpoint_rad)` sends exactly one command
+  answering the newest unanswered state (echoing its msg_sequence and msg_state, code 0,
+  factors from robot.inc_factor / robot.acc_factor) after the last-line guard (SetpointGuard:
+  finite, in range, within INC_MAX / ACC_MAX); it never raises either.
+
+Health (`health`, `fault`): RUN vs RUN_STALL / RUN_OUT, msg_code, dbg_axs_sync_state all IN_SYNC
+after a grace, link loss, and feedback-follows-command: pos_fb must follow pos_set within
+tolerance + lag * recent speed; the controller's DEMO_MODE (start-up failed; pos_set moves,
+nothing else does) is reported as FEEDBACK_NOT_FOLLOWING, latched.
+
+Stopping: `ramp_command()` (in the tick) brings the velocity to zero with a jerk-limited profile
+and reports when the robot is at rest; `close()` (outside the tick) finishes the ramp itself if
+needed, sends STOP_RT_MODE and closes everything; idempotent. The stream then just ends.
+
+After any interruption of the stream (RUN_STALL, RUN_OUT, lost states) the guard rebases onto
+the controller's set trajectory (pos_set, vel_set), so the next commands stay inside the
+controller's limits relative to where the axis really is, and the controller rejoins at once.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import select
+import socket
+import time
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from medportd.config import RobotConfig, YrcConfig
+from medportd.devices import yrc_codec as codec
+from medportd.devices.yrc_codec import MotionResult, RtMsgState, StateSample, SyncState
+from medportd.devices.yrc_guard import SetpointGuard
+from medportd.errors import DeviceError, DeviceTimeout, ProtocolError
+from medportd.hc10 import CYCLE_S, PULSES_PER_RAD, increment_limits, rad_to_pulses
+
+JOINTS = 6
+START_HOLD_COMMANDS = 3       # the IDLE trigger and the two INIT cycles: hold the seed
+RESPOND_RING = 1 << 16
+_VEL_WINDOW = 32
+
+
+class YrcHealth(enum.IntEnum):
+    """Link health, worst first in `FAULTS`. Faults are latched in `fault` until a new start."""
+    OK = 0
+    STARTING = 1                 # started, not yet streaming IN_SYNC in RUN
+    OUT_OF_SYNC = 2              # an axis is not IN_SYNC after the grace (the controller chases)
+    STALL = 3                    # the controller reported RUN_STALL (a command was missed)
+    RUN_OUT = 4                  # > 100 misses: the controller braked and holds; restart needed
+    CONTROLLER_CODE = 5          # msg_code != 0 (factor rejected, or a controller error code)
+    FEEDBACK_NOT_FOLLOWING = 6   # pos_fb does not follow pos_set: DEMO_MODE, alarm, servo off
+    LINK_LOST = 7                # no state packet for link_timeout_s
+    STOPPED = 8                  # STOP_RT_MODE sent / closed
+
+
+FAULTS = frozenset({YrcHealth.RUN_OUT, YrcHealth.CONTROLLER_CODE,
+                    YrcHealth.FEEDBACK_NOT_FOLLOWING, YrcHealth.LINK_LOST})
+
+
+class CommandStatus(enum.IntEnum):
+    SENT = 0
+    NO_STATE = 1          # nothing to answer: the newest state was answered already
+    NOT_STREAMING = 2     # not started, or stopped
+    SEND_FAILED = 3
+
+
+@dataclass
+class YrcCounters:
+    """Everything counted by the client (all integers, monotonically increasing)."""
+    states: int = 0                # valid state packets accepted
+    commands: int = 0              # commands sent
+    hellos: int = 0                # hello datagrams sent (exactly one per start)
+    bad_source: int = 0            # datagrams from another address than the controller's
+    bad_length: int = 0            # datagrams that are not 272 bytes
+    malformed: int = 0             # 272 bytes but an undefined msg_state or non-finite floats
+    duplicate: int = 0             # the same sequence number again
+    stale: int = 0                 # an older sequence number (reordered)
+    lost_states: int = 0           # gaps in the sequence
+    superseded: int = 0            # valid states drained but not the newest (not answered)
+    no_state: int = 0              # command() calls with nothing to answer (not sent)
+    stall_states: int = 0          # states reporting RUN_STALL
+    run_out_states: int = 0        # states reporting RUN_OUT
+    out_of_sync_states: int = 0    # RUN states after the grace with an axis not IN_SYNC
+    code_states: int = 0           # states with msg_code != 0
+    cmd_mismatch: int = 0          # pos_cmd reported differs from what was sent (rebased)
+    rebases: int = 0               # guard rebased onto the controller's set trajectory
+    guard_nonfinite: int = 0       # setpoints with a NaN/inf target (held)
+    guard_limited: int = 0         # setpoints changed by the range / increment limits
+    send_errors: int = 0
+    recv_errors: int = 0
+    link_lost: int = 0             # link-timeout events
+
+    def as_dict(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def _describe_result(result: int) -> str:
+    try:
+        return MotionResult(result).name
+    except ValueError:
+        return f"unknown result {result}"
+
+
+class YrcClient:
+    """The real-time link to one controller. See the module docstring for the protocol.
+
+    `yrc`: devices.yrc settings; `robot`: joint ranges and INC/ACC factors; `clock_ns`: the
+    monotonic clock in integer ns (a virtual clock in lockstep runs)."""
+
+    def __init__(self, yrc: YrcConfig, robot: RobotConfig, clock_ns=time.monotonic_ns):
+        if not (0.0 < robot.inc_factor <= 1.0 and 0.0 < robot.acc_factor <= 1.0):
+            raise DeviceError(f"robot.inc_factor/acc_factor must be in (0, 1], got "
+                              f"{robot.inc_factor}, {robot.acc_factor}")
+        self.yrc = yrc
+        self.robot = robot
+        self.clock_ns = clock_ns
+        self.inc_factor = float(robot.inc_factor)
+        self.acc_factor = float(robot.acc_factor)
+        self.limits = increment_limits(self.inc_factor, self.acc_factor)
+        self.guard = SetpointGuard(robot.joint_lower_rad, robot.joint_upper_rad, self.limits)
+        self.counters = YrcCounters()
+        self.robot_status: codec.RobotStatus | None = None
+        self.status_available = False
+        self.stop_result: MotionResult | None = None
+        self.fault: YrcHealth | None = None
+        self._health = YrcHealth.STOPPED
+        self._tcp: socket.socket | None = None
+        self._status: socket.socket | None = None
+        self._status_reader = codec.SimpleMessageReader()
+        self._udp: socket.socket | None = None
+        self._peer = None
+        self._rxbuf = bytearray(2048)
+        self._rxview = memoryview(self._rxbuf)
+        self._txbuf = bytearray(codec.COMMAND_SIZE)
+        self._latest = StateSample()
+        self._scratch = StateSample()
+        self._prev_fb = np.zeros(JOINTS)
+        self._prev_set = np.zeros(JOINTS)
+        self._have_state = False
+        self._unanswered = False
+        self._rebase_pending = False
+        self._prev_state_run = False
+        self._hold_commands = 0
+        self._run_cycles = 0
+        self._last_rx_ns = 0
+        self._streaming = False
+        self._closed = False
+        self._vel_ring = np.zeros((_VEL_WINDOW, JOINTS))
+        self._vel_idx = 0
+        self._follow_window = max(1, min(_VEL_WINDOW, int(round(yrc.follow_lag_s / CYCLE_S))))
+        self._follow_bad_since_ns: int | None = None
+        self._err = np.zeros(JOINTS)
+        self.respond_ns = np.zeros(RESPOND_RING, dtype=np.int64)
+        self.respond_count = 0
+        self._ramp = None
+        self._settled = 0
+        self._set_p_prev = np.zeros(JOINTS, dtype=np.int64)
+
+    # ---- set-up ---------------------------------------------------------------------------
+    def start(self) -> StateSample:
+        """Start RT mode and wait for the first IDLE state; returns it (the seed). Bounded by
+        connect_timeout_s, reply_timeout_s, first_state_timeout_s and status_timeout_s."""
+        if self._closed:
+            raise DeviceError("this YrcClient was closed; make a new one")
+        y = self.yrc
+        where = f"{y.host}:{y.motion_port}"
+        try:
+            self._tcp = socket.create_connection((y.host, y.motion_port),
+                                                 timeout=y.connect_timeout_s)
+        except socket.timeout:
+            raise DeviceTimeout(f"no answer from the YRC1000 at {where} within "
+                                f"{y.connect_timeout_s} s: check devices.yrc.host, the cable "
+                                f"and that the controller is on") from None
+        except OSError as exc:
+            raise DeviceError(f"cannot connect to the YRC1000 at {where}: {exc.strerror or exc}; "
+                              f"check devices.yrc.host/motion_port and that the MotoPlus "
+                              f"real-time application runs on the controller") from None
+        self._tcp.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self._tcp_reader = codec.SimpleMessageReader()
+        result = self._motion_request(codec.CMD_START_RT_MODE)
+        retries = 0
+        while result == MotionResult.BUSY and retries < y.busy_retries:
+            # A stale real-time loop runs (an earlier client vanished): stop it, start again.
+            retries += 1
+            self._motion_request(codec.CMD_STOP_RT_MODE)
+            time.sleep(0.05)
+            result = self._motion_request(codec.CMD_START_RT_MODE)
+        self.busy_restarts = retries
+        if result != MotionResult.SUCCESS:
+            self._close_sockets()
+            hint = ("a real-time loop is still running and STOP_RT_MODE did not end it; "
+                    "restart the controller's MotoPlus application"
+                    if result == MotionResult.BUSY else
+                    "the controller could not create the real-time task (alarm 8004?); "
+                    "reset alarms on the pendant")
+            raise DeviceError(f"START_RT_MODE at {where} answered {_describe_result(result)}: "
+                              f"{hint}")
+        try:
+            peer_ip = socket.gethostbyname(y.host)
+        except OSError as exc:
+            raise DeviceError(f"cannot resolve devices.yrc.host {y.host!r}: {exc}") from None
+        self._peer = (peer_ip, y.udp_port)
+        self._udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._udp.bind(("0.0.0.0" if peer_ip != "127.0.0.1" else "127.0.0.1", 0))
+        self._udp.setblocking(False)
+        time.sleep(y.hello_delay_s)
+        try:
+            self._udp.sendto(codec.encode_hello(), self._peer)
+        except OSError as exc:
+            self._stop_quietly()
+            raise DeviceError(f"cannot send the UDP hello to {peer_ip}:{y.udp_port}: "
+                              f"{exc.strerror or exc}") from None
+        self.counters.hellos += 1
+        first = self._wait_first_state(y.first_state_timeout_s)
+        if first.msg_state != RtMsgState.IDLE:
+            self._stop_quietly()
+            raise ProtocolError(f"first state packet from {peer_ip}:{y.udp_port} has msg_state "
+                                f"{first.msg_state}, expected IDLE (3); restart RT mode")
+        gap = float(np.max(np.abs(first.pos_set_rad - first.pos_fb_rad)))
+        if gap > max(self.yrc.follow_tolerance_rad, 1e-3):
+            self._stop_quietly()
+            raise DeviceError(
+                f"the first state's pos_set and pos_fb differ by {gap:.4f} rad: the controller "
+                f"is in DEMO_MODE (start-up failed: not REMOTE, E-stop, HOLD, alarm, servo off "
+                f"or no INIT_ROS job) or still moving; fix it on the pendant, then start again")
+        if not self.guard.in_range(first.pos_set_rad):
+            self._stop_quietly()
+            raise DeviceError(
+                f"the robot stands at {np.round(first.pos_set_rad, 4).tolist()} rad, outside "
+                f"robot.joint_lower_rad/joint_upper_rad; jog it inside the ranges first")
+        self.guard.rebase(first.pos_set_rad, None)
+        self._set_p_prev[:] = rad_to_pulses(first.pos_set_rad)
+        self._read_status_at_start()
+        if self.robot_status is not None and self.robot_status.motion_possible == 0 \
+                and y.require_motion_possible:
+            st = self.robot_status
+            self._stop_quietly()
+            raise DeviceError(
+                "the controller reports motion_possible = 0 (it would run in DEMO_MODE and not "
+                f"move): mode={st.mode} (0 = REMOTE needed), e_stopped={st.e_stopped}, "
+                f"in_error={st.in_error} (alarm {st.error_code}), drives_powered="
+                f"{st.drives_powered}; set REMOTE, release E-stop/HOLD, reset alarms, check the "
+                f"INIT_ROS job, then start again")
+        self._streaming = True
+        self._health = YrcHealth.STARTING
+        self.fault = None
+        self._hold_commands = START_HOLD_COMMANDS
+        self._prev_state_run = False
+        self._run_cycles = 0
+        self._last_rx_ns = self.clock_ns()
+        return first
+
+    def _motion_request(self, command: int) -> int:
+        y = self.yrc
+        try:
+            self._tcp.sendall(codec.encode_motion_ctrl(command))
+        except OSError as exc:
+            raise DeviceError(f"MOTION_CTRL to {y.host}:{y.motion_port} failed: "
+                              f"{exc.strerror or exc}") from None
+        deadline = time.monotonic() + y.reply_timeout_s
+        while True:
+            message = self._tcp_reader.next_message()
+            if message is not None:
+                reply = codec.decode_motion_reply(message)
+                if reply is None:
+                    continue                 # not a MOTION_REPLY: skip it by its length
+                return reply.result
+            if self._tcp_reader.broken:
+                raise ProtocolError(f"{y.host}:{y.motion_port} sent a SimpleMessage with an "
+                                    f"impossible length; is this the real-time server port?")
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise DeviceTimeout(f"no MOTION_REPLY from {y.host}:{y.motion_port} within "
+                                    f"{y.reply_timeout_s} s (devices.yrc.reply_timeout_s)")
+            self._tcp.settimeout(remaining)
+            try:
+                data = self._tcp.recv(4096)
+            except socket.timeout:
+                continue
+            except OSError as exc:
+                raise DeviceError(f"the controller closed the motion connection: "
+                                  f"{exc.strerror or exc}") from None
+            if not data:
+                raise DeviceError(f"{y.host}:{y.motion_port} closed the connection (a second "
+                                  f"client? only one connection is served)")
+            self._tcp_reader.feed(data)
+
+    def _wait_first_state(self, timeout_s: float) -> StateSample:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                self._stop_quietly()
+                raise DeviceTimeout(
+                    f"no state packet from {self._peer[0]}:{self._peer[1]} within {timeout_s} s "
+                    f"of START_RT_MODE and the hello: the controller may be starting servos or "
+                    f"the INIT_ROS job (up to ~20 s), a firewall may drop UDP "
+                    f"{self.yrc.udp_port}; RT mode was stopped, start again")
+            ready, _, _ = select.select([self._udp], [], [], remaining)
+            if not ready:
+                continue
+            sample = self.poll()
+            if sample is not None:
+                return sample
+
+    def _read_status_at_start(self) -> None:
+        y = self.yrc
+        if y.status_port == 0:
+            return
+        try:
+            self._status = socket.create_connection((y.host, y.status_port),
+                                                    timeout=y.status_timeout_s)
+        except OSError:
+            self._status = None           # not served: DEMO_MODE only by the follow check
+            return
+        deadline = time.monotonic() + y.status_timeout_s
+        while self.robot_status is None:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                break
+            self._status.settimeout(remaining)
+            try:
+                data = self._status.recv(1024)
+            except (socket.timeout, OSError):
+                break
+            if not data:
+                break
+            self._feed_status(data)
+        self.status_available = self.robot_status is not None
+        self._status.setblocking(False)
+
+    def _feed_status(self, data: bytes) -> None:
+        self._status_reader.feed(data)
+        while True:
+            message = self._status_reader.next_message()
+            if message is None:
+                return
+            status = codec.decode_robot_status(message)
+            if status is not None:
+                self.robot_status = status
+
+    def poll_status(self) -> codec.RobotStatus | None:
+        """Non-blocking: read ROBOT_STATUS updates (pushed on change); the newest or None."""
+        if self._status is None:
+            return self.robot_status
+        try:
+            while True:
+                data = self._status.recv(4096)
+                if not data:
+                    self._status.close()
+                    self._status = None
+                    break
+                self._feed_status(data)
+        except (BlockingIOError, InterruptedError):
+            pass
+        except OSError:
+            pass
+        return self.robot_status
+
+    # ---- in the tick --------------------------------------------------------------------
+    def fileno(self) -> int:
+        """The UDP socket, for select/poll with a timeout to the tick's absolute deadline."""
+        return self._udp.fileno() if self._udp is not None else -1
+
+    def poll(self) -> StateSample | None:
+        """Drain the socket; the newest valid state (valid until the next poll) or None."""
+        udp = self._udp
+        if udp is None:
+            return None
+        c = self.counters
+        newest = None
+        while True:
+            try:
+                nbytes, addr = udp.recvfrom_into(self._rxbuf)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                c.recv_errors += 1
+                break
+            rx_ns = self.clock_ns()
+            if addr != self._peer:
+                c.bad_source += 1
+                continue
+            if nbytes != codec.STATE_SIZE:
+                c.bad_length += 1
+                continue
+            sample = self._scratch
+            if not codec.decode_state_into(self._rxview, nbytes, sample):
+                c.malformed += 1
+                continue
+            if self._have_state:
+                dseq = (sample.seq - self._latest.seq) & 0xFF
+                if dseq == 0:
+                    c.duplicate += 1
+                    continue
+                if dseq > 128:
+                    c.stale += 1
+                    continue
+            else:
+                dseq = 1
+            sample.rx_ns = rx_ns
+            if newest is not None or self._unanswered:
+                c.superseded += 1
+            self._accept(sample, dseq)
+            self._scratch, self._latest = self._latest, sample
+            newest = sample
+        if newest is None:
+            if self._streaming and self.clock_ns() - self._last_rx_ns > \
+                    self.yrc.link_timeout_s * 1e9:
+                if self._health != YrcHealth.LINK_LOST:
+                    c.link_lost += 1
+                self._set_fault(YrcHealth.LINK_LOST)
+        return newest
+
+    def _accept(self, s: StateSample, dseq: int) -> None:
+        c = self.counters
+        c.states += 1
+        had_state = self._have_state
+        self._have_state = True
+        self._unanswered = True
+        self._last_rx_ns = s.rx_ns
+        if had_state and dseq > 1:
+            c.lost_states += dseq - 1
+        dt = dseq * CYCLE_S
+        if had_state:
+            np.subtract(s.pos_fb_rad, self._prev_fb, out=s.vel_fb_rad_s)
+            s.vel_fb_rad_s /= dt
+        else:
+            s.vel_fb_rad_s[:] = 0.0
+        state = s.msg_state
+        is_run = state == RtMsgState.RUN
+        if not self._streaming:
+            self._prev_fb[:] = s.pos_fb_rad
+            self._prev_set[:] = s.pos_set_rad
+            return
+        # rebase the guard whenever the controller may have moved on its own
+        if not is_run or not self._prev_state_run or dseq != 1:
+            self._rebase_pending = True
+        elif not self._rebase_pending and self.counters.commands > 0 and \
+                self._hold_commands == 0:
+            if not np.array_equal(rad_to_pulses(s.pos_cmd_rad), self.guard.pos_p):
+                c.cmd_mismatch += 1
+                self._rebase_pending = True
+        self._prev_state_run = is_run
+        health = YrcHealth.OK
+        if state == RtMsgState.RUN_STALL:
+            c.stall_states += 1
+            health = YrcHealth.STALL
+            self._run_cycles = 0
+        elif state == RtMsgState.RUN_OUT:
+            c.run_out_states += 1
+            self._set_fault(YrcHealth.RUN_OUT)
+            self._run_cycles = 0
+        elif is_run:
+            self._run_cycles += 1
+            if self._run_cycles > self.yrc.sync_grace_cycles:
+                sync = s.sync_state
+                if sync.any() and not (sync == SyncState.IN_SYNC).all():
+                    c.out_of_sync_states += 1
+                    health = YrcHealth.OUT_OF_SYNC
+            else:
+                health = YrcHealth.STARTING
+        else:
+            health = YrcHealth.STARTING
+        if s.msg_code != 0:
+            c.code_states += 1
+            self._set_fault(YrcHealth.CONTROLLER_CODE)
+        self._check_following(s, dt)
+        self._prev_fb[:] = s.pos_fb_rad
+        self._prev_set[:] = s.pos_set_rad
+        if self.fault is None:
+            self._health = health
+        # settle detection for the stop: pos_set unchanged in pulses
+        set_p = rad_to_pulses(s.pos_set_rad)
+        if np.array_equal(set_p, self._set_p_prev):
+            self._settled += 1
+        else:
+            self._settled = 0
+            self._set_p_prev[:] = set_p
+
+    def _check_following(self, s: StateSample, dt: float) -> None:
+        """pos_fb must follow pos_set: |pos_set - pos_fb| <= tol + lag * recent |v_set|."""
+        y = self.yrc
+        ring = self._vel_ring
+        np.subtract(s.pos_set_rad, self._prev_set, out=ring[self._vel_idx])
+        np.abs(ring[self._vel_idx], out=ring[self._vel_idx])
+        ring[self._vel_idx] /= dt
+        self._vel_idx = (self._vel_idx + 1) % self._follow_window
+        err = self._err
+        np.subtract(s.pos_set_rad, s.pos_fb_rad, out=err)
+        np.abs(err, out=err)
+        allow = y.follow_tolerance_rad + y.follow_lag_s * ring[:self._follow_window].max(axis=0)
+        if (err > allow).any():
+            if self._follow_bad_since_ns is None:
+                self._follow_bad_since_ns = s.rx_ns
+            elif s.rx_ns - self._follow_bad_since_ns >= y.follow_fault_s * 1e9:
+                self._set_fault(YrcHealth.FEEDBACK_NOT_FOLLOWING)
+        else:
+            self._follow_bad_since_ns = None
+
+    def _set_fault(self, health: YrcHealth) -> None:
+        if self.fault is None:
+            self.fault = health
+        self._health = health
+
+    @property
+    def health(self) -> YrcHealth:
+        """Current health; a fault stays latched in `fault` (restart RT mode to clear it)."""
+        return self._health
+
+    @property
+    def latest(self) -> StateSample | None:
+        return self._latest if self._have_state else None
+
+    @property
+    def streaming(self) -> bool:
+        return self._streaming
+
+    def command(self, q_setpoint_rad) -> CommandStatus:
+        """Answer the newest unanswered state with one command (after the guard)."""
+        if not self._streaming:
+            return CommandStatus.NOT_STREAMING
+        if not self._unanswered:
+            self.counters.no_state += 1
+            return CommandStatus.NO_STATE
+        s = self._latest
+        guard = self.guard
+        if self._rebase_pending:
+            guard.rebase(s.pos_set_rad, s.vel_set_rad_s)
+            self.counters.rebases += 1
+            self._rebase_pending = False
+        nonfinite, limited = guard.nonfinite, guard.limited
+        if self._hold_commands > 0:
+            self._hold_commands -= 1
+            out = guard.hold()
+        else:
+            out = guard.next(q_setpoint_rad)
+        self.counters.guard_nonfinite += guard.nonfinite - nonfinite
+        self.counters.guard_limited += guard.limited - limited
+        return self._send(out, s)
+
+    def _send(self, positions_rad, s: StateSample) -> CommandStatus:
+        codec.pack_command_into(self._txbuf, s.seq, s.msg_state, positions_rad,
+                                self.inc_factor, self.acc_factor)
+        try:
+            self._udp.sendto(self._txbuf, self._peer)
+        except OSError:
+            self.counters.send_errors += 1
+            return CommandStatus.SEND_FAILED
+        self._unanswered = False
+        self.counters.commands += 1
+        i = self.respond_count & (RESPOND_RING - 1)
+        self.respond_ns[i] = self.clock_ns() - s.rx_ns
+        self.respond_count += 1
+        return CommandStatus.SENT
+
+    def respond_samples_ns(self) -> np.ndarray:
+        """State-arrival-to-command-sent times [ns] of the last up to 65536 commands."""
+        n = min(self.respond_count, RESPOND_RING)
+        return self.respond_ns[:n].copy()
+
+    # ---- stopping -----------------------------------------------------------------------
+    def _plan_ramp(self) -> None:
+        """Jerk-limited velocity ramp from the current increment/acceleration to zero: a cubic
+        Hermite v(tau), v(0) = v0, v'(0) = a0, v(1) = v'(1) = 0, over the fewest cycles N for
+        which |a| <= stop_decel (and ACC_MAX) and |j| <= stop_jerk on every axis."""
+        y = self.yrc
+        g = self.guard
+        v0 = g.inc_p.astype(np.float64)                      # pulse / cycle
+        a0 = (g.inc_p - g.prev_inc_p).astype(np.float64)     # pulse / cycle^2
+        a_cap = np.minimum(y.stop_decel_radps2 * PULSES_PER_RAD * CYCLE_S ** 2,
+                           self.limits.acc_max_pulses.astype(np.float64))
+        j_cap = y.stop_jerk_radps3 * PULSES_PER_RAD * CYCLE_S ** 3
+        tau = np.linspace(0.0, 1.0, 65)[:, None]
+        h00d = 6 * tau ** 2 - 6 * tau
+        h10d = 3 * tau ** 2 - 4 * tau + 1
+        h00dd = 12 * tau - 6
+        h10dd = 6 * tau - 4
+
+        def ok(n):
+            acc = (v0 * h00d + n * a0 * h10d) / n
+            jerk = (v0 * h00dd + n * a0 * h10dd) / n ** 2
+            return bool((np.abs(acc[1:]) <= a_cap + 1e-9).all()
+                        and (np.abs(jerk) <= j_cap + 1e-9).all())
+
+        n_max = int(round(y.stop_timeout_s / CYCLE_S))
+        n = 1
+        while n < n_max and not ok(n):
+            n *= 2
+        lo = max(1, n // 2)
+        while lo < n:                                        # smallest feasible n
+            mid = (lo + n) // 2
+            if ok(mid):
+                n = mid
+            else:
+                lo = mid + 1
+        k = np.arange(1, n + 1)[:, None] / n
+        h00 = 2 * k ** 3 - 3 * k ** 2 + 1
+        h10 = k ** 3 - 2 * k ** 2 + k
+        vel = v0 * h00 + n * a0 * h10                        # pulses / cycle, per step
+        positions = g.pos_p.astype(np.float64) + np.cumsum(vel, axis=0)
+        self._ramp = (positions / PULSES_PER_RAD, 0)
+
+    def ramp_command(self) -> bool:
+        """In the tick, instead of command(): one step of the stop ramp. True once the robot is
+        at rest (velocity zero and pos_set unchanged for settle_cycles)."""
+        if not self._streaming:
+            return True
+        if self._ramp is None:
+            if self._rebase_pending and self._unanswered:
+                self.guard.rebase(self._latest.pos_set_rad, self._latest.vel_set_rad_s)
+                self.counters.rebases += 1
+                self._rebase_pending = False
+            self._plan_ramp()
+        positions, k = self._ramp
+        if self._unanswered:
+            target = positions[min(k, len(positions) - 1)]
+            if self.command(target) == CommandStatus.SENT:
+                self._ramp = (positions, k + 1)
+        done = self._ramp[1] >= len(self._ramp[0]) and self.guard.at_rest
+        return done and self._settled >= self.yrc.settle_cycles
+
+    def close(self) -> None:
+        """Ramp to rest (bounded by stop_timeout_s), STOP_RT_MODE, close the sockets.
+        Idempotent; never raises."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self._streaming and self._tcp is not None:
+                deadline = time.monotonic() + self.yrc.stop_timeout_s
+                while not self.ramp_command() and time.monotonic() < deadline:
+                    if not self._unanswered:
+                        select.select([self._udp], [], [], 0.02)
+                    self.poll()
+                self._streaming = False
+                try:
+                    self.stop_result = MotionResult(self._motion_request(codec.CMD_STOP_RT_MODE))
+                except (DeviceError, ValueError):
+                    self.stop_result = None
+        finally:
+            self._streaming = False
+            self._health = YrcHealth.STOPPED
+            self._close_sockets()
+
+    def _stop_quietly(self) -> None:
+        try:
+            if self._tcp is not None:
+                self.stop_result = MotionResult(self._motion_request(codec.CMD_STOP_RT_MODE))
+        except (DeviceError, ValueError):
+            pass
+        self._close_sockets()
+
+    def _close_sockets(self) -> None:
+        for name in ("_tcp", "_status", "_udp"):
+            s = getattr(self, name)
+            if s is not None:
+                try:
+                    s.close()
+                except OSError:
+                    pass
+                setattr(self, name, None)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
