@@ -50,7 +50,8 @@ import numpy as np
 
 from medportd.config import RobotConfig, YrcConfig
 from medportd.devices import yrc_codec as codec
-from medportd.devices.yrc_codec import MotionResult, RtMsgState, StateSample, SyncState
+from medportd.devices.yrc_codec import (POS_CMD, POS_FB, POS_SET, MotionResult, RtMsgState,
+                                        StateSample)
 from medportd.devices.yrc_guard import SetpointGuard
 from medportd.errors import DeviceError, DeviceTimeout, ProtocolError
 from medportd.hc10 import CYCLE_S, PULSES_PER_RAD, increment_limits, rad_to_pulses
@@ -58,7 +59,6 @@ from medportd.hc10 import CYCLE_S, PULSES_PER_RAD, increment_limits, rad_to_puls
 JOINTS = 6
 START_HOLD_COMMANDS = 3       # the IDLE trigger and the two INIT cycles: hold the seed
 RESPOND_RING = 1 << 16
-_VEL_WINDOW = 32
 
 
 class YrcHealth(enum.IntEnum):
@@ -156,7 +156,11 @@ class YrcClient:
         self._latest = StateSample()
         self._scratch = StateSample()
         self._prev_fb = np.zeros(JOINTS)
-        self._prev_set = np.zeros(JOINTS)
+        self._prev_set = (0.0,) * JOINTS
+        self._ppr = [float(p) for p in PULSES_PER_RAD]
+        self._vel_peak = [0.0] * JOINTS
+        # the peak hold falls to 1/e over follow_lag_s
+        self._peak_decay = math.exp(-CYCLE_S / max(yrc.follow_lag_s, CYCLE_S))
         self._have_state = False
         self._unanswered = False
         self._rebase_pending = False
@@ -166,16 +170,12 @@ class YrcClient:
         self._last_rx_ns = 0
         self._streaming = False
         self._closed = False
-        self._vel_ring = np.zeros((_VEL_WINDOW, JOINTS))
-        self._vel_idx = 0
-        self._follow_window = max(1, min(_VEL_WINDOW, int(round(yrc.follow_lag_s / CYCLE_S))))
         self._follow_bad_since_ns: int | None = None
-        self._err = np.zeros(JOINTS)
         self.respond_ns = np.zeros(RESPOND_RING, dtype=np.int64)
         self.respond_count = 0
         self._ramp = None
         self._settled = 0
-        self._set_p_prev = np.zeros(JOINTS, dtype=np.int64)
+        self._set_p_prev = [0] * JOINTS
 
     # ---- set-up ---------------------------------------------------------------------------
     def start(self) -> StateSample:
@@ -250,7 +250,7 @@ class YrcClient:
                 f"the robot stands at {np.round(first.pos_set_rad, 4).tolist()} rad, outside "
                 f"robot.joint_lower_rad/joint_upper_rad; jog it inside the ranges first")
         self.guard.rebase(first.pos_set_rad, None)
-        self._set_p_prev[:] = rad_to_pulses(first.pos_set_rad)
+        self._set_p_prev[:] = [int(p) for p in rad_to_pulses(first.pos_set_rad)]
         self._read_status_at_start()
         if self.robot_status is not None and self.robot_status.motion_possible == 0 \
                 and y.require_motion_possible:
@@ -445,23 +445,27 @@ class YrcClient:
         dt = dseq * CYCLE_S
         if had_state:
             np.subtract(s.pos_fb_rad, self._prev_fb, out=s.vel_fb_rad_s)
-            s.vel_fb_rad_s /= dt
+            s.vel_fb_rad_s *= 1.0 / dt
         else:
             s.vel_fb_rad_s[:] = 0.0
+        self._prev_fb[:] = s.pos_fb_rad
+        f = s.floats
+        if not self._streaming:
+            self._prev_set = f[POS_SET:POS_SET + JOINTS]
+            return
         state = s.msg_state
         is_run = state == RtMsgState.RUN
-        if not self._streaming:
-            self._prev_fb[:] = s.pos_fb_rad
-            self._prev_set[:] = s.pos_set_rad
-            return
         # rebase the guard whenever the controller may have moved on its own
         if not is_run or not self._prev_state_run or dseq != 1:
             self._rebase_pending = True
-        elif not self._rebase_pending and self.counters.commands > 0 and \
-                self._hold_commands == 0:
-            if not np.array_equal(rad_to_pulses(s.pos_cmd_rad), self.guard.pos_p):
-                c.cmd_mismatch += 1
-                self._rebase_pending = True
+        elif not self._rebase_pending and c.commands > 0 and self._hold_commands == 0:
+            sent = self.guard.pos_p
+            ppr = self._ppr
+            for a in range(JOINTS):
+                if math.floor(f[POS_CMD + a] * ppr[a] + 0.5) != sent[a]:
+                    c.cmd_mismatch += 1
+                    self._rebase_pending = True
+                    break
         self._prev_state_run = is_run
         health = YrcHealth.OK
         if state == RtMsgState.RUN_STALL:
@@ -475,8 +479,8 @@ class YrcClient:
         elif is_run:
             self._run_cycles += 1
             if self._run_cycles > self.yrc.sync_grace_cycles:
-                sync = s.sync_state
-                if sync.any() and not (sync == SyncState.IN_SYNC).all():
+                # all zero: no speed-feedback feature, the sync state is unknown
+                if not s.all_in_sync and any(s.sync_bytes):
                     c.out_of_sync_states += 1
                     health = YrcHealth.OUT_OF_SYNC
             else:
@@ -486,32 +490,39 @@ class YrcClient:
         if s.msg_code != 0:
             c.code_states += 1
             self._set_fault(YrcHealth.CONTROLLER_CODE)
-        self._check_following(s, dt)
-        self._prev_fb[:] = s.pos_fb_rad
-        self._prev_set[:] = s.pos_set_rad
+        self._check_following(s, f, dt)
         if self.fault is None:
             self._health = health
-        # settle detection for the stop: pos_set unchanged in pulses
-        set_p = rad_to_pulses(s.pos_set_rad)
-        if np.array_equal(set_p, self._set_p_prev):
-            self._settled += 1
-        else:
-            self._settled = 0
-            self._set_p_prev[:] = set_p
+        if self._ramp is not None:
+            # settle detection for the stop: pos_set unchanged in pulses
+            ppr = self._ppr
+            same = True
+            for a in range(JOINTS):
+                p = math.floor(f[POS_SET + a] * ppr[a] + 0.5)
+                if p != self._set_p_prev[a]:
+                    self._set_p_prev[a] = p
+                    same = False
+            self._settled = self._settled + 1 if same else 0
 
-    def _check_following(self, s: StateSample, dt: float) -> None:
-        """pos_fb must follow pos_set: |pos_set - pos_fb| <= tol + lag * recent |v_set|."""
+    def _check_following(self, s: StateSample, f: tuple, dt: float) -> None:
+        """pos_fb must follow pos_set: |pos_set - pos_fb| <= tol + lag * recent peak |v_set|
+        (a peak hold decaying over follow_lag_s). Scalar Python: six axes."""
         y = self.yrc
-        ring = self._vel_ring
-        np.subtract(s.pos_set_rad, self._prev_set, out=ring[self._vel_idx])
-        np.abs(ring[self._vel_idx], out=ring[self._vel_idx])
-        ring[self._vel_idx] /= dt
-        self._vel_idx = (self._vel_idx + 1) % self._follow_window
-        err = self._err
-        np.subtract(s.pos_set_rad, s.pos_fb_rad, out=err)
-        np.abs(err, out=err)
-        allow = y.follow_tolerance_rad + y.follow_lag_s * ring[:self._follow_window].max(axis=0)
-        if (err > allow).any():
+        tol, lag = y.follow_tolerance_rad, y.follow_lag_s
+        prev = self._prev_set
+        peak = self._vel_peak
+        decay = self._peak_decay
+        bad = False
+        for a in range(JOINTS):
+            pset = f[POS_SET + a]
+            v = abs(pset - prev[a]) / dt
+            pk = peak[a] * decay
+            pk = v if v > pk else pk
+            peak[a] = pk
+            if abs(pset - f[POS_FB + a]) > tol + lag * pk:
+                bad = True
+        self._prev_set = f[POS_SET:POS_SET + JOINTS]
+        if bad:
             if self._follow_bad_since_ns is None:
                 self._follow_bad_since_ns = s.rx_ns
             elif s.rx_ns - self._follow_bad_since_ns >= y.follow_fault_s * 1e9:
@@ -587,8 +598,8 @@ class YrcClient:
         which |a| <= stop_decel (and ACC_MAX) and |j| <= stop_jerk on every axis."""
         y = self.yrc
         g = self.guard
-        v0 = g.inc_p.astype(np.float64)                      # pulse / cycle
-        a0 = (g.inc_p - g.prev_inc_p).astype(np.float64)     # pulse / cycle^2
+        v0 = np.array(g.inc_p, dtype=np.float64)                          # pulse / cycle
+        a0 = v0 - np.array(g.prev_inc_p, dtype=np.float64)                # pulse / cycle^2
         a_cap = np.minimum(y.stop_decel_radps2 * PULSES_PER_RAD * CYCLE_S ** 2,
                            self.limits.acc_max_pulses.astype(np.float64))
         j_cap = y.stop_jerk_radps3 * PULSES_PER_RAD * CYCLE_S ** 3
@@ -619,7 +630,7 @@ class YrcClient:
         h00 = 2 * k ** 3 - 3 * k ** 2 + 1
         h10 = k ** 3 - 2 * k ** 2 + k
         vel = v0 * h00 + n * a0 * h10                        # pulses / cycle, per step
-        positions = g.pos_p.astype(np.float64) + np.cumsum(vel, axis=0)
+        positions = np.array(g.pos_p, dtype=np.float64) + np.cumsum(vel, axis=0)
         self._ramp = (positions / PULSES_PER_RAD, 0)
 
     def ramp_command(self) -> bool:

@@ -349,35 +349,55 @@ def encode_state(s: StateFields) -> bytes:
                       *_eight(s.acc_cmd), *_eight(s.acc_set), *sync, s.loop_time)
 
 
+_FLOATS64 = struct.Struct("<64f")
+_IN_SYNC_ALL = bytes([4] * JOINTS)
+
+# offsets of the eight-float fields in StateSample.values
+POS_CMD, POS_SET, POS_FB, VEL_CMD, VEL_SET, VEL_FB, ACC_CMD, ACC_SET = range(0, 64, 8)
+
+
 class StateSample:
-    """One decoded state packet, in preallocated arrays (6 joints, S L U R B T).
+    """One decoded state packet (6 joints, S L U R B T), in preallocated storage.
 
     seq: the controller's u8 sequence number; rx_ns: CLOCK_MONOTONIC receive time [ns];
     pos_cmd_rad / pos_set_rad / pos_fb_rad [rad] (pos_fb is the encoder: the measured position);
     vel_fb_rad_s: derived by the client from pos_fb differences [rad/s] (the wire's `vel_fb`,
-    suspect, is kept as wire_vel_fb_rad_s); vel_cmd / vel_set [rad/s]; msg_state, msg_code;
-    sync_state (6,) uint8 of SyncState values.
+    suspect, is kept as wire_vel_fb_rad_s); vel_cmd_rad_s / vel_set_rad_s [rad/s];
+    acc_cmd_rad_s2 / acc_set_rad_s2 [rad/s^2]; msg_state, msg_code; sync_state (6,) uint8 of
+    SyncState values (sync_bytes: the same as bytes). The arrays are views into `values`
+    (the 64 floats of the packet as float64); `floats` is the same as a tuple.
     """
 
-    __slots__ = ("seq", "rx_ns", "msg_state", "msg_code", "pos_cmd_rad", "pos_set_rad",
-                 "pos_fb_rad", "vel_cmd_rad_s", "vel_set_rad_s", "wire_vel_fb_rad_s",
-                 "acc_cmd_rad_s2", "acc_set_rad_s2", "vel_fb_rad_s", "sync_state")
+    __slots__ = ("seq", "rx_ns", "msg_state", "msg_code", "values", "floats", "sync_bytes",
+                 "pos_cmd_rad", "pos_set_rad", "pos_fb_rad", "vel_cmd_rad_s", "vel_set_rad_s",
+                 "wire_vel_fb_rad_s", "acc_cmd_rad_s2", "acc_set_rad_s2", "vel_fb_rad_s")
 
     def __init__(self):
         self.seq = 0
         self.rx_ns = 0
         self.msg_state = 0
         self.msg_code = 0
-        self.pos_cmd_rad = np.zeros(JOINTS)
-        self.pos_set_rad = np.zeros(JOINTS)
-        self.pos_fb_rad = np.zeros(JOINTS)
-        self.vel_cmd_rad_s = np.zeros(JOINTS)
-        self.vel_set_rad_s = np.zeros(JOINTS)
-        self.wire_vel_fb_rad_s = np.zeros(JOINTS)
-        self.acc_cmd_rad_s2 = np.zeros(JOINTS)
-        self.acc_set_rad_s2 = np.zeros(JOINTS)
+        self.values = np.zeros(64)
+        self.floats = (0.0,) * 64
+        self.sync_bytes = bytes(JOINTS)
+        v = self.values
+        self.pos_cmd_rad = v[POS_CMD:POS_CMD + JOINTS]
+        self.pos_set_rad = v[POS_SET:POS_SET + JOINTS]
+        self.pos_fb_rad = v[POS_FB:POS_FB + JOINTS]
+        self.vel_cmd_rad_s = v[VEL_CMD:VEL_CMD + JOINTS]
+        self.vel_set_rad_s = v[VEL_SET:VEL_SET + JOINTS]
+        self.wire_vel_fb_rad_s = v[VEL_FB:VEL_FB + JOINTS]
+        self.acc_cmd_rad_s2 = v[ACC_CMD:ACC_CMD + JOINTS]
+        self.acc_set_rad_s2 = v[ACC_SET:ACC_SET + JOINTS]
         self.vel_fb_rad_s = np.zeros(JOINTS)
-        self.sync_state = np.zeros(JOINTS, dtype=np.uint8)
+
+    @property
+    def sync_state(self) -> np.ndarray:
+        return np.frombuffer(self.sync_bytes, dtype=np.uint8)
+
+    @property
+    def all_in_sync(self) -> bool:
+        return self.sync_bytes == _IN_SYNC_ALL
 
     @property
     def pos_fb(self):
@@ -392,10 +412,10 @@ class StateSample:
         self.rx_ns = other.rx_ns
         self.msg_state = other.msg_state
         self.msg_code = other.msg_code
-        for name in ("pos_cmd_rad", "pos_set_rad", "pos_fb_rad", "vel_cmd_rad_s",
-                     "vel_set_rad_s", "wire_vel_fb_rad_s", "acc_cmd_rad_s2", "acc_set_rad_s2",
-                     "vel_fb_rad_s", "sync_state"):
-            getattr(self, name)[:] = getattr(other, name)
+        self.values[:] = other.values
+        self.floats = other.floats
+        self.sync_bytes = other.sync_bytes
+        self.vel_fb_rad_s[:] = other.vel_fb_rad_s
 
 
 def decode_state_into(data, nbytes: int, sample: StateSample) -> bool:
@@ -403,22 +423,15 @@ def decode_state_into(data, nbytes: int, sample: StateSample) -> bool:
     272 bytes, a defined msg_state, and every float field finite. Never raises."""
     if nbytes != STATE_SIZE:
         return False
-    f = STATE.unpack_from(data)
-    if f[0] not in RT_MSG_STATE_VALUES:
+    if data[0] not in RT_MSG_STATE_VALUES:
         return False
-    for v in f[3:67]:
-        if not math.isfinite(v):
-            return False
-    sample.msg_state = f[0]
-    sample.msg_code = f[1]
-    sample.seq = f[2]
-    sample.pos_cmd_rad[:] = f[3:9]
-    sample.pos_set_rad[:] = f[11:17]
-    sample.pos_fb_rad[:] = f[19:25]
-    sample.vel_cmd_rad_s[:] = f[27:33]
-    sample.vel_set_rad_s[:] = f[35:41]
-    sample.wire_vel_fb_rad_s[:] = f[43:49]
-    sample.acc_cmd_rad_s2[:] = f[51:57]
-    sample.acc_set_rad_s2[:] = f[59:65]
-    sample.sync_state[:] = f[67:73]
+    floats = _FLOATS64.unpack_from(data, 4)
+    if not math.isfinite(sum(floats)):       # NaN and inf propagate; float32s cannot overflow
+        return False
+    sample.msg_state = data[0]
+    sample.msg_code = data[1]
+    sample.seq = data[2]
+    sample.values[:] = floats
+    sample.floats = floats
+    sample.sync_bytes = bytes(data[260:266])
     return True

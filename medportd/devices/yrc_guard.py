@@ -22,100 +22,115 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from medportd.hc10 import CYCLE_S, PULSES_PER_RAD, IncrementLimits, rad_to_pulses
 
 JOINTS = 6
+_NANS = [math.nan] * JOINTS
 
 
 class SetpointGuard:
-    """Limits setpoints [rad] in place. `rebase()` sets the starting point (a controller state);
-    `next(q)` returns the array that goes on the wire (a preallocated buffer, valid until the
-    next call)."""
+    """Limits setpoints [rad]. `rebase()` sets the starting point (a controller state);
+    `next(q)` returns the six values that go on the wire (a preallocated list, valid until the
+    next call). Scalar Python on purpose: for six axes it is several times faster than numpy."""
 
     def __init__(self, lower_rad, upper_rad, limits: IncrementLimits):
-        ppr = PULSES_PER_RAD
-        self.lower_p = np.array([math.ceil(lo * p) + 1 for lo, p in zip(lower_rad, ppr)],
-                                dtype=np.int64)
-        self.upper_p = np.array([math.floor(hi * p) - 1 for hi, p in zip(upper_rad, ppr)],
-                                dtype=np.int64)
-        self.inc_max = np.asarray(limits.inc_max_pulses, dtype=np.int64).copy()
-        self.acc_max = np.asarray(limits.acc_max_pulses, dtype=np.int64).copy()
-        self._acc_f = self.acc_max.astype(np.float64)
-        self.pos_p = np.zeros(JOINTS, dtype=np.int64)      # last setpoint [pulse]
-        self.inc_p = np.zeros(JOINTS, dtype=np.int64)      # last increment [pulse/cycle]
-        self.prev_inc_p = np.zeros(JOINTS, dtype=np.int64)
-        self.out_rad = np.zeros(JOINTS)
-        self._target = np.zeros(JOINTS)
+        ppr = [float(p) for p in PULSES_PER_RAD]
+        self._ppr = ppr
+        self.lower_p = [math.ceil(lo * p) + 1 for lo, p in zip(lower_rad, ppr)]
+        self.upper_p = [math.floor(hi * p) - 1 for hi, p in zip(upper_rad, ppr)]
+        self.inc_max = [int(v) for v in limits.inc_max_pulses]
+        self.acc_max = [int(v) for v in limits.acc_max_pulses]
+        self.pos_p = [0] * JOINTS          # last setpoint [pulse]
+        self.inc_p = [0] * JOINTS          # last increment [pulse/cycle]
+        self.prev_inc_p = [0] * JOINTS
+        self.out_rad = [0.0] * JOINTS
+        # per axis: ppr, lower, upper, INC_MAX, ACC_MAX, and the room beyond which the braking
+        # bound cannot bite (INC_MAX + INC_MAX^2 / (2 ACC_MAX) + 2 pulses)
+        self._axes = tuple(
+            (p, lo, hi, im, am, im + im * im / (2.0 * am) + 2.0)
+            for p, lo, hi, im, am in zip(ppr, self.lower_p, self.upper_p, self.inc_max,
+                                         self.acc_max))
         self.nonfinite = 0        # setpoints with a non-finite or malformed target
         self.limited = 0          # setpoints changed by the range or increment limits
 
     def in_range(self, q_rad) -> bool:
         p = rad_to_pulses(q_rad)
-        return bool(np.all(p >= self.lower_p) and np.all(p <= self.upper_p))
+        return all(lo <= int(v) <= hi for v, lo, hi in zip(p, self.lower_p, self.upper_p))
 
     def rebase(self, pos_rad, vel_radps=None) -> None:
         """Start from a controller state: position [rad] and velocity [rad/s] of the set
         trajectory (pos_set, vel_set)."""
-        self.pos_p[:] = rad_to_pulses(pos_rad)
-        if vel_radps is None:
-            self.inc_p[:] = 0
-        else:
-            inc = np.rint(np.asarray(vel_radps, dtype=np.float64) * CYCLE_S * PULSES_PER_RAD)
-            inc = np.where(np.isfinite(inc), inc, 0.0)
-            self.inc_p[:] = np.clip(inc, -self.inc_max, self.inc_max).astype(np.int64)
-        self.prev_inc_p[:] = self.inc_p
-        self.out_rad[:] = self.pos_p / PULSES_PER_RAD
+        self.pos_p[:] = [int(v) for v in rad_to_pulses(pos_rad)]
+        for a in range(JOINTS):
+            inc = 0
+            if vel_radps is not None:
+                v = float(vel_radps[a]) * CYCLE_S * self._ppr[a]
+                if math.isfinite(v):
+                    inc = max(-self.inc_max[a], min(self.inc_max[a], int(round(v))))
+            self.inc_p[a] = inc
+            self.prev_inc_p[a] = inc
+            self.out_rad[a] = self.pos_p[a] / self._ppr[a]
 
-    def hold(self) -> np.ndarray:
+    def hold(self) -> list:
         """The setpoint that brakes as hard as allowed toward standing still."""
         return self.next(None)
 
-    def next(self, q_rad) -> np.ndarray:
-        target = self._target
-        ok = True
-        if q_rad is None:
-            target[:] = np.nan
-            ok = False
-        else:
+    def next(self, q_rad) -> list:
+        ok = q_rad is not None
+        if ok:
             try:
-                target[:] = q_rad
-            except (TypeError, ValueError):
-                target[:] = np.nan
+                targets = [float(q_rad[a]) for a in range(JOINTS)]
+            except (TypeError, ValueError, IndexError, KeyError):
                 ok = False
-        finite = np.isfinite(target)
-        if not finite.all():
-            if ok:
-                self.nonfinite += 1
-            # hold: aim at where the axis would stop at full braking (no step back)
-            target[~finite] = (self.pos_p / PULSES_PER_RAD)[~finite]
-        target_p = np.rint(np.clip(target * PULSES_PER_RAD, self.lower_p, self.upper_p))
-        desired = target_p.astype(np.int64) - self.pos_p
-
-        inc_max, acc_max, acc_f = self.inc_max, self.acc_max, self._acc_f
-        lo = np.maximum(-inc_max, self.inc_p - acc_max)
-        hi = np.minimum(inc_max, self.inc_p + acc_max)
-        room_up = np.maximum(self.upper_p - self.pos_p, 0).astype(np.float64)
-        room_dn = np.maximum(self.pos_p - self.lower_p, 0).astype(np.float64)
-        brake_up = np.floor(-acc_f + np.sqrt(acc_f * acc_f + 2.0 * acc_f * room_up)).astype(np.int64)
-        brake_dn = np.floor(-acc_f + np.sqrt(acc_f * acc_f + 2.0 * acc_f * room_dn)).astype(np.int64)
-        hi_b = np.minimum(hi, brake_up)
-        lo_b = np.maximum(lo, -brake_dn)
-        feasible = lo_b <= hi_b
-        lo = np.where(feasible, lo_b, lo)
-        hi = np.where(feasible, hi_b, hi)
-        inc = np.clip(desired, lo, hi)
-        new_p = np.clip(self.pos_p + inc, self.lower_p, self.upper_p)
-        inc = new_p - self.pos_p
-        if ok and finite.all() and not np.array_equal(inc, desired):
+        if not ok:
+            targets = _NANS
+        nonfinite = False
+        changed = False
+        pos_p, inc_p, prev_inc_p, out = self.pos_p, self.inc_p, self.prev_inc_p, self.out_rad
+        sqrt, floor, isfinite = math.sqrt, math.floor, math.isfinite
+        for a, (ppr, lower, upper, inc_max, acc_max, far) in enumerate(self._axes):
+            p0 = pos_p[a]
+            v0 = inc_p[a]
+            x = targets[a] * ppr
+            if isfinite(x):
+                # clamp in float first: a huge finite target must not overflow the rounding
+                x = lower if x < lower else upper if x > upper else x
+                desired = floor(x + 0.5) - p0
+            else:
+                nonfinite = True
+                desired = 0
+            lo = v0 - acc_max
+            if lo < -inc_max:
+                lo = -inc_max
+            hi = v0 + acc_max
+            if hi > inc_max:
+                hi = inc_max
+            room_up = upper - p0
+            room_dn = p0 - lower
+            if room_up < far or room_dn < far:       # near a range end: braking bound
+                hi_b = min(hi, floor(-acc_max + sqrt(acc_max * acc_max
+                                                     + 2.0 * acc_max * max(room_up, 0))))
+                lo_b = max(lo, -floor(-acc_max + sqrt(acc_max * acc_max
+                                                      + 2.0 * acc_max * max(room_dn, 0))))
+                if lo_b <= hi_b:
+                    lo, hi = lo_b, hi_b
+            inc = lo if desired < lo else hi if desired > hi else desired
+            p1 = p0 + inc
+            if p1 < lower or p1 > upper:
+                p1 = lower if p1 < lower else upper
+                inc = p1 - p0
+            if inc != desired:
+                changed = True
+            prev_inc_p[a] = v0
+            inc_p[a] = inc
+            pos_p[a] = p1
+            out[a] = p1 / ppr
+        if nonfinite and ok:
+            self.nonfinite += 1
+        elif ok and changed:
             self.limited += 1
-        self.prev_inc_p[:] = self.inc_p
-        self.inc_p[:] = inc
-        self.pos_p[:] = new_p
-        np.divide(new_p, PULSES_PER_RAD, out=self.out_rad)
-        return self.out_rad
+        return out
 
     @property
     def at_rest(self) -> bool:
-        return not self.inc_p.any()
+        return not any(self.inc_p)

@@ -368,12 +368,17 @@ class YrcControllerSim:
                   *self._status_clients]:
             if s is not None:
                 try:
+                    s.shutdown(socket.SHUT_RDWR)      # wakes a thread blocked in accept/recv
+                except OSError:
+                    pass
+                try:
                     s.close()
                 except OSError:
                     pass
+        deadline = time.monotonic() + 1.0
         for t in self._threads:
             if t is not threading.current_thread():
-                t.join(timeout=1.0)
+                t.join(timeout=max(0.0, deadline - time.monotonic()))
 
     def __enter__(self):
         return self

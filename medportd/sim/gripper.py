@@ -1,0 +1,189 @@
+"""Simulated 4-jaw gripper on a pty, speaking `medportd.devices.gripper_codec`.
+
+`GripperSim(config, object_between_jaws=callable)`: `start()` opens a pty (`port` is the slave's
+path for the client); then either `start_realtime()` (a thread at feedback_rate_hz) or
+`step(dt_s)` per lockstep tick. Each step reads the pending commands, moves the jaws and writes
+one feedback frame.
+
+Jaw model: positions 1 (open) .. 0 (closed). Closing runs at 1/closing_time_s, opening at
+1/opening_time_s (full travel). The world says through `object_between_jaws()` (or
+`set_object_between_jaws(bool)`) whether the fuselage is between the jaws; if so, closing jaws
+stop at `contact_position` and push with the commanded torque limit (load = torque), and the
+gripper sets "closed on object" once all four touch. Without an object the jaws close fully with
+a small load. Moving jaws show a friction load of 0.05.
+
+Faults (attributes of `faults`): `stuck_jaw` (index or None: that jaw does not move),
+`silent` (no feedback), `corrupt_probability` (one byte of a frame flipped), `fault_flag`.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import threading
+import time
+import tty
+from dataclasses import dataclass
+
+from medportd.config import SimGripperConfig
+from medportd.devices import gripper_codec as codec
+
+JAWS = codec.JAWS
+FRICTION_LOAD = 0.05
+
+
+@dataclass
+class GripperFaults:
+    stuck_jaw: int | None = None
+    silent: bool = False
+    corrupt_probability: float = 0.0
+    fault_flag: bool = False
+
+
+class GripperSim:
+    def __init__(self, config: SimGripperConfig | None = None, object_between_jaws=None,
+                 seed: int = 1):
+        self.config = config or SimGripperConfig()
+        self._object_hook = object_between_jaws
+        self._object = False
+        self.faults = GripperFaults()
+        self.rng = random.Random(seed)
+        self.position = [1.0] * JAWS
+        self.load = [0.0] * JAWS
+        self.commanded_closed = False
+        self.torque = 0.0
+        self.last_cmd_seq = 0
+        self.fb_seq = 0
+        self.commands: list[codec.GripperCommand] = []
+        self.parser = codec.FrameParser()
+        self.bad_commands = 0
+        self.sim_time_s = 0.0
+        self._master = None
+        self._slave = None
+        self.port = None
+        self._thread = None
+        self._closed = False
+        self._lock = threading.Lock()
+
+    def start(self) -> "GripperSim":
+        self._master, self._slave = os.openpty()
+        tty.setraw(self._slave)
+        os.set_blocking(self._master, False)
+        self.port = os.ttyname(self._slave)
+        return self
+
+    def start_realtime(self) -> None:
+        self._thread = threading.Thread(target=self._run, name="gripper-sim", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        period_ns = int(1e9 / self.config.feedback_rate_hz)
+        next_ns = time.monotonic_ns() + period_ns
+        while not self._closed:
+            now = time.monotonic_ns()
+            if now < next_ns:
+                time.sleep((next_ns - now) / 1e9)
+            self.step(period_ns / 1e9)
+            next_ns += period_ns
+            now = time.monotonic_ns()
+            if now > next_ns + period_ns:
+                next_ns += ((now - next_ns) // period_ns) * period_ns
+
+    def set_object_between_jaws(self, present: bool) -> None:
+        self._object = bool(present)
+
+    def object_present(self) -> bool:
+        return bool(self._object_hook()) if self._object_hook is not None else self._object
+
+    def _read_commands(self) -> None:
+        try:
+            while True:
+                data = os.read(self._master, 4096)
+                if not data:
+                    break
+                self.parser.feed(data)
+        except (BlockingIOError, InterruptedError):
+            pass
+        except OSError:
+            return
+        while True:
+            frame = self.parser.next_frame()
+            if frame is None:
+                break
+            cmd = codec.decode_command(*frame)
+            if cmd is None:
+                self.bad_commands += 1
+                continue
+            self.commands.append(cmd)
+            self.last_cmd_seq = cmd.cmd_seq
+            if cmd.kind == codec.FrameType.CLOSE:
+                self.commanded_closed = True
+                self.torque = cmd.torque_fraction
+            else:
+                self.commanded_closed = False
+
+    def step(self, dt_s: float) -> None:
+        """Advance dt_s: read commands, move the jaws, write one feedback frame."""
+        with self._lock:
+            if self._closed:
+                return
+            self._read_commands()
+            self.sim_time_s += dt_s
+            present = self.object_present()
+            stop_at = self.config.contact_position if present else 0.0
+            moving = False
+            for j in range(JAWS):
+                if self.faults.stuck_jaw == j:
+                    self.load[j] = FRICTION_LOAD if self.commanded_closed else 0.0
+                    continue
+                p = self.position[j]
+                if self.commanded_closed:
+                    if p > stop_at:
+                        p = max(stop_at, p - dt_s / self.config.closing_time_s)
+                        moving = moving or p > stop_at
+                    elif present and p < stop_at:
+                        pass                      # already inside: the object came late
+                    if p <= stop_at + 1e-12 and present:
+                        self.load[j] = self.torque
+                    elif p <= 1e-12:
+                        self.load[j] = FRICTION_LOAD
+                    else:
+                        self.load[j] = FRICTION_LOAD
+                else:
+                    if p < 1.0:
+                        p = min(1.0, p + dt_s / self.config.opening_time_s)
+                        moving = moving or p < 1.0
+                    self.load[j] = FRICTION_LOAD if p < 1.0 else 0.0
+                self.position[j] = p
+            on_object = (self.commanded_closed and present and self.faults.stuck_jaw is None
+                         and all(abs(p - stop_at) < 1e-9 for p in self.position))
+            flags = ((codec.FLAG_CLOSED_ON_OBJECT if on_object else 0)
+                     | (codec.FLAG_MOVING if moving else 0)
+                     | (codec.FLAG_COMMANDED_CLOSED if self.commanded_closed else 0)
+                     | (codec.FLAG_FAULT if self.faults.fault_flag else 0))
+            self.fb_seq = (self.fb_seq + 1) & 0xFF
+            if self.faults.silent:
+                return
+            frame = bytearray(codec.encode_feedback(self.fb_seq, self.last_cmd_seq, flags,
+                                                    self.position, self.load))
+            if self.faults.corrupt_probability and \
+                    self.rng.random() < self.faults.corrupt_probability:
+                frame[self.rng.randrange(len(frame))] ^= 1 << self.rng.randrange(8)
+            try:
+                os.write(self._master, bytes(frame))
+            except (BlockingIOError, OSError):
+                pass
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        with self._lock:
+            self._closed = True
+        if self._thread is not None:
+            self._thread.join(timeout=1.0)
+        for fd in (self._master, self._slave):
+            if fd is not None:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
