@@ -75,6 +75,19 @@ class Faults:
     ignore_next_commands: int = 0      # the socket eats this many datagrams unseen
 
 
+@dataclasses.dataclass(frozen=True)
+class CycleRecord:
+    """One controller cycle, recorded when `record=True` (for tests and analysis)."""
+    cycle: int
+    rt_state: int                 # state after this cycle's transition (as sent)
+    sync_state: tuple             # per-axis SyncState after the cycle
+    increments: tuple             # pulse increments computed this cycle (0 if no motion call)
+    applied: bool                 # handed to the servo (motion ready, not stopped)
+    pos_cmd_pulses: tuple         # prevPosCmd after the cycle
+    pos_set_pulses: tuple         # prevPosSet after the cycle
+    received: bool                # a datagram was consumed this cycle
+
+
 class _RtTask:
     """`IncMoveLoopStart`: one run of the real-time task, START to exit."""
 
@@ -92,6 +105,8 @@ class _RtTask:
         self.log = None                   # _update_log_msg_data copy; None: still empty
         self.ready = threading.Event()    # the first IDLE packet was sent (or the task ended)
         self.recv = codec.decode_command(b"")
+        self.motion_called = False
+        self.applied = False
 
     # -- pre-loop -------------------------------------------------------------------------
     def pre_loop(self) -> None:
@@ -114,8 +129,8 @@ class _RtTask:
             sim._status_changed()
             self.rt_state = RtMsgState.IDLE
             self.state_entry = True
-            self._send_state()                     # no sequence++ before the first packet
             self.in_loop = True
+            self._send_state()                     # no sequence++ before the first packet
         finally:
             self.ready.set()
 
@@ -150,6 +165,10 @@ class _RtTask:
             self.client_addr = addr                # the last sender is adopted every time
             self.recv = codec.decode_command(data)
             sim.datagrams_received += 1
+            if self.recv.msg_state == RtMsgState.INITIALIZE:
+                sim.hello_datagrams += 1
+            if sim.record:
+                sim.command_log.append(bytes(data))
             return True
 
     def _send_state(self) -> None:
@@ -222,8 +241,11 @@ class _RtTask:
             ret = sim.sync.set_motion(mode, pulses, self.recv.inc_factor, self.recv.acc_factor)
         else:
             ret = sim.sync.set_motion(mode)
-        if self.motion_ready and not sim.stop_flag:
+        applied = self.motion_ready and not sim.stop_flag
+        if applied:
             sim.servo.apply_increments(sim.sync.increments)
+        self.motion_called = True
+        self.applied = applied
         return ret
 
     def cycle(self, recv_timeout_s: float) -> None:
@@ -259,6 +281,8 @@ class _RtTask:
                 self._set_motion(MotionType.STALL)
                 self._set_state(RtMsgState.RUN_STALL)
             else:
+                if self.recv.msg_sequence != sim.sequence:
+                    sim.echo_mismatches += 1       # not checked by the controller in RUN
                 self._set_motion(MotionType.SYNC)
         elif state == RtMsgState.RUN_STALL:
             self.state_entry = False
@@ -279,6 +303,14 @@ class _RtTask:
             return self._exit()
         sim.servo.step()
         self.cycles += 1
+        if sim.record:
+            d = sim.sync.data
+            sim.cycle_log.append(CycleRecord(
+                self.cycles, int(self.rt_state), tuple(int(x) for x in d.state),
+                tuple(sim.sync.increments) if self.motion_called else (0,) * JOINTS,
+                bool(self.motion_called and self.applied), tuple(d.prev_pos_cmd),
+                tuple(d.prev_pos_set), received))
+        self.motion_called = False
         sim._cycle_faults(self)
         self._update_log()
         sim.sequence = (sim.sequence + 1) & 0xFF
@@ -292,7 +324,7 @@ class YrcControllerSim:
 
     def __init__(self, config: SimRobotConfig | None = None, host: str = "127.0.0.1",
                  motion_port: int = 0, status_port: int = 0, udp_port: int = 0,
-                 seed: int = 1):
+                 seed: int = 1, record: bool = False):
         self.config = config or SimRobotConfig()
         self.host = host
         self._req_ports = (motion_port, status_port, udp_port)
@@ -323,7 +355,12 @@ class YrcControllerSim:
         self._status_clients: list[socket.socket] = []
         self._motion_conn: socket.socket | None = None
         self._delayed: list = []
+        self.record = record
+        self.command_log: list[bytes] = []          # raw datagrams received (record=True)
+        self.cycle_log: list[CycleRecord] = []      # (record=True)
         # counters
+        self.hello_datagrams = 0
+        self.echo_mismatches = 0
         self.datagrams_received = 0
         self.states_built = 0
         self.states_sent = 0
