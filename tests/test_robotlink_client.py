@@ -249,7 +249,8 @@ def test_sequence_persists_across_restarts_and_start_seeds_from_pos_set():
         last_seq = link.sim.sequence
         link.client = type(link.client)(link.client.yrc, link.config.robot, clock_ns=link.clock)
         again = link.start()
-        assert again.seq == (last_seq + 1) % 256                 # no restart at 0
+        # the first IDLE packet carries the counter as it stands (no ++ before it): no reset
+        assert last_seq > 30 and again.seq == last_seq
         assert link.sim.hello_datagrams == 2                     # one per start
 
 

@@ -545,6 +545,11 @@ class YrcClient:
         return self._latest if self._have_state else None
 
     @property
+    def local_address(self):
+        """(ip, port) of the client's UDP socket (where the controller sends states)."""
+        return self._udp.getsockname() if self._udp is not None else None
+
+    @property
     def streaming(self) -> bool:
         return self._streaming
 
