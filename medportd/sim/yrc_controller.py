@@ -729,8 +729,9 @@ def main(argv: list[str] | None = None) -> int:
         pass
     sim.close()
     print(f"yrc_controller: datagrams_received={sim.datagrams_received} "
-          f"states_sent={sim.states_sent} states_dropped={sim.states_dropped} "
-          f"sequence_fixes={sim.sequence_fixes}", flush=True)
+          f"hello_datagrams={sim.hello_datagrams} states_sent={sim.states_sent} "
+          f"states_dropped={sim.states_dropped} sequence_fixes={sim.sequence_fixes} "
+          f"echo_mismatches={sim.echo_mismatches}", flush=True)
     return 0
 
 
