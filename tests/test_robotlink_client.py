@@ -290,3 +290,71 @@ def test_unhandled_and_malformed_motion_ctrl_get_the_controller_replies():
         assert second.recv(10) == b""                            # one connection only
         second.close()
         conn.close()
+
+
+def test_alarm_mid_run_stops_the_robot_and_is_detected():
+    with YrcLockstep(sim_overrides={"alarm_after_s": 0.4}) as link:
+        first = link.start()
+        q0 = first.pos_set_rad.copy()
+        for k in range(400):
+            link.tick(smooth_target(q0, k, amplitude=(0.2,) * 6, period_s=2.0))
+            if link.client.fault is not None:
+                break
+        assert link.client.fault == YrcHealth.FEEDBACK_NOT_FOLLOWING
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline and \
+                (link.client.poll_status() is None or link.client.robot_status.in_error == 0):
+            time.sleep(0.01)
+        st = link.client.robot_status
+        assert st.in_error == 1 and st.error_code == 4321 and st.motion_possible == 0
+
+
+def test_silent_controller_is_link_lost_after_the_timeout():
+    with YrcLockstep(sim_overrides={"silent_after_s": 0.2}) as link:
+        first = link.start()
+        for _ in range(50):
+            link.tick(first.pos_set_rad)
+        assert link.client.health == YrcHealth.OK
+        for _ in range(int(link.client.yrc.link_timeout_s / CYCLE_S) + 3):
+            link.tick(first.pos_set_rad)
+        assert link.client.fault == YrcHealth.LINK_LOST
+        assert link.client.counters.link_lost == 1
+        link.sim.faults.silent_after_s = None
+
+
+def test_delayed_state_packets_are_answered_late_and_the_stream_recovers():
+    with YrcLockstep(record=True) as link:
+        first = link.start()
+        q0 = first.pos_set_rad.copy()
+        k = 0
+        for _ in range(100):
+            link.tick(smooth_target(q0, k)); k += 1
+        link.sim.faults.delay_state_probability = 1.0        # lockstep: one cycle late
+        for _ in range(3):
+            link.tick(smooth_target(q0, k)); k += 1
+        link.sim.faults.delay_state_probability = 0.0
+        for _ in range(100):
+            link.tick(smooth_target(q0, k)); k += 1
+        assert link.sim.states_delayed == 3
+        assert link.client.counters.stall_states >= 1
+        assert link.sim.cycle_log[-1].sync_state == (SyncState.IN_SYNC,) * 6
+        assert link.client.fault is None and link.sim.task.in_loop
+
+
+def test_feedback_follows_the_command_after_the_dead_time():
+    with YrcLockstep(record=True) as link:
+        first = link.start()
+        q0 = first.pos_set_rad.copy()
+        sent_at, seen_at = None, None
+        target = q0.copy()
+        for k in range(60):
+            if k == 10:
+                target = q0 + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.001])   # one small step
+                sent_at = link.clock.now_ns
+            s = link.tick(target)
+            if sent_at is not None and seen_at is None and s is not None and \
+                    abs(s.pos_fb_rad[5] - q0[5]) > 0.0005:
+                seen_at = s.rx_ns
+        delay_s = (seen_at - sent_at) / 1e9
+        # 4 ms to the controller, 36 ms servo dead time, ~4 ms lag: the measured >= 40 ms chain
+        assert 0.040 <= delay_s <= 0.056

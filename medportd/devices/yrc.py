@@ -50,8 +50,8 @@ import numpy as np
 
 from medportd.config import RobotConfig, YrcConfig
 from medportd.devices import yrc_codec as codec
-from medportd.devices.yrc_codec import (POS_CMD, POS_FB, POS_SET, MotionResult, RtMsgState,
-                                        StateSample)
+from medportd.devices.yrc_codec import (POS_CMD, POS_FB, POS_SET, VEL_CMD, MotionResult,
+                                        RtMsgState, StateSample)
 from medportd.devices.yrc_guard import SetpointGuard
 from medportd.errors import DeviceError, DeviceTimeout, ProtocolError
 from medportd.hc10 import CYCLE_S, PULSES_PER_RAD, increment_limits, rad_to_pulses
@@ -505,21 +505,30 @@ class YrcClient:
             self._settled = self._settled + 1 if same else 0
 
     def _check_following(self, s: StateSample, f: tuple, dt: float) -> None:
-        """pos_fb must follow pos_set: |pos_set - pos_fb| <= tol + lag * recent peak |v_set|
-        (a peak hold decaying over follow_lag_s). Scalar Python: six axes."""
+        """The robot must follow the command: pos_fb must follow pos_set (DEMO_MODE: pos_set is
+        an integrator and the encoder stands still), and in the loop's states pos_set must
+        follow pos_cmd (an alarm, HOLD or servo-off: increments are no longer executed), each
+        within tol + lag * recent peak speed (a peak hold decaying over follow_lag_s), for
+        longer than follow_fault_s. Scalar Python: six axes."""
         y = self.yrc
         tol, lag = y.follow_tolerance_rad, y.follow_lag_s
         prev = self._prev_set
         peak = self._vel_peak
         decay = self._peak_decay
+        check_cmd = s.msg_state != RtMsgState.IDLE      # IDLE's pos_cmd is stale or zero
         bad = False
         for a in range(JOINTS):
             pset = f[POS_SET + a]
             v = abs(pset - prev[a]) / dt
+            vc = abs(f[VEL_CMD + a])
+            if vc > v:
+                v = vc
             pk = peak[a] * decay
             pk = v if v > pk else pk
             peak[a] = pk
-            if abs(pset - f[POS_FB + a]) > tol + lag * pk:
+            allow = tol + lag * pk
+            if abs(pset - f[POS_FB + a]) > allow or \
+                    (check_cmd and abs(f[POS_CMD + a] - pset) > allow):
                 bad = True
         self._prev_set = f[POS_SET:POS_SET + JOINTS]
         if bad:

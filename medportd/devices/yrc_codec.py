@@ -350,6 +350,7 @@ def encode_state(s: StateFields) -> bytes:
 
 
 _FLOATS64 = struct.Struct("<64f")
+MAX_PLAUSIBLE_RAD = 50.0       # a joint position beyond this is not from a controller
 _IN_SYNC_ALL = bytes([4] * JOINTS)
 
 # offsets of the eight-float fields in StateSample.values
@@ -420,13 +421,17 @@ class StateSample:
 
 def decode_state_into(data, nbytes: int, sample: StateSample) -> bool:
     """Decode a datagram of `nbytes` into `sample`. False (sample untouched) unless it is exactly
-    272 bytes, a defined msg_state, and every float field finite. Never raises."""
+    272 bytes, a defined msg_state, every float field finite and every position within
+    +-MAX_PLAUSIBLE_RAD. Never raises."""
     if nbytes != STATE_SIZE:
         return False
     if data[0] not in RT_MSG_STATE_VALUES:
         return False
     floats = _FLOATS64.unpack_from(data, 4)
     if not math.isfinite(sum(floats)):       # NaN and inf propagate; float32s cannot overflow
+        return False
+    positions = floats[:24]
+    if max(positions) > MAX_PLAUSIBLE_RAD or min(positions) < -MAX_PLAUSIBLE_RAD:
         return False
     sample.msg_state = data[0]
     sample.msg_code = data[1]

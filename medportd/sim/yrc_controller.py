@@ -49,7 +49,7 @@ import numpy as np
 
 from medportd.config import SimRobotConfig
 from medportd.devices import yrc_codec as codec
-from medportd.devices.yrc_codec import MotionResult, RtMsgState, SyncState
+from medportd.devices.yrc_codec import MotionResult, RtMsgState
 from medportd.hc10 import CYCLE_S, PULSES_PER_RAD, rad_to_pulses
 from medportd.sim.yrc_servo import ServoModel
 from medportd.sim.yrc_sync import (CodeQueue, MotionFactors, MotionSync, MotionType,
@@ -107,6 +107,8 @@ class _RtTask:
         self.recv = codec.decode_command(b"")
         self.motion_called = False
         self.applied = False
+        self.drain_left = 0
+        self.drain_received = False
 
     # -- pre-loop -------------------------------------------------------------------------
     def pre_loop(self) -> None:
@@ -253,6 +255,8 @@ class _RtTask:
         sim = self.sim
         if sim.stop_flag or not self.in_loop:
             return self._exit()
+        if self.drain_left:
+            return self._drain_step()
         received = self._get_udp(recv_timeout_s)
         if not received:
             self.timeout_counter += 1
@@ -269,21 +273,22 @@ class _RtTask:
             if self.state_entry:
                 if self.recv.msg_sequence != sim.sequence:
                     sim.sequence_fixes += 1
+                    if sim.realtime_clock is None:
+                        # Lockstep: each drain read takes one step (4 ms of controller time,
+                        # no state sent), so the client can still answer meanwhile.
+                        self.drain_left = SEQUENCE_DRAIN_READS
+                        self.drain_received = received
+                        return self._drain_step()
                     for i in range(SEQUENCE_DRAIN_READS):
-                        self._get_udp(CYCLE_S if sim.realtime_clock is not None else 0.0)
+                        self._get_udp(CYCLE_S)
                         if self.recv.msg_sequence == sim.sequence:
                             break
                         if i == SEQUENCE_DRAIN_READS - 1:
                             sim.events.append("failed to get latest message")
                             return self._exit()
                 self.state_entry = False
-            if not received:
-                self._set_motion(MotionType.STALL)
-                self._set_state(RtMsgState.RUN_STALL)
-            else:
-                if self.recv.msg_sequence != sim.sequence:
-                    sim.echo_mismatches += 1       # not checked by the controller in RUN
-                self._set_motion(MotionType.SYNC)
+            self._run_motion(received)
+            return self._finish_cycle(received)
         elif state == RtMsgState.RUN_STALL:
             self.state_entry = False
             self._set_motion(MotionType.STALL)
@@ -301,6 +306,41 @@ class _RtTask:
         else:
             sim.events.append(f"UNDEFINED STATE {int(state)}. EXIT.")
             return self._exit()
+        return self._finish_cycle(received)
+
+    def _run_motion(self, received: bool) -> None:
+        sim = self.sim
+        if not received:
+            self._set_motion(MotionType.STALL)
+            self._set_state(RtMsgState.RUN_STALL)
+        else:
+            if self.recv.msg_sequence != sim.sequence:
+                sim.echo_mismatches += 1           # not checked by the controller in RUN
+            self._set_motion(MotionType.SYNC)
+
+    def _drain_step(self) -> None:
+        """Lockstep: the RUN-entry sequence drain. Datagrams already queued are read at once;
+        a read that finds nothing stands for one 4 ms timeout, i.e. one step (no state sent).
+        As in the C code, a timed-out read leaves a zeroed buffer (seq 0), which matches when
+        the counter is 0."""
+        sim = self.sim
+        while True:
+            got = self._get_udp(0.0)
+            self.drain_left -= 1
+            if self.recv.msg_sequence == sim.sequence:
+                self.drain_left = 0
+                self.state_entry = False
+                self._run_motion(self.drain_received)
+                return self._finish_cycle(self.drain_received)
+            if self.drain_left <= 0:
+                sim.events.append("failed to get latest message")
+                return self._exit()
+            if not got:
+                sim.servo.step()                   # the arm keeps its own time meanwhile
+                return
+
+    def _finish_cycle(self, received: bool) -> None:
+        sim = self.sim
         sim.servo.step()
         self.cycles += 1
         if sim.record:
