@@ -214,9 +214,10 @@ def test_stop_ramps_the_velocity_to_zero_before_stop_rt_mode():
         y = link.client.yrc
         decel_cap = np.minimum(y.stop_decel_radps2 * PULSES_PER_RAD * CYCLE_S ** 2,
                                LIMITS.acc_max_pulses)
-        assert (np.abs(dv) <= decel_cap + 2).all()
+        # limits of the continuous profile, plus what rounding to whole pulses adds
+        assert (np.abs(dv) <= decel_cap + 1).all()
         jerk_cap = y.stop_jerk_radps3 * PULSES_PER_RAD * CYCLE_S ** 3
-        assert (np.abs(jerk[1:]) <= jerk_cap + 3 * np.max(np.abs(dv[0])) + 3).all()
+        assert (np.abs(jerk) <= jerk_cap + 4).all()
         assert (ramp[-y.settle_cycles:] == 0).all()              # at rest when STOP went out
         assert link.client.health == YrcHealth.STOPPED
 
@@ -358,3 +359,25 @@ def test_feedback_follows_the_command_after_the_dead_time():
         delay_s = (seen_at - sent_at) / 1e9
         # 4 ms to the controller, 36 ms servo dead time, ~4 ms lag: the measured >= 40 ms chain
         assert 0.040 <= delay_s <= 0.056
+
+
+def test_velocity_is_derived_from_pos_fb_not_the_suspect_vel_fb():
+    with YrcLockstep() as link:
+        first = link.start()
+        q0 = first.pos_set_rad.copy()
+        for k in range(300):                          # move every joint down, then hold speed
+            link.tick(q0 - 0.3 * k * CYCLE_S)
+        s = link.sample
+        assert (s.wire_vel_fb_rad_s >= 0).all()       # the sign is lost on the wire
+        np.testing.assert_allclose(s.vel_fb_rad_s, -0.3, atol=0.01)
+
+
+def test_no_speed_feedback_feature_zero_sync_state_is_not_out_of_sync():
+    with YrcLockstep(sim_overrides={"speed_feedback": False}) as link:
+        first = link.start()
+        for _ in range(100):
+            link.tick(first.pos_set_rad)
+        assert link.sample.sync_bytes == bytes(6)
+        assert (link.sample.wire_vel_fb_rad_s == 0).all()
+        assert link.client.counters.out_of_sync_states == 0
+        assert link.client.health == YrcHealth.OK

@@ -49,7 +49,6 @@ def run(args, config) -> int:
     import numpy as np
 
     from medportd.devices.yrc import FAULTS, YrcClient, YrcHealth
-    from medportd.devices.yrc_codec import SyncState
     from medportd.hc10 import CYCLE_S
 
     changes = {k: v for k, v in {"host": args.host, "motion_port": args.motion_port,
@@ -66,6 +65,7 @@ def run(args, config) -> int:
     target = hold.copy()
     missed = 0
     last_sync_all = None
+    sync_available = False
     probe_s = 1.0 if args.probe_rad else 0.0
     t_start = time.monotonic_ns()
     t_end = t_start + int((args.seconds + probe_s) * 1e9)
@@ -90,7 +90,8 @@ def run(args, config) -> int:
             if probe_s and 0.0 <= t <= probe_s:
                 target[5] = hold[5] + args.probe_rad * 0.5 * (1 - math.cos(2 * math.pi * t / probe_s))
             client.command(target)
-            last_sync_all = bool((sample.sync_state == SyncState.IN_SYNC).all())
+            last_sync_all = sample.all_in_sync
+            sync_available = sync_available or any(sample.sync_bytes)
         # ramp to rest, in the loop
         stop_deadline = time.monotonic() + yrc.stop_timeout_s
         while not client.ramp_command() and time.monotonic() < stop_deadline:
@@ -106,6 +107,7 @@ def run(args, config) -> int:
     checked_by = [name for name, on in (("robot_status", client.status_available),
                                         ("probe", bool(args.probe_rad))) if on]
     in_sync = c.out_of_sync_states == 0 and bool(last_sync_all)
+    # without the speed-feedback feature dbg_axs_sync_state is all zero: not a failure
     report = {
         "host": yrc.host,
         "seconds": args.seconds,
@@ -118,6 +120,7 @@ def run(args, config) -> int:
         "out_of_sync_cycles": c.out_of_sync_states,
         "respond_us": _percentiles_us(client.respond_samples_ns()),
         "in_sync": in_sync,
+        "sync_state_available": sync_available,
         "demo_mode": bool(demo_by_status or demo_by_follow),
         "demo_mode_checked_by": checked_by,
         "fault": fault.name if fault is not None else None,
@@ -128,8 +131,8 @@ def run(args, config) -> int:
         "robot_status": dataclasses.asdict(status) if status is not None else None,
         "counters": c.as_dict(),
     }
-    ok = (missed == 0 and report["stall_cycles"] == 0 and in_sync and fault is None
-          and not report["demo_mode"] and fault not in FAULTS)
+    ok = (missed == 0 and report["stall_cycles"] == 0 and (in_sync or not sync_available)
+          and fault not in FAULTS and fault is None and not report["demo_mode"])
     if args.json:
         print(json.dumps(report))
     else:

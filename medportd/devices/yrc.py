@@ -183,6 +183,8 @@ class YrcClient:
         connect_timeout_s, reply_timeout_s, first_state_timeout_s and status_timeout_s."""
         if self._closed:
             raise DeviceError("this YrcClient was closed; make a new one")
+        if self._tcp is not None:
+            raise DeviceError("this YrcClient is already started")
         y = self.yrc
         where = f"{y.host}:{y.motion_port}"
         try:
