@@ -682,21 +682,29 @@ class YrcClient:
                         select.select([self._udp], [], [], 0.02)
                     self.poll()
                 self._streaming = False
-                try:
-                    self.stop_result = MotionResult(self._motion_request(codec.CMD_STOP_RT_MODE))
-                except (DeviceError, ValueError):
-                    self.stop_result = None
+                self._send_stop()
         finally:
             self._streaming = False
             self._health = YrcHealth.STOPPED
             self._close_sockets()
 
-    def _stop_quietly(self) -> None:
-        try:
-            if self._tcp is not None:
+    def _send_stop(self, attempts: int = 3) -> None:
+        """STOP_RT_MODE. FAILURE means the loop had not ended within the controller's 20 ms
+        check (its stop flag stays set, so it ends at its next cycle): ask again to know."""
+        self.stop_result = None
+        for attempt in range(attempts):
+            try:
                 self.stop_result = MotionResult(self._motion_request(codec.CMD_STOP_RT_MODE))
-        except (DeviceError, ValueError):
-            pass
+            except (DeviceError, ValueError):
+                self.stop_result = None
+                return
+            if self.stop_result != MotionResult.FAILURE:
+                return
+            time.sleep(0.05)
+
+    def _stop_quietly(self) -> None:
+        if self._tcp is not None:
+            self._send_stop()
         self._close_sockets()
 
     def _close_sockets(self) -> None:
