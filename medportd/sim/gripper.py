@@ -12,6 +12,10 @@ stop at `contact_position` and push with the commanded torque limit (load = torq
 gripper sets "closed on object" once all four touch. Without an object the jaws close fully with
 a small load. Moving jaws show a friction load of 0.05.
 
+A pty's line discipline hands bytes over asynchronously (within microseconds, but not inside
+the write): a lockstep driver waits on the client's `fileno()` with a short timeout after
+`step()`.
+
 Faults (attributes of `faults`): `stuck_jaw` (index or None: that jaw does not move),
 `silent` (no feedback), `corrupt_probability` (one byte of a frame flipped), `fault_flag`.
 """
