@@ -39,7 +39,7 @@ frames:
     xyz_m: [0.0, 0.0, 0.0]      # [m]
     rpy_rad: [0.0, 0.0, 0.0]    # roll, pitch, yaw [rad], R = Rz(yaw) Ry(pitch) Rx(roll)
   station_from_base:      # robot base (controller ROBOT frame) expressed in the station frame
-    xyz_m: [0.0, 0.0, 0.0]      # [m]
+    xyz_m: [0.0, 0.0, 0.75]     # [m]; 0.75 m chosen by `medportd taskspace` (README, motion)
     rpy_rad: [0.0, 0.0, 0.0]    # [rad]
 
 # ---- estimation ---------------------------------------------------------------------------
@@ -53,13 +53,31 @@ robot:
   max_velocity_radps: [2.26893, 2.26893, 3.14159, 3.14159, 4.36332, 4.36332]    # HC10DTP spec [rad/s]
   inc_factor: 0.5     # INC_FACTOR in every command: per-cycle increment cap = maxIncrement * inc_factor, (0, 1]
   acc_factor: 0.05    # ACC_FACTOR in every command: cap on the increment change = 2 * maxIncrement * acc_factor, (0, 1]
+  # Smoother limits: the smoother uses min(these, controller_cap_fraction * controller cap).
+  max_acceleration_radps2: [56.0, 56.0, 78.0, 78.0, 108.0, 108.0] # arm-side joint acceleration (Yaskawa publishes none) [rad/s^2]
+  max_jerk_radps3: [3000.0, 3000.0, 3000.0, 3000.0, 4000.0, 4000.0] # joint jerk; the controller has none, benchmarks/tracking.py chose these [rad/s^3]
+  controller_cap_fraction: 0.95 # share of INC_MAX/ACC_MAX (less 1 and 2 pulses of rounding) the smoother may use, 0.1..1
+  flange_from_tcp:        # gripper TCP expressed in the flange frame (TCP z along the flange x axis, TCP x = -flange z)
+    xyz_m: [0.2, 0.0, 0.0]                  # TCP 0.2 m out of the flange [m]: measure on the station
+    rpy_rad: [0.0, 1.5707963267948966, 0.0] # [rad]
+  # Configuration type (elbow up, wrist not flipped, B > 0): the IK keeps every joint inside
+  # these ranges; chosen with `medportd taskspace` (README, motion).
+  config_lower_rad: [-2.0, -0.8, -1.45, -1.5, 0.3, -3.5] # [rad]
+  config_upper_rad: [2.0, 1.4, 1.4, 1.5, 3.0, 3.5]       # U < pi/2 (stretched), B in (0, pi) [rad]
+  ik:                     # damped-least-squares inverse kinematics
+    max_iterations: 6             # Gauss-Newton steps per solve (one solve per tick)
+    position_tolerance_m: 0.0001  # converged below this TCP position error [m]
+    rotation_tolerance_rad: 0.0001 # converged below this TCP rotation error [rad]
+    damping: 0.001                # base damping lambda0 (added to the error-dependent |e|^2)
+    max_step_rad: 0.3             # largest joint step of one iteration [rad]
+    max_condition: 60.0           # Jacobian condition number above which a solution is NEAR_SINGULAR
 
 # ---- the catch ----------------------------------------------------------------------------
 catch:
   task_space:             # the box T in the station frame where a catch may happen
-    x_m: [0.0, 1.2]       # x range (min, max) [m]
-    y_m: [-1.2, 1.2]      # y range (min, max) [m]
-    z_m: [1.0, 2.0]       # z range (min, max) [m]
+    x_m: [0.3, 0.9]       # x range (min, max) [m]; chosen by `medportd taskspace` (README, motion)
+    y_m: [-0.5, 0.5]      # y range (min, max) [m]
+    z_m: [1.3, 1.7]       # z range (min, max) [m]
     margin_m: 0.05        # how far the TCP may stray outside T before a setpoint is refused [m]
 
 # ---- simulated station --------------------------------------------------------------------

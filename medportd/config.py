@@ -134,7 +134,8 @@ class DevicesConfig:
 class FramesConfig:
     station_from_world: Pose = setting(Pose, "QTM (world) frame expressed in the station frame")
     station_from_base: Pose = setting(
-        Pose, "robot base (controller ROBOT frame) expressed in the station frame")
+        Pose(xyz_m=(0.0, 0.0, 0.75)),
+        "robot base (controller ROBOT frame) expressed in the station frame")
 
 
 # ---- estimation -----------------------------------------------------------------------------
@@ -145,6 +146,22 @@ class FilterConfig:
 
 
 # ---- robot and motion -----------------------------------------------------------------------
+
+@section
+class IkConfig:
+    """Damped-least-squares IK (medportd.motion.ik)."""
+    max_iterations: int = setting(6, "Gauss-Newton steps per solve (per tick)", lo=1, hi=1000)
+    position_tolerance_m: float = setting(1e-4, "converged when the TCP position error is "
+                                          "below this", unit="m", lo=1e-9, hi=0.1)
+    rotation_tolerance_rad: float = setting(1e-4, "converged when the TCP rotation error is "
+                                            "below this", unit="rad", lo=1e-9, hi=0.1)
+    damping: float = setting(1e-3, "base damping lambda0 of the least-squares step (added to "
+                             "the error-dependent damping)", lo=0.0, hi=1.0)
+    max_step_rad: float = setting(0.3, "largest joint step of one iteration", unit="rad",
+                                  lo=1e-3, hi=3.0)
+    max_condition: float = setting(60.0, "Jacobian condition number above which a solution "
+                                   "is NEAR_SINGULAR", lo=1.0, hi=1e9)
+
 
 HC10DTP_JOINTS = ("joint_1_s", "joint_2_l", "joint_3_u", "joint_4_r", "joint_5_b", "joint_6_t")
 
@@ -168,11 +185,43 @@ class RobotConfig:
     acc_factor: float = setting(
         0.05, "ACC_FACTOR sent in every command: the cap on the change of increment per cycle "
         "is 2 * maxIncrement * acc_factor (medportd.hc10)", lo=1e-3, hi=1.0)
+    max_acceleration_radps2: tuple[float, ...] = setting(
+        (56.0, 56.0, 78.0, 78.0, 108.0, 108.0),
+        "arm-side joint acceleration limits (Yaskawa publishes none; the smoother uses the "
+        "smaller of these and the controller's ACC cap)", unit="rad/s^2", length=6, lo=0.0,
+        hi=1e4)
+    max_jerk_radps3: tuple[float, ...] = setting(
+        (3000.0, 3000.0, 3000.0, 3000.0, 4000.0, 4000.0),
+        "joint jerk limits of the smoother (the controller has none; the tracking benchmark "
+        "chose them)", unit="rad/s^3", length=6, lo=1.0, hi=1e6)
+    controller_cap_fraction: float = setting(
+        0.95, "fraction of the controller's INC_MAX/ACC_MAX (after one and two pulses of "
+        "rounding) that the smoother may use", lo=0.1, hi=1.0)
+    flange_from_tcp: Pose = setting(
+        Pose(xyz_m=(0.2, 0.0, 0.0), rpy_rad=(0.0, math.pi / 2, 0.0)),
+        "gripper TCP expressed in the flange frame (TCP z along the flange x axis)")
+    config_lower_rad: tuple[float, ...] = setting(
+        (-2.0, -0.8, -1.45, -1.5, 0.3, -3.5),
+        "configuration type: lower joint limits the IK keeps to (away from singularities; "
+        "chosen by `medportd taskspace`)", unit="rad", length=6, lo=-7.0, hi=7.0)
+    config_upper_rad: tuple[float, ...] = setting(
+        (2.0, 1.4, 1.4, 1.5, 3.0, 3.5),
+        "configuration type: upper joint limits the IK keeps to", unit="rad", length=6,
+        lo=-7.0, hi=7.0)
+    ik: IkConfig = setting(IkConfig, "inverse kinematics solver")
 
     def check(self):
+        problems = []
         if any(upper <= lower for lower, upper in zip(self.joint_lower_rad, self.joint_upper_rad)):
-            return [("joint_upper_rad", "must exceed joint_lower_rad on every joint")]
-        return []
+            problems.append(("joint_upper_rad", "must exceed joint_lower_rad on every joint"))
+        if any(upper <= lower for lower, upper in zip(self.config_lower_rad,
+                                                      self.config_upper_rad)):
+            problems.append(("config_upper_rad", "must exceed config_lower_rad on every joint"))
+        if any(c < j for c, j in zip(self.config_lower_rad, self.joint_lower_rad)) or \
+                any(c > j for c, j in zip(self.config_upper_rad, self.joint_upper_rad)):
+            problems.append(("config_lower_rad",
+                             "the configuration type must lie inside joint_lower/upper_rad"))
+        return problems
 
 
 # ---- the catch ------------------------------------------------------------------------------
@@ -180,9 +229,9 @@ class RobotConfig:
 @section
 class TaskSpaceConfig:
     """The box T in the station frame where a catch may happen."""
-    x_m: tuple[float, float] = setting((0.0, 1.2), "x range (min, max)", unit="m", lo=-5, hi=5)
-    y_m: tuple[float, float] = setting((-1.2, 1.2), "y range (min, max)", unit="m", lo=-5, hi=5)
-    z_m: tuple[float, float] = setting((1.0, 2.0), "z range (min, max)", unit="m", lo=-5, hi=5)
+    x_m: tuple[float, float] = setting((0.3, 0.9), "x range (min, max)", unit="m", lo=-5, hi=5)
+    y_m: tuple[float, float] = setting((-0.5, 0.5), "y range (min, max)", unit="m", lo=-5, hi=5)
+    z_m: tuple[float, float] = setting((1.3, 1.7), "z range (min, max)", unit="m", lo=-5, hi=5)
     margin_m: float = setting(0.05, "how far the TCP may stray outside T before a setpoint is "
                               "refused", unit="m", lo=0.0, hi=1.0)
 
