@@ -51,11 +51,11 @@ robot:
   joint_lower_rad: [-3.66519, -3.14159, -5.06145, -3.66519, -3.14159, -3.66519] # HC10DTP-B00 URDF [rad]
   joint_upper_rad: [3.66519, 3.14159, 5.06145, 3.66519, 3.14159, 3.66519]       # [rad]
   max_velocity_radps: [2.26893, 2.26893, 3.14159, 3.14159, 4.36332, 4.36332]    # HC10DTP spec [rad/s]
-  inc_factor: 0.5     # INC_FACTOR in every command: per-cycle increment cap = maxIncrement * inc_factor, (0, 1]
+  inc_factor: 1.0     # INC_FACTOR in every command: per-cycle increment cap = maxIncrement * inc_factor, (0, 1]; 1.0 = the HC10DTP's rated joint speeds (0.5 saturates S when tracking the hover, benchmarks/tracking.py)
   acc_factor: 0.05    # ACC_FACTOR in every command: cap on the increment change = 2 * maxIncrement * acc_factor, (0, 1]
   # Smoother limits: the smoother uses min(these, controller_cap_fraction * controller cap).
   max_acceleration_radps2: [56.0, 56.0, 78.0, 78.0, 108.0, 108.0] # arm-side joint acceleration (Yaskawa publishes none) [rad/s^2]
-  max_jerk_radps3: [3000.0, 3000.0, 3000.0, 3000.0, 4000.0, 4000.0] # joint jerk; the controller has none, benchmarks/tracking.py chose these [rad/s^3]
+  max_jerk_radps3: [10000.0, 10000.0, 10000.0, 10000.0, 10000.0, 10000.0] # joint jerk; the controller has none, benchmarks/tracking.py chose these [rad/s^3]
   controller_cap_fraction: 0.95 # share of INC_MAX/ACC_MAX (less 1 and 2 pulses of rounding) the smoother may use, 0.1..1
   flange_from_tcp:        # gripper TCP expressed in the flange frame (TCP z along the flange x axis, TCP x = -flange z)
     xyz_m: [0.2, 0.0, 0.0]                  # TCP 0.2 m out of the flange [m]: measure on the station

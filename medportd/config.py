@@ -180,7 +180,7 @@ class RobotConfig:
         (2.26893, 2.26893, 3.14159, 3.14159, 4.36332, 4.36332),
         "joint speed limits (HC10DTP specification)", unit="rad/s", length=6, lo=0.0, hi=10.0)
     inc_factor: float = setting(
-        0.5, "INC_FACTOR sent in every command: the controller's per-cycle increment cap is "
+        1.0, "INC_FACTOR sent in every command: the controller's per-cycle increment cap is "
         "maxIncrement * inc_factor (medportd.hc10)", lo=1e-3, hi=1.0)
     acc_factor: float = setting(
         0.05, "ACC_FACTOR sent in every command: the cap on the change of increment per cycle "
@@ -191,7 +191,7 @@ class RobotConfig:
         "smaller of these and the controller's ACC cap)", unit="rad/s^2", length=6, lo=0.0,
         hi=1e4)
     max_jerk_radps3: tuple[float, ...] = setting(
-        (3000.0, 3000.0, 3000.0, 3000.0, 4000.0, 4000.0),
+        (10000.0, 10000.0, 10000.0, 10000.0, 10000.0, 10000.0),
         "joint jerk limits of the smoother (the controller has none; the tracking benchmark "
         "chose them)", unit="rad/s^3", length=6, lo=1.0, hi=1e6)
     controller_cap_fraction: float = setting(

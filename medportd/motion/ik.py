@@ -31,7 +31,10 @@ The condition number is that of the 6x6 TCP Jacobian J in the station-aligned TC
 as sqrt(eig_max / eig_min) of J J^T.
 
 Everything is preallocated; `solve` allocates only pinocchio's returned Jacobian and a few
-temporaries of fixed size.
+fixed-size temporaries per iteration. Reductions over numpy arrays (`any`, `all`, `max`) cost
+several microseconds each for 6 elements, so the checks use `tolist()` and plain Python.
+The error and Jacobian are taken in the TCP's local frame (pinocchio's CLIK example): the
+Gauss-Newton step is then one Jacobian call and one `actInv` per iteration.
 """
 
 from __future__ import annotations
@@ -81,9 +84,7 @@ class IkSolver:
     """Damped-least-squares IK for the TCP of an `Hc10dtpModel` (station frame).
 
     `solve(position_m, rotation, q_seed)` and `solve_yaw(position_m, yaw_rad, q_seed)` return the
-    solver's `IkResult` (status, q_rad, condition). After a solve, `jacobian` (6, 6) holds the
-    TCP Jacobian at `q_rad` (station-aligned, linear rows first) and `jjt_llt` the factorised
-    damped J J^T, for the differential map. Never raises on bad numbers: they give
+    solver's `IkResult` (status, q_rad, condition). Never raises on bad numbers: they give
     INVALID_TARGET.
     """
 
@@ -99,44 +100,39 @@ class IkSolver:
         self.lower_rad = np.array(robot.config_lower_rad, dtype=float)
         self.upper_rad = np.array(robot.config_upper_rad, dtype=float)
         self.result = IkResult()
-        self.jacobian = np.zeros((6, 6))
+        self._lower_list = self.lower_rad.tolist()
+        self._upper_list = self.upper_rad.tolist()
+        self._middle = 0.5 * (self.lower_rad + self.upper_rad)
         self._target_position = np.zeros(3)
         self._target_rotation = np.eye(3)
-        self._rotation_error = np.eye(3)
+        self._desired = pin.SE3.Identity()
         self._error = np.zeros(6)
-        self._jjt = np.zeros((6, 6))
-        self._identity6 = np.eye(6)
-        self._step = np.zeros(6)
-        self._work6 = np.zeros(6)
         self._q = np.zeros(6)
-        self.jjt_llt = eigenpy.LLT(6)
+        self._llt = eigenpy.LLT(6)
         self._eigen = eigenpy.SelfAdjointEigenSolver(6)
+        self._eigenvalues_only = eigenpy.DecompositionOptions.EigenvaluesOnly
         self._pin_model = model.model
         self._pin_data = model.data
         self._tcp = model.tcp_frame_id
-        self._lwa = pin.LOCAL_WORLD_ALIGNED
+        self._local = pin.LOCAL
 
     # ---- targets -------------------------------------------------------------------------
 
     def solve_yaw(self, position_m, yaw_rad: float, q_seed) -> IkResult:
         """TCP at `position_m` (station frame) with the gripper level and yawed by `yaw_rad`."""
         c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-        r = self._target_rotation
-        r[0, 0] = c
-        r[0, 1] = -s
-        r[1, 0] = s
-        r[1, 1] = c
-        r[0, 2] = r[1, 2] = r[2, 0] = r[2, 1] = 0.0
-        r[2, 2] = 1.0
+        self._target_rotation.flat[:] = (c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
         return self._solve(position_m, q_seed, finite_rotation=math.isfinite(yaw_rad))
 
     def solve(self, position_m, rotation, q_seed) -> IkResult:
-        """TCP at `position_m` with orientation `rotation` (3x3, station <- TCP)."""
+        """TCP at `position_m` with orientation `rotation` (3x3, station <- TCP; a proper
+        rotation matrix)."""
         try:
             self._target_rotation[:] = rotation
         except (ValueError, TypeError):
             self._target_rotation[:] = math.nan
-        finite = bool(np.isfinite(self._target_rotation).all())
+        finite = math.isfinite(float(np.dot(self._target_rotation.ravel(),
+                                            self._target_rotation.ravel())))
         return self._solve(position_m, q_seed, finite_rotation=finite)
 
     # ---- the iteration -------------------------------------------------------------------
@@ -150,72 +146,77 @@ class IkSolver:
         except (ValueError, TypeError):
             self._target_position[:] = math.nan
             q[:] = math.nan
-        if not np.isfinite(q).all():
-            q[:] = 0.5 * (self.lower_rad + self.upper_rad)
+        # x @ x is NaN or inf exactly when an element is (or is too large to be sane).
+        if not math.isfinite(float(np.dot(q, q))):
+            q[:] = self._middle
             finite_rotation = False
-        np.clip(q, self.lower_rad, self.upper_rad, out=q)
+        np.maximum(q, self.lower_rad, out=q)
+        np.minimum(q, self.upper_rad, out=q)
         result.iterations = 0
-        if not (finite_rotation and np.isfinite(self._target_position).all()):
+        target = self._target_position
+        if not (finite_rotation and math.isfinite(float(np.dot(target, target)))):
             result.q_rad[:] = q
             result.status = IkStatus.INVALID_TARGET
             result.condition = math.inf
             result.position_error_m = math.inf
             result.rotation_error_rad = math.inf
             return result
+        desired = self._desired
+        desired.translation = target
+        desired.rotation = self._target_rotation
 
         model, data, fid = self._pin_model, self._pin_data, self._tcp
         error = self._error
-        jacobian = self.jacobian
-        jjt = self._jjt
-        step = self._step
         converged = False
         position_error = rotation_error = math.inf
         iteration = 0
+        tol_p, tol_r = self.position_tolerance_m, self.rotation_tolerance_rad
+        jacobian = None
         while True:
-            jacobian[:] = pin.computeFrameJacobian(model, data, q, fid, self._lwa)
-            placement = data.oMf[fid]
-            np.subtract(self._target_position, placement.translation, out=error[:3])
-            np.matmul(self._target_rotation, placement.rotation.T, out=self._rotation_error)
-            error[3:] = pin.log3(self._rotation_error)
-            position_error = math.sqrt(error[0] ** 2 + error[1] ** 2 + error[2] ** 2)
-            rotation_error = math.sqrt(error[3] ** 2 + error[4] ** 2 + error[5] ** 2)
-            if position_error <= self.position_tolerance_m and \
-                    rotation_error <= self.rotation_tolerance_rad:
+            # Local-frame error and Jacobian (the CLIK formulation): one pinocchio call each.
+            # (computeFrameJacobian with LOCAL does not update data.oMi: use the joint
+            # Jacobians, which run the forward kinematics.)
+            pin.computeJointJacobians(model, data, q)
+            offset = pin.updateFramePlacement(model, data, fid).actInv(desired)
+            jacobian = pin.getFrameJacobian(model, data, fid, self._local)
+            error[:3] = offset.translation
+            error[3:] = pin.log3(offset.rotation)
+            e0, e1, e2, e3, e4, e5 = error.tolist()
+            position_error = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+            rotation_error = math.sqrt(e3 * e3 + e4 * e4 + e5 * e5)
+            if position_error <= tol_p and rotation_error <= tol_r:
                 converged = True
                 break
             if iteration >= self.max_iterations:
                 break
             iteration += 1
             # Sugihara's damping: lambda^2 = |e|^2 + lambda0^2 (vanishes near the solution).
-            np.matmul(jacobian, jacobian.T, out=jjt)
-            damping = position_error ** 2 + rotation_error ** 2 + self.damping_sq
-            jjt += damping * self._identity6
-            self.jjt_llt.compute(jjt)
-            np.matmul(jacobian.T, self.jjt_llt.solve(error), out=step)
-            largest = float(np.max(np.abs(step)))
+            jjt = jacobian @ jacobian.T
+            jjt.flat[::7] += position_error * position_error + \
+                rotation_error * rotation_error + self.damping_sq
+            self._llt.compute(jjt)
+            step = jacobian.T @ self._llt.solve(error)
+            largest = max(map(abs, step.tolist()))
             if largest > self.max_step_rad:
                 step *= self.max_step_rad / largest
             q += step
-            np.clip(q, self.lower_rad, self.upper_rad, out=q)
+            np.maximum(q, self.lower_rad, out=q)
+            np.minimum(q, self.upper_rad, out=q)
 
         result.iterations = iteration
         result.position_error_m = position_error
         result.rotation_error_rad = rotation_error
         result.q_rad[:] = q
-        # Condition of J (sqrt of the eigenvalue ratio of J J^T) and the factorisation of the
-        # lightly damped J J^T that the differential map reuses.
-        np.matmul(jacobian, jacobian.T, out=jjt)
-        self._eigen.compute(jjt)
-        eigenvalues = self._eigen.eigenvalues()
-        smallest = float(eigenvalues[0])
-        result.condition = math.sqrt(float(eigenvalues[-1]) / smallest) if smallest > 0.0 \
-            else math.inf
-        jjt += self.damping_sq * self._identity6
-        self.jjt_llt.compute(jjt)
+        # Condition number: sqrt of the eigenvalue ratio of J J^T (the same in the local and
+        # the station-aligned frame: they differ by a rotation).
+        self._eigen.compute(jacobian @ jacobian.T, self._eigenvalues_only)
+        smallest, *_, largest_eig = self._eigen.eigenvalues().tolist()
+        result.condition = math.sqrt(largest_eig / smallest) if smallest > 0.0 else math.inf
         if converged:
             result.status = IkStatus.NEAR_SINGULAR if result.condition > self.max_condition \
                 else IkStatus.OK
-        elif bool(np.any(q <= self.lower_rad)) or bool(np.any(q >= self.upper_rad)):
+        elif any(a <= b for a, b in zip(q.tolist(), self._lower_list)) or \
+                any(a >= b for a, b in zip(q.tolist(), self._upper_list)):
             result.status = IkStatus.OUT_OF_RANGE
         else:
             result.status = IkStatus.NOT_CONVERGED

@@ -1,0 +1,285 @@
+"""Joint limits of the motion stage and the last check of every setpoint before `write`.
+
+Where each limit comes from (`motion_limits`):
+
+- velocity: the smaller of `robot.max_velocity_radps` (the HC10DTP specification, equal to the
+  controller's maxSpeed, `reference/hc10dtp_kinematics.md` §1.5) and the controller's per-cycle
+  increment cap INC_MAX at `robot.inc_factor` (`medportd.hc10.increment_limits`), less one pulse
+  of rounding, times `robot.controller_cap_fraction`;
+- acceleration: the smaller of `robot.max_acceleration_radps2` (arm side; Yaskawa publishes no
+  joint acceleration limits and MoveIt has none) and the controller's cap on the change of
+  increment ACC_MAX at `robot.acc_factor`, less two pulses of rounding, times the fraction;
+- jerk: `robot.max_jerk_radps3` (the controller has no jerk limit; the tracking benchmark chose
+  it: the jerk limit decides the tracking error, DESIGN.md §7a).
+
+A stream inside the first two is followed by the controller exactly (IN_SYNC,
+`reference/yrc1000_rt_interface.md` §7). The rounding allowance matters because the controller
+rounds each position to pulses: the increment of rounded positions can differ from the exact
+one by one pulse, the change of increment by two.
+
+`SetpointValidator.validate(q_setpoint)` checks, in this order: finite; inside the joint ranges
+together with the distance a jerk-limited stop from the setpoint's state would still travel
+(so that the hold started there stays inside them); the
+per-cycle increment and increment change, in pulses exactly as the controller computes them;
+the per-cycle jerk (third difference) within the jerk limit; the TCP (by FK) inside T plus
+`catch.task_space.margin_m`. On any violation the value is not sent: `q_out` becomes the next
+sample of a jerk-limited stop from the last sent state (`JerkLimitedBrake`, independent of
+Ruckig), the violation is counted in `counts[status]`, and the status says why.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from medportd import hc10
+from medportd.config import RobotConfig, TaskSpaceConfig
+
+
+@dataclass(frozen=True)
+class MotionLimits:
+    """Per-joint limits of the smoother and validator (S, L, U, R, B, T)."""
+    velocity_radps: np.ndarray
+    acceleration_radps2: np.ndarray
+    jerk_radps3: np.ndarray
+    inc_max_pulses: np.ndarray
+    acc_max_pulses: np.ndarray
+    cycle_s: float
+
+
+def motion_limits(robot: RobotConfig, cycle_s: float = hc10.CYCLE_S) -> MotionLimits:
+    """The smoother's limits from config and the controller caps (see the module docstring)."""
+    caps = hc10.increment_limits(robot.inc_factor, robot.acc_factor)
+    fraction = robot.controller_cap_fraction
+    inc_velocity = fraction * np.maximum(caps.inc_max_pulses - 1, 0) / hc10.PULSES_PER_RAD / cycle_s
+    acc_accel = fraction * np.maximum(caps.acc_max_pulses - 2, 0) / hc10.PULSES_PER_RAD / cycle_s**2
+    return MotionLimits(
+        velocity_radps=np.minimum(np.array(robot.max_velocity_radps), inc_velocity),
+        acceleration_radps2=np.minimum(np.array(robot.max_acceleration_radps2), acc_accel),
+        jerk_radps3=np.array(robot.max_jerk_radps3, dtype=float),
+        inc_max_pulses=caps.inc_max_pulses.copy(),
+        acc_max_pulses=caps.acc_max_pulses.copy(),
+        cycle_s=cycle_s)
+
+
+def stopping_distance_rad(speed_radps: float, outward_acceleration_radps2: float,
+                          acceleration_radps2: float, jerk_radps3: float, cycle_s: float) -> float:
+    """An upper bound of the distance one joint travels in a jerk-limited stop [rad].
+
+    From speed |v| with an acceleration a_out >= 0 pushing further out: ramping a_out to zero
+    takes t1 = a_out/j and covers |v| t1 + a_out t1^2/2, reaching v' = |v| + a_out^2/(2j);
+    braking from v' covers at most v'^2/(2a) + v' a/j (the jerk ramps in and out); two cycles
+    of travel at v' cover the discrete start."""
+    t1 = outward_acceleration_radps2 / jerk_radps3
+    peak = speed_radps + outward_acceleration_radps2 * t1 / 2.0
+    return (speed_radps * t1 + outward_acceleration_radps2 * t1 * t1 / 2.0
+            + peak * peak / (2.0 * acceleration_radps2) + peak * acceleration_radps2 / jerk_radps3
+            + 2.0 * peak * cycle_s)
+
+
+class JerkLimitedBrake:
+    """A per-axis discrete brake: from the last three sent setpoints, the next setpoint of a stop
+    whose increment d, increment change c and jerk step obey |c| <= a dt^2 and
+    |c_next - c| <= j dt^3, ending at rest without reversing. Pure Python, no Ruckig, so it
+    still works when Ruckig raised."""
+
+    def __init__(self, limits: MotionLimits):
+        dt = limits.cycle_s
+        self.acc_step = (limits.acceleration_radps2 * dt * dt).tolist()
+        self.jerk_step = (limits.jerk_radps3 * dt ** 3).tolist()
+
+    @staticmethod
+    def _left_after(d: float, c: float, jerk: float) -> float:
+        """Increment left after applying change c and ramping it back to 0 at `jerk` per cycle."""
+        if c >= 0.0:
+            return d + c
+        k = math.ceil(-c / jerk) - 1
+        return d + c + k * c + jerk * k * (k + 1) / 2.0
+
+    def next(self, q1: list, q2: list, q3: list) -> list:
+        """q1 newest, q3 oldest sent setpoint (lists) -> the next stop setpoint (a new list)."""
+        out = []
+        for axis in range(6):
+            d = q1[axis] - q2[axis]
+            c = d - (q2[axis] - q3[axis])
+            jerk, acc = self.jerk_step[axis], self.acc_step[axis]
+            sign = 1.0 if d > 0.0 else -1.0
+            d *= sign
+            c *= sign
+            lo = max(c - jerk, -acc)
+            hi = min(c + jerk, acc)
+            if d == 0.0:
+                c_next = min(max(0.0, lo), hi)
+            elif self._left_after(d, hi, jerk) < 0.0:
+                c_next = hi          # overshoot is unavoidable: turn as fast as allowed
+            elif self._left_after(d, lo, jerk) >= 0.0:
+                c_next = lo
+            else:
+                low, high = lo, hi   # left_after(c) increases with c: bisect its root
+                for _ in range(40):
+                    mid = 0.5 * (low + high)
+                    if self._left_after(d, mid, jerk) >= 0.0:
+                        high = mid
+                    else:
+                        low = mid
+                c_next = high
+            if -jerk < d + c_next < 0.0 and lo <= -d:
+                c_next = -d          # land exactly at rest instead of creeping past it
+            out.append(q1[axis] + sign * (d + c_next))
+        return out
+
+
+class ValidationStatus(enum.IntEnum):
+    OK = 0
+    NOT_FINITE = 1
+    OUT_OF_RANGE = 2
+    INCREMENT = 3            # |increment| > INC_MAX pulses
+    INCREMENT_CHANGE = 4     # |change of increment| > ACC_MAX pulses
+    JERK = 5                 # third difference over the jerk limit
+    OUTSIDE_TASK_SPACE = 6   # TCP outside T + margin
+
+
+def _pulses(q_rad: float, pulses_per_rad: float) -> float:
+    """C round() of q * pulses/rad: half away from zero."""
+    x = q_rad * pulses_per_rad
+    return math.copysign(math.floor(abs(x) + 0.5), x)
+
+
+class SetpointValidator:
+    """The last check before `write` (see the module docstring).
+
+    Call `reset(q_rad)` with the robot's commanded position before the first `validate`. After
+    `validate`, `q_out` (preallocated) is the value to send: the setpoint itself when the status
+    is OK, otherwise the next sample of a jerk-limited stop from the last sent state.
+    `velocity_radps` / `acceleration_radps2` estimate the sent state (for re-syncing a
+    smoother). `counts[status]` counts refusals per reason. Never raises on bad values.
+
+    The per-axis checks run in plain Python over lists: numpy's reductions cost several
+    microseconds each on 6-element arrays, a loop over six floats about one."""
+
+    def __init__(self, robot: RobotConfig, task_space: TaskSpaceConfig, model,
+                 limits: MotionLimits | None = None):
+        self.limits = motion_limits(robot) if limits is None else limits
+        self.model = model
+        dt = self.limits.cycle_s
+        self.cycle_s = dt
+        self.range_lower_rad = np.array(robot.joint_lower_rad, dtype=float)
+        self.range_upper_rad = np.array(robot.joint_upper_rad, dtype=float)
+        # Ruckig respects its limits to ~1e-12 absolute (~1e-3 relative in rare edge cases).
+        self.jerk_step_rad = self.limits.jerk_radps3 * dt ** 3 * 1.01 + 1e-9
+        self._axes = list(zip(self.range_lower_rad.tolist(), self.range_upper_rad.tolist(),
+                              hc10.PULSES_PER_RAD.tolist(),
+                              self.limits.inc_max_pulses.astype(float).tolist(),
+                              self.limits.acc_max_pulses.astype(float).tolist(),
+                              self.jerk_step_rad.tolist(),
+                              self.limits.acceleration_radps2.tolist(),
+                              self.limits.jerk_radps3.tolist()))
+        m = task_space.margin_m
+        self.task_lower_m = [task_space.x_m[0] - m, task_space.y_m[0] - m, task_space.z_m[0] - m]
+        self.task_upper_m = [task_space.x_m[1] + m, task_space.y_m[1] + m, task_space.z_m[1] + m]
+        self.brake = JerkLimitedBrake(self.limits)
+        self.counts = np.zeros(len(ValidationStatus), dtype=np.int64)
+        self.q_out = np.zeros(6)
+        self.velocity_radps = np.zeros(6)
+        self.acceleration_radps2 = np.zeros(6)
+        self.holding = False
+        self._q1 = [0.0] * 6
+        self._q2 = [0.0] * 6
+        self._q3 = [0.0] * 6
+        self._p1 = [0.0] * 6
+        self._p2 = [0.0] * 6
+        self._candidate = np.zeros(6)
+        self._candidate_pulses = [0.0] * 6
+
+    def reset(self, q_rad) -> None:
+        """Start from rest at q_rad (the robot's commanded position)."""
+        q = [float(v) for v in q_rad]
+        self._q1, self._q2, self._q3 = q, list(q), list(q)
+        self._p1 = [_pulses(v, axis[2]) for v, axis in zip(q, self._axes)]
+        self._p2 = list(self._p1)
+        self.q_out[:] = q
+        self.velocity_radps[:] = 0.0
+        self.acceleration_radps2[:] = 0.0
+        self.holding = False
+
+    def check(self, q_setpoint) -> ValidationStatus:
+        """Classify a proposed setpoint against the sent history without sending it."""
+        try:
+            self._candidate[:] = q_setpoint
+        except (ValueError, TypeError):
+            return ValidationStatus.NOT_FINITE
+        q = self._candidate.tolist()
+        if not math.isfinite(math.fsum(abs(v) for v in q)):
+            return ValidationStatus.NOT_FINITE
+        q1, q2, q3, p1, p2 = self._q1, self._q2, self._q3, self._p1, self._p2
+        pulses = self._candidate_pulses
+        dt = self.cycle_s
+        for i, (lower, upper, ppr, inc_max, acc_max, jerk_step, acc_limit, jerk_limit) \
+                in enumerate(self._axes):
+            value = q[i]
+            velocity = (value - q1[i]) / dt
+            acceleration = (value - 2.0 * q1[i] + q2[i]) / (dt * dt)
+            if velocity >= 0.0:
+                reach = value + stopping_distance_rad(velocity, max(acceleration, 0.0),
+                                                      acc_limit, jerk_limit, dt)
+                if value < lower or reach > upper:
+                    return ValidationStatus.OUT_OF_RANGE
+            else:
+                reach = value - stopping_distance_rad(-velocity, max(-acceleration, 0.0),
+                                                      acc_limit, jerk_limit, dt)
+                if reach < lower or value > upper:
+                    return ValidationStatus.OUT_OF_RANGE
+            x = value * ppr
+            p = math.copysign(math.floor(abs(x) + 0.5), x)
+            pulses[i] = p
+            increment = p - p1[i]
+            if abs(increment) > inc_max:
+                return ValidationStatus.INCREMENT
+            if abs(increment - (p1[i] - p2[i])) > acc_max:
+                return ValidationStatus.INCREMENT_CHANGE
+            if abs(value - 3.0 * (q1[i] - q2[i]) - q3[i]) > jerk_step:
+                return ValidationStatus.JERK
+        x, y, z = self.model.tcp_position(self._candidate).tolist()
+        lower, upper = self.task_lower_m, self.task_upper_m
+        if not (lower[0] <= x <= upper[0] and lower[1] <= y <= upper[1]
+                and lower[2] <= z <= upper[2]):
+            return ValidationStatus.OUTSIDE_TASK_SPACE
+        return ValidationStatus.OK
+
+    def validate(self, q_setpoint) -> ValidationStatus:
+        """Check one setpoint; afterwards send `q_out` (the setpoint, or the hold)."""
+        status = self.check(q_setpoint)
+        if status == ValidationStatus.OK:
+            self._commit(self._candidate.tolist(), list(self._candidate_pulses))
+            self.holding = False
+        else:
+            self.counts[status] += 1
+            q = self.brake.next(self._q1, self._q2, self._q3)
+            self._commit(q, [_pulses(v, axis[2]) for v, axis in zip(q, self._axes)])
+            self.holding = True
+        return status
+
+    def _commit(self, q: list, pulses: list) -> None:
+        self._q3 = self._q2
+        self._q2 = self._q1
+        self._q1 = q
+        self._p2 = self._p1
+        self._p1 = pulses
+        self.q_out[:] = q
+        # The state a smoother must start from to continue this sequence with its third
+        # difference equal to j dt^3 / 6: a = second difference / dt^2, v = first difference
+        # / dt + a dt / 2.
+        dt = self.cycle_s
+        q2, q3 = self._q2, self._q3
+        for i in range(6):
+            acceleration = (q[i] - 2.0 * q2[i] + q3[i]) / (dt * dt)
+            self.acceleration_radps2[i] = acceleration
+            self.velocity_radps[i] = (q[i] - q2[i]) / dt + 0.5 * dt * acceleration
+
+    @property
+    def at_rest(self) -> bool:
+        """True when the last two sent setpoints are equal (no motion commanded)."""
+        return self._q1 == self._q2

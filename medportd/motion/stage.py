@@ -1,0 +1,113 @@
+"""The motion stage of one tick: IK -> joint-space target state -> Ruckig -> validation.
+
+`MotionStage.track(...)` takes the (predicted) catch pose of the TCP with its velocity and
+acceleration in the station frame, solves IK warm-started from the last solution, maps the
+velocity and acceleration to joint space, runs one Ruckig cycle and validates the result.
+`MotionStage.stop()` runs one cycle of the jerk-limited stop instead. Either way `q_setpoint`
+is the value to write (already validated: on any violation it is the validator's hold).
+
+After a refused setpoint the smoother is re-synchronised to what was actually sent, so that
+its next outputs continue the sent sequence (jerk-limited). If IK fails (any status but OK or
+NEAR_SINGULAR) the stage stops instead of tracking; the catch state machine decides whether
+that aborts. Everything is preallocated in `__init__`.
+"""
+
+from __future__ import annotations
+
+import enum
+
+import numpy as np
+
+from medportd.config import Config
+from medportd.motion.differential import DifferentialMap
+from medportd.motion.ik import IkSolver, IkStatus
+from medportd.motion.limits import SetpointValidator, ValidationStatus, motion_limits
+from medportd.motion.model import Hc10dtpModel
+from medportd.motion.smoothing import JointSmoother, SmootherStatus
+
+
+class MotionStatus(enum.IntEnum):
+    TRACKING = 0     # IK ok, Ruckig tracking, setpoint valid
+    STOPPING = 1     # a stop is in progress (asked for, or after an IK failure)
+    STOPPED = 2      # at rest
+    IK_FAILED = 3    # IK did not give a usable solution: a stop cycle was taken
+    HOLD = 4         # the validator refused the setpoint: its jerk-limited hold was sent
+
+
+class MotionStage:
+    """IK + smoothing + validation for the HC10DT P TCP (station frame, SI units).
+
+    Attributes after each call: `q_setpoint` (what to write), `status`, `ik_status`,
+    `smoother_status`, `validation_status`, `ik_condition`. Never raises on bad numbers."""
+
+    def __init__(self, config: Config, synchronization: str = "none"):
+        robot = config.robot
+        self.model = Hc10dtpModel(robot, config.frames.station_from_base)
+        self.limits = motion_limits(robot)
+        self.ik = IkSolver(self.model, robot)
+        self.differential = DifferentialMap(self.ik)
+        self.smoother = JointSmoother(self.limits, robot.config_lower_rad, robot.config_upper_rad,
+                                      synchronization=synchronization)
+        self.validator = SetpointValidator(robot, config.catch.task_space, self.model,
+                                           self.limits)
+        self.q_setpoint = self.validator.q_out
+        self.q_ik = np.zeros(6)
+        self.status = MotionStatus.STOPPED
+        self.ik_status = IkStatus.OK
+        self.smoother_status = SmootherStatus.STOPPED
+        self.validation_status = ValidationStatus.OK
+        self.ik_condition = float("nan")
+        self._zero3 = np.zeros(3)
+
+    def reset(self, q_rad) -> None:
+        """Start at rest from the robot's commanded joint position (call at arm time)."""
+        self.q_ik[:] = q_rad
+        self.smoother.reset(q_rad)
+        self.validator.reset(q_rad)
+        self.status = MotionStatus.STOPPED
+
+    def track(self, position_m, yaw_rad: float, velocity_mps=None, yaw_rate_radps: float = 0.0,
+              acceleration_mps2=None, yaw_acceleration_radps2: float = 0.0) -> MotionStatus:
+        """One tick toward the TCP target. Leave `velocity_mps` None to give Ruckig a zero target
+        velocity, `acceleration_mps2` None for a zero target acceleration."""
+        result = self.ik.solve_yaw(position_m, yaw_rad, self.q_ik)
+        self.ik_status = result.status
+        self.ik_condition = result.condition
+        if result.status not in (IkStatus.OK, IkStatus.NEAR_SINGULAR):
+            self.smoother_status = self.smoother.stop()
+            self._validate()
+            if self.status != MotionStatus.HOLD:
+                self.status = MotionStatus.IK_FAILED
+            return self.status
+        self.q_ik[:] = result.q_rad
+        if velocity_mps is None:
+            qd, qdd = self.differential.map(self._zero3, 0.0)
+        else:
+            qd, qdd = self.differential.map(velocity_mps, yaw_rate_radps, acceleration_mps2,
+                                            yaw_acceleration_radps2)
+        self.smoother_status = self.smoother.update(result.q_rad, qd, qdd)
+        self._validate()
+        if self.status != MotionStatus.HOLD:
+            self.status = MotionStatus.TRACKING \
+                if self.smoother_status in (SmootherStatus.TRACKING, SmootherStatus.REACHED) \
+                else MotionStatus.STOPPING
+        return self.status
+
+    def stop(self) -> MotionStatus:
+        """One tick of the jerk-limited stop."""
+        self.smoother_status = self.smoother.stop()
+        self._validate()
+        if self.status != MotionStatus.HOLD:
+            self.status = MotionStatus.STOPPED if self.smoother_status == SmootherStatus.STOPPED \
+                else MotionStatus.STOPPING
+        return self.status
+
+    def _validate(self) -> None:
+        validator = self.validator
+        self.validation_status = validator.validate(self.smoother.q_setpoint)
+        if self.validation_status != ValidationStatus.OK:
+            self.smoother.reset(validator.q_out, validator.velocity_radps,
+                                validator.acceleration_radps2)
+            self.status = MotionStatus.HOLD
+        else:
+            self.status = MotionStatus.TRACKING
