@@ -4,7 +4,8 @@ q_dot = J^+ v and q_ddot = J^+ (a - Jdot q_dot), with v = (linear velocity, angu
 and a = (linear acceleration, angular acceleration) of the TCP in the station frame, J the
 TCP Jacobian at the IK solution (station-aligned, linear rows first) and Jdot q_dot the TCP's
 classical drift acceleration at (q, q_dot) (pinocchio `getFrameClassicalAcceleration`). J^+ is
-the lightly damped inverse J^T (J J^T + lambda0^2 I)^-1 with the IK's base damping lambda0.
+J^-1 (an LU solve) where the IK found J well conditioned, else the damped inverse
+J^T (J J^T + lambda0^2 I)^-1 with the IK's base damping lambda0.
 
 For the level gripper tracking a yaw, the angular velocity is (0, 0, yaw rate) and the angular
 acceleration (0, 0, yaw acceleration): the z axis stays vertical.
@@ -34,6 +35,8 @@ class DifferentialMap:
         self._lwa = pin.LOCAL_WORLD_ALIGNED
         self._damping_sq = solver.damping_sq
         self._llt = eigenpy.LLT(6)
+        self._lu = eigenpy.PartialPivLU(6)
+        self._rhs = np.zeros(6)
         self._zero = np.zeros(6)
         self._twist = np.zeros(6)
         self._accel = np.zeros(6)
@@ -45,15 +48,22 @@ class DifferentialMap:
         solver = self.solver
         q = solver.result.q_rad
         jacobian = pin.computeFrameJacobian(self._model, self._data, q, self._tcp, self._lwa)
-        jjt = jacobian @ jacobian.T
-        jjt.flat[::7] += self._damping_sq
-        self._llt.compute(jjt)
+        if solver.result.condition <= solver.max_condition:
+            # Well conditioned: J^+ = J^-1 (the damping lambda0^2 = 1e-6 would change nothing).
+            self._lu.compute(jacobian)
+            solve = self._lu.solve
+        else:
+            jjt = jacobian @ jacobian.T
+            jjt.flat[::7] += self._damping_sq
+            self._llt.compute(jjt)
+            jt = jacobian.T
+
+            def solve(rhs, _solve=self._llt.solve, _jt=jt):
+                return _jt @ _solve(rhs)
         twist = self._twist
         twist[:3] = velocity_mps
-        twist[3] = 0.0
-        twist[4] = 0.0
         twist[5] = yaw_rate_radps
-        np.matmul(jacobian.T, self._llt.solve(twist), out=self.qd_radps)
+        self.qd_radps[:] = solve(twist)
         if acceleration_mps2 is None:
             self.qdd_radps2[:] = 0.0
             return self.qd_radps, self.qdd_radps2
@@ -61,9 +71,6 @@ class DifferentialMap:
         drift = pin.getFrameClassicalAcceleration(self._model, self._data, self._tcp, self._lwa)
         accel = self._accel
         accel[:3] = acceleration_mps2
-        accel[3] = 0.0
-        accel[4] = 0.0
         accel[5] = yaw_acceleration_radps2
-        accel -= drift.vector
-        np.matmul(jacobian.T, self._llt.solve(accel), out=self.qdd_radps2)
+        self.qdd_radps2[:] = solve(np.subtract(accel, drift.vector, out=self._rhs))
         return self.qd_radps, self.qdd_radps2

@@ -109,6 +109,10 @@ class IkSolver:
         self._error = np.zeros(6)
         self._q = np.zeros(6)
         self._llt = eigenpy.LLT(6)
+        self._lu = eigenpy.PartialPivLU(6)
+        self._last_condition = math.inf
+        # Below this squared error (m^2 + rad^2) a well-conditioned step is a plain Newton step.
+        self._newton_region_sq = 1e-3
         self._eigen = eigenpy.SelfAdjointEigenSolver(6)
         self._eigenvalues_only = eigenpy.DecompositionOptions.EigenvaluesOnly
         self._pin_model = model.model
@@ -146,15 +150,15 @@ class IkSolver:
         except (ValueError, TypeError):
             self._target_position[:] = math.nan
             q[:] = math.nan
-        # x @ x is NaN or inf exactly when an element is (or is too large to be sane).
-        if not math.isfinite(float(np.dot(q, q))):
+        # A sum is NaN or inf exactly when an element is (or the values are absurd).
+        if not math.isfinite(sum(q.tolist())):
             q[:] = self._middle
             finite_rotation = False
         np.maximum(q, self.lower_rad, out=q)
         np.minimum(q, self.upper_rad, out=q)
         result.iterations = 0
         target = self._target_position
-        if not (finite_rotation and math.isfinite(float(np.dot(target, target)))):
+        if not (finite_rotation and math.isfinite(sum(target.tolist()))):
             result.q_rad[:] = q
             result.status = IkStatus.INVALID_TARGET
             result.condition = math.inf
@@ -171,31 +175,35 @@ class IkSolver:
         position_error = rotation_error = math.inf
         iteration = 0
         tol_p, tol_r = self.position_tolerance_m, self.rotation_tolerance_rad
-        jacobian = None
+        newton = self._newton_region_sq
+        jacobian = offset = None
         while True:
-            # Local-frame error and Jacobian (the CLIK formulation): one pinocchio call each.
-            # (computeFrameJacobian with LOCAL does not update data.oMi: use the joint
-            # Jacobians, which run the forward kinematics.)
+            # Local-frame error and Jacobian (pinocchio's CLIK formulation). computeFrameJacobian
+            # with LOCAL does not update data.oMi: the joint Jacobians run the kinematics.
             pin.computeJointJacobians(model, data, q)
             offset = pin.updateFramePlacement(model, data, fid).actInv(desired)
             jacobian = pin.getFrameJacobian(model, data, fid, self._local)
-            error[:3] = offset.translation
-            error[3:] = pin.log3(offset.rotation)
+            error[:] = pin.log6(offset).vector
             e0, e1, e2, e3, e4, e5 = error.tolist()
-            position_error = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-            rotation_error = math.sqrt(e3 * e3 + e4 * e4 + e5 * e5)
-            if position_error <= tol_p and rotation_error <= tol_r:
+            position_sq = e0 * e0 + e1 * e1 + e2 * e2
+            rotation_sq = e3 * e3 + e4 * e4 + e5 * e5
+            if position_sq <= tol_p * tol_p and rotation_sq <= tol_r * tol_r:
                 converged = True
                 break
             if iteration >= self.max_iterations:
                 break
             iteration += 1
-            # Sugihara's damping: lambda^2 = |e|^2 + lambda0^2 (vanishes near the solution).
-            jjt = jacobian @ jacobian.T
-            jjt.flat[::7] += position_error * position_error + \
-                rotation_error * rotation_error + self.damping_sq
-            self._llt.compute(jjt)
-            step = jacobian.T @ self._llt.solve(error)
+            if position_sq + rotation_sq < newton and self._last_condition <= self.max_condition:
+                # Close to the solution and well conditioned: Sugihara's damping is ~lambda0^2,
+                # so the step is Newton's; an LU solve of J is several times cheaper.
+                self._lu.compute(jacobian)
+                step = self._lu.solve(error)
+            else:
+                # Damped least squares, lambda^2 = |e|^2 + lambda0^2 (Sugihara).
+                jjt = jacobian @ jacobian.T
+                jjt.flat[::7] += position_sq + rotation_sq + self.damping_sq
+                self._llt.compute(jjt)
+                step = jacobian.T @ self._llt.solve(error)
             largest = max(map(abs, step.tolist()))
             if largest > self.max_step_rad:
                 step *= self.max_step_rad / largest
@@ -203,6 +211,8 @@ class IkSolver:
             np.maximum(q, self.lower_rad, out=q)
             np.minimum(q, self.upper_rad, out=q)
 
+        position_error = math.sqrt(sum(v * v for v in offset.translation.tolist()))
+        rotation_error = math.sqrt(rotation_sq)
         result.iterations = iteration
         result.position_error_m = position_error
         result.rotation_error_rad = rotation_error
@@ -212,6 +222,7 @@ class IkSolver:
         self._eigen.compute(jacobian @ jacobian.T, self._eigenvalues_only)
         smallest, *_, largest_eig = self._eigen.eigenvalues().tolist()
         result.condition = math.sqrt(largest_eig / smallest) if smallest > 0.0 else math.inf
+        self._last_condition = result.condition
         if converged:
             result.status = IkStatus.NEAR_SINGULAR if result.condition > self.max_condition \
                 else IkStatus.OK

@@ -242,7 +242,7 @@ class SetpointValidator:
                 return ValidationStatus.INCREMENT_CHANGE
             if abs(value - 3.0 * (q1[i] - q2[i]) - q3[i]) > jerk_step:
                 return ValidationStatus.JERK
-        x, y, z = self.model.tcp_position(self._candidate).tolist()
+        x, y, z = self.model.tcp_position(self._candidate)
         lower, upper = self.task_lower_m, self.task_upper_m
         if not (lower[0] <= x <= upper[0] and lower[1] <= y <= upper[1]
                 and lower[2] <= z <= upper[2]):

@@ -102,9 +102,11 @@ class Hc10dtpModel:
         self.rotation[:] = placement.rotation
         return self.position_m, self.rotation
 
-    def tcp_position(self, q_rad) -> np.ndarray:
-        """TCP position in the station frame [m] (preallocated, valid until the next call)."""
-        return self.fk(q_rad)[0]
+    def tcp_position(self, q_rad: np.ndarray) -> list:
+        """TCP position in the station frame [m] as a list [x, y, z] (q_rad: float array (6,))."""
+        pin.forwardKinematics(self.model, self.data, q_rad)
+        return pin.updateFramePlacement(self.model, self.data,
+                                        self.tcp_frame_id).translation.tolist()
 
 
 def yaw_of(rotation: np.ndarray) -> float:

@@ -69,13 +69,11 @@ class JointSmoother:
         self.q_setpoint = np.zeros(self.dofs)
         self.qd_setpoint = np.zeros(self.dofs)
         self.qdd_setpoint = np.zeros(self.dofs)
-        self._q_target = np.zeros(self.dofs)
-        self._qd_target = np.zeros(self.dofs)
-        self._qdd_target = np.zeros(self.dofs)
-        self._velocity_cap = 0.98 * limits.velocity_radps
-        self._accel_cap = 0.98 * limits.acceleration_radps2
-        self._jerk2 = 2.0 * limits.jerk_radps3
-        self._headroom = np.zeros(self.dofs)
+        self._axes = list(zip(self.joint_lower_rad.tolist(), self.joint_upper_rad.tolist(),
+                              limits.velocity_radps.tolist(),
+                              (0.98 * limits.velocity_radps).tolist(),
+                              (0.98 * limits.acceleration_radps2).tolist(),
+                              (2.0 * limits.jerk_radps3).tolist()))
         self.error_count = 0
         self.invalid_target_count = 0
         self.status = SmootherStatus.STOPPED
@@ -92,37 +90,44 @@ class JointSmoother:
         self.status = SmootherStatus.STOPPED
 
     def update(self, q_target, qd_target, qdd_target) -> SmootherStatus:
-        """One cycle toward the target state (rad, rad/s, rad/s^2). Non-finite targets give
-        INVALID_TARGET and a stop cycle."""
-        q, qd, qdd = self._q_target, self._qd_target, self._qdd_target
+        """One cycle toward the target state (rad, rad/s, rad/s^2; sequences of 6 floats).
+        Non-finite targets give INVALID_TARGET and a stop cycle."""
         try:
-            q[:] = q_target
-            qd[:] = qd_target
-            qdd[:] = qdd_target
-        except (ValueError, TypeError):
-            q[:] = math.nan
-        if not (np.isfinite(q).all() and np.isfinite(qd).all() and np.isfinite(qdd).all()):
+            q = q_target.tolist() if isinstance(q_target, np.ndarray) else [float(v) for v in q_target]
+            qd = qd_target.tolist() if isinstance(qd_target, np.ndarray) else [float(v) for v in qd_target]
+            qdd = qdd_target.tolist() if isinstance(qdd_target, np.ndarray) else [float(v) for v in qdd_target]
+            finite = len(q) == len(qd) == len(qdd) == self.dofs and \
+                math.isfinite(sum(q) + sum(qd) + sum(qdd))
+        except (TypeError, ValueError):
+            finite = False
+        if not finite:
             self.invalid_target_count += 1
             self.stop()
             self.status = SmootherStatus.INVALID_TARGET
             return self.status
-        np.clip(q, self.joint_lower_rad, self.joint_upper_rad, out=q)
-        np.clip(qd, -self._velocity_cap, self._velocity_cap, out=qd)
-        # |a| <= sqrt(2 j (v_max - |v|)): a state Ruckig can reach and keep within limits.
-        np.abs(qd, out=self._headroom)
-        np.subtract(self.limits.velocity_radps, self._headroom, out=self._headroom)
-        self._headroom *= self._jerk2
-        np.sqrt(self._headroom, out=self._headroom)
-        self._headroom *= 0.98
-        np.minimum(self._headroom, self._accel_cap, out=self._headroom)
-        np.clip(qdd, -self._headroom, self._headroom, out=qdd)
+        # Clamp in plain Python on the lists the binding needs anyway (numpy ufuncs on six
+        # elements cost about a microsecond each). Target velocity within 98 % of the limit;
+        # target acceleration within what that velocity allows, sqrt(2 j (v_max - |v|)), so
+        # Ruckig can reach and hold the target state (issue #74).
+        for i, (lower, upper, v_max, v_cap, a_cap, jerk2) in enumerate(self._axes):
+            value = q[i]
+            q[i] = lower if value < lower else upper if value > upper else value
+            velocity = qd[i]
+            velocity = -v_cap if velocity < -v_cap else v_cap if velocity > v_cap else velocity
+            qd[i] = velocity
+            bound = 0.98 * math.sqrt(jerk2 * (v_max - abs(velocity)))
+            if bound > a_cap:
+                bound = a_cap
+            acceleration = qdd[i]
+            qdd[i] = -bound if acceleration < -bound else bound if acceleration > bound \
+                else acceleration
         inp = self.inp
         if self._interface != ruckig.ControlInterface.Position:
             inp.control_interface = ruckig.ControlInterface.Position
             self._interface = ruckig.ControlInterface.Position
-        inp.target_position = q.tolist()
-        inp.target_velocity = qd.tolist()
-        inp.target_acceleration = qdd.tolist()
+        inp.target_position = q
+        inp.target_velocity = qd
+        inp.target_acceleration = qdd
         try:
             result = self.otg.update(inp, self.out)
         except ruckig.RuckigError:
