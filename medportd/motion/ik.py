@@ -103,9 +103,10 @@ class IkSolver:
         self._lower_list = self.lower_rad.tolist()
         self._upper_list = self.upper_rad.tolist()
         self._middle = 0.5 * (self.lower_rad + self.upper_rad)
-        self._target_position = np.zeros(3)
-        self._target_rotation = np.eye(3)
         self._desired = pin.SE3.Identity()
+        # Views into the desired placement: writing them writes the SE3 (eigenpy >= 2.5).
+        self._target_position = self._desired.translation
+        self._target_rotation = self._desired.rotation
         self._error = np.zeros(6)
         self._q = np.zeros(6)
         self._llt = eigenpy.LLT(6)
@@ -166,8 +167,6 @@ class IkSolver:
             result.rotation_error_rad = math.inf
             return result
         desired = self._desired
-        desired.translation = target
-        desired.rotation = self._target_rotation
 
         model, data, fid = self._pin_model, self._pin_data, self._tcp
         error = self._error

@@ -126,8 +126,8 @@ class JerkLimitedBrake:
                     else:
                         low = mid
                 c_next = high
-            if -jerk < d + c_next < 0.0 and lo <= -d:
-                c_next = -d          # land exactly at rest instead of creeping past it
+            if d + c_next < 0.0 and d <= jerk and lo <= -d <= hi:
+                c_next = -d          # land exactly at rest (the next change, d <= jerk, is allowed)
             out.append(q1[axis] + sign * (d + c_next))
         return out
 
@@ -170,6 +170,15 @@ class SetpointValidator:
         self.range_upper_rad = np.array(robot.joint_upper_rad, dtype=float)
         # Ruckig respects its limits to ~1e-12 absolute (~1e-3 relative in rare edge cases).
         self.jerk_step_rad = self.limits.jerk_radps3 * dt ** 3 * 1.01 + 1e-9
+        # Inside [lower + worst, upper - worst] no stop can leave the range (worst: the stopping
+        # distance from the fastest, most outward-accelerating state a valid setpoint can
+        # have); only setpoints outside that band need the state-dependent check.
+        worst = [stopping_distance_rad(v, a, a, j, dt) for v, a, j in zip(
+            (self.limits.inc_max_pulses / hc10.PULSES_PER_RAD / dt).tolist(),
+            (self.limits.acc_max_pulses / hc10.PULSES_PER_RAD / dt ** 2).tolist(),
+            self.limits.jerk_radps3.tolist())]
+        self._safe_band = [(lo + w, hi - w) for lo, hi, w in zip(
+            self.range_lower_rad.tolist(), self.range_upper_rad.tolist(), worst)]
         self._axes = list(zip(self.range_lower_rad.tolist(), self.range_upper_rad.tolist(),
                               hc10.PULSES_PER_RAD.tolist(),
                               self.limits.inc_max_pulses.astype(float).tolist(),
@@ -217,21 +226,24 @@ class SetpointValidator:
         q1, q2, q3, p1, p2 = self._q1, self._q2, self._q3, self._p1, self._p2
         pulses = self._candidate_pulses
         dt = self.cycle_s
+        band = self._safe_band
         for i, (lower, upper, ppr, inc_max, acc_max, jerk_step, acc_limit, jerk_limit) \
                 in enumerate(self._axes):
             value = q[i]
-            velocity = (value - q1[i]) / dt
-            acceleration = (value - 2.0 * q1[i] + q2[i]) / (dt * dt)
-            if velocity >= 0.0:
-                reach = value + stopping_distance_rad(velocity, max(acceleration, 0.0),
-                                                      acc_limit, jerk_limit, dt)
-                if value < lower or reach > upper:
-                    return ValidationStatus.OUT_OF_RANGE
-            else:
-                reach = value - stopping_distance_rad(-velocity, max(-acceleration, 0.0),
-                                                      acc_limit, jerk_limit, dt)
-                if reach < lower or value > upper:
-                    return ValidationStatus.OUT_OF_RANGE
+            safe_lower, safe_upper = band[i]
+            if not safe_lower <= value <= safe_upper:
+                velocity = (value - q1[i]) / dt
+                acceleration = (value - 2.0 * q1[i] + q2[i]) / (dt * dt)
+                if velocity >= 0.0:
+                    reach = value + stopping_distance_rad(velocity, max(acceleration, 0.0),
+                                                          acc_limit, jerk_limit, dt)
+                    if value < lower or reach > upper:
+                        return ValidationStatus.OUT_OF_RANGE
+                else:
+                    reach = value - stopping_distance_rad(-velocity, max(-acceleration, 0.0),
+                                                          acc_limit, jerk_limit, dt)
+                    if reach < lower or value > upper:
+                        return ValidationStatus.OUT_OF_RANGE
             x = value * ppr
             p = math.copysign(math.floor(abs(x) + 0.5), x)
             pulses[i] = p
