@@ -6,7 +6,7 @@ the tick's iteration budget (`robot.ik.max_iterations`). Prints time per solve (
 iterations, the position/rotation error and the status counts. Cold starts: random targets in
 T solved from the middle of the configuration type with a 200-step budget.
 
-    python benchmarks/ik.py [--seconds 60]
+    python benchmarks/ik.py [--seconds 60] [--rt]
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import gc
+import os
 import sys
 import time
 from pathlib import Path
@@ -38,7 +39,19 @@ def main(argv=None) -> int:
     parser.add_argument("--set", action="append", default=[], dest="overrides")
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--cold", type=int, default=1000, help="cold-start targets")
+    parser.add_argument("--rt", action="store_true",
+                        help="run as the daemon does: SCHED_FIFO priority 10 on CPU 1 (needs "
+                             "CAP_SYS_NICE); without it other processes' time slices show up "
+                             "as ~4 ms outliers on a busy machine")
     args = parser.parse_args(argv)
+    if args.rt:
+        try:
+            os.sched_setaffinity(0, {1 if os.cpu_count() > 1 else 0})
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+            print("scheduling: SCHED_FIFO 10, CPU", sorted(os.sched_getaffinity(0)))
+        except OSError as exc:
+            print(f"scheduling: could not set SCHED_FIFO ({exc.strerror}); timing as a normal "
+                  "process")
     config = load_config(args.config, args.overrides)
     model = Hc10dtpModel(config.robot, config.frames.station_from_base)
     solver = IkSolver(model, config.robot)

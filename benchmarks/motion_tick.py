@@ -6,7 +6,7 @@ garbage collector collected, frozen and disabled first (`reference/realtime_pyth
 Prints p50 / p99 / p99.9 / max of the whole stage and of each part (IK, differential map,
 Ruckig, validation), and the machine's load average, since the figures are wall-clock.
 
-    python benchmarks/motion_tick.py [--seconds 60]
+    python benchmarks/motion_tick.py [--seconds 60] [--paced] [--rt]
 """
 
 from __future__ import annotations
@@ -43,7 +43,22 @@ def main(argv=None) -> int:
     parser.add_argument("--set", action="append", default=[], dest="overrides")
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--prediction-ms", type=float, default=40.0)
+    parser.add_argument("--paced", action="store_true",
+                        help="tick at 250 Hz to absolute deadlines (as the loop does) instead of "
+                             "back to back; the run then takes --seconds of wall time")
+    parser.add_argument("--rt", action="store_true",
+                        help="run as the daemon does: SCHED_FIFO priority 10 on CPU 1 (needs "
+                             "CAP_SYS_NICE); without it other processes' time slices show up "
+                             "as ~4 ms outliers on a busy machine")
     args = parser.parse_args(argv)
+    if args.rt:
+        try:
+            os.sched_setaffinity(0, {1 if os.cpu_count() > 1 else 0})
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+            print("scheduling: SCHED_FIFO 10, CPU", sorted(os.sched_getaffinity(0)))
+        except OSError as exc:
+            print(f"scheduling: could not set SCHED_FIFO ({exc.strerror}); timing as a normal "
+                  "process")
     config = load_config(args.config, args.overrides)
     stage = MotionStage(config)
     truth = ScriptedHover()
@@ -68,7 +83,13 @@ def main(argv=None) -> int:
     gc.freeze()
     gc.disable()
     # 1) the stage as the loop calls it
+    deadline = time.monotonic_ns()
     for k, (p, yaw, v, yaw_rate, a) in enumerate(inputs):
+        if args.paced:
+            deadline += int(CYCLE_S * 1e9)
+            pause = deadline - time.monotonic_ns()
+            if pause > 0:
+                time.sleep(pause / 1e9)
         t0 = clock()
         stage.track(p, yaw, v, yaw_rate, a, 0.0)
         total[k] = clock() - t0
@@ -91,9 +112,11 @@ def main(argv=None) -> int:
     gc.enable()
     load = os.getloadavg()
     print(f"motion stage per tick, {ticks} ticks ({args.seconds:g} s of the hover trajectory, "
-          f"case (c), prediction {args.prediction_ms:g} ms); load average "
+          f"case (c), prediction {args.prediction_ms:g} ms, "
+          f"{'paced at 250 Hz' if args.paced else 'back to back'}); load average "
           f"{load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} CPUs")
     print(f"  whole stage [us]: {percentiles(total)}   (target p99 <= 200)")
+    print("  parts, timed one by one in a second, back-to-back pass:")
     for name, values in parts.items():
         print(f"  {name:<16} [us]: {percentiles(values)}")
     print(f"  validator refusals: {int(counts.sum())}, Ruckig errors: {stage.smoother.error_count}")

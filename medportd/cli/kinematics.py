@@ -12,19 +12,21 @@ import math
 
 FK_SCHEMA = "medportd.kinematics.fk/1"
 IK_SCHEMA = "medportd.kinematics.ik/1"
+JOINTS = ("s", "l", "u", "r", "b", "t")
 
 
 def add_arguments(parser) -> None:
     sub = parser.add_subparsers(dest="kinematics_command", metavar="fk|ik", required=True)
     fk = sub.add_parser("fk", help="forward kinematics: joint angles -> pose (station frame)")
-    fk.add_argument("q_rad", type=float, nargs=6, metavar="Q",
-                    help="joint angles S L U R B T [rad]")
+    for joint in JOINTS:
+        fk.add_argument(joint, type=float, help=f"{joint.upper()} axis angle [rad]")
     fk.add_argument("--frame", choices=("tcp", "flange"), default="tcp",
                     help="which frame (default tcp)")
     fk.add_argument("--json", action="store_true", help="print JSON")
     ik = sub.add_parser("ik", help="inverse kinematics: TCP position + yaw -> joint angles")
-    ik.add_argument("target", type=float, nargs=4, metavar="X_Y_Z_YAW",
-                    help="TCP position X Y Z [m] (station frame) and yaw [rad]")
+    for axis in ("x", "y", "z"):
+        ik.add_argument(axis, type=float, help=f"TCP {axis} in the station frame [m]")
+    ik.add_argument("yaw", type=float, help="TCP yaw (gripper level) [rad]")
     ik.add_argument("--seed", type=float, nargs=6, metavar="Q", default=None,
                     help="start from these joint angles [rad] (default: middle of the "
                          "configuration type)")
@@ -43,7 +45,7 @@ def run(args, config) -> int:
 
     model = Hc10dtpModel(config.robot, config.frames.station_from_base)
     if args.kinematics_command == "fk":
-        q = np.array(args.q_rad, dtype=float)
+        q = np.array([getattr(args, joint) for joint in JOINTS], dtype=float)
         if not np.isfinite(q).all():
             print("medportd kinematics fk: joint angles must be finite")
             return 2
@@ -62,7 +64,7 @@ def run(args, config) -> int:
                 print("  rotation    " + " ".join(f"{v:+.6f}" for v in row))
         return 0
 
-    x, y, z, yaw = args.target
+    x, y, z, yaw = args.x, args.y, args.z, args.yaw
     if args.iterations < 1:
         print("medportd kinematics ik: --iterations must be at least 1")
         return 2
