@@ -12,7 +12,13 @@ smoothing belongs to Ruckig, so IK should be *exact* each tick. Damped least squ
 Gauss-Newton step that converges quadratically near the solution: warm-started from the last
 tick's solution, a target that moved ~4 mm since the last tick is solved to 0.1 mm / 0.1 mrad in
 one or two steps. The damping keeps the step bounded near singularities and far from the
-solution; each step is also clipped to `max_step_rad`.
+solution; each step is also clipped to `max_step_rad`. Close to the solution (|e|^2 < 1e-3)
+and with a well-conditioned Jacobian the damping is ~lambda0^2 and the step is Newton's, so it
+is taken as an LU solve of J (several times cheaper in Python than forming J J^T).
+
+Error and convergence: e = log6(oMtcp^-1 * oMtarget) in the TCP frame (pinocchio's CLIK
+example), with the LOCAL Jacobian; converged when |e_linear| <= `position_tolerance_m` and
+|e_angular| <= `rotation_tolerance_rad`. `position_error_m` reports the Euclidean distance.
 
 Configuration type: after every step the joints are projected into `robot.config_lower_rad ..
 config_upper_rad` (the ranges that keep the arm away from its singularities, chosen by
@@ -26,15 +32,13 @@ Statuses (`IkStatus`), in order of precedence:
 - NEAR_SINGULAR: converged, but the Jacobian's condition number exceeds `ik.max_condition`.
 - OK.
 
-The condition number is that of the 6x6 TCP Jacobian J in the station-aligned TCP frame
-(rows: linear velocity [m/s] then angular velocity [rad/s], per rad/s of joint speed), computed
-as sqrt(eig_max / eig_min) of J J^T.
+The condition number is that of the 6x6 TCP Jacobian J (rows: linear velocity [m/s] then
+angular velocity [rad/s], per rad/s of joint speed; the same in the TCP and the station-aligned
+frame), computed as sqrt(eig_max / eig_min) of J J^T at the returned q.
 
 Everything is preallocated; `solve` allocates only pinocchio's returned Jacobian and a few
 fixed-size temporaries per iteration. Reductions over numpy arrays (`any`, `all`, `max`) cost
 several microseconds each for 6 elements, so the checks use `tolist()` and plain Python.
-The error and Jacobian are taken in the TCP's local frame (pinocchio's CLIK example): the
-Gauss-Newton step is then one Jacobian call and one `actInv` per iteration.
 """
 
 from __future__ import annotations

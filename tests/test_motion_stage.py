@@ -1,0 +1,90 @@
+"""The motion stage: joint-space target velocity/acceleration, IK failure, stop, tracking."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from medportd.config import Config
+from medportd.motion.ik import IkStatus
+from medportd.motion.stage import MotionStage, MotionStatus
+
+CONFIG = Config()
+CENTER = np.array([0.6, 0.0, 1.5])
+
+
+@pytest.fixture
+def stage():
+    stage = MotionStage(CONFIG)
+    stage.ik.max_iterations = 200
+    q0 = stage.ik.solve_yaw(CENTER, 0.1, 0.5 * (stage.ik.lower_rad + stage.ik.upper_rad)).q_rad
+    stage.ik.max_iterations = CONFIG.robot.ik.max_iterations
+    stage.reset(q0.copy())
+    return stage
+
+
+def test_differential_map_reproduces_the_tcp_velocity_and_acceleration(stage):
+    """FK along q + qd t + qdd t^2/2 matches p + v t + a t^2/2 to third order."""
+    velocity = np.array([0.4, -0.7, 0.2])
+    acceleration = np.array([-2.0, 1.5, 3.0])
+    yaw_rate, yaw_acceleration = 0.3, -0.8
+    result = stage.ik.solve_yaw(CENTER, 0.1, stage.q_ik)
+    assert result.status == IkStatus.OK
+    q = result.q_rad.copy()
+    start, start_rotation = (a.copy() for a in stage.model.fk(q))
+    start_yaw = math.atan2(start_rotation[1, 0], start_rotation[0, 0])
+    qd, qdd = (a.copy() for a in stage.differential.map(velocity, yaw_rate, acceleration,
+                                                         yaw_acceleration))
+    for dt in (1e-3, 2e-3):
+        position, rotation = stage.model.fk(q + qd * dt + qdd * dt * dt / 2)
+        expected = start + velocity * dt + acceleration * dt * dt / 2
+        assert np.linalg.norm(position - expected) < 50 * dt ** 3
+        yaw = math.atan2(rotation[1, 0], rotation[0, 0])
+        assert abs(yaw - (start_yaw + yaw_rate * dt + yaw_acceleration * dt * dt / 2)) < 50 * dt ** 3
+        assert abs(rotation[2, 2] - 1.0) < 1e-9 + 50 * dt ** 3      # stays level
+
+
+def test_tracks_a_moving_target_closely(stage):
+    errors = []
+    for k in range(500):
+        t = 0.004 * k
+        w = 2.0
+        p = CENTER + np.array([0.1 * math.sin(w * t), 0.2 * math.sin(w * t), 0.0])
+        v = np.array([0.1 * w * math.cos(w * t), 0.2 * w * math.cos(w * t), 0.0])
+        a = -w * w * (p - CENTER)
+        assert stage.track(p, 0.1, v, 0.0, a, 0.0) == MotionStatus.TRACKING
+        if k > 150:
+            errors.append(np.linalg.norm(np.array(stage.model.tcp_position(stage.q_setpoint)) - p))
+    assert max(errors) < 3e-3
+    assert stage.validator.counts.sum() == 0
+
+
+def test_unreachable_target_stops_the_arm(stage):
+    far = np.array([3.0, 0.0, 1.5])
+    statuses = [stage.track(far, 0.0, np.zeros(3), 0.0, None, 0.0) for _ in range(5)]
+    assert all(s == MotionStatus.IK_FAILED for s in statuses)
+    assert stage.ik_status in (IkStatus.OUT_OF_RANGE, IkStatus.NOT_CONVERGED)
+    for _ in range(200):
+        if stage.stop() == MotionStatus.STOPPED:
+            break
+    assert stage.status == MotionStatus.STOPPED
+
+
+def test_stop_from_motion_is_jerk_limited_and_comes_to_rest(stage):
+    for k in range(100):
+        stage.track(CENTER + np.array([0.0, 0.002 * k, 0.0]), 0.1, np.array([0.0, 0.5, 0.0]),
+                    0.0, None, 0.0)
+    sent = []
+    for _ in range(200):
+        status = stage.stop()
+        sent.append(stage.q_setpoint.copy())
+        if status == MotionStatus.STOPPED:
+            break
+    assert status == MotionStatus.STOPPED
+    assert np.abs(stage.smoother.qd_setpoint).max() < 1e-9
+    at_rest = stage.q_setpoint.copy()
+    assert stage.stop() == MotionStatus.STOPPED
+    assert np.array_equal(stage.q_setpoint, at_rest)
+    assert stage.validator.counts.sum() == 0
