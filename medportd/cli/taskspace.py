@@ -83,6 +83,8 @@ def run(args, config) -> int:
 
 
 def _plot(result, path: str, slices: int) -> None:
+    """One x-z panel per vertical slice (constant y), condition number colour-coded, unreachable
+    points grey: the paper's Fig. 5b unfolded into a row of panels."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -90,25 +92,26 @@ def _plot(result, path: str, slices: int) -> None:
 
     count = max(1, min(slices, len(result.y_m)))
     picks = np.unique(np.linspace(0, (len(result.y_m) - 1) // 2, count).round().astype(int))
-    fig = plt.figure(figsize=(8, 6))
-    ax = fig.add_subplot(projection="3d")
     finite = result.condition[np.isfinite(result.condition)]
-    vmax = float(np.percentile(finite, 99)) if finite.size else 1.0
-    x, z = np.meshgrid(result.x_m, result.z_m, indexing="ij")
-    scatter = None
-    for iy in picks:
-        cond = result.condition[iy]
-        mask = np.isfinite(cond)
-        scatter = ax.scatter(x[mask], np.full(mask.sum(), result.y_m[iy]), z[mask], c=cond[mask],
-                             cmap="viridis", vmin=1.0, vmax=vmax, s=18)
-        ax.scatter(x[~mask], np.full((~mask).sum(), result.y_m[iy]), z[~mask], c="lightgrey",
-                   marker="x", s=10)
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_zlabel("z [m]")
-    ax.set_title("condition number of the TCP Jacobian over vertical slices of T\n"
-                 "(grey x: unreachable in the configuration type)")
-    if scatter is not None:
-        fig.colorbar(scatter, ax=ax, shrink=0.6, label="condition number")
-    fig.savefig(path, dpi=120)
+    vmax = float(np.percentile(finite, 99)) if finite.size else 2.0
+    fig, axes = plt.subplots(1, len(picks), figsize=(4.2 * len(picks) + 1.0, 4.2), squeeze=False,
+                             sharey=True)
+    step_x = result.x_m[1] - result.x_m[0] if len(result.x_m) > 1 else 0.1
+    step_z = result.z_m[1] - result.z_m[0] if len(result.z_m) > 1 else 0.1
+    extent = (result.x_m[0] - step_x / 2, result.x_m[-1] + step_x / 2,
+              result.z_m[0] - step_z / 2, result.z_m[-1] + step_z / 2)
+    image = None
+    for ax, iy in zip(axes[0], picks):
+        cond = np.where(np.isfinite(result.condition[iy]), result.condition[iy], np.nan)
+        ax.set_facecolor("lightgrey")
+        image = ax.imshow(cond.T, origin="lower", extent=extent, aspect="auto", cmap="viridis",
+                          vmin=1.0, vmax=vmax)
+        ax.set_title(f"y = {result.y_m[iy]:+.2f} m")
+        ax.set_xlabel("x [m]")
+    axes[0][0].set_ylabel("z [m]")
+    fig.suptitle("condition number of the TCP Jacobian over vertical slices of T "
+                 "(grey: unreachable in the configuration type)", fontsize=10)
+    if image is not None:
+        fig.colorbar(image, ax=axes[0].tolist(), shrink=0.9, label="condition number")
+    fig.savefig(path, dpi=110)
     plt.close(fig)
