@@ -41,6 +41,15 @@ def q_center(model):
     return result.q_rad.copy()
 
 
+def controller_pulses(stream: np.ndarray) -> np.ndarray:
+    """hc10.rad_to_pulses over many rows at once (C round: half away from zero)."""
+    scaled = stream * hc10.PULSES_PER_RAD
+    pulses = np.copysign(np.floor(np.abs(scaled) + 0.5), scaled)
+    for row in (0, len(stream) // 2, len(stream) - 1):
+        assert np.array_equal(pulses[row], hc10.rad_to_pulses(stream[row]))
+    return pulses
+
+
 def assert_safe_stream(q0: np.ndarray, sent: np.ndarray):
     """The controller's view: finite, in range, every increment and increment change inside
     INC_MAX / ACC_MAX (pulses, as the controller rounds them), third difference within the
@@ -48,7 +57,7 @@ def assert_safe_stream(q0: np.ndarray, sent: np.ndarray):
     stream = np.vstack([q0, q0, q0, sent])
     assert np.isfinite(stream).all()
     assert np.all(stream >= LOWER) and np.all(stream <= UPPER)
-    pulses = np.array([hc10.rad_to_pulses(q) for q in stream])
+    pulses = controller_pulses(stream)
     increment = np.diff(pulses, axis=0)
     assert np.all(np.abs(increment) <= LIMITS.inc_max_pulses)
     assert np.all(np.abs(np.diff(increment, axis=0)) <= LIMITS.acc_max_pulses)
@@ -226,3 +235,37 @@ def _make_stage():
 
 
 _STAGE, _Q0 = _make_stage()
+
+
+def test_validator_fuzz_100000_proposals_gives_a_safe_stream():
+    """100,000 seeded random proposals (small and large steps, jumps, arbitrary positions,
+    NaN/inf) straight into the validator: the sent stream is safe. Prints the refusals."""
+    rng = np.random.default_rng(2026)
+    validator = SetpointValidator(CONFIG.robot, CONFIG.catch.task_space, _STAGE.model, LIMITS)
+    validator.reset(_Q0)
+    count = 100_000
+    cap = LIMITS.inc_max_pulses / hc10.PULSES_PER_RAD
+    kinds = rng.integers(0, 10, size=count)
+    noise = rng.uniform(-1.0, 1.0, size=(count, 6))
+    sent = np.zeros((count, 6))
+    accepted = 0
+    for i in range(count):
+        last = validator.q_out
+        kind = kinds[i]
+        if kind < 6:                                   # steps up to 0.05 ... 1.5 x INC_MAX
+            candidate = last + noise[i] * cap * (0.05 if kind < 3 else 1.5)
+        elif kind == 6:
+            candidate = last + noise[i] * 0.5          # jumps
+        elif kind == 7:
+            candidate = noise[i] * 7.0                 # anywhere, also out of range
+        elif kind == 8:
+            candidate = last.copy()
+            candidate[i % 6] = (math.nan, math.inf, -math.inf)[i % 3]
+        else:
+            candidate = last.copy()                    # hold still
+        accepted += validator.validate(candidate) == ValidationStatus.OK
+        sent[i] = validator.q_out
+    assert_safe_stream(_Q0, sent)
+    refused = {ValidationStatus(s).name: int(n) for s, n in enumerate(validator.counts) if n}
+    print(f"\nvalidator fuzz: {count} proposals, {accepted} sent as proposed, refused {refused}")
+    assert accepted > 1000 and sum(refused.values()) == count - accepted

@@ -18,7 +18,8 @@ is taken as an LU solve of J (several times cheaper in Python than forming J J^T
 
 Error and convergence: e = log6(oMtcp^-1 * oMtarget) in the TCP frame (pinocchio's CLIK
 example), with the LOCAL Jacobian; converged when |e_linear| <= `position_tolerance_m` and
-|e_angular| <= `rotation_tolerance_rad`. `position_error_m` reports the Euclidean distance.
+|e_angular| <= `rotation_tolerance_rad`; `position_error_m` and `rotation_error_rad` report
+those two norms (the first equals the Euclidean distance to second order).
 
 Configuration type: after every step the joints are projected into `robot.config_lower_rad ..
 config_upper_rad` (the ranges that keep the arm away from its singularities, chosen by
@@ -173,7 +174,6 @@ class IkSolver:
         desired = self._desired
 
         model, data, fid = self._pin_model, self._pin_data, self._tcp
-        error = self._error
         converged = False
         position_error = rotation_error = math.inf
         iteration = 0
@@ -186,7 +186,7 @@ class IkSolver:
             pin.computeJointJacobians(model, data, q)
             offset = pin.updateFramePlacement(model, data, fid).actInv(desired)
             jacobian = pin.getFrameJacobian(model, data, fid, self._local)
-            error[:] = pin.log6(offset).vector
+            error = pin.log6(offset).vector
             e0, e1, e2, e3, e4, e5 = error.tolist()
             position_sq = e0 * e0 + e1 * e1 + e2 * e2
             rotation_sq = e3 * e3 + e4 * e4 + e5 * e5
@@ -214,7 +214,9 @@ class IkSolver:
             np.maximum(q, self.lower_rad, out=q)
             np.minimum(q, self.upper_rad, out=q)
 
-        position_error = math.sqrt(sum(v * v for v in offset.translation.tolist()))
+        # The linear part of log6 equals the Euclidean position error to second order (within
+        # 1e-8 m at the tolerances), so it is reported as such.
+        position_error = math.sqrt(position_sq)
         rotation_error = math.sqrt(rotation_sq)
         result.iterations = iteration
         result.position_error_m = position_error

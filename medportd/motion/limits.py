@@ -92,12 +92,19 @@ class JerkLimitedBrake:
         self.jerk_step = (limits.jerk_radps3 * dt ** 3).tolist()
 
     @staticmethod
-    def _left_after(d: float, c: float, jerk: float) -> float:
-        """Increment left after applying change c and ramping it back to 0 at `jerk` per cycle."""
-        if c >= 0.0:
-            return d + c
-        k = math.ceil(-c / jerk) - 1
-        return d + c + k * c + jerk * k * (k + 1) / 2.0
+    def _most_negative_change(d: float, jerk: float, acc: float) -> float:
+        """The most negative increment change c >= -acc after which ramping c back to zero at
+        `jerk` per cycle leaves the increment d (> 0) non-negative (no reversal).
+
+        With k = ceil(-c/jerk) - 1 the increment left is d + (k+1) c + jerk k (k+1)/2, linear
+        in c on each interval -(k+1) jerk <= c < -k jerk: its root there is
+        -d/(k+1) - jerk k/2. The left-over increment grows with c, so the first interval (from
+        k = 0) whose root lies inside it holds the answer."""
+        for k in range(int(acc / jerk) + 2):
+            root = -d / (k + 1) - jerk * k / 2.0
+            if root >= -(k + 1) * jerk:
+                return max(root, -acc) if root < -k * jerk else -k * jerk
+        return -acc
 
     def next(self, q1: list, q2: list, q3: list) -> list:
         """q1 newest, q3 oldest sent setpoint (lists) -> the next stop setpoint (a new list)."""
@@ -113,19 +120,8 @@ class JerkLimitedBrake:
             hi = min(c + jerk, acc)
             if d == 0.0:
                 c_next = min(max(0.0, lo), hi)
-            elif self._left_after(d, hi, jerk) < 0.0:
-                c_next = hi          # overshoot is unavoidable: turn as fast as allowed
-            elif self._left_after(d, lo, jerk) >= 0.0:
-                c_next = lo
             else:
-                low, high = lo, hi   # left_after(c) increases with c: bisect its root
-                for _ in range(40):
-                    mid = 0.5 * (low + high)
-                    if self._left_after(d, mid, jerk) >= 0.0:
-                        high = mid
-                    else:
-                        low = mid
-                c_next = high
+                c_next = min(max(self._most_negative_change(d, jerk, acc), lo), hi)
             if d + c_next < 0.0 and d <= jerk and lo <= -d <= hi:
                 c_next = -d          # land exactly at rest (the next change, d <= jerk, is allowed)
             out.append(q1[axis] + sign * (d + c_next))
