@@ -188,8 +188,6 @@ class SetpointValidator:
         self.brake = JerkLimitedBrake(self.limits)
         self.counts = np.zeros(len(ValidationStatus), dtype=np.int64)
         self.q_out = np.zeros(6)
-        self.velocity_radps = np.zeros(6)
-        self.acceleration_radps2 = np.zeros(6)
         self.holding = False
         self._q1 = [0.0] * 6
         self._q2 = [0.0] * 6
@@ -197,6 +195,7 @@ class SetpointValidator:
         self._p1 = [0.0] * 6
         self._p2 = [0.0] * 6
         self._candidate = np.zeros(6)
+        self._candidate_list = [0.0] * 6
         self._candidate_pulses = [0.0] * 6
 
     def reset(self, q_rad) -> None:
@@ -206,8 +205,6 @@ class SetpointValidator:
         self._p1 = [_pulses(v, axis[2]) for v, axis in zip(q, self._axes)]
         self._p2 = list(self._p1)
         self.q_out[:] = q
-        self.velocity_radps[:] = 0.0
-        self.acceleration_radps2[:] = 0.0
         self.holding = False
 
     def check(self, q_setpoint) -> ValidationStatus:
@@ -216,8 +213,8 @@ class SetpointValidator:
             self._candidate[:] = q_setpoint
         except (ValueError, TypeError):
             return ValidationStatus.NOT_FINITE
-        q = self._candidate.tolist()
-        if not math.isfinite(math.fsum(abs(v) for v in q)):
+        q = self._candidate_list = self._candidate.tolist()
+        if not math.isfinite(sum(q)):          # NaN or inf in, NaN or inf out
             return ValidationStatus.NOT_FINITE
         q1, q2, q3, p1, p2 = self._q1, self._q2, self._q3, self._p1, self._p2
         pulses = self._candidate_pulses
@@ -261,7 +258,7 @@ class SetpointValidator:
         """Check one setpoint; afterwards send `q_out` (the setpoint, or the hold)."""
         status = self.check(q_setpoint)
         if status == ValidationStatus.OK:
-            self._commit(self._candidate.tolist(), list(self._candidate_pulses))
+            self._commit(self._candidate_list, list(self._candidate_pulses))
             self.holding = False
         else:
             self.counts[status] += 1
@@ -277,15 +274,20 @@ class SetpointValidator:
         self._p2 = self._p1
         self._p1 = pulses
         self.q_out[:] = q
-        # The state a smoother must start from to continue this sequence with its third
-        # difference equal to j dt^3 / 6: a = second difference / dt^2, v = first difference
-        # / dt + a dt / 2.
+
+    # The state a smoother must start from to continue the sent sequence with its third
+    # difference equal to j dt^3 / 6: a = second difference / dt^2, v = first difference / dt
+    # + a dt / 2. Computed on demand (only a re-sync after a hold needs them).
+
+    @property
+    def acceleration_radps2(self) -> np.ndarray:
         dt = self.cycle_s
-        q2, q3 = self._q2, self._q3
-        for i in range(6):
-            acceleration = (q[i] - 2.0 * q2[i] + q3[i]) / (dt * dt)
-            self.acceleration_radps2[i] = acceleration
-            self.velocity_radps[i] = (q[i] - q2[i]) / dt + 0.5 * dt * acceleration
+        return (np.array(self._q1) - 2.0 * np.array(self._q2) + np.array(self._q3)) / (dt * dt)
+
+    @property
+    def velocity_radps(self) -> np.ndarray:
+        dt = self.cycle_s
+        return (np.array(self._q1) - np.array(self._q2)) / dt + 0.5 * dt * self.acceleration_radps2
 
     @property
     def at_rest(self) -> bool:
