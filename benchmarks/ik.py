@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from medportd.config import load_config  # noqa: E402
 from medportd.motion.ik import IkSolver, IkStatus  # noqa: E402
 from medportd.motion.model import Hc10dtpModel  # noqa: E402
-from tracking import ScriptedHover, yaw_rate_of  # noqa: E402,F401
+from tracking import ScriptedHover  # noqa: E402
 
 CYCLE_S = 0.004
 

@@ -64,7 +64,8 @@ def test_tracking_a_moving_target_needs_one_or_two_iterations(model):
     tracker = IkSolver(model, CONFIG.robot)       # the tick's budget
     for k in range(250):
         t = 0.004 * k
-        target = start + np.array([0.1 * math.sin(2 * t), 0.2 * math.sin(3 * t), 0.05 * math.sin(t)])
+        target = start + np.array([0.1 * math.sin(2 * t), 0.2 * math.sin(3 * t),
+                                   0.05 * math.sin(t)])
         result = tracker.solve_yaw(target, 0.1 * math.sin(t), q)
         assert result.status == IkStatus.OK
         assert result.iterations <= 2

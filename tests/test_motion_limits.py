@@ -229,7 +229,8 @@ def test_holds_then_recovers_when_the_target_returns(q_center):
 def _make_stage():
     stage = MotionStage(CONFIG)
     stage.ik.max_iterations = 200
-    q0 = stage.ik.solve_yaw(CENTER, 0.0, 0.5 * (stage.ik.lower_rad + stage.ik.upper_rad)).q_rad.copy()
+    middle = 0.5 * (stage.ik.lower_rad + stage.ik.upper_rad)
+    q0 = stage.ik.solve_yaw(CENTER, 0.0, middle).q_rad.copy()
     stage.ik.max_iterations = CONFIG.robot.ik.max_iterations
     return stage, q0
 

@@ -42,7 +42,8 @@ def test_differential_map_reproduces_the_tcp_velocity_and_acceleration(stage):
         expected = start + velocity * dt + acceleration * dt * dt / 2
         assert np.linalg.norm(position - expected) < 50 * dt ** 3
         yaw = math.atan2(rotation[1, 0], rotation[0, 0])
-        assert abs(yaw - (start_yaw + yaw_rate * dt + yaw_acceleration * dt * dt / 2)) < 50 * dt ** 3
+        expected_yaw = start_yaw + yaw_rate * dt + yaw_acceleration * dt * dt / 2
+        assert abs(yaw - expected_yaw) < 50 * dt ** 3
         assert abs(rotation[2, 2] - 1.0) < 1e-9 + 50 * dt ** 3      # stays level
 
 

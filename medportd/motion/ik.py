@@ -1,4 +1,4 @@
-"""Inverse kinematics of the HC10DT P TCP: damped least squares, warm-started, one configuration type.
+"""HC10DT P TCP inverse kinematics: damped least squares, warm-started, one configuration type.
 
 Target: TCP position in the station frame plus yaw, with the gripper held level (roll = pitch = 0,
 the paper's phase-1 orientation: R = Rz(yaw)), or a full 6-D pose (position + rotation matrix).

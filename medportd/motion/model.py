@@ -63,7 +63,8 @@ class Hc10dtpModel:
             raise ConfigError(f"robot.joint_names: the HC10DT P URDF has {', '.join(names)}, "
                               f"the config names {', '.join(robot.joint_names)}")
         base_link_from_base = pin.SE3(np.eye(3), np.array([0.0, 0.0, BASE_HEIGHT_M]))
-        self.station_from_base_link = se3_from_pose(station_from_base) * base_link_from_base.inverse()
+        self.station_from_base_link = (se3_from_pose(station_from_base)
+                                       * base_link_from_base.inverse())
         model.jointPlacements[1] = self.station_from_base_link * model.jointPlacements[1]
         for index in range(len(model.frames)):
             frame = model.frames[index]

@@ -43,6 +43,11 @@ class SmootherStatus(enum.IntEnum):
     ERROR = 5            # Ruckig raised: a stop cycle (or a hold) was taken instead
 
 
+def _as_list(values) -> list:
+    """A float list from an array (fast path) or any sequence of numbers."""
+    return values.tolist() if isinstance(values, np.ndarray) else [float(v) for v in values]
+
+
 class JointSmoother:
     """Ruckig in the loop. After each call `q_setpoint`, `qd_setpoint`, `qdd_setpoint`
     (preallocated, rad, rad/s, rad/s^2) hold the next commanded state; `error_count` counts
@@ -93,9 +98,7 @@ class JointSmoother:
         """One cycle toward the target state (rad, rad/s, rad/s^2; sequences of 6 floats).
         Non-finite targets give INVALID_TARGET and a stop cycle."""
         try:
-            q = q_target.tolist() if isinstance(q_target, np.ndarray) else [float(v) for v in q_target]
-            qd = qd_target.tolist() if isinstance(qd_target, np.ndarray) else [float(v) for v in qd_target]
-            qdd = qdd_target.tolist() if isinstance(qdd_target, np.ndarray) else [float(v) for v in qdd_target]
+            q, qd, qdd = _as_list(q_target), _as_list(qd_target), _as_list(qdd_target)
             finite = len(q) == len(qd) == len(qdd) == self.dofs and \
                 math.isfinite(sum(q) + sum(qd) + sum(qdd))
         except (TypeError, ValueError):
