@@ -91,10 +91,36 @@ def test_violations_are_held_counted_and_never_sent(model, q_center, make_bad, s
     assert np.abs(validator.q_out - q_center).max() < 1e-12     # at rest: the hold stays put
 
 
-def test_tcp_outside_the_task_space_is_refused(model):
-    q = np.array([math.pi / 2, 0.0, 0.0, 0.0, 0.0, 0.0])   # arm along +y: TCP at y ~ 0.87 m
+def outside_t_m(model, q) -> float:
+    ts, m = CONFIG.catch.task_space, CONFIG.catch.task_space.margin_m
+    lower = np.array([ts.x_m[0], ts.y_m[0], ts.z_m[0]]) - m
+    upper = np.array([ts.x_m[1], ts.y_m[1], ts.z_m[1]]) + m
+    tcp = np.array(model.tcp_position(np.asarray(q, dtype=float)))
+    return float(np.linalg.norm(np.maximum(lower - tcp, 0.0) + np.maximum(tcp - upper, 0.0)))
+
+
+def test_outside_the_task_space_the_tcp_may_only_approach_it(model):
+    q = np.array([math.pi / 2, 0.3, 0.0, 0.0, 1.2, 0.0])    # arm along +y: TCP far outside T
+    assert outside_t_m(model, q) > 0.2
+    step = np.zeros(6)
+    step[0] = 0.5 * JERK_STEP[0]                            # a first step from rest
+    away, toward = sorted((q + step, q - step), key=lambda c: -outside_t_m(model, c))
     validator = fresh_validator(model, q)
-    assert validator.check(q) == ValidationStatus.OUTSIDE_TASK_SPACE
+    assert validator.check(away) == ValidationStatus.OUTSIDE_TASK_SPACE
+    assert validator.validate(toward) == ValidationStatus.OK
+
+
+def test_leaving_the_task_space_is_refused(model, q_center):
+    stage = MotionStage(CONFIG)
+    stage.reset(q_center)
+    stage.q_ik[:] = q_center
+    exit_point = np.array([0.6, 0.0, 1.85])                 # 0.1 m above T + margin
+    statuses = set()
+    for _ in range(150):
+        stage.track(exit_point, 0.0, np.zeros(3), 0.0, None, 0.0)
+        statuses.add(stage.validation_status)
+    assert ValidationStatus.OUTSIDE_TASK_SPACE in statuses
+    assert outside_t_m(model, stage.q_setpoint) < 0.05     # stopped within a margin past it
 
 
 def test_a_valid_step_passes_and_is_sent(model, q_center):

@@ -22,9 +22,11 @@ together with the distance a jerk-limited stop from the setpoint's state would s
 (so that the hold started there stays inside them); the
 per-cycle increment and increment change, in pulses exactly as the controller computes them;
 the per-cycle jerk (third difference) within the jerk limit; the TCP (by FK) inside T plus
-`catch.task_space.margin_m`. On any violation the value is not sent: `q_out` becomes the next
-sample of a jerk-limited stop from the last sent state (`JerkLimitedBrake`, independent of
-Ruckig), the violation is counted in `counts[status]`, and the status says why.
+`catch.task_space.margin_m` — or, while it is still outside (coming from the parked pose, or
+after a hold), not further from T than the last sent setpoint. On any violation the value is
+not sent: `q_out` becomes the next sample of a jerk-limited stop from the last sent state
+(`JerkLimitedBrake`, independent of Ruckig), the violation is counted in `counts[status]`, and
+the status says why.
 """
 
 from __future__ import annotations
@@ -135,7 +137,7 @@ class ValidationStatus(enum.IntEnum):
     INCREMENT = 3            # |increment| > INC_MAX pulses
     INCREMENT_CHANGE = 4     # |change of increment| > ACC_MAX pulses
     JERK = 5                 # third difference over the jerk limit
-    OUTSIDE_TASK_SPACE = 6   # TCP outside T + margin
+    OUTSIDE_TASK_SPACE = 6   # TCP outside T + margin and moving away from it
 
 
 def _pulses(q_rad: float, pulses_per_rad: float) -> float:
@@ -197,6 +199,8 @@ class SetpointValidator:
         self._candidate = np.zeros(6)
         self._candidate_list = [0.0] * 6
         self._candidate_pulses = [0.0] * 6
+        self._candidate_outside_m = 0.0
+        self._outside_m_sent = 0.0
 
     def reset(self, q_rad) -> None:
         """Start from rest at q_rad (the robot's commanded position)."""
@@ -205,6 +209,7 @@ class SetpointValidator:
         self._p1 = [_pulses(v, axis[2]) for v, axis in zip(q, self._axes)]
         self._p2 = list(self._p1)
         self.q_out[:] = q
+        self._outside_m_sent = self._outside_m(self.model.tcp_position(self.q_out))
         self.holding = False
 
     def check(self, q_setpoint) -> ValidationStatus:
@@ -247,23 +252,34 @@ class SetpointValidator:
                 return ValidationStatus.INCREMENT_CHANGE
             if abs(value - 3.0 * (q1[i] - q2[i]) - q3[i]) > jerk_step:
                 return ValidationStatus.JERK
-        x, y, z = self.model.tcp_position(self._candidate)
-        lower, upper = self.task_lower_m, self.task_upper_m
-        if not (lower[0] <= x <= upper[0] and lower[1] <= y <= upper[1]
-                and lower[2] <= z <= upper[2]):
+        outside = self._outside_m(self.model.tcp_position(self._candidate))
+        self._candidate_outside_m = outside
+        # Outside T + margin the TCP may only approach T (e.g. from the parked pose), never
+        # move further away from it.
+        if outside > 0.0 and outside > self._outside_m_sent + 1e-9:
             return ValidationStatus.OUTSIDE_TASK_SPACE
         return ValidationStatus.OK
+
+    def _outside_m(self, tcp: list) -> float:
+        """How far a TCP position lies outside T + margin [m] (0 inside)."""
+        total = 0.0
+        for value, lower, upper in zip(tcp, self.task_lower_m, self.task_upper_m):
+            gap = lower - value if value < lower else value - upper if value > upper else 0.0
+            total += gap * gap
+        return math.sqrt(total)
 
     def validate(self, q_setpoint) -> ValidationStatus:
         """Check one setpoint; afterwards send `q_out` (the setpoint, or the hold)."""
         status = self.check(q_setpoint)
         if status == ValidationStatus.OK:
             self._commit(self._candidate_list, list(self._candidate_pulses))
+            self._outside_m_sent = self._candidate_outside_m
             self.holding = False
         else:
             self.counts[status] += 1
             q = self.brake.next(self._q1, self._q2, self._q3)
             self._commit(q, [_pulses(v, axis[2]) for v, axis in zip(q, self._axes)])
+            self._outside_m_sent = self._outside_m(self.model.tcp_position(self.q_out))
             self.holding = True
         return status
 
