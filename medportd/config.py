@@ -188,7 +188,7 @@ class RobotConfig:
     max_acceleration_radps2: tuple[float, ...] = setting(
         (56.0, 56.0, 78.0, 78.0, 108.0, 108.0),
         "arm-side joint acceleration limits (Yaskawa publishes none; the smoother uses the "
-        "smaller of these and the controller's ACC cap)", unit="rad/s^2", length=6, lo=0.0,
+        "smaller of these and the controller's ACC cap)", unit="rad/s^2", length=6, lo=1.0,
         hi=1e4)
     max_jerk_radps3: tuple[float, ...] = setting(
         (10000.0, 10000.0, 10000.0, 10000.0, 10000.0, 10000.0),
@@ -217,10 +217,10 @@ class RobotConfig:
         if any(upper <= lower for lower, upper in zip(self.config_lower_rad,
                                                       self.config_upper_rad)):
             problems.append(("config_upper_rad", "must exceed config_lower_rad on every joint"))
-        if any(c < j for c, j in zip(self.config_lower_rad, self.joint_lower_rad)) or \
-                any(c > j for c, j in zip(self.config_upper_rad, self.joint_upper_rad)):
-            problems.append(("config_lower_rad",
-                             "the configuration type must lie inside joint_lower/upper_rad"))
+        if any(c < j for c, j in zip(self.config_lower_rad, self.joint_lower_rad)):
+            problems.append(("config_lower_rad", "must not be below joint_lower_rad"))
+        if any(c > j for c, j in zip(self.config_upper_rad, self.joint_upper_rad)):
+            problems.append(("config_upper_rad", "must not exceed joint_upper_rad"))
         return problems
 
 

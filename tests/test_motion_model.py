@@ -85,3 +85,18 @@ def test_joint_names_must_match_the_urdf():
     robot = RobotConfig(joint_names=("s", "l", "u", "r", "b", "t"))
     with pytest.raises(ConfigError, match="robot.joint_names"):
         Hc10dtpModel(robot, Pose())
+
+
+def test_configuration_type_outside_the_joint_ranges_is_a_config_error():
+    from medportd.config import parse_config
+    text = "robot:\n  config_upper_rad: [2.0, 1.4, 1.4, 1.5, 3.5, 3.5]\n"   # B beyond pi
+    with pytest.raises(ConfigError,
+                       match=r"^m.yaml:2: robot.config_upper_rad: must not exceed joint_upper"):
+        parse_config(text, "m.yaml")
+
+
+def test_shipped_mount_and_task_space_are_the_analysis_result():
+    config = Config()
+    assert config.frames.station_from_base.xyz_m == (0.0, 0.0, 0.75)
+    ts = config.catch.task_space
+    assert (ts.x_m, ts.y_m, ts.z_m) == ((0.3, 0.9), (-0.5, 0.5), (1.3, 1.7))
