@@ -1,0 +1,239 @@
+"""HC10DT P TCP inverse kinematics: damped least squares, warm-started, one configuration type.
+
+Target: TCP position in the station frame plus yaw, with the gripper held level (roll = pitch = 0,
+the paper's phase-1 orientation: R = Rz(yaw)), or a full 6-D pose (position + rotation matrix).
+
+Method (why not the paper's forward-dynamics solver): the paper used Scherzinger et al.'s
+forward-dynamics IK (a mass-weighted Jacobian-transpose law integrated over N virtual steps,
+`reference/realtime_python.md` §8). That solver smooths on purpose: it converges linearly, and
+with N = 20 and K_P = 5 it added ~16 ms of lag on its own (paper, Fig. 11). In medportd the
+smoothing belongs to Ruckig, so IK should be *exact* each tick. Damped least squares
+(Levenberg-Marquardt, with Sugihara's error-dependent damping lambda^2 = |e|^2 + lambda0^2) is a
+Gauss-Newton step that converges quadratically near the solution: warm-started from the last
+tick's solution, a target that moved ~4 mm since the last tick is solved to 0.1 mm / 0.1 mrad in
+one or two steps. The damping keeps the step bounded near singularities and far from the
+solution; each step is also clipped to `max_step_rad`. Close to the solution (|e|^2 < 1e-3)
+and with a well-conditioned Jacobian the damping is ~lambda0^2 and the step is Newton's, so it
+is taken as an LU solve of J (several times cheaper in Python than forming J J^T).
+
+Error and convergence: e = log6(oMtcp^-1 * oMtarget) in the TCP frame (pinocchio's CLIK
+example), with the LOCAL Jacobian; converged when |e_linear| <= `position_tolerance_m` and
+|e_angular| <= `rotation_tolerance_rad`; `position_error_m` and `rotation_error_rad` report
+those two norms (the first equals the Euclidean distance to second order).
+
+Configuration type: after every step the joints are projected into `robot.config_lower_rad ..
+config_upper_rad` (the ranges that keep the arm away from its singularities, chosen by
+`medportd taskspace`), so the solver never changes configuration type.
+
+Statuses (`IkStatus`), in order of precedence:
+- INVALID_TARGET: a non-finite target or seed; q is the (finite, clamped) seed.
+- OUT_OF_RANGE: not converged and a joint sits on its configuration-type bound (the target lies
+  outside what the configuration type reaches).
+- NOT_CONVERGED: the iteration budget ran out.
+- NEAR_SINGULAR: converged, but the Jacobian's condition number exceeds `ik.max_condition`.
+- OK.
+
+The condition number is that of the 6x6 TCP Jacobian J (rows: linear velocity [m/s] then
+angular velocity [rad/s], per rad/s of joint speed; the same in the TCP and the station-aligned
+frame), computed as sqrt(eig_max / eig_min) of J J^T at the returned q.
+
+Everything is preallocated; `solve` allocates only pinocchio's returned Jacobian and a few
+fixed-size temporaries per iteration. Reductions over numpy arrays (`any`, `all`, `max`) cost
+several microseconds each for 6 elements, so the checks use `tolist()` and plain Python.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+
+import eigenpy
+import numpy as np
+import pinocchio as pin
+
+from medportd.config import IkConfig, RobotConfig
+from medportd.motion.model import Hc10dtpModel
+
+
+class IkStatus(enum.IntEnum):
+    OK = 0
+    NOT_CONVERGED = 1
+    OUT_OF_RANGE = 2
+    NEAR_SINGULAR = 3
+    INVALID_TARGET = 4
+
+
+class IkResult:
+    """The outcome of one solve. Unpacks as `status, q_rad, condition`.
+
+    `q_rad` is the solver's own array: copy it to keep it past the next solve.
+    """
+    __slots__ = ("status", "q_rad", "condition", "iterations", "position_error_m",
+                 "rotation_error_rad")
+
+    def __init__(self):
+        self.status = IkStatus.NOT_CONVERGED
+        self.q_rad = np.zeros(6)
+        self.condition = math.inf
+        self.iterations = 0
+        self.position_error_m = math.inf
+        self.rotation_error_rad = math.inf
+
+    def __iter__(self):
+        yield self.status
+        yield self.q_rad
+        yield self.condition
+
+
+class IkSolver:
+    """Damped-least-squares IK for the TCP of an `Hc10dtpModel` (station frame).
+
+    `solve(position_m, rotation, q_seed)` and `solve_yaw(position_m, yaw_rad, q_seed)` return the
+    solver's `IkResult` (status, q_rad, condition). Never raises on bad numbers: they give
+    INVALID_TARGET.
+    """
+
+    def __init__(self, model: Hc10dtpModel, robot: RobotConfig, ik: IkConfig | None = None):
+        ik = robot.ik if ik is None else ik
+        self.model = model
+        self.max_iterations = ik.max_iterations
+        self.position_tolerance_m = ik.position_tolerance_m
+        self.rotation_tolerance_rad = ik.rotation_tolerance_rad
+        self.damping_sq = ik.damping ** 2
+        self.max_step_rad = ik.max_step_rad
+        self.max_condition = ik.max_condition
+        self.lower_rad = np.array(robot.config_lower_rad, dtype=float)
+        self.upper_rad = np.array(robot.config_upper_rad, dtype=float)
+        self.result = IkResult()
+        self._lower_list = self.lower_rad.tolist()
+        self._upper_list = self.upper_rad.tolist()
+        self._middle = 0.5 * (self.lower_rad + self.upper_rad)
+        self._desired = pin.SE3.Identity()
+        # Views into the desired placement: writing them writes the SE3 (eigenpy >= 2.5).
+        self._target_position = self._desired.translation
+        self._target_rotation = self._desired.rotation
+        self._error = np.zeros(6)
+        self._q = np.zeros(6)
+        self._llt = eigenpy.LLT(6)
+        self._lu = eigenpy.PartialPivLU(6)
+        self._last_condition = math.inf
+        # Below this squared error (m^2 + rad^2) a well-conditioned step is a plain Newton step.
+        self._newton_region_sq = 1e-3
+        self._eigen = eigenpy.SelfAdjointEigenSolver(6)
+        self._eigenvalues_only = eigenpy.DecompositionOptions.EigenvaluesOnly
+        self._pin_model = model.model
+        self._pin_data = model.data
+        self._tcp = model.tcp_frame_id
+        self._local = pin.LOCAL
+
+    # ---- targets -------------------------------------------------------------------------
+
+    def solve_yaw(self, position_m, yaw_rad: float, q_seed) -> IkResult:
+        """TCP at `position_m` (station frame) with the gripper level and yawed by `yaw_rad`."""
+        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+        self._target_rotation.flat[:] = (c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
+        return self._solve(position_m, q_seed, finite_rotation=math.isfinite(yaw_rad))
+
+    def solve(self, position_m, rotation, q_seed) -> IkResult:
+        """TCP at `position_m` with orientation `rotation` (3x3, station <- TCP; a proper
+        rotation matrix)."""
+        try:
+            self._target_rotation[:] = rotation
+        except (ValueError, TypeError):
+            self._target_rotation[:] = math.nan
+        finite = math.isfinite(float(np.dot(self._target_rotation.ravel(),
+                                            self._target_rotation.ravel())))
+        return self._solve(position_m, q_seed, finite_rotation=finite)
+
+    # ---- the iteration -------------------------------------------------------------------
+
+    def _solve(self, position_m, q_seed, finite_rotation: bool) -> IkResult:
+        result = self.result
+        q = self._q
+        try:
+            self._target_position[:] = position_m
+            q[:] = q_seed
+        except (ValueError, TypeError):
+            self._target_position[:] = math.nan
+            q[:] = math.nan
+        # A sum is NaN or inf exactly when an element is (or the values are absurd).
+        if not math.isfinite(sum(q.tolist())):
+            q[:] = self._middle
+            finite_rotation = False
+        np.maximum(q, self.lower_rad, out=q)
+        np.minimum(q, self.upper_rad, out=q)
+        result.iterations = 0
+        target = self._target_position
+        if not (finite_rotation and math.isfinite(sum(target.tolist()))):
+            result.q_rad[:] = q
+            result.status = IkStatus.INVALID_TARGET
+            result.condition = math.inf
+            result.position_error_m = math.inf
+            result.rotation_error_rad = math.inf
+            return result
+        desired = self._desired
+
+        model, data, fid = self._pin_model, self._pin_data, self._tcp
+        converged = False
+        position_error = rotation_error = math.inf
+        iteration = 0
+        tol_p, tol_r = self.position_tolerance_m, self.rotation_tolerance_rad
+        newton = self._newton_region_sq
+        jacobian = offset = None
+        while True:
+            # Local-frame error and Jacobian (pinocchio's CLIK formulation). computeFrameJacobian
+            # with LOCAL does not update data.oMi: the joint Jacobians run the kinematics.
+            pin.computeJointJacobians(model, data, q)
+            offset = pin.updateFramePlacement(model, data, fid).actInv(desired)
+            jacobian = pin.getFrameJacobian(model, data, fid, self._local)
+            error = pin.log6(offset).vector
+            e0, e1, e2, e3, e4, e5 = error.tolist()
+            position_sq = e0 * e0 + e1 * e1 + e2 * e2
+            rotation_sq = e3 * e3 + e4 * e4 + e5 * e5
+            if position_sq <= tol_p * tol_p and rotation_sq <= tol_r * tol_r:
+                converged = True
+                break
+            if iteration >= self.max_iterations:
+                break
+            iteration += 1
+            if position_sq + rotation_sq < newton and self._last_condition <= self.max_condition:
+                # Close to the solution and well conditioned: Sugihara's damping is ~lambda0^2,
+                # so the step is Newton's; an LU solve of J is several times cheaper.
+                self._lu.compute(jacobian)
+                step = self._lu.solve(error)
+            else:
+                # Damped least squares, lambda^2 = |e|^2 + lambda0^2 (Sugihara).
+                jjt = jacobian @ jacobian.T
+                jjt.flat[::7] += position_sq + rotation_sq + self.damping_sq
+                self._llt.compute(jjt)
+                step = jacobian.T @ self._llt.solve(error)
+            largest = max(map(abs, step.tolist()))
+            if largest > self.max_step_rad:
+                step *= self.max_step_rad / largest
+            q += step
+            np.maximum(q, self.lower_rad, out=q)
+            np.minimum(q, self.upper_rad, out=q)
+
+        # The linear part of log6 equals the Euclidean position error to second order (within
+        # 1e-8 m at the tolerances), so it is reported as such.
+        position_error = math.sqrt(position_sq)
+        rotation_error = math.sqrt(rotation_sq)
+        result.iterations = iteration
+        result.position_error_m = position_error
+        result.rotation_error_rad = rotation_error
+        result.q_rad[:] = q
+        # Condition number: sqrt of the eigenvalue ratio of J J^T (the same in the local and
+        # the station-aligned frame: they differ by a rotation).
+        self._eigen.compute(jacobian @ jacobian.T, self._eigenvalues_only)
+        smallest, *_, largest_eig = self._eigen.eigenvalues().tolist()
+        result.condition = math.sqrt(largest_eig / smallest) if smallest > 0.0 else math.inf
+        self._last_condition = result.condition
+        if converged:
+            result.status = IkStatus.NEAR_SINGULAR if result.condition > self.max_condition \
+                else IkStatus.OK
+        elif any(a <= b for a, b in zip(q.tolist(), self._lower_list)) or \
+                any(a >= b for a, b in zip(q.tolist(), self._upper_list)):
+            result.status = IkStatus.OUT_OF_RANGE
+        else:
+            result.status = IkStatus.NOT_CONVERGED
+        return result
