@@ -28,8 +28,26 @@ control:
 
 # ---- devices ------------------------------------------------------------------------------
 devices:
-  qtm: {}       # Qualisys Track Manager RT stream
-  imu: {}       # aircraft IMU over the radio modem
+  qtm:                    # Qualisys Track Manager RT stream (TCP control, UDP 6DRes stream)
+    host: 127.0.0.1       # address of the QTM computer; UDP from any other source address is dropped
+    port: 22223           # QTM's little-endian RT TCP port (base port + 1)
+    body: aircraft        # rigid body (6D) to follow, by its name in QTM's 6D parameters
+    protocol_versions: ["1.25", "1.24", "1.23", "1.22", "1.21"]  # RT versions tried in order (>= 1.21)
+    udp_port: 0           # local UDP port QTM streams to (0: the OS picks one; sent in StreamFrames)
+    udp_bind_address: 0.0.0.0  # local address the UDP stream socket binds to
+    udp_rcvbuf_bytes: 65536    # SO_RCVBUF of the UDP stream socket [bytes]
+    frequency_divisor: 1  # stream every n-th captured frame (1: StreamFrames AllFrames)
+    connect_timeout_s: 0.5     # TCP connect timeout at set-up [s]
+    reply_timeout_s: 2.0       # wait for each set-up reply (welcome, version, parameters) [s]
+    reconnect_interval_s: 1.0  # pause between reconnection attempts; attempts never block a tick [s]
+    world_axes: [+x, +y, +z]   # world x, y, z as signed QTM global axes ([+x, -z, +y] for QTM with Y up)
+    body_axes: [+x, +y, +z]    # body x fwd, y left, z up as signed axes of the rigid body defined in QTM
+  imu:                    # aircraft IMU over the radio modem (frame format: README, section Sensors)
+    port: /dev/ttyUSB0    # pyserial URL: a device path, a pty path or socket://host:port
+    baudrate: 460800      # serial line rate [bit/s]; >= 230400 for 250 Hz of 39-byte frames
+    body_axes: [+x, +y, +z]    # body x fwd, y left, z up as signed IMU axes (FRD-mounted IMU: [+x, -y, -z])
+    buffer_bytes: 4096    # preallocated receive buffer [bytes]
+    reopen_interval_s: 0.5     # pause between attempts to reopen a vanished port [s]
   yrc: {}       # YRC1000 micro real-time interface
   gripper: {}   # 4-jaw servo gripper
 
@@ -66,7 +84,35 @@ catch:
 sim:
   seed: 1          # seed of every random process in the simulated station
   aircraft: {}     # hover-flight model
-  qtm: {}          # QTM server simulator
-  imu: {}          # IMU radio modem simulator
+  qtm:             # QTM RT server simulator; probabilities are per frame
+    host: 127.0.0.1           # address the simulator listens on
+    port: 22223               # TCP port (0: the OS picks one)
+    bodies: [aircraft]        # rigid bodies in 6D order; the first follows the truth, others untracked
+    frequency_hz: 250.0       # capture rate [Hz]
+    position_sigma_m: 0.005   # pose noise, position per axis [m] (source paper)
+    rotation_sigma_rad: 5.0e-5  # pose noise, rotation per axis [rad] (source paper)
+    outlier_probability: 0.0  # chance of an outlier (position jump)
+    outlier_m: 0.1            # size of an outlier's position jump [m]
+    gap_probability: 0.0      # chance a detection gap (NaN body) starts
+    gap_s: 0.1                # length of a detection gap [s]
+    drop_probability: 0.0     # chance a UDP datagram is not sent
+    duplicate_probability: 0.0  # chance a UDP datagram is sent twice
+    reorder_probability: 0.0  # chance a UDP datagram is held back and sent after the next one
+    jitter_s: 0.0             # UDP send delay, uniform in [0, jitter_s] [s]
+    reset_period_s: 0.0       # frame number resets to 1 this often (RT-from-file loop; 0: never) [s]
+  imu:             # IMU radio modem simulator; probabilities are per frame
+    rate_hz: 250.0            # frame rate [Hz]
+    gyro_sigma_radps: 0.003   # angular-rate noise per axis [rad/s] (source paper)
+    accel_sigma_mps2: 0.03    # specific-force noise per axis [m/s^2] (source paper)
+    gyro_bias_radps: [0.0, 0.0, 0.0]  # constant angular-rate bias [rad/s]
+    accel_bias_mps2: [0.0, 0.0, 0.0]  # constant specific-force bias [m/s^2]
+    dropout_probability: 0.0  # chance a dropout (frames lost) starts
+    dropout_s: 0.05           # length of a dropout [s]
+    corrupt_probability: 0.0  # chance one byte of a frame is flipped
+    byte_loss_probability: 0.0  # chance one byte of a frame is lost
+    burst_probability: 0.0    # chance a burst of random bytes precedes a frame
+    burst_max_bytes: 64       # longest burst [bytes]
+    stall_probability: 0.0    # chance the port stalls (frames held, then delivered at once)
+    stall_s: 0.05             # length of a stall [s]
   robot: {}        # YRC1000 micro controller simulator
   gripper: {}      # gripper simulator

@@ -100,14 +100,70 @@ class ControlConfig:
 
 # ---- devices: each device module owns its subsection --------------------------------------
 
+AXIS_CHOICES = ("+x", "-x", "+y", "-y", "+z", "-z")
+
+
+def _axes_check(name: str, axes: tuple[str, str, str]) -> list[tuple[str, str]]:
+    """A signed axis permutation must use each of x, y, z exactly once."""
+    if sorted(a[1] for a in axes) != ["x", "y", "z"]:
+        return [(name, "must name each of x, y, z exactly once (e.g. [+x, -y, -z])")]
+    return []
+
+
 @section
 class QtmConfig:
-    pass
+    """The QTM RT link: TCP control channel, UDP 6D stream (medportd.devices.qtm)."""
+    host: str = setting("127.0.0.1", "address of the QTM computer; UDP datagrams from any other "
+                        "source address are dropped")
+    port: int = setting(22223, "QTM's little-endian RT TCP port (base port + 1)", lo=1, hi=65535)
+    body: str = setting("aircraft", "name of the rigid body (6D) to follow, as in QTM's 6D "
+                        "parameters")
+    protocol_versions: tuple[str, ...] = setting(
+        ("1.25", "1.24", "1.23", "1.22", "1.21"),
+        "RT protocol versions tried in order until QTM accepts one (>= 1.21 for the 6D XML)")
+    udp_port: int = setting(0, "local UDP port QTM streams to (0: the OS picks one; it is sent "
+                            "in StreamFrames)", lo=0, hi=65535)
+    udp_bind_address: str = setting("0.0.0.0", "local address the UDP stream socket binds to")
+    udp_rcvbuf_bytes: int = setting(65536, "SO_RCVBUF of the UDP stream socket", unit="bytes",
+                                    lo=4096, hi=1 << 24)
+    frequency_divisor: int = setting(1, "stream every n-th captured frame (1: AllFrames)", lo=1,
+                                     hi=1000)
+    connect_timeout_s: float = setting(0.5, "TCP connect timeout at set-up", unit="s", lo=0.01,
+                                       hi=30.0)
+    reply_timeout_s: float = setting(2.0, "wait for each set-up reply (welcome, version, "
+                                     "parameters)", unit="s", lo=0.01, hi=30.0)
+    reconnect_interval_s: float = setting(1.0, "pause between reconnection attempts after the "
+                                          "link is lost (attempts never block a tick)", unit="s",
+                                          lo=0.01, hi=60.0)
+    world_axes: tuple[str, str, str] = setting(
+        ("+x", "+y", "+z"), "world x, y, z as signed QTM global axes (QTM set up with another "
+        "AxisUpwards, e.g. [+x, -z, +y] for Y up)", length=3, choices=AXIS_CHOICES)
+    body_axes: tuple[str, str, str] = setting(
+        ("+x", "+y", "+z"), "aircraft body x (forward), y (left), z (up) as signed axes of the "
+        "rigid body defined in QTM", length=3, choices=AXIS_CHOICES)
+
+    def check(self):
+        return _axes_check("world_axes", self.world_axes) + _axes_check("body_axes",
+                                                                        self.body_axes)
 
 
 @section
 class ImuConfig:
-    pass
+    """The aircraft IMU over the radio modem (medportd.devices.imu; frame format in README)."""
+    port: str = setting("/dev/ttyUSB0", "pyserial URL of the modem: a device path, a pty path "
+                        "or socket://host:port")
+    baudrate: int = setting(460800, "serial line rate (>= 230400 for 250 Hz of 39-byte frames)",
+                            unit="bit/s", lo=1200, hi=12_000_000)
+    body_axes: tuple[str, str, str] = setting(
+        ("+x", "+y", "+z"), "body x (forward), y (left), z (up) as signed axes of the modem's "
+        "IMU (an FRD-mounted IMU: [+x, -y, -z])", length=3, choices=AXIS_CHOICES)
+    buffer_bytes: int = setting(4096, "preallocated receive buffer", unit="bytes", lo=256,
+                                hi=1 << 20)
+    reopen_interval_s: float = setting(0.5, "pause between attempts to reopen a vanished port",
+                                       unit="s", lo=0.01, hi=60.0)
+
+    def check(self):
+        return _axes_check("body_axes", self.body_axes)
 
 
 @section
@@ -205,12 +261,62 @@ class SimAircraftConfig:
 
 @section
 class SimQtmConfig:
-    pass
+    """QTM RT server simulator (medportd.sim.qtm_server); probabilities are per frame."""
+    host: str = setting("127.0.0.1", "address the simulator listens on")
+    port: int = setting(22223, "TCP port of the simulator (0: the OS picks one)", lo=0,
+                        hi=65535)
+    bodies: tuple[str, ...] = setting(("aircraft",), "rigid bodies defined (6D order); the "
+                                      "first follows the truth source, the others are untracked")
+    frequency_hz: float = setting(250.0, "capture rate", unit="Hz", lo=1.0, hi=2000.0)
+    position_sigma_m: float = setting(5e-3, "pose noise: position, per axis", unit="m", lo=0.0,
+                                      hi=1.0)
+    rotation_sigma_rad: float = setting(5e-5, "pose noise: rotation, per axis", unit="rad",
+                                        lo=0.0, hi=1.0)
+    outlier_probability: float = setting(0.0, "chance of an outlier (position jump)", lo=0.0,
+                                         hi=1.0)
+    outlier_m: float = setting(0.1, "size of an outlier's position jump", unit="m", lo=0.0,
+                               hi=10.0)
+    gap_probability: float = setting(0.0, "chance a detection gap (NaN body) starts", lo=0.0,
+                                     hi=1.0)
+    gap_s: float = setting(0.1, "length of a detection gap", unit="s", lo=0.0, hi=60.0)
+    drop_probability: float = setting(0.0, "chance a UDP datagram is not sent", lo=0.0, hi=1.0)
+    duplicate_probability: float = setting(0.0, "chance a UDP datagram is sent twice", lo=0.0,
+                                           hi=1.0)
+    reorder_probability: float = setting(0.0, "chance a UDP datagram is held back and sent "
+                                         "after the next one", lo=0.0, hi=1.0)
+    jitter_s: float = setting(0.0, "UDP send delay, uniform in [0, jitter_s]", unit="s",
+                              lo=0.0, hi=1.0)
+    reset_period_s: float = setting(0.0, "frame number resets to 1 every this long (an RT-from-"
+                                    "file loop; 0: never)", unit="s", lo=0.0, hi=1e6)
 
 
 @section
 class SimImuConfig:
-    pass
+    """IMU radio modem simulator (medportd.sim.imu_modem); probabilities are per frame."""
+    rate_hz: float = setting(250.0, "frame rate", unit="Hz", lo=1.0, hi=2000.0)
+    gyro_sigma_radps: float = setting(3e-3, "angular-rate noise, per axis", unit="rad/s",
+                                      lo=0.0, hi=10.0)
+    accel_sigma_mps2: float = setting(3e-2, "specific-force noise, per axis", unit="m/s^2",
+                                      lo=0.0, hi=100.0)
+    gyro_bias_radps: tuple[float, float, float] = setting(
+        (0.0, 0.0, 0.0), "constant angular-rate bias", unit="rad/s", length=3, lo=-10, hi=10)
+    accel_bias_mps2: tuple[float, float, float] = setting(
+        (0.0, 0.0, 0.0), "constant specific-force bias", unit="m/s^2", length=3, lo=-100,
+        hi=100)
+    dropout_probability: float = setting(0.0, "chance a dropout (frames lost) starts", lo=0.0,
+                                         hi=1.0)
+    dropout_s: float = setting(0.05, "length of a dropout", unit="s", lo=0.0, hi=60.0)
+    corrupt_probability: float = setting(0.0, "chance one byte of a frame is flipped", lo=0.0,
+                                         hi=1.0)
+    byte_loss_probability: float = setting(0.0, "chance one byte of a frame is lost", lo=0.0,
+                                           hi=1.0)
+    burst_probability: float = setting(0.0, "chance a burst of random bytes precedes a frame",
+                                       lo=0.0, hi=1.0)
+    burst_max_bytes: int = setting(64, "longest burst of random bytes", unit="bytes", lo=1,
+                                   hi=65536)
+    stall_probability: float = setting(0.0, "chance the port stalls (frames held, then "
+                                       "delivered at once)", lo=0.0, hi=1.0)
+    stall_s: float = setting(0.05, "length of a stall", unit="s", lo=0.0, hi=60.0)
 
 
 @section
