@@ -1,0 +1,515 @@
+"""QTM RT client: set-up over TCP, 6D-residual poses over UDP, polled without blocking.
+
+Set-up (`open()`, outside the tick, bounded by `connect_timeout_s` and `reply_timeout_s`): TCP to
+QTM's little-endian port, the welcome, `Version` negotiation from the first entry of
+`protocol_versions` downward, `GetParameters General 6D` (capture frequency; body index = the
+body's position in `The_6D`), then `StreamFrames AllFrames UDP:<port> 6DRes` (or
+`FrequencyDivisor:n`). The UDP socket is bound once and kept across reconnections.
+
+In the tick, `poll()` drains the UDP socket and the TCP control channel without blocking and
+returns the newest valid pose. A lost TCP link (QTM closed, QTM shutting down, garbage on the
+stream) is re-established by the same set-up steps run as a non-blocking state machine from
+`poll()`: one connect/send/recv step at a time, never a wait; the host name is resolved once, in
+`open()`.
+
+Frame acceptance (in arrival order, against the last accepted frame): a higher frame number with
+a timestamp not going backwards is accepted (a jump counts the missing frames as `drops`); frame
+number 1, or a jump back by more than `RESET_WINDOW_FRAMES`, is a QTM reset (RT from file
+looping) and is accepted; any other frame number at or below the last is a duplicate or late
+datagram and is dropped; a higher frame number whose timestamp goes backwards is dropped.
+"""
+
+from __future__ import annotations
+
+import errno
+import math
+import select
+import socket
+import time
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+from medportd.config import QtmConfig
+from medportd.devices import qtm_codec as codec
+from medportd.devices.axes import axes_matrix, is_identity
+from medportd.errors import DeviceError, DeviceTimeout, ProtocolError
+
+RESET_WINDOW_FRAMES = 1000      # a frame number this far below the last one is a QTM reset
+_RESTREAM_EVENTS = (codec.Event.CONNECTED, codec.Event.CAPTURE_STARTED,
+                    codec.Event.RT_FROM_FILE_STARTED)
+_UDP_BUFFER_BYTES = 65536
+_TCP_READ_BYTES = 65536
+
+
+class LinkState(IntEnum):
+    """State of the TCP control link (the UDP stream socket stays open throughout)."""
+    CLOSED = 0          # not opened, or closed
+    DOWN = 1            # lost; a reconnection attempt is due after reconnect_interval_s
+    CONNECTING = 2      # non-blocking TCP connect in progress
+    NEGOTIATING = 3     # welcome/version/parameters exchange in progress
+    STREAMING = 4       # StreamFrames sent; poses flow over UDP
+
+
+@dataclass
+class QtmCounters:
+    """Everything the client received, accepted and dropped (monotonic counts since open)."""
+    datagrams: int = 0          # UDP datagrams received from any address
+    frames: int = 0             # frames accepted (tracked or not)
+    nan_frames: int = 0         # accepted frames with the body untracked (NaN)
+    drops: int = 0              # frames missing from gaps in the accepted frame numbers
+    duplicates: int = 0         # datagrams repeating the last accepted frame number (dropped)
+    late: int = 0               # datagrams older than the last accepted frame (dropped)
+    backwards: int = 0          # newer frame number but older timestamp (dropped)
+    resets: int = 0             # QTM frame-number resets (frame 1 or a large jump back)
+    rejected: int = 0           # datagrams that failed decoding (see last_reject)
+    last_reject: int = 0        # the codec.Reject of the latest rejected datagram
+    foreign: int = 0            # datagrams from an address other than the QTM host (dropped)
+    no_more_data: int = 0       # No-More-Data packets (QTM not measuring)
+    events: int = 0             # event packets received on TCP
+    last_event: int = 0         # id of the latest event (codec.Event), 0 before any
+    restreams: int = 0          # StreamFrames re-sent after an event that needs it
+    tcp_errors: int = 0         # error packets received while streaming
+    link_losses: int = 0        # times the TCP link was lost
+    qtm_shutdowns: int = 0      # "QTM shutting down" events
+    reconnects: int = 0         # successful set-ups after a link loss
+    connect_failures: int = 0   # failed set-up attempts after a link loss
+
+
+class QtmPose:
+    """One 6D pose of the configured body, SI units, world = QTM frame (axis-mapped per
+    config). The client owns one instance and overwrites it in place on every poll() that
+    returns it: copy what you need to keep.
+
+    frame         QTM frame number (int)
+    timestamp_us  QTM's capture timestamp, microseconds of QTM's clock (int)
+    rx_ns         host CLOCK_MONOTONIC (or the client's clock) when the datagram was read (int)
+    tracked       False when QTM reports the body untracked: position and rotation are NaN
+    position_m    (3,) body origin in the world frame, metres
+    rotation      (3, 3) R_world<-body (columns: body x, y, z axes in world coordinates)
+    residual_mm   QTM's 6D residual, millimetres (NaN when untracked)
+    """
+    __slots__ = ("frame", "timestamp_us", "rx_ns", "tracked", "position_m", "rotation",
+                 "residual_mm")
+
+    def __init__(self):
+        self.frame = 0
+        self.timestamp_us = 0
+        self.rx_ns = 0
+        self.tracked = False
+        self.position_m = np.full(3, np.nan)
+        self.rotation = np.full((3, 3), np.nan)
+        self.residual_mm = math.nan
+
+
+class QtmClient:
+    """The QTM device. `open()` sets up (blocking, bounded); `poll()` runs in the tick."""
+
+    def __init__(self, config: QtmConfig, clock_ns=time.monotonic_ns):
+        self.config = config
+        self.counters = QtmCounters()
+        self.state = LinkState.CLOSED
+        self.frequency_hz: float | None = None     # QTM's capture frequency (from General)
+        self.body_index = -1
+        self.body_names: list[str] = []
+        self.protocol_version: str | None = None
+        self.last_failure: DeviceError | None = None
+        self._clock_ns = clock_ns
+        self._pose = QtmPose()
+        self._rotation_colmajor = self._pose.rotation.T      # a view: fill it in wire order
+        self._world = None if is_identity(config.world_axes) else axes_matrix(config.world_axes)
+        self._body_t = None if is_identity(config.body_axes) else axes_matrix(config.body_axes).T
+        if self._world is not None or self._body_t is not None:
+            self._world = np.eye(3) if self._world is None else self._world
+            self._body_t = np.eye(3) if self._body_t is None else self._body_t
+        self._scratch_position = np.zeros(3)
+        self._scratch_rotation = np.zeros((3, 3))
+        self._scratch_product = np.zeros((3, 3))
+        self._udp_buffer = bytearray(_UDP_BUFFER_BYTES)
+        self._udp_view = memoryview(self._udp_buffer)
+        self._udp: socket.socket | None = None
+        self._tcp: socket.socket | None = None
+        self._stream = codec.PacketStream()
+        self._host_ip: str | None = None
+        self._udp_port = 0
+        self._last_frame = -1
+        self._last_timestamp_us = 0
+        self._deadline_ns = 0
+        self._next_attempt_ns = 0
+        self._expect = ""                 # "version" | "parameters" while NEGOTIATING
+        self._version_index = 0
+        self._reconnecting = False
+
+    # ---- set-up -----------------------------------------------------------------------------
+
+    def open(self) -> None:
+        """Connect and start the UDP stream. Blocks at most connect_timeout_s plus
+        reply_timeout_s per reply. Raises DeviceError (cannot connect, body not defined),
+        DeviceTimeout (no reply in time) or ProtocolError (QTM answered something else)."""
+        if self.state != LinkState.CLOSED:
+            return
+        cfg = self.config
+        try:
+            infos = socket.getaddrinfo(cfg.host, cfg.port, socket.AF_INET, socket.SOCK_STREAM)
+        except socket.gaierror as exc:
+            raise DeviceError(f"QTM host {cfg.host!r} does not resolve ({exc.strerror}); set "
+                              "devices.qtm.host") from None
+        self._host_ip = infos[0][4][0]
+        udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            udp.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, cfg.udp_rcvbuf_bytes)
+            udp.bind((cfg.udp_bind_address, cfg.udp_port))
+        except OSError as exc:
+            udp.close()
+            raise DeviceError(f"cannot bind the QTM UDP stream socket to "
+                              f"{cfg.udp_bind_address}:{cfg.udp_port} ({exc.strerror}); set "
+                              "devices.qtm.udp_port / udp_bind_address") from None
+        udp.setblocking(False)
+        self._udp = udp
+        self._udp_port = udp.getsockname()[1]
+        self.state = LinkState.DOWN
+        self._next_attempt_ns = 0
+        while True:
+            now = self._clock_ns()
+            self._advance(now)
+            if self.state == LinkState.STREAMING:
+                return
+            if self.state == LinkState.DOWN:
+                failure = self.last_failure
+                self.close()
+                raise failure
+            wait_s = max(0.0, (self._deadline_ns - time.monotonic_ns()) / 1e9)
+            if self.state == LinkState.CONNECTING:
+                select.select([], [self._tcp], [], min(wait_s, 0.05))
+            else:
+                select.select([self._tcp], [], [], min(wait_s, 0.05))
+
+    @property
+    def udp_port(self) -> int:
+        """The local UDP port QTM streams to (valid after open())."""
+        return self._udp_port
+
+    def fileno(self) -> int:
+        """The UDP stream socket, for the loop's select()."""
+        return self._udp.fileno() if self._udp is not None else -1
+
+    def close(self) -> None:
+        """Stop the stream (best effort) and close both sockets. Idempotent."""
+        if self._tcp is not None:
+            if self.state == LinkState.STREAMING:
+                try:
+                    self._tcp.send(codec.pack_command("StreamFrames Stop"))
+                except OSError:
+                    pass
+            self._tcp.close()
+            self._tcp = None
+        if self._udp is not None:
+            self._udp.close()
+            self._udp = None
+        self.state = LinkState.CLOSED
+
+    # ---- the tick ---------------------------------------------------------------------------
+
+    def poll(self):
+        """Drain UDP and TCP without blocking; return the newest valid pose or None.
+
+        The returned QtmPose is the client's one preallocated instance, overwritten in place by
+        the next poll() that returns it. Never raises: malformed, foreign, duplicate, late and
+        backwards datagrams are dropped and counted in `counters`."""
+        try:
+            if self.state != LinkState.STREAMING:
+                if self.state != LinkState.CLOSED:
+                    self._advance(self._clock_ns())
+            elif self._tcp is not None:
+                self._service_tcp()
+            if self._udp is None:
+                return None
+            return self._drain_udp()
+        except Exception:       # the wall: a device never raises out of poll()
+            self.counters.rejected += 1
+            return None
+
+    def _drain_udp(self):
+        counters = self.counters
+        udp = self._udp
+        buf = self._udp_buffer
+        host_ip = self._host_ip
+        body_index = self.body_index
+        decode = codec.decode_pose
+        best = None
+        best_frame = best_timestamp = best_rx = 0
+        while True:
+            try:
+                n, address = udp.recvfrom_into(buf)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                break          # e.g. ECONNREFUSED echoed from an ICMP error: nothing to read
+            counters.datagrams += 1
+            if address[0] != host_ip:
+                counters.foreign += 1
+                continue
+            reject, timestamp_us, frame, values = decode(buf, n, body_index)
+            if reject:
+                if reject == codec.Reject.NOT_DATA and n == 8 and buf[4] == 4:
+                    counters.no_more_data += 1
+                else:
+                    counters.rejected += 1
+                    counters.last_reject = reject
+                continue
+            last = self._last_frame
+            if last >= 0:
+                if frame == 1 and last != 1 or last - frame > RESET_WINDOW_FRAMES:
+                    counters.resets += 1
+                elif frame == last:
+                    counters.duplicates += 1
+                    continue
+                elif frame < last:
+                    counters.late += 1
+                    continue
+                elif timestamp_us < self._last_timestamp_us:
+                    counters.backwards += 1
+                    continue
+                elif frame > last + 1:
+                    counters.drops += frame - last - 1
+            self._last_frame = frame
+            self._last_timestamp_us = timestamp_us
+            counters.frames += 1
+            best = values
+            best_frame = frame
+            best_timestamp = timestamp_us
+            best_rx = self._clock_ns()
+        if best is None:
+            return None
+        pose = self._pose
+        pose.frame = best_frame
+        pose.timestamp_us = best_timestamp
+        pose.rx_ns = best_rx
+        if math.isfinite(best[0] + best[1] + best[2] + best[3] + best[4] + best[5] + best[6]
+                         + best[7] + best[8] + best[9] + best[10] + best[11]):
+            pose.tracked = True
+            position = pose.position_m
+            position[0] = best[0] * 1e-3
+            position[1] = best[1] * 1e-3
+            position[2] = best[2] * 1e-3
+            self._rotation_colmajor.flat = best[3:12]
+            if self._world is not None:
+                self._map_axes(pose)
+            pose.residual_mm = best[12]
+        else:
+            counters.nan_frames += 1
+            pose.tracked = False
+            pose.position_m.fill(math.nan)
+            pose.rotation.fill(math.nan)
+            pose.residual_mm = math.nan
+        return pose
+
+    def _map_axes(self, pose: QtmPose) -> None:
+        # world = A qtm; R_world<-body = A R_qtm<-qbody B^T (body = B qbody)
+        np.dot(self._world, pose.position_m, out=self._scratch_position)
+        pose.position_m[:] = self._scratch_position
+        np.dot(self._world, pose.rotation, out=self._scratch_product)
+        np.dot(self._scratch_product, self._body_t, out=pose.rotation)
+
+    # ---- TCP control channel ----------------------------------------------------------------
+
+    def _read_tcp(self) -> bool:
+        """Read what is waiting on TCP into the packet stream. False if the link is gone."""
+        try:
+            data = self._tcp.recv(_TCP_READ_BYTES)
+        except (BlockingIOError, InterruptedError):
+            return True
+        except OSError:
+            return False
+        if not data:
+            return False
+        self._stream.feed(data)
+        return True
+
+    def _service_tcp(self) -> None:
+        if not self._read_tcp():
+            self._link_lost()
+            return
+        counters = self.counters
+        for packet_type, packet in self._stream.packets():
+            if packet_type == codec.PacketType.EVENT:
+                event = codec.packet_event(packet)
+                counters.events += 1
+                counters.last_event = event or 0
+                if event in _RESTREAM_EVENTS:
+                    counters.restreams += 1
+                    self._send(self._stream_command())
+                elif event == codec.Event.CAMERA_SETTINGS_CHANGED:
+                    # Bodies may have been redefined: read the parameters again, then restream.
+                    self._send(codec.pack_command("GetParameters General 6D"))
+                    if self._tcp is None:
+                        return
+                    self.state = LinkState.NEGOTIATING
+                    self._expect = "parameters"
+                    self._deadline_ns = self._clock_ns() + int(self.config.reply_timeout_s * 1e9)
+                elif event == codec.Event.QTM_SHUTTING_DOWN:
+                    counters.qtm_shutdowns += 1
+                    self._link_lost()
+                    return
+            elif packet_type == codec.PacketType.ERROR:
+                counters.tcp_errors += 1
+            elif packet_type == codec.PacketType.NO_MORE_DATA:
+                counters.no_more_data += 1
+        if self._stream.corrupt:
+            self._link_lost()
+
+    def _send(self, packet: bytes) -> None:
+        if self._tcp is None:
+            return
+        try:
+            sent = self._tcp.send(packet)
+        except OSError:
+            sent = -1
+        if sent != len(packet):
+            if self.state == LinkState.STREAMING:
+                self._link_lost()
+            else:
+                cfg = self.config
+                self._fail(DeviceError(f"QTM at {cfg.host}:{cfg.port}: the connection failed "
+                                       "during set-up"), self._clock_ns())
+
+    def _stream_command(self) -> bytes:
+        divisor = self.config.frequency_divisor
+        rate = "AllFrames" if divisor == 1 else f"FrequencyDivisor:{divisor}"
+        return codec.pack_command(f"StreamFrames {rate} UDP:{self._udp_port} 6DRes")
+
+    def _link_lost(self) -> None:
+        if self._tcp is not None:
+            self._tcp.close()
+            self._tcp = None
+        self.counters.link_losses += 1
+        self._reconnecting = True
+        self.state = LinkState.DOWN
+        self._next_attempt_ns = self._clock_ns() + int(self.config.reconnect_interval_s * 1e9)
+
+    def _fail(self, failure: DeviceError, now_ns: int) -> None:
+        if self._tcp is not None:
+            self._tcp.close()
+            self._tcp = None
+        self.last_failure = failure
+        if self._reconnecting:
+            self.counters.connect_failures += 1
+        self.state = LinkState.DOWN
+        self._next_attempt_ns = now_ns + int(self.config.reconnect_interval_s * 1e9)
+
+    def _advance(self, now_ns: int) -> None:
+        """One non-blocking step of the set-up state machine."""
+        cfg = self.config
+        where = f"QTM at {cfg.host}:{cfg.port}"
+        if self.state == LinkState.DOWN:
+            if now_ns < self._next_attempt_ns:
+                return
+            tcp = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            tcp.setblocking(False)
+            tcp.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            code = tcp.connect_ex((self._host_ip, cfg.port))
+            self._tcp = tcp
+            self._stream.clear()
+            if code not in (0, errno.EINPROGRESS):
+                self._fail(DeviceError(f"cannot connect to {where} ({errno.errorcode.get(code, code)}): "
+                                       "is QTM running with RT output enabled? check "
+                                       "devices.qtm.host/port"), now_ns)
+                return
+            self.state = LinkState.CONNECTING
+            self._deadline_ns = now_ns + int(cfg.connect_timeout_s * 1e9)
+            return
+        if self.state == LinkState.CONNECTING:
+            _, writable, _ = select.select([], [self._tcp], [], 0)
+            if not writable:
+                if now_ns >= self._deadline_ns:
+                    self._fail(DeviceTimeout(f"no TCP connection to {where} within "
+                                             f"{cfg.connect_timeout_s} s (devices.qtm."
+                                             "connect_timeout_s)"), now_ns)
+                return
+            code = self._tcp.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR)
+            if code:
+                self._fail(DeviceError(f"cannot connect to {where} "
+                                       f"({errno.errorcode.get(code, code)}): is QTM running "
+                                       "with RT output enabled? check devices.qtm.host/port"),
+                           now_ns)
+                return
+            self._version_index = 0
+            self._send_version(now_ns)
+            return
+        if self.state == LinkState.NEGOTIATING:
+            if not self._read_tcp():
+                self._fail(DeviceError(f"{where} closed the connection during set-up"), now_ns)
+                return
+            for packet_type, packet in self._stream.packets():
+                if self.state != LinkState.NEGOTIATING:
+                    return
+                self._negotiate(packet_type, packet, now_ns)
+            if self._stream.corrupt:
+                self._fail(ProtocolError(f"{where} sent a packet with an invalid size field"),
+                           now_ns)
+            elif self.state == LinkState.NEGOTIATING and now_ns >= self._deadline_ns:
+                self._fail(DeviceTimeout(f"{where} did not answer {self._expect!r} within "
+                                         f"{cfg.reply_timeout_s} s (devices.qtm."
+                                         "reply_timeout_s)"), now_ns)
+
+    def _send_version(self, now_ns: int) -> None:
+        version = self.config.protocol_versions[self._version_index]
+        self.state = LinkState.NEGOTIATING
+        self._expect = "version"
+        self._deadline_ns = now_ns + int(self.config.reply_timeout_s * 1e9)
+        self._send(codec.pack_command(f"Version {version}"))
+
+    def _negotiate(self, packet_type: int, packet: bytes, now_ns: int) -> None:
+        cfg = self.config
+        where = f"QTM at {cfg.host}:{cfg.port}"
+        if packet_type == codec.PacketType.EVENT:
+            self.counters.events += 1
+            self.counters.last_event = codec.packet_event(packet) or 0
+            return
+        if packet_type == codec.PacketType.COMMAND and codec.packet_text(packet) == \
+                codec.WELCOME_TEXT:
+            return
+        if packet_type not in (codec.PacketType.COMMAND, codec.PacketType.ERROR,
+                               codec.PacketType.XML):
+            return            # stray data / no-more-data from an earlier stream
+        text = codec.packet_text(packet)
+        if self._expect == "version":
+            if packet_type == codec.PacketType.COMMAND and text.startswith("Version set to"):
+                self.protocol_version = cfg.protocol_versions[self._version_index]
+                self._expect = "parameters"
+                self._deadline_ns = now_ns + int(cfg.reply_timeout_s * 1e9)
+                self._send(codec.pack_command("GetParameters General 6D"))
+                return
+            self._version_index += 1
+            if self._version_index < len(cfg.protocol_versions):
+                self._send_version(now_ns)
+                return
+            self._fail(ProtocolError(f"{where} accepts none of the protocol versions "
+                                     f"{', '.join(cfg.protocol_versions)} (last reply: {text!r}); "
+                                     "set devices.qtm.protocol_versions"), now_ns)
+            return
+        if self._expect == "parameters":
+            if packet_type != codec.PacketType.XML:
+                self._fail(ProtocolError(f"{where} answered GetParameters with {text!r}"), now_ns)
+                return
+            try:
+                parameters = codec.parse_parameters(text)
+            except ProtocolError as exc:
+                self._fail(exc, now_ns)
+                return
+            if cfg.body not in parameters.body_names:
+                self._fail(DeviceError(f"{where} defines no 6D body {cfg.body!r} (bodies: "
+                                       f"{', '.join(parameters.body_names) or 'none'}); set "
+                                       "devices.qtm.body"), now_ns)
+                return
+            self.body_names = parameters.body_names
+            self.body_index = parameters.body_names.index(cfg.body)
+            self.frequency_hz = parameters.frequency_hz
+            self._send(self._stream_command())
+            if self._tcp is None:
+                return
+            if self._reconnecting:
+                self.counters.reconnects += 1
+                self._reconnecting = False
+            self.state = LinkState.STREAMING

@@ -1,0 +1,730 @@
+"""QTM RT server simulator: speaks the RT protocol (little-endian port) well enough for the
+official Python SDK (`qtm_rt`) and for medportd's client, over real TCP and UDP sockets.
+
+Implements: the welcome, `Version`, `QTMVersion`, `ByteOrder`, `GetState` (an event packet),
+`GetParameters` (General, 3D, 6D XML shaped for protocol >= 1.21), `GetCurrentFrame`,
+`StreamFrames` over TCP and UDP (`AllFrames`, `Frequency:n`, `FrequencyDivisor:n`,
+`UDP[:addr]:port`; components 6D, 6DRes, 6DEuler, 6DEulerRes, Timecode and empty 3D
+components), `StreamFrames Stop`, `TakeControl`/`ReleaseControl`/`New`/`Close`/`Start`/`Stop`/
+`Trig`, events pushed to every client, `Parse Error` for anything else. Every string reply is
+NUL-terminated; exactly one reply per reply-expecting command, in order.
+
+Frames come from a truth source (`truth(t_s) -> AircraftTruth`, `StillAircraft` by default):
+the first defined body follows it with the paper's noise (σ 5 mm position, 5e-5 rad rotation),
+other bodies are untracked (NaN). Frame k (k = 1, 2, ...) is captured at t = k / f; its QTM
+timestamp is k / f in microseconds (both restart at a frame-number reset). Scripted faults
+(`QtmFaults`): outliers, detection gaps (NaN), and on UDP only: dropped, duplicated and reordered
+datagrams, send jitter; frame-number resets.
+
+Time: with `realtime=True` a service thread captures frames against CLOCK_MONOTONIC. With
+`realtime=False` frames are produced only by `step_to(t_s)`, called by a lockstep driver (the
+simulated world with a virtual clock); loopback UDP and TCP deliver synchronously, so a client
+polled right after `step_to` sees the frames. Commands are always served by the service thread.
+
+Run it: `python -m medportd.sim.qtm_server --port 22223 [--seconds N] [fault options]`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import heapq
+import math
+import os
+import select
+import socket
+import sys
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from medportd.devices import qtm_codec as codec
+from medportd.sim.truth import StillAircraft
+
+SIM_QTM_VERSION = "QTM Version is 2024.2 (build 19876)"
+MAX_CLIENTS = 10
+MAX_PENDING_TCP_BYTES = 4 << 20
+_SUPPORTED_COMPONENTS = {"6d", "6dres", "6deuler", "6deulerres", "timecode", "3d", "3dres",
+                         "3dnolabels", "3dnolabelsres"}
+_PARAMETER_GROUPS = {"all", "general", "3d", "6d", "analog", "force", "gazevector",
+                     "eyetracker", "image", "skeleton", "skeleton:global", "calibration"}
+
+
+@dataclass
+class QtmFaults:
+    """Scripted faults. Probabilities are per frame (UDP faults: per datagram)."""
+    outlier_probability: float = 0.0
+    outlier_m: float = 0.1
+    gap_probability: float = 0.0
+    gap_s: float = 0.1
+    gaps: list[tuple[float, float]] = field(default_factory=list)   # NaN in [t0, t1) (sim s)
+    drop_probability: float = 0.0
+    duplicate_probability: float = 0.0
+    reorder_probability: float = 0.0
+    jitter_s: float = 0.0
+    reset_period_s: float = 0.0
+    resets_at_s: list[float] = field(default_factory=list)          # frame number -> 1 here
+
+    @classmethod
+    def from_config(cls, cfg) -> "QtmFaults":
+        return cls(outlier_probability=cfg.outlier_probability, outlier_m=cfg.outlier_m,
+                   gap_probability=cfg.gap_probability, gap_s=cfg.gap_s,
+                   drop_probability=cfg.drop_probability,
+                   duplicate_probability=cfg.duplicate_probability,
+                   reorder_probability=cfg.reorder_probability, jitter_s=cfg.jitter_s,
+                   reset_period_s=cfg.reset_period_s)
+
+
+@dataclass
+class SentFrame:
+    """What the simulator captured for one frame (wire units), for tests to compare against."""
+    frame: int
+    timestamp_us: int
+    bodies: list[codec.Body6D | None]
+
+
+@dataclass
+class _Stream:
+    mode: str                    # "allframes" | "frequency" | "divisor"
+    value: float
+    components: tuple[str, ...]
+    udp_target: tuple[str, int] | None
+    held: bytes | None = None    # a datagram held back for reordering
+
+
+class _Client:
+    def __init__(self, sock: socket.socket, address):
+        self.sock = sock
+        self.address = address
+        self.stream_in = codec.PacketStream()
+        self.out = bytearray()
+        self.stream: _Stream | None = None
+        self.version = "1.1"
+        self.pending_current: list[tuple[str, ...]] = []
+        self.closed = False
+
+
+def rotation_to_qualisys_euler_deg(rotation: np.ndarray) -> tuple[float, float, float]:
+    """QTM's default Euler output ("Qualisys standard": R = Rx(roll) Ry(pitch) Rz(yaw)),
+    degrees, in the order roll, pitch, yaw."""
+    pitch = math.asin(max(-1.0, min(1.0, rotation[0, 2])))
+    roll = math.atan2(-rotation[1, 2], rotation[2, 2])
+    yaw = math.atan2(-rotation[0, 1], rotation[0, 0])
+    return math.degrees(roll), math.degrees(pitch), math.degrees(yaw)
+
+
+def _small_rotation(rotation_vector: np.ndarray) -> np.ndarray:
+    angle = float(np.linalg.norm(rotation_vector))
+    if angle < 1e-15:
+        return np.eye(3)
+    k = rotation_vector / angle
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + math.sin(angle) * kx + (1 - math.cos(angle)) * kx @ kx
+
+
+def _version_tuple(text: str) -> tuple[int, int] | None:
+    major, _, minor = text.partition(".")
+    if not (major.isdigit() and minor.isdigit()):
+        return None
+    return int(major), int(minor)
+
+
+class QtmServer:
+    """A QTM RT server on (host, port). Use `start()`/`stop()` (or a `with` block)."""
+
+    def __init__(self, truth=None, *, host: str = "127.0.0.1", port: int = 22223,
+                 bodies=("aircraft",), frequency_hz: float = 250.0,
+                 position_sigma_m: float = 5e-3, rotation_sigma_rad: float = 5e-5,
+                 faults: QtmFaults | None = None, seed: int = 1, realtime: bool = True,
+                 max_version: str = "1.25", history: int = 1000):
+        self.truth = truth if truth is not None else StillAircraft()
+        self.host = host
+        self.port = port
+        self.bodies = tuple(bodies)
+        self.frequency_hz = float(frequency_hz)
+        self.position_sigma_m = position_sigma_m
+        self.rotation_sigma_rad = rotation_sigma_rad
+        self.faults = faults or QtmFaults()
+        self.realtime = realtime
+        self.max_version = _version_tuple(max_version)
+        self.history: deque[SentFrame] = deque(maxlen=history)
+        self.measuring = True
+        self.state_event = codec.Event.CONNECTED
+        self.datagrams_sent = 0
+        self.datagrams_dropped = 0
+        self.frames_captured = 0
+        self._rng = np.random.default_rng(seed)
+        self._lock = threading.RLock()
+        self._clients: list[_Client] = []
+        self._listener: socket.socket | None = None
+        self._udp: socket.socket | None = None
+        self._thread: threading.Thread | None = None
+        self._running = False
+        self._wake_r, self._wake_w = -1, -1
+        self._capture_index = 0          # frames captured since start (k)
+        self._frame_base = 0             # k of the last reset (frame number = k - base)
+        self._next_reset_s = self.faults.reset_period_s or math.inf
+        self._scripted_resets = sorted(self.faults.resets_at_s)
+        self._gap_until_s = -math.inf
+        self._schedule: list[tuple[float, int, tuple[str, int], bytes]] = []
+        self._schedule_seq = 0
+        self._sim_time_s = 0.0
+        self._t0_ns = 0
+        self._last_frame: SentFrame | None = None
+
+    @classmethod
+    def from_config(cls, cfg, truth=None, *, seed: int = 1, realtime: bool = True, **kwargs):
+        """Build from a `SimQtmConfig` (config.sim.qtm)."""
+        options = dict(host=cfg.host, port=cfg.port, bodies=cfg.bodies,
+                       frequency_hz=cfg.frequency_hz, position_sigma_m=cfg.position_sigma_m,
+                       rotation_sigma_rad=cfg.rotation_sigma_rad,
+                       faults=QtmFaults.from_config(cfg), seed=seed, realtime=realtime)
+        options.update(kwargs)
+        return cls(truth, **options)
+
+    # ---- lifecycle --------------------------------------------------------------------------
+
+    def start(self) -> "QtmServer":
+        listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        listener.bind((self.host, self.port))
+        listener.listen(16)
+        listener.setblocking(False)
+        self._listener = listener
+        self.port = listener.getsockname()[1]
+        self._udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._udp.bind((self.host, 0))
+        self._wake_r, self._wake_w = os.pipe()
+        os.set_blocking(self._wake_r, False)
+        os.set_blocking(self._wake_w, False)
+        self._t0_ns = time.monotonic_ns()
+        self._running = True
+        self._thread = threading.Thread(target=self._serve, name="qtm-sim", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop serving and close every socket. Idempotent."""
+        if not self._running:
+            return
+        self._running = False
+        self._wake()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+        with self._lock:
+            for client in self._clients:
+                client.sock.close()
+            self._clients.clear()
+        for sock in (self._listener, self._udp):
+            if sock is not None:
+                sock.close()
+        self._listener = self._udp = None
+        for fd in (self._wake_r, self._wake_w):
+            if fd >= 0:
+                os.close(fd)
+        self._wake_r = self._wake_w = -1
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        self.stop()
+
+    @property
+    def address(self) -> tuple[str, int]:
+        return self.host, self.port
+
+    @property
+    def udp_source(self) -> tuple[str, int]:
+        """The address the UDP datagrams come from."""
+        return self._udp.getsockname()
+
+    @property
+    def client_count(self) -> int:
+        with self._lock:
+            return len(self._clients)
+
+    # ---- simulated time ---------------------------------------------------------------------
+
+    def step_to(self, t_s: float) -> None:
+        """Capture every frame due up to simulated time t_s and send every datagram due by
+        then (lockstep mode; with realtime=True the service thread does this itself)."""
+        with self._lock:
+            self._sim_time_s = max(self._sim_time_s, t_s)
+            while (self._capture_index + 1) / self.frequency_hz <= t_s + 1e-12:
+                self._capture_index += 1
+                self._capture(self._capture_index)
+            self._flush_schedule(t_s)
+
+    def push_event(self, event: int) -> None:
+        """Send an event packet to every client (a QTM state change)."""
+        with self._lock:
+            if event in (codec.Event.CONNECTED, codec.Event.CAPTURE_STARTED,
+                         codec.Event.RT_FROM_FILE_STARTED, codec.Event.CONNECTION_CLOSED,
+                         codec.Event.CAPTURE_STOPPED, codec.Event.RT_FROM_FILE_STOPPED):
+                self.state_event = codec.Event(event)
+            for client in list(self._clients):
+                self._queue(client, codec.pack_event(event))
+
+    def set_measuring(self, measuring: bool) -> None:
+        """Start or stop producing frames. Stopping sends No-More-Data to streaming clients
+        (streams stay armed, as in QTM)."""
+        with self._lock:
+            if measuring == self.measuring:
+                return
+            self.measuring = measuring
+            self.push_event(codec.Event.CAPTURE_STARTED if measuring
+                            else codec.Event.CAPTURE_STOPPED)
+            if not measuring:
+                for client in list(self._clients):
+                    if client.stream is not None:
+                        self._send_no_more_data(client)
+
+    def shut_down_qtm(self) -> None:
+        """Announce 'QTM shutting down' and drop every client (the listener stays open)."""
+        with self._lock:
+            for client in list(self._clients):
+                self._queue(client, codec.pack_event(codec.Event.QTM_SHUTTING_DOWN))
+                self._flush(client)
+                self._drop(client)
+
+    def drop_clients(self) -> None:
+        """Close every client connection without a word (a network failure)."""
+        with self._lock:
+            for client in list(self._clients):
+                self._drop(client)
+
+    # ---- frame capture ----------------------------------------------------------------------
+
+    def _capture(self, k: int) -> None:
+        t_s = k / self.frequency_hz
+        faults = self.faults
+        if t_s >= self._next_reset_s or (self._scripted_resets and t_s >= self._scripted_resets[0]):
+            if self._scripted_resets and t_s >= self._scripted_resets[0]:
+                self._scripted_resets.pop(0)
+            if t_s >= self._next_reset_s:
+                self._next_reset_s += faults.reset_period_s
+            self._frame_base = k - 1
+        frame = k - self._frame_base
+        timestamp_us = round(frame * 1e6 / self.frequency_hz)
+        self.frames_captured += 1
+        if not self.measuring:
+            return
+        truth = self.truth.truth(t_s)
+        rng = self._rng
+        if faults.gap_probability and rng.random() < faults.gap_probability:
+            self._gap_until_s = t_s + faults.gap_s
+        in_gap = t_s < self._gap_until_s or any(t0 <= t_s < t1 for t0, t1 in faults.gaps)
+        bodies: list[codec.Body6D | None] = [None] * len(self.bodies)
+        if self.bodies and truth.tracked and not in_gap:
+            position = np.asarray(truth.position_m, dtype=float) + rng.normal(
+                0.0, self.position_sigma_m, 3)
+            if faults.outlier_probability and rng.random() < faults.outlier_probability:
+                direction = rng.normal(size=3)
+                position += faults.outlier_m * direction / np.linalg.norm(direction)
+            rotation = np.asarray(truth.rotation, dtype=float) @ _small_rotation(
+                rng.normal(0.0, self.rotation_sigma_rad, 3))
+            residual = 0.5 + abs(rng.normal(0.0, 0.2))
+            bodies[0] = codec.Body6D(tuple(position * 1e3), codec.matrix_to_wire(rotation),
+                                     residual)
+        sent = SentFrame(frame, timestamp_us, bodies)
+        self._last_frame = sent
+        self.history.append(sent)
+        cache: dict[tuple[str, ...], bytes] = {}
+        for client in list(self._clients):
+            if client.pending_current:
+                for components in client.pending_current:
+                    self._queue(client, self._data_packet(sent, components, cache))
+                client.pending_current.clear()
+            stream = client.stream
+            if stream is None or not self._selected(stream, k):
+                continue
+            packet = self._data_packet(sent, stream.components, cache)
+            if stream.udp_target is None:
+                self._queue(client, packet)
+            else:
+                self._send_udp(stream, packet, t_s)
+
+    def _selected(self, stream: _Stream, k: int) -> bool:
+        if stream.mode == "allframes":
+            return True
+        if stream.mode == "divisor":
+            return k % int(stream.value) == 0
+        f = self.frequency_hz
+        return math.floor(k * stream.value / f) > math.floor((k - 1) * stream.value / f)
+
+    def _data_packet(self, sent: SentFrame, components: tuple[str, ...], cache) -> bytes:
+        packet = cache.get(components)
+        if packet is not None:
+            return packet
+        parts = []
+        for name in components:
+            if name in ("6d", "6dres"):
+                parts.append(codec.pack_6d(sent.bodies, residual=name == "6dres"))
+            elif name in ("6deuler", "6deulerres"):
+                euler_bodies = []
+                for body in sent.bodies:
+                    if body is None:
+                        euler_bodies.append(None)
+                        continue
+                    m = body.matrix_colmajor
+                    rotation = np.array([[m[0], m[3], m[6]], [m[1], m[4], m[7]],
+                                         [m[2], m[5], m[8]]])
+                    euler_bodies.append(codec.BodyEuler(
+                        body.position_mm, rotation_to_qualisys_euler_deg(rotation),
+                        body.residual_mm))
+                parts.append(codec.pack_6d_euler(euler_bodies, residual=name == "6deulerres"))
+            elif name == "timecode":
+                camera_time = sent.timestamp_us
+                parts.append(codec.pack_timecode([(2, camera_time >> 32,
+                                                   camera_time & 0xFFFFFFFF)]))
+            else:   # 3D flavours: no labelled markers in this simulation
+                ctype = codec.COMPONENT_NAMES[name]
+                parts.append(codec.pack_component(ctype, codec.SIX_D_INFO.pack(0, 0, 0)))
+        packet = codec.pack_data(sent.timestamp_us, sent.frame, parts)
+        cache[components] = packet
+        return packet
+
+    def _send_udp(self, stream: _Stream, packet: bytes, t_s: float) -> None:
+        faults = self.faults
+        rng = self._rng
+        if faults.drop_probability and rng.random() < faults.drop_probability:
+            self.datagrams_dropped += 1
+            return
+        copies = 2 if faults.duplicate_probability and rng.random() < \
+            faults.duplicate_probability else 1
+        if faults.reorder_probability and stream.held is None and rng.random() < \
+                faults.reorder_probability:
+            stream.held = packet
+            return
+        for _ in range(copies):
+            self._schedule_udp(stream.udp_target, packet, t_s)
+        if stream.held is not None:
+            self._schedule_udp(stream.udp_target, stream.held, t_s)
+            stream.held = None
+
+    def _schedule_udp(self, target, packet: bytes, t_s: float) -> None:
+        delay = self._rng.uniform(0.0, self.faults.jitter_s) if self.faults.jitter_s else 0.0
+        self._schedule_seq += 1
+        heapq.heappush(self._schedule, (t_s + delay, self._schedule_seq, target, packet))
+
+    def _flush_schedule(self, t_s: float) -> None:
+        schedule = self._schedule
+        while schedule and schedule[0][0] <= t_s + 1e-12:
+            _, _, target, packet = heapq.heappop(schedule)
+            try:
+                self._udp.sendto(packet, target)
+                self.datagrams_sent += 1
+            except OSError:
+                self.datagrams_dropped += 1
+
+    # ---- service thread ---------------------------------------------------------------------
+
+    def _wake(self) -> None:
+        try:
+            os.write(self._wake_w, b"x")
+        except OSError:
+            pass
+
+    def _serve(self) -> None:
+        while self._running:
+            with self._lock:
+                readers = [self._listener, self._wake_r] + [c.sock for c in self._clients]
+                writers = [c.sock for c in self._clients if c.out]
+            timeout = 0.05
+            if self.realtime:
+                now_s = (time.monotonic_ns() - self._t0_ns) / 1e9
+                next_s = (self._capture_index + 1) / self.frequency_hz
+                if self._schedule:
+                    next_s = min(next_s, self._schedule[0][0])
+                timeout = min(timeout, max(0.0, next_s - now_s))
+            try:
+                readable, writable, _ = select.select(readers, writers, [], timeout)
+            except (OSError, ValueError):
+                if not self._running:
+                    return
+                continue
+            with self._lock:
+                if not self._running:
+                    return
+                if self._wake_r in readable:
+                    try:
+                        os.read(self._wake_r, 4096)
+                    except OSError:
+                        pass
+                if self._listener in readable:
+                    self._accept()
+                for client in list(self._clients):
+                    if client.sock in writable:
+                        self._flush(client)
+                    if client.sock in readable and not client.closed:
+                        self._receive(client)
+                if self.realtime:
+                    self.step_to((time.monotonic_ns() - self._t0_ns) / 1e9)
+
+    def _accept(self) -> None:
+        try:
+            sock, address = self._listener.accept()
+        except OSError:
+            return
+        sock.setblocking(False)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        client = _Client(sock, address)
+        if len(self._clients) >= MAX_CLIENTS:
+            try:
+                sock.send(codec.pack_error("Connection refused. Max number of clients reached"))
+            except OSError:
+                pass
+            sock.close()
+            return
+        self._clients.append(client)
+        self._queue(client, codec.pack_command(codec.WELCOME_TEXT))
+
+    def _receive(self, client: _Client) -> None:
+        try:
+            data = client.sock.recv(65536)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            data = b""
+        if not data:
+            self._drop(client)
+            return
+        client.stream_in.feed(data)
+        for packet_type, packet in client.stream_in.packets():
+            if client.closed:
+                return
+            if packet_type == codec.PacketType.COMMAND:
+                self._command(client, codec.packet_text(packet))
+            elif packet_type == codec.PacketType.XML:
+                self._queue(client, codec.pack_error("Setting parameters failed"))
+            else:
+                self._queue(client, codec.pack_error("Parse Error"))
+        if client.stream_in.corrupt:
+            self._drop(client)
+
+    def _queue(self, client: _Client, data: bytes) -> None:
+        if client.closed:
+            return
+        client.out += data
+        if len(client.out) > MAX_PENDING_TCP_BYTES:
+            self._drop(client)
+            return
+        self._flush(client)
+        if client.out:
+            self._wake()
+
+    def _flush(self, client: _Client) -> None:
+        while client.out and not client.closed:
+            try:
+                sent = client.sock.send(client.out)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                self._drop(client)
+                return
+            del client.out[:sent]
+
+    def _drop(self, client: _Client) -> None:
+        if client.closed:
+            return
+        client.closed = True
+        try:
+            client.sock.close()
+        except OSError:
+            pass
+        if client in self._clients:
+            self._clients.remove(client)
+
+    def _send_no_more_data(self, client: _Client) -> None:
+        packet = codec.pack_no_more_data()
+        stream = client.stream
+        if stream is not None and stream.udp_target is not None:
+            try:
+                self._udp.sendto(packet, stream.udp_target)
+            except OSError:
+                pass
+        self._queue(client, packet)
+
+    # ---- commands ---------------------------------------------------------------------------
+
+    def _command(self, client: _Client, text: str) -> None:
+        tokens = text.strip().split()
+        if not tokens:
+            self._queue(client, codec.pack_error("Parse Error"))
+            return
+        name = tokens[0].lower()
+        args = tokens[1:]
+        reply = codec.pack_command
+        if name == "version":
+            if not args:
+                self._queue(client, reply(f"Version is {client.version}"))
+                return
+            version = _version_tuple(args[0])
+            if version is None or version < (1, 1) or version > self.max_version:
+                self._queue(client, codec.pack_error("Version NOT supported"))
+                return
+            client.version = args[0]
+            self._queue(client, reply(f"Version set to {args[0]}"))
+        elif name == "qtmversion":
+            self._queue(client, reply(SIM_QTM_VERSION))
+        elif name == "byteorder":
+            self._queue(client, reply("Byte order is little endian"))
+        elif name == "getstate":
+            self._queue(client, codec.pack_event(self.state_event))
+        elif name == "getparameters":
+            groups = [a.lower() for a in args] or ["all"]
+            if any(g not in _PARAMETER_GROUPS for g in groups):
+                self._queue(client, codec.pack_error("Parameters not available"))
+                return
+            self._queue(client, codec.pack_xml(codec.build_parameters_xml(
+                client.version, groups, self.bodies, self.frequency_hz)))
+        elif name == "getcurrentframe":
+            components = tuple(a.lower() for a in args)
+            if not components or any(c not in _SUPPORTED_COMPONENTS for c in components):
+                self._queue(client, codec.pack_error("Parse Error"))
+            elif not self.measuring:
+                self._queue(client, codec.pack_no_more_data())
+            elif self._last_frame is not None:
+                self._queue(client, self._data_packet(self._last_frame, components, {}))
+            else:
+                client.pending_current.append(components)
+        elif name == "streamframes":
+            self._stream_frames(client, args)
+        elif name == "takecontrol":
+            self._queue(client, reply("You are now master"))
+        elif name == "releasecontrol":
+            self._queue(client, reply("You are now a regular client"))
+        elif name == "new":
+            self._queue(client, reply("Already connected"))
+        elif name == "close":
+            self._queue(client, reply("No connection to close"))
+        elif name == "start":
+            self._queue(client, reply("Starting RT from file" if args else
+                                      "Starting measurement"))
+            self.set_measuring(True)
+        elif name == "stop":
+            self._queue(client, reply("Stopping measurement"))
+            self.set_measuring(False)
+        elif name == "trig":
+            self._queue(client, reply("Trig ok"))
+        elif name in ("event", "setqtmevent"):
+            self._queue(client, reply("Event set"))
+        else:
+            self._queue(client, codec.pack_error("Parse Error"))
+
+    def _stream_frames(self, client: _Client, args: list[str]) -> None:
+        if len(args) == 1 and args[0].lower() == "stop":
+            client.stream = None
+            return
+        if len(args) < 2:
+            self._queue(client, codec.pack_error("Parse Error"))
+            return
+        rate = args[0].lower()
+        try:
+            if rate == "allframes":
+                mode, value = "allframes", 0.0
+            elif rate.startswith("frequencydivisor:"):
+                mode, value = "divisor", float(int(rate.split(":", 1)[1]))
+            elif rate.startswith("frequency:"):
+                mode, value = "frequency", float(rate.split(":", 1)[1])
+            else:
+                raise ValueError(rate)
+            if value < 0 or (mode != "allframes" and value <= 0):
+                raise ValueError(rate)
+        except ValueError:
+            self._queue(client, codec.pack_error("Parse Error"))
+            return
+        rest = args[1:]
+        udp_target = None
+        if rest and rest[0].lower().startswith("udp:"):
+            fields = rest[0].split(":")[1:]
+            try:
+                port = int(fields[-1])
+                address = fields[0] if len(fields) == 2 else client.address[0]
+                if not 0 < port < 65536 or len(fields) > 2:
+                    raise ValueError
+            except (ValueError, IndexError):
+                self._queue(client, codec.pack_error("Parse Error"))
+                return
+            udp_target = (address, port)
+            rest = rest[1:]
+        components = tuple(c.lower() for c in rest)
+        if not components or any(c not in _SUPPORTED_COMPONENTS for c in components):
+            self._queue(client, codec.pack_error("Parse Error"))
+            return
+        client.stream = _Stream(mode, value, components, udp_target)
+        if not self.measuring:
+            self._send_no_more_data(client)
+
+
+# ---- command line ---------------------------------------------------------------------------
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m medportd.sim.qtm_server",
+                                     description="QTM RT server simulator (real time)")
+    parser.add_argument("--config", metavar="PATH", help="config file (defaults: sim.qtm)")
+    parser.add_argument("--host", help="listen address (sim.qtm.host)")
+    parser.add_argument("--port", type=int, help="TCP port (sim.qtm.port, default 22223)")
+    parser.add_argument("--body", action="append", dest="bodies", metavar="NAME",
+                        help="a rigid body name, repeatable (sim.qtm.bodies)")
+    parser.add_argument("--frequency", type=float, metavar="HZ", help="capture rate")
+    parser.add_argument("--position", type=float, nargs=3, metavar=("X", "Y", "Z"),
+                        default=(0.6, 0.0, 1.5), help="still aircraft position [m]")
+    parser.add_argument("--euler", type=float, nargs=3, metavar=("ROLL", "PITCH", "YAW"),
+                        default=(0.0, 0.0, 0.0), help="still aircraft attitude [rad], Z-Y-X")
+    parser.add_argument("--seed", type=int, help="random seed (sim.seed)")
+    parser.add_argument("--seconds", type=float, help="stop after N seconds (default: run "
+                        "until interrupted)")
+    for key, help_text in (("position-sigma-m", "position noise [m]"),
+                           ("rotation-sigma-rad", "rotation noise [rad]"),
+                           ("outlier-probability", "outlier chance per frame"),
+                           ("outlier-m", "outlier size [m]"),
+                           ("gap-probability", "detection-gap chance per frame"),
+                           ("gap-s", "gap length [s]"),
+                           ("drop-probability", "UDP drop chance"),
+                           ("duplicate-probability", "UDP duplicate chance"),
+                           ("reorder-probability", "UDP reorder chance"),
+                           ("jitter-s", "UDP send jitter [s]"),
+                           ("reset-period-s", "frame-number reset period [s] (0: never)")):
+        parser.add_argument(f"--{key}", type=float, help=help_text + f" (sim.qtm.{key.replace('-', '_')})")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    from medportd.config import Config, load_config
+    args = build_parser().parse_args(argv)
+    config = load_config(args.config) if args.config else Config()
+    cfg = config.sim.qtm
+    overrides = {k: v for k, v in vars(args).items() if v is not None and k in {
+        "host", "port", "position_sigma_m", "rotation_sigma_rad", "outlier_probability",
+        "outlier_m", "gap_probability", "gap_s", "drop_probability", "duplicate_probability",
+        "reorder_probability", "jitter_s", "reset_period_s"}}
+    if args.bodies:
+        overrides["bodies"] = tuple(args.bodies)
+    if args.frequency:
+        overrides["frequency_hz"] = args.frequency
+    import dataclasses
+    cfg = dataclasses.replace(cfg, **overrides)
+    truth = StillAircraft(position_m=np.array(args.position), euler_rad=np.array(args.euler))
+    server = QtmServer.from_config(cfg, truth, seed=config.sim.seed if args.seed is None
+                                   else args.seed)
+    server.start()
+    print(f"qtm_server: listening on {server.host}:{server.port}, bodies "
+          f"{', '.join(server.bodies)}, {server.frequency_hz:g} Hz", file=sys.stderr, flush=True)
+    try:
+        if args.seconds is None:
+            while True:
+                time.sleep(3600)
+        time.sleep(args.seconds)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.stop()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
