@@ -327,8 +327,8 @@ class QtmServer:
             rotation = np.asarray(truth.rotation, dtype=float) @ _small_rotation(
                 rng.normal(0.0, self.rotation_sigma_rad, 3))
             residual = 0.5 + abs(rng.normal(0.0, 0.2))
-            bodies[0] = codec.Body6D(tuple(position * 1e3), codec.matrix_to_wire(rotation),
-                                     residual)
+            bodies[0] = codec.Body6D(tuple(float(v) for v in position * 1e3),
+                                     codec.matrix_to_wire(rotation), float(residual))
         sent = SentFrame(frame, timestamp_us, bodies)
         self._last_frame = sent
         self.history.append(sent)

@@ -1,0 +1,275 @@
+"""IMU radio-modem reader: frames (format in `imu_codec`) from a serial port, polled without
+blocking.
+
+The port is opened with `serial.serial_for_url(url, baudrate, timeout=0)`, so a device path
+(`/dev/ttyUSB0`), a pty path and `socket://host:port` all work. Reads go straight to the file
+descriptor (or, for `socket://`, the handler's socket) into the decoder's preallocated buffer.
+
+`poll()` returns the newest valid sample per tick; the estimation stage runs one IMU correction
+per tick at 250 Hz (decided with the estimation issue). Every frame is still checked, counted and
+sequence-tracked; `counters.samples_since_last_poll` says how many valid samples the last poll()
+consumed (0: none new; >1: the tick fell behind the modem).
+
+Sequence rules: +1 is normal; a jump forward by d counts d - 1 `seq_gaps`; the same number, or a
+step back of at most `STALE_WINDOW`, is a `duplicate` (dropped); a larger step back is an
+aircraft restart (`seq_resets`, accepted). The 32-bit aircraft timestamp is unwrapped into a
+monotonic integer (restarted on a sequence reset).
+
+A vanished port (USB unplug, pty closed, socket closed) is noticed in poll() (`counters.port_lost`,
+`lost` becomes True) and reopened by `maintain()`, which the daemon calls outside the tick's read
+phase; it tries at most once per `reopen_interval_s` and an attempt costs one open() of the port.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from medportd.config import ImuConfig
+from medportd.devices.axes import axes_matrix, is_identity
+from medportd.devices.imu_codec import FrameDecoder
+from medportd.errors import DeviceError
+
+STALE_WINDOW = 64       # a sequence number this far behind the last one is a stale duplicate
+
+
+@dataclass
+class ImuCounters:
+    """Monotonic counts since construction (samples_since_last_poll: of the last poll)."""
+    bytes: int = 0                    # bytes read from the port
+    frames: int = 0                   # frames with a valid CRC
+    samples: int = 0                  # frames accepted as samples (frames - duplicates)
+    crc_errors: int = 0               # candidate frames (sync + header) with a bad CRC
+    resyncs: int = 0                  # times bytes were discarded before the next valid frame
+    garbage_bytes: int = 0            # bytes discarded while hunting for a frame
+    seq_gaps: int = 0                 # frames missing from gaps in the sequence numbers
+    duplicates: int = 0               # repeated or stale sequence numbers (dropped)
+    seq_resets: int = 0               # sequence number restarted (aircraft reboot)
+    flagged: int = 0                  # accepted samples with a non-zero status byte
+    samples_since_last_poll: int = 0  # valid samples consumed by the last poll()
+    port_lost: int = 0                # times the port vanished
+    reopens: int = 0                  # successful reopens after a loss
+    reopen_failures: int = 0          # failed reopen attempts
+
+
+class ImuSample:
+    """One IMU sample in the body frame (x forward, y left, z up), SI units. The reader owns
+    one instance and overwrites it in place on every poll() that returns it.
+
+    seq           the frame's sequence number (int, as sent)
+    timestamp_us  aircraft clock, microseconds, unwrapped to a monotonic int
+    rx_ns         host CLOCK_MONOTONIC (or the reader's clock) when the bytes were read
+    gyro_radps    (3,) angular rate p, q, r [rad/s]
+    accel_mps2    (3,) specific force [m/s^2]; +9.81 on z when level at rest
+    status        the frame's status flags (imu_codec.STATUS_*)
+    """
+    __slots__ = ("seq", "timestamp_us", "rx_ns", "gyro_radps", "accel_mps2", "status")
+
+    def __init__(self):
+        self.seq = -1
+        self.timestamp_us = 0
+        self.rx_ns = 0
+        self.gyro_radps = np.full(3, np.nan)
+        self.accel_mps2 = np.full(3, np.nan)
+        self.status = 0
+
+
+class ImuReader:
+    """The IMU device. `open()` at set-up, `poll()` in the tick, `maintain()` outside it."""
+
+    def __init__(self, config: ImuConfig, clock_ns=time.monotonic_ns):
+        self.config = config
+        self.counters = ImuCounters()
+        self.lost = False
+        self.last_error: str | None = None
+        self._clock_ns = clock_ns
+        self._decoder = FrameDecoder(config.buffer_bytes)
+        self._sample = ImuSample()
+        self._axes = None if is_identity(config.body_axes) else axes_matrix(config.body_axes)
+        self._scratch = np.zeros(3)
+        self._port = None
+        self._fd = -1
+        self._socket = None
+        self._last_seq = -1
+        self._last_timestamp_low = 0
+        self._timestamp_epoch = 0
+        self._next_reopen_ns = 0
+
+    # ---- set-up -----------------------------------------------------------------------------
+
+    def open(self) -> None:
+        """Open the port. Raises DeviceError naming the port and what to check."""
+        if self._port is not None:
+            return
+        import serial
+        cfg = self.config
+        try:
+            port = serial.serial_for_url(cfg.port, baudrate=cfg.baudrate, timeout=0)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise DeviceError(f"cannot open the IMU modem port {cfg.port!r}: {exc}; check "
+                              "devices.imu.port, the cable and the dialout group") from None
+        self._port = port
+        self._socket = getattr(port, "_socket", None)     # socket:// has no fd of its own
+        self._fd = -1
+        if self._socket is None:
+            try:
+                self._fd = port.fileno()
+                os.set_blocking(self._fd, False)
+            except (AttributeError, OSError, NotImplementedError, Exception):
+                self._fd = -1
+        self._decoder.reset()
+        self.lost = False
+
+    def fileno(self) -> int:
+        """The port's file descriptor for the loop's select(), or -1 while lost/closed."""
+        if self._socket is not None:
+            return self._socket.fileno()
+        return self._fd
+
+    def close(self) -> None:
+        """Close the port. Idempotent."""
+        port, self._port = self._port, None
+        self._fd = -1
+        self._socket = None
+        if port is not None:
+            try:
+                port.close()
+            except Exception:
+                pass
+
+    def maintain(self, now_ns: int | None = None) -> bool:
+        """Outside the tick: reopen a lost port, at most once per reopen_interval_s. Returns
+        True if the port is open afterwards. Never raises."""
+        if not self.lost:
+            return self._port is not None
+        now_ns = self._clock_ns() if now_ns is None else now_ns
+        if now_ns < self._next_reopen_ns:
+            return False
+        self._next_reopen_ns = now_ns + int(self.config.reopen_interval_s * 1e9)
+        try:
+            self.open()
+        except DeviceError as exc:
+            self.counters.reopen_failures += 1
+            self.last_error = str(exc)
+            return False
+        self.counters.reopens += 1
+        return True
+
+    # ---- the tick ---------------------------------------------------------------------------
+
+    def poll(self):
+        """Read everything waiting, without blocking; return the newest valid sample or None.
+
+        The returned ImuSample is the reader's one preallocated instance, overwritten in place
+        by the next poll() that returns it. Never raises: bad bytes are dropped and counted; a
+        vanished port sets `lost` and counts `port_lost`."""
+        counters = self.counters
+        counters.samples_since_last_poll = 0
+        if self._port is None:
+            return None
+        try:
+            return self._drain()
+        except Exception as exc:      # the wall: a device never raises out of poll()
+            self._mark_lost(exc)
+            return None
+
+    def _read_into(self, space) -> int:
+        """Bytes read into `space`; 0 when nothing waits. Raises OSError when the port is gone."""
+        if self._fd >= 0:
+            try:
+                n = os.readv(self._fd, (space,))
+            except (BlockingIOError, InterruptedError):
+                return 0
+            if n == 0:
+                raise OSError("end of file: the port hung up")
+            return n
+        if self._socket is not None:
+            try:
+                n = self._socket.recv_into(space)
+            except (BlockingIOError, InterruptedError):
+                return 0
+            if n == 0:
+                raise OSError("the modem closed the socket")
+            return n
+        data = self._port.read(len(space))       # other URL handlers: their own non-blocking read
+        space[:len(data)] = data
+        return len(data)
+
+    def _drain(self):
+        counters = self.counters
+        decoder = self._decoder
+        best = None
+        accepted = 0
+        while True:
+            space = decoder.space()
+            n = self._read_into(space)
+            if n == 0:
+                break
+            decoder.commit(n)
+            counters.bytes += n
+            while True:
+                fields = decoder.next()
+                if fields is None:
+                    break
+                seq = fields[1]
+                last = self._last_seq
+                if last >= 0:
+                    step = (seq - last) & 0xFFFFFFFF
+                    if step == 0 or step >= 0x100000000 - STALE_WINDOW:
+                        counters.duplicates += 1
+                        continue
+                    if step < 0x80000000:
+                        counters.seq_gaps += step - 1
+                    else:
+                        counters.seq_resets += 1
+                        self._timestamp_epoch = 0
+                        self._last_timestamp_low = 0
+                timestamp_low = fields[2]
+                if timestamp_low < self._last_timestamp_low and \
+                        self._last_timestamp_low - timestamp_low > 0x80000000:
+                    self._timestamp_epoch += 1
+                self._last_timestamp_low = timestamp_low
+                self._last_seq = seq
+                if fields[9]:
+                    counters.flagged += 1
+                accepted += 1
+                best = fields
+            if n < len(space):
+                break
+        counters.frames = decoder.frames
+        counters.crc_errors = decoder.crc_errors
+        counters.resyncs = decoder.resyncs
+        counters.garbage_bytes = decoder.garbage_bytes
+        if best is None:
+            return None
+        counters.samples += accepted
+        counters.samples_since_last_poll = accepted
+        sample = self._sample
+        sample.seq = best[1]
+        sample.timestamp_us = (self._timestamp_epoch << 32) | best[2]
+        sample.rx_ns = self._clock_ns()
+        gyro = sample.gyro_radps
+        accel = sample.accel_mps2
+        gyro[0] = best[3]
+        gyro[1] = best[4]
+        gyro[2] = best[5]
+        accel[0] = best[6]
+        accel[1] = best[7]
+        accel[2] = best[8]
+        if self._axes is not None:
+            np.dot(self._axes, gyro, out=self._scratch)
+            gyro[:] = self._scratch
+            np.dot(self._axes, accel, out=self._scratch)
+            accel[:] = self._scratch
+        sample.status = best[9]
+        return sample
+
+    def _mark_lost(self, exc: BaseException) -> None:
+        self.counters.port_lost += 1
+        self.last_error = f"IMU modem port {self.config.port!r} lost: {exc}"
+        self.lost = True
+        self._next_reopen_ns = self._clock_ns() + int(self.config.reopen_interval_s * 1e9)
+        self.close()
