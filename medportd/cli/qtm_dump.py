@@ -1,0 +1,104 @@
+"""`medportd qtm-dump`: connect to QTM like the daemon does, stream 6D-residual over UDP and
+print each decoded pose (commissioning tool; the black-box handle for tests).
+
+Output (`--json`): one object per pose, then `{"summary": {...}}` (README, section Sensors).
+Exit status: 0 after --frames poses, 1 if no pose came for --timeout seconds, 2 on a set-up
+error (cannot connect, unknown body, ...).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--host", help="QTM computer (default devices.qtm.host)")
+    parser.add_argument("--port", type=int, help="QTM little-endian RT port "
+                        "(default devices.qtm.port, 22223)")
+    parser.add_argument("--body", help="6D body name (default devices.qtm.body)")
+    parser.add_argument("--udp-port", type=int, help="local UDP port for the stream "
+                        "(default devices.qtm.udp_port; 0: any)")
+    parser.add_argument("--frames", type=int, default=10, metavar="N",
+                        help="stop after N poses (0: run until interrupted; default 10)")
+    parser.add_argument("--timeout", type=float, default=5.0, metavar="S",
+                        help="give up when no pose arrives for S seconds (default 5)")
+    parser.add_argument("--json", action="store_true", help="one JSON object per line")
+
+
+def _number(value: float):
+    return value if math.isfinite(value) else None
+
+
+def pose_record(pose) -> dict:
+    """The --json object of one pose (the README documents every field)."""
+    tracked = pose.tracked
+    return {
+        "frame": pose.frame,
+        "timestamp_us": pose.timestamp_us,
+        "rx_ns": pose.rx_ns,
+        "tracked": tracked,
+        "position_m": [float(v) for v in pose.position_m] if tracked else None,
+        "rotation": [[float(v) for v in row] for row in pose.rotation] if tracked else None,
+        "residual_mm": _number(float(pose.residual_mm)),
+    }
+
+
+def run(args, config) -> int:
+    import select
+    import time
+
+    from medportd.devices.qtm import QtmClient
+
+    overrides = {key: value for key, value in (("host", args.host), ("port", args.port),
+                                               ("body", args.body),
+                                               ("udp_port", args.udp_port))
+                 if value is not None}
+    qtm_config = dataclasses.replace(config.devices.qtm, **overrides)
+    client = QtmClient(qtm_config)
+    client.open()
+    printed = 0
+    status = 0
+    out = sys.stdout
+    try:
+        last_pose_ns = time.monotonic_ns()
+        while args.frames <= 0 or printed < args.frames:
+            select.select([client.fileno()], [], [], 0.05)
+            pose = client.poll()
+            now = time.monotonic_ns()
+            if pose is None:
+                if now - last_pose_ns > args.timeout * 1e9:
+                    status = 1
+                    break
+                continue
+            last_pose_ns = now
+            printed += 1
+            if args.json:
+                out.write(json.dumps(pose_record(pose)) + "\n")
+            elif pose.tracked:
+                p = pose.position_m
+                rows = "; ".join(" ".join(f"{v:+.6f}" for v in row) for row in pose.rotation)
+                out.write(f"frame {pose.frame} t {pose.timestamp_us} us  position "
+                          f"{p[0]:+.4f} {p[1]:+.4f} {p[2]:+.4f} m  R [{rows}]  residual "
+                          f"{pose.residual_mm:.2f} mm\n")
+            else:
+                out.write(f"frame {pose.frame} t {pose.timestamp_us} us  untracked\n")
+            out.flush()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        summary = dataclasses.asdict(client.counters)
+        summary.update(printed=printed, state=client.state.name, body=qtm_config.body,
+                       body_index=client.body_index, frequency_hz=client.frequency_hz,
+                       protocol_version=client.protocol_version, udp_port=client.udp_port,
+                       timed_out=status == 1)
+        client.close()
+        if args.json:
+            out.write(json.dumps({"summary": summary}) + "\n")
+        else:
+            out.write("summary: " + ", ".join(f"{k} {v}" for k, v in summary.items()) + "\n")
+        out.flush()
+    return status
