@@ -171,7 +171,7 @@ class QtmClient:
         self.state = LinkState.DOWN
         self._next_attempt_ns = 0
         while True:
-            now = self._clock_ns()
+            now = time.monotonic_ns()       # set-up runs in real time, whatever the tick clock
             self._advance(now)
             if self.state == LinkState.STREAMING:
                 return
