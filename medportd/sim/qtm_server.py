@@ -152,8 +152,10 @@ class QtmServer:
         self.history: deque[SentFrame] = deque(maxlen=history)
         self.measuring = True
         self.state_event = codec.Event.CONNECTED
-        self.datagrams_sent = 0
-        self.datagrams_dropped = 0
+        self.datagrams_sent = 0        # UDP datagrams sent (duplicates included)
+        self.datagrams_dropped = 0     # UDP datagrams not sent (drop fault, or send failed)
+        self.datagrams_duplicated = 0  # UDP datagrams sent a second time
+        self.datagrams_reordered = 0   # UDP datagrams sent after their successor
         self.frames_captured = 0
         self._rng = np.random.default_rng(seed)
         self._lock = threading.RLock()
@@ -245,6 +247,12 @@ class QtmServer:
     def client_count(self) -> int:
         with self._lock:
             return len(self._clients)
+
+    @property
+    def streaming_count(self) -> int:
+        """Clients with an active StreamFrames."""
+        with self._lock:
+            return sum(1 for c in self._clients if c.stream is not None)
 
     # ---- simulated time ---------------------------------------------------------------------
 
@@ -401,8 +409,10 @@ class QtmServer:
             return
         for _ in range(copies):
             self._schedule_udp(stream.udp_target, packet, t_s)
+        self.datagrams_duplicated += copies - 1
         if stream.held is not None:
             self._schedule_udp(stream.udp_target, stream.held, t_s)
+            self.datagrams_reordered += 1
             stream.held = None
 
     def _schedule_udp(self, target, packet: bytes, t_s: float) -> None:

@@ -1,0 +1,373 @@
+"""The QTM client against the simulator (lockstep) and against hand-made datagrams."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import socket
+import time
+
+import numpy as np
+import pytest
+
+from medportd.config import QtmConfig
+from medportd.devices import qtm_codec as codec
+from medportd.devices.qtm import LinkState, QtmClient
+from medportd.errors import DeviceError, DeviceTimeout
+from medportd.sim.qtm_server import QtmFaults, QtmServer
+from medportd.sim.truth import StillAircraft, rotation_from_euler
+
+PERIOD_S = 1 / 250
+
+
+class VirtualClock:
+    def __init__(self):
+        self.ns = 1_000_000_000
+
+    def __call__(self):
+        return self.ns
+
+    def advance(self, seconds):
+        self.ns += int(seconds * 1e9)
+
+
+def client_for(server, clock=None, **overrides):
+    config = dataclasses.replace(QtmConfig(), host="127.0.0.1", port=server.port,
+                                 reply_timeout_s=2.0, **overrides)
+    client = QtmClient(config, clock_ns=clock) if clock else QtmClient(config)
+    client.open()
+    wait_for(lambda: server.streaming_count >= 1)
+    return client
+
+
+def wait_for(condition, tries=500):
+    for _ in range(tries):
+        if condition():
+            return
+        time.sleep(0.002)
+    raise AssertionError("condition not reached")
+
+
+def exact_server(truth=None, **kwargs):
+    return QtmServer(truth, port=0, realtime=False, position_sigma_m=0.0,
+                     rotation_sigma_rad=0.0, **kwargs).start()
+
+
+def datagram(frame, timestamp_us, position_mm=(1.0, 2.0, 3.0)):
+    return codec.pack_data(timestamp_us, frame, [codec.pack_6d(
+        [codec.Body6D(position_mm, residual_mm=0.5)], residual=True)])
+
+
+def test_lockstep_stream_returns_the_newest_pose_in_si_units_column_major():
+    truth = StillAircraft(position_m=np.array([0.7, -0.3, 1.4]),
+                          euler_rad=np.array([0.05, -0.02, 0.6]))
+    server = exact_server(truth)
+    client = client_for(server)
+    try:
+        assert client.poll() is None
+        server.step_to(5 * PERIOD_S)
+        pose = client.poll()
+        assert pose.frame == 5 and pose.timestamp_us == 20000 and pose.tracked
+        assert np.allclose(pose.position_m, [0.7, -0.3, 1.4], atol=1e-6)
+        assert np.allclose(pose.rotation, rotation_from_euler(0.05, -0.02, 0.6), atol=1e-6)
+        assert 0.0 < pose.residual_mm < 5.0
+        assert client.counters.frames == 5 and client.counters.drops == 0
+        assert client.poll() is None
+        assert client.body_index == 0 and client.frequency_hz == 250.0
+        assert client.protocol_version == "1.25"
+    finally:
+        client.close()
+        server.stop()
+
+
+def test_pose_is_one_preallocated_object_overwritten_in_place():
+    server = exact_server()
+    client = client_for(server)
+    try:
+        server.step_to(PERIOD_S)
+        first = client.poll()
+        position, rotation = first.position_m, first.rotation
+        server.step_to(2 * PERIOD_S)
+        second = client.poll()
+        assert second is first and second.position_m is position and second.rotation is rotation
+        assert second.frame == 2
+    finally:
+        client.close()
+        server.stop()
+
+
+def test_dropped_duplicated_and_reordered_datagrams_are_counted_exactly():
+    faults = QtmFaults(drop_probability=0.1, duplicate_probability=0.1, reorder_probability=0.1)
+    server = QtmServer(port=0, realtime=False, faults=faults, seed=11).start()
+    client = client_for(server)
+    try:
+        t = 0.0
+        frames_seen = []
+        for tick in range(600):
+            if tick == 580:
+                server.faults = QtmFaults()        # a clean tail releases any held datagram
+            t += PERIOD_S
+            server.step_to(t)
+            pose = client.poll()
+            if pose is not None:
+                frames_seen.append(pose.frame)
+        c = client.counters
+        assert frames_seen == sorted(frames_seen) and len(set(frames_seen)) == len(frames_seen)
+        assert c.datagrams == server.datagrams_sent
+        assert c.duplicates == server.datagrams_duplicated > 0
+        assert c.late == server.datagrams_reordered > 0
+        assert c.drops == server.datagrams_dropped + server.datagrams_reordered
+        assert c.frames + c.duplicates + c.late == c.datagrams
+        assert c.frames + c.drops == 600
+    finally:
+        client.close()
+        server.stop()
+
+
+def test_frame_number_reset_to_one_is_accepted_as_a_reset():
+    server = exact_server(faults=QtmFaults(resets_at_s=[0.1]))
+    client = client_for(server)
+    try:
+        frames = []
+        for tick in range(1, 51):
+            server.step_to(tick * PERIOD_S)
+            frames.append(client.poll().frame)
+        assert frames[:24] == list(range(1, 25)) and frames[24:] == list(range(1, 27))
+        assert client.counters.resets == 1 and client.counters.late == 0
+    finally:
+        client.close()
+        server.stop()
+
+
+def test_timestamp_going_backwards_is_dropped_and_gaps_are_counted():
+    server = exact_server()
+    client = client_for(server)
+    sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sender.bind(("127.0.0.1", 0))
+    try:
+        target = ("127.0.0.1", client.udp_port)
+        sender.sendto(datagram(10, 1000), target)
+        sender.sendto(datagram(11, 900), target)          # newer frame, older timestamp
+        sender.sendto(datagram(10, 1000), target)         # duplicate
+        sender.sendto(datagram(9, 960), target)           # late
+        sender.sendto(datagram(13, 1100), target)
+        pose = client.poll()
+        c = client.counters
+        assert pose.frame == 13 and pose.timestamp_us == 1100
+        assert (c.frames, c.backwards, c.duplicates, c.late, c.drops) == (2, 1, 1, 1, 2)
+    finally:
+        sender.close()
+        client.close()
+        server.stop()
+
+
+def test_datagrams_from_a_foreign_address_never_reach_the_filter():
+    server = exact_server()
+    client = client_for(server)
+    intruder = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    intruder.bind(("127.0.0.2", 0))                       # another host on the loopback net
+    try:
+        for frame in range(100, 120):
+            intruder.sendto(datagram(frame, frame * 4000, (9e3, 9e3, 9e3)),
+                            ("127.0.0.1", client.udp_port))
+        assert client.poll() is None
+        assert client.counters.foreign == 20 and client.counters.frames == 0
+        server.step_to(PERIOD_S)
+        intruder.sendto(datagram(500, 2_000_000, (9e3, 9e3, 9e3)), ("127.0.0.1", client.udp_port))
+        pose = client.poll()
+        assert pose.frame == 1 and pose.position_m[0] < 1.0
+        assert client.counters.foreign == 21
+    finally:
+        intruder.close()
+        client.close()
+        server.stop()
+
+
+def test_detection_gap_gives_untracked_poses_with_nan():
+    server = exact_server(faults=QtmFaults(gaps=[(0.02, 0.04)]))
+    client = client_for(server)
+    try:
+        tracked = []
+        for tick in range(1, 15):
+            server.step_to(tick * PERIOD_S)
+            pose = client.poll()
+            tracked.append(pose.tracked)
+            if not pose.tracked:
+                assert np.isnan(pose.position_m).all() and np.isnan(pose.rotation).all()
+                assert math.isnan(pose.residual_mm)
+        assert tracked == [True] * 4 + [False] * 5 + [True] * 5
+        assert client.counters.nan_frames == 5
+    finally:
+        client.close()
+        server.stop()
+
+
+def test_malformed_datagrams_from_qtm_are_rejected_and_counted():
+    server = exact_server()
+    client = client_for(server)
+    sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sender.bind(("127.0.0.1", 0))
+    try:
+        good = datagram(5, 20000)
+        for bad in (b"", b"\x01" * 7, good[:-1], good + b"\0", codec.pack_command("hi"),
+                    codec.pack_data(1, 1, [codec.pack_timecode([(2, 0, 0)])])):
+            sender.sendto(bad, ("127.0.0.1", client.udp_port))
+        assert client.poll() is None
+        assert client.counters.rejected == 6 and client.counters.last_reject == codec.Reject.NO_6D
+        sender.sendto(codec.pack_no_more_data(), ("127.0.0.1", client.udp_port))
+        assert client.poll() is None and client.counters.no_more_data == 1
+    finally:
+        sender.close()
+        client.close()
+        server.stop()
+
+
+def test_capture_restart_event_restreams_and_stop_is_reported_as_no_more_data():
+    server = exact_server()
+    client = client_for(server)
+    try:
+        server.set_measuring(False)
+        wait_for(lambda: client.poll() is None and client.counters.no_more_data >= 1)
+        assert client.counters.last_event == codec.Event.CAPTURE_STOPPED
+        server.set_measuring(True)                        # event 3: the client restreams
+        wait_for(lambda: client.poll() is None and client.counters.restreams == 1)
+        server.step_to(PERIOD_S)
+        wait_for(lambda: client.poll() is not None)
+        assert client.state == LinkState.STREAMING
+    finally:
+        client.close()
+        server.stop()
+
+
+def test_camera_settings_change_rereads_the_body_index():
+    server = exact_server()
+    client = client_for(server)
+    try:
+        server.bodies = ("wand", "aircraft")
+        server.push_event(codec.Event.CAMERA_SETTINGS_CHANGED)
+        wait_for(lambda: client.poll() is None and client.body_index == 1
+                 and client.state == LinkState.STREAMING)
+        assert client.counters.reconnects == 0
+    finally:
+        client.close()
+        server.stop()
+
+
+def test_qtm_shutting_down_is_reported_and_the_link_comes_back_tick_by_tick():
+    clock = VirtualClock()
+    server = exact_server()
+    client = client_for(server, clock=clock)
+    try:
+        server.step_to(PERIOD_S)
+        assert client.poll().frame == 1
+        server.shut_down_qtm()
+        wait_for(lambda: client.poll() is None and client.state == LinkState.DOWN)
+        assert client.counters.qtm_shutdowns == 1 and client.counters.link_losses == 1
+        states = set()
+        for _ in range(3):                               # not before reconnect_interval_s
+            clock.advance(PERIOD_S)
+            client.poll()
+            states.add(client.state)
+        assert states == {LinkState.DOWN}
+        clock.advance(client.config.reconnect_interval_s)
+
+        def streaming():
+            client.poll()
+            states.add(client.state)
+            return client.state == LinkState.STREAMING
+        wait_for(streaming)
+        assert {LinkState.CONNECTING, LinkState.NEGOTIATING} & states
+        assert client.counters.reconnects == 1
+        wait_for(lambda: server.streaming_count == 1)
+        server.step_to(2 * PERIOD_S)
+        assert client.poll().frame == 2
+    finally:
+        client.close()
+        server.stop()
+
+
+def test_a_silent_peer_times_out_on_the_tick_clock_not_by_waiting():
+    clock = VirtualClock()
+    server = exact_server()
+    port = server.port
+    client = client_for(server, clock=clock)
+    server.stop()                                        # the connection drops
+    silent = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    silent.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    silent.bind(("127.0.0.1", port))
+    silent.listen(4)                                     # accepts in the kernel, never answers
+    try:
+        wait_for(lambda: client.poll() is None and client.state == LinkState.DOWN)
+        clock.advance(client.config.reconnect_interval_s)
+        wait_for(lambda: client.poll() is None and client.state == LinkState.NEGOTIATING)
+        for _ in range(50):
+            clock.advance(PERIOD_S)
+            client.poll()
+        assert client.state == LinkState.NEGOTIATING     # 0.2 s of ticks < reply_timeout_s
+        clock.advance(client.config.reply_timeout_s)
+        client.poll()
+        assert client.state == LinkState.DOWN and client.counters.connect_failures == 1
+        assert isinstance(client.last_failure, DeviceTimeout)
+    finally:
+        silent.close()
+        client.close()
+
+
+def test_version_negotiation_steps_down_from_1_25():
+    server = QtmServer(port=0, realtime=False, max_version="1.23").start()
+    client = client_for(server)
+    try:
+        assert client.protocol_version == "1.23"
+    finally:
+        client.close()
+        server.stop()
+
+
+def test_unknown_body_is_a_setup_error_naming_the_key():
+    server = exact_server()
+    try:
+        config = dataclasses.replace(QtmConfig(), port=server.port, body="drone")
+        with pytest.raises(DeviceError, match=r"no 6D body 'drone' \(bodies: aircraft\); set "
+                                              r"devices.qtm.body"):
+            QtmClient(config).open()
+    finally:
+        server.stop()
+
+
+def test_connection_refused_is_a_setup_error():
+    probe = socket.socket()
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    client = QtmClient(dataclasses.replace(QtmConfig(), port=port))
+    with pytest.raises(DeviceError, match="cannot connect to QTM"):
+        client.open()
+    assert client.state == LinkState.CLOSED and client.fileno() == -1
+
+
+def test_axes_from_config_map_a_y_up_qtm_and_a_rotated_body_definition():
+    qtm_rotation = rotation_from_euler(0.1, 0.2, 0.3)
+    truth = StillAircraft(position_m=np.array([0.1, 0.2, 0.3]), euler_rad=np.array([0.1, 0.2, 0.3]))
+    server = exact_server(truth)
+    client = client_for(server, world_axes=("+x", "-z", "+y"), body_axes=("-x", "-y", "+z"))
+    try:
+        server.step_to(PERIOD_S)
+        pose = client.poll()
+        world = np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]])
+        body = np.diag([-1.0, -1.0, 1.0])
+        assert np.allclose(pose.position_m, [0.1, -0.3, 0.2], atol=1e-6)
+        assert np.allclose(pose.rotation, world @ qtm_rotation @ body.T, atol=1e-6)
+        assert np.allclose(pose.rotation @ pose.rotation.T, np.eye(3), atol=1e-6)
+    finally:
+        client.close()
+        server.stop()
+
+
+def test_close_is_idempotent_and_poll_after_close_returns_none():
+    server = exact_server()
+    client = client_for(server)
+    client.close()
+    client.close()
+    assert client.poll() is None and client.state == LinkState.CLOSED
+    server.stop()
+    server.stop()
