@@ -118,8 +118,17 @@ class ImuReader:
             try:
                 self._fd = port.fileno()
                 os.set_blocking(self._fd, False)
-            except (AttributeError, OSError, NotImplementedError, Exception):
+            except Exception:             # a URL handler without a descriptor of its own
                 self._fd = -1
+            if self._fd >= 0 and os.isatty(self._fd):
+                # pyserial leaves VMIN = VTIME = 0, where an empty read means "no data" and a
+                # hang-up cannot be told apart. VMIN = 1 with O_NONBLOCK: no data is EAGAIN,
+                # an empty read or EIO is a vanished port.
+                import termios
+                attributes = termios.tcgetattr(self._fd)
+                attributes[6][termios.VMIN] = 1
+                attributes[6][termios.VTIME] = 0
+                termios.tcsetattr(self._fd, termios.TCSANOW, attributes)
         self._decoder.reset()
         self.lost = False
 
