@@ -181,6 +181,12 @@ class ImuModem:
     def __exit__(self, *exc):
         self.stop()
 
+    def inject(self, raw: bytes) -> None:
+        """Write raw bytes into the port now (a scripted fault: garbage, hand-made frames)."""
+        with self._lock:
+            self._accept()
+            self._write(bytes(raw))
+
     def unplug(self) -> None:
         """The modem vanishes (USB unplug): the reader's port hangs up."""
         with self._lock:

@@ -298,6 +298,15 @@ class QtmServer:
                 self._flush(client)
                 self._drop(client)
 
+    def inject_datagram(self, datagram: bytes, target: tuple[str, int] | None = None) -> None:
+        """Send raw bytes from the simulator's UDP socket (a scripted fault), to `target` or to
+        every UDP stream's target."""
+        with self._lock:
+            targets = [target] if target else [c.stream.udp_target for c in self._clients
+                                               if c.stream and c.stream.udp_target]
+            for address in targets:
+                self._udp.sendto(datagram, address)
+
     def drop_clients(self) -> None:
         """Close every client connection without a word (a network failure)."""
         with self._lock:
