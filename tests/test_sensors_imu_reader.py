@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import select
 import time
 import tty
 
@@ -26,10 +27,19 @@ def reader_for(url, **overrides):
     return reader
 
 
+def step(modem, reader, t_s):
+    """Advance the modem and, if it wrote anything, wait (bounded) until the bytes are
+    readable: a pty hands bytes to the reader's side through the kernel's flip buffer."""
+    before = modem.counters.bytes_written
+    modem.step_to(t_s)
+    if modem.counters.bytes_written != before and reader.fileno() >= 0:
+        select.select([reader.fileno()], [], [], 1.0)
+
+
 def run_ticks(modem, reader, ticks, start_tick=0, frames_per_tick=1):
     samples = []
     for tick in range(start_tick + 1, start_tick + ticks + 1):
-        modem.step_to(tick * frames_per_tick * PERIOD_S)
+        step(modem, reader, tick * frames_per_tick * PERIOD_S)
         sample = reader.poll()
         if sample is not None:
             samples.append((sample.seq, reader.counters.samples_since_last_poll))
@@ -45,7 +55,7 @@ def modem():
 def test_values_equal_what_the_modem_sent_in_the_body_frame(modem):
     reader = reader_for(modem.url)
     try:
-        modem.step_to(PERIOD_S)
+        step(modem, reader, PERIOD_S)
         sample = reader.poll()
         seq, timestamp_us, gyro, accel, status = modem.history[-1]
         assert (sample.seq, sample.timestamp_us, sample.status) == (seq, timestamp_us, status)
@@ -70,10 +80,10 @@ def test_poll_returns_the_newest_sample_and_counts_what_it_consumed(modem):
 def test_sample_is_one_preallocated_object_overwritten_in_place(modem):
     reader = reader_for(modem.url)
     try:
-        modem.step_to(PERIOD_S)
+        step(modem, reader, PERIOD_S)
         first = reader.poll()
         gyro = first.gyro_radps
-        modem.step_to(2 * PERIOD_S)
+        step(modem, reader, 2 * PERIOD_S)
         second = reader.poll()
         assert second is first and second.gyro_radps is gyro and second.seq == 1
     finally:
@@ -132,7 +142,7 @@ def test_fft_mounted_modem_is_mapped_by_config_axes():
         # The modem's IMU is mounted forward-right-down: its y and z are our -y and -z.
         modem.truth = _FrdTruth(truth)
         reader = reader_for(modem.url, body_axes=("+x", "-y", "-z"))
-        modem.step_to(PERIOD_S)
+        step(modem, reader, PERIOD_S)
         sample = reader.poll()
         expected_force = truth.truth(0).specific_force_mps2
         assert np.allclose(sample.accel_mps2, expected_force, atol=1e-5)
@@ -160,6 +170,7 @@ def test_duplicates_resets_and_timestamp_wrap_from_raw_bytes():
     try:
         def write(seq, timestamp):
             os.write(master, imu_codec.pack_frame(seq, timestamp, (0, 0, 0), (0, 0, 9.8)))
+            select.select([reader.fileno()], [], [], 1.0)
 
         write(1000, 2**32 - 4000)
         assert reader.poll().timestamp_us == 2**32 - 4000
@@ -175,6 +186,7 @@ def test_duplicates_resets_and_timestamp_wrap_from_raw_bytes():
         assert (c.duplicates, c.seq_gaps, c.seq_resets, c.samples) == (2, 1, 1, 3)
         os.write(master, imu_codec.pack_frame(4, 200, (0, 0, 0), (0, 0, 0),
                                               imu_codec.STATUS_SENSOR_FAULT))
+        select.select([reader.fileno()], [], [], 1.0)
         assert reader.poll().status == imu_codec.STATUS_SENSOR_FAULT
         assert reader.counters.flagged == 1
     finally:
@@ -189,7 +201,7 @@ def test_unplugged_pty_is_reported_and_reopened_outside_the_tick(tmp_path):
         clock = [0]
         reader = ImuReader(dataclasses.replace(ImuConfig(), port=link), clock_ns=lambda: clock[0])
         reader.open()
-        modem.step_to(PERIOD_S)
+        step(modem, reader, PERIOD_S)
         assert reader.poll().seq == 0
         modem.unplug()
         assert reader.poll() is None and reader.lost and reader.counters.port_lost == 1
@@ -199,7 +211,7 @@ def test_unplugged_pty_is_reported_and_reopened_outside_the_tick(tmp_path):
         clock[0] += int(reader.config.reopen_interval_s * 1e9)
         assert reader.maintain() is True and not reader.lost
         assert reader.counters.reopens == 1
-        modem.step_to(2 * PERIOD_S)
+        step(modem, reader, 2 * PERIOD_S)
         assert reader.poll().seq == 1
         reader.close()
 
@@ -207,7 +219,7 @@ def test_unplugged_pty_is_reported_and_reopened_outside_the_tick(tmp_path):
 def test_closed_socket_is_reported_and_reconnected():
     with ImuModem(realtime=False, transport="tcp") as modem:
         reader = reader_for(modem.url, reopen_interval_s=0.01)
-        modem.step_to(PERIOD_S)
+        step(modem, reader, PERIOD_S)
         assert reader.poll().seq == 0
         modem.unplug()
         assert reader.poll() is None and reader.lost

@@ -227,8 +227,8 @@ def test_capture_restart_event_restreams_and_stop_is_reported_as_no_more_data():
     client = client_for(server)
     try:
         server.set_measuring(False)
-        wait_for(lambda: client.poll() is None and client.counters.no_more_data >= 1)
-        assert client.counters.last_event == codec.Event.CAPTURE_STOPPED
+        wait_for(lambda: client.poll() is None and client.counters.no_more_data >= 1
+                 and client.counters.last_event == codec.Event.CAPTURE_STOPPED)
         server.set_measuring(True)                        # event 3: the client restreams
         wait_for(lambda: client.poll() is None and client.counters.restreams == 1)
         server.step_to(PERIOD_S)

@@ -23,6 +23,7 @@ phase; it tries at most once per `reopen_interval_s` and an attempt costs one op
 from __future__ import annotations
 
 import os
+import struct
 import time
 from dataclasses import dataclass
 
@@ -34,6 +35,7 @@ from medportd.devices.imu_codec import FrameDecoder
 from medportd.errors import DeviceError
 
 STALE_WINDOW = 64       # a sequence number this far behind the last one is a stale duplicate
+_SAMPLE_VALUES = struct.Struct("=6d")     # gyro, accel: native float64
 
 
 @dataclass
@@ -66,14 +68,18 @@ class ImuSample:
     accel_mps2    (3,) specific force [m/s^2]; +9.81 on z when level at rest
     status        the frame's status flags (imu_codec.STATUS_*)
     """
-    __slots__ = ("seq", "timestamp_us", "rx_ns", "gyro_radps", "accel_mps2", "status")
+    __slots__ = ("seq", "timestamp_us", "rx_ns", "gyro_radps", "accel_mps2", "status",
+                 "_storage")
 
     def __init__(self):
         self.seq = -1
         self.timestamp_us = 0
         self.rx_ns = 0
-        self.gyro_radps = np.full(3, np.nan)
-        self.accel_mps2 = np.full(3, np.nan)
+        # Both arrays view one buffer, so a single struct.pack_into fills them.
+        self._storage = bytearray(6 * 8)
+        self.gyro_radps = np.frombuffer(self._storage, dtype=np.float64, count=3)
+        self.accel_mps2 = np.frombuffer(self._storage, dtype=np.float64, count=3, offset=24)
+        _SAMPLE_VALUES.pack_into(self._storage, 0, *(float("nan"),) * 6)
         self.status = 0
 
 
@@ -212,11 +218,20 @@ class ImuReader:
         decoder = self._decoder
         best = None
         accepted = 0
+        fd = self._fd
         while True:
             space = decoder.space()
-            n = self._read_into(space)
-            if n == 0:
-                break
+            if fd >= 0:         # the usual case, inlined: a tty descriptor
+                try:
+                    n = os.readv(fd, (space,))
+                except (BlockingIOError, InterruptedError):
+                    break
+                if n == 0:
+                    raise OSError("end of file: the port hung up")
+            else:
+                n = self._read_into(space)
+                if n == 0:
+                    break
             decoder.commit(n)
             counters.bytes += n
             while True:
@@ -260,15 +275,11 @@ class ImuReader:
         sample.seq = best[1]
         sample.timestamp_us = (self._timestamp_epoch << 32) | best[2]
         sample.rx_ns = self._clock_ns()
-        gyro = sample.gyro_radps
-        accel = sample.accel_mps2
-        gyro[0] = best[3]
-        gyro[1] = best[4]
-        gyro[2] = best[5]
-        accel[0] = best[6]
-        accel[1] = best[7]
-        accel[2] = best[8]
+        _SAMPLE_VALUES.pack_into(sample._storage, 0, best[3], best[4], best[5], best[6],
+                                 best[7], best[8])
         if self._axes is not None:
+            gyro = sample.gyro_radps
+            accel = sample.accel_mps2
             np.dot(self._axes, gyro, out=self._scratch)
             gyro[:] = self._scratch
             np.dot(self._axes, accel, out=self._scratch)

@@ -25,6 +25,7 @@ import errno
 import math
 import select
 import socket
+import struct
 import time
 from dataclasses import dataclass
 from enum import IntEnum
@@ -37,10 +38,15 @@ from medportd.devices.axes import axes_matrix, is_identity
 from medportd.errors import DeviceError, DeviceTimeout, ProtocolError
 
 RESET_WINDOW_FRAMES = 1000      # a frame number this far below the last one is a QTM reset
+TCP_CHECK_EVERY = 10            # polls between looks at the TCP control channel (25 Hz at 250 Hz)
 _RESTREAM_EVENTS = (codec.Event.CONNECTED, codec.Event.CAPTURE_STARTED,
                     codec.Event.RT_FROM_FILE_STARTED)
 _UDP_BUFFER_BYTES = 65536
 _TCP_READ_BYTES = 65536
+_STREAMING = 4          # LinkState.STREAMING, as a plain int for the hot path
+_CLOSED = 0
+_NOT_DATA = codec.Reject.NOT_DATA
+_NO_MORE_DATA = int(codec.PacketType.NO_MORE_DATA)
 
 
 class LinkState(IntEnum):
@@ -50,6 +56,9 @@ class LinkState(IntEnum):
     CONNECTING = 2      # non-blocking TCP connect in progress
     NEGOTIATING = 3     # welcome/version/parameters exchange in progress
     STREAMING = 4       # StreamFrames sent; poses flow over UDP
+
+
+assert LinkState.STREAMING == _STREAMING and LinkState.CLOSED == _CLOSED
 
 
 @dataclass
@@ -77,6 +86,10 @@ class QtmCounters:
     connect_failures: int = 0   # failed set-up attempts after a link loss
 
 
+_POSE_VALUES = struct.Struct("=12d")    # position (m), rotation row-major: native float64
+_NAN12 = (math.nan,) * 12
+
+
 class QtmPose:
     """One 6D pose of the configured body, SI units, world = QTM frame (axis-mapped per
     config). The client owns one instance and overwrites it in place on every poll() that
@@ -91,15 +104,20 @@ class QtmPose:
     residual_mm   QTM's 6D residual, millimetres (NaN when untracked)
     """
     __slots__ = ("frame", "timestamp_us", "rx_ns", "tracked", "position_m", "rotation",
-                 "residual_mm")
+                 "residual_mm", "_storage")
 
     def __init__(self):
         self.frame = 0
         self.timestamp_us = 0
         self.rx_ns = 0
         self.tracked = False
-        self.position_m = np.full(3, np.nan)
-        self.rotation = np.full((3, 3), np.nan)
+        # Both arrays view one buffer, so a single struct.pack_into fills them (the cheapest
+        # way to write 12 floats from Python); they are ordinary C-contiguous float64 arrays.
+        self._storage = bytearray(12 * 8)
+        self.position_m = np.frombuffer(self._storage, dtype=np.float64, count=3)
+        self.rotation = np.frombuffer(self._storage, dtype=np.float64, count=9,
+                                      offset=24).reshape(3, 3)
+        _POSE_VALUES.pack_into(self._storage, 0, *_NAN12)
         self.residual_mm = math.nan
 
 
@@ -117,7 +135,6 @@ class QtmClient:
         self.last_failure: DeviceError | None = None
         self._clock_ns = clock_ns
         self._pose = QtmPose()
-        self._rotation_colmajor = self._pose.rotation.T      # a view: fill it in wire order
         self._world = None if is_identity(config.world_axes) else axes_matrix(config.world_axes)
         self._body_t = None if is_identity(config.body_axes) else axes_matrix(config.body_axes).T
         if self._world is not None or self._body_t is not None:
@@ -130,6 +147,11 @@ class QtmClient:
         self._udp_view = memoryview(self._udp_buffer)
         self._udp: socket.socket | None = None
         self._tcp: socket.socket | None = None
+        self._udp_fd = -1
+        self._tcp_fd = -1                   # registered with _tcp_poller while STREAMING
+        self._tcp_poller = select.poll()
+        self._udp_poller = select.poll()
+        self._polls_to_tcp_check = TCP_CHECK_EVERY
         self._stream = codec.PacketStream()
         self._host_ip: str | None = None
         self._udp_port = 0
@@ -167,6 +189,8 @@ class QtmClient:
                               "devices.qtm.udp_port / udp_bind_address") from None
         udp.setblocking(False)
         self._udp = udp
+        self._udp_fd = udp.fileno()
+        self._udp_poller.register(self._udp_fd, select.POLLIN)
         self._udp_port = udp.getsockname()[1]
         self.state = LinkState.DOWN
         self._next_attempt_ns = 0
@@ -202,84 +226,90 @@ class QtmClient:
                     self._tcp.send(codec.pack_command("StreamFrames Stop"))
                 except OSError:
                     pass
+            self._unwatch_tcp()
             self._tcp.close()
             self._tcp = None
         if self._udp is not None:
+            self._udp_poller.unregister(self._udp_fd)
             self._udp.close()
             self._udp = None
+            self._udp_fd = -1
         self.state = LinkState.CLOSED
 
     # ---- the tick ---------------------------------------------------------------------------
 
     def poll(self):
-        """Drain UDP and TCP without blocking; return the newest valid pose or None.
+        """Drain UDP (and, every TCP_CHECK_EVERY polls, the TCP control channel) without
+        blocking; return the newest valid pose or None.
 
         The returned QtmPose is the client's one preallocated instance, overwritten in place by
         the next poll() that returns it. Never raises: malformed, foreign, duplicate, late and
         backwards datagrams are dropped and counted in `counters`."""
         try:
-            if self.state != LinkState.STREAMING:
-                if self.state != LinkState.CLOSED:
-                    self._advance(self._clock_ns())
-            elif self._tcp is not None:
-                self._service_tcp()
-            if self._udp is None:
+            udp = self._udp
+            if udp is None:
                 return None
-            return self._drain_udp()
+            if self.state != _STREAMING:
+                self._advance(self._clock_ns())
+            else:
+                self._polls_to_tcp_check -= 1
+                if self._polls_to_tcp_check <= 0:
+                    self._polls_to_tcp_check = TCP_CHECK_EVERY
+                    if self._tcp_poller.poll(0):
+                        self._service_tcp()
+            try:
+                n, address = udp.recvfrom_into(self._udp_buffer)
+            except (BlockingIOError, InterruptedError):
+                return None
+            return self._drain_udp(n, address)
         except Exception:       # the wall: a device never raises out of poll()
             self.counters.rejected += 1
             return None
 
-    def _drain_udp(self):
+    def _drain_udp(self, n: int, address):
+        """Handle the datagram already read, then every other one waiting (poll(0) says when
+        to stop: cheaper than a would-block exception)."""
         counters = self.counters
         udp = self._udp
         buf = self._udp_buffer
         host_ip = self._host_ip
         body_index = self.body_index
         decode = codec.decode_pose
+        more = self._udp_poller.poll
         best = None
-        best_frame = best_timestamp = best_rx = 0
+        best_frame = best_timestamp = 0
         while True:
+            counters.datagrams += 1
+            if address[0] != host_ip:
+                counters.foreign += 1
+            else:
+                reject, timestamp_us, frame, values = decode(buf, n, body_index)
+                if reject:
+                    if reject == _NOT_DATA and n == 8 and buf[4] == _NO_MORE_DATA:
+                        counters.no_more_data += 1
+                    else:
+                        counters.rejected += 1
+                        counters.last_reject = reject
+                elif frame == self._last_frame + 1 and timestamp_us >= self._last_timestamp_us:
+                    self._last_frame = frame        # the usual case, inlined
+                    self._last_timestamp_us = timestamp_us
+                    counters.frames += 1
+                    best = values
+                    best_frame = frame
+                    best_timestamp = timestamp_us
+                elif self._accept(frame, timestamp_us):
+                    best = values
+                    best_frame = frame
+                    best_timestamp = timestamp_us
+            if not more(0):
+                break
             try:
                 n, address = udp.recvfrom_into(buf)
             except (BlockingIOError, InterruptedError):
                 break
             except OSError:
                 break          # e.g. ECONNREFUSED echoed from an ICMP error: nothing to read
-            counters.datagrams += 1
-            if address[0] != host_ip:
-                counters.foreign += 1
-                continue
-            reject, timestamp_us, frame, values = decode(buf, n, body_index)
-            if reject:
-                if reject == codec.Reject.NOT_DATA and n == 8 and buf[4] == 4:
-                    counters.no_more_data += 1
-                else:
-                    counters.rejected += 1
-                    counters.last_reject = reject
-                continue
-            last = self._last_frame
-            if last >= 0:
-                if frame == 1 and last != 1 or last - frame > RESET_WINDOW_FRAMES:
-                    counters.resets += 1
-                elif frame == last:
-                    counters.duplicates += 1
-                    continue
-                elif frame < last:
-                    counters.late += 1
-                    continue
-                elif timestamp_us < self._last_timestamp_us:
-                    counters.backwards += 1
-                    continue
-                elif frame > last + 1:
-                    counters.drops += frame - last - 1
-            self._last_frame = frame
-            self._last_timestamp_us = timestamp_us
-            counters.frames += 1
-            best = values
-            best_frame = frame
-            best_timestamp = timestamp_us
-            best_rx = self._clock_ns()
+        best_rx = self._clock_ns()
         if best is None:
             return None
         pose = self._pose
@@ -289,21 +319,42 @@ class QtmClient:
         if math.isfinite(best[0] + best[1] + best[2] + best[3] + best[4] + best[5] + best[6]
                          + best[7] + best[8] + best[9] + best[10] + best[11]):
             pose.tracked = True
-            position = pose.position_m
-            position[0] = best[0] * 1e-3
-            position[1] = best[1] * 1e-3
-            position[2] = best[2] * 1e-3
-            self._rotation_colmajor.flat = best[3:12]
+            # R[row][col] = wire[3 * col + row]: the wire is column-major.
+            _POSE_VALUES.pack_into(pose._storage, 0, best[0] * 1e-3, best[1] * 1e-3,
+                                   best[2] * 1e-3, best[3], best[6], best[9], best[4], best[7],
+                                   best[10], best[5], best[8], best[11])
             if self._world is not None:
                 self._map_axes(pose)
             pose.residual_mm = best[12]
         else:
             counters.nan_frames += 1
             pose.tracked = False
-            pose.position_m.fill(math.nan)
-            pose.rotation.fill(math.nan)
+            _POSE_VALUES.pack_into(pose._storage, 0, *_NAN12)
             pose.residual_mm = math.nan
         return pose
+
+    def _accept(self, frame: int, timestamp_us: int) -> bool:
+        """The frame-acceptance rules of the module docstring; counts what it drops."""
+        counters = self.counters
+        last = self._last_frame
+        if last >= 0:
+            if frame == 1 and last != 1 or last - frame > RESET_WINDOW_FRAMES:
+                counters.resets += 1
+            elif frame == last:
+                counters.duplicates += 1
+                return False
+            elif frame < last:
+                counters.late += 1
+                return False
+            elif timestamp_us < self._last_timestamp_us:
+                counters.backwards += 1
+                return False
+            elif frame > last + 1:
+                counters.drops += frame - last - 1
+        self._last_frame = frame
+        self._last_timestamp_us = timestamp_us
+        counters.frames += 1
+        return True
 
     def _map_axes(self, pose: QtmPose) -> None:
         # world = A qtm; R_world<-body = A R_qtm<-qbody B^T (body = B qbody)
@@ -345,6 +396,7 @@ class QtmClient:
                     self._send(codec.pack_command("GetParameters General 6D"))
                     if self._tcp is None:
                         return
+                    self._unwatch_tcp()
                     self.state = LinkState.NEGOTIATING
                     self._expect = "parameters"
                     self._deadline_ns = self._clock_ns() + int(self.config.reply_timeout_s * 1e9)
@@ -379,7 +431,17 @@ class QtmClient:
         rate = "AllFrames" if divisor == 1 else f"FrequencyDivisor:{divisor}"
         return codec.pack_command(f"StreamFrames {rate} UDP:{self._udp_port} 6DRes")
 
+    def _watch_tcp(self) -> None:
+        self._tcp_fd = self._tcp.fileno()
+        self._tcp_poller.register(self._tcp_fd, select.POLLIN)
+
+    def _unwatch_tcp(self) -> None:
+        if self._tcp_fd >= 0:
+            self._tcp_poller.unregister(self._tcp_fd)
+            self._tcp_fd = -1
+
     def _link_lost(self) -> None:
+        self._unwatch_tcp()
         if self._tcp is not None:
             self._tcp.close()
             self._tcp = None
@@ -389,6 +451,7 @@ class QtmClient:
         self._next_attempt_ns = self._clock_ns() + int(self.config.reconnect_interval_s * 1e9)
 
     def _fail(self, failure: DeviceError, now_ns: int) -> None:
+        self._unwatch_tcp()
         if self._tcp is not None:
             self._tcp.close()
             self._tcp = None
@@ -512,4 +575,5 @@ class QtmClient:
             if self._reconnecting:
                 self.counters.reconnects += 1
                 self._reconnecting = False
+            self._watch_tcp()
             self.state = LinkState.STREAMING

@@ -227,46 +227,55 @@ def matrix_to_wire(rotation) -> tuple[float, ...]:
 
 # ---- decoding data packets (hot path) -----------------------------------------------------
 
+# The hot path compares plain ints and returns pre-bound members: enum class attribute access
+# costs more than the whole struct work.
+_OK, _TOO_SHORT, _BAD_SIZE, _NOT_DATA, _BAD_COMPONENT, _NO_6D, _BAD_BODY_COUNT, _NO_BODY = Reject
+_DATA = int(PacketType.DATA)
+_C6D = int(ComponentType.C6D)
+_C6D_RES = int(ComponentType.C6D_RESIDUAL)
+_NAN_RESIDUAL = (math.nan,)
+
+
 def locate_6d(buf, n: int) -> tuple[int, int, int, int, int]:
     """Walk a data packet held in `buf[:n]` and find its 6D body data.
 
     Returns (reject, timestamp_us, frame, offset, component type). `offset` is the byte offset
-    of the first body record of the 6D-residual component (preferred) or else the 6D component;
-    every other component, known or not, is skipped by its size field. Never raises.
+    of the 6D-residual component (preferred) or else the 6D component; every other component,
+    known or not, is skipped by its size field. Never raises.
     """
     if n < DATA_OFFSET:
-        if n >= HEADER.size:
+        if n >= 8:
             size, packet_type = HEADER.unpack_from(buf, 0)
-            if size == n and packet_type != PacketType.DATA:
-                return Reject.NOT_DATA, 0, 0, 0, 0
-        return Reject.TOO_SHORT, 0, 0, 0, 0
+            if size == n and packet_type != _DATA:
+                return _NOT_DATA, 0, 0, 0, 0
+        return _TOO_SHORT, 0, 0, 0, 0
     size, packet_type = HEADER.unpack_from(buf, 0)
     if size != n:
-        return Reject.BAD_SIZE, 0, 0, 0, 0
-    if packet_type != PacketType.DATA:
-        return Reject.NOT_DATA, 0, 0, 0, 0
-    timestamp_us, frame, count = DATA_HEADER.unpack_from(buf, HEADER.size)
+        return _BAD_SIZE, 0, 0, 0, 0
+    if packet_type != _DATA:
+        return _NOT_DATA, 0, 0, 0, 0
+    timestamp_us, frame, count = DATA_HEADER.unpack_from(buf, 8)
     pos = DATA_OFFSET
     found_offset = 0
     found_type = 0
+    unpack_component = COMPONENT_HEADER.unpack_from
     for _ in range(count):
         if pos + 8 > n:
-            return Reject.BAD_COMPONENT, timestamp_us, frame, 0, 0
-        csize, ctype = COMPONENT_HEADER.unpack_from(buf, pos)
+            return _BAD_COMPONENT, timestamp_us, frame, 0, 0
+        csize, ctype = unpack_component(buf, pos)
         if csize < 8 or pos + csize > n:
-            return Reject.BAD_COMPONENT, timestamp_us, frame, 0, 0
-        if ctype == ComponentType.C6D_RESIDUAL or (ctype == ComponentType.C6D
-                                                   and found_type != ComponentType.C6D_RESIDUAL):
+            return _BAD_COMPONENT, timestamp_us, frame, 0, 0
+        if ctype == _C6D_RES or (ctype == _C6D and found_type != _C6D_RES):
             if csize < 16:
-                return Reject.BAD_BODY_COUNT, timestamp_us, frame, 0, 0
+                return _BAD_BODY_COUNT, timestamp_us, frame, 0, 0
             found_offset = pos
             found_type = ctype
         pos += csize
     if pos != n:
-        return Reject.BAD_SIZE, timestamp_us, frame, 0, 0
+        return _BAD_SIZE, timestamp_us, frame, 0, 0
     if not found_type:
-        return Reject.NO_6D, timestamp_us, frame, 0, 0
-    return Reject.OK, timestamp_us, frame, found_offset, found_type
+        return _NO_6D, timestamp_us, frame, 0, 0
+    return _OK, timestamp_us, frame, found_offset, found_type
 
 
 def decode_pose(buf, n: int, body_index: int):
@@ -276,20 +285,31 @@ def decode_pose(buf, n: int, body_index: int):
     (mm), the 9 column-major matrix entries, the residual (mm; NaN for a plain 6D component) —
     or None when rejected. An untracked body is accepted; its values are NaN. Never raises.
     """
+    if n >= 40:     # fast path: QTM's usual datagram, one 6D-residual component
+        size, packet_type, timestamp_us, frame, count, csize, ctype, body_count = \
+            _FAST_6D_RES.unpack_from(buf, 0)
+        if size == n and packet_type == _DATA and count == 1 and ctype == _C6D_RES and \
+                csize == n - DATA_OFFSET and csize == 16 + body_count * 52:
+            if body_index < body_count:
+                return _OK, timestamp_us, frame, BODY_6D_RES.unpack_from(buf, 40 + body_index * 52)
+            return _NO_BODY, timestamp_us, frame, None
     reject, timestamp_us, frame, offset, ctype = locate_6d(buf, n)
     if reject:
         return reject, timestamp_us, frame, None
-    csize, _ = COMPONENT_HEADER.unpack_from(buf, offset)
-    body_count, _, _ = SIX_D_INFO.unpack_from(buf, offset + 8)
-    stride = 52 if ctype == ComponentType.C6D_RESIDUAL else 48
+    csize, _, body_count = _COMPONENT_AND_COUNT.unpack_from(buf, offset)
+    stride = 52 if ctype == _C6D_RES else 48
     if csize != 16 + body_count * stride:
-        return Reject.BAD_BODY_COUNT, timestamp_us, frame, None
+        return _BAD_BODY_COUNT, timestamp_us, frame, None
     if body_index >= body_count:
-        return Reject.NO_BODY, timestamp_us, frame, None
+        return _NO_BODY, timestamp_us, frame, None
     at = offset + 16 + body_index * stride
     if stride == 52:
-        return Reject.OK, timestamp_us, frame, BODY_6D_RES.unpack_from(buf, at)
-    return Reject.OK, timestamp_us, frame, BODY_6D.unpack_from(buf, at) + (math.nan,)
+        return _OK, timestamp_us, frame, BODY_6D_RES.unpack_from(buf, at)
+    return _OK, timestamp_us, frame, BODY_6D.unpack_from(buf, at) + _NAN_RESIDUAL
+
+
+_COMPONENT_AND_COUNT = struct.Struct("<IIIxxxx")  # component size, type, body count, rates
+_FAST_6D_RES = struct.Struct("<IIqIIIIIxxxx")     # headers through the 6D body count (40 B)
 
 
 # ---- decoding data packets (complete; for tools, tests, the simulator) --------------------

@@ -14,7 +14,9 @@ disconnect: the pty is closed (the reader gets a hang-up) and a new one made; gi
 to keep a stable name (a symlink re-pointed at each new pty, like /dev/serial/by-id).
 
 Time: `realtime=True` runs a thread against CLOCK_MONOTONIC; `realtime=False` writes only when
-`step_to(t_s)` is called (lockstep with a virtual clock; a pty delivers synchronously).
+`step_to(t_s)` is called (lockstep with a virtual clock). A pty hands the bytes to the reader's
+side through the kernel's flip buffer, a few microseconds later: a lockstep driver that must see
+them in the same tick selects on the reader's descriptor (bounded) after `step_to`.
 
 Run it: `python -m medportd.sim.imu_modem [--link PATH | --tcp PORT] [--seconds N] [faults]`;
 it prints the port URL to open on its first line of stdout.

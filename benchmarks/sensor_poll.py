@@ -1,0 +1,197 @@
+"""Cost of one tick's sensor reads: QTM poll() + IMU poll() when a frame waits on each.
+
+Two set-ups, each timing the two polls together with perf_counter_ns once both descriptors are
+readable (one new frame waiting on each):
+
+1. as deployed: the QTM server and IMU modem simulators run as their own real-time programs
+   (`python -m medportd.sim.qtm_server`, `python -m medportd.sim.imu_modem`), 250 Hz each;
+2. in-process lockstep: the simulators run in this process and are stepped each tick. This is
+   the pessimistic figure: their Python work between ticks evicts the caches the polls use.
+
+Also times the polls when nothing waits, and each decoder alone. Prints percentiles in
+microseconds; the target is p99 <= 50 us for the two polls with a frame waiting.
+
+Run: python benchmarks/sensor_poll.py [--ticks N] [--deployed-ticks N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import gc
+import os
+import select
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import numpy as np  # noqa: E402
+
+from medportd.config import ImuConfig, QtmConfig  # noqa: E402
+from medportd.devices import imu_codec, qtm_codec  # noqa: E402
+from medportd.devices.imu import ImuReader  # noqa: E402
+from medportd.devices.qtm import QtmClient  # noqa: E402
+from medportd.sim.imu_modem import ImuModem  # noqa: E402
+from medportd.sim.qtm_server import QtmServer  # noqa: E402
+
+PERIOD_S = 1 / 250
+
+
+def percentiles(samples_ns):
+    values = np.array(samples_ns) / 1e3
+    return {name: float(np.percentile(values, q)) for name, q in
+            (("p50", 50), ("p90", 90), ("p99", 99), ("p99.9", 99.9))} | {"max": float(values.max())}
+
+
+def show(label, samples_ns):
+    stats = percentiles(samples_ns)
+    print(f"{label:<48} n={len(samples_ns):6d}  " +
+          "  ".join(f"{k} {v:7.2f}" for k, v in stats.items()) + "  [us]")
+    return stats
+
+
+def realtime(priority: int) -> str:
+    """SCHED_FIFO + mlockall for this process (the simulators it spawns are reset to
+    SCHED_OTHER); returns what was achieved."""
+    import ctypes
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as exc:
+        return f"SCHED_OTHER (SCHED_FIFO refused: {exc.strerror})"
+    libc = ctypes.CDLL(None, use_errno=True)
+    locked = libc.mlockall(3) == 0          # MCL_CURRENT | MCL_FUTURE
+    return f"SCHED_FIFO {priority}" + (", memory locked" if locked else ", mlockall refused")
+
+
+def _other_scheduling():
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+
+
+def deployed(ticks: int):
+    """Both simulators as separate real-time processes; returns the two-poll times (ns)."""
+    import subprocess
+    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    qtm_sim = subprocess.Popen([sys.executable, "-m", "medportd.sim.qtm_server", "--port", "0",
+                                "--seconds", "600"], cwd=repo, stderr=subprocess.PIPE, text=True,
+                               preexec_fn=_other_scheduling)
+    imu_sim = subprocess.Popen([sys.executable, "-m", "medportd.sim.imu_modem", "--seconds",
+                                "600"], cwd=repo, stdout=subprocess.PIPE, text=True,
+                               preexec_fn=_other_scheduling)
+    try:
+        port = int(qtm_sim.stderr.readline().split("listening on ")[1].split(",")[0]
+                   .rsplit(":", 1)[1])
+        url = imu_sim.stdout.readline().strip()
+        qtm = QtmClient(dataclasses.replace(QtmConfig(), port=port))
+        qtm.open()
+        imu = ImuReader(dataclasses.replace(ImuConfig(), port=url))
+        imu.open()
+        fds = [qtm.fileno(), imu.fileno()]
+        times = []
+        gc.disable()
+        try:
+            while len(times) < ticks:
+                ready = set()
+                while len(ready) < 2:
+                    ready.update(select.select(fds, [], [], 1.0)[0])
+                start = time.perf_counter_ns()
+                pose = qtm.poll()
+                sample = imu.poll()
+                end = time.perf_counter_ns()
+                if pose is not None and sample is not None:
+                    times.append(end - start)
+        finally:
+            gc.enable()
+        qtm.close()
+        imu.close()
+        return times
+    finally:
+        for process in (qtm_sim, imu_sim):
+            process.terminate()
+            process.wait(timeout=10)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--ticks", type=int, default=20000, help="in-process lockstep ticks")
+    parser.add_argument("--deployed-ticks", type=int, default=5000,
+                        help="ticks against the simulators as separate programs (250 Hz)")
+    parser.add_argument("--fifo", type=int, default=50, metavar="PRIORITY",
+                        help="run the measuring loop SCHED_FIFO with memory locked, as the "
+                        "daemon does (0: stay SCHED_OTHER); the simulators stay SCHED_OTHER")
+    args = parser.parse_args()
+    scheduling = "SCHED_OTHER"
+    if args.fifo:
+        scheduling = realtime(args.fifo)
+    print(f"sensor_poll: {scheduling}, python {sys.version.split()[0]}, numpy {np.__version__}, "
+          f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}")
+    deployed_stats = show("as deployed: QTM poll + IMU poll, frame waiting",
+                          deployed(args.deployed_ticks))
+
+    server = QtmServer(port=0, realtime=False, seed=1).start()
+    modem = ImuModem(realtime=False, seed=1).start()
+    qtm = QtmClient(dataclasses.replace(QtmConfig(), port=server.port))
+    qtm.open()
+    while not server.streaming_count:
+        time.sleep(0.001)
+    imu = ImuReader(dataclasses.replace(ImuConfig(), port=modem.url))
+    imu.open()
+    fds = [qtm.fileno(), imu.fileno()]
+
+    both, empty = [], []
+    gc.disable()               # as in the daemon's tick (gc is frozen/disabled there)
+    try:
+        for tick in range(1, args.ticks + 1):
+            t = tick * PERIOD_S
+            server.step_to(t)
+            modem.step_to(t)
+            ready = set()
+            while len(ready) < 2:
+                ready.update(select.select(fds, [], [], 1.0)[0])
+            start = time.perf_counter_ns()
+            pose = qtm.poll()
+            sample = imu.poll()
+            end = time.perf_counter_ns()
+            assert pose is not None and sample is not None
+            both.append(end - start)
+            start = time.perf_counter_ns()
+            qtm.poll()
+            imu.poll()
+            empty.append(time.perf_counter_ns() - start)
+    finally:
+        gc.enable()
+
+    stats = show("lockstep: QTM poll + IMU poll, frame waiting", both)
+    show("lockstep: QTM poll + IMU poll, nothing waiting", empty)
+
+    packet = qtm_codec.pack_data(1, 1, [qtm_codec.pack_6d([qtm_codec.Body6D((1, 2, 3))],
+                                                          residual=True)])
+    decode = []
+    for _ in range(20000):
+        start = time.perf_counter_ns()
+        qtm_codec.decode_pose(packet, len(packet), 0)
+        decode.append(time.perf_counter_ns() - start)
+    show("qtm_codec.decode_pose alone", decode)
+    frame = imu_codec.pack_frame(1, 2, (0, 0, 0), (0, 0, 9.8))
+    decoder = imu_codec.FrameDecoder()
+    decode = []
+    for _ in range(20000):
+        decoder.feed(frame)
+        start = time.perf_counter_ns()
+        decoder.next()
+        decode.append(time.perf_counter_ns() - start)
+    show("imu_codec.FrameDecoder.next alone", decode)
+    target = 50.0
+    for label, figures in (("as deployed", deployed_stats), ("lockstep", stats)):
+        verdict = "meets" if figures["p99"] <= target else "MISSES"
+        print(f"{label}: two-poll p99 {figures['p99']:.2f} us {verdict} the {target:.0f} us "
+              "target")
+    qtm.close()
+    imu.close()
+    server.stop()
+    modem.stop()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
