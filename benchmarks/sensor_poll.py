@@ -31,7 +31,7 @@ import numpy as np  # noqa: E402
 from medportd.config import ImuConfig, QtmConfig  # noqa: E402
 from medportd.devices import imu_codec, qtm_codec  # noqa: E402
 from medportd.devices.imu import ImuReader  # noqa: E402
-from medportd.devices.qtm import QtmClient  # noqa: E402
+from medportd.devices.qtm import LinkState, QtmClient  # noqa: E402
 from medportd.sim.imu_modem import ImuModem  # noqa: E402
 from medportd.sim.qtm_server import QtmServer  # noqa: E402
 
@@ -61,11 +61,32 @@ def realtime(priority: int) -> str:
         return f"SCHED_OTHER (SCHED_FIFO refused: {exc.strerror})"
     libc = ctypes.CDLL(None, use_errno=True)
     locked = libc.mlockall(3) == 0          # MCL_CURRENT | MCL_FUTURE
-    return f"SCHED_FIFO {priority}" + (", memory locked" if locked else ", mlockall refused")
+    pinned = ""
+    if len(ALL_CPUS) > 1:                   # as rt.cpus does for the daemon
+        os.sched_setaffinity(0, {MEASURING_CPU})
+        pinned = f", pinned to CPU {MEASURING_CPU}"
+    return f"SCHED_FIFO {priority}" + (", memory locked" if locked else ", mlockall refused") \
+        + pinned
+
+
+ALL_CPUS = os.sched_getaffinity(0)
+MEASURING_CPU = max(ALL_CPUS)
 
 
 def _other_scheduling():
     os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    if len(ALL_CPUS) > 1:          # keep the simulators off the measuring CPU
+        os.sched_setaffinity(0, ALL_CPUS - {MEASURING_CPU})
+
+
+def wait_until_both_readable(fds, deadline: float) -> None:
+    """Sleep in select() until every descriptor is readable (never spin on one already ready)."""
+    waiting = list(fds)
+    while waiting:
+        if time.monotonic() > deadline:
+            raise RuntimeError("no data from a simulator; figures abandoned")
+        ready = select.select(waiting, [], [], 1.0)[0]
+        waiting = [fd for fd in waiting if fd not in ready]
 
 
 def deployed(ticks: int):
@@ -88,12 +109,13 @@ def deployed(ticks: int):
         imu.open()
         fds = [qtm.fileno(), imu.fileno()]
         times = []
+        deadline = time.monotonic() + ticks / 250 * 3 + 10
         gc.disable()
         try:
             while len(times) < ticks:
-                ready = set()
-                while len(ready) < 2:
-                    ready.update(select.select(fds, [], [], 1.0)[0])
+                if imu.lost or qtm.state != LinkState.STREAMING or time.monotonic() > deadline:
+                    raise RuntimeError("a simulator stopped delivering; figures abandoned")
+                wait_until_both_readable(fds, deadline)
                 start = time.perf_counter_ns()
                 pose = qtm.poll()
                 sample = imu.poll()
@@ -145,9 +167,7 @@ def main() -> int:
             t = tick * PERIOD_S
             server.step_to(t)
             modem.step_to(t)
-            ready = set()
-            while len(ready) < 2:
-                ready.update(select.select(fds, [], [], 1.0)[0])
+            wait_until_both_readable(fds, time.monotonic() + 5)
             start = time.perf_counter_ns()
             pose = qtm.poll()
             sample = imu.poll()

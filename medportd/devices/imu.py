@@ -232,9 +232,9 @@ class ImuReader:
                 n = self._read_into(space)
                 if n == 0:
                     break
-            decoder.commit(n)
+            decoder.end += n
             counters.bytes += n
-            while True:
+            while decoder.end > decoder.start:
                 fields = decoder.next()
                 if fields is None:
                     break

@@ -87,6 +87,8 @@ class FrameDecoder:
                 self.buffer[:remaining] = self._view[self.start:self.end]
             self.start = 0
             self.end = remaining
+        if not self.end:
+            return self._view             # the usual case: an empty buffer, no new view
         return self._view[self.end:]
 
     def commit(self, n: int) -> None:

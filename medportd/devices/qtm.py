@@ -257,21 +257,20 @@ class QtmClient:
                     self._polls_to_tcp_check = TCP_CHECK_EVERY
                     if self._tcp_poller.poll(0):
                         self._service_tcp()
+            buf = self._udp_buffer
             try:
-                n, address = udp.recvfrom_into(self._udp_buffer)
+                n, address = udp.recvfrom_into(buf)
             except (BlockingIOError, InterruptedError):
                 return None
-            return self._drain_udp(n, address)
+            return self._drain_udp(udp, buf, n, address)
         except Exception:       # the wall: a device never raises out of poll()
             self.counters.rejected += 1
             return None
 
-    def _drain_udp(self, n: int, address):
+    def _drain_udp(self, udp, buf, n: int, address):
         """Handle the datagram already read, then every other one waiting (poll(0) says when
         to stop: cheaper than a would-block exception)."""
         counters = self.counters
-        udp = self._udp
-        buf = self._udp_buffer
         host_ip = self._host_ip
         body_index = self.body_index
         decode = codec.decode_pose
