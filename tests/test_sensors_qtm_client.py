@@ -371,3 +371,28 @@ def test_close_is_idempotent_and_poll_after_close_returns_none():
     assert client.poll() is None and client.state == LinkState.CLOSED
     server.stop()
     server.stop()
+
+
+def test_one_wild_timestamp_cannot_lock_the_stream_out():
+    server = exact_server()
+    client = client_for(server)
+    sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sender.bind(("127.0.0.1", 0))
+    try:
+        target = ("127.0.0.1", client.udp_port)
+        sender.sendto(datagram(10, 4000), target)
+        sender.sendto(datagram(11, 2**50), target)        # a wild timestamp, accepted
+        assert client.poll().frame == 11
+        frames = []
+        for frame in range(12, 42):
+            sender.sendto(datagram(frame, frame * 4000), target)
+            pose = client.poll()
+            frames.append(pose.frame if pose is not None else None)
+        from medportd.devices.qtm import RESYNC_AFTER_DROPPED
+        assert frames[:RESYNC_AFTER_DROPPED] == [None] * RESYNC_AFTER_DROPPED
+        assert frames[RESYNC_AFTER_DROPPED:] == list(range(12 + RESYNC_AFTER_DROPPED, 42))
+        assert client.counters.backwards == RESYNC_AFTER_DROPPED and client.counters.resets == 1
+    finally:
+        sender.close()
+        client.close()
+        server.stop()

@@ -16,7 +16,10 @@ Frame acceptance (in arrival order, against the last accepted frame): a higher f
 a timestamp not going backwards is accepted (a jump counts the missing frames as `drops`); frame
 number 1, or a jump back by more than `RESET_WINDOW_FRAMES`, is a QTM reset (RT from file
 looping) and is accepted; any other frame number at or below the last is a duplicate or late
-datagram and is dropped; a higher frame number whose timestamp goes backwards is dropped.
+datagram and is dropped; a higher frame number whose timestamp goes backwards is dropped. After
+`RESYNC_AFTER_DROPPED` frames dropped in a row the next one is taken as a reset, so that one
+datagram with a wild frame number or timestamp (QTM datagrams carry no checksum) cannot lock
+the stream out.
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ from medportd.devices.axes import axes_matrix, is_identity
 from medportd.errors import DeviceError, DeviceTimeout, ProtocolError
 
 RESET_WINDOW_FRAMES = 1000      # a frame number this far below the last one is a QTM reset
+RESYNC_AFTER_DROPPED = 25       # after this many frames dropped in a row, take the next as a reset
 TCP_CHECK_EVERY = 10            # polls between looks at the TCP control channel (25 Hz at 250 Hz)
 _RESTREAM_EVENTS = (codec.Event.CONNECTED, codec.Event.CAPTURE_STARTED,
                     codec.Event.RT_FROM_FILE_STARTED)
@@ -157,6 +161,7 @@ class QtmClient:
         self._udp_port = 0
         self._last_frame = -1
         self._last_timestamp_us = 0
+        self._dropped_streak = 0          # consecutive frames dropped as duplicate/late/backwards
         self._deadline_ns = 0
         self._next_attempt_ns = 0
         self._expect = ""                 # "version" | "parameters" while NEGOTIATING
@@ -292,6 +297,7 @@ class QtmClient:
                 elif frame == self._last_frame + 1 and timestamp_us >= self._last_timestamp_us:
                     self._last_frame = frame        # the usual case, inlined
                     self._last_timestamp_us = timestamp_us
+                    self._dropped_streak = 0
                     counters.frames += 1
                     best = values
                     best_frame = frame
@@ -337,19 +343,21 @@ class QtmClient:
         counters = self.counters
         last = self._last_frame
         if last >= 0:
-            if frame == 1 and last != 1 or last - frame > RESET_WINDOW_FRAMES:
+            if frame == 1 and last != 1 or last - frame > RESET_WINDOW_FRAMES \
+                    or self._dropped_streak >= RESYNC_AFTER_DROPPED:
                 counters.resets += 1
-            elif frame == last:
-                counters.duplicates += 1
-                return False
-            elif frame < last:
-                counters.late += 1
-                return False
-            elif timestamp_us < self._last_timestamp_us:
-                counters.backwards += 1
+            elif frame <= last or timestamp_us < self._last_timestamp_us:
+                if frame == last:
+                    counters.duplicates += 1
+                elif frame < last:
+                    counters.late += 1
+                else:
+                    counters.backwards += 1
+                self._dropped_streak += 1
                 return False
             elif frame > last + 1:
                 counters.drops += frame - last - 1
+        self._dropped_streak = 0
         self._last_frame = frame
         self._last_timestamp_us = timestamp_us
         counters.frames += 1
