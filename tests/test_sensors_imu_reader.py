@@ -239,3 +239,17 @@ def test_a_port_that_cannot_be_opened_is_a_setup_error_naming_the_key(tmp_path):
     with pytest.raises(DeviceError, match="devices.imu.port"):
         reader.open()
     assert reader.poll() is None
+
+
+def test_a_missing_port_can_be_left_to_maintain(tmp_path):
+    link = str(tmp_path / "ttyIMU")
+    clock = [0]
+    reader = ImuReader(dataclasses.replace(ImuConfig(), port=link), clock_ns=lambda: clock[0])
+    reader.open(retry_later=True)
+    assert reader.lost and "devices.imu.port" in reader.last_error and reader.poll() is None
+    with ImuModem(realtime=False, link_path=link) as modem:
+        clock[0] += int(reader.config.reopen_interval_s * 1e9)
+        assert reader.maintain()
+        step(modem, reader, PERIOD_S)
+        assert reader.poll().seq == 0
+        reader.close()

@@ -396,3 +396,24 @@ def test_one_wild_timestamp_cannot_lock_the_stream_out():
         sender.close()
         client.close()
         server.stop()
+
+
+def test_qtm_absent_at_start_up_can_be_left_to_the_tick():
+    clock = VirtualClock()
+    probe = socket.socket()
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    client = QtmClient(dataclasses.replace(QtmConfig(), port=port), clock_ns=clock)
+    client.open(retry_later=True)
+    assert client.state == LinkState.DOWN and isinstance(client.last_failure, DeviceError)
+    server = QtmServer(port=port, realtime=False, position_sigma_m=0.0).start()
+    try:
+        clock.advance(client.config.reconnect_interval_s)
+        wait_for(lambda: client.poll() is None and client.state == LinkState.STREAMING)
+        wait_for(lambda: server.streaming_count == 1)
+        server.step_to(PERIOD_S)
+        assert client.poll().frame == 1 and client.counters.reconnects == 1
+    finally:
+        client.close()
+        server.stop()

@@ -106,8 +106,10 @@ class ImuReader:
 
     # ---- set-up -----------------------------------------------------------------------------
 
-    def open(self) -> None:
-        """Open the port. Raises DeviceError naming the port and what to check."""
+    def open(self, retry_later: bool = False) -> None:
+        """Open the port. Raises DeviceError naming the port and what to check; with
+        `retry_later` it does not raise but marks the port lost, so that maintain() keeps
+        trying every reopen_interval_s (`last_error` says why)."""
         if self._port is not None:
             return
         import serial
@@ -115,8 +117,14 @@ class ImuReader:
         try:
             port = serial.serial_for_url(cfg.port, baudrate=cfg.baudrate, timeout=0)
         except (serial.SerialException, OSError, ValueError) as exc:
-            raise DeviceError(f"cannot open the IMU modem port {cfg.port!r}: {exc}; check "
-                              "devices.imu.port, the cable and the dialout group") from None
+            error = DeviceError(f"cannot open the IMU modem port {cfg.port!r}: {exc}; check "
+                                "devices.imu.port, the cable and the dialout group")
+            if not retry_later:
+                raise error from None
+            self.last_error = str(error)
+            self.lost = True
+            self._next_reopen_ns = self._clock_ns() + int(cfg.reopen_interval_s * 1e9)
+            return
         self._port = port
         self._socket = getattr(port, "_socket", None)     # socket:// has no fd of its own
         self._fd = -1

@@ -170,10 +170,14 @@ class QtmClient:
 
     # ---- set-up -----------------------------------------------------------------------------
 
-    def open(self) -> None:
+    def open(self, retry_later: bool = False) -> None:
         """Connect and start the UDP stream. Blocks at most connect_timeout_s plus
         reply_timeout_s per reply. Raises DeviceError (cannot connect, body not defined),
-        DeviceTimeout (no reply in time) or ProtocolError (QTM answered something else)."""
+        DeviceTimeout (no reply in time) or ProtocolError (QTM answered something else).
+
+        With `retry_later`, a failed connection does not raise: the client stays DOWN (the
+        error in `last_failure`) and poll() keeps trying every reconnect_interval_s. Errors in
+        binding the UDP socket or resolving the host always raise."""
         if self.state != LinkState.CLOSED:
             return
         cfg = self.config
@@ -206,6 +210,11 @@ class QtmClient:
                 return
             if self.state == LinkState.DOWN:
                 failure = self.last_failure
+                if retry_later:
+                    self._reconnecting = True
+                    self._next_attempt_ns = self._clock_ns() + int(
+                        cfg.reconnect_interval_s * 1e9)
+                    return
                 self.close()
                 raise failure
             wait_s = max(0.0, (self._deadline_ns - time.monotonic_ns()) / 1e9)
