@@ -8,7 +8,6 @@ import struct
 
 import qtm_rt
 from hypothesis import given, settings, strategies as st
-from qtm_rt.packet import QRTComponentType
 
 from medportd.devices import qtm_codec as codec
 from medportd.devices.qtm_codec import Body6D, BodyEuler, Reject
@@ -51,10 +50,6 @@ def test_6d_residual_is_preferred_over_6d_and_other_components_are_skipped():
 def test_matrix_goes_on_the_wire_column_major():
     rotation = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]   # yaw +90 deg
     assert codec.matrix_to_wire(rotation) == (0.0, 1.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 1.0)
-
-
-def _data(components, n_bodies=1):
-    return codec.pack_data(1, 1, components)
 
 
 def test_rejects_name_the_reason():

@@ -6,8 +6,8 @@ QTM's little-endian port, the welcome, `Version` negotiation from the first entr
 body's position in `The_6D`), then `StreamFrames AllFrames UDP:<port> 6DRes` (or
 `FrequencyDivisor:n`). The UDP socket is bound once and kept across reconnections.
 
-In the tick, `poll()` drains the UDP socket and the TCP control channel without blocking and
-returns the newest valid pose. A lost TCP link (QTM closed, QTM shutting down, garbage on the
+In the tick, `poll()` drains the UDP socket (and, every `TCP_CHECK_EVERY` polls, the TCP
+control channel for events) without blocking and returns the newest valid pose. A lost TCP link (QTM closed, QTM shutting down, garbage on the
 stream) is re-established by the same set-up steps run as a non-blocking state machine from
 `poll()`: one connect/send/recv step at a time, never a wait; the host name is resolved once, in
 `open()`.

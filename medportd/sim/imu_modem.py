@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import select
 import socket
 import sys
 import threading
