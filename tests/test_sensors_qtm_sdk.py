@@ -170,3 +170,22 @@ def test_no_more_data_resolves_the_sdk_stream_request_while_not_measuring():
             return result
 
         assert run(session()) == b"Ok"
+
+
+def test_sdk_stream_rates_frequency_divisor_and_frequency():
+    with QtmServer(port=0, frequency_hz=250.0) as server:
+        async def collect(frames):
+            connection = await qtm_rt.connect("127.0.0.1", port=server.port)
+            received = []
+            await connection.stream_frames(frames=frames, components=["6d"],
+                                           on_packet=received.append)
+            while len(received) < 12:
+                await asyncio.sleep(0.01)
+            await connection.stream_frames_stop()
+            connection.disconnect()
+            return [p.framenumber for p in received[:12]]
+
+        divided = run(collect("frequencydivisor:5"))
+        approximate = run(collect("frequency:100"))
+    assert set(np.diff(divided)) == {5} and all(f % 5 == 0 for f in divided)
+    assert set(np.diff(approximate)) == {2, 3}          # 100 of 250 Hz: uneven, as QTM does
