@@ -34,7 +34,7 @@ def mutated_datagram(rng: random.Random, frame: int) -> bytes:
 
 
 def test_qtm_client_counts_every_fuzzed_datagram_once():
-    server = QtmServer(port=0, realtime=False).start()
+    server = QtmServer(port=0, realtime=False, bodies=("aircraft", "wand")).start()
     client = QtmClient(dataclasses.replace(QtmConfig(), port=server.port))
     client.open()
     sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -417,3 +417,20 @@ def test_qtm_absent_at_start_up_can_be_left_to_the_tick():
     finally:
         client.close()
         server.stop()
+
+
+def test_a_body_count_other_than_the_parameters_is_rejected():
+    server = exact_server()
+    client = client_for(server)
+    try:
+        # QTM drops a (disabled) body from the data without new parameters: the index would
+        # now point at another body, so such frames are refused.
+        server.inject_datagram(codec.pack_data(4000, 1, [codec.pack_6d(
+            [codec.Body6D((1, 2, 3)), codec.Body6D((4, 5, 6))], residual=True)]))
+        assert client.poll() is None
+        assert client.counters.last_reject == codec.Reject.BODY_COUNT_CHANGED
+        server.step_to(PERIOD_S)
+        assert client.poll().frame == 1
+    finally:
+        client.close()
+        server.stop()

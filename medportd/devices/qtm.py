@@ -287,6 +287,7 @@ class QtmClient:
         counters = self.counters
         host_ip = self._host_ip
         body_index = self.body_index
+        body_count = len(self.body_names)
         decode = codec.decode_pose
         more = self._udp_poller.poll
         best = None
@@ -296,7 +297,7 @@ class QtmClient:
             if address[0] != host_ip:
                 counters.foreign += 1
             else:
-                reject, timestamp_us, frame, values = decode(buf, n, body_index)
+                reject, timestamp_us, frame, values = decode(buf, n, body_index, body_count)
                 if reject:
                     if reject == _NOT_DATA and n == 8 and buf[4] == _NO_MORE_DATA:
                         counters.no_more_data += 1

@@ -118,6 +118,7 @@ class Reject(IntEnum):
     NO_6D = 5             # no 6D or 6D-residual component in the packet
     BAD_BODY_COUNT = 6    # the 6D component's size does not match its body count
     NO_BODY = 7           # the configured body index is beyond the body count
+    BODY_COUNT_CHANGED = 8  # the body count differs from QTM's 6D parameters (indices shifted)
 
 
 # ---- building packets ---------------------------------------------------------------------
@@ -229,7 +230,8 @@ def matrix_to_wire(rotation) -> tuple[float, ...]:
 
 # The hot path compares plain ints and returns pre-bound members: enum class attribute access
 # costs more than the whole struct work.
-_OK, _TOO_SHORT, _BAD_SIZE, _NOT_DATA, _BAD_COMPONENT, _NO_6D, _BAD_BODY_COUNT, _NO_BODY = Reject
+(_OK, _TOO_SHORT, _BAD_SIZE, _NOT_DATA, _BAD_COMPONENT, _NO_6D, _BAD_BODY_COUNT, _NO_BODY,
+ _BODY_COUNT_CHANGED) = Reject
 _DATA = int(PacketType.DATA)
 _C6D = int(ComponentType.C6D)
 _C6D_RES = int(ComponentType.C6D_RESIDUAL)
@@ -278,18 +280,22 @@ def locate_6d(buf, n: int) -> tuple[int, int, int, int, int]:
     return _OK, timestamp_us, frame, found_offset, found_type
 
 
-def decode_pose(buf, n: int, body_index: int):
+def decode_pose(buf, n: int, body_index: int, body_count_expected: int = -1):
     """Decode one body of a data packet in `buf[:n]` (wire units).
 
     Returns (reject, timestamp_us, frame, values): `values` is a tuple of 13 floats — x, y, z
     (mm), the 9 column-major matrix entries, the residual (mm; NaN for a plain 6D component) —
-    or None when rejected. An untracked body is accepted; its values are NaN. Never raises.
+    or None when rejected. An untracked body is accepted; its values are NaN. With
+    `body_count_expected` >= 0, a packet with another body count is rejected
+    (BODY_COUNT_CHANGED): the body indices from the parameters no longer hold. Never raises.
     """
     if n >= 40:     # fast path: QTM's usual datagram, one 6D-residual component
         size, packet_type, timestamp_us, frame, count, csize, ctype, body_count = \
             _FAST_6D_RES.unpack_from(buf, 0)
         if size == n and packet_type == _DATA and count == 1 and ctype == _C6D_RES and \
                 csize == n - DATA_OFFSET and csize == 16 + body_count * 52:
+            if body_count_expected >= 0 and body_count != body_count_expected:
+                return _BODY_COUNT_CHANGED, timestamp_us, frame, None
             if body_index < body_count:
                 return _OK, timestamp_us, frame, BODY_6D_RES.unpack_from(buf, 40 + body_index * 52)
             return _NO_BODY, timestamp_us, frame, None
@@ -300,6 +306,8 @@ def decode_pose(buf, n: int, body_index: int):
     stride = 52 if ctype == _C6D_RES else 48
     if csize != 16 + body_count * stride:
         return _BAD_BODY_COUNT, timestamp_us, frame, None
+    if body_count_expected >= 0 and body_count != body_count_expected:
+        return _BODY_COUNT_CHANGED, timestamp_us, frame, None
     if body_index >= body_count:
         return _NO_BODY, timestamp_us, frame, None
     at = offset + 16 + body_index * stride

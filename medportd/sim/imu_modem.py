@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import socket
 import sys
 import threading
@@ -390,6 +391,7 @@ def main(argv: list[str] | None = None) -> int:
     modem = ImuModem.from_config(cfg, truth, seed=config.sim.seed if args.seed is None
                                  else args.seed, **extra)
     modem.start()
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))    # clean up on SIGTERM too
     print(modem.url, flush=True)
     try:
         if args.seconds is None:

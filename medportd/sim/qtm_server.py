@@ -30,6 +30,7 @@ import argparse
 import heapq
 import math
 import os
+import signal
 import select
 import socket
 import sys
@@ -731,6 +732,7 @@ def main(argv: list[str] | None = None) -> int:
     server = QtmServer.from_config(cfg, truth, seed=config.sim.seed if args.seed is None
                                    else args.seed)
     server.start()
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))    # clean up on SIGTERM too
     print(f"qtm_server: listening on {server.host}:{server.port}, bodies "
           f"{', '.join(server.bodies)}, {server.frequency_hz:g} Hz", file=sys.stderr, flush=True)
     try:
