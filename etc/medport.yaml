@@ -114,5 +114,6 @@ sim:
     burst_max_bytes: 64       # longest burst [bytes]
     stall_probability: 0.0    # chance the port stalls (frames held, then delivered at once)
     stall_s: 0.05             # length of a stall [s]
+    link_path: null           # symlink kept to the simulator's pty (point devices.imu.port at it); null: none
   robot: {}        # YRC1000 micro controller simulator
   gripper: {}      # gripper simulator

@@ -317,6 +317,8 @@ class SimImuConfig:
     stall_probability: float = setting(0.0, "chance the port stalls (frames held, then "
                                        "delivered at once)", lo=0.0, hi=1.0)
     stall_s: float = setting(0.05, "length of a stall", unit="s", lo=0.0, hi=60.0)
+    link_path: str | None = setting(None, "keep a symlink to the simulator's pty here (point "
+                                    "devices.imu.port at it); null: use the pty path itself")
 
 
 @section

@@ -253,3 +253,17 @@ def test_a_missing_port_can_be_left_to_maintain(tmp_path):
         step(modem, reader, PERIOD_S)
         assert reader.poll().seq == 0
         reader.close()
+
+
+def test_modem_from_config_keeps_the_configured_link(tmp_path):
+    from medportd.config import parse_config
+    link = tmp_path / "imu-sim"
+    config = parse_config(f"sim:\n  imu:\n    link_path: {link}\n    gyro_sigma_radps: 0.0\n",
+                          "m.yaml", [f"devices.imu.port={link}"])
+    with ImuModem.from_config(config.sim.imu, seed=config.sim.seed, realtime=False) as modem:
+        reader = ImuReader(config.devices.imu)
+        reader.open()
+        step(modem, reader, PERIOD_S)
+        sample = reader.poll()
+        assert sample.seq == 0 and tuple(sample.gyro_radps) == (0.0, 0.0, 0.0)
+        reader.close()

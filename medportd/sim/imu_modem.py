@@ -129,7 +129,7 @@ class ImuModem:
         options = dict(rate_hz=cfg.rate_hz, gyro_sigma_radps=cfg.gyro_sigma_radps,
                        accel_sigma_mps2=cfg.accel_sigma_mps2, gyro_bias_radps=cfg.gyro_bias_radps,
                        accel_bias_mps2=cfg.accel_bias_mps2, faults=ImuFaults.from_config(cfg),
-                       seed=seed, realtime=realtime)
+                       seed=seed, realtime=realtime, link_path=cfg.link_path)
         options.update(kwargs)
         return cls(truth, **options)
 
@@ -387,7 +387,7 @@ def main(argv: list[str] | None = None) -> int:
     cfg = dataclasses.replace(config.sim.imu, **overrides)
     truth = StillAircraft(euler_rad=np.array(args.euler))
     extra = {"transport": "tcp", "port": args.tcp} if args.tcp is not None else \
-        {"link_path": args.link}
+        {"link_path": args.link or cfg.link_path}
     modem = ImuModem.from_config(cfg, truth, seed=config.sim.seed if args.seed is None
                                  else args.seed, **extra)
     modem.start()
