@@ -21,6 +21,7 @@ import dataclasses
 import gc
 import os
 import select
+import socket
 import sys
 import time
 
@@ -89,8 +90,14 @@ def wait_until_both_readable(fds, deadline: float) -> None:
         waiting = [fd for fd in waiting if fd not in ready]
 
 
-def deployed(ticks: int):
-    """Both simulators as separate real-time processes; returns the two-poll times (ns)."""
+def deployed(ticks: int, tick_shaped: bool = False):
+    """Both simulators as separate real-time processes; returns the two-poll times (ns).
+
+    Default: wake in select() when both descriptors are readable, then poll (the sensor polls
+    are the first syscalls after the wake-up). `tick_shaped`: wake at absolute 4 ms deadlines as
+    the daemon's loop does, make one other syscall first (a stand-in for the robot-socket read
+    that opens the daemon's read phase), then poll; ticks where either device had nothing new
+    are not counted."""
     import subprocess
     repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     qtm_sim = subprocess.Popen([sys.executable, "-m", "medportd.sim.qtm_server", "--port", "0",
@@ -110,12 +117,24 @@ def deployed(ticks: int):
         fds = [qtm.fileno(), imu.fileno()]
         times = []
         deadline = time.monotonic() + ticks / 250 * 3 + 10
+        robot_stand_in = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        robot_stand_in.bind(("127.0.0.1", 0))
+        robot_poller = select.poll()
+        robot_poller.register(robot_stand_in.fileno(), select.POLLIN)
+        next_tick_ns = time.monotonic_ns()
         gc.disable()
         try:
             while len(times) < ticks:
                 if imu.lost or qtm.state != LinkState.STREAMING or time.monotonic() > deadline:
                     raise RuntimeError("a simulator stopped delivering; figures abandoned")
-                wait_until_both_readable(fds, deadline)
+                if tick_shaped:
+                    next_tick_ns += 4_000_000
+                    delay_ns = next_tick_ns - time.monotonic_ns()
+                    if delay_ns > 0:
+                        time.sleep(delay_ns / 1e9)
+                    robot_poller.poll(0)
+                else:
+                    wait_until_both_readable(fds, deadline)
                 start = time.perf_counter_ns()
                 pose = qtm.poll()
                 sample = imu.poll()
@@ -126,6 +145,7 @@ def deployed(ticks: int):
             gc.enable()
         qtm.close()
         imu.close()
+        robot_stand_in.close()
         return times
     finally:
         for process in (qtm_sim, imu_sim):
@@ -149,6 +169,8 @@ def main() -> int:
           f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}")
     deployed_stats = show("as deployed: QTM poll + IMU poll, frame waiting",
                           deployed(args.deployed_ticks))
+    tick_stats = show("as deployed, tick-shaped wake-up", deployed(args.deployed_ticks,
+                                                                  tick_shaped=True))
 
     server = QtmServer(port=0, realtime=False, seed=1).start()
     modem = ImuModem(realtime=False, seed=1).start()
@@ -202,7 +224,8 @@ def main() -> int:
         decode.append(time.perf_counter_ns() - start)
     show("imu_codec.FrameDecoder.next alone", decode)
     target = 50.0
-    for label, figures in (("as deployed", deployed_stats), ("lockstep", stats)):
+    for label, figures in (("as deployed", deployed_stats), ("tick-shaped", tick_stats),
+                           ("lockstep", stats)):
         verdict = "meets" if figures["p99"] <= target else "MISSES"
         print(f"{label}: two-poll p99 {figures['p99']:.2f} us {verdict} the {target:.0f} us "
               "target")

@@ -36,7 +36,10 @@ FRAME_BYTES = 2 + 1 + PAYLOAD_BYTES + 2       # 39
 _CRC_START = 2                                 # CRC covers the length byte ...
 _CRC_END = 3 + PAYLOAD_BYTES                   # ... through the status byte (exclusive end 37)
 FIELDS = struct.Struct("<BII6fB")              # format, seq, timestamp, 6 floats, status
+FIELDS_AND_CRC = struct.Struct("<BII6fBH")     # ... and the CRC: what FrameDecoder returns
 _CRC = struct.Struct("<H")
+_HEAD = struct.Struct("<I")
+_HEAD_VALUE = 0xA5 | 0x5A << 8 | PAYLOAD_BYTES << 16 | FORMAT << 24   # A5 5A 22 01
 
 STATUS_GYRO_SATURATED = 0x01     # an angular rate hit the sensor's range
 STATUS_ACCEL_SATURATED = 0x02    # a specific force hit the sensor's range
@@ -112,7 +115,22 @@ class FrameDecoder:
 
     def next(self):
         """The next valid frame's fields (format, seq, timestamp_us, gx, gy, gz, ax, ay, az,
-        status) as a tuple, or None when no complete frame is buffered."""
+        status, crc) as a tuple, or None when no complete frame is buffered."""
+        pos = self.start
+        # Fast path: an intact frame right at the start (one header compare, one unpack).
+        if self.end - pos >= FRAME_BYTES and _HEAD.unpack_from(self.buffer, pos)[0] == _HEAD_VALUE:
+            fields = FIELDS_AND_CRC.unpack_from(self.buffer, pos + 3)
+            if binascii.crc_hqx(self._view[pos + _CRC_START:pos + _CRC_END], 0xFFFF) == fields[10]:
+                self.start = pos + FRAME_BYTES
+                self.frames += 1
+                if self._discarding:
+                    self.resyncs += 1
+                    self._discarding = False
+                return fields
+        return self._hunt()
+
+    def _hunt(self):
+        """The general case: discard garbage up to the next valid frame."""
         buf = self.buffer
         pos = self.start
         end = self.end
@@ -143,7 +161,7 @@ class FrameDecoder:
                 self._discard(1)
                 pos += 1
                 continue
-            fields = FIELDS.unpack_from(buf, pos + 3)
+            fields = FIELDS_AND_CRC.unpack_from(buf, pos + 3)
             self.start = pos + FRAME_BYTES
             self.frames += 1
             if self._discarding:
