@@ -9,8 +9,12 @@ simulator so every expectation is exact.
 
 from __future__ import annotations
 
+import array
 import dataclasses
+import fcntl
 import select
+import termios
+import time
 
 import pytest
 
@@ -61,6 +65,9 @@ class QtmUdpBackend:
     def bad_input(counters):
         return counters.rejected
 
+    def settle(self):
+        """Loopback UDP is delivered by the time sendto() returns."""
+
     def stop(self):
         self.device.close()
         self.server.stop()
@@ -80,6 +87,17 @@ class ImuBackend:
         self.t += n * PERIOD_S
         self.modem.step_to(self.t)
         return self.modem.history[-1][0]
+
+    def settle(self):
+        """A pty or TCP socket hands bytes over asynchronously: wait (bounded) until every byte
+        written is waiting on the reader's descriptor."""
+        outstanding = self.modem.counters.bytes_written - self.device.counters.bytes
+        waiting = array.array("i", [0])
+        for _ in range(2000):
+            fcntl.ioctl(self.device.fileno(), termios.FIONREAD, waiting, True)
+            if waiting[0] >= outstanding:
+                return
+            time.sleep(0.0005)
 
     def garbage(self):
         self.modem.inject(b"\xa5\x5a\x22\x01" + bytes(range(60)))
@@ -114,9 +132,7 @@ def backend(request):
 
 
 def settle(backend):
-    """socket:// delivers through the kernel asynchronously to the reader's first poll; wait
-    (bounded) until the descriptor is readable."""
-    select.select([backend.device.fileno()], [], [], 1.0)
+    backend.settle()
 
 
 def test_poll_with_nothing_waiting_returns_none(backend):

@@ -96,7 +96,7 @@ def test_imu_reader_accounts_for_every_fuzzed_byte():
             written += len(chunk)
             select.select([reader.fileno()], [], [], 1.0)
             reader.poll()
-        for _ in range(50):
+        for _ in range(1000):                    # the last bytes may still be on their way
             if reader.counters.bytes == written:
                 break
             select.select([reader.fileno()], [], [], 0.01)

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import array
 import dataclasses
+import fcntl
 import os
-import select
+import termios
 import time
 import tty
 
@@ -27,13 +29,23 @@ def reader_for(url, **overrides):
     return reader
 
 
+def wait_waiting(reader, outstanding):
+    """Wait (bounded) until `outstanding` bytes wait on the reader's descriptor: a pty hands
+    bytes over through the kernel's flip buffer, a socket through the network stack."""
+    waiting = array.array("i", [0])
+    for _ in range(2000):
+        if reader.fileno() < 0:
+            return
+        fcntl.ioctl(reader.fileno(), termios.FIONREAD, waiting, True)
+        if waiting[0] >= outstanding:
+            return
+        time.sleep(0.0005)
+
+
 def step(modem, reader, t_s):
-    """Advance the modem and, if it wrote anything, wait (bounded) until the bytes are
-    readable: a pty hands bytes to the reader's side through the kernel's flip buffer."""
-    before = modem.counters.bytes_written
+    """Advance the modem and wait until what it wrote has reached the reader's side."""
     modem.step_to(t_s)
-    if modem.counters.bytes_written != before and reader.fileno() >= 0:
-        select.select([reader.fileno()], [], [], 1.0)
+    wait_waiting(reader, modem.counters.bytes_written - reader.counters.bytes)
 
 
 def run_ticks(modem, reader, ticks, start_tick=0, frames_per_tick=1):
@@ -168,9 +180,14 @@ def test_duplicates_resets_and_timestamp_wrap_from_raw_bytes():
     tty.setraw(slave)
     reader = reader_for(os.ttyname(slave))
     try:
+        written = [0]
+
+        def send(frame):
+            written[0] += os.write(master, frame)
+            wait_waiting(reader, written[0] - reader.counters.bytes)
+
         def write(seq, timestamp):
-            os.write(master, imu_codec.pack_frame(seq, timestamp, (0, 0, 0), (0, 0, 9.8)))
-            select.select([reader.fileno()], [], [], 1.0)
+            send(imu_codec.pack_frame(seq, timestamp, (0, 0, 0), (0, 0, 9.8)))
 
         write(1000, 2**32 - 4000)
         assert reader.poll().timestamp_us == 2**32 - 4000
@@ -184,9 +201,7 @@ def test_duplicates_resets_and_timestamp_wrap_from_raw_bytes():
         assert sample.seq == 3 and sample.timestamp_us == 100
         c = reader.counters
         assert (c.duplicates, c.seq_gaps, c.seq_resets, c.samples) == (2, 1, 1, 3)
-        os.write(master, imu_codec.pack_frame(4, 200, (0, 0, 0), (0, 0, 0),
-                                              imu_codec.STATUS_SENSOR_FAULT))
-        select.select([reader.fileno()], [], [], 1.0)
+        send(imu_codec.pack_frame(4, 200, (0, 0, 0), (0, 0, 0), imu_codec.STATUS_SENSOR_FAULT))
         assert reader.poll().status == imu_codec.STATUS_SENSOR_FAULT
         assert reader.counters.flagged == 1
     finally:

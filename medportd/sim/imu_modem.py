@@ -76,7 +76,7 @@ class ImuModemCounters:
     bursts: int = 0               # bursts of random bytes written
     stalled: int = 0              # frames delivered late after a stall
     overflow_bytes: int = 0       # bytes the port would not take (reader not reading)
-    bytes_written: int = 0
+    bytes_written: int = 0         # bytes the port accepted
 
 
 class ImuModem:
@@ -328,17 +328,19 @@ class ImuModem:
                     n = os.write(self._master, pending)
                 elif self._conn is not None:
                     n = self._conn.send(pending)
-                else:
-                    n = len(pending)         # nobody attached: the bytes go nowhere
-                    self.counters.overflow_bytes += n
+                else:                        # nobody attached: the bytes go nowhere
+                    self.counters.overflow_bytes += len(pending)
+                    pending.clear()
+                    break
             except (BlockingIOError, InterruptedError):
                 break
             except OSError:
                 if self._conn is not None:
                     self._conn.close()
                     self._conn = None
-                n = len(pending)
-                self.counters.overflow_bytes += n
+                self.counters.overflow_bytes += len(pending)
+                pending.clear()
+                break
             self.counters.bytes_written += n
             del pending[:n]
         if len(pending) > MAX_PENDING_BYTES:
