@@ -38,7 +38,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from medportd.config import load_config  # noqa: E402
 from medportd.motion.ik import IkStatus  # noqa: E402
 from medportd.motion.stage import MotionStage  # noqa: E402
-from medportd.sim.truth import AircraftTruth, rotation_from_euler  # noqa: E402
+from medportd.frames import rotation_from_euler  # noqa: E402
+from medportd.sim.truth import AircraftTruth  # noqa: E402
 
 CYCLE_S = 0.004
 

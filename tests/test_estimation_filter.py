@@ -9,13 +9,12 @@ import numpy as np
 import pytest
 
 from medportd.config import Config, FilterConfig
-from medportd.estimation.attitude import (AttitudeStage, euler_from_rotation,
-                                          rotation_from_euler_into, wrap_pi)
+from medportd.estimation.attitude import AttitudeStage
+from medportd.frames import wrap_pi
 from medportd.estimation.filter import HealthFlag, Prediction, TwoStageFilter
 from medportd.estimation.gate import Gate, GateVerdict
 from medportd.estimation.position import PositionStage
 from medportd.sim.aircraft import HoverAircraft, ideal_sensor_log
-from medportd.sim.truth import rotation_from_euler
 
 PERIOD = 0.004
 
@@ -47,23 +46,6 @@ def clean_run(flight):
 
 
 # ---- basics -------------------------------------------------------------------------------
-
-def test_euler_angles_round_trip_through_the_rotation_matrix():
-    rng = np.random.default_rng(1)
-    out, R = np.zeros(3), np.zeros((3, 3))
-    for roll, pitch, yaw in rng.uniform([-3, -1.5, -3.14], [3, 1.5, 3.14], (200, 3)):
-        rotation_from_euler_into(roll, pitch, yaw, R)
-        np.testing.assert_allclose(R, rotation_from_euler(roll, pitch, yaw), atol=1e-15)
-        euler_from_rotation(R, out)
-        np.testing.assert_allclose(out, [roll, pitch, yaw], atol=1e-9)
-
-
-def test_wrap_pi_maps_into_the_half_open_interval():
-    assert wrap_pi(math.pi) == pytest.approx(math.pi)
-    assert wrap_pi(-math.pi) == pytest.approx(math.pi)
-    assert wrap_pi(3 * math.pi / 2) == pytest.approx(-math.pi / 2)
-    assert wrap_pi(0.1 - 4 * math.pi) == pytest.approx(0.1)
-
 
 def test_filter_is_uninitialised_until_the_first_qtm_pose():
     filt = TwoStageFilter(FilterConfig(), PERIOD)

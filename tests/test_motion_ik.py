@@ -10,7 +10,8 @@ import pytest
 
 from medportd.config import Config
 from medportd.motion.ik import IkSolver, IkStatus
-from medportd.motion.model import Hc10dtpModel, rotation_from_rpy
+from medportd.frames import rotation_from_euler
+from medportd.motion.model import Hc10dtpModel
 
 CONFIG = Config()
 
@@ -54,7 +55,7 @@ def test_yaw_target_holds_the_gripper_level(model):
     assert 1.0 <= condition < CONFIG.robot.ik.max_condition
     position, rotation = model.fk(q)
     assert np.linalg.norm(position - np.array([0.6, 0.1, 1.5])) <= 1e-4
-    assert np.abs(rotation - rotation_from_rpy(0.0, 0.0, 0.25)).max() <= 1e-4
+    assert np.abs(rotation - rotation_from_euler(0.0, 0.0, 0.25)).max() <= 1e-4
 
 
 def test_tracking_a_moving_target_needs_one_or_two_iterations(model):

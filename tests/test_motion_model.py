@@ -9,7 +9,8 @@ import pytest
 
 from medportd.config import Config, Pose, RobotConfig
 from medportd.errors import ConfigError
-from medportd.motion.model import Hc10dtpModel, rotation_from_rpy, urdf_text
+from medportd.frames import rotation_from_euler
+from medportd.motion.model import Hc10dtpModel, urdf_text
 
 DEG = math.pi / 180.0
 
@@ -61,7 +62,7 @@ def test_robot_frame_sits_at_the_mounting_pose():
     model = Hc10dtpModel(RobotConfig(), mount)
     position, rotation = model.fk(np.zeros(6), model.frame_id("base"))
     assert np.abs(position - np.array(mount.xyz_m)).max() < 1e-12
-    assert np.abs(rotation - rotation_from_rpy(0.0, 0.0, 0.3)).max() < 1e-12
+    assert np.abs(rotation - rotation_from_euler(0.0, 0.0, 0.3)).max() < 1e-12
 
 
 def test_tcp_is_the_configured_offset_from_the_flange():
@@ -71,7 +72,7 @@ def test_tcp_is_the_configured_offset_from_the_flange():
     tcp_p, tcp_r = model.fk(q)
     tcp = RobotConfig().flange_from_tcp
     assert np.abs(tcp_p - (flange_p + flange_r @ np.array(tcp.xyz_m))).max() < 1e-12
-    assert np.abs(tcp_r - flange_r @ rotation_from_rpy(*tcp.rpy_rad)).max() < 1e-12
+    assert np.abs(tcp_r - flange_r @ rotation_from_euler(*tcp.rpy_rad)).max() < 1e-12
 
 
 def test_tcp_points_up_when_the_wrist_is_bent_up():

@@ -15,7 +15,8 @@ from medportd.devices import qtm_codec as codec
 from medportd.devices.qtm import LinkState, QtmClient
 from medportd.errors import DeviceError, DeviceTimeout
 from medportd.sim.qtm_server import QtmFaults, QtmServer
-from medportd.sim.truth import StillAircraft, rotation_from_euler
+from medportd.frames import rotation_from_euler
+from medportd.sim.truth import StillAircraft
 
 PERIOD_S = 1 / 250
 

@@ -41,7 +41,8 @@ def run(args, config) -> int:
     import numpy as np
 
     from medportd.motion.ik import IkSolver, IkStatus
-    from medportd.motion.model import Hc10dtpModel, rpy_from_rotation
+    from medportd.frames import euler_from_rotation
+    from medportd.motion.model import Hc10dtpModel
 
     model = Hc10dtpModel(config.robot, config.frames.station_from_base)
     if args.kinematics_command == "fk":
@@ -50,7 +51,7 @@ def run(args, config) -> int:
             print("medportd kinematics fk: joint angles must be finite")
             return 2
         position, rotation = model.fk(q, model.frame_id(args.frame))
-        rpy = rpy_from_rotation(rotation)
+        rpy = euler_from_rotation(rotation)
         report = {"schema": FK_SCHEMA, "frame": args.frame, "q_rad": q.tolist(),
                   "position_m": position.tolist(), "rotation": rotation.reshape(-1).tolist(),
                   "rpy_rad": rpy.tolist()}

@@ -47,7 +47,7 @@ def replay(lines, out, config, predict_s=None) -> dict:
     summary. Raises SensorLogFormatError for a file that is not a sensor log."""
     import numpy as np
 
-    from medportd.estimation.attitude import rotation_from_euler_into
+    from medportd.frames import rotation_from_euler_into
     from medportd.estimation.filter import TwoStageFilter
     from medportd.estimation.sensor_log import (ESTIMATE_COLUMNS, PREDICTION_COLUMNS,
                                                 SensorLogCounters, read_sensor_log)

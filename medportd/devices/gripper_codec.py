@@ -26,6 +26,8 @@ import enum
 import struct
 from dataclasses import dataclass
 
+from medportd.devices.crc import crc16
+
 SYNC = b"\xA5\x5A"
 MAX_PAYLOAD = 64
 JAWS = 4
@@ -46,26 +48,6 @@ FLAG_FAULT = 0x08
 
 _FEEDBACK = struct.Struct("<3B" + "Hh" * JAWS)
 _CLOSE = struct.Struct("<BH")
-
-
-def _make_table():
-    table = []
-    for byte in range(256):
-        crc = byte << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1021) if crc & 0x8000 else (crc << 1)
-        table.append(crc & 0xFFFF)
-    return table
-
-
-_TABLE = _make_table()
-
-
-def crc16(data: bytes, crc: int = 0xFFFF) -> int:
-    """CRC-16/CCITT-FALSE."""
-    for b in data:
-        crc = ((crc << 8) & 0xFFFF) ^ _TABLE[((crc >> 8) ^ b) & 0xFF]
-    return crc
 
 
 def encode_frame(frame_type: int, payload: bytes) -> bytes:

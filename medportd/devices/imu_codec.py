@@ -29,6 +29,8 @@ from __future__ import annotations
 import binascii
 import struct
 
+from medportd.devices.crc import crc16
+
 SYNC = b"\xa5\x5a"
 PAYLOAD_BYTES = 34
 FORMAT = 1
@@ -45,11 +47,6 @@ STATUS_GYRO_SATURATED = 0x01     # an angular rate hit the sensor's range
 STATUS_ACCEL_SATURATED = 0x02    # a specific force hit the sensor's range
 STATUS_SENSOR_FAULT = 0x04       # the IMU failed a read or self-test: the values are not valid
 STATUS_CLOCK_JUMP = 0x08         # the aircraft clock was adjusted since the previous frame
-
-
-def crc16(data) -> int:
-    """CRC-16/CCITT-FALSE."""
-    return binascii.crc_hqx(data, 0xFFFF)
 
 
 def pack_frame(seq: int, timestamp_us: int, gyro_radps, accel_mps2, status: int = 0) -> bytes:

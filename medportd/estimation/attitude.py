@@ -27,50 +27,11 @@ import math
 import numpy as np
 
 from medportd.estimation.gate import Gate, GateVerdict
+from medportd.frames import wrap_pi
 
 ACCEPT = GateVerdict.ACCEPT
 RATES = 0        # first index of the body rates p q r
 ANGLES = 3       # first index of the Euler angles phi theta psi
-_TWO_PI = 2.0 * math.pi
-
-
-def wrap_pi(angle: float) -> float:
-    """Wrap an angle [rad] to (-pi, pi]."""
-    wrapped = math.fmod(angle + math.pi, _TWO_PI)
-    if wrapped <= 0.0:
-        wrapped += _TWO_PI
-    return wrapped - math.pi
-
-
-def euler_from_rotation(rotation: np.ndarray, out) -> None:
-    """Z-Y-X Euler angles (roll, pitch, yaw) [rad] of R_world<-body = Rz(yaw) Ry(pitch) Rx(roll),
-    written into `out` (3,). Pitch is clamped to [-pi/2, pi/2]. A non-finite element among those
-    used gives NaN angles (which every gate rejects)."""
-    r20, r21, r22 = float(rotation[2, 0]), float(rotation[2, 1]), float(rotation[2, 2])
-    r10, r00 = float(rotation[1, 0]), float(rotation[0, 0])
-    if not math.isfinite(r20 + r21 + r22 + r10 + r00):
-        out[0] = out[1] = out[2] = math.nan
-        return
-    s = -r20
-    out[1] = math.asin(1.0 if s > 1.0 else (-1.0 if s < -1.0 else s))
-    out[0] = math.atan2(r21, r22)
-    out[2] = math.atan2(r10, r00)
-
-
-def rotation_from_euler_into(roll: float, pitch: float, yaw: float, out: np.ndarray) -> None:
-    """R_world<-body = Rz(yaw) Ry(pitch) Rx(roll) written into `out` (3, 3)."""
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    out[0, 0] = cy * cp
-    out[0, 1] = cy * sp * sr - sy * cr
-    out[0, 2] = cy * sp * cr + sy * sr
-    out[1, 0] = sy * cp
-    out[1, 1] = sy * sp * sr + cy * cr
-    out[1, 2] = sy * sp * cr - cy * sr
-    out[2, 0] = -sp
-    out[2, 1] = cp * sr
-    out[2, 2] = cp * cr
 
 
 class AttitudeStage:

@@ -41,7 +41,8 @@ import math
 
 import numpy as np
 
-from medportd.estimation.attitude import AttitudeStage, euler_from_rotation
+from medportd.estimation.attitude import AttitudeStage
+from medportd.frames import euler_from_rotation
 from medportd.estimation.gate import Gate, GateVerdict
 from medportd.estimation.position import PositionStage
 

@@ -22,6 +22,7 @@ import pinocchio as pin
 
 from medportd.config import Pose, RobotConfig
 from medportd.errors import ConfigError
+from medportd.frames import rotation_from_euler
 
 URDF_RESOURCE = "hc10dtp.urdf"
 BASE_HEIGHT_M = 0.275
@@ -33,19 +34,9 @@ def urdf_text() -> str:
     return (resources.files("medportd") / "data" / URDF_RESOURCE).read_text(encoding="utf-8")
 
 
-def rotation_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """R = Rz(yaw) Ry(pitch) Rx(roll) (the Pose and URDF convention)."""
-    return pin.rpy.rpyToMatrix(roll, pitch, yaw)
-
-
-def rpy_from_rotation(rotation: np.ndarray) -> np.ndarray:
-    """Inverse of `rotation_from_rpy` (pitch in [-pi/2, pi/2])."""
-    return pin.rpy.matrixToRpy(np.asarray(rotation, dtype=float))
-
-
 def se3_from_pose(pose: Pose) -> pin.SE3:
     """A config Pose (parent <- child) as a pinocchio SE3."""
-    return pin.SE3(rotation_from_rpy(*pose.rpy_rad), np.array(pose.xyz_m, dtype=float))
+    return pin.SE3(rotation_from_euler(*pose.rpy_rad), np.array(pose.xyz_m, dtype=float))
 
 
 class Hc10dtpModel:

@@ -42,7 +42,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from medportd.sim.truth import GRAVITY_MPS2, AircraftTruth, rotation_from_euler
+from medportd.frames import rotation_from_euler
+from medportd.sim.truth import GRAVITY_MPS2, AircraftTruth
 
 REFERENCE_WIND_MPS = 5.8      # the mean wind of the paper's hover data
 

@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from medportd.frames import rotation_from_euler
+
 GRAVITY_MPS2 = 9.80665
 
 
@@ -27,18 +29,6 @@ class AircraftTruth:
     body_rates_radps: np.ndarray                 # (3,) p, q, r about body x, y, z
     specific_force_mps2: np.ndarray              # (3,) body frame; +g on z when level at rest
     tracked: bool = True                         # False: the markers are hidden (no QTM pose)
-
-
-def rotation_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """R_world<-body = Rz(yaw) Ry(pitch) Rx(roll)."""
-    cr, sr = np.cos(roll), np.sin(roll)
-    cp, sp = np.cos(pitch), np.sin(pitch)
-    cy, sy = np.cos(yaw), np.sin(yaw)
-    return np.array([
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ])
 
 
 @dataclass
