@@ -10,7 +10,7 @@ import time
 import pytest
 
 from medportd.config import Config
-from medportd.devices.control import ControlServer, request
+from medportd.devices.control import ControlServer
 
 
 @pytest.fixture

@@ -83,3 +83,8 @@ def test_exported_flight_replays(tmp_path):
     rows = list(csv.DictReader(est.open()))
     assert len(rows) > 400
     assert abs(float(rows[-1]["x_m"]) - 0.5) < 0.01 and abs(float(rows[-1]["yaw_rad"]) - 0.2) < 0.01
+
+
+def test_export_of_a_missing_recorder_says_so(tmp_path, capsys):
+    assert main(["export-log", "--recorder", str(tmp_path / "none.bin"), "--output", "-"]) == 2
+    assert "no recorder file" in capsys.readouterr().err

@@ -3,12 +3,9 @@
 from __future__ import annotations
 
 import gc
-import os
 import socket
 import tracemalloc
 
-import numpy as np
-import pytest
 
 from medportd.loop import TickLoop
 from medportd.rt.clock import MonotonicClock, VirtualClock

@@ -50,20 +50,10 @@ def _config(args):
 
 def _latency(args) -> int:
     from medportd.report.latency import format_report, latency_report, plot_report
-    from medportd.rt.recorder import RecorderFormatError, read_records
+    from medportd.rt.recorder import load_records
 
     path = args.recorder or _config(args).recorder.path
-    try:
-        header, records = read_records(path)
-    except FileNotFoundError:
-        print(f"medportctl: no recorder file at {path} (has the daemon run?)", file=sys.stderr)
-        return 2
-    except (RecorderFormatError, ValueError) as exc:
-        print(f"medportctl: {path}: {exc}", file=sys.stderr)
-        return 2
-    if args.last is not None:
-        keep = max(1, int(round(args.last * 1e9 / header.period_ns)))
-        records = records[-keep:]
+    header, records = load_records(path, args.last)     # RecorderUnreadable: a MedportError
     report = latency_report(header, records, source=str(path))
     if args.plot:
         plot_report(records, header, args.plot)
@@ -91,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
                   file=sys.stderr)
             return 2
     except MedportError as exc:
-        print(f"medportctl: error: {exc}", file=sys.stderr)
+        print(f"medportctl: {exc}", file=sys.stderr)
         return 2
     if args.json:
         print(json.dumps(reply))

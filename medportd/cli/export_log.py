@@ -41,19 +41,10 @@ def sensor_samples(header, records):
 
 def run(args, config) -> int:
     from medportd.estimation.sensor_log import SENSOR_LOG_COLUMNS, format_sensor_row
-    from medportd.rt.recorder import RecorderFormatError, read_records
+    from medportd.rt.recorder import load_records
 
     path = args.recorder or config.recorder.path
-    try:
-        header, records = read_records(path)
-    except FileNotFoundError:
-        print(f"medportd: no recorder file at {path}", file=sys.stderr)
-        return 2
-    except (RecorderFormatError, ValueError) as exc:
-        print(f"medportd: {path}: {exc}", file=sys.stderr)
-        return 2
-    if args.last is not None:
-        records = records[-max(1, int(round(args.last * 1e9 / header.period_ns))):]
+    header, records = load_records(path, args.last)     # RecorderUnreadable: a MedportError
     samples = sensor_samples(header, records)
     out = sys.stdout if args.output == "-" else open(args.output, "w", newline="")
     try:

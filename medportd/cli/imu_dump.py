@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import sys
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -37,10 +36,15 @@ def sample_record(sample, samples_in_poll: int) -> dict:
     }
 
 
-def run(args, config) -> int:
-    import select
-    import time
+def _print_sample(sample) -> None:
+    g, a = sample.gyro_radps, sample.accel_mps2
+    print(f"seq {sample.seq} t {sample.timestamp_us} us  gyro {g[0]:+.5f} {g[1]:+.5f} "
+          f"{g[2]:+.5f} rad/s  accel {a[0]:+.4f} {a[1]:+.4f} {a[2]:+.4f} m/s^2  "
+          f"status 0x{sample.status:02x}")
 
+
+def run(args, config) -> int:
+    from medportd.cli.dump import print_summary, stream
     from medportd.devices.imu import ImuReader
 
     overrides = {key: value for key, value in (("port", args.port), ("baudrate", args.baudrate))
@@ -48,46 +52,22 @@ def run(args, config) -> int:
     imu_config = dataclasses.replace(config.devices.imu, **overrides)
     reader = ImuReader(imu_config)
     reader.open()
-    printed = 0
-    status = 0
-    out = sys.stdout
-    try:
-        last_sample_ns = time.monotonic_ns()
-        while args.frames <= 0 or printed < args.frames:
-            fd = reader.fileno()
-            if fd >= 0:
-                select.select([fd], [], [], 0.05)
-            sample = reader.poll()
-            now = time.monotonic_ns()
-            if reader.lost:
-                status = 1
-                break
-            if sample is None:
-                if now - last_sample_ns > args.timeout * 1e9:
-                    status = 1
-                    break
-                continue
-            last_sample_ns = now
-            printed += 1
+
+    def emit(sample) -> None:
+        if args.json:
             consumed = reader.counters.samples_since_last_poll
-            if args.json:
-                out.write(json.dumps(sample_record(sample, consumed)) + "\n")
-            else:
-                g, a = sample.gyro_radps, sample.accel_mps2
-                out.write(f"seq {sample.seq} t {sample.timestamp_us} us  gyro {g[0]:+.5f} "
-                          f"{g[1]:+.5f} {g[2]:+.5f} rad/s  accel {a[0]:+.4f} {a[1]:+.4f} "
-                          f"{a[2]:+.4f} m/s^2  status 0x{sample.status:02x}\n")
-            out.flush()
-    except KeyboardInterrupt:
-        pass
+            print(json.dumps(sample_record(sample, consumed)))
+        else:
+            _print_sample(sample)
+
+    printed, status = 0, 1
+    try:
+        printed, status = stream(reader, args.frames, args.timeout, emit,
+                                 lost=lambda: reader.lost)
     finally:
         summary = dataclasses.asdict(reader.counters)
         summary.update(printed=printed, port=imu_config.port, lost=reader.lost,
                        error=reader.last_error, timed_out=status == 1 and not reader.lost)
         reader.close()
-        if args.json:
-            out.write(json.dumps({"summary": summary}) + "\n")
-        else:
-            out.write("summary: " + ", ".join(f"{k} {v}" for k, v in summary.items()) + "\n")
-        out.flush()
+        print_summary(summary, args.json)
     return status

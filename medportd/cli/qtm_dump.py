@@ -12,7 +12,6 @@ import argparse
 import dataclasses
 import json
 import math
-import sys
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -47,10 +46,19 @@ def pose_record(pose) -> dict:
     }
 
 
-def run(args, config) -> int:
-    import select
-    import time
+def _print_pose(pose) -> None:
+    if pose.tracked:
+        p = pose.position_m
+        rows = "; ".join(" ".join(f"{v:+.6f}" for v in row) for row in pose.rotation)
+        print(f"frame {pose.frame} t {pose.timestamp_us} us  position "
+              f"{p[0]:+.4f} {p[1]:+.4f} {p[2]:+.4f} m  R [{rows}]  residual "
+              f"{pose.residual_mm:.2f} mm")
+    else:
+        print(f"frame {pose.frame} t {pose.timestamp_us} us  untracked")
 
+
+def run(args, config) -> int:
+    from medportd.cli.dump import print_summary, stream
     from medportd.devices.qtm import QtmClient
 
     overrides = {key: value for key, value in (("host", args.host), ("port", args.port),
@@ -60,35 +68,10 @@ def run(args, config) -> int:
     qtm_config = dataclasses.replace(config.devices.qtm, **overrides)
     client = QtmClient(qtm_config)
     client.open()
-    printed = 0
-    status = 0
-    out = sys.stdout
+    printed, status = 0, 1
     try:
-        last_pose_ns = time.monotonic_ns()
-        while args.frames <= 0 or printed < args.frames:
-            select.select([client.fileno()], [], [], 0.05)
-            pose = client.poll()
-            now = time.monotonic_ns()
-            if pose is None:
-                if now - last_pose_ns > args.timeout * 1e9:
-                    status = 1
-                    break
-                continue
-            last_pose_ns = now
-            printed += 1
-            if args.json:
-                out.write(json.dumps(pose_record(pose)) + "\n")
-            elif pose.tracked:
-                p = pose.position_m
-                rows = "; ".join(" ".join(f"{v:+.6f}" for v in row) for row in pose.rotation)
-                out.write(f"frame {pose.frame} t {pose.timestamp_us} us  position "
-                          f"{p[0]:+.4f} {p[1]:+.4f} {p[2]:+.4f} m  R [{rows}]  residual "
-                          f"{pose.residual_mm:.2f} mm\n")
-            else:
-                out.write(f"frame {pose.frame} t {pose.timestamp_us} us  untracked\n")
-            out.flush()
-    except KeyboardInterrupt:
-        pass
+        emit = (lambda pose: print(json.dumps(pose_record(pose)))) if args.json else _print_pose
+        printed, status = stream(client, args.frames, args.timeout, emit)
     finally:
         summary = dataclasses.asdict(client.counters)
         summary.update(printed=printed, state=client.state.name, body=qtm_config.body,
@@ -96,9 +79,5 @@ def run(args, config) -> int:
                        protocol_version=client.protocol_version, udp_port=client.udp_port,
                        timed_out=status == 1)
         client.close()
-        if args.json:
-            out.write(json.dumps({"summary": summary}) + "\n")
-        else:
-            out.write("summary: " + ", ".join(f"{k} {v}" for k, v in summary.items()) + "\n")
-        out.flush()
+        print_summary(summary, args.json)
     return status

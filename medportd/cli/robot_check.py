@@ -46,7 +46,6 @@ def _percentiles_us(samples_ns) -> dict:
 
 
 def run(args, config) -> int:
-    import numpy as np
 
     from medportd.devices.yrc import FAULTS, YrcClient, YrcHealth
     from medportd.hc10 import CYCLE_S

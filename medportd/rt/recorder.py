@@ -66,6 +66,8 @@ from pathlib import Path
 
 import numpy as np
 
+from medportd.errors import MedportError
+
 MAGIC = b"MEDPREC1"
 VERSION = 1
 HEADER_SIZE = 4096
@@ -352,3 +354,21 @@ class FlightDump:
         if self.error is not None:
             raise self.error
         return self.path
+
+
+class RecorderUnreadable(MedportError):
+    """A recorder file that a report or export cannot use; the message says why."""
+
+
+def load_records(path: str | os.PathLike, last_s: float | None = None):
+    """`read_records` for the command-line readers: the newest `last_s` seconds only (all when
+    None), and every failure as RecorderUnreadable with a message for the operator."""
+    try:
+        header, records = read_records(path)
+    except FileNotFoundError:
+        raise RecorderUnreadable(f"no recorder file at {path} (has the daemon run?)") from None
+    except (RecorderFormatError, ValueError, OSError) as exc:
+        raise RecorderUnreadable(f"{path}: {exc}") from None
+    if last_s is not None:
+        records = records[-max(1, int(round(last_s * 1e9 / header.period_ns))):]
+    return header, records
