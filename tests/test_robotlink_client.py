@@ -381,3 +381,98 @@ def test_no_speed_feedback_feature_zero_sync_state_is_not_out_of_sync():
         assert (link.sample.wire_vel_fb_rad_s == 0).all()
         assert link.client.counters.out_of_sync_states == 0
         assert link.client.health == YrcHealth.OK
+
+
+def test_a_stall_in_the_middle_of_the_stop_ramp_replans_without_reversing():
+    """Missed cycles mid-ramp: the controller extrapolates (STALL), the client rebases on its
+    trajectory and plans the ramp again, so the axes still only slow down."""
+    with YrcLockstep(record=True) as link:
+        first = link.start()
+        q = first.pos_set_rad.copy()
+        v = np.array([1.0, -0.6, 0.9, 1.0, 1.2, -1.2])
+        vel = np.zeros(6)
+        acc = LIMITS.acceleration_radps2 * 0.5
+        for _ in range(150):                                     # accelerate, then cruise
+            vel = np.clip(vel + np.sign(v) * acc * CYCLE_S, -np.abs(v), np.abs(v))
+            q = q + vel * CYCLE_S
+            link.tick(q)
+        n_moving = len(link.sim.cycle_log)
+        for _ in range(10):
+            link.tick_ramp()
+        for _ in range(5):                                       # five missed answers
+            link.tick(None)
+        done, n = False, 0
+        while not done and n < 2000:
+            done = link.tick_ramp()
+            n += 1
+        assert done
+        assert link.client.counters.rebases >= 2
+        incs = np.array([r.increments for r in link.sim.cycle_log[n_moving - 1:]], dtype=float)
+        direction = np.sign(v)
+        assert (incs * direction >= 0).all(), "an axis reversed during the stop"
+        speed = np.abs(incs)
+        assert (np.diff(speed, axis=0) <= 1).all(), "an axis sped up during the stop"
+        assert (np.abs(np.diff(incs, axis=0)) <= LIMITS.acc_max_pulses).all()
+
+
+def test_states_after_a_long_silence_are_taken_at_once():
+    """After > 128 missing states the sequence counter has wrapped past 'older': the first
+    state after the silence is accepted (resync), not dropped as stale."""
+    with YrcLockstep() as link:
+        first = link.start()
+        q = first.pos_set_rad.copy()
+        for _ in range(10):
+            link.tick(q)
+        link.sim.faults.drop_next_states = 150
+        link.tick(q)                                  # the state sent before the silence
+        silent = 0
+        while link.tick(q) is None:
+            silent += 1
+            assert silent < 400, "no state accepted after the silence"
+        assert silent >= 149
+        assert link.client.counters.resyncs == 1 and link.client.counters.stale == 0
+
+
+def test_a_start_that_fails_part_way_closes_everything_and_can_be_retried():
+    """A server that accepts but never answers START_RT_MODE: start() times out, leaves no
+    socket behind, and a second start() is a fresh attempt (not 'already started')."""
+    import dataclasses
+    import threading
+    from medportd.config import Config
+    from medportd.devices.yrc import YrcClient
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(4)
+    accepted = []
+    stop = threading.Event()
+
+    def accept():
+        server.settimeout(0.1)
+        while not stop.is_set():
+            try:
+                accepted.append(server.accept()[0])
+            except OSError:
+                pass
+
+    thread = threading.Thread(target=accept, daemon=True)
+    thread.start()
+    config = Config()
+    yrc = dataclasses.replace(config.devices.yrc, host="127.0.0.1",
+                              motion_port=server.getsockname()[1], reply_timeout_s=0.2,
+                              connect_timeout_s=0.5)
+    client = YrcClient(yrc, config.robot)
+    try:
+        for _ in range(2):
+            with pytest.raises(DeviceError) as err:
+                client.start()
+            assert "already started" not in str(err.value)
+            assert client._tcp is None and client._udp is None and client._status is None
+    finally:
+        stop.set()
+        thread.join(2)
+        for s in accepted:
+            s.close()
+        server.close()
+        client.close()
+    assert len(accepted) == 2

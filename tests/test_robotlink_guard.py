@@ -111,3 +111,53 @@ def test_nan_target_holds_and_is_counted():
     before = list(g.out_rad)
     out = g.next([math.nan] * 6)
     assert out == before and g.nonfinite == 1
+
+
+@settings(derandomize=True, deadline=None, max_examples=120)
+@given(offset=st.lists(st.floats(-0.3, 0.3), min_size=6, max_size=6),
+       speed=st.lists(st.floats(-4.0, 4.0), min_size=6, max_size=6),
+       seq=targets)
+def test_after_a_rebase_anywhere_the_increment_limits_hold_and_the_range_is_regained(
+        offset, speed, seq):
+    """A controller state from STALL extrapolation may sit outside the range and move fast:
+    the guard never jumps (INC/ACC hold on every step) and brakes back into the range."""
+    g = SetpointGuard(ROBOT.joint_lower_rad, ROBOT.joint_upper_rad, LIMITS)
+    lo, hi = np.array(ROBOT.joint_lower_rad), np.array(ROBOT.joint_upper_rad)
+    start = np.where(np.array(offset) >= 0, hi + np.array(offset), lo + np.array(offset))
+    g.rebase(start, speed)
+    prev_p, prev_inc = np.array(g.pos_p), np.array(g.inc_p)
+    inside = np.zeros(6, dtype=bool)
+    for q in (seq * 40)[:400]:
+        g.next(q)
+        p = np.array(g.pos_p)
+        inc = p - prev_p
+        assert (np.abs(inc) <= INC_MAX).all() and (np.abs(inc - prev_inc) <= ACC_MAX).all()
+        now_inside = (p >= np.array(g.lower_p)) & (p <= np.array(g.upper_p))
+        assert not (inside & ~now_inside).any()      # once back in range, it stays there
+        inside |= now_inside
+        prev_p, prev_inc = p, inc
+    assert inside.all()
+
+
+@settings(derandomize=True, deadline=None, max_examples=60)
+@given(axis=st.integers(0, 5), step=st.floats(-1.5, 1.5).filter(lambda s: abs(s) > 1e-4))
+def test_a_step_target_is_reached_without_overshoot(axis, step):
+    g = SetpointGuard(ROBOT.joint_lower_rad, ROBOT.joint_upper_rad, LIMITS)
+    g.rebase([0.0] * 6, None)
+    target = [0.0] * 6
+    target[axis] = step
+    goal = round(step * PULSES_PER_RAD[axis])
+    for _ in range(600):
+        g.next(target)
+        assert (g.pos_p[axis] - goal) * (1 if step > 0 else -1) <= 0     # never past the goal
+    assert g.pos_p[axis] == goal and g.at_rest
+
+
+@pytest.mark.parametrize("bad", [[10 ** 400] * 6, ["x"] * 6, [1.0] * 3, None, object(),
+                                 [[1.0]] * 6, {"a": 1}])
+def test_anything_that_is_not_six_numbers_holds_without_raising(bad):
+    g = SetpointGuard(ROBOT.joint_lower_rad, ROBOT.joint_upper_rad, LIMITS)
+    g.rebase([0.2] * 6, None)
+    out = g.next(bad)
+    assert out == pytest.approx([g.pos_p[a] / PULSES_PER_RAD[a] for a in range(6)])
+    assert g.at_rest

@@ -85,6 +85,12 @@ class CommandStatus(enum.IntEnum):
     SEND_FAILED = 3
 
 
+# After this long without an accepted state the 8-bit sequence counter may have moved on by
+# more than half its range (128 cycles = 0.512 s), so "older" no longer means stale.
+RESYNC_AFTER_S = 0.4
+RESYNC_AFTER_NS = int(RESYNC_AFTER_S * 1e9)
+
+
 @dataclass
 class YrcCounters:
     """Everything counted by the client (all integers, monotonically increasing)."""
@@ -96,6 +102,7 @@ class YrcCounters:
     malformed: int = 0             # 272 bytes but an undefined msg_state or non-finite floats
     duplicate: int = 0             # the same sequence number again
     stale: int = 0                 # an older sequence number (reordered)
+    resyncs: int = 0               # after a silence of > RESYNC_AFTER_S any sequence is taken
     lost_states: int = 0           # gaps in the sequence
     superseded: int = 0            # valid states drained but not the newest (not answered)
     no_state: int = 0              # command() calls with nothing to answer (not sent)
@@ -180,11 +187,20 @@ class YrcClient:
     # ---- set-up ---------------------------------------------------------------------------
     def start(self) -> StateSample:
         """Start RT mode and wait for the first IDLE state; returns it (the seed). Bounded by
-        connect_timeout_s, reply_timeout_s, first_state_timeout_s and status_timeout_s."""
+        connect_timeout_s, reply_timeout_s, first_state_timeout_s and status_timeout_s. On any
+        failure part-way, RT mode is stopped again (if it was started) and every socket closed,
+        so a retry with a new start() is clean."""
         if self._closed:
             raise DeviceError("this YrcClient was closed; make a new one")
         if self._tcp is not None:
             raise DeviceError("this YrcClient is already started")
+        try:
+            return self._start()
+        except BaseException:
+            self._stop_quietly()
+            raise
+
+    def _start(self) -> StateSample:
         y = self.yrc
         where = f"{y.host}:{y.motion_port}"
         try:
@@ -417,8 +433,13 @@ class YrcClient:
                     c.duplicate += 1
                     continue
                 if dseq > 128:
-                    c.stale += 1
-                    continue
+                    # An older sequence number is stale, unless the link was silent so long
+                    # that the 8-bit counter may have wrapped: then resynchronise on it.
+                    if rx_ns - self._last_rx_ns <= RESYNC_AFTER_NS:
+                        c.stale += 1
+                        continue
+                    c.resyncs += 1
+                    dseq = 1
             else:
                 dseq = 1
             sample.rx_ns = rx_ns
@@ -654,7 +675,9 @@ class YrcClient:
         at rest (velocity zero and pos_set unchanged for settle_cycles)."""
         if not self._streaming:
             return True
-        if self._ramp is None:
+        if self._ramp is None or (self._rebase_pending and self._unanswered):
+            # (Re)plan from the controller's own trajectory: at the start of the ramp, and
+            # whenever it moved on its own (a stall) so that the planned positions are stale.
             if self._rebase_pending and self._unanswered:
                 self.guard.rebase(self._latest.pos_set_rad, self._latest.vel_set_rad_s)
                 self.counters.rebases += 1

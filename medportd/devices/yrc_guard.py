@@ -12,10 +12,15 @@ back to exactly p). For each axis, the next setpoint is
    INC/ACC factors give on the controller (medportd.hc10), so the controller stays IN_SYNC and
    follows exactly, with no chase.
 
-Priority when they conflict (only possible after a rebase onto a controller state outside the
-range): finite, then range, then the increment limits. The braking constraint keeps the three
-compatible from any in-range state reached by the guard itself (the step v - ACC_MAX is always
-allowed).
+4. no overshoot of a jump: when the target cannot be reached within the caps (a step, a
+   teleport), the chase brakes in time to meet the target's own motion (the same braking bound,
+   relative to the target's per-cycle motion), so the axis does not swing past what was asked.
+
+The increment limits are never broken. They can conflict with the range only after a rebase onto
+a controller state that is outside the range or too fast to brake before its end (the
+controller's STALL extrapolation can carry pos_set there): the guard then brakes at ACC_MAX back
+toward the range instead of jumping into it. From any in-range state reached by the guard itself
+the braking bound keeps all rules compatible (the step v - ACC_MAX is always allowed).
 """
 
 from __future__ import annotations
@@ -43,6 +48,7 @@ class SetpointGuard:
         self.pos_p = [0] * JOINTS          # last setpoint [pulse]
         self.inc_p = [0] * JOINTS          # last increment [pulse/cycle]
         self.prev_inc_p = [0] * JOINTS
+        self.target_p = [None] * JOINTS    # last finite target [pulse], for its motion
         self.out_rad = [0.0] * JOINTS
         # per axis: ppr, lower, upper, INC_MAX, ACC_MAX, and the room beyond which the braking
         # bound cannot bite (INC_MAX + INC_MAX^2 / (2 ACC_MAX) + 2 pulses)
@@ -69,6 +75,7 @@ class SetpointGuard:
                     inc = max(-self.inc_max[a], min(self.inc_max[a], int(round(v))))
             self.inc_p[a] = inc
             self.prev_inc_p[a] = inc
+            self.target_p[a] = None
             self.out_rad[a] = self.pos_p[a] / self._ppr[a]
 
     def hold(self) -> list:
@@ -80,13 +87,14 @@ class SetpointGuard:
         if ok:
             try:
                 targets = [float(q_rad[a]) for a in range(JOINTS)]
-            except (TypeError, ValueError, IndexError, KeyError):
+            except Exception:      # anything that is not six numbers: hold (never raise)
                 ok = False
         if not ok:
             targets = _NANS
         nonfinite = False
         changed = False
         pos_p, inc_p, prev_inc_p, out = self.pos_p, self.inc_p, self.prev_inc_p, self.out_rad
+        target_p = self.target_p
         sqrt, floor, isfinite = math.sqrt, math.floor, math.isfinite
         for a, (ppr, lower, upper, inc_max, acc_max, far) in enumerate(self._axes):
             p0 = pos_p[a]
@@ -95,16 +103,25 @@ class SetpointGuard:
             if isfinite(x):
                 # clamp in float first: a huge finite target must not overflow the rounding
                 x = lower if x < lower else upper if x > upper else x
-                desired = floor(x + 0.5) - p0
+                goal = floor(x + 0.5)
+                desired = goal - p0
+                last_goal = target_p[a]
+                # the target's motion per cycle; unknown right after a rebase: assume it moves
+                # with the axis (so a stream resumed after a stall is not braked)
+                goal_step = v0 if last_goal is None else goal - last_goal
+                target_p[a] = goal
             else:
                 nonfinite = True
                 desired = 0
+                goal_step = 0
+                target_p[a] = None
             lo = v0 - acc_max
             if lo < -inc_max:
                 lo = -inc_max
             hi = v0 + acc_max
             if hi > inc_max:
                 hi = inc_max
+            cap_lo, cap_hi = lo, hi                  # the increment limits: never broken
             room_up = upper - p0
             room_dn = p0 - lower
             if room_up < far or room_dn < far:       # near a range end: braking bound
@@ -114,11 +131,27 @@ class SetpointGuard:
                                                       + 2.0 * acc_max * max(room_dn, 0))))
                 if lo_b <= hi_b:
                     lo, hi = lo_b, hi_b
+            if not (lo <= desired <= hi and -acc_max <= desired - goal_step <= acc_max):
+                # Not a step the stream can take and then go on from: a chase. Brake in time to
+                # meet the target's own motion (gap and speed relative to it), no overshoot.
+                gap = desired - goal_step
+                if gap > 0:
+                    bound = goal_step + floor(-acc_max + sqrt(acc_max * acc_max
+                                                              + 2.0 * acc_max * gap))
+                    if bound < hi:
+                        hi = bound if bound >= lo else lo
+                elif gap < 0:
+                    bound = goal_step - floor(-acc_max + sqrt(acc_max * acc_max
+                                                              - 2.0 * acc_max * gap))
+                    if bound > lo:
+                        lo = bound if bound <= hi else hi
             inc = lo if desired < lo else hi if desired > hi else desired
             p1 = p0 + inc
             if p1 < lower or p1 > upper:
-                p1 = lower if p1 < lower else upper
-                inc = p1 - p0
+                # Into the range as far as the increment limits allow (a jump only if allowed).
+                into = (lower if p1 < lower else upper) - p0
+                inc = cap_lo if into < cap_lo else cap_hi if into > cap_hi else into
+                p1 = p0 + inc
             if inc != desired:
                 changed = True
             prev_inc_p[a] = v0
