@@ -66,6 +66,8 @@ devices:
     follow_tolerance_rad: 0.002 # feedback-follows-command check: allowed |pos_set - pos_fb| at rest [rad]
     follow_lag_s: 0.1           # allowed lag of pos_fb behind pos_set; adds lag * recent speed to the tolerance [s]
     follow_fault_s: 0.1         # feedback not following this long: health FEEDBACK_NOT_FOLLOWING (DEMO_MODE) [s]
+    frozen_motion_rad: 3.0e-4   # frozen-encoder check: pos_set moved this far while pos_fb stayed bit-identical [rad]
+    frozen_s: 0.15              # ... for at least this long (more than the servo dead time): FEEDBACK_NOT_FOLLOWING [s]
     stop_decel_radps2: 10.0     # deceleration cap of the stop ramp before STOP_RT_MODE (also capped by ACC_MAX) [rad/s^2]
     stop_jerk_radps3: 200.0     # jerk cap of the stop ramp [rad/s^3]
     stop_timeout_s: 3.0         # close(): longest ramp and settle before STOP_RT_MODE is sent anyway [s]

@@ -209,6 +209,12 @@ class YrcConfig:
     follow_fault_s: float = setting(
         0.1, "feedback not following for this long: health FEEDBACK_NOT_FOLLOWING (DEMO_MODE)",
         unit="s", lo=0.004, hi=5.0)
+    frozen_motion_rad: float = setting(
+        3e-4, "frozen-encoder check (DEMO_MODE at any speed): pos_set moved this far while "
+        "pos_fb stayed bit-identical", unit="rad", lo=1e-5, hi=0.1)
+    frozen_s: float = setting(
+        0.15, "frozen-encoder check: ... and for at least this long (more than the servo's "
+        "dead time)", unit="s", lo=0.05, hi=5.0)
     stop_decel_radps2: float = setting(
         10.0, "deceleration cap of the stop ramp (also capped by ACC_MAX)", unit="rad/s^2",
         lo=0.1, hi=5000.0)

@@ -160,12 +160,12 @@ def test_demo_mode_detected_within_half_a_second_of_commanded_motion():
         for _ in range(50):
             link.tick(q0)
         assert link.client.fault is None                     # holding still: nothing to see
-        t_motion = None
-        for k in range(500):
-            s = link.tick(smooth_target(q0, k, amplitude=(0.1,) * 6, period_s=2.0))
-            if t_motion is None and s is not None and \
-                    np.max(np.abs(s.pos_set_rad - q0)) > link.client.yrc.follow_tolerance_rad:
+        t_motion = None                  # from the first commanded motion (stricter than
+        for k in range(500):             # from the first displacement beyond the tolerance)
+            target = smooth_target(q0, k, amplitude=(0.1,) * 6, period_s=2.0)
+            if t_motion is None and np.max(np.abs(target - q0)) > 0:
                 t_motion = link.clock.now_ns
+            link.tick(target)
             if link.client.fault is not None:
                 break
         assert link.client.fault == YrcHealth.FEEDBACK_NOT_FOLLOWING
@@ -476,3 +476,33 @@ def test_a_start_that_fails_part_way_closes_everything_and_can_be_retried():
         server.close()
         client.close()
     assert len(accepted) == 2
+
+
+@pytest.mark.parametrize("speed_radps", [0.002, 0.01, 0.3])
+def test_demo_mode_detected_within_half_a_second_even_for_slow_motion(speed_radps):
+    with YrcLockstep(sim_overrides={"demo_mode": True},
+                     yrc_overrides={"require_motion_possible": False}) as link:
+        first = link.start()
+        q0 = first.pos_set_rad.copy()
+        for _ in range(50):
+            link.tick(q0)
+        assert link.client.fault is None
+        t_start = link.clock.now_ns
+        direction = np.array([1.0, 0, 0, 0, 0, 0])
+        for k in range(1, 250):
+            link.tick(q0 + direction * speed_radps * k * CYCLE_S)
+            if link.client.fault is not None:
+                break
+        assert link.client.fault == YrcHealth.FEEDBACK_NOT_FOLLOWING
+        assert (link.clock.now_ns - t_start) / 1e9 <= 0.5
+
+
+@pytest.mark.parametrize("speed_radps", [0.002, 0.01])
+def test_slow_real_motion_is_not_mistaken_for_demo_mode(speed_radps):
+    with YrcLockstep() as link:
+        first = link.start()
+        q0 = first.pos_set_rad.copy()
+        direction = np.array([1.0, -1.0, 1.0, 1.0, -1.0, 1.0])
+        for k in range(1, 750):                               # 3 s of slow motion
+            link.tick(q0 + direction * speed_radps * k * CYCLE_S)
+        assert link.client.fault is None

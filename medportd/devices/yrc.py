@@ -166,6 +166,9 @@ class YrcClient:
         self._prev_set = (0.0,) * JOINTS
         self._ppr = [float(p) for p in PULSES_PER_RAD]
         self._vel_peak = [0.0] * JOINTS
+        self._fb_last = [math.nan] * JOINTS       # frozen-encoder check: pos_fb last seen,
+        self._fb_since_ns = [0] * JOINTS          # when it last changed,
+        self._set_at_fb = [0.0] * JOINTS          # and pos_set then
         # the peak hold falls to 1/e over follow_lag_s
         self._peak_decay = math.exp(-CYCLE_S / max(yrc.follow_lag_s, CYCLE_S))
         self._have_state = False
@@ -532,7 +535,9 @@ class YrcClient:
         an integrator and the encoder stands still), and in the loop's states pos_set must
         follow pos_cmd (an alarm, HOLD or servo-off: increments are no longer executed), each
         within tol + lag * recent peak speed (a peak hold decaying over follow_lag_s), for
-        longer than follow_fault_s. Scalar Python: six axes."""
+        longer than follow_fault_s. Slow motion stays inside that tolerance for long, so a
+        second check catches DEMO_MODE at any speed: pos_fb bit-identical for frozen_s while
+        pos_set moved more than frozen_motion_rad. Scalar Python: six axes."""
         y = self.yrc
         tol, lag = y.follow_tolerance_rad, y.follow_lag_s
         prev = self._prev_set
@@ -550,9 +555,18 @@ class YrcClient:
             pk = v if v > pk else pk
             peak[a] = pk
             allow = tol + lag * pk
-            if abs(pset - f[POS_FB + a]) > allow or \
+            fb = f[POS_FB + a]
+            if abs(pset - fb) > allow or \
                     (check_cmd and abs(f[POS_CMD + a] - pset) > allow):
                 bad = True
+            # DEMO_MODE at any speed: the encoder stands bit-still while pos_set moves on.
+            if fb != self._fb_last[a]:
+                self._fb_last[a] = fb
+                self._fb_since_ns[a] = s.rx_ns
+                self._set_at_fb[a] = pset
+            elif abs(pset - self._set_at_fb[a]) > y.frozen_motion_rad and \
+                    s.rx_ns - self._fb_since_ns[a] >= y.frozen_s * 1e9:
+                self._set_fault(YrcHealth.FEEDBACK_NOT_FOLLOWING)
         self._prev_set = f[POS_SET:POS_SET + JOINTS]
         if bad:
             if self._follow_bad_since_ns is None:
