@@ -23,14 +23,20 @@ from medportd.motion.ik import IkSolver
 class DifferentialMap:
     """Maps TCP velocity/acceleration to joint velocity/acceleration at the last IK solution.
 
-    `map(velocity_mps, yaw_rate_radps, acceleration_mps2, yaw_acceleration_radps2)` fills and
-    returns the preallocated (qd_radps, qdd_radps2) at the solver's last solution
-    `solver.result.q_rad`. Without an acceleration the joint acceleration is zero."""
+    `map(velocity_mps, yaw_rate_radps, acceleration_mps2, yaw_acceleration_radps2)` returns
+    (qd_radps, qdd_radps2) at the solver's last solution `solver.result.q_rad`, also kept as the
+    attributes `qd_radps` and `qdd_radps2`; the arrays are new each call when the acceleration
+    is given and valid until the next call otherwise. Without an acceleration the joint
+    acceleration is zero.
+
+    The Jacobian is read from the solver's own pinocchio data, which still holds the kinematics
+    at its solution (`IkSolver.kinematics_at_result`), so the map does not rerun them; when the
+    solver did not iterate (an invalid target) the Jacobian is computed afresh."""
 
     def __init__(self, solver: IkSolver):
         self.solver = solver
         self._model = solver.model.model
-        self._data = solver.model.data
+        self._data = solver.pin_data
         self._tcp = solver.model.tcp_frame_id
         self._lwa = pin.LOCAL_WORLD_ALIGNED
         self._damping_sq = solver.damping_sq
@@ -40,37 +46,51 @@ class DifferentialMap:
         self._zero = np.zeros(6)
         self._twist = np.zeros(6)
         self._accel = np.zeros(6)
+        self._jjt = np.zeros((6, 6))
         self.qd_radps = np.zeros(6)
         self.qdd_radps2 = np.zeros(6)
+        self._zero_qdd = np.zeros(6)
 
     def map(self, velocity_mps, yaw_rate_radps: float, acceleration_mps2=None,
             yaw_acceleration_radps2: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         solver = self.solver
-        q = solver.result.q_rad
-        jacobian = pin.computeFrameJacobian(self._model, self._data, q, self._tcp, self._lwa)
-        if solver.result.condition <= solver.max_condition:
-            # Well conditioned: J^+ = J^-1 (the damping lambda0^2 = 1e-6 would change nothing).
-            self._lu.compute(jacobian)
-            solve = self._lu.solve
+        result = solver.result
+        q = result.q_rad
+        model, data, tcp, lwa = self._model, self._data, self._tcp, self._lwa
+        if solver.kinematics_at_result:
+            jacobian = pin.getFrameJacobian(model, data, tcp, lwa)
         else:
-            jjt = jacobian @ jacobian.T
+            jacobian = pin.computeFrameJacobian(model, data, q, tcp, lwa)
+        twist = self._twist
+        twist[:3] = velocity_mps
+        twist[5] = yaw_rate_radps
+        if result.condition <= solver.max_condition:
+            # Well conditioned: J^+ = J^-1 (the damping lambda0^2 = 1e-6 would change nothing).
+            lu = self._lu
+            lu.compute(jacobian)
+            solve = lu.solve
+            qd = solve(twist)
+        else:
+            jjt = np.dot(jacobian, jacobian.T, out=self._jjt)
             jjt.flat[::7] += self._damping_sq
             self._llt.compute(jjt)
             jt = jacobian.T
 
             def solve(rhs, _solve=self._llt.solve, _jt=jt):
                 return _jt @ _solve(rhs)
-        twist = self._twist
-        twist[:3] = velocity_mps
-        twist[5] = yaw_rate_radps
-        self.qd_radps[:] = solve(twist)
+            qd = solve(twist)
+        self.qd_radps = qd
         if acceleration_mps2 is None:
-            self.qdd_radps2[:] = 0.0
-            return self.qd_radps, self.qdd_radps2
-        pin.forwardKinematics(self._model, self._data, q, self.qd_radps, self._zero)
-        drift = pin.getFrameClassicalAcceleration(self._model, self._data, self._tcp, self._lwa)
+            qdd = self._zero_qdd
+            qdd[:] = 0.0
+            self.qdd_radps2 = qdd
+            return qd, qdd
+        # Second-order kinematics at (q, qd, 0): the same placements (q is unchanged), so the
+        # solver's data stays at its solution.
+        pin.forwardKinematics(model, data, q, qd, self._zero)
+        drift = pin.getFrameClassicalAcceleration(model, data, tcp, lwa).vector
         accel = self._accel
         accel[:3] = acceleration_mps2
         accel[5] = yaw_acceleration_radps2
-        self.qdd_radps2[:] = solve(np.subtract(accel, drift.vector, out=self._rhs))
-        return self.qd_radps, self.qdd_radps2
+        qdd = self.qdd_radps2 = solve(np.subtract(accel, drift, out=self._rhs))
+        return qd, qdd

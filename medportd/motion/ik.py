@@ -113,7 +113,8 @@ class IkSolver:
         self._target_position = self._desired.translation
         self._target_rotation = self._desired.rotation
         self._error = np.zeros(6)
-        self._q = np.zeros(6)
+        # The iterate is the result's array (no copy at the end of a solve).
+        self._q = self.result.q_rad
         self._llt = eigenpy.LLT(6)
         self._lu = eigenpy.PartialPivLU(6)
         self._last_condition = math.inf
@@ -122,21 +123,42 @@ class IkSolver:
         self._eigen = eigenpy.SelfAdjointEigenSolver(6)
         self._eigenvalues_only = eigenpy.DecompositionOptions.EigenvaluesOnly
         self._pin_model = model.model
-        self._pin_data = model.data
+        # The solver's own pinocchio data: after a solve that ran the iteration it holds the
+        # kinematics and joint Jacobians at `result.q_rad` (`kinematics_at_result`), which the
+        # differential map reuses instead of recomputing them.
+        self.pin_data = model.model.createData()
+        self._pin_data = self.pin_data
+        self.kinematics_at_result = False
         self._tcp = model.tcp_frame_id
         self._local = pin.LOCAL
+        # One ufunc call for max(min(q, upper), lower) (np.clip's Python wrapper costs more).
+        self._clip = np._core.umath.clip
+        self._jjt = np.zeros((6, 6))
+        # True while the target rotation's third row and column are (0, 0, 1): solve_yaw then
+        # writes only the four yaw entries.
+        self._level_target = True
 
     # ---- targets -------------------------------------------------------------------------
 
     def solve_yaw(self, position_m, yaw_rad: float, q_seed) -> IkResult:
         """TCP at `position_m` (station frame) with the gripper level and yawed by `yaw_rad`."""
         c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-        self._target_rotation.flat[:] = (c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
+        rotation = self._target_rotation
+        if not self._level_target:
+            rotation.flat[:] = (c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
+            self._level_target = True
+        else:
+            # Four scalar writes cost a third of one sequence assignment to `flat`.
+            rotation[0, 0] = c
+            rotation[0, 1] = -s
+            rotation[1, 0] = s
+            rotation[1, 1] = c
         return self._solve(position_m, q_seed, finite_rotation=math.isfinite(yaw_rad))
 
     def solve(self, position_m, rotation, q_seed) -> IkResult:
         """TCP at `position_m` with orientation `rotation` (3x3, station <- TCP; a proper
         rotation matrix)."""
+        self._level_target = False
         try:
             self._target_rotation[:] = rotation
         except (ValueError, TypeError):
@@ -160,12 +182,12 @@ class IkSolver:
         if not math.isfinite(sum(q.tolist())):
             q[:] = self._middle
             finite_rotation = False
-        np.maximum(q, self.lower_rad, out=q)
-        np.minimum(q, self.upper_rad, out=q)
+        clip, lower, upper = self._clip, self.lower_rad, self.upper_rad
+        clip(q, lower, upper, out=q)
         result.iterations = 0
+        self.kinematics_at_result = False
         target = self._target_position
         if not (finite_rotation and math.isfinite(sum(target.tolist()))):
-            result.q_rad[:] = q
             result.status = IkStatus.INVALID_TARGET
             result.condition = math.inf
             result.position_error_m = math.inf
@@ -211,8 +233,7 @@ class IkSolver:
             if largest > self.max_step_rad:
                 step *= self.max_step_rad / largest
             q += step
-            np.maximum(q, self.lower_rad, out=q)
-            np.minimum(q, self.upper_rad, out=q)
+            clip(q, lower, upper, out=q)
 
         # The linear part of log6 equals the Euclidean position error to second order (within
         # 1e-8 m at the tolerances), so it is reported as such.
@@ -221,10 +242,10 @@ class IkSolver:
         result.iterations = iteration
         result.position_error_m = position_error
         result.rotation_error_rad = rotation_error
-        result.q_rad[:] = q
+        self.kinematics_at_result = True
         # Condition number: sqrt of the eigenvalue ratio of J J^T (the same in the local and
         # the station-aligned frame: they differ by a rotation).
-        self._eigen.compute(jacobian @ jacobian.T, self._eigenvalues_only)
+        self._eigen.compute(np.dot(jacobian, jacobian.T, out=self._jjt), self._eigenvalues_only)
         smallest, *_, largest_eig = self._eigen.eigenvalues().tolist()
         result.condition = math.sqrt(largest_eig / smallest) if smallest > 0.0 else math.inf
         self._last_condition = result.condition

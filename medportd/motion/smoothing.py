@@ -67,31 +67,61 @@ class JointSmoother:
             "none": ruckig.Synchronization.No, "time": ruckig.Synchronization.Time,
             "phase": ruckig.Synchronization.Phase}[synchronization]
         self.inp.control_interface = ruckig.ControlInterface.Position
-        self._interface = ruckig.ControlInterface.Position
+        self._position_interface = ruckig.ControlInterface.Position
+        self._velocity_interface = ruckig.ControlInterface.Velocity
+        self._finished = ruckig.Result.Finished
+        self._interface = self._position_interface
         self._zeros = [0.0] * self.dofs
         self.joint_lower_rad = np.array(joint_lower_rad, dtype=float)
         self.joint_upper_rad = np.array(joint_upper_rad, dtype=float)
         self.q_setpoint = np.zeros(self.dofs)
-        self.qd_setpoint = np.zeros(self.dofs)
-        self.qdd_setpoint = np.zeros(self.dofs)
+        # The commanded velocity and acceleration are kept as Ruckig's lists and copied into
+        # these arrays only when read (the properties `qd_setpoint`, `qdd_setpoint`).
+        self._qd_setpoint = np.zeros(self.dofs)
+        self._qdd_setpoint = np.zeros(self.dofs)
+        self._qd_list = self._zeros
+        self._qdd_list = self._zeros
+        self._qd_stale = self._qdd_stale = False
+        velocity = limits.velocity_radps
+        acceleration_cap = 0.98 * limits.acceleration_radps2
+        jerk2 = 2.0 * limits.jerk_radps3
+        # Below |v| = v_max - (a_cap / 0.98)^2 / (2 j) the velocity-dependent acceleration bound
+        # 0.98 sqrt(2 j (v_max - |v|)) exceeds a_cap, so the bound is a_cap without a sqrt.
+        free_velocity = velocity - (acceleration_cap / 0.98) ** 2 / jerk2
         self._axes = list(zip(self.joint_lower_rad.tolist(), self.joint_upper_rad.tolist(),
-                              limits.velocity_radps.tolist(),
-                              (0.98 * limits.velocity_radps).tolist(),
-                              (0.98 * limits.acceleration_radps2).tolist(),
-                              (2.0 * limits.jerk_radps3).tolist()))
+                              velocity.tolist(), (0.98 * velocity).tolist(),
+                              acceleration_cap.tolist(), jerk2.tolist(),
+                              free_velocity.tolist()))
         self.error_count = 0
         self.invalid_target_count = 0
         self.status = SmootherStatus.STOPPED
+
+    @property
+    def qd_setpoint(self) -> np.ndarray:
+        """Commanded joint velocity [rad/s] (preallocated)."""
+        if self._qd_stale:
+            self._qd_setpoint[:] = self._qd_list
+            self._qd_stale = False
+        return self._qd_setpoint
+
+    @property
+    def qdd_setpoint(self) -> np.ndarray:
+        """Commanded joint acceleration [rad/s^2] (preallocated)."""
+        if self._qdd_stale:
+            self._qdd_setpoint[:] = self._qdd_list
+            self._qdd_stale = False
+        return self._qdd_setpoint
 
     def reset(self, q_rad, qd_radps=None, qdd_radps2=None) -> None:
         """Set the commanded state (e.g. the robot's commanded position at arm time, or the
         validator's sent state after a hold)."""
         self.q_setpoint[:] = q_rad
-        self.qd_setpoint[:] = 0.0 if qd_radps is None else qd_radps
-        self.qdd_setpoint[:] = 0.0 if qdd_radps2 is None else qdd_radps2
+        self._qd_setpoint[:] = 0.0 if qd_radps is None else qd_radps
+        self._qdd_setpoint[:] = 0.0 if qdd_radps2 is None else qdd_radps2
+        self._qd_stale = self._qdd_stale = False
         self.inp.current_position = self.q_setpoint.tolist()
-        self.inp.current_velocity = self.qd_setpoint.tolist()
-        self.inp.current_acceleration = self.qdd_setpoint.tolist()
+        self.inp.current_velocity = self._qd_list = self._qd_setpoint.tolist()
+        self.inp.current_acceleration = self._qdd_list = self._qdd_setpoint.tolist()
         self.status = SmootherStatus.STOPPED
 
     def update(self, q_target, qd_target, qdd_target) -> SmootherStatus:
@@ -112,22 +142,35 @@ class JointSmoother:
         # elements cost about a microsecond each). Target velocity within 98 % of the limit;
         # target acceleration within what that velocity allows, sqrt(2 j (v_max - |v|)), so
         # Ruckig can reach and hold the target state (issue #74).
-        for i, (lower, upper, v_max, v_cap, a_cap, jerk2) in enumerate(self._axes):
+        i = 0
+        for lower, upper, v_max, v_cap, a_cap, jerk2, v_free in self._axes:
             value = q[i]
-            q[i] = lower if value < lower else upper if value > upper else value
+            if value < lower:
+                q[i] = lower
+            elif value > upper:
+                q[i] = upper
             velocity = qd[i]
-            velocity = -v_cap if velocity < -v_cap else v_cap if velocity > v_cap else velocity
-            qd[i] = velocity
-            bound = 0.98 * math.sqrt(jerk2 * (v_max - abs(velocity)))
-            if bound > a_cap:
+            if velocity < -v_cap:
+                velocity = qd[i] = -v_cap
+            elif velocity > v_cap:
+                velocity = qd[i] = v_cap
+            speed = velocity if velocity >= 0.0 else -velocity
+            if speed > v_free:
+                bound = 0.98 * math.sqrt(jerk2 * (v_max - speed))
+                if bound > a_cap:
+                    bound = a_cap
+            else:
                 bound = a_cap
             acceleration = qdd[i]
-            qdd[i] = -bound if acceleration < -bound else bound if acceleration > bound \
-                else acceleration
+            if acceleration < -bound:
+                qdd[i] = -bound
+            elif acceleration > bound:
+                qdd[i] = bound
+            i += 1
         inp = self.inp
-        if self._interface != ruckig.ControlInterface.Position:
-            inp.control_interface = ruckig.ControlInterface.Position
-            self._interface = ruckig.ControlInterface.Position
+        if self._interface is not self._position_interface:
+            inp.control_interface = self._position_interface
+            self._interface = self._position_interface
         inp.target_position = q
         inp.target_velocity = qd
         inp.target_acceleration = qdd
@@ -139,16 +182,16 @@ class JointSmoother:
             self.status = SmootherStatus.ERROR
             return self.status
         self._take_output()
-        self.status = SmootherStatus.REACHED if result == ruckig.Result.Finished \
+        self.status = SmootherStatus.REACHED if result == self._finished \
             else SmootherStatus.TRACKING
         return self.status
 
     def stop(self) -> SmootherStatus:
         """One cycle of a jerk-limited stop (Ruckig velocity interface, target v = a = 0)."""
         inp = self.inp
-        if self._interface != ruckig.ControlInterface.Velocity:
-            inp.control_interface = ruckig.ControlInterface.Velocity
-            self._interface = ruckig.ControlInterface.Velocity
+        if self._interface is not self._velocity_interface:
+            inp.control_interface = self._velocity_interface
+            self._interface = self._velocity_interface
             inp.target_velocity = self._zeros
             inp.target_acceleration = self._zeros
         try:
@@ -163,13 +206,14 @@ class JointSmoother:
             self.status = SmootherStatus.ERROR
             return self.status
         self._take_output()
-        self.status = SmootherStatus.STOPPED if result == ruckig.Result.Finished \
+        self.status = SmootherStatus.STOPPED if result == self._finished \
             else SmootherStatus.STOPPING
         return self.status
 
     def _take_output(self) -> None:
         out = self.out
         self.q_setpoint[:] = out.new_position
-        self.qd_setpoint[:] = out.new_velocity
-        self.qdd_setpoint[:] = out.new_acceleration
+        self._qd_list = out.new_velocity
+        self._qdd_list = out.new_acceleration
+        self._qd_stale = self._qdd_stale = True
         out.pass_to_input(self.inp)
