@@ -29,9 +29,10 @@ class DifferentialMap:
     is given and valid until the next call otherwise. Without an acceleration the joint
     acceleration is zero.
 
-    The Jacobian is read from the solver's own pinocchio data, which still holds the kinematics
-    at its solution (`IkSolver.kinematics_at_result`), so the map does not rerun them; when the
-    solver did not iterate (an invalid target) the Jacobian is computed afresh."""
+    The Jacobian is the solver's `jacobian_lwa` and the drift term runs on the solver's own
+    pinocchio data, which still holds the kinematics at its solution
+    (`IkSolver.kinematics_at_result`), so the map does not rerun them; when the solver did not
+    iterate (an invalid target) the Jacobian is computed afresh."""
 
     def __init__(self, solver: IkSolver):
         self.solver = solver
@@ -58,7 +59,7 @@ class DifferentialMap:
         q = result.q_rad
         model, data, tcp, lwa = self._model, self._data, self._tcp, self._lwa
         if solver.kinematics_at_result:
-            jacobian = pin.getFrameJacobian(model, data, tcp, lwa)
+            jacobian = solver.jacobian_lwa
         else:
             jacobian = pin.computeFrameJacobian(model, data, q, tcp, lwa)
         twist = self._twist
@@ -88,9 +89,13 @@ class DifferentialMap:
         # Second-order kinematics at (q, qd, 0): the same placements (q is unchanged), so the
         # solver's data stays at its solution.
         pin.forwardKinematics(model, data, q, qd, self._zero)
-        drift = pin.getFrameClassicalAcceleration(model, data, tcp, lwa).vector
+        d0, d1, d2, d3, d4, d5 = pin.getFrameClassicalAcceleration(model, data, tcp,
+                                                                   lwa).vector.tolist()
         accel = self._accel
         accel[:3] = acceleration_mps2
-        accel[5] = yaw_acceleration_radps2
-        qdd = self.qdd_radps2 = solve(np.subtract(accel, drift, out=self._rhs))
+        a0, a1, a2 = accel[:3].tolist()
+        # a - Jdot qd in plain Python (a numpy ufunc costs more, cold, than six subtractions).
+        rhs = self._rhs
+        rhs[:] = (a0 - d0, a1 - d1, a2 - d2, -d3, -d4, yaw_acceleration_radps2 - d5)
+        qdd = self.qdd_radps2 = solve(rhs)
         return qd, qdd

@@ -35,7 +35,8 @@ Statuses (`IkStatus`), in order of precedence:
 
 The condition number is that of the 6x6 TCP Jacobian J (rows: linear velocity [m/s] then
 angular velocity [rad/s], per rad/s of joint speed; the same in the TCP and the station-aligned
-frame), computed as sqrt(eig_max / eig_min) of J J^T at the returned q.
+frame), computed as sigma_max / sigma_min (Jacobi SVD; = sqrt(eig_max / eig_min) of J J^T) at
+the returned q.
 
 Everything is preallocated; `solve` allocates only pinocchio's returned Jacobian and a few
 fixed-size temporaries per iteration. Reductions over numpy arrays (`any`, `all`, `max`) cost
@@ -120,20 +121,19 @@ class IkSolver:
         self._last_condition = math.inf
         # Below this squared error (m^2 + rad^2) a well-conditioned step is a plain Newton step.
         self._newton_region_sq = 1e-3
-        self._eigen = eigenpy.SelfAdjointEigenSolver(6)
-        self._eigenvalues_only = eigenpy.DecompositionOptions.EigenvaluesOnly
+        self._svd = eigenpy.NoPrecondJacobiSVD(6, 6)
         self._pin_model = model.model
         # The solver's own pinocchio data: after a solve that ran the iteration it holds the
-        # kinematics and joint Jacobians at `result.q_rad` (`kinematics_at_result`), which the
+        # kinematics and joint Jacobians at `result.q_rad` (`kinematics_at_result`), and
+        # `jacobian_lwa` the TCP Jacobian there (station-aligned, linear rows first), which the
         # differential map reuses instead of recomputing them.
         self.pin_data = model.model.createData()
         self._pin_data = self.pin_data
         self.kinematics_at_result = False
         self._tcp = model.tcp_frame_id
         self._local = pin.LOCAL
-        # One ufunc call for max(min(q, upper), lower) (np.clip's Python wrapper costs more).
-        self._clip = np._core.umath.clip
-        self._jjt = np.zeros((6, 6))
+        self._lwa = pin.LOCAL_WORLD_ALIGNED
+        self.jacobian_lwa = np.zeros((6, 6))
         # True while the target rotation's third row and column are (0, 0, 1): solve_yaw then
         # writes only the four yaw entries.
         self._level_target = True
@@ -179,11 +179,18 @@ class IkSolver:
             self._target_position[:] = math.nan
             q[:] = math.nan
         # A sum is NaN or inf exactly when an element is (or the values are absurd).
-        if not math.isfinite(sum(q.tolist())):
+        # The iterate is also kept as a list: clamping and stepping run in plain Python, which
+        # keeps numpy's ufunc machinery (cold at every tick of the loop) out of the solve.
+        joints = q.tolist()
+        if not math.isfinite(sum(joints)):
             q[:] = self._middle
+            joints = q.tolist()
             finite_rotation = False
-        clip, lower, upper = self._clip, self.lower_rad, self.upper_rad
-        clip(q, lower, upper, out=q)
+        lower, upper = self._lower_list, self._upper_list
+        clamped = [lo if value < lo else hi if value > hi else value
+                   for value, lo, hi in zip(joints, lower, upper)]
+        if clamped != joints:
+            q[:] = joints = clamped
         result.iterations = 0
         self.kinematics_at_result = False
         target = self._target_position
@@ -196,28 +203,29 @@ class IkSolver:
         desired = self._desired
 
         model, data, fid = self._pin_model, self._pin_data, self._tcp
+        joint_jacobians, frame_placement = pin.computeJointJacobians, pin.updateFramePlacement
+        frame_jacobian, log6 = pin.getFrameJacobian, pin.log6
         converged = False
         position_error = rotation_error = math.inf
         iteration = 0
+        max_iterations = self.max_iterations
         tol_p, tol_r = self.position_tolerance_m, self.rotation_tolerance_rad
         newton = self._newton_region_sq
-        jacobian = offset = None
         while True:
-            # Local-frame error and Jacobian (pinocchio's CLIK formulation). computeFrameJacobian
-            # with LOCAL does not update data.oMi: the joint Jacobians run the kinematics.
-            pin.computeJointJacobians(model, data, q)
-            offset = pin.updateFramePlacement(model, data, fid).actInv(desired)
-            jacobian = pin.getFrameJacobian(model, data, fid, self._local)
-            error = pin.log6(offset).vector
+            # Local-frame error (pinocchio's CLIK formulation); the joint Jacobians run the
+            # kinematics, and the frame Jacobian is read from them only when a step is taken.
+            joint_jacobians(model, data, q)
+            error = log6(frame_placement(model, data, fid).actInv(desired)).vector
             e0, e1, e2, e3, e4, e5 = error.tolist()
             position_sq = e0 * e0 + e1 * e1 + e2 * e2
             rotation_sq = e3 * e3 + e4 * e4 + e5 * e5
             if position_sq <= tol_p * tol_p and rotation_sq <= tol_r * tol_r:
                 converged = True
                 break
-            if iteration >= self.max_iterations:
+            if iteration >= max_iterations:
                 break
             iteration += 1
+            jacobian = frame_jacobian(model, data, fid, self._local)
             if position_sq + rotation_sq < newton and self._last_condition <= self.max_condition:
                 # Close to the solution and well conditioned: Sugihara's damping is ~lambda0^2,
                 # so the step is Newton's; an LU solve of J is several times cheaper.
@@ -229,11 +237,14 @@ class IkSolver:
                 jjt.flat[::7] += position_sq + rotation_sq + self.damping_sq
                 self._llt.compute(jjt)
                 step = jacobian.T @ self._llt.solve(error)
-            largest = max(map(abs, step.tolist()))
+            steps = step.tolist()
+            largest = max(map(abs, steps))
             if largest > self.max_step_rad:
-                step *= self.max_step_rad / largest
-            q += step
-            clip(q, lower, upper, out=q)
+                scale = self.max_step_rad / largest
+                steps = [change * scale for change in steps]
+            joints = [lo if value < lo else hi if value > hi else value
+                      for value, lo, hi in zip(map(float.__add__, joints, steps), lower, upper)]
+            q[:] = joints
 
         # The linear part of log6 equals the Euclidean position error to second order (within
         # 1e-8 m at the tolerances), so it is reported as such.
@@ -242,18 +253,23 @@ class IkSolver:
         result.iterations = iteration
         result.position_error_m = position_error
         result.rotation_error_rad = rotation_error
+        # The station-aligned TCP Jacobian at the returned q, kept for the differential map.
+        jacobian = self.jacobian_lwa = frame_jacobian(model, data, fid, self._lwa)
         self.kinematics_at_result = True
         # Condition number: sqrt of the eigenvalue ratio of J J^T (the same in the local and
         # the station-aligned frame: they differ by a rotation).
-        self._eigen.compute(np.dot(jacobian, jacobian.T, out=self._jjt), self._eigenvalues_only)
-        smallest, *_, largest_eig = self._eigen.eigenvalues().tolist()
-        result.condition = math.sqrt(largest_eig / smallest) if smallest > 0.0 else math.inf
+        # The singular values of J directly (one Jacobi SVD) cost less than forming J J^T
+        # (a BLAS call) and its eigenvalues: condition = sigma_max / sigma_min.
+        svd = self._svd
+        svd.compute(jacobian)
+        largest_sv, *_, smallest_sv = svd.singularValues().tolist()
+        result.condition = largest_sv / smallest_sv if smallest_sv > 0.0 else math.inf
         self._last_condition = result.condition
         if converged:
             result.status = IkStatus.NEAR_SINGULAR if result.condition > self.max_condition \
                 else IkStatus.OK
-        elif any(a <= b for a, b in zip(q.tolist(), self._lower_list)) or \
-                any(a >= b for a, b in zip(q.tolist(), self._upper_list)):
+        elif any(a <= b for a, b in zip(joints, lower)) or \
+                any(a >= b for a, b in zip(joints, upper)):
             result.status = IkStatus.OUT_OF_RANGE
         else:
             result.status = IkStatus.NOT_CONVERGED

@@ -184,9 +184,12 @@ class SetpointValidator:
                               self.jerk_step_rad.tolist(),
                               self.limits.acceleration_radps2.tolist(),
                               self.limits.jerk_radps3.tolist()))
+        # The same per-axis constants with the safe band first, for `check`'s loop.
+        self._check_axes = [band + axis for band, axis in zip(self._safe_band, self._axes)]
         m = task_space.margin_m
         self.task_lower_m = [task_space.x_m[0] - m, task_space.y_m[0] - m, task_space.z_m[0] - m]
         self.task_upper_m = [task_space.x_m[1] + m, task_space.y_m[1] + m, task_space.z_m[1] + m]
+        self._task_box = tuple(self.task_lower_m) + tuple(self.task_upper_m)
         self.brake = JerkLimitedBrake(self.limits)
         self.counts = np.zeros(len(ValidationStatus), dtype=np.int64)
         self.q_out = np.zeros(6)
@@ -224,11 +227,12 @@ class SetpointValidator:
         q1, q2, q3, p1, p2 = self._q1, self._q2, self._q3, self._p1, self._p2
         pulses = self._candidate_pulses
         dt = self.cycle_s
-        band = self._safe_band
-        for i, (lower, upper, ppr, inc_max, acc_max, jerk_step, acc_limit, jerk_limit) \
-                in enumerate(self._axes):
+        floor = math.floor
+        i = 0
+        # Chained comparisons instead of abs(): the same test for finite values, no call.
+        for safe_lower, safe_upper, lower, upper, ppr, inc_max, acc_max, jerk_step, acc_limit, \
+                jerk_limit in self._check_axes:
             value = q[i]
-            safe_lower, safe_upper = band[i]
             if not safe_lower <= value <= safe_upper:
                 velocity = (value - q1[i]) / dt
                 acceleration = (value - 2.0 * q1[i] + q2[i]) / (dt * dt)
@@ -242,16 +246,19 @@ class SetpointValidator:
                                                           acc_limit, jerk_limit, dt)
                     if reach < lower or value > upper:
                         return ValidationStatus.OUT_OF_RANGE
+            # C round() (half away from zero), as `_pulses`.
             x = value * ppr
-            p = math.copysign(math.floor(abs(x) + 0.5), x)
+            p = floor(x + 0.5) if x >= 0.0 else -floor(0.5 - x)
             pulses[i] = p
-            increment = p - p1[i]
-            if abs(increment) > inc_max:
+            last = p1[i]
+            increment = p - last
+            if not -inc_max <= increment <= inc_max:
                 return ValidationStatus.INCREMENT
-            if abs(increment - (p1[i] - p2[i])) > acc_max:
+            if not -acc_max <= increment - (last - p2[i]) <= acc_max:
                 return ValidationStatus.INCREMENT_CHANGE
-            if abs(value - 3.0 * (q1[i] - q2[i]) - q3[i]) > jerk_step:
+            if not -jerk_step <= value - 3.0 * (q1[i] - q2[i]) - q3[i] <= jerk_step:
                 return ValidationStatus.JERK
+            i += 1
         outside = self._outside_m(self.model.tcp_position(self._candidate))
         self._candidate_outside_m = outside
         # Outside T + margin the TCP may only approach T (e.g. from the parked pose), never
@@ -262,17 +269,24 @@ class SetpointValidator:
 
     def _outside_m(self, tcp: list) -> float:
         """How far a TCP position lies outside T + margin [m] (0 inside)."""
-        total = 0.0
-        for value, lower, upper in zip(tcp, self.task_lower_m, self.task_upper_m):
-            gap = lower - value if value < lower else value - upper if value > upper else 0.0
-            total += gap * gap
-        return math.sqrt(total)
+        x, y, z = tcp
+        x_lower, y_lower, z_lower, x_upper, y_upper, z_upper = self._task_box
+        gap = x_lower - x if x < x_lower else x - x_upper if x > x_upper else 0.0
+        total = gap * gap
+        gap = y_lower - y if y < y_lower else y - y_upper if y > y_upper else 0.0
+        total += gap * gap
+        gap = z_lower - z if z < z_lower else z - z_upper if z > z_upper else 0.0
+        total += gap * gap
+        return math.sqrt(total) if total > 0.0 else 0.0
 
     def validate(self, q_setpoint) -> ValidationStatus:
         """Check one setpoint; afterwards send `q_out` (the setpoint, or the hold)."""
         status = self.check(q_setpoint)
         if status == ValidationStatus.OK:
-            self._commit(self._candidate_list, list(self._candidate_pulses))
+            # The oldest pulse list drops out of the history: reuse it for the next candidate.
+            spare = self._p2
+            self._commit(self._candidate_list, self._candidate_pulses)
+            self._candidate_pulses = spare
             self._outside_m_sent = self._candidate_outside_m
             self.holding = False
         else:
