@@ -14,7 +14,7 @@ from medportd import hc10
 from medportd.config import Config
 from medportd.motion.ik import IkStatus
 from medportd.motion.limits import (JerkLimitedBrake, SetpointValidator, ValidationStatus,
-                                    motion_limits)
+                                    motion_limits, tcp_reach_bounds_m)
 from medportd.motion.model import Hc10dtpModel
 from medportd.motion.stage import MotionStage, MotionStatus
 
@@ -296,3 +296,43 @@ def test_validator_fuzz_100000_proposals_gives_a_safe_stream():
     refused = {ValidationStatus(s).name: int(n) for s, n in enumerate(validator.counts) if n}
     print(f"\nvalidator fuzz: {count} proposals, {accepted} sent as proposed, refused {refused}")
     assert accepted > 1000 and sum(refused.values()) == count - accepted
+
+
+# ---- the FK skip of the task-space check -------------------------------------------------
+
+def test_reach_bounds_bound_the_tcp_motion(model):
+    """|p(q') - p(q)| <= sum_i R_i |q'_i - q_i| for random pairs, small and large moves."""
+    rng = np.random.default_rng(11)
+    reach = np.array(tcp_reach_bounds_m(model))
+    assert np.isfinite(reach).all() and np.all(reach > 0.3)
+    worst = 0.0
+    for _ in range(3000):
+        q = rng.uniform(LOWER, UPPER)
+        q2 = q + rng.normal(0.0, 10.0 ** rng.uniform(-4.0, 0.5), 6)
+        moved = np.linalg.norm(np.array(model.tcp_position(q2)) - np.array(model.tcp_position(q)))
+        bound = float(reach @ np.abs(q2 - q))
+        assert moved <= bound + 1e-12
+        worst = max(worst, moved / bound)
+    assert worst > 0.3          # a bound, but not a vacuous one
+
+
+def test_skipping_the_fk_gives_the_decisions_the_fk_gives(model):
+    """A validator with the FK skip and one that always runs the FK see the same seeded,
+    wandering stream (constant-velocity continuation plus jerk-sized noise, leaving and
+    re-entering T): same status and same sent value at every tick."""
+    rng = np.random.default_rng(5)
+    fast = fresh_validator(model, _Q0)
+    always = fresh_validator(model, _Q0)
+    always._reach_m = [math.inf] * 6            # never proven: the FK runs every time
+    noise = rng.uniform(-0.5, 0.5, size=(6000, 6)) * (LIMITS.jerk_radps3 * DT ** 3)
+    statuses = []
+    for row in noise:
+        q1, q2 = fast._q1, fast._q2
+        candidate = 2.0 * np.array(q1) - np.array(q2) + row
+        status = fast.validate(candidate)
+        assert always.validate(candidate) == status
+        assert np.array_equal(fast.q_out, always.q_out)
+        statuses.append(status)
+    assert fast.fk_skipped > 1000 and always.fk_skipped == 0
+    assert ValidationStatus.OUTSIDE_TASK_SPACE in statuses
+    assert statuses.count(ValidationStatus.OK) > 3000

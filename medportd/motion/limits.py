@@ -23,7 +23,11 @@ together with the distance a jerk-limited stop from the setpoint's state would s
 per-cycle increment and increment change, in pulses exactly as the controller computes them;
 the per-cycle jerk (third difference) within the jerk limit; the TCP (by FK) inside T plus
 `catch.task_space.margin_m` — or, while it is still outside (coming from the parked pose, or
-after a hold), not further from T than the last sent setpoint. On any violation the value is
+after a hold), not further from T than the last sent setpoint. The FK is skipped when a bound
+proves the answer: no joint motion moves the TCP further than sum_i R_i |q_i - q_ref_i|, with
+R_i the summed link lengths from joint i to the TCP (`tcp_reach_bounds_m`), so a setpoint that
+close to a reference setpoint whose TCP (by FK) lies deeper than that inside T + margin has its
+TCP inside too — the same decision the FK gives. On any violation the value is
 not sent: `q_out` becomes the next sample of a jerk-limited stop from the last sent state
 (`JerkLimitedBrake`, independent of Ruckig), the violation is counted in `counts[status]`, and
 the status says why.
@@ -140,6 +144,28 @@ class ValidationStatus(enum.IntEnum):
     OUTSIDE_TASK_SPACE = 6   # TCP outside T + margin and moving away from it
 
 
+def tcp_reach_bounds_m(model) -> list:
+    """Per joint i, an upper bound R_i of the TCP's distance from joint i's axis [m] in any
+    configuration: the lengths of the placements from joint i to the TCP, summed. Moving the
+    joints from q to q' moves the TCP by at most sum_i R_i |q'_i - q_i|. `model` is an
+    `Hc10dtpModel` (a serial chain of revolute joints, the TCP on the last); any other chain
+    gives infinite bounds (no FK is ever skipped)."""
+    try:
+        pin_model = model.model
+        frame = pin_model.frames[model.tcp_frame_id]
+        joints = pin_model.njoints - 1
+        serial = all(pin_model.parents[k] == k - 1 for k in range(1, joints + 1)) and \
+            frame.parentJoint == joints and pin_model.nq == pin_model.nv == joints
+        if not serial:
+            raise ValueError("not a serial chain")
+        lengths = [float(np.linalg.norm(pin_model.jointPlacements[k].translation))
+                   for k in range(1, joints + 1)]
+        tcp_length = float(np.linalg.norm(frame.placement.translation))
+    except (AttributeError, IndexError, ValueError, TypeError):
+        return [math.inf] * 6
+    return [sum(lengths[i + 1:]) + tcp_length for i in range(joints)]
+
+
 def _pulses(q_rad: float, pulses_per_rad: float) -> float:
     """C round() of q * pulses/rad: half away from zero."""
     x = q_rad * pulses_per_rad
@@ -190,6 +216,12 @@ class SetpointValidator:
         self.task_lower_m = [task_space.x_m[0] - m, task_space.y_m[0] - m, task_space.z_m[0] - m]
         self.task_upper_m = [task_space.x_m[1] + m, task_space.y_m[1] + m, task_space.z_m[1] + m]
         self._task_box = tuple(self.task_lower_m) + tuple(self.task_upper_m)
+        # FK skip (module docstring): a reference setpoint (list) with its TCP's clearance inside
+        # T + margin, less a slack far above FK rounding; None until the first FK inside.
+        self._reach_m = tcp_reach_bounds_m(model)
+        self._reference_q = None
+        self._reference_clearance_m = -1.0
+        self.fk_skipped = 0
         self.brake = JerkLimitedBrake(self.limits)
         self.counts = np.zeros(len(ValidationStatus), dtype=np.int64)
         self.q_out = np.zeros(6)
@@ -259,8 +291,25 @@ class SetpointValidator:
             if not -jerk_step <= value - 3.0 * (q1[i] - q2[i]) - q3[i] <= jerk_step:
                 return ValidationStatus.JERK
             i += 1
-        outside = self._outside_m(self.model.tcp_position(self._candidate))
+        reference = self._reference_q
+        if reference is not None:
+            moved = 0.0
+            for value, ref, reach in zip(q, reference, self._reach_m):
+                moved += reach * (value - ref if value >= ref else ref - value)
+            if moved < self._reference_clearance_m:
+                # Proven inside T + margin: what the FK would give (outside 0).
+                self.fk_skipped += 1
+                self._candidate_outside_m = 0.0
+                return ValidationStatus.OK
+        tcp = self.model.tcp_position(self._candidate)
+        outside = self._outside_m(tcp)
         self._candidate_outside_m = outside
+        if outside == 0.0:
+            x, y, z = tcp
+            x_lower, y_lower, z_lower, x_upper, y_upper, z_upper = self._task_box
+            self._reference_clearance_m = min(x - x_lower, x_upper - x, y - y_lower, y_upper - y,
+                                              z - z_lower, z_upper - z) - 1e-9
+            self._reference_q = q
         # Outside T + margin the TCP may only approach T (e.g. from the parked pose), never
         # move further away from it.
         if outside > 0.0 and outside > self._outside_m_sent + 1e-9:
