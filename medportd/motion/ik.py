@@ -182,15 +182,20 @@ class IkSolver:
         # The iterate is also kept as a list: clamping and stepping run in plain Python, which
         # keeps numpy's ufunc machinery (cold at every tick of the loop) out of the solve.
         joints = q.tolist()
-        if not math.isfinite(sum(joints)):
-            q[:] = self._middle
-            joints = q.tolist()
-            finite_rotation = False
         lower, upper = self._lower_list, self._upper_list
-        clamped = [lo if value < lo else hi if value > hi else value
-                   for value, lo, hi in zip(joints, lower, upper)]
-        if clamped != joints:
-            q[:] = joints = clamped
+        j0, j1, j2, j3, j4, j5 = joints
+        l0, l1, l2, l3, l4, l5 = lower
+        u0, u1, u2, u3, u4, u5 = upper
+        # The usual seed (the last solution) is finite and inside the configuration type: one
+        # chain of comparisons (False for NaN) proves both.
+        if not (l0 <= j0 <= u0 and l1 <= j1 <= u1 and l2 <= j2 <= u2 and l3 <= j3 <= u3
+                and l4 <= j4 <= u4 and l5 <= j5 <= u5):
+            if not math.isfinite(sum(joints)):
+                q[:] = self._middle
+                joints = q.tolist()
+                finite_rotation = False
+            q[:] = joints = [lo if value < lo else hi if value > hi else value
+                             for value, lo, hi in zip(joints, lower, upper)]
         result.iterations = 0
         self.kinematics_at_result = False
         target = self._target_position
@@ -242,9 +247,9 @@ class IkSolver:
             if largest > self.max_step_rad:
                 scale = self.max_step_rad / largest
                 steps = [change * scale for change in steps]
-            joints = [lo if value < lo else hi if value > hi else value
-                      for value, lo, hi in zip(map(float.__add__, joints, steps), lower, upper)]
-            q[:] = joints
+            q[:] = joints = [lo if value < lo else hi if value > hi else value
+                             for value, lo, hi in zip(map(float.__add__, joints, steps), lower,
+                                                      upper)]
 
         # The linear part of log6 equals the Euclidean position error to second order (within
         # 1e-8 m at the tolerances), so it is reported as such.

@@ -71,9 +71,9 @@ class MotionStage:
         """One tick toward the TCP target. Leave `velocity_mps` None to give Ruckig a zero target
         velocity, `acceleration_mps2` None for a zero target acceleration."""
         result = self.ik.solve_yaw(position_m, yaw_rad, self.q_ik)
-        self.ik_status = result.status
+        status = self.ik_status = result.status
         self.ik_condition = result.condition
-        if result.status not in (IkStatus.OK, IkStatus.NEAR_SINGULAR):
+        if status is not IkStatus.OK and status is not IkStatus.NEAR_SINGULAR:
             self.smoother_status = self.smoother.stop()
             self._validate()
             if self.status != MotionStatus.HOLD:
