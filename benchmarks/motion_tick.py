@@ -94,6 +94,7 @@ def main(argv=None) -> int:
         stage.track(p, yaw, v, yaw_rate, a, 0.0)
         total[k] = clock() - t0
     counts = stage.validator.counts.copy()
+    fk_skipped = stage.validator.fk_skipped
     # 2) the same parts, timed one by one (a second pass over the trajectory)
     stage.reset(start.q_rad.copy())
     for k, (p, yaw, v, yaw_rate, a) in enumerate(inputs):
@@ -119,7 +120,8 @@ def main(argv=None) -> int:
     print("  parts, timed one by one in a second, back-to-back pass:")
     for name, values in parts.items():
         print(f"  {name:<16} [us]: {percentiles(values)}")
-    print(f"  validator refusals: {int(counts.sum())}, Ruckig errors: {stage.smoother.error_count}")
+    print(f"  validator refusals: {int(counts.sum())}, Ruckig errors: {stage.smoother.error_count}, "
+          f"task-space FK skipped (proven inside T) on {fk_skipped} of {ticks} ticks")
     return 0
 
 

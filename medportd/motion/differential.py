@@ -91,9 +91,12 @@ class DifferentialMap:
         pin.forwardKinematics(model, data, q, qd, self._zero)
         d0, d1, d2, d3, d4, d5 = pin.getFrameClassicalAcceleration(model, data, tcp,
                                                                    lwa).vector.tolist()
-        accel = self._accel
-        accel[:3] = acceleration_mps2
-        a0, a1, a2 = accel[:3].tolist()
+        if type(acceleration_mps2) is np.ndarray and acceleration_mps2.shape == (3,):
+            a0, a1, a2 = acceleration_mps2.tolist()
+        else:
+            accel = self._accel
+            accel[:3] = acceleration_mps2
+            a0, a1, a2 = accel[:3].tolist()
         # a - Jdot qd in plain Python (a numpy ufunc costs more, cold, than six subtractions).
         rhs = self._rhs
         rhs[:] = (a0 - d0, a1 - d1, a2 - d2, -d3, -d4, yaw_acceleration_radps2 - d5)
