@@ -62,6 +62,7 @@ class DifferentialMap:
             jacobian = solver.jacobian_lwa
         else:
             jacobian = pin.computeFrameJacobian(model, data, q, tcp, lwa)
+            solver.data_joints = None           # the data now hold a partial computation
         twist = self._twist
         twist[:3] = velocity_mps
         twist[5] = yaw_rate_radps

@@ -130,6 +130,10 @@ class IkSolver:
         self.pin_data = model.model.createData()
         self._pin_data = self.pin_data
         self.kinematics_at_result = False
+        # The joint positions (list) at which `pin_data` holds the kinematics and joint
+        # Jacobians, or None: a seed equal to them (the last solution, as the stage passes it)
+        # needs no new computeJointJacobians for the first error.
+        self.data_joints = None
         self._tcp = model.tcp_frame_id
         self._local = pin.LOCAL
         self._lwa = pin.LOCAL_WORLD_ALIGNED
@@ -219,7 +223,9 @@ class IkSolver:
         while True:
             # Local-frame error (pinocchio's CLIK formulation); the joint Jacobians run the
             # kinematics, and the frame Jacobian is read from them only when a step is taken.
-            joint_jacobians(model, data, q)
+            if joints != self.data_joints:
+                joint_jacobians(model, data, q)
+                self.data_joints = joints
             error = log6(frame_placement(model, data, fid).actInv(desired)).vector
             e0, e1, e2, e3, e4, e5 = error.tolist()
             position_sq = e0 * e0 + e1 * e1 + e2 * e2
