@@ -64,6 +64,15 @@ class IkStatus(enum.IntEnum):
     INVALID_TARGET = 4
 
 
+# Enum members as module constants: an Enum attribute lookup costs ~0.2 us, which the
+# tick pays a dozen times.
+_IK_INVALID_TARGET = IkStatus.INVALID_TARGET
+_IK_NEAR_SINGULAR = IkStatus.NEAR_SINGULAR
+_IK_NOT_CONVERGED = IkStatus.NOT_CONVERGED
+_IK_OK = IkStatus.OK
+_IK_OUT_OF_RANGE = IkStatus.OUT_OF_RANGE
+
+
 class IkResult:
     """The outcome of one solve. Unpacks as `status, q_rad, condition`.
 
@@ -73,7 +82,7 @@ class IkResult:
                  "rotation_error_rad")
 
     def __init__(self):
-        self.status = IkStatus.NOT_CONVERGED
+        self.status = _IK_NOT_CONVERGED
         self.q_rad = np.zeros(6)
         self.condition = math.inf
         self.iterations = 0
@@ -204,7 +213,7 @@ class IkSolver:
         self.kinematics_at_result = False
         target = self._target_position
         if not (finite_rotation and math.isfinite(sum(target.tolist()))):
-            result.status = IkStatus.INVALID_TARGET
+            result.status = _IK_INVALID_TARGET
             result.condition = math.inf
             result.position_error_m = math.inf
             result.rotation_error_rad = math.inf
@@ -277,11 +286,11 @@ class IkSolver:
         result.condition = largest_sv / smallest_sv if smallest_sv > 0.0 else math.inf
         self._last_condition = result.condition
         if converged:
-            result.status = IkStatus.NEAR_SINGULAR if result.condition > self.max_condition \
-                else IkStatus.OK
+            result.status = _IK_NEAR_SINGULAR if result.condition > self.max_condition \
+                else _IK_OK
         elif any(a <= b for a, b in zip(joints, lower)) or \
                 any(a >= b for a, b in zip(joints, upper)):
-            result.status = IkStatus.OUT_OF_RANGE
+            result.status = _IK_OUT_OF_RANGE
         else:
-            result.status = IkStatus.NOT_CONVERGED
+            result.status = _IK_NOT_CONVERGED
         return result

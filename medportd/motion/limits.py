@@ -144,6 +144,17 @@ class ValidationStatus(enum.IntEnum):
     OUTSIDE_TASK_SPACE = 6   # TCP outside T + margin and moving away from it
 
 
+# Enum members as module constants: an Enum attribute lookup costs ~0.2 us, which the
+# tick pays a dozen times.
+_VALIDATION_INCREMENT = ValidationStatus.INCREMENT
+_VALIDATION_INCREMENT_CHANGE = ValidationStatus.INCREMENT_CHANGE
+_VALIDATION_JERK = ValidationStatus.JERK
+_VALIDATION_NOT_FINITE = ValidationStatus.NOT_FINITE
+_VALIDATION_OK = ValidationStatus.OK
+_VALIDATION_OUTSIDE_TASK_SPACE = ValidationStatus.OUTSIDE_TASK_SPACE
+_VALIDATION_OUT_OF_RANGE = ValidationStatus.OUT_OF_RANGE
+
+
 def tcp_reach_bounds_m(model) -> list:
     """Per joint i, an upper bound R_i of the TCP's distance from joint i's axis [m] in any
     configuration: the lengths of the placements from joint i to the TCP, summed. Moving the
@@ -252,10 +263,10 @@ class SetpointValidator:
         try:
             self._candidate[:] = q_setpoint
         except (ValueError, TypeError):
-            return ValidationStatus.NOT_FINITE
+            return _VALIDATION_NOT_FINITE
         q = self._candidate_list = self._candidate.tolist()
         if not math.isfinite(sum(q)):          # NaN or inf in, NaN or inf out
-            return ValidationStatus.NOT_FINITE
+            return _VALIDATION_NOT_FINITE
         q1, q2, q3, p1, p2 = self._q1, self._q2, self._q3, self._p1, self._p2
         pulses = self._candidate_pulses
         dt = self.cycle_s
@@ -272,12 +283,12 @@ class SetpointValidator:
                     reach = value + stopping_distance_rad(velocity, max(acceleration, 0.0),
                                                           acc_limit, jerk_limit, dt)
                     if value < lower or reach > upper:
-                        return ValidationStatus.OUT_OF_RANGE
+                        return _VALIDATION_OUT_OF_RANGE
                 else:
                     reach = value - stopping_distance_rad(-velocity, max(-acceleration, 0.0),
                                                           acc_limit, jerk_limit, dt)
                     if reach < lower or value > upper:
-                        return ValidationStatus.OUT_OF_RANGE
+                        return _VALIDATION_OUT_OF_RANGE
             # C round() (half away from zero), as `_pulses`.
             x = value * ppr
             p = floor(x + 0.5) if x >= 0.0 else -floor(0.5 - x)
@@ -285,11 +296,11 @@ class SetpointValidator:
             last = p1[i]
             increment = p - last
             if not -inc_max <= increment <= inc_max:
-                return ValidationStatus.INCREMENT
+                return _VALIDATION_INCREMENT
             if not -acc_max <= increment - (last - p2[i]) <= acc_max:
-                return ValidationStatus.INCREMENT_CHANGE
+                return _VALIDATION_INCREMENT_CHANGE
             if not -jerk_step <= value - 3.0 * (q1[i] - q2[i]) - q3[i] <= jerk_step:
-                return ValidationStatus.JERK
+                return _VALIDATION_JERK
             i += 1
         reference = self._reference_q
         if reference is not None:
@@ -300,7 +311,7 @@ class SetpointValidator:
                 # Proven inside T + margin: what the FK would give (outside 0).
                 self.fk_skipped += 1
                 self._candidate_outside_m = 0.0
-                return ValidationStatus.OK
+                return _VALIDATION_OK
         tcp = self.model.tcp_position(self._candidate)
         outside = self._outside_m(tcp)
         self._candidate_outside_m = outside
@@ -313,8 +324,8 @@ class SetpointValidator:
         # Outside T + margin the TCP may only approach T (e.g. from the parked pose), never
         # move further away from it.
         if outside > 0.0 and outside > self._outside_m_sent + 1e-9:
-            return ValidationStatus.OUTSIDE_TASK_SPACE
-        return ValidationStatus.OK
+            return _VALIDATION_OUTSIDE_TASK_SPACE
+        return _VALIDATION_OK
 
     def _outside_m(self, tcp: list) -> float:
         """How far a TCP position lies outside T + margin [m] (0 inside)."""
@@ -331,7 +342,7 @@ class SetpointValidator:
     def validate(self, q_setpoint) -> ValidationStatus:
         """Check one setpoint; afterwards send `q_out` (the setpoint, or the hold)."""
         status = self.check(q_setpoint)
-        if status == ValidationStatus.OK:
+        if status == _VALIDATION_OK:
             # The oldest pulse list drops out of the history: reuse it for the next candidate.
             spare = self._p2
             self._commit(self._candidate_list, self._candidate_pulses)

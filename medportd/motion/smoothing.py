@@ -43,6 +43,16 @@ class SmootherStatus(enum.IntEnum):
     ERROR = 5            # Ruckig raised: a stop cycle (or a hold) was taken instead
 
 
+# Enum members as module constants: an Enum attribute lookup costs ~0.2 us, which the
+# tick pays a dozen times.
+_SMOOTHER_ERROR = SmootherStatus.ERROR
+_SMOOTHER_INVALID_TARGET = SmootherStatus.INVALID_TARGET
+_SMOOTHER_REACHED = SmootherStatus.REACHED
+_SMOOTHER_STOPPED = SmootherStatus.STOPPED
+_SMOOTHER_STOPPING = SmootherStatus.STOPPING
+_SMOOTHER_TRACKING = SmootherStatus.TRACKING
+
+
 def _as_list(values) -> list:
     """A float list from an array (fast path) or any sequence of numbers."""
     return values.tolist() if isinstance(values, np.ndarray) else [float(v) for v in values]
@@ -94,7 +104,7 @@ class JointSmoother:
                               free_velocity.tolist()))
         self.error_count = 0
         self.invalid_target_count = 0
-        self.status = SmootherStatus.STOPPED
+        self.status = _SMOOTHER_STOPPED
 
     @property
     def qd_setpoint(self) -> np.ndarray:
@@ -122,7 +132,7 @@ class JointSmoother:
         self.inp.current_position = self.q_setpoint.tolist()
         self.inp.current_velocity = self._qd_list = self._qd_setpoint.tolist()
         self.inp.current_acceleration = self._qdd_list = self._qdd_setpoint.tolist()
-        self.status = SmootherStatus.STOPPED
+        self.status = _SMOOTHER_STOPPED
 
     def update(self, q_target, qd_target, qdd_target) -> SmootherStatus:
         """One cycle toward the target state (rad, rad/s, rad/s^2; sequences of 6 floats).
@@ -136,7 +146,7 @@ class JointSmoother:
         if not finite:
             self.invalid_target_count += 1
             self.stop()
-            self.status = SmootherStatus.INVALID_TARGET
+            self.status = _SMOOTHER_INVALID_TARGET
             return self.status
         # Clamp in plain Python on the lists the binding needs anyway (numpy ufuncs on six
         # elements cost about a microsecond each). Target velocity within 98 % of the limit;
@@ -179,11 +189,11 @@ class JointSmoother:
         except ruckig.RuckigError:
             self.error_count += 1
             self.stop()
-            self.status = SmootherStatus.ERROR
+            self.status = _SMOOTHER_ERROR
             return self.status
         self._take_output()
-        self.status = SmootherStatus.REACHED if result == self._finished \
-            else SmootherStatus.TRACKING
+        self.status = _SMOOTHER_REACHED if result == self._finished \
+            else _SMOOTHER_TRACKING
         return self.status
 
     def stop(self) -> SmootherStatus:
@@ -203,11 +213,11 @@ class JointSmoother:
             self.qd_setpoint[:] = 0.0
             self.qdd_setpoint[:] = 0.0
             self.reset(self.q_setpoint)
-            self.status = SmootherStatus.ERROR
+            self.status = _SMOOTHER_ERROR
             return self.status
         self._take_output()
-        self.status = SmootherStatus.STOPPED if result == self._finished \
-            else SmootherStatus.STOPPING
+        self.status = _SMOOTHER_STOPPED if result == self._finished \
+            else _SMOOTHER_STOPPING
         return self.status
 
     def _take_output(self) -> None:

@@ -34,6 +34,21 @@ class MotionStatus(enum.IntEnum):
     HOLD = 4         # the validator refused the setpoint: its jerk-limited hold was sent
 
 
+# Enum members as module constants: an Enum attribute lookup costs ~0.2 us, which the
+# tick pays a dozen times.
+_MOTION_HOLD = MotionStatus.HOLD
+_MOTION_IK_FAILED = MotionStatus.IK_FAILED
+_MOTION_STOPPED = MotionStatus.STOPPED
+_MOTION_STOPPING = MotionStatus.STOPPING
+_MOTION_TRACKING = MotionStatus.TRACKING
+_IK_NEAR_SINGULAR = IkStatus.NEAR_SINGULAR
+_IK_OK = IkStatus.OK
+_SMOOTHER_REACHED = SmootherStatus.REACHED
+_SMOOTHER_STOPPED = SmootherStatus.STOPPED
+_SMOOTHER_TRACKING = SmootherStatus.TRACKING
+_VALIDATION_OK = ValidationStatus.OK
+
+
 class MotionStage:
     """IK + smoothing + validation for the HC10DT P TCP (station frame, SI units).
 
@@ -52,10 +67,10 @@ class MotionStage:
                                            self.limits)
         self.q_setpoint = self.validator.q_out
         self.q_ik = np.zeros(6)
-        self.status = MotionStatus.STOPPED
-        self.ik_status = IkStatus.OK
-        self.smoother_status = SmootherStatus.STOPPED
-        self.validation_status = ValidationStatus.OK
+        self.status = _MOTION_STOPPED
+        self.ik_status = _IK_OK
+        self.smoother_status = _SMOOTHER_STOPPED
+        self.validation_status = _VALIDATION_OK
         self.ik_condition = float("nan")
         self._zero3 = np.zeros(3)
 
@@ -64,7 +79,7 @@ class MotionStage:
         self.q_ik[:] = q_rad
         self.smoother.reset(q_rad)
         self.validator.reset(q_rad)
-        self.status = MotionStatus.STOPPED
+        self.status = _MOTION_STOPPED
 
     def track(self, position_m, yaw_rad: float, velocity_mps=None, yaw_rate_radps: float = 0.0,
               acceleration_mps2=None, yaw_acceleration_radps2: float = 0.0) -> MotionStatus:
@@ -73,11 +88,11 @@ class MotionStage:
         result = self.ik.solve_yaw(position_m, yaw_rad, self.q_ik)
         status = self.ik_status = result.status
         self.ik_condition = result.condition
-        if status is not IkStatus.OK and status is not IkStatus.NEAR_SINGULAR:
+        if status is not _IK_OK and status is not _IK_NEAR_SINGULAR:
             self.smoother_status = self.smoother.stop()
             self._validate()
-            if self.status != MotionStatus.HOLD:
-                self.status = MotionStatus.IK_FAILED
+            if self.status != _MOTION_HOLD:
+                self.status = _MOTION_IK_FAILED
             return self.status
         self.q_ik[:] = result.q_rad
         if velocity_mps is None:
@@ -87,27 +102,27 @@ class MotionStage:
                                             yaw_acceleration_radps2)
         self.smoother_status = self.smoother.update(result.q_rad, qd, qdd)
         self._validate()
-        if self.status != MotionStatus.HOLD:
-            self.status = MotionStatus.TRACKING \
-                if self.smoother_status in (SmootherStatus.TRACKING, SmootherStatus.REACHED) \
-                else MotionStatus.STOPPING
+        if self.status != _MOTION_HOLD:
+            self.status = _MOTION_TRACKING \
+                if self.smoother_status in (_SMOOTHER_TRACKING, _SMOOTHER_REACHED) \
+                else _MOTION_STOPPING
         return self.status
 
     def stop(self) -> MotionStatus:
         """One tick of the jerk-limited stop."""
         self.smoother_status = self.smoother.stop()
         self._validate()
-        if self.status != MotionStatus.HOLD:
-            self.status = MotionStatus.STOPPED if self.smoother_status == SmootherStatus.STOPPED \
-                else MotionStatus.STOPPING
+        if self.status != _MOTION_HOLD:
+            self.status = _MOTION_STOPPED if self.smoother_status == _SMOOTHER_STOPPED \
+                else _MOTION_STOPPING
         return self.status
 
     def _validate(self) -> None:
         validator = self.validator
         self.validation_status = validator.validate(self.smoother.q_setpoint)
-        if self.validation_status != ValidationStatus.OK:
+        if self.validation_status != _VALIDATION_OK:
             self.smoother.reset(validator.q_out, validator.velocity_radps,
                                 validator.acceleration_radps2)
-            self.status = MotionStatus.HOLD
+            self.status = _MOTION_HOLD
         else:
-            self.status = MotionStatus.TRACKING
+            self.status = _MOTION_TRACKING
