@@ -243,6 +243,7 @@ class SetpointValidator:
         self._p1 = [0.0] * 6
         self._p2 = [0.0] * 6
         self._candidate = np.zeros(6)
+        self._float64 = self._candidate.dtype
         self._candidate_list = [0.0] * 6
         self._candidate_pulses = [0.0] * 6
         self._candidate_outside_m = 0.0
@@ -260,11 +261,19 @@ class SetpointValidator:
 
     def check(self, q_setpoint) -> ValidationStatus:
         """Classify a proposed setpoint against the sent history without sending it."""
-        try:
-            self._candidate[:] = q_setpoint
-        except (ValueError, TypeError):
-            return _VALIDATION_NOT_FINITE
-        q = self._candidate_list = self._candidate.tolist()
+        if type(q_setpoint) is np.ndarray and q_setpoint.shape == (6,) \
+                and q_setpoint.dtype is self._float64:
+            # The usual case (the smoother's array): the list is all the checks need; the
+            # candidate array is filled only if the FK must run.
+            q = self._candidate_list = q_setpoint.tolist()
+            candidate_filled = False
+        else:
+            try:
+                self._candidate[:] = q_setpoint
+            except (ValueError, TypeError):
+                return _VALIDATION_NOT_FINITE
+            q = self._candidate_list = self._candidate.tolist()
+            candidate_filled = True
         if not math.isfinite(sum(q)):          # NaN or inf in, NaN or inf out
             return _VALIDATION_NOT_FINITE
         q1, q2, q3, p1, p2 = self._q1, self._q2, self._q3, self._p1, self._p2
@@ -312,6 +321,8 @@ class SetpointValidator:
                 self.fk_skipped += 1
                 self._candidate_outside_m = 0.0
                 return _VALIDATION_OK
+        if not candidate_filled:
+            self._candidate[:] = q
         tcp = self.model.tcp_position(self._candidate)
         outside = self._outside_m(tcp)
         self._candidate_outside_m = outside
