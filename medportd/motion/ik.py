@@ -276,10 +276,9 @@ class IkSolver:
         # The station-aligned TCP Jacobian at the returned q, kept for the differential map.
         jacobian = self.jacobian_lwa = frame_jacobian(model, data, fid, self._lwa)
         self.kinematics_at_result = True
-        # Condition number: sqrt of the eigenvalue ratio of J J^T (the same in the local and
-        # the station-aligned frame: they differ by a rotation).
-        # The singular values of J directly (one Jacobi SVD) cost less than forming J J^T
-        # (a BLAS call) and its eigenvalues: condition = sigma_max / sigma_min.
+        # Condition number sigma_max / sigma_min (the same in the local and the station-aligned
+        # frame: they differ by a rotation). One Jacobi SVD of J costs less than forming J J^T
+        # (a BLAS call) and solving for its eigenvalues.
         svd = self._svd
         svd.compute(jacobian)
         largest_sv, *_, smallest_sv = svd.singularValues().tolist()

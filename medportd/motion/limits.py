@@ -190,7 +190,8 @@ class SetpointValidator:
     `validate`, `q_out` (preallocated) is the value to send: the setpoint itself when the status
     is OK, otherwise the next sample of a jerk-limited stop from the last sent state.
     `velocity_radps` / `acceleration_radps2` estimate the sent state (for re-syncing a
-    smoother). `counts[status]` counts refusals per reason. Never raises on bad values.
+    smoother). `counts[status]` counts refusals per reason; `fk_skipped` counts checks whose
+    task-space FK the reach bound made unnecessary. Never raises on bad values.
 
     The per-axis checks run in plain Python over lists: numpy's reductions cost several
     microseconds each on 6-element arrays, a loop over six floats about one."""
