@@ -35,7 +35,8 @@ Statuses (`IkStatus`), in order of precedence:
 
 The condition number is that of the 6x6 TCP Jacobian J (rows: linear velocity [m/s] then
 angular velocity [rad/s], per rad/s of joint speed; the same in the TCP and the station-aligned
-frame), computed as sqrt(eig_max / eig_min) of J J^T at the returned q.
+frame), computed as sigma_max / sigma_min (Jacobi SVD; = sqrt(eig_max / eig_min) of J J^T) at
+the returned q.
 
 Everything is preallocated; `solve` allocates only pinocchio's returned Jacobian and a few
 fixed-size temporaries per iteration. Reductions over numpy arrays (`any`, `all`, `max`) cost
@@ -63,6 +64,15 @@ class IkStatus(enum.IntEnum):
     INVALID_TARGET = 4
 
 
+# Enum members as module constants: an Enum attribute lookup costs ~0.2 us, which the
+# tick pays a dozen times.
+_IK_INVALID_TARGET = IkStatus.INVALID_TARGET
+_IK_NEAR_SINGULAR = IkStatus.NEAR_SINGULAR
+_IK_NOT_CONVERGED = IkStatus.NOT_CONVERGED
+_IK_OK = IkStatus.OK
+_IK_OUT_OF_RANGE = IkStatus.OUT_OF_RANGE
+
+
 class IkResult:
     """The outcome of one solve. Unpacks as `status, q_rad, condition`.
 
@@ -72,7 +82,7 @@ class IkResult:
                  "rotation_error_rad")
 
     def __init__(self):
-        self.status = IkStatus.NOT_CONVERGED
+        self.status = _IK_NOT_CONVERGED
         self.q_rad = np.zeros(6)
         self.condition = math.inf
         self.iterations = 0
@@ -113,30 +123,55 @@ class IkSolver:
         self._target_position = self._desired.translation
         self._target_rotation = self._desired.rotation
         self._error = np.zeros(6)
-        self._q = np.zeros(6)
+        # The iterate is the result's array (no copy at the end of a solve).
+        self._q = self.result.q_rad
         self._llt = eigenpy.LLT(6)
         self._lu = eigenpy.PartialPivLU(6)
         self._last_condition = math.inf
         # Below this squared error (m^2 + rad^2) a well-conditioned step is a plain Newton step.
         self._newton_region_sq = 1e-3
-        self._eigen = eigenpy.SelfAdjointEigenSolver(6)
-        self._eigenvalues_only = eigenpy.DecompositionOptions.EigenvaluesOnly
+        self._svd = eigenpy.NoPrecondJacobiSVD(6, 6)
         self._pin_model = model.model
-        self._pin_data = model.data
+        # The solver's own pinocchio data: after a solve that ran the iteration it holds the
+        # kinematics and joint Jacobians at `result.q_rad` (`kinematics_at_result`), and
+        # `jacobian_lwa` the TCP Jacobian there (station-aligned, linear rows first), which the
+        # differential map reuses instead of recomputing them.
+        self.pin_data = model.model.createData()
+        self._pin_data = self.pin_data
+        self.kinematics_at_result = False
+        # The joint positions (list) at which `pin_data` holds the kinematics and joint
+        # Jacobians, or None: a seed equal to them (the last solution, as the stage passes it)
+        # needs no new computeJointJacobians for the first error.
+        self.data_joints = None
         self._tcp = model.tcp_frame_id
         self._local = pin.LOCAL
+        self._lwa = pin.LOCAL_WORLD_ALIGNED
+        self.jacobian_lwa = np.zeros((6, 6))
+        # True while the target rotation's third row and column are (0, 0, 1): solve_yaw then
+        # writes only the four yaw entries.
+        self._level_target = True
 
     # ---- targets -------------------------------------------------------------------------
 
     def solve_yaw(self, position_m, yaw_rad: float, q_seed) -> IkResult:
         """TCP at `position_m` (station frame) with the gripper level and yawed by `yaw_rad`."""
         c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-        self._target_rotation.flat[:] = (c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
+        rotation = self._target_rotation
+        if not self._level_target:
+            rotation.flat[:] = (c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
+            self._level_target = True
+        else:
+            # Four scalar writes cost a third of one sequence assignment to `flat`.
+            rotation[0, 0] = c
+            rotation[0, 1] = -s
+            rotation[1, 0] = s
+            rotation[1, 1] = c
         return self._solve(position_m, q_seed, finite_rotation=math.isfinite(yaw_rad))
 
     def solve(self, position_m, rotation, q_seed) -> IkResult:
         """TCP at `position_m` with orientation `rotation` (3x3, station <- TCP; a proper
         rotation matrix)."""
+        self._level_target = False
         try:
             self._target_rotation[:] = rotation
         except (ValueError, TypeError):
@@ -157,16 +192,28 @@ class IkSolver:
             self._target_position[:] = math.nan
             q[:] = math.nan
         # A sum is NaN or inf exactly when an element is (or the values are absurd).
-        if not math.isfinite(sum(q.tolist())):
-            q[:] = self._middle
-            finite_rotation = False
-        np.maximum(q, self.lower_rad, out=q)
-        np.minimum(q, self.upper_rad, out=q)
+        # The iterate is also kept as a list: clamping and stepping run in plain Python, which
+        # keeps numpy's ufunc machinery (cold at every tick of the loop) out of the solve.
+        joints = q.tolist()
+        lower, upper = self._lower_list, self._upper_list
+        j0, j1, j2, j3, j4, j5 = joints
+        l0, l1, l2, l3, l4, l5 = lower
+        u0, u1, u2, u3, u4, u5 = upper
+        # The usual seed (the last solution) is finite and inside the configuration type: one
+        # chain of comparisons (False for NaN) proves both.
+        if not (l0 <= j0 <= u0 and l1 <= j1 <= u1 and l2 <= j2 <= u2 and l3 <= j3 <= u3
+                and l4 <= j4 <= u4 and l5 <= j5 <= u5):
+            if not math.isfinite(sum(joints)):
+                q[:] = self._middle
+                joints = q.tolist()
+                finite_rotation = False
+            q[:] = joints = [lo if value < lo else hi if value > hi else value
+                             for value, lo, hi in zip(joints, lower, upper)]
         result.iterations = 0
+        self.kinematics_at_result = False
         target = self._target_position
         if not (finite_rotation and math.isfinite(sum(target.tolist()))):
-            result.q_rad[:] = q
-            result.status = IkStatus.INVALID_TARGET
+            result.status = _IK_INVALID_TARGET
             result.condition = math.inf
             result.position_error_m = math.inf
             result.rotation_error_rad = math.inf
@@ -174,28 +221,31 @@ class IkSolver:
         desired = self._desired
 
         model, data, fid = self._pin_model, self._pin_data, self._tcp
+        joint_jacobians, frame_placement = pin.computeJointJacobians, pin.updateFramePlacement
+        frame_jacobian, log6 = pin.getFrameJacobian, pin.log6
         converged = False
         position_error = rotation_error = math.inf
         iteration = 0
+        max_iterations = self.max_iterations
         tol_p, tol_r = self.position_tolerance_m, self.rotation_tolerance_rad
         newton = self._newton_region_sq
-        jacobian = offset = None
         while True:
-            # Local-frame error and Jacobian (pinocchio's CLIK formulation). computeFrameJacobian
-            # with LOCAL does not update data.oMi: the joint Jacobians run the kinematics.
-            pin.computeJointJacobians(model, data, q)
-            offset = pin.updateFramePlacement(model, data, fid).actInv(desired)
-            jacobian = pin.getFrameJacobian(model, data, fid, self._local)
-            error = pin.log6(offset).vector
+            # Local-frame error (pinocchio's CLIK formulation); the joint Jacobians run the
+            # kinematics, and the frame Jacobian is read from them only when a step is taken.
+            if joints != self.data_joints:
+                joint_jacobians(model, data, q)
+                self.data_joints = joints
+            error = log6(frame_placement(model, data, fid).actInv(desired)).vector
             e0, e1, e2, e3, e4, e5 = error.tolist()
             position_sq = e0 * e0 + e1 * e1 + e2 * e2
             rotation_sq = e3 * e3 + e4 * e4 + e5 * e5
             if position_sq <= tol_p * tol_p and rotation_sq <= tol_r * tol_r:
                 converged = True
                 break
-            if iteration >= self.max_iterations:
+            if iteration >= max_iterations:
                 break
             iteration += 1
+            jacobian = frame_jacobian(model, data, fid, self._local)
             if position_sq + rotation_sq < newton and self._last_condition <= self.max_condition:
                 # Close to the solution and well conditioned: Sugihara's damping is ~lambda0^2,
                 # so the step is Newton's; an LU solve of J is several times cheaper.
@@ -207,12 +257,14 @@ class IkSolver:
                 jjt.flat[::7] += position_sq + rotation_sq + self.damping_sq
                 self._llt.compute(jjt)
                 step = jacobian.T @ self._llt.solve(error)
-            largest = max(map(abs, step.tolist()))
+            steps = step.tolist()
+            largest = max(map(abs, steps))
             if largest > self.max_step_rad:
-                step *= self.max_step_rad / largest
-            q += step
-            np.maximum(q, self.lower_rad, out=q)
-            np.minimum(q, self.upper_rad, out=q)
+                scale = self.max_step_rad / largest
+                steps = [change * scale for change in steps]
+            q[:] = joints = [lo if value < lo else hi if value > hi else value
+                             for value, lo, hi in zip(map(float.__add__, joints, steps), lower,
+                                                      upper)]
 
         # The linear part of log6 equals the Euclidean position error to second order (within
         # 1e-8 m at the tolerances), so it is reported as such.
@@ -221,19 +273,23 @@ class IkSolver:
         result.iterations = iteration
         result.position_error_m = position_error
         result.rotation_error_rad = rotation_error
-        result.q_rad[:] = q
-        # Condition number: sqrt of the eigenvalue ratio of J J^T (the same in the local and
-        # the station-aligned frame: they differ by a rotation).
-        self._eigen.compute(jacobian @ jacobian.T, self._eigenvalues_only)
-        smallest, *_, largest_eig = self._eigen.eigenvalues().tolist()
-        result.condition = math.sqrt(largest_eig / smallest) if smallest > 0.0 else math.inf
+        # The station-aligned TCP Jacobian at the returned q, kept for the differential map.
+        jacobian = self.jacobian_lwa = frame_jacobian(model, data, fid, self._lwa)
+        self.kinematics_at_result = True
+        # Condition number sigma_max / sigma_min (the same in the local and the station-aligned
+        # frame: they differ by a rotation). One Jacobi SVD of J costs less than forming J J^T
+        # (a BLAS call) and solving for its eigenvalues.
+        svd = self._svd
+        svd.compute(jacobian)
+        largest_sv, *_, smallest_sv = svd.singularValues().tolist()
+        result.condition = largest_sv / smallest_sv if smallest_sv > 0.0 else math.inf
         self._last_condition = result.condition
         if converged:
-            result.status = IkStatus.NEAR_SINGULAR if result.condition > self.max_condition \
-                else IkStatus.OK
-        elif any(a <= b for a, b in zip(q.tolist(), self._lower_list)) or \
-                any(a >= b for a, b in zip(q.tolist(), self._upper_list)):
-            result.status = IkStatus.OUT_OF_RANGE
+            result.status = _IK_NEAR_SINGULAR if result.condition > self.max_condition \
+                else _IK_OK
+        elif any(a <= b for a, b in zip(joints, lower)) or \
+                any(a >= b for a, b in zip(joints, upper)):
+            result.status = _IK_OUT_OF_RANGE
         else:
-            result.status = IkStatus.NOT_CONVERGED
+            result.status = _IK_NOT_CONVERGED
         return result

@@ -23,7 +23,11 @@ together with the distance a jerk-limited stop from the setpoint's state would s
 per-cycle increment and increment change, in pulses exactly as the controller computes them;
 the per-cycle jerk (third difference) within the jerk limit; the TCP (by FK) inside T plus
 `catch.task_space.margin_m` — or, while it is still outside (coming from the parked pose, or
-after a hold), not further from T than the last sent setpoint. On any violation the value is
+after a hold), not further from T than the last sent setpoint. The FK is skipped when a bound
+proves the answer: no joint motion moves the TCP further than sum_i R_i |q_i - q_ref_i|, with
+R_i the summed link lengths from joint i to the TCP (`tcp_reach_bounds_m`), so a setpoint that
+close to a reference setpoint whose TCP (by FK) lies deeper than that inside T + margin has its
+TCP inside too — the same decision the FK gives. On any violation the value is
 not sent: `q_out` becomes the next sample of a jerk-limited stop from the last sent state
 (`JerkLimitedBrake`, independent of Ruckig), the violation is counted in `counts[status]`, and
 the status says why.
@@ -140,6 +144,39 @@ class ValidationStatus(enum.IntEnum):
     OUTSIDE_TASK_SPACE = 6   # TCP outside T + margin and moving away from it
 
 
+# Enum members as module constants: an Enum attribute lookup costs ~0.2 us, which the
+# tick pays a dozen times.
+_VALIDATION_INCREMENT = ValidationStatus.INCREMENT
+_VALIDATION_INCREMENT_CHANGE = ValidationStatus.INCREMENT_CHANGE
+_VALIDATION_JERK = ValidationStatus.JERK
+_VALIDATION_NOT_FINITE = ValidationStatus.NOT_FINITE
+_VALIDATION_OK = ValidationStatus.OK
+_VALIDATION_OUTSIDE_TASK_SPACE = ValidationStatus.OUTSIDE_TASK_SPACE
+_VALIDATION_OUT_OF_RANGE = ValidationStatus.OUT_OF_RANGE
+
+
+def tcp_reach_bounds_m(model) -> list:
+    """Per joint i, an upper bound R_i of the TCP's distance from joint i's axis [m] in any
+    configuration: the lengths of the placements from joint i to the TCP, summed. Moving the
+    joints from q to q' moves the TCP by at most sum_i R_i |q'_i - q_i|. `model` is an
+    `Hc10dtpModel` (a serial chain of revolute joints, the TCP on the last); any other chain
+    gives infinite bounds (no FK is ever skipped)."""
+    try:
+        pin_model = model.model
+        frame = pin_model.frames[model.tcp_frame_id]
+        joints = pin_model.njoints - 1
+        serial = all(pin_model.parents[k] == k - 1 for k in range(1, joints + 1)) and \
+            frame.parentJoint == joints and pin_model.nq == pin_model.nv == joints
+        if not serial:
+            raise ValueError("not a serial chain")
+        lengths = [float(np.linalg.norm(pin_model.jointPlacements[k].translation))
+                   for k in range(1, joints + 1)]
+        tcp_length = float(np.linalg.norm(frame.placement.translation))
+    except (AttributeError, IndexError, ValueError, TypeError):
+        return [math.inf] * 6
+    return [sum(lengths[i + 1:]) + tcp_length for i in range(joints)]
+
+
 def _pulses(q_rad: float, pulses_per_rad: float) -> float:
     """C round() of q * pulses/rad: half away from zero."""
     x = q_rad * pulses_per_rad
@@ -153,7 +190,8 @@ class SetpointValidator:
     `validate`, `q_out` (preallocated) is the value to send: the setpoint itself when the status
     is OK, otherwise the next sample of a jerk-limited stop from the last sent state.
     `velocity_radps` / `acceleration_radps2` estimate the sent state (for re-syncing a
-    smoother). `counts[status]` counts refusals per reason. Never raises on bad values.
+    smoother). `counts[status]` counts refusals per reason; `fk_skipped` counts checks whose
+    task-space FK the reach bound made unnecessary. Never raises on bad values.
 
     The per-axis checks run in plain Python over lists: numpy's reductions cost several
     microseconds each on 6-element arrays, a loop over six floats about one."""
@@ -184,9 +222,18 @@ class SetpointValidator:
                               self.jerk_step_rad.tolist(),
                               self.limits.acceleration_radps2.tolist(),
                               self.limits.jerk_radps3.tolist()))
+        # The same per-axis constants with the safe band first, for `check`'s loop.
+        self._check_axes = [band + axis for band, axis in zip(self._safe_band, self._axes)]
         m = task_space.margin_m
         self.task_lower_m = [task_space.x_m[0] - m, task_space.y_m[0] - m, task_space.z_m[0] - m]
         self.task_upper_m = [task_space.x_m[1] + m, task_space.y_m[1] + m, task_space.z_m[1] + m]
+        self._task_box = tuple(self.task_lower_m) + tuple(self.task_upper_m)
+        # FK skip (module docstring): a reference setpoint (list) with its TCP's clearance inside
+        # T + margin, less a slack far above FK rounding; None until the first FK inside.
+        self._reach_m = tcp_reach_bounds_m(model)
+        self._reference_q = None
+        self._reference_clearance_m = -1.0
+        self.fk_skipped = 0
         self.brake = JerkLimitedBrake(self.limits)
         self.counts = np.zeros(len(ValidationStatus), dtype=np.int64)
         self.q_out = np.zeros(6)
@@ -197,6 +244,7 @@ class SetpointValidator:
         self._p1 = [0.0] * 6
         self._p2 = [0.0] * 6
         self._candidate = np.zeros(6)
+        self._float64 = self._candidate.dtype
         self._candidate_list = [0.0] * 6
         self._candidate_pulses = [0.0] * 6
         self._candidate_outside_m = 0.0
@@ -214,21 +262,30 @@ class SetpointValidator:
 
     def check(self, q_setpoint) -> ValidationStatus:
         """Classify a proposed setpoint against the sent history without sending it."""
-        try:
-            self._candidate[:] = q_setpoint
-        except (ValueError, TypeError):
-            return ValidationStatus.NOT_FINITE
-        q = self._candidate_list = self._candidate.tolist()
+        if type(q_setpoint) is np.ndarray and q_setpoint.shape == (6,) \
+                and q_setpoint.dtype is self._float64:
+            # The usual case (the smoother's array): the list is all the checks need; the
+            # candidate array is filled only if the FK must run.
+            q = self._candidate_list = q_setpoint.tolist()
+            candidate_filled = False
+        else:
+            try:
+                self._candidate[:] = q_setpoint
+            except (ValueError, TypeError):
+                return _VALIDATION_NOT_FINITE
+            q = self._candidate_list = self._candidate.tolist()
+            candidate_filled = True
         if not math.isfinite(sum(q)):          # NaN or inf in, NaN or inf out
-            return ValidationStatus.NOT_FINITE
+            return _VALIDATION_NOT_FINITE
         q1, q2, q3, p1, p2 = self._q1, self._q2, self._q3, self._p1, self._p2
         pulses = self._candidate_pulses
         dt = self.cycle_s
-        band = self._safe_band
-        for i, (lower, upper, ppr, inc_max, acc_max, jerk_step, acc_limit, jerk_limit) \
-                in enumerate(self._axes):
+        floor = math.floor
+        i = 0
+        # Chained comparisons instead of abs(): the same test for finite values, no call.
+        for safe_lower, safe_upper, lower, upper, ppr, inc_max, acc_max, jerk_step, acc_limit, \
+                jerk_limit in self._check_axes:
             value = q[i]
-            safe_lower, safe_upper = band[i]
             if not safe_lower <= value <= safe_upper:
                 velocity = (value - q1[i]) / dt
                 acceleration = (value - 2.0 * q1[i] + q2[i]) / (dt * dt)
@@ -236,43 +293,72 @@ class SetpointValidator:
                     reach = value + stopping_distance_rad(velocity, max(acceleration, 0.0),
                                                           acc_limit, jerk_limit, dt)
                     if value < lower or reach > upper:
-                        return ValidationStatus.OUT_OF_RANGE
+                        return _VALIDATION_OUT_OF_RANGE
                 else:
                     reach = value - stopping_distance_rad(-velocity, max(-acceleration, 0.0),
                                                           acc_limit, jerk_limit, dt)
                     if reach < lower or value > upper:
-                        return ValidationStatus.OUT_OF_RANGE
+                        return _VALIDATION_OUT_OF_RANGE
+            # C round() (half away from zero), as `_pulses`.
             x = value * ppr
-            p = math.copysign(math.floor(abs(x) + 0.5), x)
+            p = floor(x + 0.5) if x >= 0.0 else -floor(0.5 - x)
             pulses[i] = p
-            increment = p - p1[i]
-            if abs(increment) > inc_max:
-                return ValidationStatus.INCREMENT
-            if abs(increment - (p1[i] - p2[i])) > acc_max:
-                return ValidationStatus.INCREMENT_CHANGE
-            if abs(value - 3.0 * (q1[i] - q2[i]) - q3[i]) > jerk_step:
-                return ValidationStatus.JERK
-        outside = self._outside_m(self.model.tcp_position(self._candidate))
+            last = p1[i]
+            increment = p - last
+            if not -inc_max <= increment <= inc_max:
+                return _VALIDATION_INCREMENT
+            if not -acc_max <= increment - (last - p2[i]) <= acc_max:
+                return _VALIDATION_INCREMENT_CHANGE
+            if not -jerk_step <= value - 3.0 * (q1[i] - q2[i]) - q3[i] <= jerk_step:
+                return _VALIDATION_JERK
+            i += 1
+        reference = self._reference_q
+        if reference is not None:
+            moved = 0.0
+            for value, ref, reach in zip(q, reference, self._reach_m):
+                moved += reach * (value - ref if value >= ref else ref - value)
+            if moved < self._reference_clearance_m:
+                # Proven inside T + margin: what the FK would give (outside 0).
+                self.fk_skipped += 1
+                self._candidate_outside_m = 0.0
+                return _VALIDATION_OK
+        if not candidate_filled:
+            self._candidate[:] = q
+        tcp = self.model.tcp_position(self._candidate)
+        outside = self._outside_m(tcp)
         self._candidate_outside_m = outside
+        if outside == 0.0:
+            x, y, z = tcp
+            x_lower, y_lower, z_lower, x_upper, y_upper, z_upper = self._task_box
+            self._reference_clearance_m = min(x - x_lower, x_upper - x, y - y_lower, y_upper - y,
+                                              z - z_lower, z_upper - z) - 1e-9
+            self._reference_q = q
         # Outside T + margin the TCP may only approach T (e.g. from the parked pose), never
         # move further away from it.
         if outside > 0.0 and outside > self._outside_m_sent + 1e-9:
-            return ValidationStatus.OUTSIDE_TASK_SPACE
-        return ValidationStatus.OK
+            return _VALIDATION_OUTSIDE_TASK_SPACE
+        return _VALIDATION_OK
 
     def _outside_m(self, tcp: list) -> float:
         """How far a TCP position lies outside T + margin [m] (0 inside)."""
-        total = 0.0
-        for value, lower, upper in zip(tcp, self.task_lower_m, self.task_upper_m):
-            gap = lower - value if value < lower else value - upper if value > upper else 0.0
-            total += gap * gap
-        return math.sqrt(total)
+        x, y, z = tcp
+        x_lower, y_lower, z_lower, x_upper, y_upper, z_upper = self._task_box
+        gap = x_lower - x if x < x_lower else x - x_upper if x > x_upper else 0.0
+        total = gap * gap
+        gap = y_lower - y if y < y_lower else y - y_upper if y > y_upper else 0.0
+        total += gap * gap
+        gap = z_lower - z if z < z_lower else z - z_upper if z > z_upper else 0.0
+        total += gap * gap
+        return math.sqrt(total) if total > 0.0 else 0.0
 
     def validate(self, q_setpoint) -> ValidationStatus:
         """Check one setpoint; afterwards send `q_out` (the setpoint, or the hold)."""
         status = self.check(q_setpoint)
-        if status == ValidationStatus.OK:
-            self._commit(self._candidate_list, list(self._candidate_pulses))
+        if status == _VALIDATION_OK:
+            # The oldest pulse list drops out of the history: reuse it for the next candidate.
+            spare = self._p2
+            self._commit(self._candidate_list, self._candidate_pulses)
+            self._candidate_pulses = spare
             self._outside_m_sent = self._candidate_outside_m
             self.holding = False
         else:
