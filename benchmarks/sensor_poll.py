@@ -11,7 +11,7 @@ readable (one new frame waiting on each):
 Also times the polls when nothing waits, and each decoder alone. Prints percentiles in
 microseconds; the target is p99 <= 50 us for the two polls with a frame waiting.
 
-Run: python benchmarks/sensor_poll.py [--ticks N] [--deployed-ticks N]
+Run: python benchmarks/sensor_poll.py [--ticks N] [--deployed-ticks N] [--cpu N]
 """
 
 from __future__ import annotations
@@ -154,14 +154,21 @@ def deployed(ticks: int, tick_shaped: bool = False):
 
 
 def main() -> int:
+    global MEASURING_CPU
     parser = argparse.ArgumentParser()
     parser.add_argument("--ticks", type=int, default=20000, help="in-process lockstep ticks")
     parser.add_argument("--deployed-ticks", type=int, default=5000,
                         help="ticks against the simulators as separate programs (250 Hz)")
+    parser.add_argument("--cpu", type=int, default=MEASURING_CPU, metavar="N",
+                        help="CPU the measuring loop is pinned to (default: the highest one, "
+                        "as rt.cpus does for the daemon); the simulators run on the others")
     parser.add_argument("--fifo", type=int, default=50, metavar="PRIORITY",
                         help="run the measuring loop SCHED_FIFO with memory locked, as the "
                         "daemon does (0: stay SCHED_OTHER); the simulators stay SCHED_OTHER")
     args = parser.parse_args()
+    if args.cpu not in ALL_CPUS:
+        parser.error(f"--cpu {args.cpu}: this process may run on CPUs {sorted(ALL_CPUS)} only")
+    MEASURING_CPU = args.cpu
     scheduling = "SCHED_OTHER"
     if args.fifo:
         scheduling = realtime(args.fifo)
