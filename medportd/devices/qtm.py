@@ -51,6 +51,10 @@ _STREAMING = 4          # LinkState.STREAMING, as a plain int for the hot path
 _CLOSED = 0
 _NOT_DATA = codec.Reject.NOT_DATA
 _NO_MORE_DATA = int(codec.PacketType.NO_MORE_DATA)
+_DATA = int(codec.PacketType.DATA)
+_C6D_RES = int(codec.ComponentType.C6D_RESIDUAL)
+_DATA_OFFSET = codec.DATA_OFFSET
+_EIGHT_UNUSED = (None,) * 8       # the fast unpack's header fields, for the general decoder
 
 
 class LinkState(IntEnum):
@@ -156,6 +160,9 @@ class QtmClient:
         self._tcp_poller = select.poll()
         self._udp_poller = select.poll()
         self._polls_to_tcp_check = TCP_CHECK_EVERY
+        self._fast = None                   # set with the parameters (_set_body)
+        self._fast_bytes = 1 << 30          # no datagram is this long: the general decoder
+        self._fast_body_count = -1
         self._stream = codec.PacketStream()
         self._host_ip: str | None = None
         self._udp_port = 0
@@ -276,77 +283,103 @@ class QtmClient:
                 n, address = udp.recvfrom_into(buf)
             except (BlockingIOError, InterruptedError):
                 return None
-            return self._drain_udp(udp, buf, n, address)
+            # The drain, inlined (this runs cache-cold once per tick: every call and attribute
+            # look-up saved shows). For each datagram: the usual packet -- one 6D-residual
+            # component with the body count of the parameters -- is decoded by one unpack of
+            # headers and body together (`_fast`, built from the codec's layouts when the
+            # parameters arrive); anything else goes through codec.decode_pose.
+            counters = self.counters
+            fast = self._fast
+            best = None
+            while True:
+                counters.datagrams += 1
+                if address[0] != self._host_ip:
+                    counters.foreign += 1
+                else:
+                    if n >= self._fast_bytes:
+                        fields = fast(buf)
+                        if fields[0] == n and fields[1] == _DATA and fields[4] == 1 and \
+                                fields[6] == _C6D_RES and fields[5] == n - _DATA_OFFSET and \
+                                fields[7] == self._fast_body_count and \
+                                fields[5] == 16 + 52 * fields[7]:
+                            reject = 0
+                            timestamp_us = fields[2]
+                            frame = fields[3]
+                        else:
+                            reject, timestamp_us, frame, fields = self._decode_general(buf, n)
+                    else:
+                        reject, timestamp_us, frame, fields = self._decode_general(buf, n)
+                    if reject:
+                        if reject == _NOT_DATA and n == 8 and buf[4] == _NO_MORE_DATA:
+                            counters.no_more_data += 1
+                        else:
+                            counters.rejected += 1
+                            counters.last_reject = reject
+                    elif frame == self._last_frame + 1 and \
+                            timestamp_us >= self._last_timestamp_us:
+                        self._last_frame = frame        # the usual case, inlined
+                        self._last_timestamp_us = timestamp_us
+                        self._dropped_streak = 0
+                        counters.frames += 1
+                        best = fields
+                    elif self._accept(frame, timestamp_us):
+                        best = fields
+                # poll(0) says when to stop: cheaper than a would-block exception.
+                if not self._udp_poller.poll(0):
+                    break
+                try:
+                    n, address = udp.recvfrom_into(buf)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:
+                    break      # e.g. ECONNREFUSED echoed from an ICMP error: nothing to read
+            best_rx = self._clock_ns()
+            if best is None:
+                return None
+            pose = self._pose
+            pose.frame = best[3]
+            pose.timestamp_us = best[2]
+            pose.rx_ns = best_rx
+            # best[8:21]: x, y, z (mm), the 9 column-major matrix entries, the residual (mm).
+            if math.isfinite(best[8] + best[9] + best[10] + best[11] + best[12] + best[13]
+                             + best[14] + best[15] + best[16] + best[17] + best[18] + best[19]):
+                pose.tracked = True
+                # R[row][col] = wire[3 * col + row]: the wire is column-major.
+                _POSE_VALUES.pack_into(pose._storage, 0, best[8] * 1e-3, best[9] * 1e-3,
+                                       best[10] * 1e-3, best[11], best[14], best[17], best[12],
+                                       best[15], best[18], best[13], best[16], best[19])
+                if self._world is not None:
+                    self._map_axes(pose)
+                pose.residual_mm = best[20]
+            else:
+                counters.nan_frames += 1
+                pose.tracked = False
+                _POSE_VALUES.pack_into(pose._storage, 0, *_NAN12)
+                pose.residual_mm = math.nan
+            return pose
         except Exception:       # the wall: a device never raises out of poll()
             self.counters.rejected += 1
             return None
 
-    def _drain_udp(self, udp, buf, n: int, address):
-        """Handle the datagram already read, then every other one waiting (poll(0) says when
-        to stop: cheaper than a would-block exception)."""
-        counters = self.counters
-        host_ip = self._host_ip
-        body_index = self.body_index
-        body_count = len(self.body_names)
-        decode = codec.decode_pose
-        more = self._udp_poller.poll
-        best = None
-        best_frame = best_timestamp = 0
-        while True:
-            counters.datagrams += 1
-            if address[0] != host_ip:
-                counters.foreign += 1
-            else:
-                reject, timestamp_us, frame, values = decode(buf, n, body_index, body_count)
-                if reject:
-                    if reject == _NOT_DATA and n == 8 and buf[4] == _NO_MORE_DATA:
-                        counters.no_more_data += 1
-                    else:
-                        counters.rejected += 1
-                        counters.last_reject = reject
-                elif frame == self._last_frame + 1 and timestamp_us >= self._last_timestamp_us:
-                    self._last_frame = frame        # the usual case, inlined
-                    self._last_timestamp_us = timestamp_us
-                    self._dropped_streak = 0
-                    counters.frames += 1
-                    best = values
-                    best_frame = frame
-                    best_timestamp = timestamp_us
-                elif self._accept(frame, timestamp_us):
-                    best = values
-                    best_frame = frame
-                    best_timestamp = timestamp_us
-            if not more(0):
-                break
-            try:
-                n, address = udp.recvfrom_into(buf)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:
-                break          # e.g. ECONNREFUSED echoed from an ICMP error: nothing to read
-        best_rx = self._clock_ns()
-        if best is None:
-            return None
-        pose = self._pose
-        pose.frame = best_frame
-        pose.timestamp_us = best_timestamp
-        pose.rx_ns = best_rx
-        if math.isfinite(best[0] + best[1] + best[2] + best[3] + best[4] + best[5] + best[6]
-                         + best[7] + best[8] + best[9] + best[10] + best[11]):
-            pose.tracked = True
-            # R[row][col] = wire[3 * col + row]: the wire is column-major.
-            _POSE_VALUES.pack_into(pose._storage, 0, best[0] * 1e-3, best[1] * 1e-3,
-                                   best[2] * 1e-3, best[3], best[6], best[9], best[4], best[7],
-                                   best[10], best[5], best[8], best[11])
-            if self._world is not None:
-                self._map_axes(pose)
-            pose.residual_mm = best[12]
-        else:
-            counters.nan_frames += 1
-            pose.tracked = False
-            _POSE_VALUES.pack_into(pose._storage, 0, *_NAN12)
-            pose.residual_mm = math.nan
-        return pose
+    def _decode_general(self, buf, n: int):
+        """codec.decode_pose, its values placed as the fast unpack places them (at 8..20)."""
+        reject, timestamp_us, frame, values = codec.decode_pose(buf, n, self.body_index,
+                                                                len(self.body_names))
+        if reject:
+            return reject, timestamp_us, frame, None
+        return 0, timestamp_us, frame, _EIGHT_UNUSED + values
+
+    def _set_body(self, body_names: list[str], body_index: int) -> None:
+        """Take the 6D parameters and build the one-unpack decoder for the usual packet:
+        the data and component headers through the body count (codec._FAST_6D_RES), the
+        bodies before ours skipped, our 6D-residual record (codec.BODY_6D_RES)."""
+        self.body_names = body_names
+        self.body_index = body_index
+        layout = struct.Struct(codec._FAST_6D_RES.format + f"{52 * body_index}x"
+                               + codec.BODY_6D_RES.format.lstrip("<"))
+        self._fast = layout.unpack_from
+        self._fast_bytes = layout.size
+        self._fast_body_count = len(body_names)
 
     def _accept(self, frame: int, timestamp_us: int) -> bool:
         """The frame-acceptance rules of the module docstring; counts what it drops."""
@@ -583,8 +616,7 @@ class QtmClient:
                                        f"{', '.join(parameters.body_names) or 'none'}); set "
                                        "devices.qtm.body"), now_ns)
                 return
-            self.body_names = parameters.body_names
-            self.body_index = parameters.body_names.index(cfg.body)
+            self._set_body(parameters.body_names, parameters.body_names.index(cfg.body))
             self.frequency_hz = parameters.frequency_hz
             self._send(self._stream_command())
             if self._tcp is None:
