@@ -193,8 +193,84 @@ class ImuReader:
         counters.samples_since_last_poll = 0
         if self._port is None:
             return None
+        # The drain, inlined (this runs cache-cold once per tick: every call and attribute
+        # look-up saved shows).
         try:
-            return self._drain()
+            decoder = self._decoder
+            best = None
+            accepted = 0
+            fd = self._fd
+            while True:
+                if decoder.start == decoder.end:     # the usual case: everything consumed
+                    decoder.start = decoder.end = 0
+                    space = decoder._view
+                else:
+                    space = decoder.space()
+                if fd >= 0:         # the usual case, inlined: a tty descriptor
+                    try:
+                        n = os.readv(fd, (space,))
+                    except (BlockingIOError, InterruptedError):
+                        break
+                    if n == 0:
+                        raise OSError("end of file: the port hung up")
+                else:
+                    n = self._read_into(space)
+                    if n == 0:
+                        break
+                decoder.end += n
+                counters.bytes += n
+                while decoder.end > decoder.start:
+                    fields = decoder.next()
+                    if fields is None:
+                        break
+                    seq = fields[1]
+                    last = self._last_seq
+                    if last >= 0:
+                        step = (seq - last) & 0xFFFFFFFF
+                        if step == 0 or step >= 0x100000000 - STALE_WINDOW:
+                            counters.duplicates += 1
+                            continue
+                        if step < 0x80000000:
+                            if step != 1:
+                                counters.seq_gaps += step - 1
+                        else:
+                            counters.seq_resets += 1
+                            self._timestamp_epoch = 0
+                            self._last_timestamp_low = 0
+                    timestamp_low = fields[2]
+                    if timestamp_low < self._last_timestamp_low and \
+                            self._last_timestamp_low - timestamp_low > 0x80000000:
+                        self._timestamp_epoch += 1
+                    self._last_timestamp_low = timestamp_low
+                    self._last_seq = seq
+                    if fields[9]:
+                        counters.flagged += 1
+                    accepted += 1
+                    best = fields
+                if n < len(space):
+                    break
+            counters.frames = decoder.frames
+            # crc_errors and garbage_bytes only change together (a bad CRC discards a byte);
+            # resyncs only after garbage: usually none of the three changed.
+            if decoder.garbage_bytes != counters.garbage_bytes or \
+                    decoder.resyncs != counters.resyncs:
+                counters.crc_errors = decoder.crc_errors
+                counters.resyncs = decoder.resyncs
+                counters.garbage_bytes = decoder.garbage_bytes
+            if best is None:
+                return None
+            counters.samples += accepted
+            counters.samples_since_last_poll = accepted
+            sample = self._sample
+            sample.seq = best[1]
+            sample.timestamp_us = (self._timestamp_epoch << 32) | best[2]
+            sample.rx_ns = self._clock_ns()
+            _SAMPLE_VALUES.pack_into(sample._storage, 0, best[3], best[4], best[5], best[6],
+                                     best[7], best[8])
+            if self._axes is not None:
+                self._map_axes(sample)
+            sample.status = best[9]
+            return sample
         except Exception as exc:      # the wall: a device never raises out of poll()
             self._mark_lost(exc)
             return None
@@ -221,79 +297,13 @@ class ImuReader:
         space[:len(data)] = data
         return len(data)
 
-    def _drain(self):
-        counters = self.counters
-        decoder = self._decoder
-        best = None
-        accepted = 0
-        fd = self._fd
-        while True:
-            space = decoder.space()
-            if fd >= 0:         # the usual case, inlined: a tty descriptor
-                try:
-                    n = os.readv(fd, (space,))
-                except (BlockingIOError, InterruptedError):
-                    break
-                if n == 0:
-                    raise OSError("end of file: the port hung up")
-            else:
-                n = self._read_into(space)
-                if n == 0:
-                    break
-            decoder.end += n
-            counters.bytes += n
-            while decoder.end > decoder.start:
-                fields = decoder.next()
-                if fields is None:
-                    break
-                seq = fields[1]
-                last = self._last_seq
-                if last >= 0:
-                    step = (seq - last) & 0xFFFFFFFF
-                    if step == 0 or step >= 0x100000000 - STALE_WINDOW:
-                        counters.duplicates += 1
-                        continue
-                    if step < 0x80000000:
-                        counters.seq_gaps += step - 1
-                    else:
-                        counters.seq_resets += 1
-                        self._timestamp_epoch = 0
-                        self._last_timestamp_low = 0
-                timestamp_low = fields[2]
-                if timestamp_low < self._last_timestamp_low and \
-                        self._last_timestamp_low - timestamp_low > 0x80000000:
-                    self._timestamp_epoch += 1
-                self._last_timestamp_low = timestamp_low
-                self._last_seq = seq
-                if fields[9]:
-                    counters.flagged += 1
-                accepted += 1
-                best = fields
-            if n < len(space):
-                break
-        counters.frames = decoder.frames
-        counters.crc_errors = decoder.crc_errors
-        counters.resyncs = decoder.resyncs
-        counters.garbage_bytes = decoder.garbage_bytes
-        if best is None:
-            return None
-        counters.samples += accepted
-        counters.samples_since_last_poll = accepted
-        sample = self._sample
-        sample.seq = best[1]
-        sample.timestamp_us = (self._timestamp_epoch << 32) | best[2]
-        sample.rx_ns = self._clock_ns()
-        _SAMPLE_VALUES.pack_into(sample._storage, 0, best[3], best[4], best[5], best[6],
-                                 best[7], best[8])
-        if self._axes is not None:
-            gyro = sample.gyro_radps
-            accel = sample.accel_mps2
-            np.dot(self._axes, gyro, out=self._scratch)
-            gyro[:] = self._scratch
-            np.dot(self._axes, accel, out=self._scratch)
-            accel[:] = self._scratch
-        sample.status = best[9]
-        return sample
+    def _map_axes(self, sample: ImuSample) -> None:
+        gyro = sample.gyro_radps
+        accel = sample.accel_mps2
+        np.dot(self._axes, gyro, out=self._scratch)
+        gyro[:] = self._scratch
+        np.dot(self._axes, accel, out=self._scratch)
+        accel[:] = self._scratch
 
     def _mark_lost(self, exc: BaseException) -> None:
         self.counters.port_lost += 1

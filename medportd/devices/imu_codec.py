@@ -71,6 +71,7 @@ class FrameDecoder:
             raise ValueError("capacity must hold two frames")
         self.buffer = bytearray(capacity)
         self._view = memoryview(self.buffer)
+        self._crc_span_at_0 = self._view[_CRC_START:_CRC_END]   # a frame at the buffer start
         self.start = 0
         self.end = 0
         self.frames = 0
@@ -117,7 +118,8 @@ class FrameDecoder:
         # Fast path: an intact frame right at the start (one header compare, one unpack).
         if self.end - pos >= FRAME_BYTES and _HEAD.unpack_from(self.buffer, pos)[0] == _HEAD_VALUE:
             fields = FIELDS_AND_CRC.unpack_from(self.buffer, pos + 3)
-            if binascii.crc_hqx(self._view[pos + _CRC_START:pos + _CRC_END], 0xFFFF) == fields[10]:
+            span = self._crc_span_at_0 if not pos else self._view[pos + _CRC_START:pos + _CRC_END]
+            if binascii.crc_hqx(span, 0xFFFF) == fields[10]:
                 self.start = pos + FRAME_BYTES
                 self.frames += 1
                 if self._discarding:
