@@ -3,7 +3,10 @@ blocking.
 
 The port is opened with `serial.serial_for_url(url, baudrate, timeout=0)`, so a device path
 (`/dev/ttyUSB0`), a pty path and `socket://host:port` all work. Reads go straight to the file
-descriptor (or, for `socket://`, the handler's socket) into the decoder's preallocated buffer.
+descriptor (or, for `socket://`, the handler's socket) into the decoder's preallocated buffer:
+for a descriptor, one `readinto` of an unbuffered `io.FileIO` on it (no copy, no allocation,
+and None rather than an exception when nothing waits); pyserial's `in_waiting` and `read` are
+not used in the tick.
 
 `poll()` returns the newest valid sample per tick; the estimation stage runs one IMU correction
 per tick at 250 Hz (decided with the estimation issue). Every frame is still checked, counted and
@@ -22,6 +25,7 @@ phase; it tries at most once per `reopen_interval_s` and an attempt costs one op
 
 from __future__ import annotations
 
+import io
 import os
 import struct
 import time
@@ -98,6 +102,7 @@ class ImuReader:
         self._scratch = np.zeros(3)
         self._port = None
         self._fd = -1
+        self._readinto = None             # io.FileIO(fd).readinto while a descriptor is open
         self._socket = None
         self._last_seq = -1
         self._last_timestamp_low = 0
@@ -143,6 +148,8 @@ class ImuReader:
                 attributes[6][termios.VMIN] = 1
                 attributes[6][termios.VTIME] = 0
                 termios.tcsetattr(self._fd, termios.TCSANOW, attributes)
+            if self._fd >= 0:
+                self._readinto = io.FileIO(self._fd, "rb", closefd=False).readinto
         self._decoder.reset()
         self.lost = False
 
@@ -156,6 +163,7 @@ class ImuReader:
         """Close the port. Idempotent."""
         port, self._port = self._port, None
         self._fd = -1
+        self._readinto = None
         self._socket = None
         if port is not None:
             try:
@@ -199,17 +207,16 @@ class ImuReader:
             decoder = self._decoder
             best = None
             accepted = 0
-            fd = self._fd
+            readinto = self._readinto
             while True:
                 if decoder.start == decoder.end:     # the usual case: everything consumed
                     decoder.start = decoder.end = 0
                     space = decoder._view
                 else:
                     space = decoder.space()
-                if fd >= 0:         # the usual case, inlined: a tty descriptor
-                    try:
-                        n = os.readv(fd, (space,))
-                    except (BlockingIOError, InterruptedError):
+                if readinto is not None:    # the usual case, inlined: a tty descriptor
+                    n = readinto(space)
+                    if n is None:           # EAGAIN: nothing (more) waiting
                         break
                     if n == 0:
                         raise OSError("end of file: the port hung up")
@@ -277,10 +284,9 @@ class ImuReader:
 
     def _read_into(self, space) -> int:
         """Bytes read into `space`; 0 when nothing waits. Raises OSError when the port is gone."""
-        if self._fd >= 0:
-            try:
-                n = os.readv(self._fd, (space,))
-            except (BlockingIOError, InterruptedError):
+        if self._readinto is not None:
+            n = self._readinto(space)
+            if n is None:
                 return 0
             if n == 0:
                 raise OSError("end of file: the port hung up")
