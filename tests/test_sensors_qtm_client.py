@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import select
 import socket
 import time
 
@@ -12,7 +13,7 @@ import pytest
 
 from medportd.config import QtmConfig
 from medportd.devices import qtm_codec as codec
-from medportd.devices.qtm import LinkState, QtmClient
+from medportd.devices.qtm import TCP_CHECK_AT_LATEST, TCP_CHECK_EVERY, LinkState, QtmClient
 from medportd.errors import DeviceError, DeviceTimeout
 from medportd.sim.qtm_server import QtmFaults, QtmServer
 from medportd.frames import rotation_from_euler
@@ -432,6 +433,47 @@ def test_a_body_count_other_than_the_parameters_is_rejected():
         assert client.counters.last_reject == codec.Reject.BODY_COUNT_CHANGED
         server.step_to(PERIOD_S)
         assert client.poll().frame == 1
+    finally:
+        client.close()
+        server.stop()
+
+
+def test_tcp_events_are_seen_at_the_latest_after_tcp_check_at_latest_polls_of_poses():
+    """A stream that never pauses: every poll returns a pose, and the event on TCP is still
+    seen, not before TCP_CHECK_EVERY polls and at the latest after TCP_CHECK_AT_LATEST."""
+    server = exact_server()
+    client = client_for(server)
+    try:
+        server.step_to(PERIOD_S)
+        select.select([client.fileno()], [], [], 2.0)
+        assert client.poll() is not None
+        events = client.counters.events
+        server.push_event(codec.Event.CAMERA_SETTINGS_CHANGED)
+        wait_for(lambda: select.select([client._tcp], [], [], 0)[0])   # the event has arrived
+        polls = 0
+        while client.counters.events == events:
+            assert polls <= TCP_CHECK_AT_LATEST
+            polls += 1
+            server.step_to((polls + 1) * PERIOD_S)
+            select.select([client.fileno()], [], [], 2.0)
+            assert client.poll() is not None        # a pose in every poll
+        assert TCP_CHECK_EVERY < polls <= TCP_CHECK_AT_LATEST
+        assert client.counters.last_event == codec.Event.CAMERA_SETTINGS_CHANGED
+    finally:
+        client.close()
+        server.stop()
+
+
+def test_tcp_events_are_seen_within_tcp_check_every_polls_without_a_pose():
+    server = exact_server()
+    client = client_for(server)
+    try:
+        events = client.counters.events
+        server.push_event(codec.Event.CAMERA_SETTINGS_CHANGED)
+        wait_for(lambda: select.select([client._tcp], [], [], 0)[0])
+        for _ in range(TCP_CHECK_EVERY):
+            assert client.poll() is None
+        assert client.counters.events == events + 1
     finally:
         client.close()
         server.stop()

@@ -6,8 +6,11 @@ QTM's little-endian port, the welcome, `Version` negotiation from the first entr
 body's position in `The_6D`), then `StreamFrames AllFrames UDP:<port> 6DRes` (or
 `FrequencyDivisor:n`). The UDP socket is bound once and kept across reconnections.
 
-In the tick, `poll()` drains the UDP socket (and, every `TCP_CHECK_EVERY` polls, the TCP
-control channel for events) without blocking and returns the newest valid pose. A lost TCP link (QTM closed, QTM shutting down, garbage on the
+In the tick, `poll()` drains the UDP socket without blocking and returns the newest valid pose.
+It also looks at the TCP control channel for events, without blocking: every
+`TCP_CHECK_EVERY` polls, in a poll that has no new pose (one that has spare time: nothing to
+decode), and after `TCP_CHECK_AT_LATEST` polls even in one that has a pose, so that a stream that
+never pauses still sees QTM's events within a second at 250 Hz. A lost TCP link (QTM closed, QTM shutting down, garbage on the
 stream) is re-established by the same set-up steps run as a non-blocking state machine from
 `poll()`: one connect/send/recv step at a time, never a wait; the host name is resolved once, in
 `open()`.
@@ -42,7 +45,10 @@ from medportd.errors import DeviceError, DeviceTimeout, ProtocolError
 
 RESET_WINDOW_FRAMES = 1000      # a frame number this far below the last one is a QTM reset
 RESYNC_AFTER_DROPPED = 25       # after this many frames dropped in a row, take the next as a reset
-TCP_CHECK_EVERY = 10            # polls between looks at the TCP control channel (25 Hz at 250 Hz)
+TCP_CHECK_EVERY = 10            # polls between looks at the TCP control channel (25 Hz at 250 Hz),
+                                # taken in a poll with no new pose ...
+TCP_CHECK_AT_LATEST = 250       # ... or, while poses keep coming, after this many polls (1 s)
+_TCP_OVERDUE = TCP_CHECK_EVERY - TCP_CHECK_AT_LATEST    # _polls_to_tcp_check at the latest look
 _RESTREAM_EVENTS = (codec.Event.CONNECTED, codec.Event.CAPTURE_STARTED,
                     codec.Event.RT_FROM_FILE_STARTED)
 _UDP_BUFFER_BYTES = 65536
@@ -260,8 +266,8 @@ class QtmClient:
     # ---- the tick ---------------------------------------------------------------------------
 
     def poll(self):
-        """Drain UDP (and, every TCP_CHECK_EVERY polls, the TCP control channel) without
-        blocking; return the newest valid pose or None.
+        """Drain UDP (and, when a look is due, the TCP control channel: see the module
+        docstring) without blocking; return the newest valid pose or None.
 
         The returned QtmPose is the client's one preallocated instance, overwritten in place by
         the next poll() that returns it. Never raises: malformed, foreign, duplicate, late and
@@ -274,14 +280,14 @@ class QtmClient:
                 self._advance(self._clock_ns())
             else:
                 self._polls_to_tcp_check -= 1
-                if self._polls_to_tcp_check <= 0:
-                    self._polls_to_tcp_check = TCP_CHECK_EVERY
-                    if self._tcp_poller.poll(0):
-                        self._service_tcp()
+                if self._polls_to_tcp_check <= _TCP_OVERDUE:
+                    self._check_tcp()
             buf = self._udp_buffer
             try:
                 n, address = udp.recvfrom_into(buf)
             except (BlockingIOError, InterruptedError):
+                if self._polls_to_tcp_check <= 0 and self.state == _STREAMING:
+                    self._check_tcp()
                 return None
             # The drain, inlined (this runs cache-cold once per tick: every call and attribute
             # look-up saved shows). For each datagram: the usual packet -- one 6D-residual
@@ -335,6 +341,8 @@ class QtmClient:
                     break      # e.g. ECONNREFUSED echoed from an ICMP error: nothing to read
             best_rx = self._clock_ns()
             if best is None:
+                if self._polls_to_tcp_check <= 0 and self.state == _STREAMING:
+                    self._check_tcp()
                 return None
             pose = self._pose
             pose.frame = best[3]
@@ -360,6 +368,12 @@ class QtmClient:
         except Exception:       # the wall: a device never raises out of poll()
             self.counters.rejected += 1
             return None
+
+    def _check_tcp(self) -> None:
+        """The look at the TCP control channel: service it if anything waits."""
+        self._polls_to_tcp_check = TCP_CHECK_EVERY
+        if self._tcp_poller.poll(0):
+            self._service_tcp()
 
     def _decode_general(self, buf, n: int):
         """codec.decode_pose, its values placed as the fast unpack places them (at 8..20)."""
