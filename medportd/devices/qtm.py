@@ -165,6 +165,8 @@ class QtmClient:
         self._tcp_fd = -1                   # registered with _tcp_poller while STREAMING
         self._tcp_poller = select.poll()
         self._udp_poller = select.poll()
+        self._udp_more = self._udp_poller.poll      # poll(0): does another datagram wait?
+        self._recvfrom_into = None                  # the UDP socket's, while it is open
         self._polls_to_tcp_check = TCP_CHECK_EVERY
         self._fast = None                   # set with the parameters (_set_body)
         self._fast_bytes = 1 << 30          # no datagram is this long: the general decoder
@@ -213,6 +215,7 @@ class QtmClient:
         self._udp = udp
         self._udp_fd = udp.fileno()
         self._udp_poller.register(self._udp_fd, select.POLLIN)
+        self._recvfrom_into = udp.recvfrom_into
         self._udp_port = udp.getsockname()[1]
         self.state = LinkState.DOWN
         self._next_attempt_ns = 0
@@ -258,6 +261,7 @@ class QtmClient:
             self._tcp = None
         if self._udp is not None:
             self._udp_poller.unregister(self._udp_fd)
+            self._recvfrom_into = None
             self._udp.close()
             self._udp = None
             self._udp_fd = -1
@@ -273,8 +277,8 @@ class QtmClient:
         the next poll() that returns it. Never raises: malformed, foreign, duplicate, late and
         backwards datagrams are dropped and counted in `counters`."""
         try:
-            udp = self._udp
-            if udp is None:
+            recvfrom_into = self._recvfrom_into
+            if recvfrom_into is None:
                 return None
             if self.state != _STREAMING:
                 self._advance(self._clock_ns())
@@ -284,7 +288,7 @@ class QtmClient:
                     self._check_tcp()
             buf = self._udp_buffer
             try:
-                n, address = udp.recvfrom_into(buf)
+                n, address = recvfrom_into(buf)
             except (BlockingIOError, InterruptedError):
                 if self._polls_to_tcp_check <= 0 and self.state == _STREAMING:
                     self._check_tcp()
@@ -331,10 +335,10 @@ class QtmClient:
                     elif self._accept(frame, timestamp_us):
                         best = fields
                 # poll(0) says when to stop: cheaper than a would-block exception.
-                if not self._udp_poller.poll(0):
+                if not self._udp_more(0):
                     break
                 try:
-                    n, address = udp.recvfrom_into(buf)
+                    n, address = recvfrom_into(buf)
                 except (BlockingIOError, InterruptedError):
                     break
                 except OSError:
