@@ -11,7 +11,8 @@ readable (one new frame waiting on each):
 Also times the polls when nothing waits, and each decoder alone. Prints percentiles in
 microseconds; the target is p99 <= 50 us for the two polls with a frame waiting.
 
-Run: python benchmarks/sensor_poll.py [--ticks N] [--deployed-ticks N] [--cpu N]
+Run: python benchmarks/sensor_poll.py [--ticks N] [--deployed-ticks N] [--warmup-ticks N]
+                                      [--cpu N] [--fifo PRIORITY]
 """
 
 from __future__ import annotations
@@ -90,14 +91,15 @@ def wait_until_both_readable(fds, deadline: float) -> None:
         waiting = [fd for fd in waiting if fd not in ready]
 
 
-def deployed(ticks: int, tick_shaped: bool = False):
+def deployed(ticks: int, tick_shaped: bool = False, warmup_ticks: int = 0):
     """Both simulators as separate real-time processes; returns the two-poll times (ns).
 
     Default: wake in select() when both descriptors are readable, then poll (the sensor polls
     are the first syscalls after the wake-up). `tick_shaped`: wake at absolute 4 ms deadlines as
     the daemon's loop does, make one other syscall first (a stand-in for the robot-socket read
     that opens the daemon's read phase), then poll; ticks where either device had nothing new
-    are not counted."""
+    are not counted. The first `warmup_ticks` ticks run the same way but are not counted: the
+    simulators are still starting (imports, first allocations) on the other CPU."""
     import subprocess
     repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     qtm_sim = subprocess.Popen([sys.executable, "-m", "medportd.sim.qtm_server", "--port", "0",
@@ -116,7 +118,8 @@ def deployed(ticks: int, tick_shaped: bool = False):
         imu.open()
         fds = [qtm.fileno(), imu.fileno()]
         times = []
-        deadline = time.monotonic() + ticks / 250 * 3 + 10
+        skip = warmup_ticks
+        deadline = time.monotonic() + (ticks + warmup_ticks) / 250 * 3 + 10
         robot_stand_in = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         robot_stand_in.bind(("127.0.0.1", 0))
         robot_poller = select.poll()
@@ -140,7 +143,10 @@ def deployed(ticks: int, tick_shaped: bool = False):
                 sample = imu.poll()
                 end = time.perf_counter_ns()
                 if pose is not None and sample is not None:
-                    times.append(end - start)
+                    if skip:
+                        skip -= 1
+                    else:
+                        times.append(end - start)
         finally:
             gc.enable()
         qtm.close()
@@ -159,6 +165,9 @@ def main() -> int:
     parser.add_argument("--ticks", type=int, default=20000, help="in-process lockstep ticks")
     parser.add_argument("--deployed-ticks", type=int, default=5000,
                         help="ticks against the simulators as separate programs (250 Hz)")
+    parser.add_argument("--warmup-ticks", type=int, default=500,
+                        help="ticks against the separate programs run first and not counted "
+                        "(they are still starting up)")
     parser.add_argument("--cpu", type=int, default=MEASURING_CPU, metavar="N",
                         help="CPU the measuring loop is pinned to (default: the highest one, "
                         "as rt.cpus does for the daemon); the simulators run on the others")
@@ -175,9 +184,10 @@ def main() -> int:
     print(f"sensor_poll: {scheduling}, python {sys.version.split()[0]}, numpy {np.__version__}, "
           f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}")
     deployed_stats = show("as deployed: QTM poll + IMU poll, frame waiting",
-                          deployed(args.deployed_ticks))
+                          deployed(args.deployed_ticks, warmup_ticks=args.warmup_ticks))
     tick_stats = show("as deployed, tick-shaped wake-up", deployed(args.deployed_ticks,
-                                                                  tick_shaped=True))
+                                                                  tick_shaped=True,
+                                                                  warmup_ticks=args.warmup_ticks))
 
     server = QtmServer(port=0, realtime=False, seed=1).start()
     modem = ImuModem(realtime=False, seed=1).start()
