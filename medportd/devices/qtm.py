@@ -10,10 +10,11 @@ In the tick, `poll()` drains the UDP socket without blocking and returns the new
 It also looks at the TCP control channel for events, without blocking: every
 `TCP_CHECK_EVERY` polls, in a poll that has no new pose (one that has spare time: nothing to
 decode), and after `TCP_CHECK_AT_LATEST` polls even in one that has a pose, so that a stream that
-never pauses still sees QTM's events within a second at 250 Hz. A lost TCP link (QTM closed, QTM shutting down, garbage on the
-stream) is re-established by the same set-up steps run as a non-blocking state machine from
-`poll()`: one connect/send/recv step at a time, never a wait; the host name is resolved once, in
-`open()`.
+never pauses still sees QTM's events within a second at 250 Hz.
+
+A lost TCP link (QTM closed, QTM shutting down, garbage on the stream) is re-established by the
+same set-up steps run as a non-blocking state machine from `poll()`: one connect/send/recv step
+at a time, never a wait; the host name is resolved once, in `open()`.
 
 Frame acceptance (in arrival order, against the last accepted frame): a higher frame number with
 a timestamp not going backwards is accepted (a jump counts the missing frames as `drops`); frame
