@@ -181,6 +181,9 @@ def main() -> int:
     scheduling = "SCHED_OTHER"
     if args.fifo:
         scheduling = realtime(args.fifo)
+    elif len(ALL_CPUS) > 1:
+        os.sched_setaffinity(0, {MEASURING_CPU})
+        scheduling += f", pinned to CPU {MEASURING_CPU}"
     print(f"sensor_poll: {scheduling}, python {sys.version.split()[0]}, numpy {np.__version__}, "
           f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}")
     deployed_stats = show("as deployed: QTM poll + IMU poll, frame waiting",
