@@ -103,6 +103,8 @@ class QtmCounters:
 
 _POSE_VALUES = struct.Struct("=12d")    # position (m), rotation row-major: native float64
 _NAN12 = (math.nan,) * 12
+_pack_pose = _POSE_VALUES.pack_into
+_isfinite = math.isfinite
 
 
 class QtmPose:
@@ -354,13 +356,13 @@ class QtmClient:
             pose.timestamp_us = best[2]
             pose.rx_ns = best_rx
             # best[8:21]: x, y, z (mm), the 9 column-major matrix entries, the residual (mm).
-            if math.isfinite(best[8] + best[9] + best[10] + best[11] + best[12] + best[13]
+            if _isfinite(best[8] + best[9] + best[10] + best[11] + best[12] + best[13]
                              + best[14] + best[15] + best[16] + best[17] + best[18] + best[19]):
                 pose.tracked = True
                 # R[row][col] = wire[3 * col + row]: the wire is column-major.
-                _POSE_VALUES.pack_into(pose._storage, 0, best[8] * 1e-3, best[9] * 1e-3,
-                                       best[10] * 1e-3, best[11], best[14], best[17], best[12],
-                                       best[15], best[18], best[13], best[16], best[19])
+                _pack_pose(pose._storage, 0, best[8] * 1e-3, best[9] * 1e-3, best[10] * 1e-3,
+                           best[11], best[14], best[17], best[12], best[15], best[18], best[13],
+                           best[16], best[19])
                 if self._world is not None:
                     self._map_axes(pose)
                 pose.residual_mm = best[20]
