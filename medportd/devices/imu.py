@@ -3,7 +3,10 @@ blocking.
 
 The port is opened with `serial.serial_for_url(url, baudrate, timeout=0)`, so a device path
 (`/dev/ttyUSB0`), a pty path and `socket://host:port` all work. Reads go straight to the file
-descriptor (or, for `socket://`, the handler's socket) into the decoder's preallocated buffer.
+descriptor (or, for `socket://`, the handler's socket) into the decoder's preallocated buffer:
+for a descriptor, one `readinto` of an unbuffered `io.FileIO` on it (no copy, no allocation,
+and None rather than an exception when nothing waits); pyserial's `in_waiting` and `read` are
+not used in the tick.
 
 `poll()` returns the newest valid sample per tick; the estimation stage runs one IMU correction
 per tick at 250 Hz (decided with the estimation issue). Every frame is still checked, counted and
@@ -22,19 +25,26 @@ phase; it tries at most once per `reopen_interval_s` and an attempt costs one op
 
 from __future__ import annotations
 
+import io
 import os
 import struct
 import time
+from binascii import crc_hqx as _crc_hqx
 from dataclasses import dataclass
 
 import numpy as np
 
 from medportd.config import ImuConfig
+from medportd.devices import imu_codec
 from medportd.devices.axes import axes_matrix, is_identity
 from medportd.devices.imu_codec import FrameDecoder
 from medportd.errors import DeviceError
 
 STALE_WINDOW = 64       # a sequence number this far behind the last one is a stale duplicate
+_FRAME_BYTES = imu_codec.FRAME_BYTES
+_HEAD = imu_codec._HEAD.unpack_from                 # sync word, length, format: one u32
+_HEAD_VALUE = imu_codec._HEAD_VALUE
+_FIELDS_AND_CRC = imu_codec.FIELDS_AND_CRC.unpack_from
 _SAMPLE_VALUES = struct.Struct("=6d")     # gyro, accel: native float64
 
 
@@ -98,6 +108,7 @@ class ImuReader:
         self._scratch = np.zeros(3)
         self._port = None
         self._fd = -1
+        self._readinto = None             # io.FileIO(fd).readinto while a descriptor is open
         self._socket = None
         self._last_seq = -1
         self._last_timestamp_low = 0
@@ -143,6 +154,8 @@ class ImuReader:
                 attributes[6][termios.VMIN] = 1
                 attributes[6][termios.VTIME] = 0
                 termios.tcsetattr(self._fd, termios.TCSANOW, attributes)
+            if self._fd >= 0:
+                self._readinto = io.FileIO(self._fd, "rb", closefd=False).readinto
         self._decoder.reset()
         self.lost = False
 
@@ -156,6 +169,7 @@ class ImuReader:
         """Close the port. Idempotent."""
         port, self._port = self._port, None
         self._fd = -1
+        self._readinto = None
         self._socket = None
         if port is not None:
             try:
@@ -193,18 +207,105 @@ class ImuReader:
         counters.samples_since_last_poll = 0
         if self._port is None:
             return None
+        # The drain, inlined (this runs cache-cold once per tick: every call and attribute
+        # look-up saved shows).
         try:
-            return self._drain()
+            decoder = self._decoder
+            best = None
+            accepted = 0
+            readinto = self._readinto
+            while True:
+                if decoder.start == decoder.end:     # the usual case: everything consumed
+                    decoder.start = decoder.end = 0
+                    space = decoder._view
+                else:
+                    space = decoder.space()
+                if readinto is not None:    # the usual case, inlined: a tty descriptor
+                    n = readinto(space)
+                    if n is None:           # EAGAIN: nothing (more) waiting
+                        break
+                    if n == 0:
+                        raise OSError("end of file: the port hung up")
+                else:
+                    n = self._read_into(space)
+                    if n == 0:
+                        break
+                decoder.end += n
+                counters.bytes += n
+                buf = decoder.buffer
+                while decoder.end > decoder.start:
+                    # FrameDecoder.next()'s fast path, inlined for the usual case (an intact
+                    # frame at the start of the buffer, no resync pending): the same checks,
+                    # the same result, one call fewer per tick. Anything else: next().
+                    if not decoder.start and decoder.end >= _FRAME_BYTES and \
+                            _HEAD(buf, 0)[0] == _HEAD_VALUE and not decoder._discarding:
+                        fields = _FIELDS_AND_CRC(buf, 3)
+                        if _crc_hqx(decoder._crc_span_at_0, 0xFFFF) == fields[10]:
+                            decoder.start = _FRAME_BYTES
+                            decoder.frames += 1
+                        else:
+                            fields = decoder.next()
+                    else:
+                        fields = decoder.next()
+                    if fields is None:
+                        break
+                    seq = fields[1]
+                    last = self._last_seq
+                    if last >= 0:
+                        step = (seq - last) & 0xFFFFFFFF
+                        if step == 0 or step >= 0x100000000 - STALE_WINDOW:
+                            counters.duplicates += 1
+                            continue
+                        if step < 0x80000000:
+                            if step != 1:
+                                counters.seq_gaps += step - 1
+                        else:
+                            counters.seq_resets += 1
+                            self._timestamp_epoch = 0
+                            self._last_timestamp_low = 0
+                    timestamp_low = fields[2]
+                    if timestamp_low < self._last_timestamp_low and \
+                            self._last_timestamp_low - timestamp_low > 0x80000000:
+                        self._timestamp_epoch += 1
+                    self._last_timestamp_low = timestamp_low
+                    self._last_seq = seq
+                    if fields[9]:
+                        counters.flagged += 1
+                    accepted += 1
+                    best = fields
+                if n < len(space):
+                    break
+            counters.frames = decoder.frames
+            # crc_errors and garbage_bytes only change together (a bad CRC discards a byte);
+            # resyncs only after garbage: usually none of the three changed.
+            if decoder.garbage_bytes != counters.garbage_bytes or \
+                    decoder.resyncs != counters.resyncs:
+                counters.crc_errors = decoder.crc_errors
+                counters.resyncs = decoder.resyncs
+                counters.garbage_bytes = decoder.garbage_bytes
+            if best is None:
+                return None
+            counters.samples += accepted
+            counters.samples_since_last_poll = accepted
+            sample = self._sample
+            sample.seq = best[1]
+            sample.timestamp_us = (self._timestamp_epoch << 32) | best[2]
+            sample.rx_ns = self._clock_ns()
+            _SAMPLE_VALUES.pack_into(sample._storage, 0, best[3], best[4], best[5], best[6],
+                                     best[7], best[8])
+            if self._axes is not None:
+                self._map_axes(sample)
+            sample.status = best[9]
+            return sample
         except Exception as exc:      # the wall: a device never raises out of poll()
             self._mark_lost(exc)
             return None
 
     def _read_into(self, space) -> int:
         """Bytes read into `space`; 0 when nothing waits. Raises OSError when the port is gone."""
-        if self._fd >= 0:
-            try:
-                n = os.readv(self._fd, (space,))
-            except (BlockingIOError, InterruptedError):
+        if self._readinto is not None:
+            n = self._readinto(space)
+            if n is None:
                 return 0
             if n == 0:
                 raise OSError("end of file: the port hung up")
@@ -221,79 +322,13 @@ class ImuReader:
         space[:len(data)] = data
         return len(data)
 
-    def _drain(self):
-        counters = self.counters
-        decoder = self._decoder
-        best = None
-        accepted = 0
-        fd = self._fd
-        while True:
-            space = decoder.space()
-            if fd >= 0:         # the usual case, inlined: a tty descriptor
-                try:
-                    n = os.readv(fd, (space,))
-                except (BlockingIOError, InterruptedError):
-                    break
-                if n == 0:
-                    raise OSError("end of file: the port hung up")
-            else:
-                n = self._read_into(space)
-                if n == 0:
-                    break
-            decoder.end += n
-            counters.bytes += n
-            while decoder.end > decoder.start:
-                fields = decoder.next()
-                if fields is None:
-                    break
-                seq = fields[1]
-                last = self._last_seq
-                if last >= 0:
-                    step = (seq - last) & 0xFFFFFFFF
-                    if step == 0 or step >= 0x100000000 - STALE_WINDOW:
-                        counters.duplicates += 1
-                        continue
-                    if step < 0x80000000:
-                        counters.seq_gaps += step - 1
-                    else:
-                        counters.seq_resets += 1
-                        self._timestamp_epoch = 0
-                        self._last_timestamp_low = 0
-                timestamp_low = fields[2]
-                if timestamp_low < self._last_timestamp_low and \
-                        self._last_timestamp_low - timestamp_low > 0x80000000:
-                    self._timestamp_epoch += 1
-                self._last_timestamp_low = timestamp_low
-                self._last_seq = seq
-                if fields[9]:
-                    counters.flagged += 1
-                accepted += 1
-                best = fields
-            if n < len(space):
-                break
-        counters.frames = decoder.frames
-        counters.crc_errors = decoder.crc_errors
-        counters.resyncs = decoder.resyncs
-        counters.garbage_bytes = decoder.garbage_bytes
-        if best is None:
-            return None
-        counters.samples += accepted
-        counters.samples_since_last_poll = accepted
-        sample = self._sample
-        sample.seq = best[1]
-        sample.timestamp_us = (self._timestamp_epoch << 32) | best[2]
-        sample.rx_ns = self._clock_ns()
-        _SAMPLE_VALUES.pack_into(sample._storage, 0, best[3], best[4], best[5], best[6],
-                                 best[7], best[8])
-        if self._axes is not None:
-            gyro = sample.gyro_radps
-            accel = sample.accel_mps2
-            np.dot(self._axes, gyro, out=self._scratch)
-            gyro[:] = self._scratch
-            np.dot(self._axes, accel, out=self._scratch)
-            accel[:] = self._scratch
-        sample.status = best[9]
-        return sample
+    def _map_axes(self, sample: ImuSample) -> None:
+        gyro = sample.gyro_radps
+        accel = sample.accel_mps2
+        np.dot(self._axes, gyro, out=self._scratch)
+        gyro[:] = self._scratch
+        np.dot(self._axes, accel, out=self._scratch)
+        accel[:] = self._scratch
 
     def _mark_lost(self, exc: BaseException) -> None:
         self.counters.port_lost += 1

@@ -6,11 +6,15 @@ QTM's little-endian port, the welcome, `Version` negotiation from the first entr
 body's position in `The_6D`), then `StreamFrames AllFrames UDP:<port> 6DRes` (or
 `FrequencyDivisor:n`). The UDP socket is bound once and kept across reconnections.
 
-In the tick, `poll()` drains the UDP socket (and, every `TCP_CHECK_EVERY` polls, the TCP
-control channel for events) without blocking and returns the newest valid pose. A lost TCP link (QTM closed, QTM shutting down, garbage on the
-stream) is re-established by the same set-up steps run as a non-blocking state machine from
-`poll()`: one connect/send/recv step at a time, never a wait; the host name is resolved once, in
-`open()`.
+In the tick, `poll()` drains the UDP socket without blocking and returns the newest valid pose.
+It also looks at the TCP control channel for events, without blocking: every
+`TCP_CHECK_EVERY` polls, in a poll that has no new pose (one that has spare time: nothing to
+decode), and after `TCP_CHECK_AT_LATEST` polls even in one that has a pose, so that a stream that
+never pauses still sees QTM's events within a second at 250 Hz.
+
+A lost TCP link (QTM closed, QTM shutting down, garbage on the stream) is re-established by the
+same set-up steps run as a non-blocking state machine from `poll()`: one connect/send/recv step
+at a time, never a wait; the host name is resolved once, in `open()`.
 
 Frame acceptance (in arrival order, against the last accepted frame): a higher frame number with
 a timestamp not going backwards is accepted (a jump counts the missing frames as `drops`); frame
@@ -42,7 +46,10 @@ from medportd.errors import DeviceError, DeviceTimeout, ProtocolError
 
 RESET_WINDOW_FRAMES = 1000      # a frame number this far below the last one is a QTM reset
 RESYNC_AFTER_DROPPED = 25       # after this many frames dropped in a row, take the next as a reset
-TCP_CHECK_EVERY = 10            # polls between looks at the TCP control channel (25 Hz at 250 Hz)
+TCP_CHECK_EVERY = 10            # polls between looks at the TCP control channel (25 Hz at 250 Hz),
+                                # taken in a poll with no new pose ...
+TCP_CHECK_AT_LATEST = 250       # ... or, while poses keep coming, after this many polls (1 s)
+_TCP_OVERDUE = TCP_CHECK_EVERY - TCP_CHECK_AT_LATEST    # _polls_to_tcp_check at the latest look
 _RESTREAM_EVENTS = (codec.Event.CONNECTED, codec.Event.CAPTURE_STARTED,
                     codec.Event.RT_FROM_FILE_STARTED)
 _UDP_BUFFER_BYTES = 65536
@@ -51,6 +58,10 @@ _STREAMING = 4          # LinkState.STREAMING, as a plain int for the hot path
 _CLOSED = 0
 _NOT_DATA = codec.Reject.NOT_DATA
 _NO_MORE_DATA = int(codec.PacketType.NO_MORE_DATA)
+_DATA = int(codec.PacketType.DATA)
+_C6D_RES = int(codec.ComponentType.C6D_RESIDUAL)
+_DATA_OFFSET = codec.DATA_OFFSET
+_EIGHT_UNUSED = (None,) * 8       # the fast unpack's header fields, for the general decoder
 
 
 class LinkState(IntEnum):
@@ -92,6 +103,8 @@ class QtmCounters:
 
 _POSE_VALUES = struct.Struct("=12d")    # position (m), rotation row-major: native float64
 _NAN12 = (math.nan,) * 12
+_pack_pose = _POSE_VALUES.pack_into
+_isfinite = math.isfinite
 
 
 class QtmPose:
@@ -155,7 +168,12 @@ class QtmClient:
         self._tcp_fd = -1                   # registered with _tcp_poller while STREAMING
         self._tcp_poller = select.poll()
         self._udp_poller = select.poll()
+        self._udp_more = self._udp_poller.poll      # poll(0): does another datagram wait?
+        self._recvfrom_into = None                  # the UDP socket's, while it is open
         self._polls_to_tcp_check = TCP_CHECK_EVERY
+        self._fast = None                   # set with the parameters (_set_body)
+        self._fast_bytes = 1 << 30          # no datagram is this long: the general decoder
+        self._fast_body_count = -1
         self._stream = codec.PacketStream()
         self._host_ip: str | None = None
         self._udp_port = 0
@@ -200,6 +218,7 @@ class QtmClient:
         self._udp = udp
         self._udp_fd = udp.fileno()
         self._udp_poller.register(self._udp_fd, select.POLLIN)
+        self._recvfrom_into = udp.recvfrom_into
         self._udp_port = udp.getsockname()[1]
         self.state = LinkState.DOWN
         self._next_attempt_ns = 0
@@ -245,6 +264,7 @@ class QtmClient:
             self._tcp = None
         if self._udp is not None:
             self._udp_poller.unregister(self._udp_fd)
+            self._recvfrom_into = None
             self._udp.close()
             self._udp = None
             self._udp_fd = -1
@@ -253,100 +273,134 @@ class QtmClient:
     # ---- the tick ---------------------------------------------------------------------------
 
     def poll(self):
-        """Drain UDP (and, every TCP_CHECK_EVERY polls, the TCP control channel) without
-        blocking; return the newest valid pose or None.
+        """Drain UDP (and, when a look is due, the TCP control channel: see the module
+        docstring) without blocking; return the newest valid pose or None.
 
         The returned QtmPose is the client's one preallocated instance, overwritten in place by
         the next poll() that returns it. Never raises: malformed, foreign, duplicate, late and
         backwards datagrams are dropped and counted in `counters`."""
         try:
-            udp = self._udp
-            if udp is None:
+            recvfrom_into = self._recvfrom_into
+            if recvfrom_into is None:
                 return None
             if self.state != _STREAMING:
                 self._advance(self._clock_ns())
             else:
                 self._polls_to_tcp_check -= 1
-                if self._polls_to_tcp_check <= 0:
-                    self._polls_to_tcp_check = TCP_CHECK_EVERY
-                    if self._tcp_poller.poll(0):
-                        self._service_tcp()
+                if self._polls_to_tcp_check <= _TCP_OVERDUE:
+                    self._check_tcp()
             buf = self._udp_buffer
             try:
-                n, address = udp.recvfrom_into(buf)
+                n, address = recvfrom_into(buf)
             except (BlockingIOError, InterruptedError):
+                if self._polls_to_tcp_check <= 0 and self.state == _STREAMING:
+                    self._check_tcp()
                 return None
-            return self._drain_udp(udp, buf, n, address)
+            # The drain, inlined (this runs cache-cold once per tick: every call and attribute
+            # look-up saved shows). For each datagram: the usual packet -- one 6D-residual
+            # component with the body count of the parameters -- is decoded by one unpack of
+            # headers and body together (`_fast`, built from the codec's layouts when the
+            # parameters arrive); anything else goes through codec.decode_pose.
+            counters = self.counters
+            fast = self._fast
+            best = None
+            while True:
+                counters.datagrams += 1
+                if address[0] != self._host_ip:
+                    counters.foreign += 1
+                else:
+                    if n >= self._fast_bytes:
+                        fields = fast(buf)
+                        if fields[0] == n and fields[1] == _DATA and fields[4] == 1 and \
+                                fields[6] == _C6D_RES and fields[5] == n - _DATA_OFFSET and \
+                                fields[7] == self._fast_body_count and \
+                                fields[5] == 16 + 52 * fields[7]:
+                            reject = 0
+                            timestamp_us = fields[2]
+                            frame = fields[3]
+                        else:
+                            reject, timestamp_us, frame, fields = self._decode_general(buf, n)
+                    else:
+                        reject, timestamp_us, frame, fields = self._decode_general(buf, n)
+                    if reject:
+                        if reject == _NOT_DATA and n == 8 and buf[4] == _NO_MORE_DATA:
+                            counters.no_more_data += 1
+                        else:
+                            counters.rejected += 1
+                            counters.last_reject = reject
+                    elif frame == self._last_frame + 1 and \
+                            timestamp_us >= self._last_timestamp_us:
+                        self._last_frame = frame        # the usual case, inlined
+                        self._last_timestamp_us = timestamp_us
+                        self._dropped_streak = 0
+                        counters.frames += 1
+                        best = fields
+                    elif self._accept(frame, timestamp_us):
+                        best = fields
+                # poll(0) says when to stop: cheaper than a would-block exception.
+                if not self._udp_more(0):
+                    break
+                try:
+                    n, address = recvfrom_into(buf)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:
+                    break      # e.g. ECONNREFUSED echoed from an ICMP error: nothing to read
+            best_rx = self._clock_ns()
+            if best is None:
+                if self._polls_to_tcp_check <= 0 and self.state == _STREAMING:
+                    self._check_tcp()
+                return None
+            pose = self._pose
+            pose.frame = best[3]
+            pose.timestamp_us = best[2]
+            pose.rx_ns = best_rx
+            # best[8:21]: x, y, z (mm), the 9 column-major matrix entries, the residual (mm).
+            if _isfinite(best[8] + best[9] + best[10] + best[11] + best[12] + best[13]
+                             + best[14] + best[15] + best[16] + best[17] + best[18] + best[19]):
+                pose.tracked = True
+                # R[row][col] = wire[3 * col + row]: the wire is column-major.
+                _pack_pose(pose._storage, 0, best[8] * 1e-3, best[9] * 1e-3, best[10] * 1e-3,
+                           best[11], best[14], best[17], best[12], best[15], best[18], best[13],
+                           best[16], best[19])
+                if self._world is not None:
+                    self._map_axes(pose)
+                pose.residual_mm = best[20]
+            else:
+                counters.nan_frames += 1
+                pose.tracked = False
+                _POSE_VALUES.pack_into(pose._storage, 0, *_NAN12)
+                pose.residual_mm = math.nan
+            return pose
         except Exception:       # the wall: a device never raises out of poll()
             self.counters.rejected += 1
             return None
 
-    def _drain_udp(self, udp, buf, n: int, address):
-        """Handle the datagram already read, then every other one waiting (poll(0) says when
-        to stop: cheaper than a would-block exception)."""
-        counters = self.counters
-        host_ip = self._host_ip
-        body_index = self.body_index
-        body_count = len(self.body_names)
-        decode = codec.decode_pose
-        more = self._udp_poller.poll
-        best = None
-        best_frame = best_timestamp = 0
-        while True:
-            counters.datagrams += 1
-            if address[0] != host_ip:
-                counters.foreign += 1
-            else:
-                reject, timestamp_us, frame, values = decode(buf, n, body_index, body_count)
-                if reject:
-                    if reject == _NOT_DATA and n == 8 and buf[4] == _NO_MORE_DATA:
-                        counters.no_more_data += 1
-                    else:
-                        counters.rejected += 1
-                        counters.last_reject = reject
-                elif frame == self._last_frame + 1 and timestamp_us >= self._last_timestamp_us:
-                    self._last_frame = frame        # the usual case, inlined
-                    self._last_timestamp_us = timestamp_us
-                    self._dropped_streak = 0
-                    counters.frames += 1
-                    best = values
-                    best_frame = frame
-                    best_timestamp = timestamp_us
-                elif self._accept(frame, timestamp_us):
-                    best = values
-                    best_frame = frame
-                    best_timestamp = timestamp_us
-            if not more(0):
-                break
-            try:
-                n, address = udp.recvfrom_into(buf)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:
-                break          # e.g. ECONNREFUSED echoed from an ICMP error: nothing to read
-        best_rx = self._clock_ns()
-        if best is None:
-            return None
-        pose = self._pose
-        pose.frame = best_frame
-        pose.timestamp_us = best_timestamp
-        pose.rx_ns = best_rx
-        if math.isfinite(best[0] + best[1] + best[2] + best[3] + best[4] + best[5] + best[6]
-                         + best[7] + best[8] + best[9] + best[10] + best[11]):
-            pose.tracked = True
-            # R[row][col] = wire[3 * col + row]: the wire is column-major.
-            _POSE_VALUES.pack_into(pose._storage, 0, best[0] * 1e-3, best[1] * 1e-3,
-                                   best[2] * 1e-3, best[3], best[6], best[9], best[4], best[7],
-                                   best[10], best[5], best[8], best[11])
-            if self._world is not None:
-                self._map_axes(pose)
-            pose.residual_mm = best[12]
-        else:
-            counters.nan_frames += 1
-            pose.tracked = False
-            _POSE_VALUES.pack_into(pose._storage, 0, *_NAN12)
-            pose.residual_mm = math.nan
-        return pose
+    def _check_tcp(self) -> None:
+        """The look at the TCP control channel: service it if anything waits."""
+        self._polls_to_tcp_check = TCP_CHECK_EVERY
+        if self._tcp_poller.poll(0):
+            self._service_tcp()
+
+    def _decode_general(self, buf, n: int):
+        """codec.decode_pose, its values placed as the fast unpack places them (at 8..20)."""
+        reject, timestamp_us, frame, values = codec.decode_pose(buf, n, self.body_index,
+                                                                len(self.body_names))
+        if reject:
+            return reject, timestamp_us, frame, None
+        return 0, timestamp_us, frame, _EIGHT_UNUSED + values
+
+    def _set_body(self, body_names: list[str], body_index: int) -> None:
+        """Take the 6D parameters and build the one-unpack decoder for the usual packet:
+        the data and component headers through the body count (codec._FAST_6D_RES), the
+        bodies before ours skipped, our 6D-residual record (codec.BODY_6D_RES)."""
+        self.body_names = body_names
+        self.body_index = body_index
+        layout = struct.Struct(codec._FAST_6D_RES.format + f"{52 * body_index}x"
+                               + codec.BODY_6D_RES.format.lstrip("<"))
+        self._fast = layout.unpack_from
+        self._fast_bytes = layout.size
+        self._fast_body_count = len(body_names)
 
     def _accept(self, frame: int, timestamp_us: int) -> bool:
         """The frame-acceptance rules of the module docstring; counts what it drops."""
@@ -583,8 +637,7 @@ class QtmClient:
                                        f"{', '.join(parameters.body_names) or 'none'}); set "
                                        "devices.qtm.body"), now_ns)
                 return
-            self.body_names = parameters.body_names
-            self.body_index = parameters.body_names.index(cfg.body)
+            self._set_body(parameters.body_names, parameters.body_names.index(cfg.body))
             self.frequency_hz = parameters.frequency_hz
             self._send(self._stream_command())
             if self._tcp is None:
