@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from medportd.config import RobotConfig
@@ -117,6 +117,8 @@ def test_nan_target_holds_and_is_counted():
 @given(offset=st.lists(st.floats(-0.3, 0.3), min_size=6, max_size=6),
        speed=st.lists(st.floats(-4.0, 4.0), min_size=6, max_size=6),
        seq=targets)
+@example(offset=[-0.28125, 0.0, 0.0, 0.0, 0.0, 0.0], speed=[-1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+         seq=[[0.0] * 6])            # far out, moving further out, one target: a long way back
 def test_after_a_rebase_anywhere_the_increment_limits_hold_and_the_range_is_regained(
         offset, speed, seq):
     """A controller state from STALL extrapolation may sit outside the range and move fast:
@@ -127,8 +129,8 @@ def test_after_a_rebase_anywhere_the_increment_limits_hold_and_the_range_is_rega
     g.rebase(start, speed)
     prev_p, prev_inc = np.array(g.pos_p), np.array(g.inc_p)
     inside = np.zeros(6, dtype=bool)
-    for q in (seq * 40)[:400]:
-        g.next(q)
+    for k in range(400):              # 1.6 s: enough to brake and come back from 0.3 rad out
+        g.next(seq[k % len(seq)])
         p = np.array(g.pos_p)
         inc = p - prev_p
         assert (np.abs(inc) <= INC_MAX).all() and (np.abs(inc - prev_inc) <= ACC_MAX).all()
