@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import gc
-import os
 import sys
 import time
 from pathlib import Path
@@ -27,6 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from medportd.config import load_config  # noqa: E402
 from medportd.motion.ik import IkSolver, IkStatus  # noqa: E402
 from medportd.motion.model import Hc10dtpModel  # noqa: E402
+from bench_common import RT_HELP, add_config_arguments, realtime_like_the_daemon  # noqa: E402
 from tracking import ScriptedHover  # noqa: E402
 
 CYCLE_S = 0.004
@@ -34,24 +34,13 @@ CYCLE_S = 0.004
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--config", default=str(Path(__file__).resolve().parent.parent /
-                                                 "etc" / "medport.yaml"))
-    parser.add_argument("--set", action="append", default=[], dest="overrides")
+    add_config_arguments(parser)
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--cold", type=int, default=1000, help="cold-start targets")
-    parser.add_argument("--rt", action="store_true",
-                        help="run as the daemon does: SCHED_FIFO priority 10 on CPU 1 (needs "
-                             "CAP_SYS_NICE); without it other processes' time slices show up "
-                             "as ~4 ms outliers on a busy machine")
+    parser.add_argument("--rt", action="store_true", help=RT_HELP)
     args = parser.parse_args(argv)
     if args.rt:
-        try:
-            os.sched_setaffinity(0, {1 if os.cpu_count() > 1 else 0})
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
-            print("scheduling: SCHED_FIFO 10, CPU", sorted(os.sched_getaffinity(0)))
-        except OSError as exc:
-            print(f"scheduling: could not set SCHED_FIFO ({exc.strerror}); timing as a normal "
-                  "process")
+        realtime_like_the_daemon()
     config = load_config(args.config, args.overrides)
     model = Hc10dtpModel(config.robot, config.frames.station_from_base)
     solver = IkSolver(model, config.robot)

@@ -40,6 +40,7 @@ from medportd.motion.ik import IkStatus  # noqa: E402
 from medportd.motion.stage import MotionStage  # noqa: E402
 from medportd.frames import rotation_from_euler  # noqa: E402
 from medportd.sim.truth import AircraftTruth  # noqa: E402
+from bench_common import add_config_arguments  # noqa: E402
 
 CYCLE_S = 0.004
 
@@ -169,15 +170,17 @@ def run_case(config, truth_source, seconds: float, dead_time_s: float, predictio
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--config", default=str(Path(__file__).resolve().parent.parent /
-                                                 "etc" / "medport.yaml"))
-    parser.add_argument("--set", action="append", default=[], dest="overrides")
-    parser.add_argument("--seconds", type=float, default=30.0)
+    add_config_arguments(parser)
+    parser.add_argument("--seconds", type=float, default=30.0,
+                        help="length of each run [s]; the first 2 s (settling) are not scored, "
+                             "so at least 4 s")
     parser.add_argument("--dead-time-ms", type=float, default=40.0)
     parser.add_argument("--prediction-ms", type=float, default=40.0)
     parser.add_argument("--truth", metavar="MODULE:CLASS", default=None,
                         help="truth source class with truth(t_s) (default: ScriptedHover)")
     args = parser.parse_args(argv)
+    if args.seconds < 4.0:
+        parser.error("--seconds must be at least 4 (2 s of settling are not scored)")
     config = load_config(args.config, args.overrides)
     truth_source = load_truth(args.truth)
 
