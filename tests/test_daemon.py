@@ -71,24 +71,30 @@ def test_a_dump_that_fails_to_write_is_abandoned_and_counted(tmp_path):
     assert not list((tmp_path / "flights").glob("*.tmp"))
 
 
+class PassiveDevice:
+    """A tick handler that waits on one descriptor and never reads it."""
+
+    def __init__(self, fd):
+        self.fds = (fd,)
+
+    def wake_fds(self):
+        return self.fds
+
+    def read(self, loop):
+        pass
+
+    update = write = read
+
+    def on_fault(self, loop, exc):
+        raise AssertionError(exc)
+
+
 def test_a_hung_up_device_does_not_spin_the_loop(tmp_path):
     ours, theirs = socket.socketpair()
     theirs.close()                   # POLLHUP forever, never data
 
-    class Dead:
-        def wake_fds(self):
-            return (ours.fileno(),)
-
-        def read(self, loop):
-            pass
-
-        update = write = read
-
-        def on_fault(self, loop, exc):
-            raise AssertionError(exc)
-
     clock = MonotonicClock()
-    loop = TickLoop(clock, 2_000_000, Dead())
+    loop = TickLoop(clock, 2_000_000, PassiveDevice(ours.fileno()))
     start = clock.now_ns()
     loop.run(max_ticks=20)
     assert clock.now_ns() - start >= 19 * 2_000_000     # every tick waited for its deadline
@@ -100,20 +106,8 @@ def test_a_flooding_device_is_not_polled_faster_than_half_a_period():
     ours, theirs = socket.socketpair()
     theirs.send(b"x")                # readable forever (never drained)
 
-    class Flood:
-        def wake_fds(self):
-            return (ours.fileno(),)
-
-        def read(self, loop):
-            pass
-
-        update = write = read
-
-        def on_fault(self, loop, exc):
-            raise AssertionError(exc)
-
     clock = MonotonicClock()
-    loop = TickLoop(clock, 2_000_000, Flood())
+    loop = TickLoop(clock, 2_000_000, PassiveDevice(ours.fileno()))
     start = clock.now_ns()
     loop.run(max_ticks=21)
     assert clock.now_ns() - start >= 20 * 1_000_000

@@ -45,6 +45,22 @@ class Handler:
         self.faults.append((loop.tick, str(exc)))
 
 
+class Drain(Handler):
+    """Reads (and so clears) the device socket in the read phase."""
+
+    def __init__(self, clock, sock):
+        super().__init__(clock, fds=[sock.fileno()])
+        sock.setblocking(False)
+        self.sock = sock
+
+    def read(self, loop):
+        super().read(loop)
+        try:
+            self.sock.recv(64)
+        except BlockingIOError:
+            pass
+
+
 def test_deadlines_advance_on_a_fixed_grid():
     clock = VirtualClock(start_ns=1_000)
     handler = Handler(clock)
@@ -101,16 +117,7 @@ def test_a_readable_device_wakes_the_tick_before_the_deadline():
     ours, theirs = socket.socketpair()
     clock = MonotonicClock()
 
-    class Drain(Handler):
-        def read(self, loop):
-            super().read(loop)
-            ours.setblocking(False)
-            try:
-                ours.recv(64)
-            except BlockingIOError:
-                pass
-
-    handler = Drain(clock, fds=[ours.fileno()])
+    handler = Drain(clock, ours)
     loop = TickLoop(clock, 200_000_000, handler)   # 200 ms period
     theirs.send(b"state")
     loop.run(max_ticks=1)
@@ -125,16 +132,7 @@ def test_device_woken_tick_re_anchors_the_deadline_on_the_device():
     ours, theirs = socket.socketpair()
     clock = VirtualClock()
 
-    class Drain(Handler):
-        def read(self, loop):
-            super().read(loop)
-            ours.setblocking(False)
-            try:
-                ours.recv(64)
-            except BlockingIOError:
-                pass
-
-    handler = Drain(clock, fds=[ours.fileno()])
+    handler = Drain(clock, ours)
     loop = TickLoop(clock, PERIOD, handler, device_slack_ns=1_000_000)
     theirs.send(b"x")
     loop.run(max_ticks=3)     # tick 0 woken by the device, ticks 1-2 by the clock (no packet)
