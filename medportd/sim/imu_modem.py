@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import signal
 import socket
 import sys
 import threading
@@ -39,6 +38,7 @@ import numpy as np
 
 from medportd.devices import imu_codec
 from medportd.sim.truth import StillAircraft
+from medportd.sim.run import run_until_stopped
 
 MAX_PENDING_BYTES = 1 << 16
 
@@ -393,17 +393,8 @@ def main(argv: list[str] | None = None) -> int:
     modem = ImuModem.from_config(cfg, truth, seed=config.sim.seed if args.seed is None
                                  else args.seed, **extra)
     modem.start()
-    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))    # clean up on SIGTERM too
     print(modem.url, flush=True)
-    try:
-        if args.seconds is None:
-            while True:
-                time.sleep(3600)
-        time.sleep(args.seconds)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        modem.stop()
+    run_until_stopped(modem.stop, args.seconds)
     return 0
 
 

@@ -30,7 +30,6 @@ import argparse
 import heapq
 import math
 import os
-import signal
 import select
 import socket
 import sys
@@ -43,6 +42,7 @@ import numpy as np
 
 from medportd.devices import qtm_codec as codec
 from medportd.sim.truth import StillAircraft
+from medportd.sim.run import run_until_stopped
 
 SIM_QTM_VERSION = "QTM Version is 2024.2 (build 19876)"
 MAX_CLIENTS = 10
@@ -732,18 +732,9 @@ def main(argv: list[str] | None = None) -> int:
     server = QtmServer.from_config(cfg, truth, seed=config.sim.seed if args.seed is None
                                    else args.seed)
     server.start()
-    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))    # clean up on SIGTERM too
     print(f"qtm_server: listening on {server.host}:{server.port}, bodies "
           f"{', '.join(server.bodies)}, {server.frequency_hz:g} Hz", file=sys.stderr, flush=True)
-    try:
-        if args.seconds is None:
-            while True:
-                time.sleep(3600)
-        time.sleep(args.seconds)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        server.stop()
+    run_until_stopped(server.stop, args.seconds)
     return 0
 
 

@@ -39,7 +39,6 @@ import argparse
 import dataclasses
 import random
 import select
-import signal
 import socket
 import sys
 import threading
@@ -51,6 +50,7 @@ from medportd.config import SimRobotConfig
 from medportd.devices import yrc_codec as codec
 from medportd.devices.yrc_codec import MotionResult, RtMsgState
 from medportd.hc10 import CYCLE_S, PULSES_PER_RAD, rad_to_pulses
+from medportd.sim.run import run_until_stopped
 from medportd.sim.yrc_servo import ServoModel
 from medportd.sim.yrc_sync import (CodeQueue, MotionFactors, MotionSync, MotionType,
                                    wire_rad_to_pulses)
@@ -762,12 +762,7 @@ def main(argv: list[str] | None = None) -> int:
     sim.start_realtime()
     print(f"yrc_controller: motion_port={sim.motion_port} status_port={sim.status_port} "
           f"udp_port={sim.udp_port}", flush=True)
-    done = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: done.set())
-    while not done.wait(0.5):
-        pass
-    sim.close()
+    run_until_stopped(sim.close)
     print(f"yrc_controller: datagrams_received={sim.datagrams_received} "
           f"hello_datagrams={sim.hello_datagrams} states_sent={sim.states_sent} "
           f"states_dropped={sim.states_dropped} sequence_fixes={sim.sequence_fixes} "
