@@ -400,14 +400,6 @@ class StateSample:
     def all_in_sync(self) -> bool:
         return self.sync_bytes == _IN_SYNC_ALL
 
-    @property
-    def pos_fb(self):
-        return self.pos_fb_rad
-
-    @property
-    def pos_set(self):
-        return self.pos_set_rad
-
     def copy_from(self, other: "StateSample") -> None:
         self.seq = other.seq
         self.rx_ns = other.rx_ns
