@@ -140,7 +140,8 @@ class PositionStage:
                 P = self.P[axis]
                 _update_axis(self.x[axis], P, P[2], P[5], P[7], P[8], s[axis], y[axis])
         elif verdict == GateVerdict.RESET:
-            # A real jump: take the measured position, forget the velocity.
+            # A real jump: take the measured position; keep the velocity estimate but give it
+            # its initial uncertainty, so the next corrections can move it freely.
             for axis in range(3):
                 self._reset_component(axis, X, float(position_m[axis]), r)
                 self._reset_component(axis, V, self.x[axis][V], self._initial_var[V])
