@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import enum
+import gc
 import json
 import logging
 import os
@@ -122,14 +123,15 @@ class Station:
             self.state = State.ABORTING
         self.start_dump(reason)
 
-    def start_dump(self, reason: str) -> None:
+    def start_dump(self, reason: str, rate_limited: bool = True) -> None:
         """Start a flight-recorder dump of the last `recorder.dump_seconds`. At most one dump
-        per `recorder.dump_seconds` (an abort storm must not fill the disk); at most
-        `recorder.max_dumps` dump files are kept, the oldest go first."""
+        per `recorder.dump_seconds` (an abort storm must not fill the disk; a crash dump is
+        always written); at most `recorder.max_dumps` dump files are kept, the oldest go
+        first."""
         if self.dump is not None or self.recorder.written == 0:
             return
         now = self.loop.clock.now_ns() if self.loop is not None else time.monotonic_ns()
-        if (self._last_dump_ns is not None
+        if (rate_limited and self._last_dump_ns is not None
                 and now - self._last_dump_ns < self.config.recorder.dump_seconds * 1e9):
             self.dump_counts["skipped"] += 1
             return
@@ -286,8 +288,7 @@ def run(args, config) -> int:
         except BaseException:
             notifier.stopping()
             station.finish_dump()
-            station._last_dump_ns = None
-            station.start_dump("crash")
+            station.start_dump("crash", rate_limited=False)
             station.finish_dump()
             raise
         station.state = State.STOPPING
@@ -300,7 +301,6 @@ def run(args, config) -> int:
                  recorder.path)
         return 0
     finally:
-        import gc
         gc.enable()
         station.control.close()
         notifier.close()

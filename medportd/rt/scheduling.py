@@ -93,8 +93,8 @@ def freeze_gc() -> int:
 
 
 def apply_realtime(rt_config, enforce: bool = True) -> RealtimeReport:
-    """Apply rt.* from the config. With enforce=False (`--no-rt`) only affinity is left as is
-    and nothing is changed; the GC is still frozen by the caller either way."""
+    """Apply rt.* from the config: affinity, mlockall, then SCHED_FIFO. With enforce=False
+    (`--no-rt`) nothing is changed. The caller freezes the GC either way."""
     report = RealtimeReport()
     if not enforce:
         return report
