@@ -27,9 +27,12 @@ def latency_report(header, records: np.ndarray, source: str = "") -> dict:
     timed = records[records["woken_by"] == 0]
     wake = timed["wake_ns"] - timed["scheduled_ns"]
     compute = records["read_ns"] + records["update_ns"] + records["write_ns"]
-    overruns = int(records["overruns"][-1] - records["overruns"][0]) if len(records) else 0
-    if len(records) and records["tick"][0] == 0:
-        overruns = int(records["overruns"][-1])
+    overruns = 0
+    if len(records):
+        # Counted within the window; from the loop start when the window begins there (the
+        # first record's own overruns are otherwise indistinguishable from earlier ones).
+        baseline = 0 if records["tick"][0] == 0 else records["overruns"][0]
+        overruns = int(records["overruns"][-1] - baseline)
     return {
         "source": source,
         "ticks": int(len(records)),
