@@ -247,6 +247,11 @@ def test_sequence_persists_across_restarts_and_start_seeds_from_pos_set():
         while not link.tick_ramp():
             pass
         link.client.close()
+        # The controller serves one motion connection at a time: reconnect only once it has
+        # seen the old one close (as a real client must, or its connection is closed at once).
+        deadline = time.monotonic() + 5
+        while link.sim.motion_connected and time.monotonic() < deadline:
+            time.sleep(0.005)
         last_seq = link.sim.sequence
         link.client = type(link.client)(link.client.yrc, link.config.robot, clock_ns=link.clock)
         again = link.start()

@@ -567,6 +567,11 @@ class YrcControllerSim:
                 self._sendto(packet, addr)
 
     # -- TCP 50243 ------------------------------------------------------------------------
+    @property
+    def motion_connected(self) -> bool:
+        """A client holds the one motion connection (a second one would be closed at once)."""
+        return self._motion_conn is not None
+
     def _motion_accept_loop(self) -> None:
         while not self._closed:
             try:
