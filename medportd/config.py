@@ -10,6 +10,14 @@ YAML and validated like the file; their errors name the override instead of a li
 A section may define `check(self) -> list[tuple[str, str]]` for cross-field rules; each returned
 (field name, message) is reported at that field's line.
 
+Numbers in any float notation (`1e-5`, `5e-3`, `1E+3`, `.5`) are numbers, in the file and in
+`--set` (YAML 1.1, which PyYAML implements, wants a dot and a signed exponent and would read
+`1e-5` as a string). A file with no settings at all (empty, or comments only) is refused: it
+is far more likely the wrong file than a wish for every default. A relative path in a setting
+declared with `path=True` is relative to the directory of the file that sets it (a `--set`
+value: to the current directory), so that every program reading the same file finds the same
+files.
+
 Supported field types: bool, int, float, str, `X | None`, `tuple[T, ...]`, fixed-length
 `tuple[T, T, T]`, and nested section dataclasses.
 """
@@ -19,6 +27,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import re
 import types
 import typing
 from dataclasses import dataclass
@@ -34,9 +43,12 @@ DEFAULT_CONFIG_PATH = Path("/etc/medport/medport.yaml")
 
 
 def setting(default: Any, doc: str = "", *, unit: str = "", lo: float | None = None,
-            hi: float | None = None, choices: tuple | None = None, length: int | None = None):
-    """Declare a config field. `lo`/`hi` bound numbers (and every element of a numeric tuple)."""
-    meta = {"doc": doc, "unit": unit, "lo": lo, "hi": hi, "choices": choices, "length": length}
+            hi: float | None = None, choices: tuple | None = None, length: int | None = None,
+            path: bool = False):
+    """Declare a config field. `lo`/`hi` bound numbers (and every element of a numeric tuple);
+    `path=True` marks a file-system path (a relative one is relative to the config file)."""
+    meta = {"doc": doc, "unit": unit, "lo": lo, "hi": hi, "choices": choices, "length": length,
+            "path": path}
     if dataclasses.is_dataclass(default) or isinstance(default, type):
         factory = default if isinstance(default, type) else (lambda d=default: d)
         return dataclasses.field(default_factory=factory, metadata=meta)
@@ -78,10 +90,11 @@ class LoopConfig:
 
 @section
 class RecorderConfig:
-    path: str = setting("/run/medport/recorder.bin", "memory-mapped tick ring file")
+    path: str = setting("/run/medport/recorder.bin", "memory-mapped tick ring file", path=True)
     seconds: float = setting(60.0, "length of the ring", unit="s", lo=1.0, hi=3600.0)
     dump_dir: str = setting("/var/lib/medport/flights",
-                            "where the flight recorder dumps the last seconds on abort or crash")
+                            "where the flight recorder dumps the last seconds on abort or crash",
+                            path=True)
     dump_seconds: float = setting(10.0, "how much history a dump holds; also the shortest "
                                   "interval between two dumps", unit="s", lo=0.1, hi=3600.0)
     max_dumps: int = setting(50, "dump files kept in dump_dir; the oldest are removed",
@@ -95,7 +108,8 @@ class RecorderConfig:
 
 @section
 class ControlConfig:
-    socket: str = setting("/run/medport/control.sock", "UNIX stream socket of medportctl")
+    socket: str = setting("/run/medport/control.sock", "UNIX stream socket of medportctl",
+                          path=True)
     mode: int = setting(0o660, "file mode of the socket", lo=0, hi=0o777)
     group: str | None = setting(None, "group that owns the socket (null: the daemon's group)")
     max_clients: int = setting(8, "connections served at once; more are closed", lo=1, hi=1024)
@@ -598,19 +612,41 @@ class Config:
 # --------------------------------------------------------------------------------------------
 
 class _Node:
-    """A YAML value with where it came from: `where` is 'file:line' or '--set key=value'."""
-    __slots__ = ("value", "where")
+    """A YAML value with where it came from: `where` is 'file:line' or '--set key=value';
+    `base` is the directory relative paths are relative to (None: as given)."""
+    __slots__ = ("value", "where", "base")
 
-    def __init__(self, value, where):
+    def __init__(self, value, where, base: Path | None = None):
         self.value = value
         self.where = where
+        self.base = base
+
+
+_FLOAT_TAG = "tag:yaml.org,2002:float"
+
+
+class _Loader(yaml.SafeLoader):
+    """PyYAML's safe loader with one change: every float notation is a float (`1e-5`, `1E+3`,
+    `.5`, as in YAML 1.2 and Python), not only YAML 1.1's `1.0e-5`."""
+
+
+_Loader.yaml_implicit_resolvers = {
+    first: [(tag, regexp) for tag, regexp in resolvers if tag != _FLOAT_TAG]
+    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+_Loader.add_implicit_resolver(_FLOAT_TAG, re.compile(r"""^(?:
+     [-+]?[0-9][0-9_]*\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+    |[-+]?[0-9][0-9_]*[eE][-+]?[0-9]+
+    |[-+]?\.[0-9][0-9_]*(?:[eE][-+]?[0-9]+)?
+    |[-+]?[0-9][0-9_]*(?::[0-5]?[0-9])+\.[0-9_]*
+    |[-+]?\.(?:inf|Inf|INF)
+    |\.(?:nan|NaN|NAN))$""", re.X), list("-+0123456789."))
 
 
 _PLAIN_TAGS = {f"tag:yaml.org,2002:{t}" for t in
                ("str", "int", "float", "bool", "null", "map", "seq", "timestamp")}
 
 
-def _convert(node: yaml.Node, path: str, dotted: str = "") -> _Node:
+def _convert(node: yaml.Node, path: str, dotted: str = "", base: Path | None = None) -> _Node:
     """YAML node tree -> _Node tree, each value with its 'file:line'. Explicit tags other than
     the plain YAML types are refused, and values YAML cannot build are ConfigErrors naming
     the line and key."""
@@ -628,20 +664,20 @@ def _convert(node: yaml.Node, path: str, dotted: str = "") -> _Node:
             child = f"{dotted}.{key}" if dotted else key
             if key in out:
                 raise ConfigError(f"{key_where}: {child}: duplicate key")
-            out[key] = _convert(value_node, path, child)
-        return _Node(out, where)
+            out[key] = _convert(value_node, path, child, base)
+        return _Node(out, where, base)
     if isinstance(node, yaml.SequenceNode):
-        return _Node([_convert(item, path, f"{dotted}[{i}]") for i, item in enumerate(node.value)],
-                     where)
+        return _Node([_convert(item, path, f"{dotted}[{i}]", base)
+                      for i, item in enumerate(node.value)], where, base)
     try:
         value = _SCALAR_LOADER.construct_object(node, deep=True)
     except (yaml.YAMLError, ValueError, OverflowError) as exc:
         problem = getattr(exc, "problem", None) or str(exc)
         raise ConfigError(f"{where}: {name}: cannot read the value: {problem}") from None
-    return _Node(value, where)
+    return _Node(value, where, base)
 
 
-_SCALAR_LOADER = yaml.SafeLoader("")
+_SCALAR_LOADER = _Loader("")
 
 
 def _plain(value: Any, where: str) -> _Node:
@@ -720,6 +756,8 @@ def _build_value(tp, node: _Node, key: str, meta):
     elif tp is str:
         if not isinstance(value, str):
             _fail(node, key, f"must be a string, got {_describe(value)}")
+        if meta.get("path") and node.base is not None and value and not os.path.isabs(value):
+            value = str(node.base / value)
     else:  # pragma: no cover - a schema bug, not a config error
         raise TypeError(f"unsupported config type {tp!r} at {key}")
     choices = meta.get("choices")
@@ -761,7 +799,7 @@ def _apply_override(root: _Node, override: str):
     dotted = dotted.strip()
     where = f"--set {override}"
     try:
-        value = yaml.safe_load(text) if text.strip() else None
+        value = yaml.load(text, Loader=_Loader) if text.strip() else None
     except yaml.YAMLError as exc:
         raise ConfigError(f"{where}: {dotted}: value is not valid YAML ({exc.problem})") from None
     parts = dotted.split(".")
@@ -775,6 +813,30 @@ def _apply_override(root: _Node, override: str):
             node.value[part] = child
         node = child
     node.value[parts[-1]] = _plain(value, where)
+
+
+def replace_checked(instance, prefix: str, changes: dict[str, tuple[Any, str]]):
+    """`dataclasses.replace(instance, ...)` with every new value validated like the file.
+
+    `changes` maps a field name to (value, where); `where` names the source in the error
+    (a command-line flag: `"--frequency -100"`), `prefix` is the section's dotted key
+    (`"sim.qtm"`). Raises ConfigError `--frequency -100: sim.qtm.frequency_hz: must be
+    1..2000, got -100.0`; the section's cross-field check runs on the result."""
+    hints = typing.get_type_hints(type(instance))
+    fields = {f.name: f for f in dataclasses.fields(instance)}
+    built = {}
+    for name, (value, where) in changes.items():
+        if isinstance(value, tuple):
+            value = list(value)
+        built[name] = _build_value(hints[name], _plain(value, where), f"{prefix}.{name}",
+                                   fields[name].metadata)
+    result = dataclasses.replace(instance, **built)
+    check = getattr(result, "check", None)
+    if check is not None:
+        for name, message in check():
+            where = changes[name][1] if name in changes else "the configuration"
+            raise ConfigError(f"{where}: {prefix}.{name}: {message}")
+    return result
 
 
 def packaged_config_path() -> Path:
@@ -794,16 +856,24 @@ def resolve_config_path(path: str | os.PathLike | None) -> tuple[Path, str | Non
                       f"configuration {packaged}")
 
 
-def parse_config(text: str, source: str, overrides: typing.Sequence[str] = ()) -> Config:
-    """Parse YAML text (named `source` in messages) plus overrides into a Config."""
+def parse_config(text: str, source: str, overrides: typing.Sequence[str] = (), *,
+                 base_dir: str | os.PathLike | None = None, allow_empty: bool = True) -> Config:
+    """Parse YAML text (named `source` in messages) plus overrides into a Config. Relative
+    `path=True` settings of the text are made relative to `base_dir` (None: left as given);
+    `allow_empty=False` refuses a text with no settings (ConfigError)."""
     try:
-        document = yaml.compose(text, Loader=yaml.SafeLoader)
+        document = yaml.compose(text, Loader=_Loader)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = f":{mark.line + 1}" if mark is not None else ""
         problem = getattr(exc, "problem", None) or str(exc)
         raise ConfigError(f"{source}{line}: not valid YAML: {problem}") from None
-    root = _convert(document, source) if document is not None else _Node({}, f"{source}:1")
+    if document is None and not allow_empty:
+        raise ConfigError(f"{source}: the configuration is empty (no settings, only comments or "
+                          f"blank lines); give the station's config file")
+    base = None if base_dir is None else Path(base_dir)
+    root = (_convert(document, source, base=base) if document is not None
+            else _Node({}, f"{source}:1"))
     if not isinstance(root.value, dict):
         raise ConfigError(f"{root.where}: the top level must be a mapping")
     for override in overrides:
@@ -820,7 +890,8 @@ def load_config(path: str | os.PathLike, overrides: typing.Sequence[str] = ()) -
         raise ConfigError(f"{path}: cannot read the config file: {exc.strerror}") from None
     except UnicodeDecodeError:
         raise ConfigError(f"{path}: the config file is not UTF-8 text") from None
-    return parse_config(text, str(path), overrides)
+    return parse_config(text, str(path), overrides, base_dir=path.absolute().parent,
+                        allow_empty=False)
 
 
 def config_as_dict(config) -> dict:

@@ -21,10 +21,10 @@ def test_fk_json_gives_position_rotation_and_rpy(capsys):
     code, out = run_json(capsys, "kinematics", "fk", "0", "0", "0", "0", "0", "0",
                          "--frame", "flange", "--json")
     assert code == 0
-    assert out["schema"] == "medportd.kinematics.fk/1" and out["frame"] == "flange"
+    assert out["schema"] == "medportd.kinematics.fk/2" and out["frame"] == "flange"
     # Default mount: ROBOT frame at station z 0.75, so base_link at 0.475 (0.975 + 0.475).
     assert np.allclose(out["position_m"], [0.67, 0.162, 1.45], atol=1e-9)
-    assert len(out["rotation"]) == 9 and np.allclose(out["rotation"], np.eye(3).ravel())
+    assert np.array(out["rotation"]).shape == (3, 3) and np.allclose(out["rotation"], np.eye(3))
     assert np.allclose(out["rpy_rad"], [0, 0, 0])
 
 

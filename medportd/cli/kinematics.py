@@ -2,7 +2,8 @@
 
 `fk Q1 .. Q6 [--frame flange|tcp]` prints the pose of the frame in the station frame;
 `ik X Y Z YAW [--seed Q1 .. Q6]` solves the TCP (gripper level, yawed) in the configuration type.
-Joint values in rad, positions in m (station frame), angles in rad.
+Joint values in rad, positions in m (station frame), angles in rad. Negative numbers in any
+notation (`-1e-09`, as `ik --json` prints them) are numbers; `--config`/`--set` go anywhere.
 """
 
 from __future__ import annotations
@@ -10,7 +11,9 @@ from __future__ import annotations
 import json
 import math
 
-FK_SCHEMA = "medportd.kinematics.fk/1"
+from medportd.cli.args import add_config_arguments, finite_float, positive_int
+
+FK_SCHEMA = "medportd.kinematics.fk/2"   # /2: rotation is a nested 3x3 list
 IK_SCHEMA = "medportd.kinematics.ik/1"
 JOINTS = ("s", "l", "u", "r", "b", "t")
 
@@ -18,19 +21,21 @@ JOINTS = ("s", "l", "u", "r", "b", "t")
 def add_arguments(parser) -> None:
     sub = parser.add_subparsers(dest="kinematics_command", metavar="fk|ik", required=True)
     fk = sub.add_parser("fk", help="forward kinematics: joint angles -> pose (station frame)")
+    add_config_arguments(fk, level=2)
     for joint in JOINTS:
-        fk.add_argument(joint, type=float, help=f"{joint.upper()} axis angle [rad]")
+        fk.add_argument(joint, type=finite_float, help=f"{joint.upper()} axis angle [rad]")
     fk.add_argument("--frame", choices=("tcp", "flange"), default="tcp",
                     help="which frame (default tcp)")
     fk.add_argument("--json", action="store_true", help="print JSON")
     ik = sub.add_parser("ik", help="inverse kinematics: TCP position + yaw -> joint angles")
+    add_config_arguments(ik, level=2)
     for axis in ("x", "y", "z"):
-        ik.add_argument(axis, type=float, help=f"TCP {axis} in the station frame [m]")
-    ik.add_argument("yaw", type=float, help="TCP yaw (gripper level) [rad]")
-    ik.add_argument("--seed", type=float, nargs=6, metavar="Q", default=None,
+        ik.add_argument(axis, type=finite_float, help=f"TCP {axis} in the station frame [m]")
+    ik.add_argument("yaw", type=finite_float, help="TCP yaw (gripper level) [rad]")
+    ik.add_argument("--seed", type=finite_float, nargs=6, metavar="Q", default=None,
                     help="start from these joint angles [rad] (default: middle of the "
                          "configuration type)")
-    ik.add_argument("--iterations", type=int, default=200, metavar="N",
+    ik.add_argument("--iterations", type=positive_int, default=200, metavar="N",
                     help="iteration budget (default 200; a tick uses robot.ik.max_iterations)")
     ik.add_argument("--json", action="store_true", help="print JSON")
 
@@ -47,13 +52,10 @@ def run(args, config) -> int:
     model = Hc10dtpModel(config.robot, config.frames.station_from_base)
     if args.kinematics_command == "fk":
         q = np.array([getattr(args, joint) for joint in JOINTS], dtype=float)
-        if not np.isfinite(q).all():
-            print("medportd kinematics fk: joint angles must be finite")
-            return 2
         position, rotation = model.fk(q, model.frame_id(args.frame))
         rpy = euler_from_rotation(rotation)
         report = {"schema": FK_SCHEMA, "frame": args.frame, "q_rad": q.tolist(),
-                  "position_m": position.tolist(), "rotation": rotation.reshape(-1).tolist(),
+                  "position_m": position.tolist(), "rotation": rotation.tolist(),
                   "rpy_rad": rpy.tolist()}
         if args.json:
             print(json.dumps(report))
@@ -66,9 +68,6 @@ def run(args, config) -> int:
         return 0
 
     x, y, z, yaw = args.x, args.y, args.z, args.yaw
-    if args.iterations < 1:
-        print("medportd kinematics ik: --iterations must be at least 1")
-        return 2
     solver = IkSolver(model, config.robot,
                       dataclasses.replace(config.robot.ik, max_iterations=args.iterations))
     if args.seed is not None:

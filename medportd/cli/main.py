@@ -3,7 +3,11 @@
 `medportd [options]` runs the daemon. Subcommands are modules in this package, each with
 `add_arguments(parser)` and `run(args, config) -> int`; heavy imports belong inside `run` so
 that `--help` stays fast. Every subcommand takes `--config PATH` and repeatable
-`--set dotted.key=VALUE`.
+`--set dotted.key=VALUE`, before or after its name.
+
+Without `--config` and without /etc/medport/medport.yaml the packaged default is used. The
+daemon says so once at start-up; a subcommand says so only in its error message, where the
+default's device addresses and paths may be why it failed.
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ import argparse
 import importlib
 import sys
 
+from medportd.cli.args import ArgumentParser, add_config_arguments, config_overrides
 from medportd.config import load_config, resolve_config_path
 from medportd.errors import MedportError
 
@@ -29,23 +34,11 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-def add_common_arguments(parser: argparse.ArgumentParser, top_level: bool = True) -> None:
-    # Both levels take --config and --set: a subcommand's --config wins over the top level's,
-    # and the --set overrides of both levels apply (top level first).
-    parser.add_argument("--config", metavar="PATH",
-                        default=None if top_level else argparse.SUPPRESS,
-                        help="config file (default /etc/medport/medport.yaml, else the packaged "
-                             "default)")
-    parser.add_argument("--set", metavar="KEY=VALUE", action="append", default=[],
-                        dest="overrides" if top_level else "sub_overrides",
-                        help="override a config key (dotted path; VALUE is YAML); repeatable")
-
-
 def build_parser() -> argparse.ArgumentParser:
     from medportd.daemon import add_arguments as add_daemon_arguments
 
-    parser = argparse.ArgumentParser(prog="medportd", description=__doc__.splitlines()[0])
-    add_common_arguments(parser)
+    parser = ArgumentParser(prog="medportd", description=__doc__.splitlines()[0])
+    add_config_arguments(parser)
     add_daemon_arguments(parser)
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module_name, help_text) in SUBCOMMANDS.items():
@@ -56,31 +49,35 @@ def build_parser() -> argparse.ArgumentParser:
                 continue
             raise
         sub = subparsers.add_parser(name, help=help_text, description=help_text)
-        add_common_arguments(sub, top_level=False)
+        add_config_arguments(sub, level=1)
         module.add_arguments(sub)
         sub.set_defaults(_module=module)
     return parser
 
 
-def load_effective_config(args, prog: str = "medportd"):
-    path, note = resolve_config_path(args.config)
-    if note:
-        print(f"{prog}: {note}", file=sys.stderr)
-    return load_config(path, [*args.overrides, *getattr(args, "sub_overrides", [])])
+def load_effective_config(args):
+    """The Config from --config (or the default path) and every level's --set."""
+    path, _ = resolve_config_path(args.config)
+    return load_config(path, config_overrides(args))
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    note = None
     try:
+        _, note = resolve_config_path(args.config)
         config = load_effective_config(args)
         module = getattr(args, "_module", None)
         if module is None:
             from medportd import daemon
+            if note:
+                print(f"medportd: {note}", file=sys.stderr)
             return daemon.run(args, config)
         return module.run(args, config)
     except MedportError as exc:
-        print(f"medportd: error: {exc}", file=sys.stderr)
+        where = f" ({note})" if note and getattr(args, "_module", None) is not None else ""
+        print(f"{parser.prog}: error: {exc}{where}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

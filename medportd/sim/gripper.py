@@ -191,3 +191,77 @@ class GripperSim:
                     os.close(fd)
                 except OSError:
                     pass
+
+
+# ---- program --------------------------------------------------------------------------------
+
+def build_parser():
+    from medportd.cli import args as types
+    parser = types.ArgumentParser(prog="python -m medportd.sim.gripper",
+                                  description="4-jaw gripper simulator on a pty (real time)")
+    types.add_config_arguments(parser)
+    parser.add_argument("--link", metavar="PATH",
+                        help="keep a symlink to the pty at PATH (point devices.gripper.port here)")
+    parser.add_argument("--closing-time", type=types.finite_float, metavar="S",
+                        help="sim.gripper.closing_time_s")
+    parser.add_argument("--opening-time", type=types.finite_float, metavar="S",
+                        help="sim.gripper.opening_time_s")
+    parser.add_argument("--contact-position", type=types.finite_float, metavar="X",
+                        help="sim.gripper.contact_position (1 open .. 0 closed)")
+    parser.add_argument("--feedback-rate", type=types.finite_float, metavar="HZ",
+                        help="sim.gripper.feedback_rate_hz")
+    parser.add_argument("--object", action="store_true",
+                        help="the fuselage is between the jaws (closing stops on it)")
+    parser.add_argument("--seed", type=types.non_negative_int, help="random seed (sim.seed)")
+    parser.add_argument("--seconds", type=types.positive_float, help="stop after N seconds")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the simulator; print the port to open (the pty, or --link) on the first line."""
+    import sys
+
+    from medportd.cli.args import config_from_args, fail, flag_changes
+    from medportd.config import replace_checked
+    from medportd.errors import ConfigError
+    from medportd.sim.run import run_until_stopped
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    flags = {"closing_time": "closing-time", "opening_time": "opening-time",
+             "contact_position": "contact-position", "feedback_rate": "feedback-rate"}
+    try:
+        config = config_from_args(args)
+        cfg = replace_checked(config.sim.gripper, "sim.gripper", flag_changes(
+            args, flags, rename={"closing_time": "closing_time_s",
+                                 "opening_time": "opening_time_s",
+                                 "feedback_rate": "feedback_rate_hz"}))
+    except ConfigError as exc:
+        return fail(parser.prog, str(exc))
+    sim = GripperSim(cfg, seed=config.sim.seed if args.seed is None else args.seed).start()
+    sim.set_object_between_jaws(args.object)
+    port = sim.port
+    if args.link:
+        try:
+            if os.path.islink(args.link):
+                os.unlink(args.link)
+            os.symlink(sim.port, args.link)
+        except OSError as exc:
+            sim.close()
+            return fail(parser.prog, f"--link {args.link}: cannot make the link to the pty: "
+                                     f"{exc.strerror or exc}")
+        port = args.link
+    sim.start_realtime()
+    print(port, flush=True)
+
+    def stop() -> None:
+        sim.close()
+        if args.link and os.path.islink(args.link):
+            os.unlink(args.link)
+    run_until_stopped(stop, args.seconds)
+    print(f"gripper: commands {len(sim.commands)}, bad commands {sim.bad_commands}",
+          file=sys.stderr, flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

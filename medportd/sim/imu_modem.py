@@ -349,50 +349,65 @@ class ImuModem:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m medportd.sim.imu_modem",
-                                     description="IMU radio-modem simulator (real time)")
-    parser.add_argument("--config", metavar="PATH", help="config file (defaults: sim.imu)")
+    from medportd.cli import args as types
+    parser = types.ArgumentParser(prog="python -m medportd.sim.imu_modem",
+                                  description="IMU radio-modem simulator (real time)")
+    types.add_config_arguments(parser)
     where = parser.add_mutually_exclusive_group()
     where.add_argument("--link", metavar="PATH", help="keep a symlink to the pty at PATH")
-    where.add_argument("--tcp", type=int, metavar="PORT", help="serve socket://127.0.0.1:PORT "
-                       "instead of a pty (0: the OS picks)")
-    parser.add_argument("--rate", type=float, metavar="HZ", help="frame rate (sim.imu.rate_hz)")
-    parser.add_argument("--euler", type=float, nargs=3, metavar=("ROLL", "PITCH", "YAW"),
-                        default=(0.0, 0.0, 0.0), help="still aircraft attitude [rad], Z-Y-X")
-    parser.add_argument("--seed", type=int, help="random seed (sim.seed)")
-    parser.add_argument("--seconds", type=float, help="stop after N seconds")
-    for key in ("gyro-sigma-radps", "accel-sigma-mps2", "dropout-probability", "dropout-s",
-                "corrupt-probability", "byte-loss-probability", "burst-probability",
-                "stall-probability", "stall-s"):
-        parser.add_argument(f"--{key}", type=float, help=f"sim.imu.{key.replace('-', '_')}")
+    where.add_argument("--tcp", type=types.port_or_zero, metavar="PORT",
+                       help="serve socket://127.0.0.1:PORT instead of a pty (0: the OS picks)")
+    parser.add_argument("--rate", type=types.finite_float, metavar="HZ",
+                        help="frame rate (sim.imu.rate_hz)")
+    parser.add_argument("--euler", type=types.finite_float, nargs=3,
+                        metavar=("ROLL", "PITCH", "YAW"), default=(0.0, 0.0, 0.0),
+                        help="still aircraft attitude [rad], Z-Y-X")
+    parser.add_argument("--seed", type=types.non_negative_int, help="random seed (sim.seed)")
+    parser.add_argument("--seconds", type=types.positive_float, help="stop after N seconds")
+    for key in _FAULT_FLAGS:
+        parser.add_argument(f"--{key}", type=types.finite_float,
+                            help=f"sim.imu.{key.replace('-', '_')}")
     parser.add_argument("--burst-max-bytes", type=int, help="sim.imu.burst_max_bytes")
-    parser.add_argument("--gyro-bias-radps", type=float, nargs=3, help="sim.imu.gyro_bias_radps")
-    parser.add_argument("--accel-bias-mps2", type=float, nargs=3, help="sim.imu.accel_bias_mps2")
+    parser.add_argument("--gyro-bias-radps", type=types.finite_float, nargs=3,
+                        help="sim.imu.gyro_bias_radps")
+    parser.add_argument("--accel-bias-mps2", type=types.finite_float, nargs=3,
+                        help="sim.imu.accel_bias_mps2")
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    import dataclasses
+_FAULT_FLAGS = ("gyro-sigma-radps", "accel-sigma-mps2", "dropout-probability", "dropout-s",
+                "corrupt-probability", "byte-loss-probability", "burst-probability",
+                "stall-probability", "stall-s")
 
-    from medportd.config import Config, load_config
-    args = build_parser().parse_args(argv)
-    config = load_config(args.config) if args.config else Config()
-    names = {"gyro_sigma_radps", "accel_sigma_mps2", "dropout_probability", "dropout_s",
-             "corrupt_probability", "byte_loss_probability", "burst_probability",
-             "stall_probability", "stall_s", "burst_max_bytes"}
-    overrides = {k: v for k, v in vars(args).items() if v is not None and k in names}
-    for key in ("gyro_bias_radps", "accel_bias_mps2"):
-        if getattr(args, key) is not None:
-            overrides[key] = tuple(getattr(args, key))
-    if args.rate:
-        overrides["rate_hz"] = args.rate
-    cfg = dataclasses.replace(config.sim.imu, **overrides)
+
+def main(argv: list[str] | None = None) -> int:
+    from medportd.cli.args import bind_failure, config_from_args, fail, flag_changes
+    from medportd.config import replace_checked
+    from medportd.errors import ConfigError
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    flags = {key.replace("-", "_"): key for key in
+             (*_FAULT_FLAGS, "burst-max-bytes", "gyro-bias-radps", "accel-bias-mps2", "rate",
+              "link")}
+    try:
+        config = config_from_args(args)
+        changes = flag_changes(args, flags, rename={"rate": "rate_hz", "link": "link_path"})
+        cfg = replace_checked(config.sim.imu, "sim.imu", changes)
+    except ConfigError as exc:
+        return fail(parser.prog, str(exc))
     truth = StillAircraft(euler_rad=np.array(args.euler))
     extra = {"transport": "tcp", "port": args.tcp} if args.tcp is not None else \
-        {"link_path": args.link or cfg.link_path}
+        {"link_path": cfg.link_path}
     modem = ImuModem.from_config(cfg, truth, seed=config.sim.seed if args.seed is None
                                  else args.seed, **extra)
-    modem.start()
+    try:
+        modem.start()
+    except OSError as exc:
+        modem.stop()
+        if args.tcp is not None:
+            return fail(parser.prog, bind_failure(exc, modem.host, [("--tcp", args.tcp, "tcp")]))
+        return fail(parser.prog, f"--link {cfg.link_path}: cannot make the link to the pty: "
+                                 f"{exc.strerror or exc}")
     print(modem.url, flush=True)
     run_until_stopped(modem.stop, args.seconds)
     return 0

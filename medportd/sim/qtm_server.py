@@ -683,55 +683,66 @@ class QtmServer:
 # ---- command line ---------------------------------------------------------------------------
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m medportd.sim.qtm_server",
-                                     description="QTM RT server simulator (real time)")
-    parser.add_argument("--config", metavar="PATH", help="config file (defaults: sim.qtm)")
+    from medportd.cli import args as types
+    parser = types.ArgumentParser(prog="python -m medportd.sim.qtm_server",
+                                  description="QTM RT server simulator (real time)")
+    types.add_config_arguments(parser)
     parser.add_argument("--host", help="listen address (sim.qtm.host)")
-    parser.add_argument("--port", type=int, help="TCP port (sim.qtm.port, default 22223)")
+    parser.add_argument("--port", type=types.port_or_zero,
+                        help="TCP port (sim.qtm.port, default 22223; 0: the OS picks)")
     parser.add_argument("--body", action="append", dest="bodies", metavar="NAME",
                         help="a rigid body name, repeatable (sim.qtm.bodies)")
-    parser.add_argument("--frequency", type=float, metavar="HZ", help="capture rate")
-    parser.add_argument("--position", type=float, nargs=3, metavar=("X", "Y", "Z"),
+    parser.add_argument("--frequency", type=types.finite_float, metavar="HZ",
+                        help="capture rate (sim.qtm.frequency_hz)")
+    parser.add_argument("--position", type=types.finite_float, nargs=3, metavar=("X", "Y", "Z"),
                         default=(0.6, 0.0, 1.5), help="still aircraft position [m]")
-    parser.add_argument("--euler", type=float, nargs=3, metavar=("ROLL", "PITCH", "YAW"),
-                        default=(0.0, 0.0, 0.0), help="still aircraft attitude [rad], Z-Y-X")
-    parser.add_argument("--seed", type=int, help="random seed (sim.seed)")
-    parser.add_argument("--seconds", type=float, help="stop after N seconds (default: run "
-                        "until interrupted)")
-    for key, help_text in (("position-sigma-m", "position noise [m]"),
-                           ("rotation-sigma-rad", "rotation noise [rad]"),
-                           ("outlier-probability", "outlier chance per frame"),
-                           ("outlier-m", "outlier size [m]"),
-                           ("gap-probability", "detection-gap chance per frame"),
-                           ("gap-s", "gap length [s]"),
-                           ("drop-probability", "UDP drop chance"),
-                           ("duplicate-probability", "UDP duplicate chance"),
-                           ("reorder-probability", "UDP reorder chance"),
-                           ("jitter-s", "UDP send jitter [s]"),
-                           ("reset-period-s", "frame-number reset period [s] (0: never)")):
-        parser.add_argument(f"--{key}", type=float, help=help_text + f" (sim.qtm.{key.replace('-', '_')})")
+    parser.add_argument("--euler", type=types.finite_float, nargs=3,
+                        metavar=("ROLL", "PITCH", "YAW"), default=(0.0, 0.0, 0.0),
+                        help="still aircraft attitude [rad], Z-Y-X")
+    parser.add_argument("--seed", type=types.non_negative_int, help="random seed (sim.seed)")
+    parser.add_argument("--seconds", type=types.positive_float, help="stop after N seconds "
+                        "(default: run until interrupted)")
+    for key, help_text in _FAULT_FLAGS:
+        parser.add_argument(f"--{key}", type=types.finite_float,
+                            help=help_text + f" (sim.qtm.{key.replace('-', '_')})")
     return parser
 
 
+_FAULT_FLAGS = (("position-sigma-m", "position noise [m]"),
+                ("rotation-sigma-rad", "rotation noise [rad]"),
+                ("outlier-probability", "outlier chance per frame"),
+                ("outlier-m", "outlier size [m]"),
+                ("gap-probability", "detection-gap chance per frame"),
+                ("gap-s", "gap length [s]"),
+                ("drop-probability", "UDP drop chance"),
+                ("duplicate-probability", "UDP duplicate chance"),
+                ("reorder-probability", "UDP reorder chance"),
+                ("jitter-s", "UDP send jitter [s]"),
+                ("reset-period-s", "frame-number reset period [s] (0: never)"))
+
+
 def main(argv: list[str] | None = None) -> int:
-    from medportd.config import Config, load_config
-    args = build_parser().parse_args(argv)
-    config = load_config(args.config) if args.config else Config()
-    cfg = config.sim.qtm
-    overrides = {k: v for k, v in vars(args).items() if v is not None and k in {
-        "host", "port", "position_sigma_m", "rotation_sigma_rad", "outlier_probability",
-        "outlier_m", "gap_probability", "gap_s", "drop_probability", "duplicate_probability",
-        "reorder_probability", "jitter_s", "reset_period_s"}}
-    if args.bodies:
-        overrides["bodies"] = tuple(args.bodies)
-    if args.frequency:
-        overrides["frequency_hz"] = args.frequency
-    import dataclasses
-    cfg = dataclasses.replace(cfg, **overrides)
+    from medportd.cli.args import bind_failure, config_from_args, fail, flag_changes
+    from medportd.config import replace_checked
+    from medportd.errors import ConfigError
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        config = config_from_args(args)
+        flags = {"host": "host", "port": "port", "bodies": "body", "frequency": "frequency",
+                 **{key.replace("-", "_"): key for key, _ in _FAULT_FLAGS}}
+        changes = flag_changes(args, flags, rename={"frequency": "frequency_hz"})
+        cfg = replace_checked(config.sim.qtm, "sim.qtm", changes)
+    except ConfigError as exc:
+        return fail(parser.prog, str(exc))
     truth = StillAircraft(position_m=np.array(args.position), euler_rad=np.array(args.euler))
     server = QtmServer.from_config(cfg, truth, seed=config.sim.seed if args.seed is None
                                    else args.seed)
-    server.start()
+    try:
+        server.start()
+    except OSError as exc:
+        server.stop()
+        return fail(parser.prog, bind_failure(exc, cfg.host, [("--port", cfg.port, "tcp")]))
     print(f"qtm_server: listening on {server.host}:{server.port}, bodies "
           f"{', '.join(server.bodies)}, {server.frequency_hz:g} Hz", file=sys.stderr, flush=True)
     run_until_stopped(server.stop, args.seconds)

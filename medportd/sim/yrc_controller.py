@@ -715,55 +715,79 @@ class YrcControllerSim:
 # ---- program --------------------------------------------------------------------------------
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m medportd.sim.yrc_controller",
-                                description="Simulated YRC1000 micro running the adv4ncr "
-                                "real-time server (real bytes over real sockets).")
-    p.add_argument("--config", metavar="PATH", help="medport.yaml to read sim.robot from")
-    p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides",
-                   help="override a config key, e.g. sim.robot.demo_mode=true (repeatable)")
+    from medportd.cli import args as types
+    p = types.ArgumentParser(prog="python -m medportd.sim.yrc_controller",
+                             description="Simulated YRC1000 micro running the adv4ncr "
+                             "real-time server (real bytes over real sockets).")
+    types.add_config_arguments(p)
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
-    p.add_argument("--motion-port", type=int, default=codec.MOTION_PORT,
+    p.add_argument("--motion-port", type=types.port_or_zero, default=codec.MOTION_PORT,
                    help="TCP START/STOP port (default 50243; 0: ephemeral)")
-    p.add_argument("--status-port", type=int, default=codec.STATUS_PORT,
+    p.add_argument("--status-port", type=types.port_or_zero, default=codec.STATUS_PORT,
                    help="TCP ROBOT_STATUS port (default 50241; 0: ephemeral)")
-    p.add_argument("--udp-port", type=int, default=codec.UDP_PORT,
+    p.add_argument("--udp-port", type=types.port_or_zero, default=codec.UDP_PORT,
                    help="UDP real-time port (default 50244; 0: ephemeral)")
-    p.add_argument("--seed", type=int, default=None, help="fault RNG seed (default sim.seed)")
-    p.add_argument("--demo-mode", action="store_true", help="start-up fails: DEMO_MODE")
+    p.add_argument("--seed", type=types.non_negative_int, default=None,
+                   help="fault RNG seed (default sim.seed)")
+    p.add_argument("--demo-mode", action="store_true", default=None,
+                   help="start-up fails: DEMO_MODE")
     p.add_argument("--alarm", type=int, metavar="CODE", help="an active alarm from start-up on")
-    p.add_argument("--alarm-after", type=float, metavar="S",
+    p.add_argument("--alarm-after", type=types.finite_float, metavar="S",
                    help="raise an alarm S seconds after the loop starts")
-    p.add_argument("--drop", type=float, metavar="P", help="drop each state packet with P")
-    p.add_argument("--delay", type=float, metavar="P", help="delay each state packet with P")
-    p.add_argument("--delay-s", type=float, metavar="S", help="delay of a delayed packet")
-    p.add_argument("--silent-after", type=float, metavar="S",
+    p.add_argument("--drop", type=types.finite_float, metavar="P",
+                   help="drop each state packet with P")
+    p.add_argument("--delay", type=types.finite_float, metavar="P",
+                   help="delay each state packet with P")
+    p.add_argument("--delay-s", type=types.finite_float, metavar="S",
+                   help="delay of a delayed packet")
+    p.add_argument("--silent-after", type=types.finite_float, metavar="S",
                    help="stop sending states S seconds after the loop starts")
-    p.add_argument("--silent-for", type=float, metavar="S", help="length of the silence")
-    p.add_argument("--startup-delay", type=float, metavar="S", help="StartTrajMode time")
+    p.add_argument("--silent-for", type=types.finite_float, metavar="S",
+                   help="length of the silence")
+    p.add_argument("--startup-delay", type=types.finite_float, metavar="S",
+                   help="StartTrajMode time")
     p.add_argument("--initial-sequence", type=int, metavar="N", help="u8 sequence at boot")
     return p
 
 
+# argparse dest -> (flag, sim.robot field)
+_FLAGS = {"demo_mode": ("demo-mode", "demo_mode"), "alarm": ("alarm", "alarm_code"),
+          "alarm_after": ("alarm-after", "alarm_after_s"),
+          "drop": ("drop", "drop_state_probability"),
+          "delay": ("delay", "delay_state_probability"), "delay_s": ("delay-s", "delay_state_s"),
+          "silent_after": ("silent-after", "silent_after_s"),
+          "silent_for": ("silent-for", "silent_for_s"),
+          "startup_delay": ("startup-delay", "startup_delay_s"),
+          "initial_sequence": ("initial-sequence", "initial_sequence")}
+
+
 def main(argv: list[str] | None = None) -> int:
-    from medportd.config import Config, load_config, resolve_config_path
-    args = build_parser().parse_args(argv)
-    if args.config is None and not args.overrides:
-        config = Config()
-    else:
-        path, _ = resolve_config_path(args.config)
-        config = load_config(path, args.overrides)
-    cfg = config.sim.robot
-    changes = {k: v for k, v in {
-        "demo_mode": True if args.demo_mode else None, "alarm_code": args.alarm,
-        "alarm_after_s": args.alarm_after, "drop_state_probability": args.drop,
-        "delay_state_probability": args.delay, "delay_state_s": args.delay_s,
-        "silent_after_s": args.silent_after, "silent_for_s": args.silent_for,
-        "startup_delay_s": args.startup_delay, "initial_sequence": args.initial_sequence,
-    }.items() if v is not None}
-    cfg = dataclasses.replace(cfg, **changes)
+    from medportd.cli.args import bind_failure, config_from_args, fail, flag_changes
+    from medportd.config import replace_checked
+    from medportd.errors import ConfigError
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        config = config_from_args(args)
+        changes = flag_changes(args, {dest: flag for dest, (flag, _) in _FLAGS.items()},
+                               rename={dest: field for dest, (_, field) in _FLAGS.items()})
+        cfg = replace_checked(config.sim.robot, "sim.robot", changes)
+    except ConfigError as exc:
+        return fail(parser.prog, str(exc))
     sim = YrcControllerSim(cfg, host=args.host, motion_port=args.motion_port,
                            status_port=args.status_port, udp_port=args.udp_port,
-                           seed=config.sim.seed if args.seed is None else args.seed).start()
+                           seed=config.sim.seed if args.seed is None else args.seed)
+    try:
+        sim.start()
+    except OSError as exc:
+        for name in ("motion_srv", "status_srv", "udp"):     # what start() bound before failing
+            bound = getattr(sim, name, None)
+            if bound is not None:
+                bound.close()
+        ports = [("--motion-port", args.motion_port, "tcp"),
+                 ("--status-port", args.status_port if cfg.status_server else 0, "tcp"),
+                 ("--udp-port", args.udp_port, "udp")]
+        return fail(parser.prog, bind_failure(exc, args.host, ports))
     sim.start_realtime()
     print(f"yrc_controller: motion_port={sim.motion_port} status_port={sim.status_port} "
           f"udp_port={sim.udp_port}", flush=True)
