@@ -19,6 +19,7 @@ import enum
 import gc
 import json
 import logging
+import math
 import os
 import signal
 import sys
@@ -26,7 +27,7 @@ import time
 from pathlib import Path
 
 from medportd.config import config_as_dict
-from medportd.devices.control import ControlServer
+from medportd.devices.control import ControlServer, SocketInUseError
 from medportd.errors import SetupError
 from medportd.loop import TickLoop
 from medportd.rt.clock import MonotonicClock
@@ -58,7 +59,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _positive_seconds(text: str) -> float:
-    value = float(text)
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
     if not (0 < value < 1e7):
         raise argparse.ArgumentTypeError(f"must be a number of seconds > 0, got {text}")
     return value
@@ -239,6 +243,11 @@ def _open_recorder(config) -> Recorder:
 def _open_control(station: Station, config) -> None:
     try:
         station.control.open()
+    except SocketInUseError as exc:
+        raise SetupError(
+            f"control.socket: another medportd is already listening on {exc.filename}; stop it "
+            f"first (systemctl stop medportd, or `medportctl abort` and end its run) or give "
+            f"this run its own control.socket and recorder.path") from None
     except (OSError, KeyError) as exc:
         if isinstance(exc, FileExistsError):
             reason = str(exc)

@@ -8,16 +8,18 @@ after it stopped, and on flight-recorder dumps). Exit status: 0 ok, 1 the daemon
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 
+from medportd.cli.args import (ArgumentParser, fail, plot_file, positive_float, write_error)
 from medportd.config import load_config, resolve_config_path
 from medportd.errors import MedportError
 
+PROG = "medportctl"
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="medportctl", description=__doc__.splitlines()[0])
+
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name, text in (("status", "print the daemon's state and counters"),
                        ("arm", "arm the catch (refused with a reason until every input is ready)"),
@@ -32,39 +34,81 @@ def build_parser() -> argparse.ArgumentParser:
         if name == "latency":
             p.add_argument("--recorder", metavar="PATH", default=None,
                            help="recorder file or flight dump (default: recorder.path)")
-            p.add_argument("--last", metavar="SECONDS", type=float, default=None,
+            p.add_argument("--last", metavar="SECONDS", type=positive_float, default=None,
                            help="only the newest SECONDS of ticks")
-            p.add_argument("--plot", metavar="FILE.png", default=None,
+            p.add_argument("--plot", metavar="FILE.png", type=plot_file, default=None,
                            help="draw histogram and time series (needs the plot extra)")
-        p.add_argument("--timeout", metavar="S", type=float, default=2.0,
+        p.add_argument("--timeout", metavar="S", type=positive_float, default=2.0,
                        help="how long to wait for the daemon's reply [s]")
     return parser
 
 
 def _config(args):
+    """(config, note): the note says the packaged default was read (None otherwise); it is
+    only shown when something was not found where that default points."""
     path, note = resolve_config_path(args.config)
-    if note:
-        print(f"medportctl: {note}", file=sys.stderr)
-    return load_config(path)
+    return load_config(path), note
 
 
 def _latency(args) -> int:
     from medportd.report.latency import format_report, latency_report, plot_report
     from medportd.rt.recorder import load_records
 
-    path = args.recorder or _config(args).recorder.path
-    header, records = load_records(path, args.last)     # RecorderUnreadable: a MedportError
+    note = None
+    if args.recorder:
+        path = args.recorder
+    else:
+        config, note = _config(args)
+        path = config.recorder.path
+    try:
+        header, records = load_records(path, args.last)
+    except MedportError as exc:                      # RecorderUnreadable
+        return fail(PROG, f"{exc}" + (f" ({note})" if note else ""))
     report = latency_report(header, records, source=str(path))
     if args.plot:
-        plot_report(records, header, args.plot)
+        try:
+            plot_report(records, header, args.plot)
+        except OSError as exc:
+            raise write_error("--plot", args.plot, exc) from None
         report["plot"] = args.plot
     print(json.dumps(report) if args.json else format_report(report))
     return 0
 
 
-def _format_status(reply: dict) -> str:
-    skip = {"ok", "cmd"}
-    return "\n".join(f"{k:>15}: {v}" for k, v in reply.items() if k not in skip)
+def _words(value) -> str:
+    """One status value for people: yes/no, '-', numbers without noise, k v pairs."""
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    if isinstance(value, dict):
+        return ", ".join(f"{k} {_words(v)}" for k, v in value.items()) or "-"
+    if isinstance(value, (list, tuple)):
+        return ", ".join(_words(v) for v in value) or "none"
+    return str(value)
+
+
+def format_status(reply: dict) -> str:
+    """`medportctl status` for people: one `name  value` line per field; a field whose value
+    is a mapping of mappings (per-device health) gets one indented line per entry, a list of
+    paths one line per path."""
+    width = max((len(k) for k in reply), default=0) + 2
+    lines = []
+    for key, value in reply.items():
+        if key in ("ok", "cmd"):
+            continue
+        if isinstance(value, dict) and any(isinstance(v, dict) for v in value.values()):
+            lines.append(key)
+            inner = max(len(str(k)) for k in value) + 2
+            lines += [f"  {str(k):<{inner}}{_words(v)}" for k, v in value.items()]
+        elif isinstance(value, list) and value and all(isinstance(v, str) for v in value):
+            lines.append(f"{key:<{width}}{value[0]}")
+            lines += [f"{'':<{width}}{v}" for v in value[1:]]
+        else:
+            lines.append(f"{key:<{width}}{_words(value)}")
+    return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -73,20 +117,27 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "latency":
             return _latency(args)
         from medportd.devices.control import request
-        socket_path = args.socket or _config(args).control.socket
+        note = None
+        socket_path = args.socket
+        if socket_path is None:
+            config, note = _config(args)
+            socket_path = config.control.socket
         try:
             reply = request(socket_path, args.command, timeout_s=args.timeout)
         except (OSError, ValueError) as exc:
-            print(f"medportctl: no answer from the daemon at {socket_path}: {exc}",
-                  file=sys.stderr)
-            return 2
+            error = f"no answer from the daemon at {socket_path}: {exc}"
+            if note:
+                error += f" ({note})"
+            if args.json:
+                print(json.dumps({"ok": False, "cmd": args.command, "error": error,
+                                  "socket": str(socket_path)}))
+            return fail(PROG, error)
     except MedportError as exc:
-        print(f"medportctl: {exc}", file=sys.stderr)
-        return 2
+        return fail(PROG, str(exc))
     if args.json:
         print(json.dumps(reply))
     elif reply.get("ok"):
-        print(_format_status(reply) if args.command == "status"
+        print(format_status(reply) if args.command == "status"
               else f"{args.command}: ok (state {reply.get('state')})")
     else:
         print(f"{args.command}: {reply.get('error')}")

@@ -10,13 +10,15 @@ from __future__ import annotations
 
 import sys
 
+from medportd.cli.args import output_file, positive_float, write_error
+
 
 def add_arguments(parser) -> None:
     parser.add_argument("--recorder", metavar="PATH", default=None,
                         help="recorder ring or flight dump (default: recorder.path)")
-    parser.add_argument("--output", metavar="LOG.csv", required=True,
+    parser.add_argument("--output", metavar="LOG.csv", required=True, type=output_file,
                         help="the sensor log to write ('-' for standard output)")
-    parser.add_argument("--last", metavar="SECONDS", type=float, default=None,
+    parser.add_argument("--last", metavar="SECONDS", type=positive_float, default=None,
                         help="only the newest SECONDS of ticks")
 
 
@@ -46,14 +48,17 @@ def run(args, config) -> int:
     path = args.recorder or config.recorder.path
     header, records = load_records(path, args.last)     # RecorderUnreadable: a MedportError
     samples = sensor_samples(header, records)
-    out = sys.stdout if args.output == "-" else open(args.output, "w", newline="")
     try:
-        out.write(",".join(SENSOR_LOG_COLUMNS) + "\n")
-        for t_s, source, pose, imu in samples:
-            out.write(format_sensor_row(t_s, source, pose=pose, imu=imu) + "\n")
-    finally:
-        if out is not sys.stdout:
-            out.close()
+        out = sys.stdout if args.output == "-" else open(args.output, "w", newline="")
+        try:
+            out.write(",".join(SENSOR_LOG_COLUMNS) + "\n")
+            for t_s, source, pose, imu in samples:
+                out.write(format_sensor_row(t_s, source, pose=pose, imu=imu) + "\n")
+        finally:
+            if out is not sys.stdout:
+                out.close()
+    except OSError as exc:
+        raise write_error("--output", args.output, exc) from None
     print(f"medportd: exported {len(samples)} sensor rows from {len(records)} ticks of {path}",
           file=sys.stderr)
     return 0

@@ -2,7 +2,11 @@
 
 Output (`--json`): one object per sample returned by poll(), then `{"summary": {...}}` (README,
 section Sensors). Exit status: 0 after --frames samples, 1 if no sample came for --timeout
-seconds or the port vanished, 2 on a set-up error (the port cannot be opened).
+seconds, 2 on a set-up error (the port cannot be opened). What the port held before the dump
+started (a pty or serial port buffers whatever the modem sent while nobody read) is dropped, so
+the first sample is a current one. A port that vanishes while it runs is said on stderr
+(`imu-dump: link lost: ...`) and reopened every devices.imu.reopen_interval_s
+(`imu-dump: link back`).
 """
 
 from __future__ import annotations
@@ -10,15 +14,18 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
+
+from medportd.cli.args import non_negative_int, positive_float, positive_int
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--port", metavar="URL", help="pyserial URL: /dev/ttyUSB0, a pty path "
                         "or socket://host:port (default devices.imu.port)")
-    parser.add_argument("--baudrate", type=int, help="line rate (default devices.imu.baudrate)")
-    parser.add_argument("--frames", type=int, default=10, metavar="N",
+    parser.add_argument("--baudrate", type=positive_int, help="line rate (default devices.imu.baudrate)")
+    parser.add_argument("--frames", type=non_negative_int, default=10, metavar="N",
                         help="stop after N samples (0: run until interrupted; default 10)")
-    parser.add_argument("--timeout", type=float, default=5.0, metavar="S",
+    parser.add_argument("--timeout", type=positive_float, default=5.0, metavar="S",
                         help="give up when no sample arrives for S seconds (default 5)")
     parser.add_argument("--json", action="store_true", help="one JSON object per line")
 
@@ -43,8 +50,39 @@ def _print_sample(sample) -> None:
           f"status 0x{sample.status:02x}")
 
 
+def skip_backlog(reader, limit_s: float = 10.0) -> int:
+    """Drop what was queued before the dump started; return how many samples that was.
+
+    A tty's input queue is flushed first. What the modem itself held back while nobody read
+    then arrives in bursts whose sample time runs far ahead of the wall clock; polls are
+    discarded until two consecutive samples are no further apart in sample time than in
+    arrival time (+ 20 ms), i.e. until samples come as they are taken (at most `limit_s`)."""
+    import select
+    import time
+    fd = reader.fileno()
+    if fd >= 0 and os.isatty(fd):
+        import termios
+        termios.tcflush(fd, termios.TCIFLUSH)
+    before = reader.counters.samples
+    previous = None
+    deadline = time.monotonic() + limit_s
+    while time.monotonic() < deadline and not reader.lost:
+        select.select([reader.fileno()], [], [], 0.05)
+        sample = reader.poll()
+        if sample is None:
+            continue
+        current = (sample.rx_ns, sample.timestamp_us)
+        if previous is not None:
+            sample_dt_s = ((current[1] - previous[1]) % (1 << 32)) / 1e6
+            arrival_dt_s = (current[0] - previous[0]) / 1e9
+            if sample_dt_s <= arrival_dt_s + 0.02:
+                break
+        previous = current
+    return reader.counters.samples - before
+
+
 def run(args, config) -> int:
-    from medportd.cli.dump import print_summary, stream
+    from medportd.cli.dump import LinkWatch, print_summary, stream
     from medportd.devices.imu import ImuReader
 
     overrides = {key: value for key, value in (("port", args.port), ("baudrate", args.baudrate))
@@ -52,6 +90,7 @@ def run(args, config) -> int:
     imu_config = dataclasses.replace(config.devices.imu, **overrides)
     reader = ImuReader(imu_config)
     reader.open()
+    skipped = skip_backlog(reader)
 
     def emit(sample) -> None:
         if args.json:
@@ -62,11 +101,13 @@ def run(args, config) -> int:
 
     printed, status = 0, 1
     try:
-        printed, status = stream(reader, args.frames, args.timeout, emit,
-                                 lost=lambda: reader.lost)
+        link = LinkWatch("imu-dump", up=lambda: not reader.lost, why=lambda: reader.last_error,
+                         maintain=reader.maintain)
+        printed, status = stream(reader, args.frames, args.timeout, emit, link)
     finally:
         summary = dataclasses.asdict(reader.counters)
-        summary.update(printed=printed, port=imu_config.port, lost=reader.lost,
+        summary.update(printed=printed, skipped_at_start=skipped, port=imu_config.port,
+                       lost=reader.lost,
                        error=reader.last_error, timed_out=status == 1 and not reader.lost)
         reader.close()
         print_summary(summary, args.json)

@@ -3,7 +3,8 @@ print each decoded pose (commissioning tool; the black-box handle for tests).
 
 Output (`--json`): one object per pose, then `{"summary": {...}}` (README, section Sensors).
 Exit status: 0 after --frames poses, 1 if no pose came for --timeout seconds, 2 on a set-up
-error (cannot connect, unknown body, ...).
+error (cannot connect, unknown body, ...). A link lost while it runs is said on stderr
+(`qtm-dump: link lost: ...`, `qtm-dump: link back`); the client reconnects on its own.
 """
 
 from __future__ import annotations
@@ -13,17 +14,19 @@ import dataclasses
 import json
 import math
 
+from medportd.cli.args import non_negative_int, port, port_or_zero, positive_float
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--host", help="QTM computer (default devices.qtm.host)")
-    parser.add_argument("--port", type=int, help="QTM little-endian RT port "
+    parser.add_argument("--port", type=port, help="QTM little-endian RT port "
                         "(default devices.qtm.port, 22223)")
     parser.add_argument("--body", help="6D body name (default devices.qtm.body)")
-    parser.add_argument("--udp-port", type=int, help="local UDP port for the stream "
+    parser.add_argument("--udp-port", type=port_or_zero, help="local UDP port for the stream "
                         "(default devices.qtm.udp_port; 0: any)")
-    parser.add_argument("--frames", type=int, default=10, metavar="N",
+    parser.add_argument("--frames", type=non_negative_int, default=10, metavar="N",
                         help="stop after N poses (0: run until interrupted; default 10)")
-    parser.add_argument("--timeout", type=float, default=5.0, metavar="S",
+    parser.add_argument("--timeout", type=positive_float, default=5.0, metavar="S",
                         help="give up when no pose arrives for S seconds (default 5)")
     parser.add_argument("--json", action="store_true", help="one JSON object per line")
 
@@ -58,8 +61,8 @@ def _print_pose(pose) -> None:
 
 
 def run(args, config) -> int:
-    from medportd.cli.dump import print_summary, stream
-    from medportd.devices.qtm import QtmClient
+    from medportd.cli.dump import LinkWatch, print_summary, stream
+    from medportd.devices.qtm import LinkState, QtmClient
 
     overrides = {key: value for key, value in (("host", args.host), ("port", args.port),
                                                ("body", args.body),
@@ -71,7 +74,9 @@ def run(args, config) -> int:
     printed, status = 0, 1
     try:
         emit = (lambda pose: print(json.dumps(pose_record(pose)))) if args.json else _print_pose
-        printed, status = stream(client, args.frames, args.timeout, emit)
+        link = LinkWatch("qtm-dump", up=lambda: client.state == LinkState.STREAMING,
+                         why=lambda: str(client.last_failure or "") or None)
+        printed, status = stream(client, args.frames, args.timeout, emit, link)
     finally:
         summary = dataclasses.asdict(client.counters)
         summary.update(printed=printed, state=client.state.name, body=qtm_config.body,

@@ -19,17 +19,19 @@ import select
 import sys
 import time
 
+from medportd.cli.args import finite_float, non_negative_float, port, port_or_zero
+
 
 def add_arguments(parser) -> None:
     parser.add_argument("--host", help="controller address (default devices.yrc.host)")
-    parser.add_argument("--seconds", type=float, default=5.0,
+    parser.add_argument("--seconds", type=non_negative_float, default=5.0,
                         help="how long to hold the position while checking (default 5)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--motion-port", type=int, help="default devices.yrc.motion_port")
-    parser.add_argument("--status-port", type=int,
+    parser.add_argument("--motion-port", type=port, help="default devices.yrc.motion_port")
+    parser.add_argument("--status-port", type=port_or_zero,
                         help="default devices.yrc.status_port (0: do not read ROBOT_STATUS)")
-    parser.add_argument("--udp-port", type=int, help="default devices.yrc.udp_port")
-    parser.add_argument("--probe-rad", type=float, default=0.0,
+    parser.add_argument("--udp-port", type=port, help="default devices.yrc.udp_port")
+    parser.add_argument("--probe-rad", type=finite_float, default=0.0,
                         help="after the hold, move joint T (6) by this much and back over 1 s "
                              "to check that pos_fb follows (default 0: the robot does not move)")
 

@@ -4,25 +4,59 @@ Samples T (`catch.task_space`, station frame) on a grid, solves IK in the config
 (`robot.config_lower_rad .. config_upper_rad`) for the catch orientation (gripper level, yaw
 `--yaw`), and reports the reachable fraction and the condition number per vertical slice
 (constant y). `--plot FILE.png` draws the slices like the paper's figure.
+
+A grid of more than MAX_GRID_POINTS points is refused before anything is allocated. Progress
+(points done per slice) goes to stderr when stderr is a terminal, or with `--progress`.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import sys
+
+from medportd.cli.args import (UsageError, finite_float, plot_file, positive_float, positive_int,
+                               write_error)
 
 SCHEMA = "medportd.taskspace/1"
+MAX_GRID_POINTS = 1_000_000     # ~64 MB of results and a few minutes of IK
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--step", type=float, default=0.05, metavar="M",
+    parser.add_argument("--step", type=positive_float, default=0.05, metavar="M",
                         help="grid spacing [m] (default 0.05)")
-    parser.add_argument("--yaw", type=float, default=0.0, metavar="RAD",
+    parser.add_argument("--yaw", type=finite_float, default=0.0, metavar="RAD",
                         help="catch yaw of the gripper [rad] (default 0)")
-    parser.add_argument("--plot", metavar="FILE.png", help="draw the vertical slices to FILE.png")
-    parser.add_argument("--slices", type=int, default=3, metavar="N",
+    parser.add_argument("--plot", metavar="FILE.png", type=plot_file,
+                        help="draw the vertical slices to FILE.png")
+    parser.add_argument("--slices", type=positive_int, default=3, metavar="N",
                         help="slices drawn in the plot (default 3, as in the paper)")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
+    parser.add_argument("--progress", action="store_true",
+                        help="report progress on stderr (default: only when it is a terminal)")
+
+
+def grid_points(config, step_m: float) -> int:
+    """How many points the grid of T has at `step_m` (nothing allocated)."""
+    from medportd.motion.taskspace import grid_count
+    task_space = config.catch.task_space
+    return math.prod(grid_count(lo_hi, step_m)
+                     for lo_hi in (task_space.x_m, task_space.y_m, task_space.z_m))
+
+
+def _progress_printer(enabled: bool):
+    if not enabled:
+        return None
+    overwrite = sys.stderr.isatty()
+
+    def report(done: int, total: int, y_m: float) -> None:
+        text = f"taskspace: {done}/{total} points ({100 * done / total:.0f} %), y = {y_m:+.3f} m"
+        if overwrite:
+            sys.stderr.write("\r" + text + ("\n" if done == total else ""))
+        else:
+            sys.stderr.write(text + "\n")
+        sys.stderr.flush()
+    return report
 
 
 def run(args, config) -> int:
@@ -30,10 +64,12 @@ def run(args, config) -> int:
 
     from medportd.motion.taskspace import analyse
 
-    if not (args.step > 0.0 and math.isfinite(args.step)):
-        print("medportd taskspace: --step must be a positive number of metres")
-        return 2
-    result = analyse(config, step_m=args.step, yaw_rad=args.yaw)
+    points = grid_points(config, args.step)
+    if points > MAX_GRID_POINTS:
+        raise UsageError(f"--step {args.step:g}: the grid of T would have {points:.3g} points; "
+                         f"the limit is {MAX_GRID_POINTS:,} (a coarser --step)")
+    result = analyse(config, step_m=args.step, yaw_rad=args.yaw,
+                     progress=_progress_printer(args.progress or sys.stderr.isatty()))
     reachable = result.reachable
     cond = result.condition[reachable]
     task_space = config.catch.task_space
@@ -59,7 +95,10 @@ def run(args, config) -> int:
         "slices": result.slice_summary(),
     }
     if args.plot:
-        _plot(result, args.plot, args.slices)
+        try:
+            _plot(result, args.plot, args.slices)
+        except OSError as exc:
+            raise write_error("--plot", args.plot, exc) from None
         report["plot"] = args.plot
     if args.json:
         print(json.dumps(report, indent=2))

@@ -21,6 +21,7 @@ missing. `close()` is idempotent and removes the socket file.
 
 from __future__ import annotations
 
+import errno
 import grp
 import json
 import os
@@ -34,6 +35,10 @@ ACCEPTS_PER_TICK = 4
 MAX_PENDING_REPLY_BYTES = 65536
 RECV_CHUNK = 4096
 MAX_REQUESTS_PER_TICK = 8
+
+
+class SocketInUseError(FileExistsError):
+    """`open()` found another daemon answering on the socket (filename: its path)."""
 
 
 @dataclass
@@ -107,7 +112,8 @@ class ControlServer:
             except ConnectionRefusedError:
                 self.path.unlink()          # stale: nobody listens
             else:
-                raise FileExistsError(f"{self.path}: another daemon is listening on it")
+                raise SocketInUseError(errno.EADDRINUSE, "another daemon is listening on it",
+                                       str(self.path))
             finally:
                 probe.close()
         listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM | socket.SOCK_CLOEXEC)

@@ -58,11 +58,15 @@ class TaskSpaceResult:
         return rows
 
 
+def grid_count(lo_hi: tuple[float, float], step_m: float) -> int:
+    """How many points `grid` makes (without making them)."""
+    lo, hi = lo_hi
+    return max(2, int(math.ceil((hi - lo) / step_m - 1e-9)) + 1)
+
+
 def grid(lo_hi: tuple[float, float], step_m: float) -> np.ndarray:
     """Points from lo to hi inclusive, spaced at most step_m."""
-    lo, hi = lo_hi
-    count = max(2, int(math.ceil((hi - lo) / step_m - 1e-9)) + 1)
-    return np.linspace(lo, hi, count)
+    return np.linspace(lo_hi[0], lo_hi[1], grid_count(lo_hi, step_m))
 
 
 def seeds(config: Config) -> list[np.ndarray]:
@@ -80,9 +84,11 @@ def seeds(config: Config) -> list[np.ndarray]:
 
 
 def analyse(config: Config, step_m: float = 0.1, yaw_rad: float = 0.0,
-            box: tuple | None = None, max_iterations: int = 60) -> TaskSpaceResult:
+            box: tuple | None = None, max_iterations: int = 60,
+            progress=None) -> TaskSpaceResult:
     """Solve IK over the grid of T (or `box` = (x_m, y_m, z_m) ranges) at spacing `step_m`,
-    with `max_iterations` Gauss-Newton steps per seed."""
+    with `max_iterations` Gauss-Newton steps per seed. `progress(done, total, y_m)` is called
+    after each vertical slice (points done, points in all)."""
     task_space = config.catch.task_space
     x_range, y_range, z_range = box if box is not None else (
         task_space.x_m, task_space.y_m, task_space.z_m)
@@ -115,4 +121,6 @@ def analyse(config: Config, step_m: float = 0.1, yaw_rad: float = 0.0,
                 status[iy, ix, iz], condition[iy, ix, iz], q_out[iy, ix, iz] = best
                 if best[0] in (IkStatus.OK, IkStatus.NEAR_SINGULAR):
                     last_good = best[2]
+        if progress is not None:
+            progress((iy + 1) * len(xs) * len(zs), status.size, float(y))
     return TaskSpaceResult(xs, ys, zs, status, condition, q_out, config.robot.ik.max_condition)
