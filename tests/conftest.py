@@ -88,3 +88,18 @@ def daemon(tmp_path):
     for d in running:
         if d.proc.poll() is None:
             d.stop()
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """A test skipped because a package is missing is a failure: every package the tests use is
+    declared in pyproject.toml's [test] extra (`pip install '.[test]'`), so a skip would only
+    hide an incomplete declaration or install."""
+    outcome = yield
+    report = outcome.get_result()
+    excinfo = call.excinfo
+    if (report.skipped and excinfo is not None and excinfo.errisinstance(pytest.skip.Exception)
+            and "could not import" in str(excinfo.value)):
+        report.outcome = "failed"
+        report.longrepr = (f"{item.nodeid} skipped for a missing package ({excinfo.value}); "
+                           f"declare it in pyproject.toml's [test] extra and pip install '.[test]'")

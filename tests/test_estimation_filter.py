@@ -285,8 +285,8 @@ def test_position_stage_is_the_papers_12_state_kalman_filter():
         np.testing.assert_allclose(stage.paper_covariance(), P, atol=1e-9)
 
 
-def test_position_stage_agrees_with_filterpy_when_installed():
-    filterpy = pytest.importorskip("filterpy.kalman")
+def test_position_stage_agrees_with_filterpy():
+    import filterpy.kalman as filterpy      # a [test] dependency: never skipped
     cfg = FilterConfig()
     stage = PositionStage(position_sigma_m=cfg.qtm_position_sigma_m,
                           accel_sigma_mps2=cfg.accel_sigma_mps2, jerk_psd=cfg.jerk_psd,

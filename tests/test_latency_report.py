@@ -59,7 +59,6 @@ def test_latency_text_report_and_last_window(recorder_file, capsys):
 
 
 def test_latency_plot(recorder_file, tmp_path, capsys):
-    pytest.importorskip("matplotlib")
     out = tmp_path / "lat.png"
     assert ctl(["latency", "--recorder", str(recorder_file), "--plot", str(out)]) == 0
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
