@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import pytest
 
@@ -10,7 +11,7 @@ from medportd.config import (Config, config_as_dict, iter_settings, load_config,
                              packaged_config_path, parse_config, resolve_config_path)
 from medportd.errors import ConfigError
 
-from conftest import CONFIG_PATH
+from conftest import CONFIG_PATH, REPO
 
 
 def test_shipped_config_loads_and_equals_the_defaults():
@@ -134,3 +135,61 @@ def test_cli_reports_config_errors_with_exit_status_2(capsys):
     from medportd.cli.main import main
     assert main(["--set", "rt.priority=120", "export-log", "--output", "-"]) == 2
     assert "rt.priority: must be 1..98, got 120" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("text, value", [("1e-5", 1e-5), ("5e-3", 5e-3), ("1E+3", 1000.0),
+                                         (".5", 0.5), ("-2.5e-1", -0.25), ("+.25", 0.25),
+                                         ("3", 3.0), ("1.0e-5", 1e-5)])
+def test_every_float_notation_is_a_number_in_the_file_and_in_set(text, value):
+    from_file = parse_config(f"frames:\n  station_from_world:\n    xyz_m: [0, {text}, 0]\n",
+                             "m.yaml", [f"filter.jerk_psd={text.lstrip('+-')}"])
+    from_set = parse_config("", "m.yaml", [f"frames.station_from_world.xyz_m=[0, {text}, 0]"])
+    assert from_file.frames.station_from_world.xyz_m[1] == value
+    assert from_set.frames.station_from_world.xyz_m[1] == value
+    assert from_file.filter.jerk_psd == abs(value)
+
+
+def test_a_float_in_exponent_notation_keeps_file_line_and_key_errors():
+    with pytest.raises(ConfigError) as err:
+        parse_config("rt:\n  priority: 80\nfilter:\n  offset_psd: 1e+9\n", "m.yaml")
+    assert str(err.value).startswith("m.yaml:4: filter.offset_psd: must be ")
+    with pytest.raises(ConfigError, match="rt.priority: must be an integer, got 1000.0"):
+        parse_config("rt:\n  priority: 1e3\n", "m.yaml")
+
+
+@pytest.mark.parametrize("text", ["", "\n\n", "# medportd\n   # nothing else\n"])
+def test_an_empty_or_comments_only_file_is_refused(tmp_path, text):
+    path = tmp_path / "medport.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as err:
+        load_config(path)
+    assert str(err.value).startswith(f"{path}: the configuration is empty")
+
+
+def test_relative_paths_in_a_file_are_relative_to_the_file(tmp_path, monkeypatch):
+    (tmp_path / "etc").mkdir()
+    path = tmp_path / "etc" / "dev.yaml"
+    path.write_text("recorder:\n  path: ../run/recorder.bin\n  dump_dir: flights\n"
+                    "control:\n  socket: /abs/control.sock\n")
+    monkeypatch.chdir("/")
+    config = load_config(path, ["control.socket=rel.sock"])
+    assert config.recorder.path == str(tmp_path / "etc" / ".." / "run" / "recorder.bin")
+    assert config.recorder.dump_dir == str(tmp_path / "etc" / "flights")
+    assert config.control.socket == "rel.sock"           # --set: relative to where you are
+    assert load_config(path).control.socket == "/abs/control.sock"
+
+
+def test_development_config_puts_every_runtime_file_in_the_checkout():
+    dev = load_config(REPO / "etc" / "medport-dev.yaml")
+    dev_dir = (REPO / ".dev").resolve()
+    for value in (dev.recorder.path, dev.recorder.dump_dir, dev.control.socket):
+        assert Path(value).resolve().is_relative_to(dev_dir), value
+
+
+def test_replace_checked_validates_flags_like_the_file():
+    from medportd.config import replace_checked
+    cfg = replace_checked(Config().sim.qtm, "sim.qtm", {"frequency_hz": (100, "--frequency 100")})
+    assert cfg.frequency_hz == 100.0
+    with pytest.raises(ConfigError) as err:
+        replace_checked(Config().sim.qtm, "sim.qtm", {"drop_probability": (2.0, "--drop 2")})
+    assert str(err.value) == "--drop 2: sim.qtm.drop_probability: must be 0..1, got 2.0"
