@@ -27,7 +27,8 @@ IMU_FIELDS = {"seq", "timestamp_us", "rx_ns", "gyro_radps", "accel_mps2", "statu
               "samples_in_poll"}
 IMU_SUMMARY = {"bytes", "frames", "samples", "crc_errors", "resyncs", "garbage_bytes", "seq_gaps",
                "duplicates", "seq_resets", "flagged", "samples_since_last_poll", "port_lost",
-               "reopens", "reopen_failures", "printed", "port", "lost", "error", "timed_out"}
+               "reopens", "reopen_failures", "printed", "skipped_at_start", "port", "lost", "error",
+               "timed_out"}
 
 
 def lines(capsys):
