@@ -29,6 +29,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from bench_common import Aim, verdict_word  # noqa: E402
 
 from medportd.config import FilterConfig  # noqa: E402
 from medportd.estimation.filter import TwoStageFilter  # noqa: E402
@@ -36,6 +39,50 @@ from medportd.sim.aircraft import HoverAircraft, ideal_sensor_log  # noqa: E402
 
 PERIOD_S = 0.004
 WARMUP_S = 5.0
+
+
+class Row:
+    """One line of the table: `figures` are the numbers `text` shows against `aim` (None: the
+    row reports a figure without an aim, and its verdict is '-', never 'yes')."""
+
+    def __init__(self, name: str, text: str, aim: Aim | None = None, figures: tuple = ()):
+        self.name, self.text, self.aim, self.figures = name, text, aim, tuple(figures)
+
+    @property
+    def met(self) -> bool | None:
+        return None if self.aim is None else self.aim.met(*self.figures)
+
+
+def format_table(rows: list[Row]) -> list[str]:
+    """The table's lines; every verdict is computed from the row's figures and aim."""
+    width = max(len(r.name) for r in rows)
+    lines = [f"{'quantity'.ljust(width)}  {'measured':>34}  {'aim':>16}  ok"]
+    for r in rows:
+        aim = "" if r.aim is None else str(r.aim)
+        lines.append(f"{r.name.ljust(width)}  {r.text:>34}  {aim:>16}  {verdict_word(r.met)}")
+    return lines
+
+
+def plot_x_trace(fig, t_s, qtm_x_m, estimate_x_m, truth_x_m) -> tuple:
+    """Two panels on `fig`. Top: QTM dots, the truth as a broad light band and the estimate drawn
+    on top of it as a thin dark line, so it stays visible where it lies on the truth (it mostly
+    does, within a millimetre). Bottom: the errors against the truth [mm], where the estimate's
+    smoothing shows. Returns the two axes."""
+    top, bottom = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [2, 1]})
+    top.plot(t_s, qtm_x_m, ".", ms=2, color="tab:grey", label="QTM", zorder=1)
+    top.plot(t_s, truth_x_m, "-", lw=4.0, color="tab:orange", alpha=0.5, label="truth",
+             zorder=2)
+    top.plot(t_s, estimate_x_m, "-", lw=1.0, color="navy", label="estimate", zorder=3)
+    top.set_ylabel("x [m]")
+    top.legend()
+    bottom.plot(t_s, (qtm_x_m - truth_x_m) * 1e3, ".", ms=2, color="tab:grey", label="QTM",
+                zorder=1)
+    bottom.plot(t_s, (estimate_x_m - truth_x_m) * 1e3, "-", lw=1.0, color="navy",
+                label="estimate", zorder=3)
+    bottom.axhline(0.0, color="tab:orange", lw=1.0, zorder=2)
+    bottom.set_ylabel("error [mm]")
+    bottom.set_xlabel("t [s]")
+    return top, bottom
 
 
 def flight_log(seed: int, duration_s: float, **noise):
@@ -100,17 +147,12 @@ def time_to(curve, limit_m=0.02):
     return (above[0] if above.size else curve.shape[0]) * PERIOD_S, bool(above.size)
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--quick", action="store_true", help="shorter flights (CI smoke run)")
-    parser.add_argument("--plot", metavar="DIR", help="write figures (PNG) into DIR")
-    args = parser.parse_args(argv)
-    duration = 60.0 if args.quick else 200.0
+def evaluate(seed: int, duration: float) -> tuple[list[Row], dict]:
+    """Run every experiment; returns the table's rows and the traces the plots draw."""
     rows = []
 
     # ---- smoothing and lag
-    log = flight_log(args.seed, duration)
+    log = flight_log(seed, duration)
     truth = log["truth"]["position_m"]
     est, offset, filt = run_filter(log)
     sl = slice(int(WARMUP_S / PERIOD_S), None)
@@ -119,21 +161,23 @@ def main(argv=None) -> int:
     rms_est = np.sqrt(np.mean(err ** 2, axis=0))
     rms_raw = np.sqrt(np.mean(raw ** 2, axis=0))
     lags = [lag_ticks(est[sl, a], truth[sl, a]) for a in range(3)]
-    rows.append(("lag estimate vs truth: best shift [ticks] x/y/z", "/".join(map(str, lags)),
-                 "<= 1", all(abs(k) <= 1 for k in lags)))
+    rows.append(Row("lag estimate vs truth: best shift [ticks] x/y/z", "/".join(map(str, lags)),
+                    Aim("<=", 1, "tick", absolute=True), tuple(lags)))
     # sub-tick lag: the peak of the cross-correlation, linearised: est(t) ~ truth(t - tau)
     vel = log["truth"]["velocity_mps"][sl]
     tau = [float(np.sum((truth[sl, a] - est[sl, a]) * vel[:, a]) / np.sum(vel[:, a] ** 2))
            for a in range(3)]
-    rows.append(("lag estimate vs truth: fitted [ms] x/y/z",
-                 "/".join(f"{v * 1e3:.2f}" for v in tau), "<= 4",
-                 all(abs(v) <= PERIOD_S for v in tau)))
-    rows.append(("position RMS error [mm] x/y/z",
-                 "/".join(f"{v * 1e3:.2f}" for v in rms_est), "", True))
-    rows.append(("raw QTM RMS error [mm] x/y/z",
-                 "/".join(f"{v * 1e3:.2f}" for v in rms_raw), "", True))
+    rows.append(Row("lag estimate vs truth: fitted [ms] x/y/z",
+                    "/".join(f"{v * 1e3:.2f}" for v in tau), Aim("<=", PERIOD_S * 1e3, "ms",
+                                                                absolute=True),
+                    tuple(v * 1e3 for v in tau)))
+    rows.append(Row("position RMS error [mm] x/y/z",
+                    "/".join(f"{v * 1e3:.2f}" for v in rms_est)))
+    rows.append(Row("raw QTM RMS error [mm] x/y/z",
+                    "/".join(f"{v * 1e3:.2f}" for v in rms_raw)))
     ratio = float(np.mean(rms_raw / rms_est))
-    rows.append(("noise reduction raw/estimate", f"{ratio:.1f}x", "> 1", ratio > 1.0))
+    rows.append(Row("noise reduction raw/estimate", f"{ratio:.1f}x", Aim(">", 1, "x"),
+                    (ratio,)))
     err_norm_clean = np.linalg.norm(err, axis=1)
 
     # ---- gaps
@@ -141,19 +185,19 @@ def main(argv=None) -> int:
     curve_b, n_b = gap_experiment(log, both=True)
     t_a, hit_a = time_to(curve_a)
     t_b, hit_b = time_to(curve_b)
-    rows.append((f"(a) QTM gap, IMU on: time to 20 mm mean |y err| ({n_a} gaps)",
-                 f"{t_a * 1e3:.0f} ms" + ("" if hit_a else "+ (never)"), ">= 1000 ms",
-                 t_a >= 1.0))
-    rows.append((f"(b) both gone: time to 20 mm mean |y err| ({n_b} gaps)",
-                 f"{t_b * 1e3:.0f} ms" + ("" if hit_b else "+ (never)"), ">= 308 ms",
-                 t_b >= 0.308))
+    rows.append(Row(f"(a) QTM gap, IMU on: time to 20 mm mean |y err| ({n_a} gaps)",
+                    f"{t_a * 1e3:.0f} ms" + ("" if hit_a else "+ (never)"),
+                    Aim(">=", 1000, "ms"), (t_a * 1e3,)))
+    rows.append(Row(f"(b) both gone: time to 20 mm mean |y err| ({n_b} gaps)",
+                    f"{t_b * 1e3:.0f} ms" + ("" if hit_b else "+ (never)"),
+                    Aim(">=", 308, "ms"), (t_b * 1e3,)))
     for ms in (100, 308, 500, 1000):
         k = min(int(ms / 1e3 / PERIOD_S), curve_a.shape[0] - 1)
-        rows.append((f"  mean |y err| after {ms} ms: (a) / (b) [mm]",
-                     f"{curve_a[k] * 1e3:.1f} / {curve_b[k] * 1e3:.1f}", "", True))
+        rows.append(Row(f"  mean |y err| after {ms} ms: (a) / (b) [mm]",
+                        f"{curve_a[k] * 1e3:.1f} / {curve_b[k] * 1e3:.1f}"))
 
     # ---- outliers
-    rng = np.random.default_rng(args.seed + 7)
+    rng = np.random.default_rng(seed + 7)
     n = log["t_s"].shape[0]
     outlier = rng.random(n) < 0.01
     direction = rng.normal(size=(n, 3))
@@ -166,15 +210,15 @@ def main(argv=None) -> int:
     p99_clean = float(np.quantile(err_norm_clean, 0.99))
     p99_out = float(np.quantile(err_o, 0.99))
     gate = filt_o.gates["qtm_position"]
-    rows.append(("outliers: position error p99 clean / with 1 % outliers [mm]",
-                 f"{p99_clean * 1e3:.2f} / {p99_out * 1e3:.2f} ({p99_out / p99_clean:.2f}x)",
-                 "<= 1.2x", p99_out <= 1.2 * p99_clean))
-    rows.append(("outliers injected / rejected by the QTM position gate / resets",
-                 f"{int(outlier.sum())} / {gate.rejected} / {gate.resets}", "", True))
+    rows.append(Row("outliers: position error p99 clean / with 1 % outliers [mm]",
+                    f"{p99_clean * 1e3:.2f} / {p99_out * 1e3:.2f} ({p99_out / p99_clean:.2f}x)",
+                    Aim("<=", 1.2, "x"), (p99_out / p99_clean,)))
+    rows.append(Row("outliers injected / rejected by the QTM position gate / resets",
+                    f"{int(outlier.sum())} / {gate.rejected} / {gate.resets}"))
 
     # ---- bias and tilt
     tilt = math.radians(1.0)
-    log_b = flight_log(args.seed, duration, accel_bias_mps2=(0.05, 0.05, 0.05),
+    log_b = flight_log(seed, duration, accel_bias_mps2=(0.05, 0.05, 0.05),
                        gyro_bias_radps=(0.002, 0.002, 0.002), qtm_tilt_rad=tilt)
     est_b, offset_b, _ = run_filter(log_b)
     # expected offset: gravity seen in the tilted QTM frame plus the body bias rotated into it
@@ -186,26 +230,36 @@ def main(argv=None) -> int:
     converged_s = below[0] * PERIOD_S if below.size else math.inf
     after20 = off_err[int(20 / PERIOD_S):]
     final = offset_b[-1]
-    rows.append(("bias+tilt: offset at end [m/s^2] (expected)",
-                 "(" + ", ".join(f"{v:.3f}" for v in final) + ") ("
-                 + ", ".join(f"{v:.3f}" for v in expected[-1]) + ")", "", True))
-    rows.append(("bias+tilt: offset error first below 0.01 m/s^2 after", f"{converged_s:.1f} s",
-                 "", math.isfinite(converged_s)))
-    rows.append(("bias+tilt: offset error after 20 s, median / p95 [m/s^2]",
-                 f"{float(np.median(after20)):.4f} / {float(np.quantile(after20, 0.95)):.4f}",
-                 "<= 0.01", float(np.median(after20)) <= 0.01))
+    rows.append(Row("bias+tilt: offset at end [m/s^2] (expected)",
+                    "(" + ", ".join(f"{v:.3f}" for v in final) + ") ("
+                    + ", ".join(f"{v:.3f}" for v in expected[-1]) + ")"))
+    rows.append(Row("bias+tilt: offset error first below 0.01 m/s^2 after",
+                    f"{converged_s:.1f} s" if math.isfinite(converged_s) else "never"))
+    median20, p95_20 = float(np.median(after20)), float(np.quantile(after20, 0.95))
+    rows.append(Row("bias+tilt: offset error after 20 s, median / p95 [m/s^2]",
+                    f"{median20:.4f} / {p95_20:.4f}", Aim("<=", 0.01, "m/s^2"),
+                    (median20, p95_20)))
     curve_c, n_c = gap_experiment(log_b, both=False)
     t_c, hit_c = time_to(curve_c)
-    rows.append((f"bias+tilt (a) QTM gap, IMU on: time to 20 mm ({n_c} gaps)",
-                 f"{t_c * 1e3:.0f} ms" + ("" if hit_c else "+ (never)"), ">= 1000 ms",
-                 t_c >= 1.0))
+    rows.append(Row(f"bias+tilt (a) QTM gap, IMU on: time to 20 mm ({n_c} gaps)",
+                    f"{t_c * 1e3:.0f} ms" + ("" if hit_c else "+ (never)"),
+                    Aim(">=", 1000, "ms"), (t_c * 1e3,)))
+    return rows, {"log": log, "est": est, "truth": truth, "curves": (curve_a, curve_b, curve_c)}
 
-    width = max(len(r[0]) for r in rows)
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--quick", action="store_true", help="shorter flights (CI smoke run)")
+    parser.add_argument("--plot", metavar="DIR", help="write figures (PNG) into DIR")
+    args = parser.parse_args(argv)
+    duration = 60.0 if args.quick else 200.0
+    rows, traces = evaluate(args.seed, duration)
     print(f"filter evaluation: seed {args.seed}, {duration:.0f} s flights at 250 Hz, "
           f"paper sensor noise")
-    print(f"{'quantity'.ljust(width)}  {'measured':>34}  {'aim':>10}  ok")
-    for name, value, aim, ok in rows:
-        print(f"{name.ljust(width)}  {value:>34}  {aim:>10}  {'yes' if ok else 'NO'}")
+    print("\n".join(format_table(rows)))
+    log, est, truth = traces["log"], traces["est"], traces["truth"]
+    curve_a, curve_b, curve_c = traces["curves"]
 
     if args.plot:
         import matplotlib
@@ -224,17 +278,12 @@ def main(argv=None) -> int:
         ax.set_ylabel("mean |y error| [mm]")
         ax.legend()
         fig.savefig(out / "filter_gaps.png", dpi=120)
-        fig, ax = plt.subplots()
+        fig = plt.figure(figsize=(6.4, 5.6))
         k = slice(int(10 / PERIOD_S), int(14 / PERIOD_S))
-        ax.plot(log["t_s"][k], log["qtm_position_m"][k, 0], ".", ms=2, label="QTM")
-        ax.plot(log["t_s"][k], est[k, 0], label="estimate")
-        ax.plot(log["t_s"][k], truth[k, 0], label="truth")
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel("x [m]")
-        ax.legend()
+        plot_x_trace(fig, log["t_s"][k], log["qtm_position_m"][k, 0], est[k, 0], truth[k, 0])
         fig.savefig(out / "filter_x.png", dpi=120)
         print(f"figures written to {out}")
-    return 0 if all(r[3] for r in rows) else 1
+    return 0 if all(r.met is not False for r in rows) else 1
 
 
 if __name__ == "__main__":

@@ -23,10 +23,12 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from medportd.config import FilterConfig  # noqa: E402
 from medportd.estimation.filter import Prediction, TwoStageFilter  # noqa: E402
 from medportd.sim.aircraft import HoverAircraft, ideal_sensor_log  # noqa: E402
+from bench_common import Aim, judged  # noqa: E402
 
 
 def stats(ns):
@@ -93,7 +95,7 @@ def main(argv=None) -> int:
     print(f"tick, IMU only:                                            {stats(qtm_missing)}")
     print(f"predict(0.044 s) with covariance:                          {stats(predict)}")
     p99 = np.quantile(np.asarray(both) / 1e3, 0.99)
-    print(f"aim: tick p99 <= 100 us: {'met' if p99 <= 100.0 else 'NOT met'} ({p99:.1f} us)")
+    print(f"tick (QTM + IMU) p99 [us]: {judged(float(p99), Aim('<=', 100, 'us'))}")
     return 0
 
 

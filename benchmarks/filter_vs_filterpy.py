@@ -19,11 +19,13 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from medportd.config import FilterConfig  # noqa: E402
 from medportd.estimation.gate import Gate  # noqa: E402
 from medportd.estimation.position import PositionStage  # noqa: E402
 from medportd.sim.aircraft import HoverAircraft, ideal_sensor_log  # noqa: E402
+from bench_common import Aim, judged  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -84,14 +86,13 @@ def main(argv=None) -> int:
             max_dp = max(max_dp, float(np.max(np.abs(stage.paper_covariance() - kf2.P))))
     t_stage /= (n - 1)
     print(f"filter_vs_filterpy: {n - 1} steps (QTM correction, IMU correction, prediction)")
-    print(f"max |state difference|      {max_dx:.3e}   (aim <= 1e-9: "
-          f"{'met' if max_dx <= 1e-9 else 'NOT met'})")
-    print(f"max |covariance difference| {max_dp:.3e}   (aim <= 1e-9: "
-          f"{'met' if max_dp <= 1e-9 else 'NOT met'})")
+    agree = Aim("<=", 1e-9)
+    print(f"max |state difference|      {max_dx:.3e}   (aim {agree}: {agree.verdict(max_dx)})")
+    print(f"max |covariance difference| {max_dp:.3e}   (aim {agree}: {agree.verdict(max_dp)})")
     print(f"filterpy KalmanFilter (12x12): {t_filterpy * 1e6:8.1f} us/step")
     print(f"medportd PositionStage:        {t_stage * 1e6:8.1f} us/step")
     print(f"speed ratio filterpy/medportd: {t_filterpy / t_stage:8.1f}x")
-    return 0 if max_dx <= 1e-9 and max_dp <= 1e-9 else 1
+    return 0 if agree.met(max_dx, max_dp) else 1
 
 
 if __name__ == "__main__":

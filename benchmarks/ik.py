@@ -26,7 +26,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from medportd.config import load_config  # noqa: E402
 from medportd.motion.ik import IkSolver, IkStatus  # noqa: E402
 from medportd.motion.model import Hc10dtpModel  # noqa: E402
-from bench_common import RT_HELP, add_config_arguments, realtime_like_the_daemon  # noqa: E402
+from bench_common import (RT_HELP, Aim, add_config_arguments, judged,  # noqa: E402
+                          realtime_like_the_daemon)
 from tracking import ScriptedHover  # noqa: E402
 
 CYCLE_S = 0.004
@@ -77,7 +78,8 @@ def main(argv=None) -> int:
           f"budget {config.robot.ik.max_iterations} iterations, tolerance "
           f"{config.robot.ik.position_tolerance_m * 1e3:g} mm / "
           f"{config.robot.ik.rotation_tolerance_rad * 1e3:g} mrad")
-    print(f"  time per solve [us]: p50 {np.percentile(us, 50):.1f}  p99 {np.percentile(us, 99):.1f}"
+    print(f"  time per solve [us]: p50 {np.percentile(us, 50):.1f}  p99 "
+          f"{judged(float(np.percentile(us, 99)), Aim('<=', 100, 'us'))}"
           f"  p99.9 {np.percentile(us, 99.9):.1f}  max {us.max():.1f}")
     counts = np.bincount(iterations)
     print("  iterations: " + ", ".join(f"{i}: {c}" for i, c in enumerate(counts) if c))

@@ -25,9 +25,11 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "benchmarks"))
 
 from medportd.report.latency import stats_us  # noqa: E402
 from medportd.rt.recorder import read_records  # noqa: E402
+from bench_common import Aim, judged  # noqa: E402
 
 
 def run_medportd(seconds: float, priority: int, cpu: int, workdir: Path) -> dict:
@@ -100,10 +102,11 @@ def main() -> int:
                                      ("min", "mean", "p50", "p99", "p999", "max"))
               + f"{rep['ticks']:>8}")
     print(f"{'ratio':>12}{'':>18}{ratios['p50']:>9.2f}{ratios['p99']:>9.2f}{'':>9}"
-          f"{ratios['max']:>9.2f}   (medportd / cyclictest; aim p99 <= 1.5)")
+          f"{ratios['max']:>9.2f}   (medportd / cyclictest)")
+    print(f"wake p99 ratio medportd / cyclictest: {judged(ratios['p99'], Aim('<=', 1.5), 2)}")
     c = ours["compute_us"]
     print(f"empty-tick compute time [us]: p50 {c['p50']:.1f}  p99 {c['p99']:.1f}  "
-          f"p99.9 {c['p999']:.1f}  max {c['max']:.1f}   (aim p99.9 <= 100)")
+          f"p99.9 {judged(c['p999'], Aim('<=', 100, 'us'))}  max {c['max']:.1f}")
     print(f"medportd overruns: {ours['overruns']}")
     return 0
 

@@ -25,7 +25,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from medportd.config import load_config  # noqa: E402
 from medportd.motion.stage import MotionStage  # noqa: E402
-from bench_common import RT_HELP, add_config_arguments, realtime_like_the_daemon  # noqa: E402
+from bench_common import (RT_HELP, Aim, add_config_arguments, judged,  # noqa: E402
+                          realtime_like_the_daemon)
 from tracking import ScriptedHover, yaw_rate_of  # noqa: E402
 
 CYCLE_S = 0.004
@@ -106,7 +107,9 @@ def main(argv=None) -> int:
           f"case (c), prediction {args.prediction_ms:g} ms, "
           f"{'paced at 250 Hz' if args.paced else 'back to back'}); load average "
           f"{load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} CPUs")
-    print(f"  whole stage [us]: {percentiles(total)}   (target p99 <= 200)")
+    print(f"  whole stage [us]: {percentiles(total)}")
+    p99 = float(np.percentile(total / 1e3, 99))
+    print(f"  whole stage p99 [us]: {judged(p99, Aim('<=', 200, 'us'))}")
     print("  parts, timed one by one in a second, back-to-back pass:")
     for name, values in parts.items():
         print(f"  {name:<16} [us]: {percentiles(values)}")

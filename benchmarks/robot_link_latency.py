@@ -28,11 +28,13 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "benchmarks"))
 
 from medportd.config import Config  # noqa: E402
 from medportd.devices.yrc import YrcClient  # noqa: E402
 from medportd.hc10 import CYCLE_S  # noqa: E402
 from medportd.sim.yrc_lockstep import YrcLockstep  # noqa: E402
+from bench_common import Aim, judged  # noqa: E402
 
 
 def percentiles(ns) -> str:
@@ -115,8 +117,7 @@ def main() -> int:
           f"lost_states={c.lost_states}")
     print(f"  state arrival -> command sent: {percentiles(samples)}")
     p99 = float(np.percentile(samples, 99)) / 1e3
-    print(f"  p99 {p99:.1f} us {'<=' if p99 <= 300 else '>'} 300 us target: "
-          f"{'PASS' if p99 <= 300 else 'FAIL'}")
+    print(f"  state arrival -> command sent p99 [us]: {judged(p99, Aim('<=', 300, 'us'))}")
     ls = lockstep(2500)
     print(f"lockstep, in-process, poll() + command() (compute only): {percentiles(ls)}")
     return 0

@@ -36,6 +36,8 @@ from medportd.devices.imu import ImuReader  # noqa: E402
 from medportd.devices.qtm import LinkState, QtmClient  # noqa: E402
 from medportd.sim.imu_modem import ImuModem  # noqa: E402
 from medportd.sim.qtm_server import QtmServer  # noqa: E402
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from bench_common import Aim, judged  # noqa: E402
 
 PERIOD_S = 1 / 250
 
@@ -243,12 +245,10 @@ def main() -> int:
         decoder.next()
         decode.append(time.perf_counter_ns() - start)
     show("imu_codec.FrameDecoder.next alone", decode)
-    target = 50.0
+    target = Aim("<=", 50, "us")
     for label, figures in (("as deployed", deployed_stats), ("tick-shaped", tick_stats),
                            ("lockstep", stats)):
-        verdict = "meets" if figures["p99"] <= target else "MISSES"
-        print(f"{label}: two-poll p99 {figures['p99']:.2f} us {verdict} the {target:.0f} us "
-              "target")
+        print(f"{label}: two-poll p99 [us] {judged(figures['p99'], target, 2)}")
     qtm.close()
     imu.close()
     server.stop()

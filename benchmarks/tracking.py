@@ -40,9 +40,13 @@ from medportd.motion.ik import IkStatus  # noqa: E402
 from medportd.motion.stage import MotionStage  # noqa: E402
 from medportd.frames import rotation_from_euler  # noqa: E402
 from medportd.sim.truth import AircraftTruth  # noqa: E402
-from bench_common import add_config_arguments  # noqa: E402
+from bench_common import Aim, add_config_arguments, judged  # noqa: E402
 
 CYCLE_S = 0.004
+# Aims for case (c) with the constant-jerk prediction (issue 6: "a lag of a few ms"; the paper's
+# direct method violated the +-20 mm lateral tolerance at the catch).
+LAG_AIM = Aim("<=", 5.0, "ms", absolute=True)
+Y_ERROR_AIM = Aim("<=", 20.0, "mm")
 
 
 class ScriptedHover:
@@ -203,6 +207,7 @@ def main(argv=None) -> int:
     rows = [(name, v, a, 0.0, "jerk") for name, v, a in cases]
     rows += [(name, v, a, ahead, "jerk") for name, v, a in cases]
     rows += [(name, v, a, ahead, "acceleration") for name, v, a in cases[1:]]
+    judged_row = None
     for name, use_velocity, use_acceleration, prediction_ms, predictor in rows:
         row = run_case(config, truth_source, args.seconds, args.dead_time_ms / 1e3,
                        prediction_ms / 1e3, use_velocity, use_acceleration, predictor)
@@ -211,9 +216,15 @@ def main(argv=None) -> int:
         print(f"{name:<34} {label:>14} {row['error_p99_mm']:>8.1f} "
               f"{row['error_y_p99_mm']:>7.1f} {row['lag_ms']:>7.1f} {row['holds']:>6d} "
               f"{row['ik_failures']:>7d}", flush=True)
+        if use_acceleration and prediction_ms > 0 and predictor == "jerk":
+            judged_row = row
     print("prediction: c.jerk = constant-jerk extrapolation of the true state (p, v, a and the "
           "change of a over one tick); c.acc = constant acceleration (its target acceleration "
           "is stale by jerk * prediction, which Ruckig's re-planning turns into spikes)")
+    if judged_row is not None:
+        print(f"(c) + {ahead:g} ms c.jerk prediction: TCP lag [ms] "
+              f"{judged(judged_row['lag_ms'], LAG_AIM)}, y error p99 [mm] "
+              f"{judged(judged_row['error_y_p99_mm'], Y_ERROR_AIM)}")
     return 0
 
 

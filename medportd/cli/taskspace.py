@@ -29,6 +29,7 @@ def run(args, config) -> int:
     import numpy as np
 
     from medportd.motion.taskspace import analyse
+    from medportd.report.figures import percent_text
 
     if not (args.step > 0.0 and math.isfinite(args.step)):
         print("medportd taskspace: --step must be a positive number of metres")
@@ -59,15 +60,17 @@ def run(args, config) -> int:
         "slices": result.slice_summary(),
     }
     if args.plot:
-        _plot(result, args.plot, args.slices)
+        _plot(result, args.plot, args.slices, args.yaw)
         report["plot"] = args.plot
     if args.json:
         print(json.dumps(report, indent=2))
         return 0
     print(f"task space T: x {task_space.x_m} y {task_space.y_m} z {task_space.z_m} m, "
           f"grid {args.step} m, {report['points']} points, yaw {args.yaw} rad")
-    print(f"reachable {100 * report['reachable_fraction']:.1f} %, condition <= "
-          f"{result.max_condition:g}: {100 * report['well_conditioned_fraction']:.1f} %")
+    reached, conditioned = int(reachable.sum()), int(result.well_conditioned.sum())
+    print(f"reachable {percent_text(report['reachable_fraction'])} % ({reached} of "
+          f"{report['points']}), condition <= {result.max_condition:g}: "
+          f"{percent_text(report['well_conditioned_fraction'])} % ({conditioned})")
     if cond.size:
         print(f"condition median {report['condition_median']:.1f}, p95 "
               f"{report['condition_p95']:.1f}, max {report['condition_max']:.1f}")
@@ -75,43 +78,16 @@ def run(args, config) -> int:
     for row in report["slices"]:
         med = "-" if row["condition_median"] is None else f"{row['condition_median']:.1f}"
         top = "-" if row["condition_max"] is None else f"{row['condition_max']:.1f}"
-        print(f"{row['y_m']:7.2f} {100 * row['reachable_fraction']:8.1f} "
-              f"{100 * row['well_conditioned_fraction']:6.1f} {med:>9} {top:>9}")
+        print(f"{row['y_m']:7.2f} {percent_text(row['reachable_fraction']):>8} "
+              f"{percent_text(row['well_conditioned_fraction']):>6} {med:>9} {top:>9}")
     if args.plot:
         print(f"plot: {args.plot}")
     return 0
 
 
-def _plot(result, path: str, slices: int) -> None:
+def _plot(result, path: str, slices: int, yaw_rad: float = 0.0) -> None:
     """One x-z panel per vertical slice (constant y), condition number colour-coded, unreachable
-    points grey: the paper's Fig. 5b unfolded into a row of panels."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
+    points grey: the paper's Fig. 5b unfolded into a row of panels (medportd.report)."""
+    from medportd.report.taskspace_plot import write_plot
 
-    count = max(1, min(slices, len(result.y_m)))
-    picks = np.unique(np.linspace(0, (len(result.y_m) - 1) // 2, count).round().astype(int))
-    finite = result.condition[np.isfinite(result.condition)]
-    vmax = float(np.percentile(finite, 99)) if finite.size else 2.0
-    fig, axes = plt.subplots(1, len(picks), figsize=(4.2 * len(picks) + 1.0, 4.2), squeeze=False,
-                             sharey=True)
-    step_x = result.x_m[1] - result.x_m[0] if len(result.x_m) > 1 else 0.1
-    step_z = result.z_m[1] - result.z_m[0] if len(result.z_m) > 1 else 0.1
-    extent = (result.x_m[0] - step_x / 2, result.x_m[-1] + step_x / 2,
-              result.z_m[0] - step_z / 2, result.z_m[-1] + step_z / 2)
-    image = None
-    for ax, iy in zip(axes[0], picks):
-        cond = np.where(np.isfinite(result.condition[iy]), result.condition[iy], np.nan)
-        ax.set_facecolor("lightgrey")
-        image = ax.imshow(cond.T, origin="lower", extent=extent, aspect="auto", cmap="viridis",
-                          vmin=1.0, vmax=vmax)
-        ax.set_title(f"y = {result.y_m[iy]:+.2f} m")
-        ax.set_xlabel("x [m]")
-    axes[0][0].set_ylabel("z [m]")
-    fig.suptitle("condition number of the TCP Jacobian over vertical slices of T "
-                 "(grey: unreachable in the configuration type)", fontsize=10)
-    if image is not None:
-        fig.colorbar(image, ax=axes[0].tolist(), shrink=0.9, label="condition number")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    write_plot(result, path, slices, yaw_rad)
