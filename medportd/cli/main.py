@@ -26,6 +26,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "export-log": ("medportd.cli.export_log", "export the flight recorder as a replay sensor log"),
     "taskspace": ("medportd.cli.taskspace", "task-space analysis (reachability, conditioning)"),
     "kinematics": ("medportd.cli.kinematics", "forward and inverse kinematics helpers"),
+    "systemd-dropin": ("medportd.cli.systemd_dropin",
+                       "write the unit's IPAddressAllow=/DeviceAllow= drop-in from the config"),
 }
 
 
