@@ -2,7 +2,7 @@
 
 Runs `MotionStage.track` on the hover-like trajectory of `benchmarks/tracking.py` (predicted
 40 ms ahead, with target velocity and acceleration: case (c)), as the daemon's tick would:
-garbage collector collected, frozen and disabled first (`reference/realtime_python.md` §1.4).
+garbage collector collected, frozen and disabled first (README, "The daemon": start-up).
 Prints p50 / p99 / p99.9 / max of the whole stage and of each part (IK, differential map,
 Ruckig, validation), and the machine's load average, since the figures are wall-clock.
 

@@ -4,7 +4,7 @@ For each setpoint mode — (a) position only, (b) + target velocity, (c) + targe
 with and without a prediction `--prediction-ms` ahead, the benchmark runs the motion stage at
 250 Hz on a hover-like trajectory, delays the commanded joint positions by `--dead-time-ms` (the
 controller follows an in-limits stream exactly, then the servo adds the dead time,
-`reference/yrc1000_rt_interface.md` §7-8), takes the TCP by forward kinematics and prints:
+`docs/yrc1000-rt-link.md` §6-7), takes the TCP by forward kinematics and prints:
 
 - error p99 [mm]: |catch position(t) - TCP feedback(t)| (3-D and y only), after a settling time;
 - lag [ms]: the shift that best aligns the TCP's y with the target's y (least squares, 0.5 ms
