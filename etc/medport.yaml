@@ -143,6 +143,51 @@ catch:
     y_m: [-0.5, 0.5]      # y range (min, max) [m]
     z_m: [1.3, 1.7]       # z range (min, max) [m]
     margin_m: 0.05        # how far the TCP may stray outside T before a setpoint is refused [m]
+  # Geometry of the catch (station frame unless said otherwise; README "The catch").
+  catch_point_body_m: [0.0, 0.0, 0.0] # where the closed jaws hold the fuselage, aircraft body frame, from the QTM rigid body origin [m]: measure on the aircraft
+  robot_latency_s: 0.04   # setpoint-to-TCP dead time the catch inputs are predicted across [s] (source paper: 40 ms)
+  wait_position_m: [0.6, 0.0, 1.45] # ARMED: TCP waiting point while there is no estimate, inside T [m]
+  wait_inset_m: 0.05      # P_T0 keeps this far inside T's faces [m]
+  entry_horizon_s: 2.0    # P_T0 looks this far ahead along the estimated velocity [s]
+  sync_offset_m: 0.12     # SYNC: TCP this far below the catch point, open jaws clear the fuselage [m]
+  grip_offset_m: 0.0      # TCP below the catch point with the fuselage in the closed jaws (Δz = 0) [m]
+  capture_rise_s: 0.25    # CAPTURE: quintic rise from sync offset to grip height [s] (0.12 m: peak 0.9 m/s, 11.1 m/s^2)
+  # F_t and when the capture starts (README "The catch": how F_t is computed).
+  f_t_threshold: 0.9      # CAPTURE starts when F_t stays >= this ...
+  f_t_hold_ticks: 5       # ... for this many consecutive ticks
+  f_t_close_threshold: 0.5 # the jaws close at the planned moment only if F_t for the remaining time is >= this
+  close_wait_s: 0.1       # ... else they wait up to this long for it before the capture aborts [s]
+  # Tolerances, gripper frame (x along the fuselage, y lateral, z up): source paper §2.3.5.
+  tolerance_x_m: [-0.06, 0.06]     # Δx ±60 mm [m]
+  tolerance_y_m: [-0.02, 0.02]     # Δy ±20 mm [m]
+  tolerance_z_m: [-0.045, 0.0]     # Δz -45...0 mm [m]
+  tolerance_roll_rad: [-0.3490658503988659, 0.3490658503988659]    # Δroll ±20 deg [rad]
+  tolerance_pitch_rad: [-0.08726646259971647, 0.08726646259971647] # Δpitch ±5 deg [rad]
+  tolerance_yaw_rad: [-0.17453292519943295, 0.17453292519943295]   # Δyaw ±10 deg [rad]
+  tracking_sigma_m: 0.003 # F_t: 1 sigma per axis of the TCP following error at contact beyond today's tracking error [m] (assumed)
+  max_tracking_gap_s: 0.308 # abort after this long without a fused QTM position [s] (source paper: ~308 ms to the 20 mm y tolerance)
+  # Deceleration of the held aircraft (phase 3). The paper gives no force figures ("determined by
+  # practical experiments"; the fuselage is far stiffer along and around than radially): these are
+  # assumptions, 1 g along the fuselage, 0.5 g lateral, the weight + 0.5 g vertical. Measure them.
+  aircraft_mass_kg: 7.5   # take-off mass [kg] (source paper)
+  max_force_n: [75.0, 37.5, 110.0] # permitted force on the fuselage along gripper x, y, z [N] (assumed, see above)
+  force_use_fraction: 0.8 # share of max_force_n the profile plans with; the rest covers the servo's following error
+  weight_carried_fraction: 1.0 # share of the weight the gripper carries once holding (1: thrust cut at the catch)
+  max_decel_mps2: 15.0    # robot side: largest TCP acceleration of the profile per axis [m/s^2] (well inside the joint limits in T)
+  decel_jerk_mps3: 150.0  # jerk of the profile per axis [m/s^3]
+  decel_yaw_accel_radps2: 5.0 # angular deceleration of the yaw rate [rad/s^2]
+  decel_yaw_jerk_radps3: 100.0 # angular jerk of the yaw deceleration [rad/s^3]
+  max_overrun_streak: 5   # abort after this many consecutive overrun ticks
+  # Gripper timing (the gripper simulator's figures; measure on the gripper).
+  gripper_closing_time_s: 0.15   # full open-to-closed travel of the jaws [s]
+  gripper_contact_position: 0.35 # jaw position (1 open, 0 closed) where the jaws meet the fuselage
+  gripper_latency_s: 0.005       # CLOSE command to the jaws moving [s] (assumed: serial frame + servo)
+  jaws_missed_position: 0.2      # jaws closed past this without holding: the capture missed
+  grip_confirm_s: 0.1            # after the planned contact, time for the gripper to report holding [s]
+  # ABORT: stop, then retreat to P_T0.
+  rest_speed_mps: 0.01    # the TCP counts as at rest below this speed [m/s]
+  retreat_speed_mps: 0.25 # peak TCP speed of the retreat [m/s]
+  retreat_tolerance_m: 0.02 # the retreat is done this close to P_T0 [m]
 
 # ---- simulated station --------------------------------------------------------------------
 sim:

@@ -407,9 +407,144 @@ class TaskSpaceConfig:
                 for name in ("x_m", "y_m", "z_m") if getattr(self, name)[0] >= getattr(self, name)[1]]
 
 
+_DEG = math.pi / 180.0
+_GRAVITY_MPS2 = 9.80665
+
+
 @section
 class CatchConfig:
+    """The catch state machine (medportd.catching): phases, F_t, tolerances, deceleration.
+
+    Tolerances are in the gripper frame (x along the fuselage, y lateral, z up; DESIGN.md §2,
+    source paper §2.3.5); the sign convention of each Δ is in the README ("The catch")."""
     task_space: TaskSpaceConfig = setting(TaskSpaceConfig, "task space T (station frame)")
+    catch_point_body_m: tuple[float, float, float] = setting(
+        (0.0, 0.0, 0.0), "the catch point in the aircraft body frame: where the closed jaws hold "
+        "the fuselage, relative to the QTM rigid body's origin", unit="m", length=3, lo=-2.0,
+        hi=2.0)
+    robot_latency_s: float = setting(
+        0.04, "setpoint-to-TCP dead time the catch inputs are predicted across (source paper: "
+        "40 ms)", unit="s", lo=0.0, hi=1.0)
+    wait_position_m: tuple[float, float, float] = setting(
+        (0.6, 0.0, 1.45), "TCP waiting point in ARMED while there is no estimate (inside T)",
+        unit="m", length=3, lo=-5.0, hi=5.0)
+    wait_inset_m: float = setting(
+        0.05, "P_T0 (the waiting point on the predicted trajectory) keeps this far inside T's "
+        "faces", unit="m", lo=0.0, hi=1.0)
+    entry_horizon_s: float = setting(
+        2.0, "how far ahead along the estimated velocity P_T0 looks for the entry into T",
+        unit="s", lo=0.0, hi=60.0)
+    sync_offset_m: float = setting(
+        0.12, "SYNC: the TCP follows this far below the catch point (the open jaws clear the "
+        "fuselage)", unit="m", lo=0.0, hi=1.0)
+    grip_offset_m: float = setting(
+        0.0, "the TCP's distance below the catch point when the fuselage sits in the closed "
+        "jaws (Δz = 0)", unit="m", lo=-0.5, hi=0.5)
+    capture_rise_s: float = setting(
+        0.25, "CAPTURE: duration of the jerk-limited (quintic) rise from the sync offset to the "
+        "grip height", unit="s", lo=0.02, hi=5.0)
+    f_t_threshold: float = setting(
+        0.9, "CAPTURE starts when F_t stays at or above this", lo=0.0, hi=1.0)
+    f_t_hold_ticks: int = setting(5, "... for this many consecutive ticks", lo=1, hi=100000)
+    f_t_close_threshold: float = setting(
+        0.5, "the jaws close at the planned moment only if F_t (for the remaining time to "
+        "contact) is at or above this", lo=0.0, hi=1.0)
+    close_wait_s: float = setting(
+        0.1, "how long past the planned moment the jaws may wait for F_t to recover before the "
+        "capture aborts", unit="s", lo=0.0, hi=5.0)
+    tolerance_x_m: tuple[float, float] = setting(
+        (-0.06, 0.06), "Δx tolerance along the fuselage (source paper: ±60 mm)", unit="m",
+        lo=-1.0, hi=1.0)
+    tolerance_y_m: tuple[float, float] = setting(
+        (-0.02, 0.02), "Δy tolerance, lateral (source paper: ±20 mm)", unit="m", lo=-1.0,
+        hi=1.0)
+    tolerance_z_m: tuple[float, float] = setting(
+        (-0.045, 0.0), "Δz tolerance, up (source paper: -45...0 mm)", unit="m", lo=-1.0,
+        hi=1.0)
+    tolerance_roll_rad: tuple[float, float] = setting(
+        (-20 * _DEG, 20 * _DEG), "Δroll tolerance (source paper: ±20 deg)", unit="rad",
+        lo=-math.pi, hi=math.pi)
+    tolerance_pitch_rad: tuple[float, float] = setting(
+        (-5 * _DEG, 5 * _DEG), "Δpitch tolerance (source paper: ±5 deg)", unit="rad",
+        lo=-math.pi, hi=math.pi)
+    tolerance_yaw_rad: tuple[float, float] = setting(
+        (-10 * _DEG, 10 * _DEG), "Δyaw tolerance (source paper: ±10 deg)", unit="rad",
+        lo=-math.pi, hi=math.pi)
+    tracking_sigma_m: float = setting(
+        0.003, "F_t: 1 sigma per axis of the TCP's following error at contact beyond the "
+        "current tracking error (servo noise, unmodelled lag)", unit="m", lo=0.0, hi=1.0)
+    max_tracking_gap_s: float = setting(
+        0.308, "abort when no QTM position was fused for longer than this (source paper: the "
+        "prediction reaches the 20 mm y tolerance after ~308 ms)", unit="s", lo=0.004, hi=10.0)
+    aircraft_mass_kg: float = setting(7.5, "take-off mass (source paper)", unit="kg", lo=0.1,
+                                      hi=100.0)
+    max_force_n: tuple[float, float, float] = setting(
+        (75.0, 37.5, 110.0), "permitted force of the gripper on the fuselage along gripper x "
+        "(longitudinal), y (lateral, radial), z (vertical, radial, carries the weight); the "
+        "paper gives no figures (README)", unit="N", length=3, lo=0.1, hi=10000.0)
+    force_use_fraction: float = setting(
+        0.8, "share of max_force_n the deceleration profile plans with (the rest is for the "
+        "servo's following error)", lo=0.05, hi=1.0)
+    weight_carried_fraction: float = setting(
+        1.0, "share of the aircraft's weight the gripper carries once it holds (1: thrust cut "
+        "at the catch; 0: the aircraft still hovers on its own thrust)", lo=0.0, hi=1.0)
+    max_decel_mps2: float = setting(
+        15.0, "robot side: largest TCP acceleration of the deceleration profile, per axis",
+        unit="m/s^2", lo=0.1, hi=100.0)
+    decel_jerk_mps3: float = setting(
+        150.0, "jerk of the deceleration profile, per axis", unit="m/s^3", lo=1.0, hi=1e5)
+    decel_yaw_accel_radps2: float = setting(
+        5.0, "angular deceleration of the yaw rate after the catch", unit="rad/s^2", lo=0.01,
+        hi=1000.0)
+    decel_yaw_jerk_radps3: float = setting(
+        100.0, "angular jerk of the yaw deceleration", unit="rad/s^3", lo=0.1, hi=1e5)
+    max_overrun_streak: int = setting(
+        5, "abort after this many consecutive overrun ticks", lo=1, hi=100000)
+    gripper_closing_time_s: float = setting(
+        0.15, "full open-to-closed travel time of the jaws (the gripper simulator's figure; "
+        "measure on the gripper)", unit="s", lo=0.001, hi=10.0)
+    gripper_contact_position: float = setting(
+        0.35, "jaw position (1 open, 0 closed) where the jaws meet the fuselage", lo=0.0,
+        hi=1.0)
+    gripper_latency_s: float = setting(
+        0.005, "from the CLOSE command to the jaws moving (serial link and servo)", unit="s",
+        lo=0.0, hi=1.0)
+    jaws_missed_position: float = setting(
+        0.2, "jaws closed past this position without holding: the capture missed", lo=0.0,
+        hi=1.0)
+    grip_confirm_s: float = setting(
+        0.1, "after the planned contact, how long the gripper may take to report holding",
+        unit="s", lo=0.0, hi=5.0)
+    rest_speed_mps: float = setting(
+        0.01, "ABORT: the TCP counts as at rest below this speed", unit="m/s", lo=1e-4, hi=1.0)
+    retreat_speed_mps: float = setting(
+        0.25, "ABORT: peak TCP speed of the retreat to P_T0", unit="m/s", lo=0.01, hi=2.0)
+    retreat_tolerance_m: float = setting(
+        0.02, "ABORT: the retreat is done when the TCP is this close to P_T0", unit="m",
+        lo=1e-4, hi=1.0)
+
+    def check(self):
+        problems = []
+        for name in ("tolerance_x_m", "tolerance_y_m", "tolerance_z_m", "tolerance_roll_rad",
+                     "tolerance_pitch_rad", "tolerance_yaw_rad"):
+            lo, hi = getattr(self, name)
+            if not lo < hi:
+                problems.append((name, "must be (min, max) with min < max"))
+        if self.sync_offset_m <= self.grip_offset_m:
+            problems.append(("sync_offset_m", f"must exceed grip_offset_m "
+                             f"({self.grip_offset_m:g})"))
+        weight_n = self.weight_carried_fraction * self.aircraft_mass_kg * _GRAVITY_MPS2
+        if self.force_use_fraction * self.max_force_n[2] <= weight_n:
+            problems.append(("max_force_n", f"force_use_fraction x z force must exceed the "
+                             f"carried weight ({weight_n:.1f} N)"))
+        if self.jaws_missed_position >= self.gripper_contact_position:
+            problems.append(("jaws_missed_position", "must be below gripper_contact_position"))
+        t = self.task_space
+        inside = all(lo <= p <= hi for p, (lo, hi) in
+                     zip(self.wait_position_m, (t.x_m, t.y_m, t.z_m)))
+        if not inside:
+            problems.append(("wait_position_m", "must lie inside catch.task_space"))
+        return problems
 
 
 # ---- simulated station ----------------------------------------------------------------------

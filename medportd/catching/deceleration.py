@@ -1,0 +1,227 @@
+"""Phase 3: the force-limited, jerk-limited stop of the held aircraft (and its stop distance).
+
+Force on the fuselage. Once the jaws hold, Newton along each gripper axis (x along the
+fuselage, y lateral, z up; the gripper is level, so gripper z is station z) gives the force of
+the gripper on the fuselage F = m a - m g_vec - thrust. With `catch.weight_carried_fraction` f
+(1: the thrust is cut at the catch, the gripper carries the whole weight) the remaining thrust is
+(1 - f) m g up, so
+
+    F_x = m a_x,   F_y = m a_y,   F_z = m (a_z + f g).
+
+Keeping |F_i| <= u F_max,i (u = `catch.force_use_fraction`, F_max = `catch.max_force_n`) bounds
+the TCP acceleration per gripper axis to
+
+    a_x, a_y in [-u F/m, +u F/m],   a_z in [-u F_z/m - f g, u F_z/m - f g],
+
+each further capped to +-`catch.max_decel_mps2` (the robot side). With the defaults (75, 37.5,
+110 N, 7.5 kg, u 0.8, f 1): x +-8 m/s^2, y +-4 m/s^2, z -21.5...+1.9 m/s^2 (a falling aircraft
+is stopped gently: the weight already uses most of the z budget).
+
+The profile, per gripper axis, independently (the limits are per axis): from the state at the
+catch (v0, a0) to rest (v = 0, a = 0) with jerk +-J (`catch.decel_jerk_mps3`) and at most three
+segments: ramp the acceleration to the braking value -Ap, hold it, ramp it back to zero. The
+braking direction is the sign of the velocity left after ramping a0 to zero,
+v0 + a0 |a0| / (2J); Ap is the bound of that direction, or less when the stop is short
+(Ap = sqrt(J |v| + a0^2 / 2), no constant segment). An initial acceleration beyond the bound is
+ramped back into it at the jerk limit (it cannot be removed faster). Closed form, no iteration;
+every value of the profile is inside the bounds except such an initial excess. The yaw rate is
+brought to zero the same way with `catch.decel_yaw_*`; the x/y split uses the gripper yaw at the
+catch (the yaw changes by omega^2 / (2 alpha) during the stop: < 0.01 rad at 0.3 rad/s).
+
+Everything is preallocated; `plan` and `sample` use plain floats.
+"""
+
+from __future__ import annotations
+
+import math
+
+GRAVITY_MPS2 = 9.80665
+
+
+class StopProfile:
+    """One axis: the jerk-limited stop from (p0, v0, a0) to rest within [a_lo, a_hi].
+
+    After `plan`, `duration_s` and `final_position` hold; `sample(t)` writes `position`,
+    `velocity`, `acceleration` at t [s] after the start (at rest at the final position for
+    t >= duration_s)."""
+
+    __slots__ = ("t_start", "p_start", "v_start", "a_start", "jerk", "duration_s",
+                 "final_position", "position", "velocity", "acceleration", "peak_abs_accel")
+
+    def __init__(self):
+        self.t_start = [0.0, 0.0, 0.0]
+        self.p_start = [0.0, 0.0, 0.0]
+        self.v_start = [0.0, 0.0, 0.0]
+        self.a_start = [0.0, 0.0, 0.0]
+        self.jerk = [0.0, 0.0, 0.0]
+        self.duration_s = 0.0
+        self.final_position = 0.0
+        self.position = 0.0
+        self.velocity = 0.0
+        self.acceleration = 0.0
+        self.peak_abs_accel = 0.0
+
+    def plan(self, p0: float, v0: float, a0: float, a_lo: float, a_hi: float,
+             jerk: float) -> None:
+        """Plan the stop. Needs a_lo < 0 < a_hi and jerk > 0."""
+        v_after = v0 + a0 * abs(a0) / (2.0 * jerk)
+        if v_after >= 0.0:          # brake with a negative acceleration
+            s, u, a, bound = 1.0, v0, a0, -a_lo
+        else:                       # mirror: brake with a positive one
+            s, u, a, bound = -1.0, -v0, -a0, a_hi
+        # In the mirrored frame: u + a|a|/(2J) >= 0, braking acceleration -ap, ap <= bound.
+        if a < -bound:
+            ap = bound
+            j1 = jerk
+            t1 = (-a - bound) / jerk
+            t2 = (u - a * a / (2.0 * jerk)) / bound
+        else:
+            ap = bound
+            t2 = (u + a * a / (2.0 * jerk) - ap * ap / jerk) / ap
+            if t2 < 0.0:
+                ap = math.sqrt(max(jerk * u + 0.5 * a * a, 0.0))
+                t2 = 0.0
+            j1 = -jerk if a > -ap else jerk
+            t1 = abs(a + ap) / jerk
+        if t2 < 0.0:                # rounding at the boundary of the cases
+            t2 = 0.0
+        t3 = ap / jerk
+        # Segment starts in the original frame (multiply back by s); unrolled: no tuples.
+        ts, ps, vs, as_, js = self.t_start, self.p_start, self.v_start, self.a_start, self.jerk
+        ts[0], ps[0], vs[0], as_[0] = 0.0, p0, v0, a0
+        j = js[0] = s * j1
+        p = p0 + v0 * t1 + 0.5 * a0 * t1 * t1 + j * t1 * t1 * t1 / 6.0
+        v = v0 + a0 * t1 + 0.5 * j * t1 * t1
+        acc = a0 + j * t1                       # = -s ap
+        ts[1], ps[1], vs[1], as_[1] = t1, p, v, acc
+        js[1] = 0.0
+        p += v * t2 + 0.5 * acc * t2 * t2
+        v += acc * t2
+        ts[2], ps[2], vs[2], as_[2] = t1 + t2, p, v, acc
+        j = js[2] = s * jerk
+        p += v * t3 + 0.5 * acc * t3 * t3 + j * t3 * t3 * t3 / 6.0
+        self.duration_s = t1 + t2 + t3
+        self.final_position = p
+        self.peak_abs_accel = ap if ap > abs(a0) else abs(a0)
+        self.position, self.velocity, self.acceleration = p0, v0, a0
+
+    def sample(self, t: float) -> None:
+        """Write position, velocity, acceleration at t [s] after the start."""
+        if t >= self.duration_s:
+            self.position = self.final_position
+            self.velocity = 0.0
+            self.acceleration = 0.0
+            return
+        if t < 0.0:
+            t = 0.0
+        ts = self.t_start
+        k = 2 if t >= ts[2] else (1 if t >= ts[1] else 0)
+        d = t - ts[k]
+        a, j = self.a_start[k], self.jerk[k]
+        v = self.v_start[k]
+        self.position = self.p_start[k] + v * d + 0.5 * a * d * d + j * d * d * d / 6.0
+        self.velocity = v + a * d + 0.5 * j * d * d
+        self.acceleration = a + j * d
+
+
+class DecelerationLimits:
+    """The per-gripper-axis acceleration bounds of the deceleration (module docstring)."""
+
+    __slots__ = ("a_lo", "a_hi", "jerk", "yaw_accel", "yaw_jerk")
+
+    def __init__(self, catch_config):
+        c = catch_config
+        m = c.aircraft_mass_kg
+        u = c.force_use_fraction
+        f = c.weight_carried_fraction
+        cap = c.max_decel_mps2
+        fx, fy, fz = (u * force / m for force in c.max_force_n)
+        weight = f * GRAVITY_MPS2
+        self.a_lo = [max(-fx, -cap), max(-fy, -cap), max(-fz - weight, -cap)]
+        self.a_hi = [min(fx, cap), min(fy, cap), min(fz - weight, cap)]
+        self.jerk = c.decel_jerk_mps3
+        self.yaw_accel = c.decel_yaw_accel_radps2
+        self.yaw_jerk = c.decel_yaw_jerk_radps3
+
+
+class CartesianStop:
+    """The stop of the held aircraft in the station frame: three StopProfiles in the gripper
+    frame (yaw `yaw_rad` at the catch) plus one for the yaw rate.
+
+    `plan(...)` at the catch, then `sample(t)` every tick writes `position_m`, `velocity_mps`,
+    `acceleration_mps2` (lists, station frame), `yaw_rad`, `yaw_rate_radps`."""
+
+    def __init__(self, limits: DecelerationLimits):
+        self.limits = limits
+        self.axes = (StopProfile(), StopProfile(), StopProfile())
+        self.yaw = StopProfile()
+        self.cos_yaw = 1.0
+        self.sin_yaw = 0.0
+        self.origin_m = [0.0, 0.0, 0.0]
+        self.position_m = [0.0, 0.0, 0.0]
+        self.velocity_mps = [0.0, 0.0, 0.0]
+        self.acceleration_mps2 = [0.0, 0.0, 0.0]
+        self.final_position_m = [0.0, 0.0, 0.0]
+        self.yaw_rad = 0.0
+        self.yaw_rate_radps = 0.0
+        self.duration_s = 0.0
+
+    def plan(self, px: float, py: float, pz: float, vx: float, vy: float, vz: float,
+             ax: float, ay: float, az: float, yaw_rad: float, yaw_rate_radps: float) -> None:
+        """Plan from the TCP state at the catch (station frame) and the gripper yaw."""
+        lim = self.limits
+        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+        self.cos_yaw, self.sin_yaw = c, s
+        o = self.origin_m
+        o[0], o[1], o[2] = px, py, pz
+        gx, gy = self.axes[0], self.axes[1]
+        gx.plan(0.0, c * vx + s * vy, c * ax + s * ay, lim.a_lo[0], lim.a_hi[0], lim.jerk)
+        gy.plan(0.0, -s * vx + c * vy, -s * ax + c * ay, lim.a_lo[1], lim.a_hi[1], lim.jerk)
+        self.axes[2].plan(0.0, vz, az, lim.a_lo[2], lim.a_hi[2], lim.jerk)
+        self.yaw.plan(yaw_rad, yaw_rate_radps, 0.0, -lim.yaw_accel, lim.yaw_accel,
+                      lim.yaw_jerk)
+        self.duration_s = max(gx.duration_s, gy.duration_s, self.axes[2].duration_s,
+                              self.yaw.duration_s)
+        dx, dy, dz = gx.final_position, gy.final_position, self.axes[2].final_position
+        f = self.final_position_m
+        f[0] = px + c * dx - s * dy
+        f[1] = py + s * dx + c * dy
+        f[2] = pz + dz
+
+    def stop_point(self, px: float, py: float, pz: float, vx: float, vy: float, vz: float,
+                   ax: float, ay: float, az: float, yaw_rad: float) -> list:
+        """Where a stop planned now would come to rest (station frame), in `final_position_m`
+        (returned; the yaw profile is not planned)."""
+        lim = self.limits
+        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+        gx, gy, gz = self.axes
+        gx.plan(0.0, c * vx + s * vy, c * ax + s * ay, lim.a_lo[0], lim.a_hi[0], lim.jerk)
+        gy.plan(0.0, -s * vx + c * vy, -s * ax + c * ay, lim.a_lo[1], lim.a_hi[1], lim.jerk)
+        gz.plan(0.0, vz, az, lim.a_lo[2], lim.a_hi[2], lim.jerk)
+        dx, dy, dz = gx.final_position, gy.final_position, gz.final_position
+        f = self.final_position_m
+        f[0] = px + c * dx - s * dy
+        f[1] = py + s * dx + c * dy
+        f[2] = pz + dz
+        return f
+
+    def sample(self, t: float) -> None:
+        """The profile t [s] after the catch, station frame."""
+        gx, gy, gz = self.axes
+        gx.sample(t)
+        gy.sample(t)
+        gz.sample(t)
+        self.yaw.sample(t)
+        c, s, o = self.cos_yaw, self.sin_yaw, self.origin_m
+        p, v, a = self.position_m, self.velocity_mps, self.acceleration_mps2
+        p[0] = o[0] + c * gx.position - s * gy.position
+        p[1] = o[1] + s * gx.position + c * gy.position
+        p[2] = o[2] + gz.position
+        v[0] = c * gx.velocity - s * gy.velocity
+        v[1] = s * gx.velocity + c * gy.velocity
+        v[2] = gz.velocity
+        a[0] = c * gx.acceleration - s * gy.acceleration
+        a[1] = s * gx.acceleration + c * gy.acceleration
+        a[2] = gz.acceleration
+        self.yaw_rad = self.yaw.position
+        self.yaw_rate_radps = self.yaw.velocity

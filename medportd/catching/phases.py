@@ -1,0 +1,680 @@
+"""The catch phase state machine (source paper §2.2; DESIGN.md §2).
+
+Pure logic: the station fills a preallocated `CatchInputs` every tick and calls
+`CatchStateMachine.step(inputs)`, which returns the preallocated `CatchCommand`. No devices, no
+I/O, no allocation in steady state. Times are `inputs.now_s` [s]; positions in the station
+frame [m]; the TCP target is what the motion stage should track (its target reaches the TCP
+one `catch.robot_latency_s` later, which is why the catch inputs are predicted that far ahead).
+
+Transition table (first matching row wins; "armed" = ARMED, SYNC, CAPTURE, DECELERATE, HOLD):
+
+| from | condition | to | reason (abort_reason / last_fault) |
+|---|---|---|---|
+| DISARMED, FAULT | `arm()`: `not_ready` None, QTM measuring, no robot or gripper fault, jaws open | ARMED | (clears abort_reason and last_fault) |
+| armed, ABORT | `robot_fault` set (link fault, stall streak, DEMO_MODE, protective stop, alarm) | FAULT | "robot fault: <robot_fault>" |
+| armed | `gripper_fault` set | ABORT | "gripper fault: <gripper_fault>" |
+| armed | `overrun_streak` >= `catch.max_overrun_streak` | ABORT | "overrun streak of N ticks" |
+| armed | `request_abort(reason)` (medportctl abort) | ABORT | reason, verbatim |
+| ARMED, SYNC, CAPTURE, DECELERATE | `ik_failed` | ABORT | "IK failed" |
+| ARMED, SYNC, CAPTURE, DECELERATE | `setpoint_refused` | ABORT | "setpoint refused by the last check" |
+| SYNC, CAPTURE | QTM not measuring | ABORT | "QTM not measuring" |
+| SYNC, CAPTURE | no valid estimate, or `tracking_age_s` > `catch.max_tracking_gap_s` | ABORT | "tracking lost longer than 0.308 s" |
+| CAPTURE | aircraft (its grip point) outside T | ABORT | "aircraft left the task space during capture" |
+| CAPTURE | jaws past `jaws_missed_position` without holding, or no hold by contact + `grip_confirm_s` | ABORT | "jaws closed without holding the aircraft" |
+| CAPTURE | at the planned close moment F_t < `f_t_close_threshold` for longer than `close_wait_s` | ABORT | "capture window lost: F_t below the close threshold" |
+| DECELERATE, HOLD | the gripper stops reporting holding | ABORT | "gripper lost its hold on the aircraft" |
+| ARMED | estimate valid, tracking fresh, QTM measuring, aircraft in T | SYNC | |
+| SYNC | aircraft outside T | ARMED | (not an abort: wait for it again) |
+| SYNC | F_t >= `f_t_threshold` for `f_t_hold_ticks` consecutive ticks | CAPTURE | |
+| CAPTURE | the gripper reports holding | DECELERATE | |
+| DECELERATE | the force-limited profile has reached rest | HOLD | |
+| ABORT | stopped (>= latency + 20 ms in STOP, TCP speed < `rest_speed_mps`) and holding | DISARMED | (a held aircraft stays where it stopped) |
+| ABORT | stopped, nothing held | ABORT (retreat) | |
+| ABORT (retreat) | retreat profile done and TCP within `retreat_tolerance_m` of P_T0, or 2 s later | DISARMED | |
+| ABORT (retreat) | `ik_failed` or `setpoint_refused` | ABORT (stop), then DISARMED at rest | |
+
+What each phase commands (`CatchCommand`):
+
+- DISARMED: motion IDLE (hold where the robot is), nothing else; F_t is still computed.
+- ARMED: TRACK to the waiting point: P_T0 (`task_space.TaskSpace.entry_point`, the catch point
+  predicted forward along its velocity into T) less `sync_offset_m` vertically, or
+  `wait_position_m` while there is no fresh estimate; zero target velocity (feed_forward False);
+  yaw = the aircraft's (the gripper is pre-aligned) or the TCP's yaw at arm.
+- SYNC (phase 1): TRACK p_c = catch point - `sync_offset_m` z (clipped into T), target
+  velocity and acceleration = the aircraft's (feed-forward), yaw and yaw rate = the aircraft's.
+- CAPTURE (phase 2): as SYNC, but the vertical offset follows a quintic (jerk-limited) profile
+  over `capture_rise_s` from the current offset to the grip height (aiming at the middle of
+  the Δz tolerance; its velocity and acceleration are added to the aircraft's). The TCP arrives
+  one latency after the profile ends; then, if F_t for the remaining time to contact is
+  >= `f_t_close_threshold`, the gripper gets CLOSE (the jaws meet the fuselage
+  `gripper_latency_s` + (1 - contact) x closing time later: the contact horizon of F_t).
+- DECELERATE (phase 3): TRACK the force-limited, jerk-limited stop of
+  `deceleration.CartesianStop` planned from the target state at the catch (feed-forward).
+- HOLD: motion IDLE; the gripper stays closed.
+- ABORT: motion STOP (the motion stage's jerk-limited stop) until at rest; then, if nothing is
+  held, TRACK a quintic retreat (peak `retreat_speed_mps`) to P_T0, then DISARMED. The gripper
+  gets OPEN on entry only if nothing is held.
+- FAULT: motion STOP (commanding is impossible; the station keeps holding), gripper OPEN on
+  entry only if nothing is held; latched until `arm()` succeeds.
+
+Gripper requests are edges: OPEN or CLOSE on the one tick the machine decides it, NONE
+otherwise (`gripper_commanded` keeps the last one). `feed_forward` is the constructor's
+`feed_forward` flag in SYNC and CAPTURE (False: the paper's direct baseline, `--method direct`,
+where the station also feeds a non-predicted estimate); ARMED is always False (a still target);
+DECELERATE and the retreat are the machine's own profiles and always carry their velocity and
+acceleration. `last_fault` latches (time, reason) of every abort and fault, and of a robot or
+gripper fault appearing while disarmed, until the next successful `arm()`. `arm()` refusals
+are, in order: the station's `not_ready` verbatim (it names the controller's not-ready
+condition), "QTM not measuring", "robot fault: ...", "gripper fault: ...", "gripper jaws are
+not open", "already armed (PHASE)".
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+
+import numpy as np
+
+from medportd.catching.deceleration import CartesianStop, DecelerationLimits
+from medportd.catching.success import SuccessModel
+from medportd.catching.task_space import TaskSpace
+from medportd.frames import wrap_pi
+
+
+class Phase(enum.IntEnum):
+    DISARMED = 0
+    ARMED = 1
+    SYNC = 2
+    CAPTURE = 3
+    DECELERATE = 4
+    HOLD = 5
+    ABORT = 6
+    FAULT = 7
+
+
+class MotionRequest(enum.IntEnum):
+    IDLE = 0        # hold where the robot is
+    TRACK = 1       # track the target
+    STOP = 2        # jerk-limited stop (the motion stage executes it)
+
+
+class GripperRequest(enum.IntEnum):
+    NONE = 0
+    OPEN = 1
+    CLOSE = 2
+
+
+# Module constants: enum attribute lookups cost ~0.2 us each in the tick.
+_DISARMED, _ARMED, _SYNC, _CAPTURE = Phase.DISARMED, Phase.ARMED, Phase.SYNC, Phase.CAPTURE
+_DECELERATE, _HOLD, _ABORT, _FAULT = Phase.DECELERATE, Phase.HOLD, Phase.ABORT, Phase.FAULT
+_IDLE, _TRACK, _STOP = MotionRequest.IDLE, MotionRequest.TRACK, MotionRequest.STOP
+_NONE, _OPEN, _CLOSE = GripperRequest.NONE, GripperRequest.OPEN, GripperRequest.CLOSE
+
+REASON_QTM_NOT_MEASURING = "QTM not measuring"
+REASON_LEFT_T = "aircraft left the task space during capture"
+REASON_IK_FAILED = "IK failed"
+REASON_SETPOINT_REFUSED = "setpoint refused by the last check"
+REASON_JAWS_MISSED = "jaws closed without holding the aircraft"
+REASON_WINDOW_LOST = "capture window lost: F_t below the close threshold"
+REASON_HOLD_LOST = "gripper lost its hold on the aircraft"
+REASON_JAWS_NOT_OPEN = "gripper jaws are not open"
+JAWS_OPEN_POSITION = 0.9        # arm() needs the jaws at least this open (1 = fully open)
+
+
+class CatchInputs:
+    """What the station gives the state machine every tick (preallocated; station frame, SI).
+
+    The catch_* values are the aircraft's catch point (`catch.catch_point_body_m` in the body
+    frame) predicted at now + `catch.robot_latency_s`; `catch_velocity_cov` (optional, zeros
+    by default) lets F_t grow the covariance to the contact time."""
+
+    __slots__ = ("now_s", "estimate_valid", "catch_position_m", "catch_velocity_mps",
+                 "catch_acceleration_mps2", "catch_position_cov", "catch_velocity_cov",
+                 "yaw_rad", "yaw_rate_radps", "roll_rad", "pitch_rad", "attitude_sigma_rad",
+                 "tracking_age_s", "qtm_measuring", "tcp_position_m", "tcp_velocity_mps",
+                 "tcp_yaw_rad", "not_ready", "robot_fault", "gripper_fault",
+                 "gripper_holding", "jaw_position", "ik_failed", "setpoint_refused",
+                 "overrun_streak")
+
+    def __init__(self):
+        self.now_s = 0.0
+        self.estimate_valid = False
+        self.catch_position_m = np.zeros(3)
+        self.catch_velocity_mps = np.zeros(3)
+        self.catch_acceleration_mps2 = np.zeros(3)
+        self.catch_position_cov = np.eye(3) * 1e-4
+        self.catch_velocity_cov = np.zeros((3, 3))
+        self.yaw_rad = 0.0
+        self.yaw_rate_radps = 0.0
+        self.roll_rad = 0.0
+        self.pitch_rad = 0.0
+        self.attitude_sigma_rad = np.full(3, 1e-3)
+        self.tracking_age_s = math.inf
+        self.qtm_measuring = False
+        self.tcp_position_m = np.zeros(3)
+        self.tcp_velocity_mps = np.zeros(3)
+        self.tcp_yaw_rad = 0.0
+        self.not_ready: str | None = "no inputs yet"
+        self.robot_fault: str | None = None
+        self.gripper_fault: str | None = None
+        self.gripper_holding = False
+        self.jaw_position = 1.0
+        self.ik_failed = False
+        self.setpoint_refused = False
+        self.overrun_streak = 0
+
+
+class CatchCommand:
+    """What the state machine asks of the motion stage and the gripper this tick."""
+
+    __slots__ = ("motion", "target_position_m", "target_velocity_mps",
+                 "target_acceleration_mps2", "target_yaw_rad", "target_yaw_rate_radps",
+                 "feed_forward", "gripper")
+
+    def __init__(self):
+        self.motion = _IDLE
+        self.target_position_m = np.zeros(3)
+        self.target_velocity_mps = np.zeros(3)
+        self.target_acceleration_mps2 = np.zeros(3)
+        self.target_yaw_rad = 0.0
+        self.target_yaw_rate_radps = 0.0
+        self.feed_forward = False
+        self.gripper = _NONE
+
+
+def _quintic(tau: float):
+    """Minimum-jerk blend s, ds/dtau, d2s/dtau2 at tau in [0, 1] (clamped)."""
+    if tau <= 0.0:
+        return 0.0, 0.0, 0.0
+    if tau >= 1.0:
+        return 1.0, 0.0, 0.0
+    t2 = tau * tau
+    t3 = t2 * tau
+    return (t3 * (10.0 - 15.0 * tau + 6.0 * t2),
+            30.0 * t2 * (1.0 - tau) * (1.0 - tau),
+            60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau))
+
+
+class CatchStateMachine:
+    """The catch phases (module docstring). Attributes read by the station and recorder:
+    `phase`, `f_t`, `abort_reason`, `last_fault`, `command`, `tracking_error_m` (TCP minus the
+    target it was commanded one latency ago, station frame, list of 3), `p_t0_m` (P_T0, the TCP's waiting point, list of 3), `entry_point_m`,
+    `contact_horizon_s`, `gripper_commanded`, `success` (the SuccessModel with F_t's parts)."""
+
+    def __init__(self, catch_config, task_space=None, *, period_s: float = 0.004,
+                 feed_forward: bool = True):
+        c = self.config = catch_config
+        if task_space is None:
+            task_space = TaskSpace(c.task_space)
+        elif not isinstance(task_space, TaskSpace):
+            task_space = TaskSpace(task_space)
+        self.task_space = task_space
+        self.feed_forward = bool(feed_forward)
+        self.period_s = float(period_s)
+        self.success = SuccessModel(c)
+        self.stop = CartesianStop(DecelerationLimits(c))
+        self._room_stop = CartesianStop(self.stop.limits)
+        self.command = CatchCommand()
+        self.phase = _DISARMED
+        self.f_t = 0.0
+        self.abort_reason: str | None = None
+        self.last_fault: tuple[float, str] | None = None
+        self.gripper_commanded = _NONE
+        self.tracking_error_m = [0.0, 0.0, 0.0]
+        self.yaw_error_rad = 0.0
+        self.p_t0_m = list(c.wait_position_m)     # P_T0: where the TCP waits in ARMED
+        self.entry_point_m = [0.0, 0.0, 0.0]       # where the catch point enters T
+        self.latency_s = c.robot_latency_s
+        self.gripper_contact_s = c.gripper_latency_s + \
+            (1.0 - c.gripper_contact_position) * c.gripper_closing_time_s
+        self.contact_horizon_s = c.capture_rise_s + c.robot_latency_s + self.gripper_contact_s
+        self.grip_aim_offset_m = c.grip_offset_m + self.success.z_aim   # TCP below catch point
+        self._clip_grow_m = 0.5 * task_space.margin_m
+        self._reason_tracking = f"tracking lost longer than {c.max_tracking_gap_s:g} s"
+        self._reason_overrun = f"overrun streak of {c.max_overrun_streak} ticks"
+        # Ring of the commanded targets (x, y, z, yaw), one per tick, for the tracking error.
+        self._delay_ticks = max(0, round(c.robot_latency_s / self.period_s))
+        self._ring_size = self._delay_ticks + 1
+        self._ring = [[0.0, 0.0, 0.0, 0.0] for _ in range(self._ring_size)]
+        self._ring_index = 0
+        self._ring_filled = 0
+        self._point = [0.0, 0.0, 0.0]
+        self._target = [0.0, 0.0, 0.0]
+        self._last_robot_fault: str | None = None
+        self._last_gripper_fault: str | None = None
+        self._abort_request: str | None = None
+        self._hold_count = 0
+        self._t_phase = 0.0
+        self._offset_m = c.sync_offset_m      # current vertical offset of the target below
+        self._offset_start_m = c.sync_offset_m
+        self._capture_t0 = 0.0
+        self._close_at_s = 0.0
+        self._closed_at_s = -1.0
+        self._decel_t0 = 0.0
+        self._armed_yaw = 0.0
+        self._abort_stage = 0     # 0 stopping, 1 retreating, 2 final stop
+        self._retreat_from = [0.0, 0.0, 0.0]
+        self._retreat_to = [0.0, 0.0, 0.0]
+        self._retreat_yaw = 0.0
+        self._retreat_s = 0.0
+
+    # ---- lifecycle -------------------------------------------------------------------------
+
+    def arm(self, inputs: CatchInputs) -> str | None:
+        """Arm. Returns None when armed, else the refusal reason (module docstring)."""
+        if self.phase != _DISARMED and self.phase != _FAULT:
+            return f"already armed ({self.phase.name})"
+        if inputs.not_ready is not None:
+            return inputs.not_ready
+        if not inputs.qtm_measuring:
+            return REASON_QTM_NOT_MEASURING
+        if inputs.robot_fault is not None:
+            return f"robot fault: {inputs.robot_fault}"
+        if inputs.gripper_fault is not None:
+            return f"gripper fault: {inputs.gripper_fault}"
+        if inputs.jaw_position < JAWS_OPEN_POSITION or inputs.gripper_holding:
+            return REASON_JAWS_NOT_OPEN
+        self.abort_reason = None
+        self.last_fault = None
+        self._abort_request = None
+        self._armed_yaw = float(inputs.tcp_yaw_rad)
+        self._ring_filled = 0
+        self._enter(_ARMED, inputs.now_s)
+        return None
+
+    def request_abort(self, reason: str) -> None:
+        """Abort at the next step (medportctl abort). Ignored while disarmed or in FAULT, and
+        while an abort is already running (the first reason stays)."""
+        if self.phase in (_DISARMED, _FAULT, _ABORT):
+            return
+        self._abort_request = str(reason)
+
+    # ---- the tick ------------------------------------------------------------------------
+
+    def step(self, inputs: CatchInputs) -> CatchCommand:
+        """One tick: update the phase from the inputs and return the command."""
+        now = inputs.now_s
+        cmd = self.command
+        cmd.gripper = _NONE
+        self._update_f_t(inputs)
+        phase = self.phase
+        robot_fault = inputs.robot_fault
+        gripper_fault = inputs.gripper_fault
+        if phase == _DISARMED or phase == _FAULT:
+            self._latch_device_faults(now, robot_fault, gripper_fault)
+            if phase == _DISARMED:
+                cmd.motion = _IDLE
+                cmd.feed_forward = False
+            else:
+                cmd.motion = _STOP
+            return self._finish(inputs)
+        # From here the machine is commanding: faults first, in the table's order.
+        if robot_fault is not None:
+            self._last_robot_fault = robot_fault
+            self._fault(now, f"robot fault: {robot_fault}", inputs)
+            return self._finish(inputs)
+        self._last_robot_fault = None
+        if phase == _ABORT:
+            self._step_abort(inputs)
+            return self._finish(inputs)
+        reason = None
+        if gripper_fault is not None:
+            reason = f"gripper fault: {gripper_fault}"
+        elif inputs.overrun_streak >= self.config.max_overrun_streak:
+            reason = self._reason_overrun
+        elif self._abort_request is not None:
+            reason = self._abort_request
+        elif phase != _HOLD and inputs.ik_failed:
+            reason = REASON_IK_FAILED
+        elif phase != _HOLD and inputs.setpoint_refused:
+            reason = REASON_SETPOINT_REFUSED
+        elif phase == _SYNC or phase == _CAPTURE:
+            if not inputs.qtm_measuring:
+                reason = REASON_QTM_NOT_MEASURING
+            elif not inputs.estimate_valid \
+                    or not inputs.tracking_age_s <= self.config.max_tracking_gap_s:
+                reason = self._reason_tracking
+        if reason is not None:
+            self._abort(now, reason, inputs)
+            return self._finish(inputs)
+        if phase == _ARMED:
+            self._step_armed(inputs)
+        elif phase == _SYNC:
+            self._step_sync(inputs)
+        elif phase == _CAPTURE:
+            self._step_capture(inputs)
+        elif phase == _DECELERATE:
+            self._step_decelerate(inputs)
+        else:
+            self._step_hold(inputs)
+        return self._finish(inputs)
+
+    # ---- phases ----------------------------------------------------------------------------
+
+    def _tracking_fresh(self, inputs: CatchInputs) -> bool:
+        return bool(inputs.estimate_valid and inputs.qtm_measuring
+                    and inputs.tracking_age_s <= self.config.max_tracking_gap_s)
+
+    def _aircraft_in_t(self, inputs: CatchInputs) -> bool:
+        p = inputs.catch_position_m
+        return self.task_space.contains(float(p[0]), float(p[1]),
+                                        float(p[2]) - self.config.grip_offset_m)
+
+    def _step_armed(self, inputs: CatchInputs) -> None:
+        if self._tracking_fresh(inputs) and self._aircraft_in_t(inputs):
+            self._hold_count = 0
+            self._offset_m = self.config.sync_offset_m
+            self._enter(_SYNC, inputs.now_s)
+            self._step_sync(inputs)
+            return
+        self._command_wait(inputs)
+
+    def _command_wait(self, inputs: CatchInputs) -> None:
+        """TRACK to P_T0, the waiting point below where the predicted trajectory enters T (or
+        the configured one without a fresh estimate); a still target."""
+        c = self.config
+        cmd = self.command
+        entry = self.entry_point_m
+        if self._tracking_fresh(inputs):
+            p, v = inputs.catch_position_m, inputs.catch_velocity_mps
+            self.task_space.entry_point(float(p[0]), float(p[1]), float(p[2]),
+                                        float(v[0]), float(v[1]), float(v[2]),
+                                        c.entry_horizon_s, c.wait_inset_m, entry)
+            yaw = float(inputs.yaw_rad)
+        else:
+            w = c.wait_position_m
+            entry[0], entry[1], entry[2] = w[0], w[1], w[2] + c.sync_offset_m
+            yaw = self._armed_yaw
+        t = self.p_t0_m
+        self.task_space.clip_into(entry[0], entry[1], entry[2] - c.sync_offset_m, t, 0.0)
+        cmd.motion = _TRACK
+        cmd.feed_forward = False
+        _set3(cmd.target_position_m, t[0], t[1], t[2])
+        _set3(cmd.target_velocity_mps, 0.0, 0.0, 0.0)
+        _set3(cmd.target_acceleration_mps2, 0.0, 0.0, 0.0)
+        cmd.target_yaw_rad = yaw
+        cmd.target_yaw_rate_radps = 0.0
+
+    def _command_follow(self, inputs: CatchInputs, offset: float, offset_rate: float,
+                        offset_accel: float) -> None:
+        """TRACK the catch point less `offset` vertically, with the aircraft's motion."""
+        cmd = self.command
+        p, v, a = inputs.catch_position_m, inputs.catch_velocity_mps, \
+            inputs.catch_acceleration_mps2
+        t = self._target
+        self.task_space.clip_into(float(p[0]), float(p[1]), float(p[2]) - offset, t,
+                                  -self._clip_grow_m)
+        cmd.motion = _TRACK
+        cmd.feed_forward = self.feed_forward
+        _set3(cmd.target_position_m, t[0], t[1], t[2])
+        _set3(cmd.target_velocity_mps, float(v[0]), float(v[1]), float(v[2]) - offset_rate)
+        _set3(cmd.target_acceleration_mps2, float(a[0]), float(a[1]),
+              float(a[2]) - offset_accel)
+        cmd.target_yaw_rad = float(inputs.yaw_rad)
+        cmd.target_yaw_rate_radps = float(inputs.yaw_rate_radps)
+        self._offset_m = float(p[2]) - t[2]
+
+    def _step_sync(self, inputs: CatchInputs) -> None:
+        if not self._aircraft_in_t(inputs):
+            self._enter(_ARMED, inputs.now_s)
+            self._command_wait(inputs)
+            return
+        if self.f_t >= self.config.f_t_threshold:
+            self._hold_count += 1
+        else:
+            self._hold_count = 0
+        if self._hold_count >= self.config.f_t_hold_ticks:
+            self._start_capture(inputs)
+            return
+        self._command_follow(inputs, self.config.sync_offset_m, 0.0, 0.0)
+
+    def _start_capture(self, inputs: CatchInputs) -> None:
+        now = inputs.now_s
+        self._enter(_CAPTURE, now)
+        self._capture_t0 = now
+        self._offset_start_m = self._offset_m
+        self._close_at_s = now + self.config.capture_rise_s + self.latency_s
+        self._closed_at_s = -1.0
+        self._step_capture(inputs)
+
+    def _step_capture(self, inputs: CatchInputs) -> None:
+        c = self.config
+        now = inputs.now_s
+        if not self._aircraft_in_t(inputs):
+            self._abort(now, REASON_LEFT_T, inputs)
+            return
+        rise = c.capture_rise_s
+        s, ds, dds = _quintic((now - self._capture_t0) / rise)
+        span = self.grip_aim_offset_m - self._offset_start_m
+        self._command_follow(inputs, self._offset_start_m + span * s, span * ds / rise,
+                             span * dds / (rise * rise))
+        if self._closed_at_s < 0.0:
+            if now >= self._close_at_s:
+                if self.f_t >= c.f_t_close_threshold:
+                    self._closed_at_s = now
+                    self.command.gripper = self.gripper_commanded = _CLOSE
+                elif now > self._close_at_s + c.close_wait_s:
+                    self._abort(now, REASON_WINDOW_LOST, inputs)
+            return
+        if inputs.gripper_holding:
+            self._start_deceleration(inputs)
+            return
+        if inputs.jaw_position < c.jaws_missed_position or \
+                now > self._closed_at_s + self.gripper_contact_s + c.grip_confirm_s:
+            self._abort(now, REASON_JAWS_MISSED, inputs)
+
+    def _start_deceleration(self, inputs: CatchInputs) -> None:
+        now = inputs.now_s
+        cmd = self.command
+        p, v, a = cmd.target_position_m, cmd.target_velocity_mps, cmd.target_acceleration_mps2
+        self.stop.plan(float(p[0]), float(p[1]), float(p[2]), float(v[0]), float(v[1]),
+                       float(v[2]), float(a[0]), float(a[1]), float(a[2]),
+                       cmd.target_yaw_rad, cmd.target_yaw_rate_radps)
+        self._decel_t0 = now
+        self._enter(_DECELERATE, now)
+        self._step_decelerate(inputs)
+
+    def _step_decelerate(self, inputs: CatchInputs) -> None:
+        now = inputs.now_s
+        if not inputs.gripper_holding:
+            self._abort(now, REASON_HOLD_LOST, inputs)
+            return
+        stop = self.stop
+        tau = now - self._decel_t0
+        stop.sample(tau)
+        cmd = self.command
+        cmd.motion = _TRACK
+        cmd.feed_forward = True
+        p, v, a = stop.position_m, stop.velocity_mps, stop.acceleration_mps2
+        _set3(cmd.target_position_m, p[0], p[1], p[2])
+        _set3(cmd.target_velocity_mps, v[0], v[1], v[2])
+        _set3(cmd.target_acceleration_mps2, a[0], a[1], a[2])
+        cmd.target_yaw_rad = stop.yaw_rad
+        cmd.target_yaw_rate_radps = stop.yaw_rate_radps
+        if tau >= stop.duration_s:
+            self._enter(_HOLD, now)
+
+    def _step_hold(self, inputs: CatchInputs) -> None:
+        if not inputs.gripper_holding:
+            self._abort(inputs.now_s, REASON_HOLD_LOST, inputs)
+            return
+        cmd = self.command
+        cmd.motion = _IDLE
+        _set3(cmd.target_velocity_mps, 0.0, 0.0, 0.0)
+        _set3(cmd.target_acceleration_mps2, 0.0, 0.0, 0.0)
+        cmd.target_yaw_rate_radps = 0.0
+
+    def _step_abort(self, inputs: CatchInputs) -> None:
+        c = self.config
+        now = inputs.now_s
+        cmd = self.command
+        if self._abort_stage == 1:
+            if inputs.ik_failed or inputs.setpoint_refused:
+                self._abort_stage = 2
+                self._t_phase = now
+            else:
+                self._command_retreat(now)
+                tcp = inputs.tcp_position_m
+                goal = self._retreat_to
+                dist = math.sqrt((float(tcp[0]) - goal[0]) ** 2 + (float(tcp[1]) - goal[1]) ** 2
+                                 + (float(tcp[2]) - goal[2]) ** 2)
+                elapsed = now - self._t_phase
+                if (elapsed >= self._retreat_s and dist <= c.retreat_tolerance_m) \
+                        or elapsed >= self._retreat_s + 2.0:
+                    self._enter(_DISARMED, now)
+                    cmd.motion = _IDLE
+                return
+        cmd.motion = _STOP
+        cmd.feed_forward = False
+        v = inputs.tcp_velocity_mps
+        speed = math.sqrt(float(v[0]) ** 2 + float(v[1]) ** 2 + float(v[2]) ** 2)
+        if now - self._t_phase >= self.latency_s + 0.02 and speed < c.rest_speed_mps:
+            if self._abort_stage == 2 or inputs.gripper_holding:
+                self._enter(_DISARMED, now)
+                cmd.motion = _IDLE
+                return
+            self._plan_retreat(inputs)
+
+    def _plan_retreat(self, inputs: CatchInputs) -> None:
+        c = self.config
+        now = inputs.now_s
+        tcp = inputs.tcp_position_m
+        src, dst = self._retreat_from, self._retreat_to
+        src[0], src[1], src[2] = float(tcp[0]), float(tcp[1]), float(tcp[2])
+        self._command_wait(inputs)       # computes P_T0
+        t = self.p_t0_m
+        dst[0], dst[1], dst[2] = t[0], t[1], t[2]
+        self._retreat_yaw = self.command.target_yaw_rad
+        dist = math.sqrt((dst[0] - src[0]) ** 2 + (dst[1] - src[1]) ** 2
+                         + (dst[2] - src[2]) ** 2)
+        self._retreat_s = max(1.875 * dist / c.retreat_speed_mps, 0.2)  # quintic peak 1.875
+        self._abort_stage = 1
+        self._t_phase = now
+        self._command_retreat(now)
+
+    def _command_retreat(self, now: float) -> None:
+        cmd = self.command
+        duration = self._retreat_s
+        s, ds, dds = _quintic((now - self._t_phase + self.period_s) / duration)
+        src, dst = self._retreat_from, self._retreat_to
+        cmd.motion = _TRACK
+        cmd.feed_forward = True
+        for axis in range(3):
+            d = dst[axis] - src[axis]
+            cmd.target_position_m[axis] = src[axis] + d * s
+            cmd.target_velocity_mps[axis] = d * ds / duration
+            cmd.target_acceleration_mps2[axis] = d * dds / (duration * duration)
+        cmd.target_yaw_rad = self._retreat_yaw
+        cmd.target_yaw_rate_radps = 0.0
+
+    # ---- transitions -------------------------------------------------------------------------
+
+    def _enter(self, phase: Phase, now: float) -> None:
+        self.phase = phase
+        self._t_phase = now
+
+    def _abort(self, now: float, reason: str, inputs: CatchInputs) -> None:
+        self.abort_reason = reason
+        self.last_fault = (now, reason)
+        self._abort_request = None
+        self._abort_stage = 0
+        self._enter(_ABORT, now)
+        cmd = self.command
+        cmd.motion = _STOP
+        cmd.feed_forward = False
+        if not inputs.gripper_holding:
+            cmd.gripper = self.gripper_commanded = _OPEN
+
+    def _fault(self, now: float, reason: str, inputs: CatchInputs) -> None:
+        self.abort_reason = reason
+        self.last_fault = (now, reason)
+        self._abort_request = None
+        self._enter(_FAULT, now)
+        cmd = self.command
+        cmd.motion = _STOP
+        cmd.feed_forward = False
+        if not inputs.gripper_holding:
+            cmd.gripper = self.gripper_commanded = _OPEN
+
+    def _latch_device_faults(self, now: float, robot_fault, gripper_fault) -> None:
+        """While disarmed: a robot or gripper fault that appears is latched into last_fault."""
+        if robot_fault is not None and robot_fault != self._last_robot_fault:
+            self.last_fault = (now, f"robot fault: {robot_fault}")
+        if gripper_fault is not None and gripper_fault != self._last_gripper_fault:
+            self.last_fault = (now, f"gripper fault: {gripper_fault}")
+        self._last_robot_fault = robot_fault
+        self._last_gripper_fault = gripper_fault
+
+    # ---- F_t and the tracking error -----------------------------------------------------------
+
+    def _update_f_t(self, inputs: CatchInputs) -> None:
+        """Tracking error against the target commanded one latency ago (or, outside SYNC and
+        CAPTURE, against the sync target of now), then F_t (success.py)."""
+        c = self.config
+        p, v, a = inputs.catch_position_m, inputs.catch_velocity_mps, \
+            inputs.catch_acceleration_mps2
+        px, py, pz = float(p[0]), float(p[1]), float(p[2])
+        vx, vy, vz = float(v[0]), float(v[1]), float(v[2])
+        ax, ay, az = float(a[0]), float(a[1]), float(a[2])
+        tcp = inputs.tcp_position_m
+        tx, ty, tz = float(tcp[0]), float(tcp[1]), float(tcp[2])
+        tyaw = float(inputs.tcp_yaw_rad)
+        yaw = float(inputs.yaw_rad)
+        err = self.tracking_error_m
+        phase = self.phase
+        if (phase == _SYNC or phase == _CAPTURE) and self._ring_filled >= self._ring_size:
+            ref = self._ring[(self._ring_index - self._delay_ticks) % self._ring_size]
+            err[0], err[1], err[2] = tx - ref[0], ty - ref[1], tz - ref[2]
+            self.yaw_error_rad = wrap_pi(tyaw - ref[3])
+        else:
+            # The catch point now (the input is one latency ahead), less the sync offset.
+            lat = self.latency_s
+            half = 0.5 * lat * lat
+            err[0] = tx - (px - vx * lat + ax * half)
+            err[1] = ty - (py - vy * lat + ay * half)
+            err[2] = tz - (pz - vz * lat + az * half - c.sync_offset_m)
+            self.yaw_error_rad = wrap_pi(tyaw - (yaw - float(inputs.yaw_rate_radps) * lat))
+        if not (inputs.estimate_valid and inputs.qtm_measuring
+                and inputs.tracking_age_s <= c.max_tracking_gap_s):
+            self.success.reset()
+            self.f_t = 0.0
+            return
+        if phase == _CAPTURE:
+            horizon = self._capture_t0 + self.contact_horizon_s - inputs.now_s
+            horizon = horizon if horizon > 0.0 else 0.0
+        else:
+            horizon = self.contact_horizon_s
+        dt = horizon - self.latency_s
+        dt = dt if dt > 0.0 else 0.0
+        half = 0.5 * dt * dt
+        # Catch point and velocity at contact; the TCP there (grip aim + tracking error).
+        cx, cy, cz = px + vx * dt + ax * half, py + vy * dt + ay * half, pz + vz * dt + az * half
+        yaw_contact = yaw + float(inputs.yaw_rate_radps) * dt
+        gripper_yaw = yaw_contact + self.yaw_error_rad
+        grip_z = cz - c.grip_offset_m
+        room = self.task_space.contains(cx, cy, grip_z) and self.task_space.room_to_decelerate(
+            self._room_stop, cx + err[0], cy + err[1], cz - self.grip_aim_offset_m + err[2],
+            vx + ax * dt, vy + ay * dt, vz + az * dt, ax, ay, az, gripper_yaw)
+        self.f_t = self.success.evaluate(
+            err[0], err[1], err[2], inputs.catch_position_cov, dt, inputs.catch_velocity_cov,
+            gripper_yaw, float(inputs.roll_rad), float(inputs.pitch_rad), -self.yaw_error_rad,
+            inputs.attitude_sigma_rad, room)
+
+    def _finish(self, inputs: CatchInputs) -> CatchCommand:
+        """Record this tick's commanded target in the ring (for the tracking error)."""
+        cmd = self.command
+        slot = self._ring[self._ring_index]
+        tp = cmd.target_position_m
+        slot[0], slot[1], slot[2], slot[3] = float(tp[0]), float(tp[1]), float(tp[2]), \
+            cmd.target_yaw_rad
+        self._ring_index = (self._ring_index + 1) % self._ring_size
+        if self._ring_filled < self._ring_size:
+            self._ring_filled += 1
+        return cmd
+
+
+def _set3(array, x: float, y: float, z: float) -> None:
+    array[0] = x
+    array[1] = y
+    array[2] = z

@@ -1,0 +1,103 @@
+"""The task space T (config `catch.task_space`, station frame), P_T0, and the room left in T.
+
+T is an axis-aligned box in the station frame. "The aircraft is in T" means its grip target,
+the catch point less `catch.grip_offset_m` vertically (where the TCP is when the jaws hold), is
+inside T: the TCP is what T was analysed for (`medportd taskspace`).
+
+P_T0 (source paper §2.2, phase 1: "the intersection of the task space boundary and the
+estimated trajectory of the aircraft") is computed by `entry_point`: the straight line of the
+catch position along its estimated velocity, over at most `catch.entry_horizon_s`, is cut with T
+shrunk by `catch.wait_inset_m` (slab method); the first point inside is P_T0. A line that never
+enters (or an aircraft already inside) gives the point of the line closest to T's centre within
+the horizon, clipped into the shrunk T. The TCP waits `catch.sync_offset_m` below it (clipped
+into T as well): that is the ARMED target. Without an estimate the waiting point is
+`catch.wait_position_m`.
+
+The room left to decelerate (`room_to_decelerate`): the force-limited stop of
+`deceleration.CartesianStop`, planned from the state the TCP would have when the jaws meet the
+fuselage, must come to rest inside T (the stop is monotone per axis except for a sub-millimetre
+reversal when the initial acceleration points the other way, so the start and end points
+bound it).
+
+Everything is plain floats on preallocated lists; nothing allocates per call.
+"""
+
+from __future__ import annotations
+
+from medportd.config import TaskSpaceConfig
+
+
+class TaskSpace:
+    """The box T: `lower_m`, `upper_m` (station frame, lists of 3 floats)."""
+
+    def __init__(self, task_space: TaskSpaceConfig):
+        self.lower_m = [task_space.x_m[0], task_space.y_m[0], task_space.z_m[0]]
+        self.upper_m = [task_space.x_m[1], task_space.y_m[1], task_space.z_m[1]]
+        self.center_m = [0.5 * (lo + hi) for lo, hi in zip(self.lower_m, self.upper_m)]
+        self.margin_m = task_space.margin_m
+        self._point = [0.0, 0.0, 0.0]
+
+    def contains(self, x: float, y: float, z: float, margin_m: float = 0.0) -> bool:
+        """Inside T grown by `margin_m` (negative: shrunk). NaN is never inside."""
+        lo, hi = self.lower_m, self.upper_m
+        return (lo[0] - margin_m <= x <= hi[0] + margin_m
+                and lo[1] - margin_m <= y <= hi[1] + margin_m
+                and lo[2] - margin_m <= z <= hi[2] + margin_m)
+
+    def clip_into(self, x: float, y: float, z: float, out, inset_m: float = 0.0) -> None:
+        """Write the point of T shrunk by `inset_m` nearest to (x, y, z) into out[0:3]."""
+        lo, hi = self.lower_m, self.upper_m
+        a, b = lo[0] + inset_m, hi[0] - inset_m
+        out[0] = 0.5 * (a + b) if a > b else (a if x < a else (b if x > b else x))
+        a, b = lo[1] + inset_m, hi[1] - inset_m
+        out[1] = 0.5 * (a + b) if a > b else (a if y < a else (b if y > b else y))
+        a, b = lo[2] + inset_m, hi[2] - inset_m
+        out[2] = 0.5 * (a + b) if a > b else (a if z < a else (b if z > b else z))
+
+    def entry_point(self, px: float, py: float, pz: float, vx: float, vy: float, vz: float,
+                    horizon_s: float, inset_m: float, out) -> bool:
+        """P_T0 into out[0:3] (module docstring). True when the line enters the shrunk T
+        within the horizon (out is that entry point), False when it was clipped."""
+        lo, hi = self.lower_m, self.upper_m
+        t_enter, t_exit = 0.0, horizon_s
+        ok = True
+        # Slab method, unrolled per axis.
+        for axis in range(3):
+            p = px if axis == 0 else (py if axis == 1 else pz)
+            v = vx if axis == 0 else (vy if axis == 1 else vz)
+            a, b = lo[axis] + inset_m, hi[axis] - inset_m
+            if abs(v) < 1e-12:
+                if p < a or p > b:
+                    ok = False
+                continue
+            t0 = (a - p) / v
+            t1 = (b - p) / v
+            if t0 > t1:
+                t0, t1 = t1, t0
+            if t0 > t_enter:
+                t_enter = t0
+            if t1 < t_exit:
+                t_exit = t1
+        if ok and t_enter <= t_exit:
+            out[0] = px + vx * t_enter
+            out[1] = py + vy * t_enter
+            out[2] = pz + vz * t_enter
+            self.clip_into(out[0], out[1], out[2], out, inset_m)  # rounding at the faces
+            return True
+        c = self.center_m
+        speed2 = vx * vx + vy * vy + vz * vz
+        t = 0.0
+        if speed2 > 1e-12:
+            t = ((c[0] - px) * vx + (c[1] - py) * vy + (c[2] - pz) * vz) / speed2
+            t = 0.0 if t < 0.0 else (horizon_s if t > horizon_s else t)
+        self.clip_into(px + vx * t, py + vy * t, pz + vz * t, out, inset_m)
+        return False
+
+    def room_to_decelerate(self, stop, px: float, py: float, pz: float, vx: float, vy: float,
+                           vz: float, ax: float, ay: float, az: float, yaw_rad: float) -> bool:
+        """True when a force-limited stop (`stop`: a deceleration.CartesianStop) from this TCP
+        state ends inside T and the state itself is inside T."""
+        if not self.contains(px, py, pz):
+            return False
+        f = stop.stop_point(px, py, pz, vx, vy, vz, ax, ay, az, yaw_rad)
+        return self.contains(f[0], f[1], f[2])
