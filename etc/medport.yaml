@@ -41,6 +41,7 @@ devices:
     connect_timeout_s: 0.5     # TCP connect timeout at set-up [s]
     reply_timeout_s: 2.0       # wait for each set-up reply (welcome, version, parameters) [s]
     reconnect_interval_s: 1.0  # pause between reconnection attempts; attempts never block a tick [s]
+    latency_s: 0.006           # known capture-to-read latency of a frame, from commissioning (shortest seen) [s]
     world_axes: [+x, +y, +z]   # world x, y, z as signed QTM global axes ([+x, -z, +y] for QTM with Y up)
     body_axes: [+x, +y, +z]    # body x fwd, y left, z up as signed axes of the rigid body defined in QTM
   imu:                    # aircraft IMU over the radio modem (frame format: README, section Sensors)
@@ -49,6 +50,7 @@ devices:
     body_axes: [+x, +y, +z]    # body x fwd, y left, z up as signed IMU axes (FRD-mounted IMU: [+x, -y, -z])
     buffer_bytes: 4096    # preallocated receive buffer [bytes]
     reopen_interval_s: 0.5     # pause between attempts to reopen a vanished port [s]
+    latency_s: 0.003           # known sampling-to-read latency of a frame, from commissioning (paper: < 4 ms) [s]
   yrc:          # YRC1000 micro real-time interface (the controller is the server on every port)
     host: 192.168.255.1         # controller IP address, for TCP and UDP
     motion_port: 50243          # TCP port of START_RT_MODE / STOP_RT_MODE (SimpleMessage MOTION_CTRL)
@@ -174,6 +176,9 @@ sim:
     reorder_probability: 0.0  # chance a UDP datagram is held back and sent after the next one
     jitter_s: 0.0             # UDP send delay, uniform in [0, jitter_s] [s]
     reset_period_s: 0.0       # frame number resets to 1 this often (RT-from-file loop; 0: never) [s]
+    latency_s: 0.006          # capture-to-datagram latency [s] (Qualisys: < 6 ms at 160 Hz; 6-7 ms measured at 200 Hz)
+    clock_offset_s: 12.5      # QTM's timestamp clock at the simulation's t = 0 [s] (any value: QTM counts from its start)
+    clock_drift_ppm: 0.0      # rate error of QTM's timestamp clock against the host's [ppm]
   imu:             # IMU radio modem simulator; probabilities are per frame
     rate_hz: 250.0            # frame rate [Hz]
     gyro_sigma_radps: 0.003   # angular-rate noise per axis [rad/s] (source paper)
@@ -189,13 +194,25 @@ sim:
     stall_probability: 0.0    # chance the port stalls (frames held, then delivered at once)
     stall_s: 0.05             # length of a stall [s]
     link_path: null           # symlink kept to the simulator's pty (point devices.imu.port at it); null: none
+    latency_s: 0.003          # sampling-to-serial latency of the radio modem [s] (paper: < 4 ms)
+    clock_offset_s: 47.0      # the aircraft clock at the simulation's t = 0 [s] (it runs since boot)
+    clock_drift_ppm: 20.0     # rate error of the aircraft clock against the host's [ppm] (crystal: 10-50)
   robot:           # YRC1000 micro controller simulator (python -m medportd.sim.yrc_controller)
     startup_delay_s: 0.5        # StartTrajMode time between hello and first IDLE state [s] (real: up to ~20 s)
     hello_timeout_s: 10.0       # the RT task exits when no hello arrives within this time [s]
     initial_joint_rad: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0] # joint position at simulator start, S L U R B T [rad]
     initial_sequence: 0         # the controller's u8 sequence counter at boot; it persists across START/STOP
     servo_dead_time_s: 0.036    # dead time pos_set -> pos_fb [s]; with the 4 ms cycle the >= 40 ms chain
-    servo_lag_s: 0.004          # first-order lag of pos_fb after the dead time (time constant) [s]
+    servo_lag_s: 0.004          # first-order lag of pos_fb after the dead time [s]: following error v * lag
+    # Servo torque limits as joint accelerations [rad/s^2], S L U R B T. Yaskawa publishes none: chosen so
+    # that maxSpeed is reached in ~0.15-0.2 s empty, ~0.3 s at the rated payload (typical of 10 kg arms),
+    # and so that the paper's "up to ~50 ms" extra lag holds for a step to the hover's top speed (~1 rad/s)
+    # with the gripper as payload (v / (2 a) = 46 ms on S/L). Between the two lines 1/a is linear in the
+    # payload mass (rigid-body torque model: a = tau / (J + m r^2); medportd.sim.yrc_servo).
+    servo_acceleration_radps2: [12.0, 12.0, 15.0, 25.0, 25.0, 30.0]                  # with no payload
+    servo_rated_payload_acceleration_radps2: [8.0, 8.0, 10.0, 18.0, 18.0, 22.0]      # at rated_payload_kg
+    rated_payload_kg: 10.0      # rated payload of the arm [kg] (HC10DT P: 10 kg)
+    payload_kg: 2.0             # payload at the TCP at start [kg]: the gripper (no mass in the paper: assumed)
     speed_feedback: true        # speed-feedback registers available (false: vel_fb, acc_*, dbg_* are zero)
     vel_fb_sign_quirk: true     # report vel_fb without its sign (unsigned join of the speed registers)
     demo_mode: false            # start-up fails: protocol runs, nothing moves, pos_set shows the integrator

@@ -142,6 +142,11 @@ class QtmConfig:
     reconnect_interval_s: float = setting(1.0, "pause between reconnection attempts after the "
                                           "link is lost (attempts never block a tick)", unit="s",
                                           lo=0.01, hi=60.0)
+    latency_s: float = setting(
+        0.006, "known capture-to-read latency of a QTM frame, from commissioning (the shortest "
+        "seen; it cannot be measured without a shared clock): the sample's age is this plus "
+        "how much later than the fastest frame of the last seconds it arrived "
+        "(medportd.estimation.sample_age)", unit="s", lo=0.0, hi=1.0)
     world_axes: tuple[str, str, str] = setting(
         ("+x", "+y", "+z"), "world x, y, z as signed QTM global axes (QTM set up with another "
         "AxisUpwards, e.g. [+x, -z, +y] for Y up)", length=3, choices=AXIS_CHOICES)
@@ -168,6 +173,10 @@ class ImuConfig:
                                 hi=1 << 20)
     reopen_interval_s: float = setting(0.5, "pause between attempts to reopen a vanished port",
                                        unit="s", lo=0.01, hi=60.0)
+    latency_s: float = setting(
+        0.003, "known sampling-to-read latency of an IMU frame, from commissioning (the "
+        "shortest seen; the paper's modem: < 4 ms) (medportd.estimation.sample_age)", unit="s",
+        lo=0.0, hi=1.0)
 
     def check(self):
         return _axes_check("body_axes", self.body_axes)
@@ -469,6 +478,15 @@ class SimQtmConfig:
                               lo=0.0, hi=1.0)
     reset_period_s: float = setting(0.0, "frame number resets to 1 every this long (an RT-from-"
                                     "file loop; 0: never)", unit="s", lo=0.0, hi=1e6)
+    latency_s: float = setting(
+        0.006, "capture-to-datagram latency (Qualisys reports under 6 ms at 160 Hz; 6-7 ms "
+        "were measured at 200 Hz)", unit="s", lo=0.0, hi=1.0)
+    clock_offset_s: float = setting(
+        12.5, "QTM's timestamp clock at the simulation's t = 0 (QTM counts from its measurement "
+        "start: any value; the receiver must not rely on it)", unit="s", lo=0.0, hi=1e6)
+    clock_drift_ppm: float = setting(
+        0.0, "rate error of QTM's timestamp clock against the host's", unit="ppm", lo=-1000.0,
+        hi=1000.0)
 
 
 @section
@@ -500,6 +518,15 @@ class SimImuConfig:
     stall_s: float = setting(0.05, "length of a stall", unit="s", lo=0.0, hi=60.0)
     link_path: str | None = setting(None, "keep a symlink to the simulator's pty here (point "
                                     "devices.imu.port at it); null: use the pty path itself")
+    latency_s: float = setting(
+        0.003, "sampling-to-serial latency of the radio modem (the paper: < 4 ms)", unit="s",
+        lo=0.0, hi=1.0)
+    clock_offset_s: float = setting(
+        47.0, "the aircraft clock at the simulation's t = 0 (it runs since the aircraft booted)",
+        unit="s", lo=0.0, hi=4294.0)
+    clock_drift_ppm: float = setting(
+        20.0, "rate error of the aircraft clock against the host's (a crystal's tolerance, "
+        "typically 10-50 ppm)", unit="ppm", lo=-1000.0, hi=1000.0)
 
 
 @section
@@ -519,8 +546,26 @@ class SimRobotConfig:
     servo_dead_time_s: float = setting(
         0.036, "dead time from pos_set to pos_fb (with the 4 ms cycle: the >= 40 ms chain)",
         unit="s", lo=0.0, hi=1.0)
-    servo_lag_s: float = setting(0.004, "first-order lag of pos_fb after the dead time",
+    servo_lag_s: float = setting(0.004, "first-order lag of pos_fb after the dead time: the "
+                                 "servo's following error (v * lag in steady motion)",
                                  unit="s", lo=0.0, hi=1.0)
+    servo_acceleration_radps2: tuple[float, ...] = setting(
+        (12.0, 12.0, 15.0, 25.0, 25.0, 30.0),
+        "joint acceleration the servos reach with no payload (torque limit); Yaskawa publishes "
+        "none: chosen so that maxSpeed is reached in ~0.15-0.2 s (typical of 10 kg arms) and "
+        "the paper's 'up to ~50 ms' extra lag holds for a step to the hover's top speed "
+        "(~1 rad/s) with the gripper as payload", unit="rad/s^2", length=6, lo=0.1, hi=1e9)
+    servo_rated_payload_acceleration_radps2: tuple[float, ...] = setting(
+        (8.0, 8.0, 10.0, 18.0, 18.0, 22.0),
+        "joint acceleration at the rated payload (assumed, as above: ~0.3 s to maxSpeed on "
+        "S/L); between the two, 1/a is linear in the payload mass (rigid-body torque model, "
+        "medportd.sim.yrc_servo)", unit="rad/s^2", length=6, lo=0.1, hi=1e9)
+    rated_payload_kg: float = setting(10.0, "rated payload of the arm (HC10DT P: 10 kg)",
+                                      unit="kg", lo=0.1, hi=1000.0)
+    payload_kg: float = setting(
+        2.0, "payload at the TCP at start: the gripper (the paper gives no mass: assumed); the "
+        "simulated world adds the aircraft (7.5 kg) after a catch with set_payload()",
+        unit="kg", lo=0.0, hi=1000.0)
     speed_feedback: bool = setting(
         True, "speed-feedback registers available (false: vel_fb, acc_* and dbg_* are zero)")
     vel_fb_sign_quirk: bool = setting(
@@ -547,6 +592,14 @@ class SimRobotConfig:
     silent_for_s: float | None = setting(
         None, "how long the silence lasts (null: for good)", unit="s", lo=0.0, hi=1e6)
     status_server: bool = setting(True, "serve ROBOT_STATUS on the status port")
+
+    def check(self):
+        if any(r > e for e, r in zip(self.servo_acceleration_radps2,
+                                     self.servo_rated_payload_acceleration_radps2)):
+            return [("servo_rated_payload_acceleration_radps2",
+                     "must not exceed servo_acceleration_radps2 on any joint (a payload never "
+                     "speeds an axis up)")]
+        return []
 
 
 @section

@@ -278,7 +278,7 @@ def test_modem_from_config_keeps_the_configured_link(tmp_path):
     with ImuModem.from_config(config.sim.imu, seed=config.sim.seed, realtime=False) as modem:
         reader = ImuReader(config.devices.imu)
         reader.open()
-        step(modem, reader, PERIOD_S)
+        step(modem, reader, PERIOD_S + config.sim.imu.latency_s)   # written after latency
         sample = reader.poll()
         assert sample.seq == 0 and tuple(sample.gyro_radps) == (0.0, 0.0, 0.0)
         reader.close()

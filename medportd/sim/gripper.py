@@ -1,9 +1,10 @@
 """Simulated 4-jaw gripper on a pty, speaking `medportd.devices.gripper_codec`.
 
 `GripperSim(config, object_between_jaws=callable)`: `start()` opens a pty (`port` is the slave's
-path for the client); then either `start_realtime()` (a thread at feedback_rate_hz) or
-`step(dt_s)` per lockstep tick. Each step reads the pending commands, moves the jaws and writes
-one feedback frame.
+path for the client); then either `start_realtime()` (a thread at feedback_rate_hz) or, in
+lockstep, `step_to(t_s)`: the jaws move to simulated time t_s and one feedback frame goes out
+at every feedback period k / feedback_rate_hz <= t_s (k = 1, 2, ...), commands read at each.
+`step(dt_s)` is one such period of dt_s. `close()` is idempotent.
 
 Jaw model: positions 1 (open) .. 0 (closed). Closing runs at 1/closing_time_s, opening at
 1/opening_time_s (full travel). The world says through `object_between_jaws()` (or
@@ -62,6 +63,7 @@ class GripperSim:
         self.parser = codec.FrameParser()
         self.bad_commands = 0
         self.sim_time_s = 0.0
+        self._frames_sent = 0          # feedback periods stepped (frames written or silent)
         self._master = None
         self._slave = None
         self.port = None
@@ -126,8 +128,23 @@ class GripperSim:
             else:
                 self.commanded_closed = False
 
+    def step_to(self, t_s: float) -> None:
+        """Lockstep: move the jaws to simulated time t_s [s], with a feedback frame at every
+        feedback period due by then (commands read at each)."""
+        period_s = 1.0 / self.config.feedback_rate_hz
+        while True:
+            due_s = (self._frames_sent + 1) * period_s
+            if due_s > t_s + 1e-9:
+                break
+            self.step(due_s - self.sim_time_s)
+        if t_s > self.sim_time_s:
+            self._advance(t_s - self.sim_time_s, feedback=False)
+
     def step(self, dt_s: float) -> None:
         """Advance dt_s: read commands, move the jaws, write one feedback frame."""
+        self._advance(dt_s, feedback=True)
+
+    def _advance(self, dt_s: float, feedback: bool) -> None:
         with self._lock:
             if self._closed:
                 return
@@ -165,6 +182,9 @@ class GripperSim:
                      | (codec.FLAG_MOVING if moving else 0)
                      | (codec.FLAG_COMMANDED_CLOSED if self.commanded_closed else 0)
                      | (codec.FLAG_FAULT if self.faults.fault_flag else 0))
+            if not feedback:
+                return
+            self._frames_sent += 1
             self.fb_seq = (self.fb_seq + 1) & 0xFF
             if self.faults.silent:
                 return

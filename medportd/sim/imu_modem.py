@@ -4,8 +4,12 @@ into a pty (the reader opens the slave path) or to a TCP client (the reader open
 
 Samples come from a truth source (`truth(t_s) -> AircraftTruth`, `StillAircraft` by default):
 body rates and specific force plus the paper's noise (σ 3e-3 rad/s, 3e-2 m/s²) and an optional
-constant bias. Frame k (k = 1, 2, ...) is sampled at t = k / rate_hz; its sequence number is
-`first_seq + k - 1` and its timestamp `timestamp_offset_us + t` in microseconds, both mod 2^32.
+constant bias. Frame k (k = 1, 2, ...) is sampled at t = k / rate_hz and written `latency_s`
+later (the modem's radio and serial latency: the paper's modem delivers in under 4 ms); its
+sequence number is `first_seq + k - 1` and its timestamp the aircraft clock at sampling,
+`timestamp_offset_us + (clock_offset_s + t (1 + clock_drift_ppm 1e-6)) 1e6` microseconds, both
+mod 2^32 (the aircraft clock started `clock_offset_s` before the simulation's t = 0 and runs
+`clock_drift_ppm` fast: a crystal's tolerance).
 
 Scripted faults (`ImuFaults`, probabilities per frame): dropouts (frames lost), corrupted bytes
 (one byte flipped), lost bytes (one byte of a frame missing), bursts of random bytes, and a
@@ -14,7 +18,9 @@ disconnect: the pty is closed (the reader gets a hang-up) and a new one made; gi
 to keep a stable name (a symlink re-pointed at each new pty, like /dev/serial/by-id).
 
 Time: `realtime=True` runs a thread against CLOCK_MONOTONIC; `realtime=False` writes only when
-`step_to(t_s)` is called (lockstep with a virtual clock). A pty hands the bytes to the reader's
+`step_to(t_s)` is called (lockstep with a virtual clock): every frame sampled at t <= t_s is
+sampled, and every frame with t + latency_s <= t_s is written. `close()` (alias of `stop()`) is
+idempotent. A pty hands the bytes to the reader's
 side through the kernel's flip buffer, a few microseconds later: a lockstep driver that must see
 them in the same tick selects on the reader's descriptor (bounded) after `step_to`.
 
@@ -32,6 +38,7 @@ import sys
 import threading
 import time
 import tty
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -87,7 +94,9 @@ class ImuModem:
                  accel_bias_mps2=(0.0, 0.0, 0.0), faults: ImuFaults | None = None,
                  seed: int = 1, realtime: bool = True, transport: str = "pty",
                  host: str = "127.0.0.1", port: int = 0, link_path: str | None = None,
-                 first_seq: int = 0, timestamp_offset_us: int = 0, history: int = 1000):
+                 first_seq: int = 0, timestamp_offset_us: int = 0, history: int = 1000,
+                 latency_s: float = 0.0, clock_offset_s: float = 0.0,
+                 clock_drift_ppm: float = 0.0):
         if transport not in ("pty", "tcp"):
             raise ValueError("transport must be 'pty' or 'tcp'")
         self.truth = truth if truth is not None else StillAircraft()
@@ -104,6 +113,14 @@ class ImuModem:
         self.link_path = link_path
         self.first_seq = first_seq
         self.timestamp_offset_us = timestamp_offset_us
+        if not (latency_s >= 0.0 and math.isfinite(clock_offset_s)
+                and math.isfinite(clock_drift_ppm)):
+            raise ValueError("latency_s must be >= 0; clock_offset_s, clock_drift_ppm finite")
+        self.latency_s = float(latency_s)
+        self.clock_offset_s = float(clock_offset_s)
+        self.clock_drift_ppm = float(clock_drift_ppm)
+        self._clock_rate = 1.0 + self.clock_drift_ppm * 1e-6
+        self._in_flight: deque[tuple[float, bytes]] = deque()     # (write_s, bytes)
         self.counters = ImuModemCounters()
         self.history: list = []          # (seq, timestamp_us, gyro, accel, status) as sent
         self._history_max = history
@@ -129,7 +146,9 @@ class ImuModem:
         options = dict(rate_hz=cfg.rate_hz, gyro_sigma_radps=cfg.gyro_sigma_radps,
                        accel_sigma_mps2=cfg.accel_sigma_mps2, gyro_bias_radps=cfg.gyro_bias_radps,
                        accel_bias_mps2=cfg.accel_bias_mps2, faults=ImuFaults.from_config(cfg),
-                       seed=seed, realtime=realtime, link_path=cfg.link_path)
+                       seed=seed, realtime=realtime, link_path=cfg.link_path,
+                       latency_s=cfg.latency_s, clock_offset_s=cfg.clock_offset_s,
+                       clock_drift_ppm=cfg.clock_drift_ppm)
         options.update(kwargs)
         return cls(truth, **options)
 
@@ -176,6 +195,10 @@ class ImuModem:
                 self._listener = None
             if self.link_path and os.path.islink(self.link_path):
                 os.unlink(self.link_path)
+
+    def close(self) -> None:
+        """The same as `stop()` (every simulator closes with `close()`). Idempotent."""
+        self.stop()
 
     def __enter__(self):
         return self.start()
@@ -231,18 +254,30 @@ class ImuModem:
             now_s = (time.monotonic_ns() - self._t0_ns) / 1e9
             self.step_to(now_s)
             next_s = (self._k + 1) / self.rate_hz
+            if self._in_flight:
+                next_s = min(next_s, self._in_flight[0][0])
             delay = next_s - (time.monotonic_ns() - self._t0_ns) / 1e9
             if delay > 0:
                 time.sleep(min(delay, 0.05))
 
     def step_to(self, t_s: float) -> None:
-        """Write every frame due up to simulated time t_s."""
+        """Sample every frame due up to simulated time t_s [s]; write every frame sampled at
+        least `latency_s` before t_s."""
         with self._lock:
             self._accept()
             out = bytearray()
+            latency = self.latency_s
+            in_flight = self._in_flight
             while (self._k + 1) / self.rate_hz <= t_s + 1e-12:
                 self._k += 1
-                out += self._frame_bytes(self._k)
+                frame = self._frame_bytes(self._k)
+                if frame:
+                    if latency > 0.0 or in_flight:
+                        in_flight.append((self._k / self.rate_hz + latency, frame))
+                    else:
+                        out += frame
+            while in_flight and in_flight[0][0] <= t_s + 1e-12:
+                out += in_flight.popleft()[1]
             if self._held and t_s >= self._stall_until_s and not self._in(self.faults.stalls, t_s):
                 out += b"".join(self._held)
                 self._held.clear()
@@ -265,7 +300,8 @@ class ImuModem:
         accel = np.asarray(truth.specific_force_mps2, dtype=float) + self.accel_bias_mps2 + \
             rng.normal(0.0, self.accel_sigma_mps2, 3)
         seq = (self.first_seq + k - 1) & 0xFFFFFFFF
-        timestamp_us = (self.timestamp_offset_us + round(t_s * 1e6)) & 0xFFFFFFFF
+        timestamp_us = (self.timestamp_offset_us + round(
+            (self.clock_offset_s + t_s * self._clock_rate) * 1e6)) & 0xFFFFFFFF
         if faults.dropout_probability and rng.random() < faults.dropout_probability:
             self._dropout_until_s = t_s + faults.dropout_s
         if t_s < self._dropout_until_s or self._in(faults.dropouts, t_s):

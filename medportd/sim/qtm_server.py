@@ -11,15 +11,22 @@ NUL-terminated; exactly one reply per reply-expecting command, in order.
 
 Frames come from a truth source (`truth(t_s) -> AircraftTruth`, `StillAircraft` by default):
 the first defined body follows it with the paper's noise (σ 5 mm position, 5e-5 rad rotation),
-other bodies are untracked (NaN). Frame k (k = 1, 2, ...) is captured at t = k / f; its QTM
-timestamp is k / f in microseconds (both restart at a frame-number reset). Scripted faults
+other bodies are untracked (NaN). Frame k (k = 1, 2, ...) is captured at t = k / f and leaves
+the simulator `latency_s` later (QTM's capture-to-datagram latency: Qualisys reports under 6 ms at
+160 Hz; 6-7 ms were measured at 200 Hz), the UDP faults below on top. Its QTM timestamp is QTM's
+own clock at capture, in microseconds: `clock_offset_s + (k / f) * (1 + clock_drift_ppm * 1e-6)`
+(the offset: QTM's clock started that long before the simulation's t = 0; both the timestamp and
+the frame number restart at a frame-number reset). The receiving side cannot see the latency in
+the timestamp: it is a different clock (medportd.estimation.sample_age). Scripted faults
 (`QtmFaults`): outliers, detection gaps (NaN), and on UDP only: dropped, duplicated and reordered
 datagrams, send jitter; frame-number resets.
 
 Time: with `realtime=True` a service thread captures frames against CLOCK_MONOTONIC. With
 `realtime=False` frames are produced only by `step_to(t_s)`, called by a lockstep driver (the
-simulated world with a virtual clock); loopback UDP and TCP deliver synchronously, so a client
-polled right after `step_to` sees the frames. Commands are always served by the service thread.
+simulated world with a virtual clock): every frame captured at t <= t_s is captured, and every
+frame whose emission time t + latency_s <= t_s is sent; loopback UDP and TCP deliver
+synchronously, so a client polled right after `step_to` sees the frames. Commands are always
+served by the service thread. `close()` (alias of `stop()`) is idempotent.
 
 Run it: `python -m medportd.sim.qtm_server --port 22223 [--seconds N] [fault options]`.
 """
@@ -139,7 +146,8 @@ class QtmServer:
                  bodies=("aircraft",), frequency_hz: float = 250.0,
                  position_sigma_m: float = 5e-3, rotation_sigma_rad: float = 5e-5,
                  faults: QtmFaults | None = None, seed: int = 1, realtime: bool = True,
-                 max_version: str = "1.25", history: int = 1000):
+                 max_version: str = "1.25", history: int = 1000, latency_s: float = 0.0,
+                 clock_offset_s: float = 0.0, clock_drift_ppm: float = 0.0):
         self.truth = truth if truth is not None else StillAircraft()
         self.host = host
         self.port = port
@@ -149,6 +157,13 @@ class QtmServer:
         self.rotation_sigma_rad = rotation_sigma_rad
         self.faults = faults or QtmFaults()
         self.realtime = realtime
+        if not (latency_s >= 0.0 and clock_offset_s >= 0.0 and math.isfinite(clock_drift_ppm)):
+            raise ValueError("latency_s and clock_offset_s must be >= 0, clock_drift_ppm finite")
+        self.latency_s = float(latency_s)
+        self.clock_offset_s = float(clock_offset_s)
+        self.clock_drift_ppm = float(clock_drift_ppm)
+        self._clock_rate = 1.0 + self.clock_drift_ppm * 1e-6
+        self._in_flight: deque[tuple[float, int, SentFrame]] = deque()   # (emit_s, k, frame)
         self.max_version = _version_tuple(max_version)
         self.history: deque[SentFrame] = deque(maxlen=history)
         self.measuring = True
@@ -183,7 +198,9 @@ class QtmServer:
         options = dict(host=cfg.host, port=cfg.port, bodies=cfg.bodies,
                        frequency_hz=cfg.frequency_hz, position_sigma_m=cfg.position_sigma_m,
                        rotation_sigma_rad=cfg.rotation_sigma_rad,
-                       faults=QtmFaults.from_config(cfg), seed=seed, realtime=realtime)
+                       faults=QtmFaults.from_config(cfg), seed=seed, realtime=realtime,
+                       latency_s=cfg.latency_s, clock_offset_s=cfg.clock_offset_s,
+                       clock_drift_ppm=cfg.clock_drift_ppm)
         options.update(kwargs)
         return cls(truth, **options)
 
@@ -229,6 +246,10 @@ class QtmServer:
                 os.close(fd)
         self._wake_r = self._wake_w = -1
 
+    def close(self) -> None:
+        """The same as `stop()` (every simulator closes with `close()`). Idempotent."""
+        self.stop()
+
     def __enter__(self):
         return self.start()
 
@@ -258,13 +279,18 @@ class QtmServer:
     # ---- simulated time ---------------------------------------------------------------------
 
     def step_to(self, t_s: float) -> None:
-        """Capture every frame due up to simulated time t_s and send every datagram due by
-        then (lockstep mode; with realtime=True the service thread does this itself)."""
+        """Capture every frame due up to simulated time t_s [s], emit every frame captured at
+        least `latency_s` before t_s, and send every datagram due by then (lockstep mode; with
+        realtime=True the service thread does this itself)."""
         with self._lock:
             self._sim_time_s = max(self._sim_time_s, t_s)
             while (self._capture_index + 1) / self.frequency_hz <= t_s + 1e-12:
                 self._capture_index += 1
                 self._capture(self._capture_index)
+            in_flight = self._in_flight
+            while in_flight and in_flight[0][0] <= t_s + 1e-12:
+                emit_s, k, sent = in_flight.popleft()
+                self._emit(sent, k, emit_s)
             self._flush_schedule(t_s)
 
     def push_event(self, event: int) -> None:
@@ -326,7 +352,8 @@ class QtmServer:
                 self._next_reset_s += faults.reset_period_s
             self._frame_base = k - 1
         frame = k - self._frame_base
-        timestamp_us = round(frame * 1e6 / self.frequency_hz)
+        timestamp_us = round((self.clock_offset_s + frame / self.frequency_hz * self._clock_rate)
+                             * 1e6)
         self.frames_captured += 1
         if not self.measuring:
             return
@@ -348,8 +375,15 @@ class QtmServer:
             bodies[0] = codec.Body6D(tuple(float(v) for v in position * 1e3),
                                      codec.matrix_to_wire(rotation), float(residual))
         sent = SentFrame(frame, timestamp_us, bodies)
-        self._last_frame = sent
         self.history.append(sent)
+        if self.latency_s > 0.0:
+            self._in_flight.append((t_s + self.latency_s, k, sent))
+        else:
+            self._emit(sent, k, t_s)
+
+    def _emit(self, sent: SentFrame, k: int, t_s: float) -> None:
+        """Hand one captured frame to the clients at simulated time t_s (capture + latency)."""
+        self._last_frame = sent
         cache: dict[tuple[str, ...], bytes] = {}
         for client in list(self._clients):
             if client.pending_current:
@@ -457,6 +491,8 @@ class QtmServer:
             if self.realtime:
                 now_s = (time.monotonic_ns() - self._t0_ns) / 1e9
                 next_s = (self._capture_index + 1) / self.frequency_hz
+                if self._in_flight:
+                    next_s = min(next_s, self._in_flight[0][0])
                 if self._schedule:
                     next_s = min(next_s, self._schedule[0][0])
                 timeout = min(timeout, max(0.0, next_s - now_s))

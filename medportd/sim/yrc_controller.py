@@ -19,14 +19,19 @@ Speaks the real bytes over real sockets (reference `yrc1000_rt_interface.md`, ch
   STOP halts increments at once and no final packet is sent.
 - ROBOT_STATUS server (TCP 50241): one message on connect, then on change (checked every 25 ms);
   the update flag is shared, so with several clients only one receives each update.
-- The servo and encoder of `yrc_servo` (dead time + lag).
+- The servo and encoder of `yrc_servo`: dead time, following error (lag), and the joint
+  acceleration (torque) limits with the payload at the TCP (`set_payload(kg)`), so commands
+  outside the limits cost extra lag; `pos_fb` is the encoder of the limited axis.
 - Fault injection (config `sim.robot.*`, or attributes of `faults` at run time): DEMO_MODE,
   dropped or delayed state packets, going silent, an alarm.
 
 Clocks: `start_realtime()` runs the controller's own 4 ms clock in a thread (absolute
 deadlines, whole periods skipped when late). For lockstep runs (a virtual clock drives the
-world faster than real time over the same sockets) leave it off and call `step()`: one
-controller cycle, receiving without waiting (loopback delivers a datagram within `sendto`).
+world faster than real time over the same sockets) leave it off and call `step_to(t_s)`: every
+4 ms controller cycle due by simulated time t_s (cycle k at t = k * 4 ms, k = 1, 2, ...),
+receiving without waiting (loopback delivers a datagram within `sendto`); `step()` is one such
+cycle. The servo keeps its own time in every cycle, also while no RT task runs (a robot
+stopped mid-motion still plays out its dead time).
 The RT task's pre-loop (hello wait, start-up delay, first IDLE packet) always runs in its own
 thread, as it blocks on the real controller too.
 
@@ -379,9 +384,13 @@ class YrcControllerSim:
         self.codes = CodeQueue()
         self.factors = MotionFactors()                        # static: persists across tasks
         self.sync = MotionSync(self.factors, self.codes)
-        self.servo = ServoModel(rad_to_pulses(self.config.initial_joint_rad),
-                                self.config.servo_dead_time_s, self.config.servo_lag_s,
-                                self.config.vel_fb_sign_quirk)
+        self.servo = ServoModel(
+            rad_to_pulses(self.config.initial_joint_rad), self.config.servo_dead_time_s,
+            self.config.servo_lag_s, self.config.vel_fb_sign_quirk,
+            acceleration_radps2=self.config.servo_acceleration_radps2,
+            rated_payload_acceleration_radps2=self.config.servo_rated_payload_acceleration_radps2,
+            rated_payload_kg=self.config.rated_payload_kg, payload_kg=self.config.payload_kg)
+        self.sim_time_s = 0.0          # lockstep: the time of the last cycle run by step_to
         self.stop_flag = False
         self.task: _RtTask | None = None
         self.lock = threading.RLock()
@@ -476,14 +485,40 @@ class YrcControllerSim:
 
     def step(self) -> bool:
         """Lockstep: one controller cycle (no wait for the datagram). False if no RT task is in
-        its loop."""
+        its loop (the servo still advances one cycle)."""
         with self.lock:
+            if self._closed:
+                return False
             task = self.task
             if task is None or not task.in_loop:
+                self.servo.step()
                 return False
             self._flush_delayed()
+            servo_cycles = self.servo.cycles
             task.cycle(0.0)
+            if self.servo.cycles == servo_cycles:       # the task exited this cycle
+                self.servo.step()
             return True
+
+    def step_to(self, t_s: float) -> int:
+        """Lockstep: run every controller cycle due by simulated time t_s [s] (cycle k at
+        k * 4 ms); returns how many ran. A time not later than the last cycle runs none."""
+        n = 0
+        while self.sim_time_s + CYCLE_S <= t_s + 1e-9:
+            self.sim_time_s += CYCLE_S
+            self.step()
+            n += 1
+        return n
+
+    def set_payload(self, payload_kg: float) -> None:
+        """The mass at the TCP [kg] (gripper; gripper and aircraft after a catch): lowers the
+        servos' acceleration limits (`yrc_servo`). Raises ValueError for a negative mass."""
+        with self.lock:
+            self.servo.set_payload(payload_kg)
+
+    @property
+    def payload_kg(self) -> float:
+        return self.servo.payload_kg
 
     def wait_ready(self, timeout_s: float = 5.0) -> bool:
         """Wait until the current RT task has sent its first IDLE packet (or ended)."""
@@ -506,12 +541,17 @@ class YrcControllerSim:
                 task = self.task
                 if task is not None and task.in_loop:
                     timeout = max(0.0, (window_end - time.monotonic_ns()) / 1e9)
+                    servo_cycles = self.servo.cycles
                     try:
                         task.cycle(min(CYCLE_S, timeout))
                     except OSError:
                         if self._closed:
                             return
                         raise
+                    if self.servo.cycles == servo_cycles:
+                        self.servo.step()
+                else:
+                    self.servo.step()             # the arm keeps its own time
             next_tick += period_ns
             now = time.monotonic_ns()
             if now > next_tick + period_ns:                # late: skip whole periods
