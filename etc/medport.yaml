@@ -169,6 +169,7 @@ sim:
     outlier_m: 0.1            # size of an outlier's position jump [m]
     gap_probability: 0.0      # chance a detection gap (NaN body) starts
     gap_s: 0.1                # length of a detection gap [s]
+    gap_s_range: null         # [min, max]: each gap's length uniform in it instead of gap_s [s]; null: gap_s
     drop_probability: 0.0     # chance a UDP datagram is not sent
     duplicate_probability: 0.0  # chance a UDP datagram is sent twice
     reorder_probability: 0.0  # chance a UDP datagram is held back and sent after the next one

@@ -460,6 +460,9 @@ class SimQtmConfig:
     gap_probability: float = setting(0.0, "chance a detection gap (NaN body) starts", lo=0.0,
                                      hi=1.0)
     gap_s: float = setting(0.1, "length of a detection gap", unit="s", lo=0.0, hi=60.0)
+    gap_s_range: tuple[float, float] | None = setting(
+        None, "each gap's length uniform in [min, max] instead of gap_s (null: gap_s)",
+        unit="s", lo=0.0, hi=60.0)
     drop_probability: float = setting(0.0, "chance a UDP datagram is not sent", lo=0.0, hi=1.0)
     duplicate_probability: float = setting(0.0, "chance a UDP datagram is sent twice", lo=0.0,
                                            hi=1.0)
@@ -469,6 +472,11 @@ class SimQtmConfig:
                               lo=0.0, hi=1.0)
     reset_period_s: float = setting(0.0, "frame number resets to 1 every this long (an RT-from-"
                                     "file loop; 0: never)", unit="s", lo=0.0, hi=1e6)
+
+    def check(self):
+        if self.gap_s_range is not None and self.gap_s_range[0] > self.gap_s_range[1]:
+            return [("gap_s_range", "must be (min, max) with min <= max")]
+        return []
 
 
 @section
@@ -754,12 +762,12 @@ def _build_section(cls, node: _Node, prefix: str):
     return instance
 
 
-def _apply_override(root: _Node, override: str):
+def _apply_override(root: _Node, override: str, origin: str = "--set"):
     if "=" not in override:
-        raise ConfigError(f"--set {override}: expected dotted.key=VALUE")
+        raise ConfigError(f"{origin} {override}: expected dotted.key=VALUE")
     dotted, text = override.split("=", 1)
     dotted = dotted.strip()
-    where = f"--set {override}"
+    where = f"{origin} {override}"
     try:
         value = yaml.safe_load(text) if text.strip() else None
     except yaml.YAMLError as exc:
@@ -821,6 +829,18 @@ def load_config(path: str | os.PathLike, overrides: typing.Sequence[str] = ()) -
     except UnicodeDecodeError:
         raise ConfigError(f"{path}: the config file is not UTF-8 text") from None
     return parse_config(text, str(path), overrides)
+
+
+def apply_overrides(config: Config, overrides: typing.Sequence[str],
+                    origin: str = "--set") -> Config:
+    """A copy of `config` with `dotted.key=VALUE` overrides applied and validated like the
+    file's; errors name `origin override: dotted.key` (e.g. `--set sim.x=1: sim.x: ...`)."""
+    if not overrides:
+        return config
+    root = _plain(config_as_dict(config), "(configuration)")
+    for override in overrides:
+        _apply_override(root, override, origin)
+    return _build_section(Config, root, "")
 
 
 def config_as_dict(config) -> dict:

@@ -60,6 +60,7 @@ class QtmFaults:
     outlier_m: float = 0.1
     gap_probability: float = 0.0
     gap_s: float = 0.1
+    gap_s_range: tuple[float, float] | None = None   # gap length uniform in it instead of gap_s
     gaps: list[tuple[float, float]] = field(default_factory=list)   # NaN in [t0, t1) (sim s)
     drop_probability: float = 0.0
     duplicate_probability: float = 0.0
@@ -72,6 +73,7 @@ class QtmFaults:
     def from_config(cls, cfg) -> "QtmFaults":
         return cls(outlier_probability=cfg.outlier_probability, outlier_m=cfg.outlier_m,
                    gap_probability=cfg.gap_probability, gap_s=cfg.gap_s,
+                   gap_s_range=cfg.gap_s_range,
                    drop_probability=cfg.drop_probability,
                    duplicate_probability=cfg.duplicate_probability,
                    reorder_probability=cfg.reorder_probability, jitter_s=cfg.jitter_s,
@@ -333,7 +335,8 @@ class QtmServer:
         truth = self.truth.truth(t_s)
         rng = self._rng
         if faults.gap_probability and rng.random() < faults.gap_probability:
-            self._gap_until_s = t_s + faults.gap_s
+            self._gap_until_s = t_s + (faults.gap_s if faults.gap_s_range is None
+                                       else rng.uniform(*faults.gap_s_range))
         in_gap = t_s < self._gap_until_s or any(t0 <= t_s < t1 for t0, t1 in faults.gaps)
         bodies: list[codec.Body6D | None] = [None] * len(self.bodies)
         if self.bodies and truth.tracked and not in_gap:
