@@ -238,7 +238,7 @@ def test_progress_on_a_terminal_redraws_one_line_and_ends_it():
 
 @pytest.fixture(scope="module")
 def dask_cluster():
-    distributed = pytest.importorskip("distributed")
+    import distributed
     cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                        dashboard_address=None, silence_logs=50)
     client = distributed.Client(cluster, set_as_default=False)
