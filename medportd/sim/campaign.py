@@ -20,7 +20,9 @@ and in whatever order the results came back.
 Tracking error over a campaign: each run reports its own SYNC percentiles (`{p50, p99, max}` per
 axis); the campaign's `p50` is the median of the per-run p50s, its `p99` the 99th percentile of
 the per-run p99s, its `max` the largest per-run max. A run that never reached SYNC reports none
-and is left out. The same rule applies to the yaw error in `details`.
+and is left out. The same rule applies to the yaw error in `details`. This is a statement about
+runs ("99 % of the runs kept 99 % of their SYNC samples within p99"), not the pooled p99 of
+all samples, which would need every run's samples (percentiles do not merge); `max` is exact.
 """
 
 from __future__ import annotations
