@@ -1,9 +1,10 @@
 """Simulated 4-jaw gripper on a pty, speaking `medportd.devices.gripper_codec`.
 
 `GripperSim(config, object_between_jaws=callable)`: `start()` opens a pty (`port` is the slave's
-path for the client); then either `start_realtime()` (a thread at feedback_rate_hz) or
-`step(dt_s)` per lockstep tick. Each step reads the pending commands, moves the jaws and writes
-one feedback frame.
+path for the client); then either `start_realtime()` (a thread at feedback_rate_hz) or, in
+lockstep, `step_to(t_s)`: the jaws move to simulated time t_s and one feedback frame goes out
+at every feedback period k / feedback_rate_hz <= t_s (k = 1, 2, ...), commands read at each.
+`step(dt_s)` is one such period of dt_s. `close()` is idempotent.
 
 Jaw model: positions 1 (open) .. 0 (closed). Closing runs at 1/closing_time_s, opening at
 1/opening_time_s (full travel). The world says through `object_between_jaws()` (or
@@ -62,6 +63,7 @@ class GripperSim:
         self.parser = codec.FrameParser()
         self.bad_commands = 0
         self.sim_time_s = 0.0
+        self._frames_sent = 0          # feedback periods stepped (frames written or silent)
         self._master = None
         self._slave = None
         self.port = None
@@ -126,8 +128,23 @@ class GripperSim:
             else:
                 self.commanded_closed = False
 
+    def step_to(self, t_s: float) -> None:
+        """Lockstep: move the jaws to simulated time t_s [s], with a feedback frame at every
+        feedback period due by then (commands read at each)."""
+        period_s = 1.0 / self.config.feedback_rate_hz
+        while True:
+            due_s = (self._frames_sent + 1) * period_s
+            if due_s > t_s + 1e-9:
+                break
+            self.step(due_s - self.sim_time_s)
+        if t_s > self.sim_time_s:
+            self._advance(t_s - self.sim_time_s, feedback=False)
+
     def step(self, dt_s: float) -> None:
         """Advance dt_s: read commands, move the jaws, write one feedback frame."""
+        self._advance(dt_s, feedback=True)
+
+    def _advance(self, dt_s: float, feedback: bool) -> None:
         with self._lock:
             if self._closed:
                 return
@@ -165,6 +182,9 @@ class GripperSim:
                      | (codec.FLAG_MOVING if moving else 0)
                      | (codec.FLAG_COMMANDED_CLOSED if self.commanded_closed else 0)
                      | (codec.FLAG_FAULT if self.faults.fault_flag else 0))
+            if not feedback:
+                return
+            self._frames_sent += 1
             self.fb_seq = (self.fb_seq + 1) & 0xFF
             if self.faults.silent:
                 return
@@ -191,3 +211,77 @@ class GripperSim:
                     os.close(fd)
                 except OSError:
                     pass
+
+
+# ---- program --------------------------------------------------------------------------------
+
+def build_parser():
+    from medportd.cli import args as types
+    parser = types.ArgumentParser(prog="python -m medportd.sim.gripper",
+                                  description="4-jaw gripper simulator on a pty (real time)")
+    types.add_config_arguments(parser)
+    parser.add_argument("--link", metavar="PATH",
+                        help="keep a symlink to the pty at PATH (point devices.gripper.port here)")
+    parser.add_argument("--closing-time", type=types.finite_float, metavar="S",
+                        help="sim.gripper.closing_time_s")
+    parser.add_argument("--opening-time", type=types.finite_float, metavar="S",
+                        help="sim.gripper.opening_time_s")
+    parser.add_argument("--contact-position", type=types.finite_float, metavar="X",
+                        help="sim.gripper.contact_position (1 open .. 0 closed)")
+    parser.add_argument("--feedback-rate", type=types.finite_float, metavar="HZ",
+                        help="sim.gripper.feedback_rate_hz")
+    parser.add_argument("--object", action="store_true",
+                        help="the fuselage is between the jaws (closing stops on it)")
+    parser.add_argument("--seed", type=types.non_negative_int, help="random seed (sim.seed)")
+    parser.add_argument("--seconds", type=types.positive_float, help="stop after N seconds")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the simulator; print the port to open (the pty, or --link) on the first line."""
+    import sys
+
+    from medportd.cli.args import config_from_args, fail, flag_changes
+    from medportd.config import replace_checked
+    from medportd.errors import ConfigError
+    from medportd.sim.run import run_until_stopped
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    flags = {"closing_time": "closing-time", "opening_time": "opening-time",
+             "contact_position": "contact-position", "feedback_rate": "feedback-rate"}
+    try:
+        config = config_from_args(args)
+        cfg = replace_checked(config.sim.gripper, "sim.gripper", flag_changes(
+            args, flags, rename={"closing_time": "closing_time_s",
+                                 "opening_time": "opening_time_s",
+                                 "feedback_rate": "feedback_rate_hz"}))
+    except ConfigError as exc:
+        return fail(parser.prog, str(exc))
+    sim = GripperSim(cfg, seed=config.sim.seed if args.seed is None else args.seed).start()
+    sim.set_object_between_jaws(args.object)
+    port = sim.port
+    if args.link:
+        try:
+            if os.path.islink(args.link):
+                os.unlink(args.link)
+            os.symlink(sim.port, args.link)
+        except OSError as exc:
+            sim.close()
+            return fail(parser.prog, f"--link {args.link}: cannot make the link to the pty: "
+                                     f"{exc.strerror or exc}")
+        port = args.link
+    sim.start_realtime()
+    print(port, flush=True)
+
+    def stop() -> None:
+        sim.close()
+        if args.link and os.path.islink(args.link):
+            os.unlink(args.link)
+    run_until_stopped(stop, args.seconds)
+    print(f"gripper: commands {len(sim.commands)}, bad commands {sim.bad_commands}",
+          file=sys.stderr, flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
