@@ -124,6 +124,16 @@ def test_dropin_refuses_what_it_cannot_allow_precisely(capsys, override, key):
     assert err.startswith("medportd systemd-dropin: " + key + ":") and err.count("\n") == 1
 
 
+def test_dropin_refuses_the_packaged_default_config(capsys, tmp_path, monkeypatch):
+    import medportd.config
+    monkeypatch.setattr(medportd.config, "DEFAULT_CONFIG_PATH", tmp_path / "absent.yaml")
+    assert main(["systemd-dropin"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert "medportd systemd-dropin: --config:" in captured.err
+    assert "packaged default" in captured.err.splitlines()[-1]
+
+
 def test_dropin_output_writes_the_file_and_refuses_an_unwritable_place(capsys, tmp_path):
     target = tmp_path / "medportd.service.d"
     assert main(["--config", str(CONFIG_PATH), "systemd-dropin", "--output", str(target)]) == 0

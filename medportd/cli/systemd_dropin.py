@@ -8,7 +8,8 @@ that opens exactly what the config names, so the kernel too hears only the confi
   plus the host of a serial link given as `socket://HOST:PORT` or `rfc2217://HOST:PORT`;
 - `DeviceAllow=` the serial links `devices.imu.port` and `devices.gripper.port` (`rw`).
 
-Host names are resolved here, once (the unit takes addresses). Run it again, then
+Host names are resolved here, once (the unit takes addresses). It refuses the packaged default
+config (whose peers are the development machine's). Run it again, then
 `systemctl daemon-reload && systemctl restart medportd`, after changing any of these keys.
 """
 
@@ -94,9 +95,16 @@ def dropin_text(config, source: str = "") -> str:
 
 
 def run(args, config) -> int:
-    source = getattr(args, "config", None) or ""
+    from medportd.config import resolve_config_path
+
+    path, packaged_note = resolve_config_path(getattr(args, "config", None))
+    if packaged_note:
+        print(f"medportd systemd-dropin: --config: {packaged_note.split(';')[0]}: the drop-in "
+              "is written from the station's config, never from the packaged default",
+              file=sys.stderr)
+        return 2
     try:
-        text = dropin_text(config, str(source))
+        text = dropin_text(config, str(path))
     except DropinError as exc:
         print(f"medportd systemd-dropin: {exc}", file=sys.stderr)
         return 2
