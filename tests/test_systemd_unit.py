@@ -220,6 +220,42 @@ def test_the_daemon_starts_and_ticks_under_the_units_syscall_filter(tmp_path):
 
 @needs_analyze
 @needs_seccomp
+def test_the_daemon_serves_requests_dumps_and_stops_under_the_units_syscall_filter(tmp_path):
+    """The control socket (accept, requests), an abort's flight dump (file writes), SIGTERM."""
+    import signal
+    import time
+
+    from medportd.devices.control import request
+
+    argv = [a for a in daemon_argv(tmp_path) if a not in ("--seconds", "2")]
+    args, env = unit_seccomp.filtered_argv(unit_text(), argv)
+    proc = subprocess.Popen(args, env=env, cwd=REPO, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    sock = tmp_path / "control.sock"
+    try:
+        deadline = time.monotonic() + 30
+        while not sock.exists():
+            assert proc.poll() is None, proc.communicate()[1][-2000:]
+            assert time.monotonic() < deadline, "no control socket"
+            time.sleep(0.05)
+        while request(sock, "status", timeout_s=5).get("ticks", 0) < 50:
+            time.sleep(0.05)
+        assert request(sock, "abort", timeout_s=5)["ok"]
+        while request(sock, "status", timeout_s=5)["dump_counts"]["written"] < 1:
+            assert time.monotonic() < deadline + 30, "no flight dump"
+            time.sleep(0.05)
+        status = request(sock, "status", timeout_s=5)
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=20)
+    assert proc.returncode == 0, err[-2000:]
+    assert status["faults"] == 0 and status["dump_counts"]["failed"] == 0, status
+    assert list((tmp_path / "flights").glob("flight-*.bin")), err[-2000:]
+
+
+@needs_analyze
+@needs_seccomp
 def test_the_filter_harness_does_filter(tmp_path):
     # The same run with sched_setscheduler taken off the list must die of SIGSYS: the harness
     # applies the list, it does not just run the daemon.
