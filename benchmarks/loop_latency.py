@@ -37,7 +37,8 @@ def run_medportd(seconds: float, priority: int, cpu: int, workdir: Path) -> dict
     cmd = [sys.executable, "-m", "medportd", "--no-devices", "--seconds", str(seconds),
            "--set", f"rt.priority={priority}", "--set", f"rt.cpus=[{cpu}]",
            "--set", f"recorder.path={recorder}", "--set", f"control.socket={workdir / 'c.sock'}",
-           "--set", f"recorder.seconds={seconds + 5}", "--set", "loop.rate_hz=250"]
+           # the ring must hold the run and at least recorder.dump_seconds (10 s)
+           "--set", f"recorder.seconds={max(seconds + 5, 10)}", "--set", "loop.rate_hz=250"]
     subprocess.run(cmd, cwd=REPO, check=True, capture_output=True, text=True)
     header, records = read_records(recorder)
     wake = records["wake_ns"] - records["scheduled_ns"]
