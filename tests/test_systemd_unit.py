@@ -266,6 +266,18 @@ def test_the_filter_harness_does_filter(tmp_path):
     assert result.returncode == unit_seccomp.SIGSYS_EXIT, result.stderr[-2000:]
 
 
+@needs_analyze
+@needs_seccomp
+def test_the_ticks_stages_run_under_the_units_syscall_filter():
+    """What the wired tick adds to the bare loop: the two-stage filter (numpy), IK (pinocchio)
+    and Ruckig, run by their benchmarks (SCHED_FIFO when permitted) under the filter."""
+    for argv in ([sys.executable, "benchmarks/filter_step.py", "--ticks", "1500"],
+                 [sys.executable, "benchmarks/motion_tick.py", "--seconds", "1"]):
+        result = run_filtered(argv, timeout=120)
+        assert result.returncode == 0, (argv, result.stderr[-2000:])
+        assert "aim <= " in result.stdout, result.stdout
+
+
 def spawn_simulator(module, *args):
     return subprocess.Popen([sys.executable, "-m", module, *args], cwd=REPO,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
