@@ -31,7 +31,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_common import Aim, verdict_word  # noqa: E402
+from bench_common import Aim, figure_text, verdict_word  # noqa: E402
 
 from medportd.config import FilterConfig  # noqa: E402
 from medportd.estimation.filter import TwoStageFilter  # noqa: E402
@@ -167,17 +167,18 @@ def evaluate(seed: int, duration: float) -> tuple[list[Row], dict]:
     vel = log["truth"]["velocity_mps"][sl]
     tau = [float(np.sum((truth[sl, a] - est[sl, a]) * vel[:, a]) / np.sum(vel[:, a] ** 2))
            for a in range(3)]
+    lag_aim = Aim("<=", PERIOD_S * 1e3, "ms", absolute=True)
     rows.append(Row("lag estimate vs truth: fitted [ms] x/y/z",
-                    "/".join(f"{v * 1e3:.2f}" for v in tau), Aim("<=", PERIOD_S * 1e3, "ms",
-                                                                absolute=True),
+                    "/".join(figure_text(v * 1e3, 2, lag_aim) for v in tau), lag_aim,
                     tuple(v * 1e3 for v in tau)))
     rows.append(Row("position RMS error [mm] x/y/z",
                     "/".join(f"{v * 1e3:.2f}" for v in rms_est)))
     rows.append(Row("raw QTM RMS error [mm] x/y/z",
                     "/".join(f"{v * 1e3:.2f}" for v in rms_raw)))
     ratio = float(np.mean(rms_raw / rms_est))
-    rows.append(Row("noise reduction raw/estimate", f"{ratio:.1f}x", Aim(">", 1, "x"),
-                    (ratio,)))
+    noise_aim = Aim(">", 1, "x")
+    rows.append(Row("noise reduction raw/estimate", f"{figure_text(ratio, 1, noise_aim)}x",
+                    noise_aim, (ratio,)))
     err_norm_clean = np.linalg.norm(err, axis=1)
 
     # ---- gaps
@@ -211,7 +212,8 @@ def evaluate(seed: int, duration: float) -> tuple[list[Row], dict]:
     p99_out = float(np.quantile(err_o, 0.99))
     gate = filt_o.gates["qtm_position"]
     rows.append(Row("outliers: position error p99 clean / with 1 % outliers [mm]",
-                    f"{p99_clean * 1e3:.2f} / {p99_out * 1e3:.2f} ({p99_out / p99_clean:.2f}x)",
+                    f"{p99_clean * 1e3:.2f} / {p99_out * 1e3:.2f} "
+                    f"({figure_text(p99_out / p99_clean, 2, Aim('<=', 1.2))}x)",
                     Aim("<=", 1.2, "x"), (p99_out / p99_clean,)))
     rows.append(Row("outliers injected / rejected by the QTM position gate / resets",
                     f"{int(outlier.sum())} / {gate.rejected} / {gate.resets}"))
@@ -236,9 +238,11 @@ def evaluate(seed: int, duration: float) -> tuple[list[Row], dict]:
     rows.append(Row("bias+tilt: offset error first below 0.01 m/s^2 after",
                     f"{converged_s:.1f} s" if math.isfinite(converged_s) else "never"))
     median20, p95_20 = float(np.median(after20)), float(np.quantile(after20, 0.95))
+    offset_aim = Aim("<=", 0.01, "m/s^2")
     rows.append(Row("bias+tilt: offset error after 20 s, median / p95 [m/s^2]",
-                    f"{median20:.4f} / {p95_20:.4f}", Aim("<=", 0.01, "m/s^2"),
-                    (median20, p95_20)))
+                    f"{figure_text(median20, 4, offset_aim)} / "
+                    f"{figure_text(p95_20, 4, offset_aim)}",
+                    offset_aim, (median20, p95_20)))
     curve_c, n_c = gap_experiment(log_b, both=False)
     t_c, hit_c = time_to(curve_c)
     rows.append(Row(f"bias+tilt (a) QTM gap, IMU on: time to 20 mm ({n_c} gaps)",

@@ -182,3 +182,11 @@ def test_taskspace_plot_without_values_above_the_scale_is_not_marked_clipped():
         assert "yaw +0.00 rad" in fig._suptitle.get_text()
     finally:
         plt.close(fig)
+
+
+def test_filter_eval_prints_enough_digits_to_show_a_narrow_miss(monkeypatch):
+    """A p95 of 0.01004 against <= 0.01 must not print as 0.0100 beside its NO."""
+    fe = load_benchmark("filter_eval")
+    aim = Aim("<=", 0.01, "m/s^2")
+    assert fe.figure_text(0.01004, 4, aim) == "0.01004"
+    assert fe.figure_text(0.0073, 4, aim) == "0.0073"
