@@ -184,7 +184,7 @@ def test_taskspace_plot_without_values_above_the_scale_is_not_marked_clipped():
         plt.close(fig)
 
 
-def test_filter_eval_prints_enough_digits_to_show_a_narrow_miss(monkeypatch):
+def test_filter_eval_prints_enough_digits_to_show_a_narrow_miss():
     """A p95 of 0.01004 against <= 0.01 must not print as 0.0100 beside its NO."""
     fe = load_benchmark("filter_eval")
     aim = Aim("<=", 0.01, "m/s^2")
