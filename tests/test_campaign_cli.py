@@ -24,10 +24,12 @@ def campaign(*args, timeout=60):
 
 
 @pytest.mark.parametrize(("args", "message"), [
-    (["--runs", "0"], "--runs must be at least 1, got 0"),
-    (["--runs", "3", "--jobs", "-1"], "--jobs must be at least 1, got -1"),
-    (["--runs", "3", "--jobs", "0"], "--jobs must be at least 1, got 0"),
-    (["--runs", "3", "--seconds", "0"], "--seconds must be a positive number"),
+    (["--runs", "0"], "argument --runs: must be a whole number >= 1, got '0'"),
+    (["--runs", "many"], "argument --runs: must be a whole number >= 1, got 'many'"),
+    (["--runs", "3", "--jobs", "-1"], "argument --jobs: must be a whole number >= 1, got '-1'"),
+    (["--runs", "3", "--jobs", "0"], "argument --jobs: must be a whole number >= 1, got '0'"),
+    (["--runs", "3", "--seconds", "0"], "argument --seconds: must be a number > 0, got '0'"),
+    (["--runs", "3", "--seed", "-2"], "argument --seed: must be a whole number >= 0, got '-2'"),
     (["--runs", "3", "--scenario", "windy"],
      "--scenario windy: unknown scenario (known: calm, paper, rated, tracking-gaps, imu-loss, "
      "robot-stall"),

@@ -93,14 +93,14 @@ def _gap_lengths_s(faults: QtmFaults, seconds: float, seed: int = 3) -> np.ndarr
 
 
 def test_qtm_gaps_with_a_range_have_lengths_spread_over_it():
-    lengths = _gap_lengths_s(QtmFaults(gap_probability=0.0005, gap_s_range=(0.05, 0.4)), 240.0)
+    lengths = _gap_lengths_s(QtmFaults(gap_probability=0.001, gap_s_range=(0.05, 0.4)), 100.0)
     assert lengths.size >= 15
     assert lengths.min() >= 0.05 - 0.004 and lengths.max() <= 0.4 + 0.004
     assert lengths.min() < 0.15 and lengths.max() > 0.3      # spread, not one length
 
 
 def test_qtm_gaps_without_a_range_keep_their_fixed_length():
-    lengths = _gap_lengths_s(QtmFaults(gap_probability=0.0005, gap_s=0.1), 120.0)
+    lengths = _gap_lengths_s(QtmFaults(gap_probability=0.001, gap_s=0.1), 40.0)
     assert lengths.size >= 5 and np.allclose(lengths, 0.1, atol=0.0045)
 
 

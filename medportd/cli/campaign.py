@@ -21,53 +21,38 @@ def _default_jobs() -> int:
 
 
 def add_arguments(parser) -> None:
+    from medportd.cli.args import non_negative_int, positive_float, positive_int
     from medportd.sim.scenarios import DEFAULT_SCENARIO, SCENARIOS
 
-    parser.add_argument("--runs", type=int, required=True, metavar="N",
+    parser.add_argument("--runs", type=positive_int, required=True, metavar="N",
                         help="number of simulated catches")
-    parser.add_argument("--seed", type=int, metavar="S",
+    parser.add_argument("--seed", type=non_negative_int, metavar="S",
                         help="seed of the first run; the others follow S+1, S+2, ... "
                              "(default: sim.seed)")
-    parser.add_argument("--jobs", type=int, default=None, metavar="J",
+    parser.add_argument("--jobs", type=positive_int, default=None, metavar="J",
                         help="local worker processes (default: the CPUs this process may use)")
     parser.add_argument("--scenario", default=DEFAULT_SCENARIO, metavar="NAME",
                         help=f"simulated conditions: {', '.join(SCENARIOS)} "
                              f"(default {DEFAULT_SCENARIO})")
     parser.add_argument("--method", choices=("predictive", "direct"), default="predictive",
                         help="predictive (default) or the paper's direct baseline")
-    parser.add_argument("--seconds", type=float, default=None, metavar="S",
+    parser.add_argument("--seconds", type=positive_float, default=None, metavar="S",
                         help="simulated length of each run (default: the simulator's)")
     parser.add_argument("--json", action="store_true", help="print the aggregate as JSON")
     parser.add_argument("--scheduler", metavar="ADDRESS",
                         help="run on the Dask distributed scheduler at ADDRESS (e.g. "
                              "tcp://10.0.0.5:8786; needs the [cluster] extra)")
-    parser.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
+    parser.add_argument("--connect-timeout", type=positive_float, default=10.0, metavar="S",
                         help="how long to wait for the --scheduler to answer (default 10 s)")
 
 
-def _check_arguments(args) -> None:
-    from medportd.sim.campaign import CampaignError
-
-    if args.runs < 1:
-        raise CampaignError(f"--runs must be at least 1, got {args.runs}")
-    if args.jobs is not None and args.jobs < 1:
-        raise CampaignError(f"--jobs must be at least 1, got {args.jobs}")
-    if args.seed is not None and args.seed < 0:
-        raise CampaignError(f"--seed must be 0 or more, got {args.seed}")
-    if args.seconds is not None and not (args.seconds > 0 and args.seconds < float("inf")):
-        raise CampaignError(f"--seconds must be a positive number of seconds, got {args.seconds}")
-    if not (args.connect_timeout > 0 and args.connect_timeout < float("inf")):
-        raise CampaignError(f"--connect-timeout must be a positive number of seconds, got "
-                            f"{args.connect_timeout}")
-
-
 def run(args, config) -> int:
+    from medportd.cli.args import config_overrides
     from medportd.sim import campaign
     from medportd.sim.scenarios import SCENARIOS, scenario_config
 
-    _check_arguments(args)
-    overrides = [*getattr(args, "overrides", []), *getattr(args, "sub_overrides", [])]
-    config = scenario_config(config, args.scenario, overrides)
+    # the --set overrides are already in `config`; applied again after the scenario they win
+    config = scenario_config(config, args.scenario, config_overrides(args))
     first_seed = config.sim.seed if args.seed is None else args.seed
     seeds = campaign.campaign_seeds(first_seed, args.runs)
     jobs = min(args.jobs or _default_jobs(), args.runs)
