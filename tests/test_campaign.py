@@ -91,6 +91,11 @@ class FakeRun:
                                    (("x", 8.0), ("y", 3.0), ("z", 5.0))} if synced else None),
             "yaw_error_deg": _percentiles(rng, 1.0) if synced else None,
             "lag_ms": round(float(rng.uniform(0, 6)), 2) if synced else None,
+            "capture_delta": ({"x_mm": round(float(rng.normal(0, 10)), 3),
+                               "y_mm": round(float(rng.normal(0, 4)), 3),
+                               "z_mm": round(float(rng.uniform(-40, -5)), 3),
+                               "roll_deg": 0.5, "pitch_deg": 0.2, "yaw_deg": 1.0}
+                              if outcome in ("caught", "missed") else None),
             "tick": {"compute_us": {"p50": 300.0}, "overruns": 0}, "gc_collections": 0,
         }
 
@@ -107,7 +112,7 @@ def _row(outcome, reason=None, catch_time=None, y=None):
                                        for axis in "xyz"}
     return {"outcome": outcome, "abort_reason": reason, "catch_time_s": catch_time,
             "max_force_n": 1.0, "tracking_error_mm": tracking, "yaw_error_deg": None,
-            "lag_ms": None}
+            "lag_ms": None, "capture_delta": None}
 
 
 def test_summary_counts_outcomes_reasons_and_names_the_seeds_not_caught():
@@ -171,6 +176,10 @@ def test_details_aggregate_yaw_lag_and_force():
     assert extra["max_force_n"] == max(r["max_force_n"] for r in records.values())
     assert extra["yaw_error_deg"]["max"] == max(r["yaw_error_deg"]["max"]
                                                 for r in records.values() if r["yaw_error_deg"])
+    closed = [r["capture_delta"] for r in records.values() if r["capture_delta"]]
+    assert extra["capture_mm"]["closed"] == len(closed) > 0
+    assert extra["capture_mm"]["z_min"] == min(c["z_mm"] for c in closed)
+    assert extra["capture_mm"]["y_abs_max"] == max(abs(c["y_mm"]) for c in closed)
 
 
 # ---- local executor ---------------------------------------------------------------------------

@@ -97,8 +97,15 @@ def format_report(summary: dict, extra: dict) -> str:
     yaw = extra["yaw_error_deg"]
     lines.append(f"yaw error [deg]: median p50 {_fmt(yaw['p50'], '.2f')}, p99 of p99s "
                  f"{_fmt(yaw['p99'], '.2f')}, max {_fmt(yaw['max'], '.2f')}")
-    lines.append(f"lag TCP behind aircraft [ms]: median {_fmt(extra['lag_ms']['p50'], '.1f')}, "
-                 f"max {_fmt(extra['lag_ms']['max'], '.1f')}")
+    lag = extra["lag_ms"]
+    lines.append(f"lag TCP behind aircraft [ms]: median {_fmt(lag['p50'], '.1f')}, p99 "
+                 f"{_fmt(lag['p99'], '.1f')}, max {_fmt(lag['max'], '.1f')}")
+    capture = extra["capture_mm"]
+    if capture["closed"]:
+        lines.append(f"where the jaws met the fuselage ({capture['closed']} runs), TCP - catch "
+                     f"point [mm]: |x| <= {capture['x_abs_max']:.1f}, |y| <= "
+                     f"{capture['y_abs_max']:.1f}, z {capture['z_min']:.1f} ... "
+                     f"{capture['z_max']:.1f} (tolerance +-60, +-20, -45 ... 0)")
     catch = summary["catch_time_s"]
     lines.append(f"catch time [s]: p50 {_fmt(catch['p50'], '.2f')}, p99 {_fmt(catch['p99'], '.2f')}"
                  f"; largest force on the fuselage {_fmt(extra['max_force_n'], '.1f')} N")

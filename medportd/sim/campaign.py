@@ -49,7 +49,7 @@ AXES = ("x", "y", "z")
 Z95 = 1.959963984540054
 # What a worker keeps of a run's report (the rest stays in the worker).
 SLIM_KEYS = ("outcome", "abort_reason", "catch_time_s", "max_force_n", "tracking_error_mm",
-             "yaw_error_deg", "lag_ms")
+             "yaw_error_deg", "lag_ms", "capture_delta")
 
 RunFunction = Callable[[int], dict]
 
@@ -150,14 +150,26 @@ def summarize(records: Mapping[int, dict]) -> dict:
 
 def details(records: Mapping[int, dict]) -> dict:
     """Figures beyond the `--json` contract, for the readable report and the benchmark:
-    yaw error (as the tracking error), lag {p50, max} and the largest force over all runs."""
+    yaw error (merged like the tracking error), lag {p50, p99, max} over the runs' lags, the
+    largest force, and the pose error where the jaws met the fuselage (`capture_delta`, TCP
+    minus catch point, gripper frame) over the runs that closed the jaws: the largest |x|, |y|
+    and the range of z [mm] (null when no run closed them)."""
     rows = [records[seed] for seed in sorted(records)]
     lags = [row["lag_ms"] for row in rows if row.get("lag_ms") is not None]
     forces = [row["max_force_n"] for row in rows if row.get("max_force_n") is not None]
+    captures = [row["capture_delta"] for row in rows if row.get("capture_delta")]
     return {
         "yaw_error_deg": _merge_percentiles((row.get("yaw_error_deg") for row in rows), 3),
-        "lag_ms": {"p50": _round(_percentile(lags, 50), 2), "max": _round(max(lags, default=None), 2)},
+        "lag_ms": {"p50": _round(_percentile(lags, 50), 2),
+                   "p99": _round(_percentile(lags, 99), 2),
+                   "max": _round(max(lags, default=None), 2)},
         "max_force_n": _round(max(forces, default=None), 2),
+        "capture_mm": {
+            "closed": len(captures),
+            "x_abs_max": _round(max((abs(c["x_mm"]) for c in captures), default=None), 3),
+            "y_abs_max": _round(max((abs(c["y_mm"]) for c in captures), default=None), 3),
+            "z_min": _round(min((c["z_mm"] for c in captures), default=None), 3),
+            "z_max": _round(max((c["z_mm"] for c in captures), default=None), 3)},
     }
 
 
