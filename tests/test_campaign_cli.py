@@ -45,3 +45,20 @@ def test_bad_arguments_are_one_line_and_exit_2(args, message):
     assert result.stderr.count("\n") == 1, result.stderr
     assert message.format(port=port) in result.stderr
     assert "Traceback" not in result.stderr and result.stdout == ""
+
+
+def test_the_readable_report_shows_every_figure_of_the_aggregate():
+    from medportd.cli.campaign import format_report
+    from medportd.sim import campaign as campaign_module
+    from test_campaign import FakeRun
+
+    records = {seed: campaign_module.slim(FakeRun()(seed)) for seed in range(1, 41)}
+    summary = campaign_module.summarize(records)
+    text = format_report(summary, campaign_module.details(records))
+    lo, hi = summary["success_ci95"]
+    assert f"caught   {summary['caught']:6d}" in text
+    assert f"95 % Wilson interval {100 * lo:.1f} ... {100 * hi:.1f} %" in text
+    for reason, count in summary["abort_reasons"].items():
+        assert f"{count:6d}  {reason}" in text
+    assert f"{summary['tracking_error_mm']['y']['p99']:11.1f}" in text
+    assert "not caught: seeds " + ", ".join(map(str, summary["seeds"][:20])) in text

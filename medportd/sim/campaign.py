@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 import multiprocessing
+import signal
 import sys
 import time
 import uuid
@@ -226,7 +227,10 @@ _worker_run: RunFunction | None = None
 
 
 def _install(run: RunFunction) -> None:
+    """Worker start-up: keep the run function; leave Ctrl-C to the parent (which cancels what
+    is queued and waits for the runs under way), so a worker never dies mid-run of it."""
     global _worker_run
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     _worker_run = run
 
 
