@@ -11,6 +11,17 @@ source may drop out alone and the cycle goes on. Inputs are plain arrays: QTM po
 world (QTM) frame and R_world<-body (3, 3); IMU body rates p q r [rad/s] and body specific force
 [m/s^2] (+g on z when level at rest).
 
+Sample age (beyond the paper): a sample reaches the tick some milliseconds after it was captured
+(QTM ~6 ms to the datagram, the IMU modem < 4 ms, plus the wait for the tick). Pass its age at the
+tick, `tick(now_s, qtm=..., qtm_age_s=..., imu=..., imu_age_s=...)` (from
+`medportd.estimation.sample_age.SampleAge`), and the correction lands on the present: the
+position stage measures x - tau v + tau^2/2 a of the current state (`PositionStage.
+correct_position`), the QTM attitude is carried forward by tau along the current body rates
+(one Euler-derivative step). The IMU's rates and specific force are random walks in the model
+(no angular acceleration or jerk state), so their expected value tau ago is the current one:
+their age only dates the health ages. An age of 0 (the default) is the paper's filter. Ages are
+clamped to [0, MAX_SAMPLE_AGE_S]; health ages count from the capture.
+
 The estimate at the tick time (after the corrections, before the prediction) is `filt.estimate`;
 `filt.predict(horizon_s, out)` extrapolates it `horizon_s` ahead with covariance: position,
 velocity and acceleration with the position stage's model (constant acceleration plus white
@@ -59,6 +70,7 @@ class HealthFlag(enum.IntFlag):
 
 
 MAX_TICK_GAP_S = 1.0
+MAX_SAMPLE_AGE_S = 0.2     # older samples are compensated as if this old
 
 # Plain ints for the tick (no enum objects built per tick).
 _NOT_INITIALIZED = int(HealthFlag.NOT_INITIALIZED)
@@ -207,10 +219,14 @@ class TwoStageFilter:
 
     # -- the tick -------------------------------------------------------------------------------
 
-    def tick(self, now_s: float, qtm=None, imu=None) -> None:
+    def tick(self, now_s: float, qtm=None, imu=None, qtm_age_s: float = 0.0,
+             imu_age_s: float = 0.0) -> None:
         """One filter cycle at tick time `now_s` [s]. `qtm`: (position_m (3,), rotation (3, 3))
-        or None; `imu`: (gyro_radps (3,), accel_mps2 (3,)) or None. Never raises on bad
-        samples (non-finite ones are dropped and counted)."""
+        or None; `imu`: (gyro_radps (3,), accel_mps2 (3,)) or None; `qtm_age_s`, `imu_age_s`:
+        how long before `now_s` each sample was captured [s] (module docstring). Never raises
+        on bad samples (non-finite ones are dropped and counted)."""
+        qtm_age_s = _clamp_age(qtm_age_s)
+        imu_age_s = _clamp_age(imu_age_s)
         health = self.health
         health.ticks += 1
         flags = 0
@@ -238,36 +254,38 @@ class TwoStageFilter:
         # ---- stage 1: attitude
         if qtm is not None:
             euler_from_rotation(qtm_rotation, self._euler)
+            if qtm_age_s > 0.0 and att.initialized:
+                _advance_euler(att.x, qtm_age_s, self._euler)
         if att.initialized:
             if imu is not None:
                 verdict = att.correct_gyro(gyro)
                 if verdict == GateVerdict.REJECT:
                     flags |= _IMU_REJECTED
                 else:
-                    self._last_imu_gyro = now_s
+                    self._last_imu_gyro = now_s - imu_age_s
             if qtm is not None:
                 verdict = att.correct_attitude(self._euler)
                 if verdict == GateVerdict.REJECT:
                     flags |= _QTM_REJECTED
                 else:
-                    self._last_qtm_att = now_s
+                    self._last_qtm_att = now_s - qtm_age_s
         elif qtm is not None and _finite(self._euler) and _finite(qtm_position):
             att.initialize(self._euler, gyro if imu is not None and _finite(gyro) else None)
-            self._last_qtm_att = now_s
+            self._last_qtm_att = now_s - qtm_age_s
             if imu is not None:
-                self._last_imu_gyro = now_s
+                self._last_imu_gyro = now_s - imu_age_s
 
         # ---- stage 2: position
         if pos.initialized:
             if qtm is not None:
-                verdict = pos.correct_position(qtm_position)
+                verdict = pos.correct_position(qtm_position, qtm_age_s)
                 if verdict == GateVerdict.REJECT:
                     flags |= _QTM_REJECTED
                 else:
-                    self._last_qtm_pos = now_s
+                    self._last_qtm_pos = now_s - qtm_age_s
         elif qtm is not None and att.initialized and _finite(qtm_position):
             pos.initialize(qtm_position)
-            self._last_qtm_pos = now_s
+            self._last_qtm_pos = now_s - qtm_age_s
         if imu is not None:
             if pos.initialized and att.initialized:
                 _rotate(att.x, accel, self._acc_world)
@@ -275,7 +293,7 @@ class TwoStageFilter:
                 if verdict == GateVerdict.REJECT:
                     flags |= _IMU_REJECTED
                 else:
-                    self._last_imu_acc = now_s
+                    self._last_imu_acc = now_s - imu_age_s
             else:
                 health.imu_before_init += 1
 
@@ -369,6 +387,29 @@ class TwoStageFilter:
             ecov[axis, 0] = row[3]
             ecov[axis, 1] = row[4]
             ecov[axis, 2] = row[5]
+
+
+def _clamp_age(age_s) -> float:
+    """A sample age [s] in [0, MAX_SAMPLE_AGE_S]; NaN and negative ages count as 0."""
+    age = float(age_s)
+    if not age > 0.0:
+        return 0.0
+    return age if age < MAX_SAMPLE_AGE_S else MAX_SAMPLE_AGE_S
+
+
+def _advance_euler(x1: list, dt: float, euler: list) -> None:
+    """Carry Z-Y-X angles (3 floats, in place) forward by dt [s] along the body rates x1[0:3],
+    with the Euler-derivative relation at the stage-1 angles x1[3:6] (one Euler step; dt is a
+    few ms)."""
+    p, q, r = x1[0], x1[1], x1[2]
+    sr, cr = math.sin(x1[3]), math.cos(x1[3])
+    cp = math.cos(x1[4])
+    if cp < 1e-6:
+        return                       # gimbal lock: leave the measurement as it is
+    tp = math.sin(x1[4]) / cp
+    euler[0] += dt * (p + sr * tp * q + cr * tp * r)
+    euler[1] += dt * (cr * q - sr * r)
+    euler[2] += dt * (sr * q + cr * r) / cp
 
 
 def _finite(v) -> bool:

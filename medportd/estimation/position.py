@@ -124,18 +124,48 @@ class PositionStage:
 
     # -- corrections ----------------------------------------------------------------------------
 
-    def correct_position(self, position_m) -> GateVerdict:
-        """Fuse one QTM position (3,) [m], world frame. Gated as one 3-vector."""
+    def correct_position(self, position_m, age_s: float = 0.0) -> GateVerdict:
+        """Fuse one QTM position (3,) [m], world frame, captured `age_s` [s] before the state's
+        time. Gated as one 3-vector.
+
+        A sample of age tau measures the position tau ago; under the stage's own
+        constant-acceleration model that is x - tau v + tau^2/2 a of the current state, so the
+        measurement row is H = (tau^2/2, -tau, 1, 0) in (a, v, x, off) and the correction
+        lands on the present, not tau in the past (the retrodiction's process noise,
+        q tau^5 / 20, is added to the measurement variance)."""
         y, s, r = self._y, self._s, self.r_position
         d2 = 0.0
-        for axis in range(3):
-            yi = float(position_m[axis]) - self.x[axis][X]
-            si = self.P[axis][7] + r
-            y[axis] = yi
-            s[axis] = si
-            d2 += yi * yi / si
+        if age_s > 0.0:
+            h_a = 0.5 * age_s * age_s
+            h_v = -age_s
+            r += self.jerk_psd * age_s ** 5 / 20.0
+            for axis in range(3):
+                xa, P = self.x[axis], self.P[axis]
+                yi = float(position_m[axis]) - (xa[X] + h_v * xa[V] + h_a * xa[A])
+                aa, av, ax, ao, vv, vx, vo, xx, xo, oo = P
+                ph1 = av * h_a + vv * h_v + vx
+                ph2 = ax * h_a + vx * h_v + xx
+                si = h_a * (aa * h_a + av * h_v + ax) + h_v * ph1 + ph2 + r
+                y[axis] = yi
+                s[axis] = si
+                d2 += yi * yi / si
+        else:
+            for axis in range(3):
+                yi = float(position_m[axis]) - self.x[axis][X]
+                si = self.P[axis][7] + r
+                y[axis] = yi
+                s[axis] = si
+                d2 += yi * yi / si
         verdict = self.position_gate.judge(d2)
         if verdict == GateVerdict.ACCEPT:
+            if age_s > 0.0:
+                for axis in range(3):
+                    P = self.P[axis]
+                    aa, av, ax, ao, vv, vx, vo, xx, xo, oo = P
+                    _update_axis(self.x[axis], P, aa * h_a + av * h_v + ax,
+                                 av * h_a + vv * h_v + vx, ax * h_a + vx * h_v + xx,
+                                 ao * h_a + vo * h_v + xo, s[axis], y[axis])
+                return verdict
             for axis in range(3):
                 P = self.P[axis]
                 _update_axis(self.x[axis], P, P[2], P[5], P[7], P[8], s[axis], y[axis])
