@@ -1,0 +1,177 @@
+"""Sample age: capture times in host time from sensor timestamps, and the filter compensating
+each sample's age (the simulators' latencies and clock offsets, lockstep over real sockets)."""
+
+from __future__ import annotations
+
+import array
+import dataclasses
+import fcntl
+import termios
+import time
+
+import numpy as np
+import pytest
+
+from medportd.config import Config, FilterConfig
+from medportd.devices.imu import ImuReader
+from medportd.devices.qtm import QtmClient
+from medportd.estimation.filter import TwoStageFilter
+from medportd.estimation.position import PositionStage
+from medportd.estimation.gate import Gate
+from medportd.estimation.sample_age import SampleAge
+from medportd.sim.aircraft import HoverAircraft
+from medportd.sim.imu_modem import ImuModem
+from medportd.sim.qtm_server import QtmServer
+
+PERIOD_S = 0.004
+HOST_EPOCH_NS = 5_000_000_000
+
+
+def test_capture_time_is_timestamp_plus_the_fastest_offset_minus_the_latency():
+    age = SampleAge(latency_s=0.006)
+    offset_ns = 123_456_789_000                  # host clock minus sensor clock
+    rng = np.random.default_rng(4)
+    for k in range(1, 2000):
+        capture_ns = k * 4_000_000
+        wait_ns = int(rng.uniform(0, 4e6))       # waits for the tick: 0 ... 4 ms
+        rx_ns = capture_ns + offset_ns + 6_000_000 + wait_ns
+        timestamp_us = capture_ns // 1000
+        estimated = age.capture_time_ns(timestamp_us, rx_ns) - offset_ns
+        if k > 300:                              # the window has seen a fast one
+            assert 0 <= estimated - capture_ns < 200_000      # its wait, out of 0 ... 4 ms
+    assert age.age_s(timestamp_us, rx_ns, rx_ns) == pytest.approx(0.006 + wait_ns * 1e-9,
+                                                                   abs=5e-5)
+
+
+def test_a_clock_jump_back_restarts_and_a_jump_forward_takes_over_at_once():
+    age = SampleAge(latency_s=0.0, window_s=2.0, reset_s=0.25)
+    for k in range(1, 100):
+        age.capture_time_ns(k * 4000, 10_000_000_000 + k * 4_000_000)
+    assert age.offset_ns == 10_000_000_000
+    # the sensor clock restarts at 0 (QTM frame-number reset, an aircraft reboot)
+    age.capture_time_ns(4000, 10_000_000_000 + 100 * 4_000_000)
+    assert age.restarts == 1
+    assert age.capture_ns == 10_000_000_000 + 100 * 4_000_000
+    # the sensor clock jumps forward by 1 s: the lower difference wins at once
+    age.capture_time_ns(1_008_000, 10_000_000_000 + 101 * 4_000_000)
+    assert age.capture_ns == 10_000_000_000 + 101 * 4_000_000
+    assert age.age_s(1_008_000, 10_404_000_000, 10_405_000_000) == pytest.approx(0.001)
+
+
+def test_drift_is_followed_within_the_window():
+    age = SampleAge(latency_s=0.0, window_s=2.0)
+    drift = -50e-6                              # the sensor clock runs 50 ppm slow
+    for k in range(1, 10_000):                  # 40 s
+        t_ns = k * 4_000_000
+        timestamp_us = int(t_ns * (1 + drift)) // 1000
+        captured = age.capture_time_ns(timestamp_us, t_ns)
+    assert abs(captured - t_ns) < 2.0 * 1e9 * 50e-6 + 2000   # window x drift
+
+
+def test_age_zero_is_the_papers_filter_and_an_aged_sample_corrects_the_present():
+    """With H = (tau^2/2, -tau, 1, 0), a position measured tau ago pulls the estimate toward
+    where the target is now: a target moving at 1 m/s, measured 10 ms ago, is 10 mm ahead."""
+    def stage():
+        s = PositionStage(position_sigma_m=5e-3, accel_sigma_mps2=3e-2, jerk_psd=30.0,
+                          offset_psd=1e-4, gravity_mps2=9.81, initial_velocity_sigma_mps=1.5,
+                          initial_accel_sigma_mps2=5.0, initial_offset_sigma_mps2=0.5,
+                          position_gate=Gate("p", 1e9, 10), accel_gate=Gate("a", 1e9, 10))
+        s.initialize([0.0, 0.0, 0.0])
+        return s
+    fresh, aged = stage(), stage()
+    for s, age in ((fresh, 0.0), (aged, 0.010)):
+        for k in range(1, 400):
+            t = k * PERIOD_S
+            s.predict(PERIOD_S)
+            s.correct_position([t - age, 0.0, 0.0], age)       # truth x = t (1 m/s)
+    t = 399 * PERIOD_S
+    assert fresh.x[0][2] == pytest.approx(t, abs=1e-4)
+    assert aged.x[0][2] == pytest.approx(t, abs=1e-4)          # compensated: no lag
+    assert aged.x[0][1] == pytest.approx(1.0, abs=1e-3)
+
+
+def _wait_bytes(fd: int, outstanding: int) -> None:
+    waiting = array.array("i", [0])
+    for _ in range(2000):
+        fcntl.ioctl(fd, termios.FIONREAD, waiting, True)
+        if waiting[0] >= outstanding:
+            return
+        time.sleep(0.0002)
+
+
+def _lag_ms(estimate: np.ndarray, truth: np.ndarray, velocity: np.ndarray) -> float:
+    """The delay tau of est(t) ~ truth(t - tau) ~ truth - tau v, by least squares [ms]."""
+    error = estimate - truth
+    return float(-np.sum(error * velocity) / np.sum(velocity * velocity)) * 1e3
+
+
+def test_compensating_the_sample_age_removes_the_sensor_lag_in_lockstep():
+    """QTM (6 ms latency, its own clock) and the IMU modem (3 ms, aircraft clock with drift)
+    over real sockets and a pty in lockstep; the same samples feed a filter told each
+    sample's age and one that is not. Seeded and deterministic."""
+    config = Config()
+    aircraft = HoverAircraft(seed=7)
+    server = QtmServer.from_config(config.sim.qtm, aircraft, port=0, realtime=False, seed=7)
+    modem = ImuModem.from_config(config.sim.imu, aircraft, realtime=False, seed=7)
+    server.start()
+    modem.start()
+    now_ns = [HOST_EPOCH_NS]
+    clock = lambda: now_ns[0]                                   # noqa: E731
+    qtm = QtmClient(dataclasses.replace(config.devices.qtm, host="127.0.0.1",
+                                        port=server.port), clock_ns=clock)
+    imu = ImuReader(dataclasses.replace(config.devices.imu, port=modem.url), clock_ns=clock)
+    compensated = TwoStageFilter(FilterConfig(), PERIOD_S)
+    plain = TwoStageFilter(FilterConfig(), PERIOD_S)
+    qtm_age = SampleAge(config.devices.qtm.latency_s)
+    imu_age = SampleAge(config.devices.imu.latency_s)
+    n = 1500
+    est = {"compensated": np.zeros((n, 3)), "plain": np.zeros((n, 3))}
+    ages = []
+    try:
+        qtm.open()
+        imu.open()
+        for _ in range(500):
+            if server.streaming_count:
+                break
+            time.sleep(0.002)
+        for k in range(1, n + 1):
+            t = k * PERIOD_S
+            now_ns[0] = HOST_EPOCH_NS + k * 4_000_000
+            server.step_to(t)
+            modem.step_to(t)
+            _wait_bytes(imu.fileno(), modem.counters.bytes_written - imu.counters.bytes)
+            pose = qtm.poll()
+            sample = imu.poll()
+            q = a = None
+            qa = ia = 0.0
+            if pose is not None and pose.tracked:
+                q = (pose.position_m, pose.rotation)
+                qa = qtm_age.age_s(pose.timestamp_us, pose.rx_ns, now_ns[0])
+                ages.append(qa)
+            if sample is not None:
+                a = (sample.gyro_radps, sample.accel_mps2)
+                ia = imu_age.age_s(sample.timestamp_us, sample.rx_ns, now_ns[0])
+            compensated.tick(t, q, a, qtm_age_s=qa, imu_age_s=ia)
+            plain.tick(t, q, a)
+            est["compensated"][k - 1] = compensated.estimate.position_m
+            est["plain"][k - 1] = plain.estimate.position_m
+    finally:
+        qtm.close()
+        imu.close()
+        server.close()
+        modem.close()
+    t = np.arange(1, n + 1) * PERIOD_S
+    truth = aircraft.sample(t)
+    steady = slice(250, n)                                      # after the first second
+    lag = {name: _lag_ms(e[steady], truth["position_m"][steady], truth["velocity_mps"][steady])
+           for name, e in est.items()}
+    # a QTM frame captured at 4k ms leaves at 4k + 6 ms and is read at the tick 4k + 8 ms
+    assert 7.0 <= lag["plain"] <= 9.5
+    assert abs(lag["compensated"]) <= 3.0
+    assert lag["compensated"] < lag["plain"] - 5.0
+    # what the estimator can see: the configured latency (the 2 ms wait for the tick is common
+    # to every frame, so the window minimum absorbs it: commission latency_s as capture-to-read)
+    assert np.median(ages) == pytest.approx(config.devices.qtm.latency_s, abs=2e-4)
+    rms = {name: float(np.sqrt(np.mean((e[steady] - truth["position_m"][steady]) ** 2)))
+           for name, e in est.items()}
+    assert rms["compensated"] < rms["plain"]
