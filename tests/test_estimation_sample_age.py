@@ -175,3 +175,38 @@ def test_compensating_the_sample_age_removes_the_sensor_lag_in_lockstep():
     rms = {name: float(np.sqrt(np.mean((e[steady] - truth["position_m"][steady]) ** 2)))
            for name, e in est.items()}
     assert rms["compensated"] < rms["plain"]
+
+
+def test_aged_ticks_and_the_age_estimate_allocate_nothing_in_steady_state():
+    import tracemalloc
+    n = 2500
+    t = np.arange(n) * PERIOD_S
+    from medportd.sim.aircraft import ideal_sensor_log
+    log = ideal_sensor_log(HoverAircraft(seed=5), t, np.random.default_rng(5))
+    qtm = [(log["qtm_position_m"][i], log["qtm_rotation"][i]) for i in range(n)]
+    imu = [(log["gyro_radps"][i], log["accel_mps2"][i]) for i in range(n)]
+    times = [float(x) for x in t]
+    stamps = [int(x * 1e6) for x in times]
+    rx = [HOST_EPOCH_NS + int(x * 1e9) + 8_000_000 for x in times]
+    filt = TwoStageFilter(FilterConfig(), PERIOD_S)
+    age = SampleAge(0.006)
+
+    def run(a, b):
+        for i in range(a, b):
+            qa = age.age_s(stamps[i], rx[i], rx[i])
+            filt.tick(times[i], qtm[i] if i % 50 else None, imu[i] if i % 70 else None,
+                      qtm_age_s=qa, imu_age_s=0.003)
+
+    run(0, 500)
+    tracemalloc.start()
+    try:
+        run(500, 600)
+        base, _ = tracemalloc.get_traced_memory()
+        tracemalloc.reset_peak()
+        run(600, n)
+        current, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert current - base < 2048, f"memory grew by {current - base} bytes over 1900 ticks"
+    assert peak - base < 2048, f"peak {peak - base} bytes above the steady state"
+    assert filt.initialized
