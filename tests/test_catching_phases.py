@@ -1,0 +1,575 @@
+"""The catch state machine, transition by transition, with scripted inputs (catch_rig.Rig)."""
+
+from __future__ import annotations
+
+import dataclasses
+import gc
+import math
+import tracemalloc
+
+import numpy as np
+import pytest
+
+from catch_rig import PERIOD_S, Rig, hover, ready_inputs
+from medportd.catching.phases import (REASON_IK_FAILED, REASON_JAWS_MISSED,
+                                      REASON_JAWS_NOT_OPEN, REASON_LEFT_T,
+                                      REASON_QTM_NOT_MEASURING, REASON_SETPOINT_REFUSED,
+                                      REASON_WINDOW_LOST, REASON_HOLD_LOST, GripperRequest,
+                                      MotionRequest, Phase)
+from medportd.config import Config
+
+TRACKING_LOST = "tracking lost longer than 0.308 s"
+
+
+def armed_rig(**kwargs) -> Rig:
+    rig = Rig(aircraft=kwargs.pop("aircraft", hover()), **kwargs)
+    assert rig.arm() is None
+    return rig
+
+
+def synced_rig(**kwargs) -> Rig:
+    """A rig in SYNC whose F_t is kept low (wide covariance), so it stays in SYNC."""
+    rig = armed_rig(**kwargs)
+    rig.inputs.catch_position_cov[:] = np.eye(3) * 0.05 ** 2
+    rig.run_until(Phase.SYNC)
+    rig.run(20)
+    assert rig.machine.phase == Phase.SYNC
+    return rig
+
+
+def capturing_rig(**kwargs) -> Rig:
+    rig = armed_rig(**kwargs)
+    rig.run_until(Phase.CAPTURE)
+    return rig
+
+
+# ---- arming ---------------------------------------------------------------------------------
+
+def test_disarmed_commands_nothing_and_still_computes_f_t():
+    rig = Rig(aircraft=hover())
+    rig.run(30)
+    assert set(rig.phases) == {Phase.DISARMED}
+    assert all(c[1] == MotionRequest.IDLE and c[2] == GripperRequest.NONE for c in rig.commands)
+    assert rig.machine.f_t >= 0.0
+
+
+@pytest.mark.parametrize("field,value,reason", [
+    ("not_ready", "controller not in REMOTE mode", "controller not in REMOTE mode"),
+    ("not_ready", "servo off (ROBOT_STATUS drives_powered 0)",
+     "servo off (ROBOT_STATUS drives_powered 0)"),
+    ("qtm_measuring", False, REASON_QTM_NOT_MEASURING),
+    ("robot_fault", "protective stop (safety laser scanner)",
+     "robot fault: protective stop (safety laser scanner)"),
+    ("gripper_fault", "LINK_LOST", "gripper fault: LINK_LOST"),
+    ("jaw_position", 0.5, REASON_JAWS_NOT_OPEN),
+    ("gripper_holding", True, REASON_JAWS_NOT_OPEN),
+])
+def test_arm_is_refused_with_the_reason(field, value, reason):
+    rig = Rig()
+    setattr(rig.inputs, field, value)
+    assert rig.arm() == reason
+    assert rig.machine.phase == Phase.DISARMED
+
+
+def test_arm_passes_the_station_not_ready_reason_verbatim_before_anything_else():
+    rig = Rig()
+    rig.inputs.not_ready = "ROBOT_STATUS: alarm 4321 active"
+    rig.inputs.qtm_measuring = False
+    rig.inputs.robot_fault = "link fault"
+    assert rig.arm() == "ROBOT_STATUS: alarm 4321 active"
+
+
+def test_arm_twice_is_refused():
+    rig = armed_rig()
+    assert rig.arm() == "already armed (ARMED)"
+
+
+def test_protective_stop_never_arms_while_it_holds():
+    rig = Rig()
+    rig.inputs.robot_fault = "protective stop"
+    for _ in range(5):
+        assert rig.arm() == "robot fault: protective stop"
+        rig.run(10)
+    assert set(rig.phases) == {Phase.DISARMED}
+    rig.inputs.robot_fault = None
+    assert rig.arm() is None
+
+
+# ---- ARMED: P_T0 --------------------------------------------------------------------------
+
+def test_armed_waits_at_the_configured_point_without_an_estimate():
+    rig = Rig()
+    rig.inputs.estimate_valid = False
+    assert rig.arm() is None
+    rig.run(5)
+    assert rig.machine.phase == Phase.ARMED
+    t, motion, gripper, target, velocity, accel, ff = rig.commands[-1]
+    assert motion == MotionRequest.TRACK and not ff
+    np.testing.assert_allclose(target, Config().catch.wait_position_m)
+    np.testing.assert_allclose(velocity, 0.0)
+
+
+def test_armed_waits_below_where_the_predicted_trajectory_enters_t():
+    config = Config()
+    # Outside T (x > 0.9), flying toward -x at 0.5 m/s, 1.6 m high.
+    rig = armed_rig(aircraft=lambda t: ((1.5 - 0.5 * t, 0.1, 1.6), (-0.5, 0.0, 0.0),
+                                        (0.0, 0.0, 0.0)))
+    rig.run(3)
+    assert rig.machine.phase == Phase.ARMED
+    target = rig.commands[-1][3]
+    inset = config.catch.wait_inset_m
+    x_entry = config.catch.task_space.x_m[1] - inset
+    np.testing.assert_allclose(target, (x_entry, 0.1, 1.6 - config.catch.sync_offset_m),
+                               atol=1e-12)
+    np.testing.assert_allclose(rig.machine.p_t0_m, target)
+
+
+def test_armed_enters_sync_when_the_aircraft_enters_t():
+    rig = armed_rig(aircraft=lambda t: ((1.0 - 0.5 * t, 0.0, 1.6), (-0.5, 0.0, 0.0),
+                                        (0.0, 0.0, 0.0)))
+    rig.inputs.catch_position_cov[:] = np.eye(3) * 0.05 ** 2      # keep F_t low
+    rig.run_until(Phase.SYNC)
+    x_at_sync = rig.inputs.catch_position_m[0]
+    assert 0.895 <= x_at_sync <= 0.9
+
+
+# ---- SYNC --------------------------------------------------------------------------------
+
+def test_sync_follows_the_catch_point_below_with_feed_forward():
+    rig = synced_rig()
+    t, motion, gripper, target, velocity, accel, ff = rig.commands[-1]
+    p, v, a = rig.aircraft(t)
+    assert motion == MotionRequest.TRACK and ff
+    np.testing.assert_allclose(target, np.array(p) - (0, 0, Config().catch.sync_offset_m))
+    np.testing.assert_allclose(velocity, v)
+    np.testing.assert_allclose(accel, a)
+
+
+def test_direct_method_passes_no_feed_forward():
+    rig = synced_rig(feed_forward=False)
+    assert not rig.commands[-1][6]
+    assert rig.commands[-1][1] == MotionRequest.TRACK
+
+
+def test_sync_tracks_the_aircraft_yaw():
+    rig = synced_rig()
+    rig.inputs.yaw_rad = 0.3
+    rig.inputs.yaw_rate_radps = 0.1
+    rig.tick()
+    assert rig.machine.command.target_yaw_rad == 0.3
+    assert rig.machine.command.target_yaw_rate_radps == 0.1
+
+
+def test_sync_goes_back_to_armed_when_the_aircraft_leaves_t():
+    rig = synced_rig()
+    rig.aircraft = lambda t: ((1.2, 0.0, 1.6), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    rig.tick()
+    assert rig.machine.phase == Phase.ARMED
+    assert rig.machine.abort_reason is None
+
+
+def test_capture_starts_only_after_f_t_held_above_the_threshold():
+    config = Config()
+    rig = armed_rig()
+    rig.inputs.catch_position_cov[:] = np.eye(3) * 0.05 ** 2
+    rig.run_until(Phase.SYNC)
+    rig.run(200)
+    assert rig.machine.phase == Phase.SYNC and rig.machine.f_t < config.catch.f_t_threshold
+    rig.inputs.catch_position_cov[:] = np.eye(3) * 0.002 ** 2
+    ticks_above = 0
+    for _ in range(100):
+        rig.tick()
+        if rig.machine.phase == Phase.CAPTURE:
+            break
+        ticks_above = ticks_above + 1 if rig.machine.f_t >= config.catch.f_t_threshold else 0
+    assert rig.machine.phase == Phase.CAPTURE
+    assert ticks_above == config.catch.f_t_hold_ticks - 1
+
+
+# ---- CAPTURE, DECELERATE, HOLD ---------------------------------------------------------------
+
+def test_capture_rises_then_closes_at_the_planned_moment_then_decelerates_and_holds():
+    config = Config().catch
+    rig = capturing_rig()
+    rig.auto_grip = True
+    t0 = rig.t - PERIOD_S
+    rig.run_until(Phase.DECELERATE, 400)
+    closes = [c for c in rig.commands if c[2] == GripperRequest.CLOSE]
+    assert len(closes) == 1
+    t_close = closes[0][0]
+    planned = t0 + config.capture_rise_s + config.robot_latency_s
+    assert planned - 1e-9 <= t_close <= planned + PERIOD_S + 1e-9
+    # At the close the target sits at the grip aim: catch point - grip offset + the Δz middle.
+    p, _, _ = rig.aircraft(t_close)
+    target = closes[0][3]
+    z_mid = 0.5 * sum(config.tolerance_z_m)
+    assert target[2] == pytest.approx(p[2] - config.grip_offset_m - z_mid, abs=1e-9)
+    # The rise is smooth: the vertical target velocity never jumps by more than 0.2 m/s/tick.
+    vz = [c[4][2] for c in rig.commands if c[0] >= t0]
+    assert max(abs(b - a) for a, b in zip(vz, vz[1:])) < 0.2
+    rig.run_until(Phase.HOLD, 500)
+    rig.tick()
+    assert rig.commands[-1][1] == MotionRequest.IDLE
+    assert rig.machine.abort_reason is None
+
+
+def test_every_phase_is_reached():
+    # The aircraft approaches from outside T (x > 0.9) and slows into a hover.
+    def approach(t):
+        if t < 1.0:
+            return (1.2 - 0.5 * t + 0.25 * t * t, 0.0, 1.6), (-0.5 + 0.5 * t, 0.0, 0.0), \
+                (0.5, 0.0, 0.0)
+        return (0.95, 0.0, 1.6), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    rig = Rig(aircraft=lambda t: approach(t - 0.1))
+    rig.inputs.catch_position_cov[:] = np.eye(3) * 0.05 ** 2
+    rig.run(25)
+    assert rig.arm() is None
+    rig.run(2)
+    assert rig.machine.phase == Phase.ARMED
+    rig.aircraft = hover()
+    rig.run_until(Phase.SYNC)
+    rig.inputs.catch_position_cov[:] = np.eye(3) * 0.002 ** 2
+    rig.run_until(Phase.CAPTURE)
+    rig.auto_grip = True
+    rig.run_until(Phase.HOLD, 800)
+    rig.machine.request_abort("medportctl abort")
+    rig.run(5)
+    rig.inputs.robot_fault = "link fault"
+    rig.run(2)
+    assert set(rig.phases) == set(Phase)
+
+
+# ---- aborts, one per cause ------------------------------------------------------------------
+
+def _abort_reason_after(rig: Rig, ticks: int = 1) -> str:
+    rig.run(ticks)
+    assert rig.machine.phase == Phase.ABORT, rig.machine.phase
+    assert rig.machine.last_fault is not None and rig.machine.last_fault[1] == \
+        rig.machine.abort_reason
+    return rig.machine.abort_reason
+
+
+def test_tracking_lost_longer_than_the_gap_aborts_and_shorter_does_not():
+    rig = synced_rig()
+    rig.inputs.tracking_age_s = 0.300
+    rig.run(5)
+    assert rig.machine.phase == Phase.SYNC
+    rig.inputs.tracking_age_s = 0.309
+    assert _abort_reason_after(rig) == TRACKING_LOST
+
+
+def test_invalid_estimate_in_sync_is_tracking_lost():
+    rig = synced_rig()
+    rig.inputs.estimate_valid = False
+    assert _abort_reason_after(rig) == TRACKING_LOST
+
+
+def test_qtm_not_measuring_in_sync_has_its_own_reason():
+    rig = synced_rig()
+    rig.inputs.qtm_measuring = False
+    assert _abort_reason_after(rig) == REASON_QTM_NOT_MEASURING
+
+
+def test_qtm_not_measuring_in_armed_does_not_sync_and_does_not_abort():
+    rig = armed_rig()
+    rig.inputs.qtm_measuring = False
+    rig.run(50)
+    assert set(rig.phases) == {Phase.ARMED}
+
+
+def test_tracking_lost_during_capture_aborts():
+    rig = capturing_rig()
+    rig.inputs.tracking_age_s = 0.4
+    assert _abort_reason_after(rig) == TRACKING_LOST
+
+
+def test_aircraft_leaving_t_during_capture_aborts():
+    rig = capturing_rig()
+    rig.aircraft = lambda t: ((0.6, 0.6, 1.6), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    assert _abort_reason_after(rig) == REASON_LEFT_T
+
+
+@pytest.mark.parametrize("make", [armed_rig, synced_rig, capturing_rig])
+def test_ik_failure_aborts(make):
+    rig = make()
+    rig.inputs.ik_failed = True
+    assert _abort_reason_after(rig) == REASON_IK_FAILED
+
+
+@pytest.mark.parametrize("make", [armed_rig, synced_rig, capturing_rig])
+def test_refused_setpoint_aborts(make):
+    rig = make()
+    rig.inputs.setpoint_refused = True
+    assert _abort_reason_after(rig) == REASON_SETPOINT_REFUSED
+
+
+def test_gripper_fault_aborts():
+    rig = synced_rig()
+    rig.inputs.gripper_fault = "LINK_LOST"
+    assert _abort_reason_after(rig) == "gripper fault: LINK_LOST"
+
+
+def test_medportctl_abort_aborts_with_its_reason():
+    rig = synced_rig()
+    rig.machine.request_abort("medportctl abort")
+    assert _abort_reason_after(rig) == "medportctl abort"
+
+
+def test_abort_request_while_disarmed_is_ignored():
+    rig = Rig()
+    rig.inputs.estimate_valid = False
+    rig.machine.request_abort("medportctl abort")
+    rig.run(3)
+    assert set(rig.phases) == {Phase.DISARMED}
+    assert rig.arm() is None
+    rig.run(3)
+    assert rig.machine.phase == Phase.ARMED
+
+
+def test_overrun_streak_at_the_limit_aborts_below_it_does_not():
+    limit = Config().catch.max_overrun_streak
+    rig = synced_rig()
+    rig.inputs.overrun_streak = limit - 1
+    rig.run(3)
+    assert rig.machine.phase == Phase.SYNC
+    rig.inputs.overrun_streak = limit
+    assert _abort_reason_after(rig) == f"overrun streak of {limit} ticks"
+
+
+@pytest.mark.parametrize("fault", ["link fault: LINK_LOST", "stall streak: 12 cycles",
+                                   "DEMO_MODE (feedback not following)",
+                                   "protective stop", "alarm 4321"])
+def test_robot_fault_ends_in_fault_latched_until_a_new_arm(fault):
+    rig = synced_rig()
+    rig.inputs.robot_fault = fault
+    rig.tick()
+    assert rig.machine.phase == Phase.FAULT
+    assert rig.machine.abort_reason == f"robot fault: {fault}"
+    assert rig.commands[-1][1] == MotionRequest.STOP
+    assert rig.commands[-1][2] == GripperRequest.OPEN      # nothing held
+    t_fault = rig.machine.last_fault[0]
+    rig.inputs.robot_fault = None                 # the controller flag clears ...
+    rig.run(50)
+    assert rig.machine.phase == Phase.FAULT       # ... the fault stays latched
+    assert rig.machine.last_fault == (t_fault, f"robot fault: {fault}")
+    assert rig.arm() is None
+    assert rig.machine.last_fault is None and rig.machine.abort_reason is None
+    assert rig.machine.phase == Phase.ARMED
+
+
+def test_arm_from_fault_is_refused_while_the_robot_fault_holds():
+    rig = synced_rig()
+    rig.inputs.robot_fault = "protective stop"
+    rig.tick()
+    assert rig.arm() == "robot fault: protective stop"
+    assert rig.machine.phase == Phase.FAULT
+
+
+def test_robot_fault_while_disarmed_is_latched():
+    rig = Rig()
+    rig.run(3)
+    rig.inputs.robot_fault = "alarm 4321"
+    rig.run(3)
+    assert rig.machine.last_fault[1] == "robot fault: alarm 4321"
+    assert rig.machine.last_fault[0] == pytest.approx(3 * PERIOD_S)
+    rig.inputs.robot_fault = None
+    rig.run(3)
+    assert rig.machine.last_fault[1] == "robot fault: alarm 4321"
+    assert rig.arm() is None and rig.machine.last_fault is None
+
+
+def test_robot_fault_during_abort_ends_in_fault():
+    rig = synced_rig()
+    rig.machine.request_abort("medportctl abort")
+    rig.tick()
+    rig.inputs.robot_fault = "link fault"
+    rig.tick()
+    assert rig.machine.phase == Phase.FAULT
+
+
+def test_jaws_closing_without_holding_aborts_and_opens():
+    rig = capturing_rig()
+    for _ in range(200):
+        rig.tick()
+        if rig.machine.gripper_commanded == GripperRequest.CLOSE:
+            break
+    assert rig.machine.phase == Phase.CAPTURE
+    rig.inputs.jaw_position = 0.1                 # closed on nothing
+    assert _abort_reason_after(rig) == REASON_JAWS_MISSED
+    assert rig.commands[-1][2] == GripperRequest.OPEN
+
+
+def test_no_hold_reported_in_time_aborts():
+    rig = capturing_rig()
+    rig.inputs.jaw_position = 0.35                # stuck at the fuselage, never holding
+    for _ in range(300):
+        rig.tick()
+        if rig.machine.phase == Phase.ABORT:
+            break
+    assert rig.machine.abort_reason == REASON_JAWS_MISSED
+
+
+def test_capture_window_lost_when_f_t_falls_before_the_close():
+    config = Config().catch
+    rig = capturing_rig()
+    rig.inputs.catch_position_cov[:] = np.eye(3) * 0.2 ** 2      # F_t collapses
+    for _ in range(300):
+        rig.tick()
+        if rig.machine.phase == Phase.ABORT:
+            break
+    assert rig.machine.abort_reason == REASON_WINDOW_LOST
+    assert not any(c[2] == GripperRequest.CLOSE for c in rig.commands)
+    t_abort = rig.machine.last_fault[0]
+    t_capture = next(c[0] for c, ph in zip(rig.commands, rig.phases) if ph == Phase.CAPTURE)
+    assert t_abort == pytest.approx(t_capture + config.capture_rise_s + config.robot_latency_s
+                                    + config.close_wait_s, abs=2 * PERIOD_S)
+
+
+def test_losing_the_hold_during_deceleration_aborts_without_opening():
+    rig = capturing_rig(aircraft=hover(amplitude=(0.03, 0.02, 0.0), omega=3.0))
+    rig.auto_grip = True
+    rig.run_until(Phase.DECELERATE, 400)
+    rig.auto_grip = False
+    rig.inputs.gripper_holding = False
+    assert _abort_reason_after(rig) == REASON_HOLD_LOST
+
+
+# ---- ABORT: stop, retreat, disarm ---------------------------------------------------------
+
+def test_abort_stops_then_retreats_to_p_t0_then_disarms():
+    config = Config().catch
+    rig = synced_rig()
+    rig.machine.request_abort("medportctl abort")
+    rig.tick()
+    assert rig.commands[-1][1] == MotionRequest.STOP
+    assert rig.commands[-1][2] == GripperRequest.OPEN
+    rig.run_until(Phase.DISARMED, 3000)
+    motions = [c[1] for c, ph in zip(rig.commands, rig.phases) if ph == Phase.ABORT]
+    first_track = motions.index(MotionRequest.TRACK)
+    assert set(motions[:first_track]) == {MotionRequest.STOP}
+    assert set(motions[first_track:]) == {MotionRequest.TRACK}
+    speeds = [np.linalg.norm(c[4]) for c, ph in zip(rig.commands, rig.phases)
+              if ph == Phase.ABORT and c[1] == MotionRequest.TRACK]
+    assert max(speeds) <= config.retreat_speed_mps + 1e-9
+    np.testing.assert_allclose(rig.inputs.tcp_position_m, rig.machine.p_t0_m,
+                               atol=config.retreat_tolerance_m)
+    assert rig.commands[-1][1] == MotionRequest.IDLE
+    assert rig.machine.abort_reason == "medportctl abort"     # kept for status
+    opens = [c for c in rig.commands if c[2] == GripperRequest.OPEN]
+    assert len(opens) == 1
+
+
+def test_abort_with_the_aircraft_held_does_not_open_or_retreat():
+    rig = capturing_rig()
+    rig.auto_grip = True
+    rig.run_until(Phase.HOLD, 800)
+    rig.machine.request_abort("medportctl abort")
+    rig.run_until(Phase.DISARMED, 500)
+    aborting = [c for c, ph in zip(rig.commands, rig.phases) if ph == Phase.ABORT]
+    assert aborting and all(c[1] == MotionRequest.STOP for c in aborting)
+    assert not any(c[2] == GripperRequest.OPEN for c in rig.commands)
+
+
+def test_a_failure_during_the_retreat_stops_and_disarms():
+    rig = synced_rig()
+    rig.machine.request_abort("medportctl abort")
+    for _ in range(500):
+        rig.tick()
+        if rig.commands[-1][1] == MotionRequest.TRACK:
+            break
+    rig.inputs.ik_failed = True
+    rig.tick()
+    assert rig.commands[-1][1] == MotionRequest.STOP
+    rig.run_until(Phase.DISARMED, 500)
+    assert rig.machine.abort_reason == "medportctl abort"
+
+
+# ---- DECELERATE respects the force limits ----------------------------------------------------
+
+@pytest.mark.parametrize("seed", range(6))
+def test_deceleration_profile_keeps_the_force_on_the_fuselage_inside_the_limits(seed):
+    config = Config().catch
+    rng = np.random.default_rng(seed)
+    velocity = rng.uniform(-0.6, 0.6, 3)
+    velocity[2] *= 0.5
+    yaw = rng.uniform(-0.5, 0.5)
+
+    def aircraft(t):
+        return ((0.6 + velocity[0] * (t - 1.0), velocity[1] * (t - 1.0),
+                 1.55 + velocity[2] * (t - 1.0)), tuple(velocity), (0.0, 0.0, 0.0))
+    rig = armed_rig(aircraft=aircraft)
+    rig.t = 1.0 - 0.5
+    rig.inputs.yaw_rad = yaw
+    rig.inputs.tcp_yaw_rad = yaw
+    rig.auto_grip = True
+    rig.run_until(Phase.HOLD, 1500)
+    decel = [c for c, ph in zip(rig.commands, rig.phases) if ph == Phase.DECELERATE]
+    assert len(decel) > 5
+    m, u, f = config.aircraft_mass_kg, config.force_use_fraction, config.weight_carried_fraction
+    c, s = math.cos(yaw), math.sin(yaw)
+    for _, _, _, target, vel, acc, ff in decel[1:]:
+        assert ff
+        gx = c * acc[0] + s * acc[1]
+        gy = -s * acc[0] + c * acc[1]
+        forces = (m * abs(gx), m * abs(gy), m * abs(acc[2] + f * 9.80665))
+        for force, limit in zip(forces, config.max_force_n):
+            assert force <= u * limit + 1e-6
+    # At rest inside T at the end (the tick that entered HOLD commanded the profile's end).
+    final = next(c for c, ph in zip(rig.commands, rig.phases) if ph == Phase.HOLD)
+    np.testing.assert_allclose(final[4], 0.0, atol=1e-9)
+    assert rig.machine.task_space.contains(*final[3])
+
+
+# ---- no allocation in steady state --------------------------------------------------------
+
+def test_steady_state_step_allocates_nothing():
+    rig = synced_rig()
+    machine, inputs = rig.machine, rig.inputs
+    motion = hover()
+    collections = [0]
+
+    def count(phase, info):
+        if phase == "start":
+            collections[0] += 1
+    t = rig.t
+    for _ in range(500):                       # warm-up
+        inputs.now_s = t
+        t += PERIOD_S
+        machine.step(inputs)
+    was_enabled = gc.isenabled()
+    gc.collect()
+    gc.freeze()
+    gc.enable()
+    gc.callbacks.append(count)
+    try:
+        tracemalloc.start()
+        before = tracemalloc.take_snapshot()
+        for _ in range(2500):
+            inputs.now_s = t
+            p, v, a = motion(t)
+            inputs.catch_position_m[0] = p[0]
+            t += PERIOD_S
+            machine.step(inputs)
+        after = tracemalloc.take_snapshot()
+        tracemalloc.stop()
+    finally:
+        gc.callbacks.remove(count)
+        gc.unfreeze()
+        if not was_enabled:
+            gc.disable()
+    assert machine.phase == Phase.SYNC
+    assert collections[0] == 0
+    growth = sum(stat.size_diff for stat in after.compare_to(before, "filename")
+                 if "tracemalloc" not in stat.traceback[0].filename)
+    assert growth < 4096, f"memory grew by {growth} bytes over 2,500 steps"
+
+
+def test_config_keys_reach_the_machine():
+    config = Config()
+    catch = dataclasses.replace(config.catch, f_t_hold_ticks=1, sync_offset_m=0.2)
+    rig = Rig(config=dataclasses.replace(config, catch=catch), aircraft=hover())
+    rig.inputs.catch_position_cov[:] = np.eye(3) * 0.05 ** 2
+    assert rig.arm() is None
+    rig.run_until(Phase.SYNC)
+    t, _, _, target, _, _, _ = rig.commands[-1]
+    assert target[2] == pytest.approx(rig.aircraft(t)[0][2] - 0.2)
