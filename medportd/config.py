@@ -156,6 +156,11 @@ class QtmConfig:
     reconnect_interval_s: float = setting(1.0, "pause between reconnection attempts after the "
                                           "link is lost (attempts never block a tick)", unit="s",
                                           lo=0.01, hi=60.0)
+    latency_s: float = setting(
+        0.006, "known capture-to-read latency of a QTM frame, from commissioning (the shortest "
+        "seen; it cannot be measured without a shared clock): the sample's age is this plus "
+        "how much later than the fastest frame of the last seconds it arrived "
+        "(medportd.estimation.sample_age)", unit="s", lo=0.0, hi=1.0)
     world_axes: tuple[str, str, str] = setting(
         ("+x", "+y", "+z"), "world x, y, z as signed QTM global axes (QTM set up with another "
         "AxisUpwards, e.g. [+x, -z, +y] for Y up)", length=3, choices=AXIS_CHOICES)
@@ -182,6 +187,10 @@ class ImuConfig:
                                 hi=1 << 20)
     reopen_interval_s: float = setting(0.5, "pause between attempts to reopen a vanished port",
                                        unit="s", lo=0.01, hi=60.0)
+    latency_s: float = setting(
+        0.003, "known sampling-to-read latency of an IMU frame, from commissioning (the "
+        "shortest seen; the paper's modem: < 4 ms) (medportd.estimation.sample_age)", unit="s",
+        lo=0.0, hi=1.0)
 
     def check(self):
         return _axes_check("body_axes", self.body_axes)
@@ -421,9 +430,144 @@ class TaskSpaceConfig:
                 for name in ("x_m", "y_m", "z_m") if getattr(self, name)[0] >= getattr(self, name)[1]]
 
 
+_DEG = math.pi / 180.0
+_GRAVITY_MPS2 = 9.80665
+
+
 @section
 class CatchConfig:
+    """The catch state machine (medportd.catching): phases, F_t, tolerances, deceleration.
+
+    Tolerances are in the gripper frame (x along the fuselage, y lateral, z up; DESIGN.md §2,
+    source paper §2.3.5); the sign convention of each Δ is in the README ("The catch")."""
     task_space: TaskSpaceConfig = setting(TaskSpaceConfig, "task space T (station frame)")
+    catch_point_body_m: tuple[float, float, float] = setting(
+        (0.0, 0.0, 0.0), "the catch point in the aircraft body frame: where the closed jaws hold "
+        "the fuselage, relative to the QTM rigid body's origin", unit="m", length=3, lo=-2.0,
+        hi=2.0)
+    robot_latency_s: float = setting(
+        0.04, "setpoint-to-TCP dead time the catch inputs are predicted across (source paper: "
+        "40 ms)", unit="s", lo=0.0, hi=1.0)
+    wait_position_m: tuple[float, float, float] = setting(
+        (0.6, 0.0, 1.45), "TCP waiting point in ARMED while there is no estimate (inside T)",
+        unit="m", length=3, lo=-5.0, hi=5.0)
+    wait_inset_m: float = setting(
+        0.05, "P_T0 (the waiting point on the predicted trajectory) keeps this far inside T's "
+        "faces", unit="m", lo=0.0, hi=1.0)
+    entry_horizon_s: float = setting(
+        2.0, "how far ahead along the estimated velocity P_T0 looks for the entry into T",
+        unit="s", lo=0.0, hi=60.0)
+    sync_offset_m: float = setting(
+        0.12, "SYNC: the TCP follows this far below the catch point (the open jaws clear the "
+        "fuselage)", unit="m", lo=0.0, hi=1.0)
+    grip_offset_m: float = setting(
+        0.0, "the TCP's distance below the catch point when the fuselage sits in the closed "
+        "jaws (Δz = 0)", unit="m", lo=-0.5, hi=0.5)
+    capture_rise_s: float = setting(
+        0.25, "CAPTURE: duration of the jerk-limited (quintic) rise from the sync offset to the "
+        "grip height", unit="s", lo=0.02, hi=5.0)
+    f_t_threshold: float = setting(
+        0.9, "CAPTURE starts when F_t stays at or above this", lo=0.0, hi=1.0)
+    f_t_hold_ticks: int = setting(5, "... for this many consecutive ticks", lo=1, hi=100000)
+    f_t_close_threshold: float = setting(
+        0.5, "the jaws close at the planned moment only if F_t (for the remaining time to "
+        "contact) is at or above this", lo=0.0, hi=1.0)
+    close_wait_s: float = setting(
+        0.1, "how long past the planned moment the jaws may wait for F_t to recover before the "
+        "capture aborts", unit="s", lo=0.0, hi=5.0)
+    tolerance_x_m: tuple[float, float] = setting(
+        (-0.06, 0.06), "Δx tolerance along the fuselage (source paper: ±60 mm)", unit="m",
+        lo=-1.0, hi=1.0)
+    tolerance_y_m: tuple[float, float] = setting(
+        (-0.02, 0.02), "Δy tolerance, lateral (source paper: ±20 mm)", unit="m", lo=-1.0,
+        hi=1.0)
+    tolerance_z_m: tuple[float, float] = setting(
+        (-0.045, 0.0), "Δz tolerance, up (source paper: -45...0 mm)", unit="m", lo=-1.0,
+        hi=1.0)
+    tolerance_roll_rad: tuple[float, float] = setting(
+        (-20 * _DEG, 20 * _DEG), "Δroll tolerance (source paper: ±20 deg)", unit="rad",
+        lo=-math.pi, hi=math.pi)
+    tolerance_pitch_rad: tuple[float, float] = setting(
+        (-5 * _DEG, 5 * _DEG), "Δpitch tolerance (source paper: ±5 deg)", unit="rad",
+        lo=-math.pi, hi=math.pi)
+    tolerance_yaw_rad: tuple[float, float] = setting(
+        (-10 * _DEG, 10 * _DEG), "Δyaw tolerance (source paper: ±10 deg)", unit="rad",
+        lo=-math.pi, hi=math.pi)
+    tracking_sigma_m: float = setting(
+        0.003, "F_t: 1 sigma per axis of the TCP's following error at contact beyond the "
+        "current tracking error (servo noise, unmodelled lag)", unit="m", lo=0.0, hi=1.0)
+    max_tracking_gap_s: float = setting(
+        0.308, "abort when no QTM position was fused for longer than this (source paper: the "
+        "prediction reaches the 20 mm y tolerance after ~308 ms)", unit="s", lo=0.004, hi=10.0)
+    aircraft_mass_kg: float = setting(7.5, "take-off mass (source paper)", unit="kg", lo=0.1,
+                                      hi=100.0)
+    max_force_n: tuple[float, float, float] = setting(
+        (75.0, 37.5, 110.0), "permitted force of the gripper on the fuselage along gripper x "
+        "(longitudinal), y (lateral, radial), z (vertical, radial, carries the weight); the "
+        "paper gives no figures (README)", unit="N", length=3, lo=0.1, hi=10000.0)
+    force_use_fraction: float = setting(
+        0.8, "share of max_force_n the deceleration profile plans with (the rest is for the "
+        "servo's following error)", lo=0.05, hi=1.0)
+    weight_carried_fraction: float = setting(
+        1.0, "share of the aircraft's weight the gripper carries once it holds (1: thrust cut "
+        "at the catch; 0: the aircraft still hovers on its own thrust)", lo=0.0, hi=1.0)
+    max_decel_mps2: float = setting(
+        15.0, "robot side: largest TCP acceleration of the deceleration profile, per axis",
+        unit="m/s^2", lo=0.1, hi=100.0)
+    decel_jerk_mps3: float = setting(
+        150.0, "jerk of the deceleration profile, per axis", unit="m/s^3", lo=1.0, hi=1e5)
+    decel_yaw_accel_radps2: float = setting(
+        5.0, "angular deceleration of the yaw rate after the catch", unit="rad/s^2", lo=0.01,
+        hi=1000.0)
+    decel_yaw_jerk_radps3: float = setting(
+        100.0, "angular jerk of the yaw deceleration", unit="rad/s^3", lo=0.1, hi=1e5)
+    max_overrun_streak: int = setting(
+        5, "abort after this many consecutive overrun ticks", lo=1, hi=100000)
+    gripper_closing_time_s: float = setting(
+        0.15, "full open-to-closed travel time of the jaws (the gripper simulator's figure; "
+        "measure on the gripper)", unit="s", lo=0.001, hi=10.0)
+    gripper_contact_position: float = setting(
+        0.35, "jaw position (1 open, 0 closed) where the jaws meet the fuselage", lo=0.0,
+        hi=1.0)
+    gripper_latency_s: float = setting(
+        0.005, "from the CLOSE command to the jaws moving (serial link and servo)", unit="s",
+        lo=0.0, hi=1.0)
+    jaws_missed_position: float = setting(
+        0.2, "jaws closed past this position without holding: the capture missed", lo=0.0,
+        hi=1.0)
+    grip_confirm_s: float = setting(
+        0.1, "after the planned contact, how long the gripper may take to report holding",
+        unit="s", lo=0.0, hi=5.0)
+    rest_speed_mps: float = setting(
+        0.01, "ABORT: the TCP counts as at rest below this speed", unit="m/s", lo=1e-4, hi=1.0)
+    retreat_speed_mps: float = setting(
+        0.25, "ABORT: peak TCP speed of the retreat to P_T0", unit="m/s", lo=0.01, hi=2.0)
+    retreat_tolerance_m: float = setting(
+        0.02, "ABORT: the retreat is done when the TCP is this close to P_T0", unit="m",
+        lo=1e-4, hi=1.0)
+
+    def check(self):
+        problems = []
+        for name in ("tolerance_x_m", "tolerance_y_m", "tolerance_z_m", "tolerance_roll_rad",
+                     "tolerance_pitch_rad", "tolerance_yaw_rad"):
+            lo, hi = getattr(self, name)
+            if not lo < hi:
+                problems.append((name, "must be (min, max) with min < max"))
+        if self.sync_offset_m <= self.grip_offset_m:
+            problems.append(("sync_offset_m", f"must exceed grip_offset_m "
+                             f"({self.grip_offset_m:g})"))
+        weight_n = self.weight_carried_fraction * self.aircraft_mass_kg * _GRAVITY_MPS2
+        if self.force_use_fraction * self.max_force_n[2] <= weight_n:
+            problems.append(("max_force_n", f"force_use_fraction x z force must exceed the "
+                             f"carried weight ({weight_n:.1f} N)"))
+        if self.jaws_missed_position >= self.gripper_contact_position:
+            problems.append(("jaws_missed_position", "must be below gripper_contact_position"))
+        t = self.task_space
+        inside = all(lo <= p <= hi for p, (lo, hi) in
+                     zip(self.wait_position_m, (t.x_m, t.y_m, t.z_m)))
+        if not inside:
+            problems.append(("wait_position_m", "must lie inside catch.task_space"))
+        return problems
 
 
 # ---- simulated station ----------------------------------------------------------------------
@@ -474,6 +618,9 @@ class SimQtmConfig:
     gap_probability: float = setting(0.0, "chance a detection gap (NaN body) starts", lo=0.0,
                                      hi=1.0)
     gap_s: float = setting(0.1, "length of a detection gap", unit="s", lo=0.0, hi=60.0)
+    gap_s_range: tuple[float, float] | None = setting(
+        None, "each gap's length uniform in [min, max] instead of gap_s (null: gap_s)",
+        unit="s", lo=0.0, hi=60.0)
     drop_probability: float = setting(0.0, "chance a UDP datagram is not sent", lo=0.0, hi=1.0)
     duplicate_probability: float = setting(0.0, "chance a UDP datagram is sent twice", lo=0.0,
                                            hi=1.0)
@@ -483,6 +630,20 @@ class SimQtmConfig:
                               lo=0.0, hi=1.0)
     reset_period_s: float = setting(0.0, "frame number resets to 1 every this long (an RT-from-"
                                     "file loop; 0: never)", unit="s", lo=0.0, hi=1e6)
+    latency_s: float = setting(
+        0.006, "capture-to-datagram latency (Qualisys reports under 6 ms at 160 Hz; 6-7 ms "
+        "were measured at 200 Hz)", unit="s", lo=0.0, hi=1.0)
+    clock_offset_s: float = setting(
+        12.5, "QTM's timestamp clock at the simulation's t = 0 (QTM counts from its measurement "
+        "start: any value; the receiver must not rely on it)", unit="s", lo=0.0, hi=1e6)
+    clock_drift_ppm: float = setting(
+        0.0, "rate error of QTM's timestamp clock against the host's", unit="ppm", lo=-1000.0,
+        hi=1000.0)
+
+    def check(self):
+        if self.gap_s_range is not None and self.gap_s_range[0] > self.gap_s_range[1]:
+            return [("gap_s_range", "must be (min, max) with min <= max")]
+        return []
 
 
 @section
@@ -514,6 +675,15 @@ class SimImuConfig:
     stall_s: float = setting(0.05, "length of a stall", unit="s", lo=0.0, hi=60.0)
     link_path: str | None = setting(None, "keep a symlink to the simulator's pty here (point "
                                     "devices.imu.port at it); null: use the pty path itself")
+    latency_s: float = setting(
+        0.003, "sampling-to-serial latency of the radio modem (the paper: < 4 ms)", unit="s",
+        lo=0.0, hi=1.0)
+    clock_offset_s: float = setting(
+        47.0, "the aircraft clock at the simulation's t = 0 (it runs since the aircraft booted)",
+        unit="s", lo=0.0, hi=4294.0)
+    clock_drift_ppm: float = setting(
+        20.0, "rate error of the aircraft clock against the host's (a crystal's tolerance, "
+        "typically 10-50 ppm)", unit="ppm", lo=-1000.0, hi=1000.0)
 
 
 @section
@@ -533,8 +703,26 @@ class SimRobotConfig:
     servo_dead_time_s: float = setting(
         0.036, "dead time from pos_set to pos_fb (with the 4 ms cycle: the >= 40 ms chain)",
         unit="s", lo=0.0, hi=1.0)
-    servo_lag_s: float = setting(0.004, "first-order lag of pos_fb after the dead time",
+    servo_lag_s: float = setting(0.004, "first-order lag of pos_fb after the dead time: the "
+                                 "servo's following error (v * lag in steady motion)",
                                  unit="s", lo=0.0, hi=1.0)
+    servo_acceleration_radps2: tuple[float, ...] = setting(
+        (12.0, 12.0, 15.0, 25.0, 25.0, 30.0),
+        "joint acceleration the servos reach with no payload (torque limit); Yaskawa publishes "
+        "none: chosen so that maxSpeed is reached in ~0.15-0.2 s (typical of 10 kg arms) and "
+        "the paper's 'up to ~50 ms' extra lag holds for a step to the hover's top speed "
+        "(~1 rad/s) with the gripper as payload", unit="rad/s^2", length=6, lo=0.1, hi=1e9)
+    servo_rated_payload_acceleration_radps2: tuple[float, ...] = setting(
+        (8.0, 8.0, 10.0, 18.0, 18.0, 22.0),
+        "joint acceleration at the rated payload (assumed, as above: ~0.3 s to maxSpeed on "
+        "S/L); between the two, 1/a is linear in the payload mass (rigid-body torque model, "
+        "medportd.sim.yrc_servo)", unit="rad/s^2", length=6, lo=0.1, hi=1e9)
+    rated_payload_kg: float = setting(10.0, "rated payload of the arm (HC10DT P: 10 kg)",
+                                      unit="kg", lo=0.1, hi=1000.0)
+    payload_kg: float = setting(
+        2.0, "payload at the TCP at start: the gripper (the paper gives no mass: assumed); the "
+        "simulated world adds the aircraft (7.5 kg) after a catch with set_payload()",
+        unit="kg", lo=0.0, hi=1000.0)
     speed_feedback: bool = setting(
         True, "speed-feedback registers available (false: vel_fb, acc_* and dbg_* are zero)")
     vel_fb_sign_quirk: bool = setting(
@@ -561,6 +749,14 @@ class SimRobotConfig:
     silent_for_s: float | None = setting(
         None, "how long the silence lasts (null: for good)", unit="s", lo=0.0, hi=1e6)
     status_server: bool = setting(True, "serve ROBOT_STATUS on the status port")
+
+    def check(self):
+        if any(r > e for e, r in zip(self.servo_acceleration_radps2,
+                                     self.servo_rated_payload_acceleration_radps2)):
+            return [("servo_rated_payload_acceleration_radps2",
+                     "must not exceed servo_acceleration_radps2 on any joint (a payload never "
+                     "speeds an axis up)")]
+        return []
 
 
 @section
@@ -792,12 +988,12 @@ def _build_section(cls, node: _Node, prefix: str):
     return instance
 
 
-def _apply_override(root: _Node, override: str):
+def _apply_override(root: _Node, override: str, origin: str = "--set"):
     if "=" not in override:
-        raise ConfigError(f"--set {override}: expected dotted.key=VALUE")
+        raise ConfigError(f"{origin} {override}: expected dotted.key=VALUE")
     dotted, text = override.split("=", 1)
     dotted = dotted.strip()
-    where = f"--set {override}"
+    where = f"{origin} {override}"
     try:
         value = yaml.load(text, Loader=_Loader) if text.strip() else None
     except yaml.YAMLError as exc:
@@ -892,6 +1088,18 @@ def load_config(path: str | os.PathLike, overrides: typing.Sequence[str] = ()) -
         raise ConfigError(f"{path}: the config file is not UTF-8 text") from None
     return parse_config(text, str(path), overrides, base_dir=path.absolute().parent,
                         allow_empty=False)
+
+
+def apply_overrides(config: Config, overrides: typing.Sequence[str],
+                    origin: str = "--set") -> Config:
+    """A copy of `config` with `dotted.key=VALUE` overrides applied and validated like the
+    file's; errors name `origin override: dotted.key` (e.g. `--set sim.x=1: sim.x: ...`)."""
+    if not overrides:
+        return config
+    root = _plain(config_as_dict(config), "(configuration)")
+    for override in overrides:
+        _apply_override(root, override, origin)
+    return _build_section(Config, root, "")
 
 
 def config_as_dict(config) -> dict:
