@@ -953,7 +953,7 @@ def _build_value(tp, node: _Node, key: str, meta):
         if not isinstance(value, str):
             _fail(node, key, f"must be a string, got {_describe(value)}")
         if meta.get("path") and node.base is not None and value and not os.path.isabs(value):
-            value = str(node.base / value)
+            value = os.path.normpath(node.base / value)
     else:  # pragma: no cover - a schema bug, not a config error
         raise TypeError(f"unsupported config type {tp!r} at {key}")
     choices = meta.get("choices")

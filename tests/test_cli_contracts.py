@@ -140,8 +140,7 @@ def test_development_config_serves_medportd_and_medportctl_alike(tmp_path):
                                  "--config", str(dev)], cwd=tmp_path, env=env,
                                 capture_output=True, text=True, timeout=30)
         assert status.returncode == 0, status.stderr
-        assert json.loads(status.stdout)["recorder"] == str(tmp_path / "etc" / ".." / ".dev" /
-                                                            "recorder.bin")
+        assert json.loads(status.stdout)["recorder"] == str(tmp_path / ".dev" / "recorder.bin")
     finally:
         daemon.send_signal(signal.SIGTERM)
         daemon.communicate(timeout=20)

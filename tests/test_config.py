@@ -173,7 +173,7 @@ def test_relative_paths_in_a_file_are_relative_to_the_file(tmp_path, monkeypatch
                     "control:\n  socket: /abs/control.sock\n")
     monkeypatch.chdir("/")
     config = load_config(path, ["control.socket=rel.sock"])
-    assert config.recorder.path == str(tmp_path / "etc" / ".." / "run" / "recorder.bin")
+    assert config.recorder.path == str(tmp_path / "run" / "recorder.bin")
     assert config.recorder.dump_dir == str(tmp_path / "etc" / "flights")
     assert config.control.socket == "rel.sock"           # --set: relative to where you are
     assert load_config(path).control.socket == "/abs/control.sock"

@@ -54,6 +54,14 @@ class ArgumentParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
+def closed_stdout() -> int:
+    """After BrokenPipeError (`medportd taskspace | head`): no traceback, no second error at
+    interpreter exit; exit status 1 as Python's own documentation suggests."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    return 1
+
+
 def fail(prog: str, message: str) -> int:
     """Print the one-line error and return exit status 2."""
     print(f"{prog}: error: {message}", file=sys.stderr)
@@ -102,6 +110,10 @@ def probability(text: str) -> float:
     if not 0.0 <= value <= 1.0:
         raise argparse.ArgumentTypeError(f"must be a probability 0..1, got {text!r}")
     return value
+
+
+def integer(text: str) -> int:
+    return _integer(text, "a whole number")
 
 
 def positive_int(text: str) -> int:

@@ -11,7 +11,8 @@ from __future__ import annotations
 import json
 import sys
 
-from medportd.cli.args import (ArgumentParser, fail, plot_file, positive_float, write_error)
+from medportd.cli.args import (ArgumentParser, closed_stdout, fail, plot_file, positive_float,
+                               write_error)
 from medportd.config import load_config, resolve_config_path
 from medportd.errors import MedportError
 
@@ -113,6 +114,13 @@ def format_status(reply: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    try:
+        return _main(args)
+    except BrokenPipeError:
+        return closed_stdout()
+
+
+def _main(args) -> int:
     try:
         if args.command == "latency":
             return _latency(args)

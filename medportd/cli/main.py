@@ -16,7 +16,8 @@ import argparse
 import importlib
 import sys
 
-from medportd.cli.args import ArgumentParser, add_config_arguments, config_overrides
+from medportd.cli.args import (ArgumentParser, add_config_arguments, closed_stdout,
+                               config_overrides)
 from medportd.config import load_config, resolve_config_path
 from medportd.errors import MedportError
 
@@ -83,6 +84,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:
+        return closed_stdout()
 
 
 if __name__ == "__main__":

@@ -403,7 +403,7 @@ def build_parser() -> argparse.ArgumentParser:
     for key in _FAULT_FLAGS:
         parser.add_argument(f"--{key}", type=types.finite_float,
                             help=f"sim.imu.{key.replace('-', '_')}")
-    parser.add_argument("--burst-max-bytes", type=int, help="sim.imu.burst_max_bytes")
+    parser.add_argument("--burst-max-bytes", type=types.integer, help="sim.imu.burst_max_bytes")
     parser.add_argument("--gyro-bias-radps", type=types.finite_float, nargs=3,
                         help="sim.imu.gyro_bias_radps")
     parser.add_argument("--accel-bias-mps2", type=types.finite_float, nargs=3,

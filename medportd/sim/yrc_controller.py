@@ -771,7 +771,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="fault RNG seed (default sim.seed)")
     p.add_argument("--demo-mode", action="store_true", default=None,
                    help="start-up fails: DEMO_MODE")
-    p.add_argument("--alarm", type=int, metavar="CODE", help="an active alarm from start-up on")
+    p.add_argument("--alarm", type=types.integer, metavar="CODE", help="an active alarm from start-up on")
     p.add_argument("--alarm-after", type=types.finite_float, metavar="S",
                    help="raise an alarm S seconds after the loop starts")
     p.add_argument("--drop", type=types.finite_float, metavar="P",
@@ -786,7 +786,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="length of the silence")
     p.add_argument("--startup-delay", type=types.finite_float, metavar="S",
                    help="StartTrajMode time")
-    p.add_argument("--initial-sequence", type=int, metavar="N", help="u8 sequence at boot")
+    p.add_argument("--initial-sequence", type=types.integer, metavar="N", help="u8 sequence at boot")
     return p
 
 
