@@ -276,7 +276,12 @@ def test_a_worker_lost_mid_campaign_costs_its_runs_a_retry_not_the_campaign(dask
         if killed:
             return
         pids = client.run(os.getpid)
-        busy = [address for address, keys in client.processing().items() if keys]
+        busy = []
+        for _ in range(100):                  # the next task is assigned within moments
+            busy = [address for address, keys in client.processing().items() if keys]
+            if busy:
+                break
+            time.sleep(0.02)
         victim = pids[busy[0]]
         os.kill(victim, signal.SIGKILL)
         killed.append(victim)
