@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from medportd.config import RobotConfig
 from medportd.devices import yrc_codec as codec
 from medportd.devices.yrc_codec import SyncState
-from medportd.devices.yrc_guard import SetpointGuard
+from medportd.devices.yrc_guard import IncrementClamp
 from medportd.hc10 import PULSES_PER_RAD, increment_limits
 from medportd.sim.yrc_lockstep import YrcLockstep
 
@@ -80,7 +80,7 @@ def test_every_command_on_the_wire_is_finite_in_range_and_within_the_limits(link
 @settings(derandomize=True, deadline=None, max_examples=120)
 @given(start=st.lists(st.floats(-1.0, 1.0), min_size=6, max_size=6), seq=targets)
 def test_guard_alone_keeps_finite_range_and_limits_from_any_start(start, seq):
-    g = SetpointGuard(ROBOT.joint_lower_rad, ROBOT.joint_upper_rad, LIMITS)
+    g = IncrementClamp(ROBOT.joint_lower_rad, ROBOT.joint_upper_rad, LIMITS)
     lo, hi = np.array(ROBOT.joint_lower_rad), np.array(ROBOT.joint_upper_rad)
     q0 = lo + (np.array(start) + 1) / 2 * (hi - lo)
     g.rebase(q0, None)
@@ -95,7 +95,7 @@ def test_guard_alone_keeps_finite_range_and_limits_from_any_start(start, seq):
 
 
 def test_guard_brakes_before_a_range_end_at_full_speed():
-    g = SetpointGuard(ROBOT.joint_lower_rad, ROBOT.joint_upper_rad, LIMITS)
+    g = IncrementClamp(ROBOT.joint_lower_rad, ROBOT.joint_upper_rad, LIMITS)
     g.rebase([0.0] * 6, None)
     far = [100.0] * 6                       # far beyond every upper limit
     top = np.array(g.upper_p)
@@ -106,7 +106,7 @@ def test_guard_brakes_before_a_range_end_at_full_speed():
 
 
 def test_nan_target_holds_and_is_counted():
-    g = SetpointGuard(ROBOT.joint_lower_rad, ROBOT.joint_upper_rad, LIMITS)
+    g = IncrementClamp(ROBOT.joint_lower_rad, ROBOT.joint_upper_rad, LIMITS)
     g.rebase([0.1] * 6, None)
     before = list(g.out_rad)
     out = g.next([math.nan] * 6)
@@ -123,7 +123,7 @@ def test_after_a_rebase_anywhere_the_increment_limits_hold_and_the_range_is_rega
         offset, speed, seq):
     """A controller state from STALL extrapolation may sit outside the range and move fast:
     the guard never jumps (INC/ACC hold on every step) and brakes back into the range."""
-    g = SetpointGuard(ROBOT.joint_lower_rad, ROBOT.joint_upper_rad, LIMITS)
+    g = IncrementClamp(ROBOT.joint_lower_rad, ROBOT.joint_upper_rad, LIMITS)
     lo, hi = np.array(ROBOT.joint_lower_rad), np.array(ROBOT.joint_upper_rad)
     start = np.where(np.array(offset) >= 0, hi + np.array(offset), lo + np.array(offset))
     g.rebase(start, speed)
@@ -144,7 +144,7 @@ def test_after_a_rebase_anywhere_the_increment_limits_hold_and_the_range_is_rega
 @settings(derandomize=True, deadline=None, max_examples=60)
 @given(axis=st.integers(0, 5), step=st.floats(-1.5, 1.5).filter(lambda s: abs(s) > 1e-4))
 def test_a_step_target_is_reached_without_overshoot(axis, step):
-    g = SetpointGuard(ROBOT.joint_lower_rad, ROBOT.joint_upper_rad, LIMITS)
+    g = IncrementClamp(ROBOT.joint_lower_rad, ROBOT.joint_upper_rad, LIMITS)
     g.rebase([0.0] * 6, None)
     target = [0.0] * 6
     target[axis] = step
@@ -158,7 +158,7 @@ def test_a_step_target_is_reached_without_overshoot(axis, step):
 @pytest.mark.parametrize("bad", [[10 ** 400] * 6, ["x"] * 6, [1.0] * 3, None, object(),
                                  [[1.0]] * 6, {"a": 1}])
 def test_anything_that_is_not_six_numbers_holds_without_raising(bad):
-    g = SetpointGuard(ROBOT.joint_lower_rad, ROBOT.joint_upper_rad, LIMITS)
+    g = IncrementClamp(ROBOT.joint_lower_rad, ROBOT.joint_upper_rad, LIMITS)
     g.rebase([0.2] * 6, None)
     out = g.next(bad)
     assert out == pytest.approx([g.pos_p[a] / PULSES_PER_RAD[a] for a in range(6)])

@@ -20,16 +20,19 @@ In the tick:
   malformed, duplicate or stale, and returns the newest state (a StateSample, valid until the
   next poll) or None; it never raises. `command(q_setpoint_rad)` sends exactly one command
   answering the newest unanswered state (echoing its msg_sequence and msg_state, code 0,
-  factors from robot.inc_factor / robot.acc_factor) after the last-line guard (SetpointGuard:
-  finite, in range, within INC_MAX / ACC_MAX); it never raises either.
+  factors from robot.inc_factor / robot.acc_factor) through the wire clamp (`IncrementClamp`:
+  finite, in range, within INC_MAX / ACC_MAX of the controller's own trajectory); it never
+  raises either. The clamp is not the last check before write: that is the motion stage's
+  `SetpointValidator` (README, "Safety: who checks what before write").
 
 Health (`health`, `fault`): RUN vs RUN_STALL / RUN_OUT, msg_code, dbg_axs_sync_state all IN_SYNC
 after a grace, link loss, and feedback-follows-command: pos_fb must follow pos_set within
 tolerance + lag * recent speed; the controller's DEMO_MODE (start-up failed; pos_set moves,
 nothing else does) is reported as FEEDBACK_NOT_FOLLOWING, latched.
 
-Stopping: `ramp_command()` (in the tick) brings the velocity to zero with a jerk-limited profile
-and reports when the robot is at rest; `close()` (outside the tick) finishes the ramp itself if
+Stopping: `ramp_command()` (in the tick) brings the velocity to zero with a jerk-limited stop
+planned by the one planner of stops (`motion.brake.JerkLimitedBrake`, in pulses) and reports
+when the robot is at rest; `close()` (outside the tick) finishes the ramp itself if
 needed, sends STOP_RT_MODE and closes everything; idempotent. The stream then just ends.
 
 After any interruption of the stream (RUN_STALL, RUN_OUT, lost states) the guard rebases onto
@@ -52,9 +55,10 @@ from medportd.config import RobotConfig, YrcConfig
 from medportd.devices import yrc_codec as codec
 from medportd.devices.yrc_codec import (POS_CMD, POS_FB, POS_SET, VEL_CMD, MotionResult,
                                         RtMsgState, StateSample)
-from medportd.devices.yrc_guard import SetpointGuard
+from medportd.devices.yrc_guard import IncrementClamp
 from medportd.errors import DeviceError, DeviceTimeout, ProtocolError
 from medportd.hc10 import CYCLE_S, PULSES_PER_RAD, increment_limits, rad_to_pulses
+from medportd.motion.brake import JerkLimitedBrake
 
 JOINTS = 6
 START_HOLD_COMMANDS = 3       # the IDLE trigger and the two INIT cycles: hold the seed
@@ -145,7 +149,7 @@ class YrcClient:
         self.inc_factor = float(robot.inc_factor)
         self.acc_factor = float(robot.acc_factor)
         self.limits = increment_limits(self.inc_factor, self.acc_factor)
-        self.guard = SetpointGuard(robot.joint_lower_rad, robot.joint_upper_rad, self.limits)
+        self.guard = IncrementClamp(robot.joint_lower_rad, robot.joint_upper_rad, self.limits)
         self.counters = YrcCounters()
         self.robot_status: codec.RobotStatus | None = None
         self.status_available = False
@@ -183,7 +187,8 @@ class YrcClient:
         self._follow_bad_since_ns: int | None = None
         self.respond_ns = np.zeros(RESPOND_RING, dtype=np.int64)
         self.respond_count = 0
-        self._ramp = None
+        self._ramp = None                 # the stop's brake while a stop ramp runs
+        self._ramp_history = None         # its last three planned setpoints [pulse]
         self._settled = 0
         self._set_p_prev = [0] * JOINTS
 
@@ -643,67 +648,46 @@ class YrcClient:
         return self.respond_ns[:n].copy()
 
     # ---- stopping -----------------------------------------------------------------------
-    def _plan_ramp(self) -> None:
-        """Jerk-limited velocity ramp from the current increment/acceleration to zero: a cubic
-        Hermite v(tau), v(0) = v0, v'(0) = a0, v(1) = v'(1) = 0, over the fewest cycles N for
-        which |a| <= stop_decel (and ACC_MAX) and |j| <= stop_jerk on every axis."""
+    def _stop_brake(self) -> JerkLimitedBrake:
+        """The stop ramp's planner: the one jerk-limited brake (medportd.motion.brake), in
+        pulses per cycle: deceleration stop_decel_radps2 (at most ACC_MAX), less one pulse of
+        the up to two that rounding to whole pulses adds; jerk stop_jerk_radps3."""
         y = self.yrc
-        g = self.guard
-        v0 = np.array(g.inc_p, dtype=np.float64)                          # pulse / cycle
-        a0 = v0 - np.array(g.prev_inc_p, dtype=np.float64)                # pulse / cycle^2
-        a_cap = np.minimum(y.stop_decel_radps2 * PULSES_PER_RAD * CYCLE_S ** 2,
-                           self.limits.acc_max_pulses.astype(np.float64))
-        j_cap = y.stop_jerk_radps3 * PULSES_PER_RAD * CYCLE_S ** 3
-        tau = np.linspace(0.0, 1.0, 65)[:, None]
-        h00d = 6 * tau ** 2 - 6 * tau
-        h10d = 3 * tau ** 2 - 4 * tau + 1
-        h00dd = 12 * tau - 6
-        h10dd = 6 * tau - 4
-
-        def ok(n):
-            acc = (v0 * h00d + n * a0 * h10d) / n
-            jerk = (v0 * h00dd + n * a0 * h10dd) / n ** 2
-            return bool((np.abs(acc[1:]) <= a_cap + 1e-9).all()
-                        and (np.abs(jerk) <= j_cap + 1e-9).all())
-
-        n_max = int(round(y.stop_timeout_s / CYCLE_S))
-        n = 1
-        while n < n_max and not ok(n):
-            n *= 2
-        lo = max(1, n // 2)
-        while lo < n:                                        # smallest feasible n
-            mid = (lo + n) // 2
-            if ok(mid):
-                n = mid
-            else:
-                lo = mid + 1
-        k = np.arange(1, n + 1)[:, None] / n
-        h00 = 2 * k ** 3 - 3 * k ** 2 + 1
-        h10 = k ** 3 - 2 * k ** 2 + k
-        vel = v0 * h00 + n * a0 * h10                        # pulses / cycle, per step
-        positions = np.array(g.pos_p, dtype=np.float64) + np.cumsum(vel, axis=0)
-        self._ramp = (positions / PULSES_PER_RAD, 0)
+        acc = np.maximum(np.minimum(y.stop_decel_radps2 * PULSES_PER_RAD * CYCLE_S ** 2,
+                                    self.limits.acc_max_pulses) - 1.0, 0.5)
+        jerk = y.stop_jerk_radps3 * PULSES_PER_RAD * CYCLE_S ** 3
+        return JerkLimitedBrake.from_steps(acc.tolist(), jerk.tolist())
 
     def ramp_command(self) -> bool:
-        """In the tick, instead of command(): one step of the stop ramp. True once the robot is
-        at rest (velocity zero and pos_set unchanged for settle_cycles)."""
+        """In the tick, instead of command(): one step of the jerk-limited stop ramp, braked
+        from what the controller was sent (after a stall: from its own trajectory). True once
+        the robot is at rest (velocity zero and pos_set unchanged for settle_cycles)."""
         if not self._streaming:
             return True
-        if self._ramp is None or (self._rebase_pending and self._unanswered):
-            # (Re)plan from the controller's own trajectory: at the start of the ramp, and
-            # whenever it moved on its own (a stall) so that the planned positions are stale.
-            if self._rebase_pending and self._unanswered:
-                self.guard.rebase(self._latest.pos_set_rad, self._latest.vel_set_rad_s)
+        if self._ramp is None:
+            self._ramp = self._stop_brake()
+            self._ramp_history = None
+        g = self.guard
+        if self._unanswered:
+            if self._rebase_pending:
+                # The controller moved on its own (a stall): brake from its trajectory.
+                g.rebase(self._latest.pos_set_rad, self._latest.vel_set_rad_s)
                 self.counters.rebases += 1
                 self._rebase_pending = False
-            self._plan_ramp()
-        positions, k = self._ramp
-        if self._unanswered:
-            target = positions[min(k, len(positions) - 1)]
-            if self.command(target) == CommandStatus.SENT:
-                self._ramp = (positions, k + 1)
-        done = self._ramp[1] >= len(self._ramp[0]) and self.guard.at_rest
-        return done and self._settled >= self.yrc.settle_cycles
+                self._ramp_history = None
+            if self._ramp_history is None:
+                # The brake plans in exact (fractional) pulses from the clamp's last three
+                # setpoints; only the wire rounds, so rounding never feeds back into the plan.
+                q1 = [float(p) for p in g.pos_p]
+                q2 = [q1[a] - g.inc_p[a] for a in range(JOINTS)]
+                q3 = [q2[a] - g.prev_inc_p[a] for a in range(JOINTS)]
+                self._ramp_history = (q1, q2, q3)
+            q1, q2, q3 = self._ramp_history
+            pulses = self._ramp.next(q1, q2, q3)
+            if self.command([p / ppr for p, ppr in zip(pulses, self._ppr)]) == \
+                    CommandStatus.SENT:
+                self._ramp_history = (pulses, q1, q2)
+        return g.at_rest and self._settled >= self.yrc.settle_cycles
 
     def close(self) -> None:
         """Ramp to rest (bounded by stop_timeout_s), STOP_RT_MODE, close the sockets.

@@ -1,4 +1,16 @@
-"""The last-line guard of every joint setpoint sent to the YRC1000 (STYLE.md habit 9).
+"""The wire clamp of the robot link: what goes on the wire stays inside the controller's caps.
+
+Not the last check before write: that is the motion stage's `SetpointValidator`
+(`medportd.motion.limits`), which checks each setpoint against the robot's limits (range with
+the stopping distance, INC/ACC, jerk, the task space T) and replaces a refused one by the
+jerk-limited brake (`medportd.motion.brake`, the one planner of stops). This clamp has a
+different job, the link's own protocol conformance: whatever a caller hands `YrcClient.command`
+(the daemon, `robot-check`, a test), each command stays within INC_MAX / ACC_MAX *of the
+controller's own set trajectory* -- which only the link knows: after a STALL the controller has
+extrapolated, and the clamp is rebased onto its pos_set/vel_set -- so the controller stays
+IN_SYNC and never chases. It never refuses and never plans a stop; it clamps. Fed by the
+validator's output it changes nothing (the validator's limits lie inside these caps). README:
+"Safety: who checks what before write".
 
 Works in the controller's integer pulses, on the positions the controller will actually see
 (a setpoint of p pulses is sent as float32(p / pulses_per_rad), which the controller rounds
@@ -33,8 +45,8 @@ JOINTS = 6
 _NANS = [math.nan] * JOINTS
 
 
-class SetpointGuard:
-    """Limits setpoints [rad]. `rebase()` sets the starting point (a controller state);
+class IncrementClamp:
+    """Clamps setpoints [rad] to the controller's caps. `rebase()` sets the starting point (a controller state);
     `next(q)` returns the six values that go on the wire (a preallocated list, valid until the
     next call). Scalar Python on purpose: for six axes it is several times faster than numpy."""
 
@@ -167,3 +179,8 @@ class SetpointGuard:
     @property
     def at_rest(self) -> bool:
         return not any(self.inc_p)
+
+
+SetpointGuard = IncrementClamp
+"""Deprecated name (one batch): the clamp used to be called a guard, as if it were the last check
+before write."""

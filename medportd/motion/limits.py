@@ -1,5 +1,12 @@
 """Joint limits of the motion stage and the last check of every setpoint before `write`.
 
+One owner per safety job (DESIGN.md §4; README "Safety: who checks what before write"):
+`SetpointValidator` here is *the* last check before write, against the robot's limits and T;
+`motion.brake.JerkLimitedBrake` is the one planner of jerk-limited stops (the validator's hold,
+the smoother's stop and the robot link's stop ramp all ask it); the robot link's
+`devices.yrc_guard.IncrementClamp` only keeps the wire inside the controller's caps relative to
+the controller's own trajectory (a protocol job: it never refuses and never plans a stop).
+
 Where each limit comes from (`motion_limits`):
 
 - velocity: the smaller of `robot.max_velocity_radps` (the HC10DTP specification, equal to the
@@ -29,8 +36,8 @@ R_i the summed link lengths from joint i to the TCP (`tcp_reach_bounds_m`), so a
 close to a reference setpoint whose TCP (by FK) lies deeper than that inside T + margin has its
 TCP inside too — the same decision the FK gives. On any violation the value is
 not sent: `q_out` becomes the next sample of a jerk-limited stop from the last sent state
-(`JerkLimitedBrake`, independent of Ruckig), the violation is counted in `counts[status]`, and
-the status says why.
+(`JerkLimitedBrake`, the one planner of stops, independent of Ruckig), the violation is counted
+in `counts[status]`, and the status says why.
 """
 
 from __future__ import annotations
@@ -43,6 +50,7 @@ import numpy as np
 
 from medportd import hc10
 from medportd.config import RobotConfig, TaskSpaceConfig
+from medportd.motion.brake import JerkLimitedBrake  # noqa: F401  (re-exported: the one planner)
 
 
 @dataclass(frozen=True)
@@ -84,54 +92,6 @@ def stopping_distance_rad(speed_radps: float, outward_acceleration_radps2: float
     return (speed_radps * t1 + outward_acceleration_radps2 * t1 * t1 / 2.0
             + peak * peak / (2.0 * acceleration_radps2) + peak * acceleration_radps2 / jerk_radps3
             + 2.0 * peak * cycle_s)
-
-
-class JerkLimitedBrake:
-    """A per-axis discrete brake: from the last three sent setpoints, the next setpoint of a stop
-    whose increment d, increment change c and jerk step obey |c| <= a dt^2 and
-    |c_next - c| <= j dt^3, ending at rest without reversing. Pure Python, no Ruckig, so it
-    still works when Ruckig raised."""
-
-    def __init__(self, limits: MotionLimits):
-        dt = limits.cycle_s
-        self.acc_step = (limits.acceleration_radps2 * dt * dt).tolist()
-        self.jerk_step = (limits.jerk_radps3 * dt ** 3).tolist()
-
-    @staticmethod
-    def _most_negative_change(d: float, jerk: float, acc: float) -> float:
-        """The most negative increment change c >= -acc after which ramping c back to zero at
-        `jerk` per cycle leaves the increment d (> 0) non-negative (no reversal).
-
-        With k = ceil(-c/jerk) - 1 the increment left is d + (k+1) c + jerk k (k+1)/2, linear
-        in c on each interval -(k+1) jerk <= c < -k jerk: its root there is
-        -d/(k+1) - jerk k/2. The left-over increment grows with c, so the first interval (from
-        k = 0) whose root lies inside it holds the answer."""
-        for k in range(int(acc / jerk) + 2):
-            root = -d / (k + 1) - jerk * k / 2.0
-            if root >= -(k + 1) * jerk:
-                return max(root, -acc) if root < -k * jerk else -k * jerk
-        return -acc
-
-    def next(self, q1: list, q2: list, q3: list) -> list:
-        """q1 newest, q3 oldest sent setpoint (lists) -> the next stop setpoint (a new list)."""
-        out = []
-        for axis in range(6):
-            d = q1[axis] - q2[axis]
-            c = d - (q2[axis] - q3[axis])
-            jerk, acc = self.jerk_step[axis], self.acc_step[axis]
-            sign = 1.0 if d > 0.0 else -1.0
-            d *= sign
-            c *= sign
-            lo = max(c - jerk, -acc)
-            hi = min(c + jerk, acc)
-            if d == 0.0:
-                c_next = min(max(0.0, lo), hi)
-            else:
-                c_next = min(max(self._most_negative_change(d, jerk, acc), lo), hi)
-            if d + c_next < 0.0 and d <= jerk and lo <= -d <= hi:
-                c_next = -d          # land exactly at rest (the next change, d <= jerk, is allowed)
-            out.append(q1[axis] + sign * (d + c_next))
-        return out
 
 
 class ValidationStatus(enum.IntEnum):

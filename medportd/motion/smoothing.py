@@ -7,8 +7,11 @@ state and takes one cycle of the plan. Giving Ruckig the target's velocity and a
 moving target instead of lagging it (DESIGN.md §7a): with a zero target velocity Ruckig plans
 to arrive *at rest* and trails the target by tens of ms whatever the prediction.
 
-`stop()` is one cycle of a time-optimal jerk-limited stop through Ruckig's velocity interface
-(target velocity 0, acceleration 0; Ruckig issue #55); call it every tick until STOPPED.
+`stop()` is one cycle of the jerk-limited stop; call it every tick until STOPPED. The stop is
+planned by the one planner of stops, `motion.brake.JerkLimitedBrake`, from the last three
+commanded setpoints (not by Ruckig: the same brake serves the validator's hold and the robot
+link's ramp, and it still works after Ruckig raised); a later `update()` continues from the
+brake's state.
 
 Limits: `medportd.motion.limits.motion_limits` (velocity, acceleration, jerk per joint, inside
 the controller's INC_MAX/ACC_MAX). Target velocities are clipped to 98 % of the velocity limit
@@ -31,6 +34,7 @@ import math
 import numpy as np
 import ruckig
 
+from medportd.motion.brake import JerkLimitedBrake
 from medportd.motion.limits import MotionLimits
 
 
@@ -77,10 +81,7 @@ class JointSmoother:
             "none": ruckig.Synchronization.No, "time": ruckig.Synchronization.Time,
             "phase": ruckig.Synchronization.Phase}[synchronization]
         self.inp.control_interface = ruckig.ControlInterface.Position
-        self._position_interface = ruckig.ControlInterface.Position
-        self._velocity_interface = ruckig.ControlInterface.Velocity
         self._finished = ruckig.Result.Finished
-        self._interface = self._position_interface
         self._zeros = [0.0] * self.dofs
         self.joint_lower_rad = np.array(joint_lower_rad, dtype=float)
         self.joint_upper_rad = np.array(joint_upper_rad, dtype=float)
@@ -105,6 +106,13 @@ class JointSmoother:
         self.error_count = 0
         self.invalid_target_count = 0
         self.status = _SMOOTHER_STOPPED
+        # the last three commanded positions (newest first), for the brake
+        self.brake = JerkLimitedBrake(limits)
+        self._h1 = [0.0] * self.dofs
+        self._h2 = [0.0] * self.dofs
+        self._h3 = [0.0] * self.dofs
+        self._stop_v = [0.0] * self.dofs
+        self._stop_a = [0.0] * self.dofs
 
     @property
     def qd_setpoint(self) -> np.ndarray:
@@ -132,6 +140,8 @@ class JointSmoother:
         self.inp.current_position = self.q_setpoint.tolist()
         self.inp.current_velocity = self._qd_list = self._qd_setpoint.tolist()
         self.inp.current_acceleration = self._qdd_list = self._qdd_setpoint.tolist()
+        self._h1, self._h2, self._h3 = JerkLimitedBrake.history(
+            self.q_setpoint, self._qd_setpoint, self._qdd_setpoint, self.limits.cycle_s)
         self.status = _SMOOTHER_STOPPED
 
     def update(self, q_target, qd_target, qdd_target) -> SmootherStatus:
@@ -178,9 +188,6 @@ class JointSmoother:
                 qdd[i] = bound
             i += 1
         inp = self.inp
-        if self._interface is not self._position_interface:
-            inp.control_interface = self._position_interface
-            self._interface = self._position_interface
         inp.target_position = q
         inp.target_velocity = qd
         inp.target_acceleration = qdd
@@ -197,32 +204,29 @@ class JointSmoother:
         return self.status
 
     def stop(self) -> SmootherStatus:
-        """One cycle of a jerk-limited stop (Ruckig velocity interface, target v = a = 0)."""
+        """One cycle of the jerk-limited stop (`JerkLimitedBrake` from the last three commanded
+        positions); STOPPED once at rest. Ruckig's input follows, so `update()` can resume."""
+        h1 = self._h1
+        nxt = self.brake.next(h1, self._h2, self._h3)
+        self._h3, self._h2, self._h1 = self._h2, h1, nxt
+        v, a = self._stop_v, self._stop_a
+        self.brake.stop_state(nxt, h1, self._h3, self.limits.cycle_s, v, a)
+        self.q_setpoint[:] = nxt
+        self._qd_list = v
+        self._qdd_list = a
+        self._qd_stale = self._qdd_stale = True
         inp = self.inp
-        if self._interface is not self._velocity_interface:
-            inp.control_interface = self._velocity_interface
-            self._interface = self._velocity_interface
-            inp.target_velocity = self._zeros
-            inp.target_acceleration = self._zeros
-        try:
-            result = self.otg.update(inp, self.out)
-        except ruckig.RuckigError:
-            # Hold the last commanded position; the validator turns any resulting jump in
-            # the increment into its own jerk-limited brake.
-            self.error_count += 1
-            self.qd_setpoint[:] = 0.0
-            self.qdd_setpoint[:] = 0.0
-            self.reset(self.q_setpoint)
-            self.status = _SMOOTHER_ERROR
-            return self.status
-        self._take_output()
-        self.status = _SMOOTHER_STOPPED if result == self._finished \
-            else _SMOOTHER_STOPPING
+        inp.current_position = nxt
+        inp.current_velocity = v
+        inp.current_acceleration = a
+        self.status = _SMOOTHER_STOPPED if nxt == h1 == self._h3 else _SMOOTHER_STOPPING
         return self.status
 
     def _take_output(self) -> None:
         out = self.out
-        self.q_setpoint[:] = out.new_position
+        position = out.new_position
+        self.q_setpoint[:] = position
+        self._h3, self._h2, self._h1 = self._h2, self._h1, position
         self._qd_list = out.new_velocity
         self._qdd_list = out.new_acceleration
         self._qd_stale = self._qdd_stale = True
