@@ -3,25 +3,17 @@ each sample's age (the simulators' latencies and clock offsets, lockstep over re
 
 from __future__ import annotations
 
-import array
-import dataclasses
-import fcntl
-import termios
-import time
 
 import numpy as np
 import pytest
 
 from medportd.config import Config, FilterConfig
-from medportd.devices.imu import ImuReader
-from medportd.devices.qtm import QtmClient
 from medportd.estimation.filter import TwoStageFilter
 from medportd.estimation.position import PositionStage
 from medportd.estimation.gate import Gate
 from medportd.estimation.sample_age import SampleAge
 from medportd.sim.aircraft import HoverAircraft
-from medportd.sim.imu_modem import ImuModem
-from medportd.sim.qtm_server import QtmServer
+from medportd.sim.sensor_lockstep import age_compensation_run, lag_s
 
 PERIOD_S = 0.004
 HOST_EPOCH_NS = 5_000_000_000
@@ -90,90 +82,27 @@ def test_age_zero_is_the_papers_filter_and_an_aged_sample_corrects_the_present()
     assert aged.x[0][1] == pytest.approx(1.0, abs=1e-3)
 
 
-def _wait_bytes(fd: int, outstanding: int) -> None:
-    waiting = array.array("i", [0])
-    for _ in range(2000):
-        fcntl.ioctl(fd, termios.FIONREAD, waiting, True)
-        if waiting[0] >= outstanding:
-            return
-        time.sleep(0.0002)
-
-
-def _lag_ms(estimate: np.ndarray, truth: np.ndarray, velocity: np.ndarray) -> float:
-    """The delay tau of est(t) ~ truth(t - tau) ~ truth - tau v, by least squares [ms]."""
-    error = estimate - truth
-    return float(-np.sum(error * velocity) / np.sum(velocity * velocity)) * 1e3
-
-
 def test_compensating_the_sample_age_removes_the_sensor_lag_in_lockstep():
     """QTM (6 ms latency, its own clock) and the IMU modem (3 ms, aircraft clock with drift)
     over real sockets and a pty in lockstep; the same samples feed a filter told each
     sample's age and one that is not. Seeded and deterministic."""
     config = Config()
     aircraft = HoverAircraft(seed=7)
-    server = QtmServer.from_config(config.sim.qtm, aircraft, port=0, realtime=False, seed=7)
-    modem = ImuModem.from_config(config.sim.imu, aircraft, realtime=False, seed=7)
-    server.start()
-    modem.start()
-    now_ns = [HOST_EPOCH_NS]
-    clock = lambda: now_ns[0]                                   # noqa: E731
-    qtm = QtmClient(dataclasses.replace(config.devices.qtm, host="127.0.0.1",
-                                        port=server.port), clock_ns=clock)
-    imu = ImuReader(dataclasses.replace(config.devices.imu, port=modem.url), clock_ns=clock)
-    compensated = TwoStageFilter(FilterConfig(), PERIOD_S)
-    plain = TwoStageFilter(FilterConfig(), PERIOD_S)
-    qtm_age = SampleAge(config.devices.qtm.latency_s)
-    imu_age = SampleAge(config.devices.imu.latency_s)
     n = 1500
-    est = {"compensated": np.zeros((n, 3)), "plain": np.zeros((n, 3))}
-    ages = []
-    try:
-        qtm.open()
-        imu.open()
-        for _ in range(500):
-            if server.streaming_count:
-                break
-            time.sleep(0.002)
-        for k in range(1, n + 1):
-            t = k * PERIOD_S
-            now_ns[0] = HOST_EPOCH_NS + k * 4_000_000
-            server.step_to(t)
-            modem.step_to(t)
-            _wait_bytes(imu.fileno(), modem.counters.bytes_written - imu.counters.bytes)
-            pose = qtm.poll()
-            sample = imu.poll()
-            q = a = None
-            qa = ia = 0.0
-            if pose is not None and pose.tracked:
-                q = (pose.position_m, pose.rotation)
-                qa = qtm_age.age_s(pose.timestamp_us, pose.rx_ns, now_ns[0])
-                ages.append(qa)
-            if sample is not None:
-                a = (sample.gyro_radps, sample.accel_mps2)
-                ia = imu_age.age_s(sample.timestamp_us, sample.rx_ns, now_ns[0])
-            compensated.tick(t, q, a, qtm_age_s=qa, imu_age_s=ia)
-            plain.tick(t, q, a)
-            est["compensated"][k - 1] = compensated.estimate.position_m
-            est["plain"][k - 1] = plain.estimate.position_m
-    finally:
-        qtm.close()
-        imu.close()
-        server.close()
-        modem.close()
-    t = np.arange(1, n + 1) * PERIOD_S
-    truth = aircraft.sample(t)
+    run = age_compensation_run(config, aircraft, seed=7, ticks=n)
+    truth = aircraft.sample(run["t_s"])
     steady = slice(250, n)                                      # after the first second
-    lag = {name: _lag_ms(e[steady], truth["position_m"][steady], truth["velocity_mps"][steady])
-           for name, e in est.items()}
+    lag_ms = {name: 1e3 * lag_s(run[name][steady], truth["position_m"][steady],
+                                truth["velocity_mps"][steady]) for name in ("compensated", "plain")}
     # a QTM frame captured at 4k ms leaves at 4k + 6 ms and is read at the tick 4k + 8 ms
-    assert 7.0 <= lag["plain"] <= 9.5
-    assert abs(lag["compensated"]) <= 3.0
-    assert lag["compensated"] < lag["plain"] - 5.0
+    assert 7.0 <= lag_ms["plain"] <= 9.5
+    assert abs(lag_ms["compensated"]) <= 3.0
+    assert lag_ms["compensated"] < lag_ms["plain"] - 5.0
     # what the estimator can see: the configured latency (the 2 ms wait for the tick is common
     # to every frame, so the window minimum absorbs it: commission latency_s as capture-to-read)
-    assert np.median(ages) == pytest.approx(config.devices.qtm.latency_s, abs=2e-4)
-    rms = {name: float(np.sqrt(np.mean((e[steady] - truth["position_m"][steady]) ** 2)))
-           for name, e in est.items()}
+    assert np.median(run["qtm_age_s"]) == pytest.approx(config.devices.qtm.latency_s, abs=2e-4)
+    rms = {name: float(np.sqrt(np.mean((run[name][steady] - truth["position_m"][steady]) ** 2)))
+           for name in ("compensated", "plain")}
     assert rms["compensated"] < rms["plain"]
 
 
