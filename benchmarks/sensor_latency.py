@@ -24,7 +24,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench_common import add_config_arguments  # noqa: E402
+from bench_common import Aim, add_config_arguments, figure_text, verdict_word  # noqa: E402
 from medportd.config import load_config  # noqa: E402
 from medportd.sim.aircraft import HoverAircraft  # noqa: E402
 from medportd.sim.sensor_lockstep import age_compensation_run, lag_s  # noqa: E402
@@ -41,40 +41,33 @@ def main() -> int:
     aircraft = HoverAircraft(seed=args.seed)
     period_s = config.period_ns / 1e9
     # the wait of a QTM frame for the tick that reads it, in lockstep (rates locked)
-    emit_s = config.sim.qtm.latency_s
-    wait_s = (-emit_s) % period_s
+    wait_s = (-config.sim.qtm.latency_s) % period_s
     read_latency = config.sim.qtm.latency_s + wait_s
     commissioned = load_config(args.config, [*args.overrides,
                                              f"devices.qtm.latency_s={read_latency}"])
-    rows, ok = [], True
-    runs = [("uncompensated", config, "plain", lambda v: 7.0 <= v <= 9.5, "7-9.5"),
-            ("compensated, devices.qtm.latency_s = "
-             f"{config.devices.qtm.latency_s * 1e3:g} ms", config, "compensated",
-             lambda v: abs(v) <= 3.0, "|lag| <= 3"),
-            (f"compensated, capture-to-read {read_latency * 1e3:g} ms", commissioned,
-             "compensated", lambda v: abs(v) <= 1.0, "|lag| <= 1")]
-    cache = {}
-    for label, cfg, which, aim, aim_text in runs:
-        key = id(cfg)
-        if key not in cache:
-            cache[key] = age_compensation_run(cfg, aircraft, args.seed, ticks)
-        run = cache[key]
+    plain_run = age_compensation_run(config, aircraft, args.seed, ticks)
+    commissioned_run = age_compensation_run(commissioned, aircraft, args.seed, ticks)
+    runs = [("uncompensated", plain_run, "plain", [Aim(">=", 7, "ms"), Aim("<=", 9.5, "ms")]),
+            (f"compensated, devices.qtm.latency_s {config.devices.qtm.latency_s * 1e3:g} ms",
+             plain_run, "compensated", [Aim("<=", 3, "ms", absolute=True)]),
+            (f"compensated, capture-to-read latency {read_latency * 1e3:g} ms",
+             commissioned_run, "compensated", [Aim("<=", 1, "ms", absolute=True)])]
+    print(f"QTM latency {config.sim.qtm.latency_s * 1e3:g} ms, IMU "
+          f"{config.sim.imu.latency_s * 1e3:g} ms; {args.seconds:g} s of hover, seed {args.seed}")
+    ok = True
+    steady = slice(int(config.loop.rate_hz), ticks)         # after the first second
+    for label, run, which, aims in runs:
         truth = aircraft.sample(run["t_s"])
-        steady = slice(int(config.loop.rate_hz), ticks)
         lag_ms = 1e3 * lag_s(run[which][steady], truth["position_m"][steady],
                              truth["velocity_mps"][steady])
         rms_mm = 1e3 * float(np.sqrt(np.mean((run[which][steady]
                                               - truth["position_m"][steady]) ** 2)))
-        good = aim(lag_ms)
-        ok &= good
-        rows.append((label, f"{lag_ms:6.2f}", f"{rms_mm:5.2f}", aim_text, good))
-    print(f"QTM latency {config.sim.qtm.latency_s * 1e3:g} ms, IMU {config.sim.imu.latency_s * 1e3:g}"
-          f" ms; {args.seconds:g} s of hover, seed {args.seed}")
-    width = max(len(r[0]) for r in rows)
-    print(f"{'run':<{width}}  lag [ms]  rms [mm]  aim")
-    for label, lag, rms, aim_text, good in rows:
-        print(f"{label:<{width}}  {lag:>8}  {rms:>8}  {aim_text:<11} {'PASS' if good else 'FAIL'}")
-    print("verdict:", "PASS" if ok else "FAIL")
+        met = all(aim.met(lag_ms) for aim in aims)
+        ok &= met
+        print(f"{label}: lag {figure_text(lag_ms, 2, aims[0])} ms (aim "
+              f"{' and '.join(str(a) for a in aims)}: {verdict_word(met)}), "
+              f"rms error {rms_mm:.2f} mm")
+    print("verdict:", verdict_word(ok))
     return 0 if ok else 1
 
 

@@ -25,7 +25,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench_common import add_config_arguments  # noqa: E402
+from bench_common import Aim, add_config_arguments, figure_text, verdict_word  # noqa: E402
 from medportd.config import load_config  # noqa: E402
 from medportd.hc10 import CYCLE_S, PULSES_PER_RAD  # noqa: E402
 from medportd.sim.yrc_servo import ServoModel  # noqa: E402
@@ -52,6 +52,15 @@ def follow(model: ServoModel, command: np.ndarray) -> np.ndarray:
     return fb
 
 
+def judge(label: str, value: float, aims: list, decimals: int = 1) -> tuple[str, bool]:
+    """A printed row: the figure, its aims and the verdict computed from both."""
+    met = all(aim.met(value) for aim in aims)
+    unit = f" {aims[0].unit}" if aims[0].unit else ""
+    text = (f"{label}: {figure_text(value, decimals, aims[0])}{unit} (aim "
+            f"{' and '.join(str(a) for a in aims)}: {verdict_word(met)})")
+    return text, met
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_config_arguments(parser)
@@ -59,22 +68,21 @@ def main() -> int:
     cfg = load_config(args.config, args.overrides).sim.robot
     t = np.arange(1, 901) * CYCLE_S
     rows = []
-    ok = True
 
     command = 0.08 * (1.0 - np.cos(2 * np.pi * t / 1.2))[:, None] * np.ones(6)
     model = servo(cfg, cfg.payload_kg)
     fb = follow(model, command)
     errors = [np.sqrt(np.mean((fb[50 + d:] - command[50:len(t) - d]) ** 2)) for d in range(20)]
     delay_ms = int(np.argmin(errors)) * CYCLE_S * 1e3
-    good = 36 <= delay_ms <= 44 and model.limited_cycles == 0
-    ok &= good
-    rows.append(("inside the limits: delay pos_fb behind the command [ms], cycles limited",
-                 f"{delay_ms:.0f}, {model.limited_cycles}", "36-44, 0", good))
+    rows.append(judge("inside the limits: delay of pos_fb behind the command", delay_ms,
+                      [Aim(">=", 36, "ms"), Aim("<=", 44, "ms")], 0))
+    rows.append(judge("inside the limits: cycles an axis could not follow exactly",
+                      model.limited_cycles, [Aim("<=", 0)], 0))
 
     command = np.clip(t - 0.2, 0.0, None)[:, None] * np.ones(6)
     extras = {}
-    for label, kg in (("gripper", cfg.payload_kg), ("gripper + aircraft", cfg.payload_kg
-                                                      + AIRCRAFT_KG)):
+    for label, kg in (("gripper", cfg.payload_kg),
+                      ("gripper + aircraft", cfg.payload_kg + AIRCRAFT_KG)):
         model = servo(cfg, kg)
         fb = follow(model, command)
         for axis, name in ((0, "S"), (1, "L")):
@@ -83,15 +91,13 @@ def main() -> int:
             extra_ms = (lag.max() - lag[-1]) * 1e3
             extras[(label, axis)] = extra_ms
             a = model.acceleration_radps2[axis]
-            if label == "gripper":
-                good = 30 <= extra_ms <= 55
-                aim = "30-55 (paper: up to ~50)"
-            else:
-                good = extra_ms > extras[("gripper", axis)]
-                aim = "> with the gripper"
-            ok &= good
-            rows.append((f"step to 1 rad/s, {label} ({kg:g} kg), {name}: a_max [rad/s^2], "
-                         "extra lag [ms]", f"{a:.1f}, {extra_ms:.1f}", aim, good))
+            text = (f"step to 1 rad/s, {label} ({kg:g} kg), {name} "
+                    f"(a_max {a:.1f} rad/s^2): extra lag")
+            if label == "gripper":            # the paper: "up to ~50 ms"
+                aims = [Aim(">=", 30, "ms"), Aim("<=", 55, "ms")]
+            else:                             # heavier: more lag than with the gripper alone
+                aims = [Aim(">", round(extras[("gripper", axis)], 1), "ms")]
+            rows.append(judge(text, extra_ms, aims))
 
     model = servo(cfg, cfg.payload_kg)
     increments = [10, -20, 5, 3, -4, 5]
@@ -101,14 +107,12 @@ def main() -> int:
         model.step()
     n = 20000
     cost_us = min(timeit.repeat(one_cycle, number=n, repeat=3)) / n * 1e6
-    good = cost_us <= 30.0
-    ok &= good
-    rows.append(("cost of one servo cycle [us]", f"{cost_us:.1f}", "<= 30", good))
+    rows.append(judge("cost of one servo cycle", cost_us, [Aim("<=", 30, "us")]))
 
-    width = max(len(r[0]) for r in rows)
-    for name, figure, aim, good in rows:
-        print(f"{name:<{width}}  {figure:>14}  aim {aim:<26} {'PASS' if good else 'FAIL'}")
-    print("verdict:", "PASS" if ok else "FAIL")
+    for text, _ in rows:
+        print(text)
+    ok = all(met for _, met in rows)
+    print("verdict:", verdict_word(ok))
     return 0 if ok else 1
 
 
