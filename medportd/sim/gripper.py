@@ -130,7 +130,10 @@ class GripperSim:
 
     def step_to(self, t_s: float) -> None:
         """Lockstep: move the jaws to simulated time t_s [s], with a feedback frame at every
-        feedback period due by then (commands read at each)."""
+        feedback period due by then (commands read at each). Raises RuntimeError while the
+        real-time thread runs."""
+        if self._thread is not None:
+            raise RuntimeError("step_to() is for lockstep; start_realtime() runs the clock")
         period_s = 1.0 / self.config.feedback_rate_hz
         while True:
             due_s = (self._frames_sent + 1) * period_s

@@ -315,6 +315,9 @@ class QtmServer:
             self.push_event(codec.Event.CAPTURE_STARTED if measuring
                             else codec.Event.CAPTURE_STOPPED)
             if not measuring:
+                # Frames still in flight are not sent after No-More-Data (a client takes
+                # No-More-Data for "not measuring").
+                self._in_flight.clear()
                 for client in list(self._clients):
                     if client.stream is not None:
                         self._send_no_more_data(client)

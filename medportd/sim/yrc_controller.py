@@ -156,7 +156,10 @@ class _RtTask:
         sim = self.sim
         self.recv = codec.decode_command(b"")
         while True:
-            ready, _, _ = select.select([sim.udp], [], [], max(0.0, timeout_s))
+            try:
+                ready, _, _ = select.select([sim.udp], [], [], max(0.0, timeout_s))
+            except (ValueError, OSError):          # closed meanwhile (close() while waiting)
+                return False
             if not ready:
                 return False
             try:
@@ -502,7 +505,10 @@ class YrcControllerSim:
 
     def step_to(self, t_s: float) -> int:
         """Lockstep: run every controller cycle due by simulated time t_s [s] (cycle k at
-        k * 4 ms); returns how many ran. A time not later than the last cycle runs none."""
+        k * 4 ms); returns how many ran. A time not later than the last cycle runs none.
+        Raises RuntimeError while the real-time clock runs (it steps the controller itself)."""
+        if self.realtime_clock is not None:
+            raise RuntimeError("step_to() is for lockstep; start_realtime() runs the clock")
         n = 0
         while self.sim_time_s + CYCLE_S <= t_s + 1e-9:
             self.sim_time_s += CYCLE_S
