@@ -21,6 +21,12 @@ the matching v and a; j from the change of a over one tick); two extra rows use 
 acceleration, whose target acceleration lags the target's real acceleration by j t.
 
     python benchmarks/tracking.py [--seconds 30] [--dead-time-ms 40] [--prediction-ms 40]
+                                  [--servo-payload-kg KG]
+
+`--servo-payload-kg KG`: the TCP feedback comes from the simulated servo instead of the ideal
+dead time (`medportd.sim.yrc_servo`, sim.robot.*: dead time, following error and the joint
+acceleration limits with KG at the TCP; 2 = the gripper, 9.5 = gripper and aircraft), so the
+rows show what commands outside the arm's acceleration limits cost.
 """
 
 from __future__ import annotations
@@ -114,9 +120,29 @@ def best_lag_s(target: np.ndarray, actual: np.ndarray, max_lag_s: float = 0.3,
     return best
 
 
+def servo_feedback(config, sent: np.ndarray, payload_kg: float) -> np.ndarray:
+    """The encoder positions (n, 6) [rad] of the simulated servo (sim.robot.*) fed `sent`."""
+    from medportd.hc10 import PULSES_PER_RAD
+    from medportd.sim.yrc_servo import ServoModel
+    cfg = config.sim.robot
+    previous = np.round(sent[0] * PULSES_PER_RAD).astype(np.int64)
+    servo = ServoModel(previous.tolist(), cfg.servo_dead_time_s, cfg.servo_lag_s,
+                       acceleration_radps2=cfg.servo_acceleration_radps2,
+                       rated_payload_acceleration_radps2=cfg.servo_rated_payload_acceleration_radps2,
+                       rated_payload_kg=cfg.rated_payload_kg, payload_kg=payload_kg)
+    feedback = np.empty_like(sent)
+    for k, q in enumerate(sent):
+        pulses = np.round(q * PULSES_PER_RAD).astype(np.int64)
+        servo.apply_increments((pulses - previous).tolist())
+        previous = pulses
+        servo.step()
+        feedback[k] = np.array(servo.fb_pulses) / PULSES_PER_RAD
+    return feedback
+
+
 def run_case(config, truth_source, seconds: float, dead_time_s: float, prediction_s: float,
              use_velocity: bool, use_acceleration: bool, predictor: str = "jerk",
-             settle_s: float = 2.0) -> dict:
+             settle_s: float = 2.0, servo_payload_kg: float | None = None) -> dict:
     """One row. predictor: 'jerk' extrapolates with constant jerk (jerk from the change of the
     true acceleration over one tick), 'acceleration' with constant acceleration."""
     stage = MotionStage(config)
@@ -155,10 +181,11 @@ def run_case(config, truth_source, seconds: float, dead_time_s: float, predictio
         if stage.ik_status not in (IkStatus.OK, IkStatus.NEAR_SINGULAR):
             ik_failures += 1
         sent[k] = stage.q_setpoint
-    # TCP feedback: the commanded joints, dead_time later.
+    # TCP feedback: the commanded joints, dead_time later (or through the simulated servo).
     feedback_m = np.zeros((ticks, 3))
+    joints = None if servo_payload_kg is None else servo_feedback(config, sent, servo_payload_kg)
     for k in range(ticks):
-        q = sent[max(0, k - delay_ticks)]
+        q = sent[max(0, k - delay_ticks)] if joints is None else joints[k]
         feedback_m[k] = stage.model.tcp_position(q)
     settle = int(settle_s / CYCLE_S)
     error = np.linalg.norm(target_m[settle:] - feedback_m[settle:], axis=1)
@@ -180,6 +207,9 @@ def main(argv=None) -> int:
                              "so at least 4 s")
     parser.add_argument("--dead-time-ms", type=float, default=40.0)
     parser.add_argument("--prediction-ms", type=float, default=40.0)
+    parser.add_argument("--servo-payload-kg", type=float, default=None, metavar="KG",
+                        help="TCP feedback through the simulated servo with KG at the TCP "
+                             "(sim.robot.*) instead of the ideal dead time")
     parser.add_argument("--truth", metavar="MODULE:CLASS", default=None,
                         help="truth source class with truth(t_s) (default: ScriptedHover)")
     args = parser.parse_args(argv)
@@ -196,8 +226,11 @@ def main(argv=None) -> int:
           f"{np.linalg.norm(v, axis=1).max():.2f} m/s, |a| max "
           f"{np.linalg.norm(a, axis=1).max():.2f} m/s^2, {args.seconds:g} s at 250 Hz")
     robot = config.robot
+    servo = "ideal dead time" if args.servo_payload_kg is None else \
+        f"simulated servo with {args.servo_payload_kg:g} kg (sim.robot.*)"
     print(f"limits: jerk {list(robot.max_jerk_radps3)} rad/s^3, INC/ACC factors "
-          f"{robot.inc_factor}/{robot.acc_factor}, dead time {args.dead_time_ms:g} ms")
+          f"{robot.inc_factor}/{robot.acc_factor}, dead time {args.dead_time_ms:g} ms, "
+          f"feedback: {servo}")
     print(f"{'setpoint fed to Ruckig':<34} {'prediction':>14} {'err p99':>8} {'y p99':>7} "
           f"{'lag':>7} {'holds':>6} {'ik fail':>7}")
     print(f"{'':<34} {'':>14} {'[mm]':>8} {'[mm]':>7} {'[ms]':>7}")
@@ -210,7 +243,8 @@ def main(argv=None) -> int:
     judged_row = None
     for name, use_velocity, use_acceleration, prediction_ms, predictor in rows:
         row = run_case(config, truth_source, args.seconds, args.dead_time_ms / 1e3,
-                       prediction_ms / 1e3, use_velocity, use_acceleration, predictor)
+                       prediction_ms / 1e3, use_velocity, use_acceleration, predictor,
+                       servo_payload_kg=args.servo_payload_kg)
         label = "none" if prediction_ms == 0 else \
             f"{prediction_ms:.0f} ms {'c.jerk' if predictor == 'jerk' else 'c.acc'}"
         print(f"{name:<34} {label:>14} {row['error_p99_mm']:>8.1f} "
