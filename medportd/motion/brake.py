@@ -45,7 +45,8 @@ class JerkLimitedBrake:
             raise ValueError("acceleration and jerk steps must be positive")
         return brake
 
-    def stop_state(self, q1: list, q2: list, q3: list, dt: float, velocity: list,
+    @staticmethod
+    def stop_state(q1: list, q2: list, q3: list, dt: float, velocity: list,
                    acceleration: list) -> None:
         """The continuous state (v, a) of a sent sequence, per axis, into `velocity` and
         `acceleration` (lists of 6): a = second difference / dt^2, v = first difference / dt
