@@ -38,6 +38,47 @@ import math
 GRAVITY_MPS2 = 9.80665
 
 
+def _braking(v0: float, a0: float, a_lo: float, a_hi: float, jerk: float):
+    """(s, j1, t1, t2, t3) of the stop: the braking direction s (+1: brake with a negative
+    acceleration), the jerk of the first segment in the mirrored frame, and the three segment
+    durations (the braking acceleration is s x -t3 jerk)."""
+    v_after = v0 + a0 * abs(a0) / (2.0 * jerk)
+    if v_after >= 0.0:          # brake with a negative acceleration
+        s, u, a, bound = 1.0, v0, a0, -a_lo
+    else:                       # mirror: brake with a positive one
+        s, u, a, bound = -1.0, -v0, -a0, a_hi
+    # In the mirrored frame: u + a|a|/(2J) >= 0, braking acceleration -ap, ap <= bound.
+    if a < -bound:
+        ap = bound
+        j1 = jerk
+        t1 = (-a - bound) / jerk
+        t2 = (u - a * a / (2.0 * jerk)) / bound
+    else:
+        ap = bound
+        t2 = (u + a * a / (2.0 * jerk) - ap * ap / jerk) / ap
+        if t2 < 0.0:
+            ap = math.sqrt(max(jerk * u + 0.5 * a * a, 0.0))
+            t2 = 0.0
+        j1 = -jerk if a > -ap else jerk
+        t1 = abs(a + ap) / jerk
+    if t2 < 0.0:                # rounding at the boundary of the cases
+        t2 = 0.0
+    return s, j1, t1, t2, ap / jerk
+
+
+def stop_displacement(v0: float, a0: float, a_lo: float, a_hi: float, jerk: float) -> float:
+    """How far one axis travels in its stop from (v0, a0) (StopProfile.plan's final position
+    less the start), without keeping the segments."""
+    s, j1, t1, t2, t3 = _braking(v0, a0, a_lo, a_hi, jerk)
+    j = s * j1
+    p = v0 * t1 + 0.5 * a0 * t1 * t1 + j * t1 * t1 * t1 / 6.0
+    v = v0 + a0 * t1 + 0.5 * j * t1 * t1
+    acc = a0 + j * t1
+    p += v * t2 + 0.5 * acc * t2 * t2
+    v += acc * t2
+    return p + v * t3 + 0.5 * acc * t3 * t3 + s * jerk * t3 * t3 * t3 / 6.0
+
+
 class StopProfile:
     """One axis: the jerk-limited stop from (p0, v0, a0) to rest within [a_lo, a_hi].
 
@@ -64,28 +105,8 @@ class StopProfile:
     def plan(self, p0: float, v0: float, a0: float, a_lo: float, a_hi: float,
              jerk: float) -> None:
         """Plan the stop. Needs a_lo < 0 < a_hi and jerk > 0."""
-        v_after = v0 + a0 * abs(a0) / (2.0 * jerk)
-        if v_after >= 0.0:          # brake with a negative acceleration
-            s, u, a, bound = 1.0, v0, a0, -a_lo
-        else:                       # mirror: brake with a positive one
-            s, u, a, bound = -1.0, -v0, -a0, a_hi
-        # In the mirrored frame: u + a|a|/(2J) >= 0, braking acceleration -ap, ap <= bound.
-        if a < -bound:
-            ap = bound
-            j1 = jerk
-            t1 = (-a - bound) / jerk
-            t2 = (u - a * a / (2.0 * jerk)) / bound
-        else:
-            ap = bound
-            t2 = (u + a * a / (2.0 * jerk) - ap * ap / jerk) / ap
-            if t2 < 0.0:
-                ap = math.sqrt(max(jerk * u + 0.5 * a * a, 0.0))
-                t2 = 0.0
-            j1 = -jerk if a > -ap else jerk
-            t1 = abs(a + ap) / jerk
-        if t2 < 0.0:                # rounding at the boundary of the cases
-            t2 = 0.0
-        t3 = ap / jerk
+        s, j1, t1, t2, t3 = _braking(v0, a0, a_lo, a_hi, jerk)
+        ap = t3 * jerk
         # Segment starts in the original frame (multiply back by s); unrolled: no tuples.
         ts, ps, vs, as_, js = self.t_start, self.p_start, self.v_start, self.a_start, self.jerk
         ts[0], ps[0], vs[0], as_[0] = 0.0, p0, v0, a0
@@ -194,11 +215,10 @@ class CartesianStop:
         (returned; the yaw profile is not planned)."""
         lim = self.limits
         c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-        gx, gy, gz = self.axes
-        gx.plan(0.0, c * vx + s * vy, c * ax + s * ay, lim.a_lo[0], lim.a_hi[0], lim.jerk)
-        gy.plan(0.0, -s * vx + c * vy, -s * ax + c * ay, lim.a_lo[1], lim.a_hi[1], lim.jerk)
-        gz.plan(0.0, vz, az, lim.a_lo[2], lim.a_hi[2], lim.jerk)
-        dx, dy, dz = gx.final_position, gy.final_position, gz.final_position
+        lo, hi, jerk = lim.a_lo, lim.a_hi, lim.jerk
+        dx = stop_displacement(c * vx + s * vy, c * ax + s * ay, lo[0], hi[0], jerk)
+        dy = stop_displacement(-s * vx + c * vy, -s * ax + c * ay, lo[1], hi[1], jerk)
+        dz = stop_displacement(vz, az, lo[2], hi[2], jerk)
         f = self.final_position_m
         f[0] = px + c * dx - s * dy
         f[1] = py + s * dx + c * dy

@@ -17,19 +17,22 @@ How it is computed (`SuccessModel.evaluate`; the state machine supplies the inpu
    target commanded one latency ago): mean Δ = R^T (z_mid e_z - e). Covariance
    Sigma_g = R^T Sigma R + `tracking_sigma_m`^2 I. psi_g is the gripper's yaw at contact.
 4. P_position = P(Δ in the tolerance box) for Δ ~ N(mean, Sigma_g), by `box_probability`:
-   - correlations all below 1e-3: the product of the three interval probabilities
-     Phi((hi - m)/s) - Phi((lo - m)/s);
+   - correlations below 1e-3 count as zero; if all are, the product of the three interval
+     probabilities Phi((hi - m)/s) - Phi((lo - m)/s);
    - otherwise, exactly for every covariance in which two axes are independent given the
      third (e.g. any yaw rotation of an x/y covariance with z independent): condition on the
-     axis i that makes the other two least correlated, then
+     axis i that leaves the other two least correlated, then
      P = integral over x_i in its interval of phi(x_i) P(x_j in I_j | x_i) P(x_k in I_k | x_i),
-     by composite 6-point Gauss-Legendre over the part of the interval that carries mass
-     (panels narrow enough for the steepest conditional step, at most 8).
-   The approximation error (the neglected partial correlation rho of j and k given i, or all
-   correlations in the product case) is bounded by Pinsker's inequality on the Kullback-Leibler
-   divergence of the two Gaussians: |error| <= 1/2 sqrt(-ln(1 - rho^2)) (product case:
-   1/2 sqrt(-ln det Corr)); `error_bound` holds it. tests/test_catching_success.py checks both
-   against Monte Carlo.
+     by composite 8-point Gauss-Legendre over the part of the interval that carries mass
+     (+-6 sigma; panels at most 6 sigma wide and at most 3 conditional sigmas of the steepest
+     factor, at most 3 panels: quadrature error < 1e-5 against a converged reference). A factor
+     independent of x_i is a constant outside the integral.
+   The computed value is exact for the Gaussian Q with those correlations (the floored ones
+   zero, the partial correlation of j and k given i zero). Its error against the true Gaussian
+   P is bounded by the total variation distance, and by Pinsker's inequality
+   |error| <= sqrt(KL(P || Q) / 2), KL from the two correlation matrices (same means and
+   variances); `error_bound` holds it (0 when Q = P). tests/test_catching_success.py checks
+   both against Monte Carlo.
 5. P_attitude: roll, pitch and yaw at contact are taken independent of each other and of the
    position (the filter's attitude stage is separate from its position stage), each Gaussian
    with `attitude_sigma_rad`: the product of three interval probabilities. Δroll and Δpitch are
@@ -42,7 +45,8 @@ F_t = P_position x P_attitude x room. It is 0 without a valid estimate, while QT
 measuring, or when tracking is older than `catch.max_tracking_gap_s` (no statement possible,
 source paper §3).
 
-Cost: the product case ~3 us; the conditioned case ~10-40 us (benchmarks/catch_step.py).
+Cost (benchmarks/catch_step.py, README): the product case ~1.5 us, the conditioned case
+~10 us.
 Plain floats, preallocated; nothing allocates.
 """
 
@@ -54,10 +58,14 @@ import numpy as np
 
 _SQRT_HALF = math.sqrt(0.5)
 _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
-_TAIL = 7.0             # standard deviations beyond which the mass (1.3e-12) is ignored
+_TAIL = 6.0             # standard deviations beyond which the mass (1e-9) is ignored
 _CORRELATION_FLOOR = 1e-3
-_GL_NODES, _GL_WEIGHTS = ([float(v) for v in a] for a in np.polynomial.legendre.leggauss(6))
-_MAX_PANELS = 8
+_GL_ORDER = 8
+_GL_NODES, _GL_WEIGHTS = ([float(v) for v in a]
+                          for a in np.polynomial.legendre.leggauss(_GL_ORDER))
+_MAX_PANELS = 3
+_PANEL_WIDTH = 6.0      # standardised units; narrower where a conditional factor is steep
+_STEEP_WIDTHS = 3.0     # ... at most this many conditional standard deviations per panel
 
 
 def interval_probability(mean: float, sigma: float, lo: float, hi: float) -> float:
@@ -106,32 +114,37 @@ class SuccessModel:
         r01 = _clamp_correlation(s01 / (sd0 * sd1))
         r02 = _clamp_correlation(s02 / (sd0 * sd2))
         r12 = _clamp_correlation(s12 / (sd1 * sd2))
-        if abs(r01) < _CORRELATION_FLOOR and abs(r02) < _CORRELATION_FLOOR \
-                and abs(r12) < _CORRELATION_FLOOR:
-            det = 1.0 - r01 * r01 - r02 * r02 - r12 * r12 + 2.0 * r01 * r02 * r12
-            self.error_bound = 0.5 * math.sqrt(-math.log(det)) if det < 1.0 else 0.0
+        # The approximating Gaussian Q: correlations below the floor set to zero, and the two
+        # axes other than the conditioning one independent given it.
+        q01 = r01 if abs(r01) >= _CORRELATION_FLOOR else 0.0
+        q02 = r02 if abs(r02) >= _CORRELATION_FLOOR else 0.0
+        q12 = r12 if abs(r12) >= _CORRELATION_FLOOR else 0.0
+        if q01 == 0.0 and q02 == 0.0 and q12 == 0.0:
             self.outer_axis = -1
-            return (interval_probability(m0, sd0, lo[0], hi[0])
-                    * interval_probability(m1, sd1, lo[1], hi[1])
-                    * interval_probability(m2, sd2, lo[2], hi[2]))
-        # Partial correlation of the other two given each axis; condition on the smallest.
-        p0 = _partial(r12, r01, r02)        # of 1, 2 given 0
-        p1 = _partial(r02, r01, r12)        # of 0, 2 given 1
-        p2 = _partial(r01, r02, r12)        # of 0, 1 given 2
-        if abs(p0) <= abs(p1) and abs(p0) <= abs(p2):
-            self.outer_axis, rho = 0, p0
-            value = _conditioned(m0, sd0, lo[0], hi[0], m1, sd1, lo[1], hi[1], r01,
-                                 m2, sd2, lo[2], hi[2], r02)
-        elif abs(p1) <= abs(p2):
-            self.outer_axis, rho = 1, p1
-            value = _conditioned(m1, sd1, lo[1], hi[1], m0, sd0, lo[0], hi[0], r01,
-                                 m2, sd2, lo[2], hi[2], r12)
+            value = (interval_probability(m0, sd0, lo[0], hi[0])
+                     * interval_probability(m1, sd1, lo[1], hi[1])
+                     * interval_probability(m2, sd2, lo[2], hi[2]))
         else:
-            self.outer_axis, rho = 2, p2
-            value = _conditioned(m2, sd2, lo[2], hi[2], m0, sd0, lo[0], hi[0], r02,
-                                 m1, sd1, lo[1], hi[1], r12)
-        rho2 = rho * rho
-        self.error_bound = 0.5 * math.sqrt(-math.log(1.0 - rho2)) if rho2 > 0.0 else 0.0
+            # Condition on the axis that leaves the other two least correlated.
+            p0 = abs(_partial(q12, q01, q02))       # of 1, 2 given 0
+            p1 = abs(_partial(q02, q01, q12))       # of 0, 2 given 1
+            p2 = abs(_partial(q01, q02, q12))       # of 0, 1 given 2
+            if p0 <= p1 and p0 <= p2:
+                self.outer_axis = 0
+                q12 = q01 * q02
+                value = _conditioned(m0, sd0, lo[0], hi[0], m1, sd1, lo[1], hi[1], q01,
+                                     m2, sd2, lo[2], hi[2], q02)
+            elif p1 <= p2:
+                self.outer_axis = 1
+                q02 = q01 * q12
+                value = _conditioned(m1, sd1, lo[1], hi[1], m0, sd0, lo[0], hi[0], q01,
+                                     m2, sd2, lo[2], hi[2], q12)
+            else:
+                self.outer_axis = 2
+                q01 = q02 * q12
+                value = _conditioned(m2, sd2, lo[2], hi[2], m0, sd0, lo[0], hi[0], q02,
+                                     m1, sd1, lo[1], hi[1], q12)
+        self.error_bound = _pinsker_bound(r01, r02, r12, q01, q02, q12)
         return value
 
     # ---- F_t ----------------------------------------------------------------------------
@@ -203,6 +216,25 @@ def _clamp_correlation(r: float) -> float:
     return 0.999999 if r > 0.999999 else (-0.999999 if r < -0.999999 else r)
 
 
+def _pinsker_bound(r01: float, r02: float, r12: float, q01: float, q02: float,
+                   q12: float) -> float:
+    """sqrt(KL(P || Q) / 2) >= the total variation distance of two zero-mean Gaussians with
+    equal variances and correlation matrices P (r) and Q (q): a bound of the error of any
+    probability computed under Q instead of P."""
+    if r01 == q01 and r02 == q02 and r12 == q12:
+        return 0.0
+    det_p = 1.0 - r01 * r01 - r02 * r02 - r12 * r12 + 2.0 * r01 * r02 * r12
+    det_q = 1.0 - q01 * q01 - q02 * q02 - q12 * q12 + 2.0 * q01 * q02 * q12
+    if not (det_p > 0.0 and det_q > 0.0):
+        return 1.0
+    # tr(Q^-1 P) by the adjugate of Q.
+    trace = (3.0 - q01 * q01 - q02 * q02 - q12 * q12
+             + 2.0 * ((q02 * q12 - q01) * r01 + (q01 * q12 - q02) * r02
+                      + (q01 * q02 - q12) * r12)) / det_q
+    kl = 0.5 * (trace - 3.0 - math.log(det_p / det_q))
+    return math.sqrt(0.5 * kl) if kl > 0.0 else 0.0
+
+
 def _partial(r_jk: float, r_ij: float, r_ik: float) -> float:
     """The partial correlation of j and k given i."""
     return (r_jk - r_ij * r_ik) / math.sqrt((1.0 - r_ij * r_ij) * (1.0 - r_ik * r_ik))
@@ -224,7 +256,7 @@ def _conditioned(mi: float, si: float, loi: float, hii: float,
     ak, bk = (lok - mk) / sk, (hik - mk) / sk
     cj = math.sqrt(1.0 - rij * rij)
     ck = math.sqrt(1.0 - rik * rik)
-    width = 2.0
+    width = _PANEL_WIDTH
     # Only where each conditional factor carries mass: aj - 7 cj <= rij t <= bj + 7 cj.
     if abs(rij) > 1e-12:
         t1, t2 = (aj - _TAIL * cj) / rij, (bj + _TAIL * cj) / rij
@@ -232,7 +264,7 @@ def _conditioned(mi: float, si: float, loi: float, hii: float,
             t1, t2 = t2, t1
         ta = t1 if t1 > ta else ta
         tb = t2 if t2 < tb else tb
-        w = 2.5 * cj / abs(rij)
+        w = _STEEP_WIDTHS * cj / abs(rij)
         width = w if w < width else width
     if abs(rik) > 1e-12:
         t1, t2 = (ak - _TAIL * ck) / rik, (bk + _TAIL * ck) / rik
@@ -240,7 +272,7 @@ def _conditioned(mi: float, si: float, loi: float, hii: float,
             t1, t2 = t2, t1
         ta = t1 if t1 > ta else ta
         tb = t2 if t2 < tb else tb
-        w = 2.5 * ck / abs(rik)
+        w = _STEEP_WIDTHS * ck / abs(rik)
         width = w if w < width else width
     if not tb > ta:
         return 0.0
@@ -252,9 +284,18 @@ def _conditioned(mi: float, si: float, loi: float, hii: float,
     kk = _SQRT_HALF / ck
     total = 0.0
     erf, exp = math.erf, math.exp
+    if abs(rik) <= 1e-12:
+        # k independent of i (e.g. z beside a rotated x/y pair): its factor is a constant.
+        for p in range(panels):
+            centre = ta + half * (2 * p + 1)
+            for n in range(_GL_ORDER):
+                t = centre + half * _GL_NODES[n]
+                total += _GL_WEIGHTS[n] * exp(-0.5 * t * t) * (
+                    erf((bj - rij * t) * kj) - erf((aj - rij * t) * kj))
+        return 0.25 * total * half * _INV_SQRT_2PI * (erf(bk * kk) - erf(ak * kk))
     for p in range(panels):
         centre = ta + half * (2 * p + 1)
-        for n in range(6):
+        for n in range(_GL_ORDER):
             t = centre + half * _GL_NODES[n]
             fj = erf((bj - rij * t) * kj) - erf((aj - rij * t) * kj)
             fk = erf((bk - rik * t) * kk) - erf((ak - rik * t) * kk)

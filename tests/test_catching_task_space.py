@@ -1,0 +1,167 @@
+"""The task space T, P_T0, the room to decelerate, and the force-limited stop profile."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from medportd.catching.deceleration import (GRAVITY_MPS2, CartesianStop, DecelerationLimits,
+                                            StopProfile)
+from medportd.catching.task_space import TaskSpace
+from medportd.config import Config, parse_config
+from medportd.errors import ConfigError
+
+
+def _space() -> TaskSpace:
+    return TaskSpace(Config().catch.task_space)
+
+
+def test_contains_with_margin():
+    t = _space()                                  # x 0.3..0.9, y -0.5..0.5, z 1.3..1.7
+    assert t.contains(0.6, 0.0, 1.5)
+    assert not t.contains(0.95, 0.0, 1.5)
+    assert t.contains(0.95, 0.0, 1.5, margin_m=0.05)
+    assert not t.contains(0.85, 0.0, 1.5, margin_m=-0.06)
+    assert not t.contains(math.nan, 0.0, 1.5)
+
+
+def test_clip_into_keeps_inside_points_and_clamps_outside_ones():
+    t = _space()
+    out = [0.0, 0.0, 0.0]
+    t.clip_into(0.6, 0.1, 1.5, out)
+    assert out == [0.6, 0.1, 1.5]
+    t.clip_into(2.0, -3.0, 1.0, out, 0.05)
+    assert out == pytest.approx([0.85, -0.45, 1.35])
+
+
+def test_entry_point_is_where_the_line_crosses_the_inset_boundary():
+    t = _space()
+    out = [0.0, 0.0, 0.0]
+    assert t.entry_point(2.0, 0.2, 1.6, -1.0, 0.0, 0.0, 2.0, 0.05, out)
+    assert out == pytest.approx([0.85, 0.2, 1.6])
+    # Diagonal approach from above and beside: the later of the slab entries counts.
+    assert t.entry_point(1.2, 0.8, 1.9, -0.5, -0.5, -0.2, 5.0, 0.0, out)
+    s = max((1.2 - 0.9) / 0.5, (0.8 - 0.5) / 0.5, (1.9 - 1.7) / 0.2)
+    assert out == pytest.approx([1.2 - 0.5 * s, 0.8 - 0.5 * s, 1.9 - 0.2 * s])
+    assert t.contains(*out)
+
+
+def test_entry_point_without_an_entry_is_the_clipped_closest_approach():
+    t = _space()
+    out = [0.0, 0.0, 0.0]
+    # Moving away: the closest point to T's centre is now; clipped into the inset box.
+    assert not t.entry_point(2.0, 0.0, 1.6, 1.0, 0.0, 0.0, 2.0, 0.05, out)
+    assert out == pytest.approx([0.85, 0.0, 1.6])
+    # Too far to arrive within the horizon.
+    assert not t.entry_point(5.0, 0.0, 1.6, -1.0, 0.0, 0.0, 1.0, 0.05, out)
+    assert out == pytest.approx([0.85, 0.0, 1.6])
+    # Inside already: the point itself.
+    assert t.entry_point(0.6, 0.1, 1.5, 0.3, 0.0, 0.0, 2.0, 0.05, out)
+    assert out == pytest.approx([0.6, 0.1, 1.5])
+
+
+def test_room_to_decelerate_depends_on_speed_and_distance_to_the_face():
+    config = Config().catch
+    t = _space()
+    stop = CartesianStop(DecelerationLimits(config))
+    assert t.room_to_decelerate(stop, 0.6, 0.0, 1.5, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    # 0.5 m/s along y needs ~ v^2/(2 a_y) = 0.25/8 + jerk time > 0.03 m: not 1 cm from the face.
+    assert not t.room_to_decelerate(stop, 0.6, 0.49, 1.5, 0.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0)
+    assert t.room_to_decelerate(stop, 0.6, 0.40, 1.5, 0.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0)
+    # Falling: the weight leaves little upward deceleration (z bound ~1.9 m/s^2).
+    assert not t.room_to_decelerate(stop, 0.6, 0.0, 1.35, 0.0, 0.0, -0.5, 0.0, 0.0, 0.0, 0.0)
+    assert not t.room_to_decelerate(stop, 1.0, 0.0, 1.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def test_deceleration_limits_from_the_force_limits():
+    config = Config().catch
+    limits = DecelerationLimits(config)
+    u, m = config.force_use_fraction, config.aircraft_mass_kg
+    fx, fy, fz = config.max_force_n
+    assert limits.a_hi[0] == pytest.approx(u * fx / m)
+    assert limits.a_lo[1] == pytest.approx(-u * fy / m)
+    assert limits.a_hi[2] == pytest.approx(u * fz / m - GRAVITY_MPS2)
+    assert limits.a_lo[2] == pytest.approx(max(-u * fz / m - GRAVITY_MPS2,
+                                               -config.max_decel_mps2))
+    hovering = dataclasses.replace(config, weight_carried_fraction=0.0)
+    assert DecelerationLimits(hovering).a_hi[2] == pytest.approx(u * fz / m)
+
+
+def test_config_refuses_a_z_force_limit_below_the_carried_weight():
+    with pytest.raises(ConfigError, match=r"catch.max_force_n: .*carried weight"):
+        parse_config("catch:\n  max_force_n: [75.0, 37.5, 80.0]\n", "m.yaml")
+
+
+def test_config_refuses_a_waiting_point_outside_t():
+    with pytest.raises(ConfigError, match=r"^m.yaml:2: catch.wait_position_m: must lie inside"):
+        parse_config("catch:\n  wait_position_m: [2.0, 0.0, 1.5]\n", "m.yaml")
+
+
+def _integrate(profile: StopProfile, steps: int = 2000):
+    ts = np.linspace(0.0, profile.duration_s, steps)
+    p, v, a = [], [], []
+    for t in ts:
+        profile.sample(t)
+        p.append(profile.position)
+        v.append(profile.velocity)
+        a.append(profile.acceleration)
+    return ts, np.array(p), np.array(v), np.array(a)
+
+
+def test_stop_profile_reaches_rest_within_its_bounds_and_jerk():
+    rng = np.random.default_rng(21)
+    for case in range(150):
+        v0, a0 = rng.uniform(-2.0, 2.0), rng.uniform(-20.0, 20.0)
+        lo, hi = -rng.uniform(0.5, 15.0), rng.uniform(0.5, 15.0)
+        jerk = rng.uniform(20.0, 500.0)
+        profile = StopProfile()
+        profile.plan(0.1, v0, a0, lo, hi, jerk)
+        ts, p, v, a = _integrate(profile)
+        assert abs(v[-1]) < 1e-9 and abs(a[-1]) < 1e-9, case
+        # Inside the bounds, except for an initial acceleration already beyond them.
+        assert np.all(a >= min(lo, a0) - 1e-9) and np.all(a <= max(hi, a0) + 1e-9), case
+        beyond = (a < lo - 1e-9) | (a > hi + 1e-9)
+        if beyond.any():
+            assert not (a0 >= lo and a0 <= hi)
+            assert np.all(np.diff(np.abs(a[beyond])) <= 1e-9)     # only ramping back in
+        # Jerk within the limit (finite differences of the sampled acceleration).
+        da = np.diff(a) / np.diff(ts)
+        assert np.max(np.abs(da)) <= jerk * (1 + 1e-6) + 1e-6, case
+        # Consistent: the position is the integral of the velocity.
+        assert np.trapezoid(v, ts) == pytest.approx(p[-1] - p[0], abs=1e-5)
+        assert profile.final_position == pytest.approx(p[-1], abs=1e-12)
+
+
+def test_stop_profile_of_a_still_axis_is_empty():
+    profile = StopProfile()
+    profile.plan(0.5, 0.0, 0.0, -5.0, 5.0, 100.0)
+    assert profile.duration_s == 0.0 and profile.final_position == 0.5
+
+
+def test_cartesian_stop_respects_the_force_limits_in_the_gripper_frame():
+    config = Config().catch
+    limits = DecelerationLimits(config)
+    stop = CartesianStop(limits)
+    m, u = config.aircraft_mass_kg, config.force_use_fraction
+    rng = np.random.default_rng(22)
+    for case in range(50):
+        yaw = rng.uniform(-math.pi, math.pi)
+        v = rng.uniform(-1.0, 1.0, 3)
+        a = rng.uniform(-1.5, 1.5, 3)
+        stop.plan(0.6, 0.0, 1.5, *v, *a, yaw, rng.uniform(-0.3, 0.3))
+        c, s = math.cos(yaw), math.sin(yaw)
+        for k in range(200):
+            stop.sample(stop.duration_s * k / 199)
+            ax, ay, az = stop.acceleration_mps2
+            if k == 0:
+                continue
+            gx, gy = c * ax + s * ay, -s * ax + c * ay
+            assert m * abs(gx) <= u * config.max_force_n[0] + 1e-6
+            assert m * abs(gy) <= u * config.max_force_n[1] + 1e-6
+            assert m * abs(az + GRAVITY_MPS2) <= u * config.max_force_n[2] + 1e-6
+        assert stop.velocity_mps == pytest.approx([0.0, 0.0, 0.0], abs=1e-9)
+        assert stop.yaw_rate_radps == pytest.approx(0.0, abs=1e-9)
+        assert stop.position_m == pytest.approx(stop.final_position_m, abs=1e-12)
