@@ -14,8 +14,9 @@ the TCP acceleration per gripper axis to
     a_x, a_y in [-u F/m, +u F/m],   a_z in [-u F_z/m - f g, u F_z/m - f g],
 
 each further capped to +-`catch.max_decel_mps2` (the robot side). With the defaults (75, 37.5,
-110 N, 7.5 kg, u 0.8, f 1): x +-8 m/s^2, y +-4 m/s^2, z -21.5...+1.9 m/s^2 (a falling aircraft
-is stopped gently: the weight already uses most of the z budget).
+110 N, 7.5 kg, u 0.8, f 1): x +-8 m/s^2, y +-4 m/s^2, z -15...+1.9 m/s^2 (the force would
+allow -21.5; the 15 m/s^2 cap rules). A falling aircraft is stopped gently: the weight already
+uses most of the z budget.
 
 The profile, per gripper axis, independently (the limits are per axis): from the state at the
 catch (v0, a0) to rest (v = 0, a = 0) with jerk +-J (`catch.decel_jerk_mps3`) and at most three

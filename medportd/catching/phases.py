@@ -358,8 +358,8 @@ class CatchStateMachine:
 
     def _aircraft_in_t(self, inputs: CatchInputs) -> bool:
         p = inputs.catch_position_m
-        return self.task_space.contains(float(p[0]), float(p[1]),
-                                        float(p[2]) - self.config.grip_offset_m)
+        return self.task_space.contains(p.item(0), p.item(1),
+                                        p.item(2) - self.config.grip_offset_m)
 
     def _step_armed(self, inputs: CatchInputs) -> None:
         if self._tracking_fresh(inputs) and self._aircraft_in_t(inputs):
@@ -378,8 +378,8 @@ class CatchStateMachine:
         entry = self.entry_point_m
         if self._tracking_fresh(inputs):
             p, v = inputs.catch_position_m, inputs.catch_velocity_mps
-            self.task_space.entry_point(float(p[0]), float(p[1]), float(p[2]),
-                                        float(v[0]), float(v[1]), float(v[2]),
+            self.task_space.entry_point(p.item(0), p.item(1), p.item(2),
+                                        v.item(0), v.item(1), v.item(2),
                                         c.entry_horizon_s, c.wait_inset_m, entry)
             yaw = float(inputs.yaw_rad)
         else:
@@ -403,17 +403,17 @@ class CatchStateMachine:
         p, v, a = inputs.catch_position_m, inputs.catch_velocity_mps, \
             inputs.catch_acceleration_mps2
         t = self._target
-        self.task_space.clip_into(float(p[0]), float(p[1]), float(p[2]) - offset, t,
+        self.task_space.clip_into(p.item(0), p.item(1), p.item(2) - offset, t,
                                   -self._clip_grow_m)
         cmd.motion = _TRACK
         cmd.feed_forward = self.feed_forward
         _set3(cmd.target_position_m, t[0], t[1], t[2])
-        _set3(cmd.target_velocity_mps, float(v[0]), float(v[1]), float(v[2]) - offset_rate)
-        _set3(cmd.target_acceleration_mps2, float(a[0]), float(a[1]),
-              float(a[2]) - offset_accel)
+        _set3(cmd.target_velocity_mps, v.item(0), v.item(1), v.item(2) - offset_rate)
+        _set3(cmd.target_acceleration_mps2, a.item(0), a.item(1),
+              a.item(2) - offset_accel)
         cmd.target_yaw_rad = float(inputs.yaw_rad)
         cmd.target_yaw_rate_radps = float(inputs.yaw_rate_radps)
-        self._offset_m = float(p[2]) - t[2]
+        self._offset_m = p.item(2) - t[2]
 
     def _step_sync(self, inputs: CatchInputs) -> None:
         if not self._aircraft_in_t(inputs):
@@ -468,8 +468,8 @@ class CatchStateMachine:
         now = inputs.now_s
         cmd = self.command
         p, v, a = cmd.target_position_m, cmd.target_velocity_mps, cmd.target_acceleration_mps2
-        self.stop.plan(float(p[0]), float(p[1]), float(p[2]), float(v[0]), float(v[1]),
-                       float(v[2]), float(a[0]), float(a[1]), float(a[2]),
+        self.stop.plan(p.item(0), p.item(1), p.item(2), v.item(0), v.item(1),
+                       v.item(2), a.item(0), a.item(1), a.item(2),
                        cmd.target_yaw_rad, cmd.target_yaw_rate_radps)
         self._decel_t0 = now
         self._enter(_DECELERATE, now)
@@ -517,8 +517,8 @@ class CatchStateMachine:
                 self._command_retreat(now)
                 tcp = inputs.tcp_position_m
                 goal = self._retreat_to
-                dist = math.sqrt((float(tcp[0]) - goal[0]) ** 2 + (float(tcp[1]) - goal[1]) ** 2
-                                 + (float(tcp[2]) - goal[2]) ** 2)
+                dist = math.sqrt((tcp.item(0) - goal[0]) ** 2 + (tcp.item(1) - goal[1]) ** 2
+                                 + (tcp.item(2) - goal[2]) ** 2)
                 elapsed = now - self._t_phase
                 if (elapsed >= self._retreat_s and dist <= c.retreat_tolerance_m) \
                         or elapsed >= self._retreat_s + 2.0:
@@ -528,7 +528,7 @@ class CatchStateMachine:
         cmd.motion = _STOP
         cmd.feed_forward = False
         v = inputs.tcp_velocity_mps
-        speed = math.sqrt(float(v[0]) ** 2 + float(v[1]) ** 2 + float(v[2]) ** 2)
+        speed = math.sqrt(v.item(0) ** 2 + v.item(1) ** 2 + v.item(2) ** 2)
         if now - self._t_phase >= self.latency_s + 0.02 and speed < c.rest_speed_mps:
             if self._abort_stage == 2 or inputs.gripper_holding:
                 self._enter(_DISARMED, now)
@@ -541,7 +541,7 @@ class CatchStateMachine:
         now = inputs.now_s
         tcp = inputs.tcp_position_m
         src, dst = self._retreat_from, self._retreat_to
-        src[0], src[1], src[2] = float(tcp[0]), float(tcp[1]), float(tcp[2])
+        src[0], src[1], src[2] = tcp.item(0), tcp.item(1), tcp.item(2)
         self._command_wait(inputs)       # computes P_T0
         t = self.p_t0_m
         dst[0], dst[1], dst[2] = t[0], t[1], t[2]
@@ -614,11 +614,11 @@ class CatchStateMachine:
         c = self.config
         p, v, a = inputs.catch_position_m, inputs.catch_velocity_mps, \
             inputs.catch_acceleration_mps2
-        px, py, pz = float(p[0]), float(p[1]), float(p[2])
-        vx, vy, vz = float(v[0]), float(v[1]), float(v[2])
-        ax, ay, az = float(a[0]), float(a[1]), float(a[2])
+        px, py, pz = p.item(0), p.item(1), p.item(2)
+        vx, vy, vz = v.item(0), v.item(1), v.item(2)
+        ax, ay, az = a.item(0), a.item(1), a.item(2)
         tcp = inputs.tcp_position_m
-        tx, ty, tz = float(tcp[0]), float(tcp[1]), float(tcp[2])
+        tx, ty, tz = tcp.item(0), tcp.item(1), tcp.item(2)
         tyaw = float(inputs.tcp_yaw_rad)
         yaw = float(inputs.yaw_rad)
         err = self.tracking_error_m
@@ -666,7 +666,7 @@ class CatchStateMachine:
         cmd = self.command
         slot = self._ring[self._ring_index]
         tp = cmd.target_position_m
-        slot[0], slot[1], slot[2], slot[3] = float(tp[0]), float(tp[1]), float(tp[2]), \
+        slot[0], slot[1], slot[2], slot[3] = tp.item(0), tp.item(1), tp.item(2), \
             cmd.target_yaw_rad
         self._ring_index = (self._ring_index + 1) % self._ring_size
         if self._ring_filled < self._ring_size:

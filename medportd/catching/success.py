@@ -166,15 +166,15 @@ class SuccessModel:
         m[2] = dz
         dt2 = dt_s * dt_s
         if velocity_cov is not None:
-            sxx = float(cov[0, 0]) + dt2 * float(velocity_cov[0, 0])
-            sxy = float(cov[0, 1]) + dt2 * float(velocity_cov[0, 1])
-            sxz = float(cov[0, 2]) + dt2 * float(velocity_cov[0, 2])
-            syy = float(cov[1, 1]) + dt2 * float(velocity_cov[1, 1])
-            syz = float(cov[1, 2]) + dt2 * float(velocity_cov[1, 2])
-            szz = float(cov[2, 2]) + dt2 * float(velocity_cov[2, 2])
+            sxx = cov.item(0) + dt2 * velocity_cov.item(0)
+            sxy = cov.item(1) + dt2 * velocity_cov.item(1)
+            sxz = cov.item(2) + dt2 * velocity_cov.item(2)
+            syy = cov.item(4) + dt2 * velocity_cov.item(4)
+            syz = cov.item(5) + dt2 * velocity_cov.item(5)
+            szz = cov.item(8) + dt2 * velocity_cov.item(8)
         else:
-            sxx, sxy, sxz = float(cov[0, 0]), float(cov[0, 1]), float(cov[0, 2])
-            syy, syz, szz = float(cov[1, 1]), float(cov[1, 2]), float(cov[2, 2])
+            sxx, sxy, sxz = cov.item(0), cov.item(1), cov.item(2)
+            syy, syz, szz = cov.item(4), cov.item(5), cov.item(8)
         # Sigma_g = R^T Sigma R with R = Rz(yaw); plus the TCP's own following noise.
         t = self.tracking_variance
         g = self.cov_g
