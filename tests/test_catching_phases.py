@@ -130,7 +130,18 @@ def test_armed_enters_sync_when_the_aircraft_enters_t():
     rig.inputs.catch_position_cov[:] = np.eye(3) * 0.05 ** 2      # keep F_t low
     rig.run_until(Phase.SYNC)
     x_at_sync = rig.inputs.catch_position_m[0]
-    assert 0.895 <= x_at_sync <= 0.9
+    grow = 0.5 * Config().catch.task_space.margin_m     # targets may use half the margin
+    assert 0.9 + grow - 0.003 <= x_at_sync <= 0.9 + grow
+
+
+def test_an_aircraft_too_low_to_follow_with_the_sync_offset_is_waited_for():
+    config = Config().catch
+    low = config.task_space.z_m[0] + config.sync_offset_m - 0.03    # sync target below T
+    rig = armed_rig(aircraft=lambda t: ((0.6, 0.0, low), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+    rig.run(50)
+    assert set(rig.phases) == {Phase.ARMED}
+    target = rig.commands[-1][3]
+    assert target[2] == pytest.approx(config.task_space.z_m[0])     # waiting clipped into T
 
 
 # ---- SYNC --------------------------------------------------------------------------------

@@ -6,7 +6,8 @@ I/O, no allocation in steady state. Times are `inputs.now_s` [s]; positions in t
 frame [m]; the TCP target is what the motion stage should track (its target reaches the TCP
 one `catch.robot_latency_s` later, which is why the catch inputs are predicted that far ahead).
 
-Transition table (first matching row wins; "armed" = ARMED, SYNC, CAPTURE, DECELERATE, HOLD):
+Transition table (first matching row wins; "armed" = ARMED, SYNC, CAPTURE, DECELERATE, HOLD;
+"in T": inside T grown by half of `catch.task_space.margin_m`, see task_space.py):
 
 | from | condition | to | reason (abort_reason / last_fault) |
 |---|---|---|---|
@@ -19,12 +20,12 @@ Transition table (first matching row wins; "armed" = ARMED, SYNC, CAPTURE, DECEL
 | ARMED, SYNC, CAPTURE, DECELERATE | `setpoint_refused` | ABORT | "setpoint refused by the last check" |
 | SYNC, CAPTURE | QTM not measuring | ABORT | "QTM not measuring" |
 | SYNC, CAPTURE | no valid estimate, or `tracking_age_s` > `catch.max_tracking_gap_s` | ABORT | "tracking lost longer than 0.308 s" |
-| CAPTURE | aircraft (its grip point) outside T | ABORT | "aircraft left the task space during capture" |
+| CAPTURE | the grip aim below the aircraft outside T | ABORT | "aircraft left the task space during capture" |
 | CAPTURE | jaws past `jaws_missed_position` without holding, or no hold by contact + `grip_confirm_s` | ABORT | "jaws closed without holding the aircraft" |
 | CAPTURE | at the planned close moment F_t < `f_t_close_threshold` for longer than `close_wait_s` | ABORT | "capture window lost: F_t below the close threshold" |
 | DECELERATE, HOLD | the gripper stops reporting holding | ABORT | "gripper lost its hold on the aircraft" |
-| ARMED | estimate valid, tracking fresh, QTM measuring, aircraft in T | SYNC | |
-| SYNC | aircraft outside T | ARMED | (not an abort: wait for it again) |
+| ARMED | estimate valid, tracking fresh, QTM measuring, SYNC target in T | SYNC | |
+| SYNC | SYNC target outside T | ARMED | (not an abort: wait for it again) |
 | SYNC | F_t >= `f_t_threshold` for `f_t_hold_ticks` consecutive ticks | CAPTURE | |
 | CAPTURE | the gripper reports holding | DECELERATE | |
 | DECELERATE | the force-limited profile has reached rest | HOLD | |
@@ -40,7 +41,7 @@ What each phase commands (`CatchCommand`):
   predicted forward along its velocity into T) less `sync_offset_m` vertically, or
   `wait_position_m` while there is no fresh estimate; zero target velocity (feed_forward False);
   yaw = the aircraft's (the gripper is pre-aligned) or the TCP's yaw at arm.
-- SYNC (phase 1): TRACK p_c = catch point - `sync_offset_m` z (clipped into T), target
+- SYNC (phase 1): TRACK p_c = catch point - `sync_offset_m` z (clipped into T as above), target
   velocity and acceleration = the aircraft's (feed-forward), yaw and yaw rate = the aircraft's.
 - CAPTURE (phase 2): as SYNC, but the vertical offset follows a quintic (jerk-limited) profile
   over `capture_rise_s` from the current offset to the grip height (aiming at the middle of
@@ -356,13 +357,21 @@ class CatchStateMachine:
         return bool(inputs.estimate_valid and inputs.qtm_measuring
                     and inputs.tracking_age_s <= self.config.max_tracking_gap_s)
 
-    def _aircraft_in_t(self, inputs: CatchInputs) -> bool:
+    def _sync_point_in_t(self, inputs: CatchInputs) -> bool:
+        """The aircraft can be followed: its SYNC target (catch point - sync offset) is in T
+        (grown by half of `catch.task_space.margin_m`, as every target)."""
         p = inputs.catch_position_m
         return self.task_space.contains(p.item(0), p.item(1),
-                                        p.item(2) - self.config.grip_offset_m)
+                                        p.item(2) - self.config.sync_offset_m, self._clip_grow_m)
+
+    def _grip_point_in_t(self, inputs: CatchInputs) -> bool:
+        """The aircraft can be gripped: the TCP's grip aim below it is in T (grown likewise)."""
+        p = inputs.catch_position_m
+        return self.task_space.contains(p.item(0), p.item(1),
+                                        p.item(2) - self.grip_aim_offset_m, self._clip_grow_m)
 
     def _step_armed(self, inputs: CatchInputs) -> None:
-        if self._tracking_fresh(inputs) and self._aircraft_in_t(inputs):
+        if self._tracking_fresh(inputs) and self._sync_point_in_t(inputs):
             self._hold_count = 0
             self._offset_m = self.config.sync_offset_m
             self._enter(_SYNC, inputs.now_s)
@@ -416,7 +425,7 @@ class CatchStateMachine:
         self._offset_m = p.item(2) - t[2]
 
     def _step_sync(self, inputs: CatchInputs) -> None:
-        if not self._aircraft_in_t(inputs):
+        if not self._sync_point_in_t(inputs):
             self._enter(_ARMED, inputs.now_s)
             self._command_wait(inputs)
             return
@@ -441,7 +450,7 @@ class CatchStateMachine:
     def _step_capture(self, inputs: CatchInputs) -> None:
         c = self.config
         now = inputs.now_s
-        if not self._aircraft_in_t(inputs):
+        if not self._grip_point_in_t(inputs):
             self._abort(now, REASON_LEFT_T, inputs)
             return
         rise = c.capture_rise_s
@@ -652,10 +661,9 @@ class CatchStateMachine:
         cx, cy, cz = px + vx * dt + ax * half, py + vy * dt + ay * half, pz + vz * dt + az * half
         yaw_contact = yaw + float(inputs.yaw_rate_radps) * dt
         gripper_yaw = yaw_contact + self.yaw_error_rad
-        grip_z = cz - c.grip_offset_m
-        room = self.task_space.contains(cx, cy, grip_z) and self.task_space.room_to_decelerate(
+        room = self.task_space.room_to_decelerate(
             self._room_stop, cx + err[0], cy + err[1], cz - self.grip_aim_offset_m + err[2],
-            vx + ax * dt, vy + ay * dt, vz + az * dt, ax, ay, az, gripper_yaw)
+            vx + ax * dt, vy + ay * dt, vz + az * dt, ax, ay, az, gripper_yaw, self._clip_grow_m)
         self.f_t = self.success.evaluate(
             err[0], err[1], err[2], inputs.catch_position_cov, dt, inputs.catch_velocity_cov,
             gripper_yaw, float(inputs.roll_rad), float(inputs.pitch_rad), -self.yaw_error_rad,

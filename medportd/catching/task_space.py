@@ -1,8 +1,10 @@
 """The task space T (config `catch.task_space`, station frame), P_T0, and the room left in T.
 
-T is an axis-aligned box in the station frame. "The aircraft is in T" means its grip target,
-the catch point less `catch.grip_offset_m` vertically (where the TCP is when the jaws hold), is
-inside T: the TCP is what T was analysed for (`medportd taskspace`).
+T is an axis-aligned box in the station frame, analysed for the TCP (`medportd taskspace`), so
+the state machine asks whether the TCP target that goes with the aircraft is in T: the SYNC
+target (catch point less `catch.sync_offset_m`) to follow it, the grip aim (less the grip
+offset) to catch it; targets may use half of `catch.task_space.margin_m` beyond T (the last
+check accepts the whole margin).
 
 P_T0 (source paper §2.2, phase 1: "the intersection of the task space boundary and the
 estimated trajectory of the aircraft") is computed by `entry_point`: the straight line of the
@@ -94,10 +96,11 @@ class TaskSpace:
         return False
 
     def room_to_decelerate(self, stop, px: float, py: float, pz: float, vx: float, vy: float,
-                           vz: float, ax: float, ay: float, az: float, yaw_rad: float) -> bool:
-        """True when a force-limited stop (`stop`: a deceleration.CartesianStop) from this TCP
-        state ends inside T and the state itself is inside T."""
-        if not self.contains(px, py, pz):
+                           vz: float, ax: float, ay: float, az: float, yaw_rad: float,
+                           margin_m: float = 0.0) -> bool:
+        """True when this TCP state is inside T (grown by `margin_m`) and a force-limited stop
+        from it (`stop`: a deceleration.CartesianStop) ends inside too."""
+        if not self.contains(px, py, pz, margin_m):
             return False
         f = stop.stop_point(px, py, pz, vx, vy, vz, ax, ay, az, yaw_rad)
-        return self.contains(f[0], f[1], f[2])
+        return self.contains(f[0], f[1], f[2], margin_m)
