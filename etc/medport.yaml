@@ -149,6 +149,7 @@ catch:
   wait_position_m: [0.6, 0.0, 1.45] # ARMED: TCP waiting point while there is no estimate, inside T [m]
   wait_inset_m: 0.05      # P_T0 keeps this far inside T's faces [m]
   entry_horizon_s: 2.0    # P_T0 looks this far ahead along the estimated velocity [s]
+  wait_speed_mps: 0.5     # ARMED: the TCP target moves toward P_T0 at most this fast [m/s] (P_T0 follows the noisy velocity)
   sync_offset_m: 0.12     # SYNC: TCP this far below the catch point, open jaws clear the fuselage [m]
   grip_offset_m: 0.0      # TCP below the catch point with the fuselage in the closed jaws (Δz = 0) [m]
   capture_rise_s: 0.25    # CAPTURE: quintic rise from sync offset to grip height [s] (0.12 m: peak 0.9 m/s, 11.1 m/s^2)

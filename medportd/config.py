@@ -431,6 +431,9 @@ class CatchConfig:
     wait_inset_m: float = setting(
         0.05, "P_T0 (the waiting point on the predicted trajectory) keeps this far inside T's "
         "faces", unit="m", lo=0.0, hi=1.0)
+    wait_speed_mps: float = setting(
+        0.5, "ARMED: the TCP target moves toward P_T0 at most this fast (P_T0 follows the "
+        "noisy velocity estimate)", unit="m/s", lo=0.01, hi=5.0)
     entry_horizon_s: float = setting(
         2.0, "how far ahead along the estimated velocity P_T0 looks for the entry into T",
         unit="s", lo=0.0, hi=60.0)

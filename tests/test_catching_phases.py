@@ -115,13 +115,18 @@ def test_armed_waits_below_where_the_predicted_trajectory_enters_t():
     rig = armed_rig(aircraft=lambda t: ((1.5 - 0.5 * t, 0.1, 1.6), (-0.5, 0.0, 0.0),
                                         (0.0, 0.0, 0.0)))
     rig.run(3)
-    assert rig.machine.phase == Phase.ARMED
-    target = rig.commands[-1][3]
     inset = config.catch.wait_inset_m
     x_entry = config.catch.task_space.x_m[1] - inset
-    np.testing.assert_allclose(target, (x_entry, 0.1, 1.6 - config.catch.sync_offset_m),
-                               atol=1e-12)
-    np.testing.assert_allclose(rig.machine.p_t0_m, target)
+    p_t0 = (x_entry, 0.1, 1.6 - config.catch.sync_offset_m)
+    np.testing.assert_allclose(rig.machine.p_t0_m, p_t0, atol=1e-12)
+    # The target moves there from the TCP at arm, at most at wait_speed_mps.
+    rig.run(150)
+    assert set(rig.phases) == {Phase.ARMED}
+    targets = np.array([c[3] for c in rig.commands])
+    steps = np.linalg.norm(np.diff(targets, axis=0), axis=1)
+    assert steps.max() <= config.catch.wait_speed_mps * PERIOD_S + 1e-12
+    np.testing.assert_allclose(targets[-1], p_t0, atol=1e-12)
+    assert np.all(np.array([c[4] for c in rig.commands]) == 0.0)
 
 
 def test_armed_enters_sync_when_the_aircraft_enters_t():
@@ -138,7 +143,7 @@ def test_an_aircraft_too_low_to_follow_with_the_sync_offset_is_waited_for():
     config = Config().catch
     low = config.task_space.z_m[0] + config.sync_offset_m - 0.03    # sync target below T
     rig = armed_rig(aircraft=lambda t: ((0.6, 0.0, low), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
-    rig.run(50)
+    rig.run(150)
     assert set(rig.phases) == {Phase.ARMED}
     target = rig.commands[-1][3]
     assert target[2] == pytest.approx(config.task_space.z_m[0])     # waiting clipped into T

@@ -37,10 +37,11 @@ Transition table (first matching row wins; "armed" = ARMED, SYNC, CAPTURE, DECEL
 What each phase commands (`CatchCommand`):
 
 - DISARMED: motion IDLE (hold where the robot is), nothing else; F_t is still computed.
-- ARMED: TRACK to the waiting point: P_T0 (`task_space.TaskSpace.entry_point`, the catch point
-  predicted forward along its velocity into T) less `sync_offset_m` vertically, or
-  `wait_position_m` while there is no fresh estimate; zero target velocity (feed_forward False);
-  yaw = the aircraft's (the gripper is pre-aligned) or the TCP's yaw at arm.
+- ARMED: TRACK toward P_T0, the waiting point (`task_space.TaskSpace.entry_point`: the catch
+  point predicted forward along its velocity into T, less `sync_offset_m` vertically), or
+  `wait_position_m` while there is no fresh estimate; the target moves toward it at most at
+  `wait_speed_mps` (from the TCP at arm), with zero target velocity (feed_forward False); yaw =
+  the aircraft's (the gripper is pre-aligned) or the TCP's yaw at arm.
 - SYNC (phase 1): TRACK p_c = catch point - `sync_offset_m` z (clipped into T as above), target
   velocity and acceleration = the aircraft's (feed-forward), yaw and yaw rate = the aircraft's.
 - CAPTURE (phase 2): as SYNC, but the vertical offset follows a quintic (jerk-limited) profile
@@ -226,6 +227,8 @@ class CatchStateMachine:
         self.yaw_error_rad = 0.0
         self.p_t0_m = list(c.wait_position_m)     # P_T0: where the TCP waits in ARMED
         self.entry_point_m = [0.0, 0.0, 0.0]       # where the catch point enters T
+        self._wait_target = [0.0, 0.0, 0.0]        # the ARMED target, moving toward P_T0
+        self._wait_step_m = c.wait_speed_mps * self.period_s
         self.latency_s = c.robot_latency_s
         self.gripper_contact_s = c.gripper_latency_s + \
             (1.0 - c.gripper_contact_position) * c.gripper_closing_time_s
@@ -281,6 +284,7 @@ class CatchStateMachine:
         self._abort_request = None
         self._armed_yaw = float(inputs.tcp_yaw_rad)
         self._ring_filled = 0
+        self._start_waiting_from(inputs.tcp_position_m)
         self._enter(_ARMED, inputs.now_s)
         return None
 
@@ -379,11 +383,10 @@ class CatchStateMachine:
             return
         self._command_wait(inputs)
 
-    def _command_wait(self, inputs: CatchInputs) -> None:
-        """TRACK to P_T0, the waiting point below where the predicted trajectory enters T (or
-        the configured one without a fresh estimate); a still target."""
+    def _update_p_t0(self, inputs: CatchInputs) -> float:
+        """P_T0 into `p_t0_m`: the waiting point below where the predicted trajectory enters T
+        (or the configured one without a fresh estimate). Returns the yaw to wait with."""
         c = self.config
-        cmd = self.command
         entry = self.entry_point_m
         if self._tracking_fresh(inputs):
             p, v = inputs.catch_position_m, inputs.catch_velocity_mps
@@ -395,15 +398,37 @@ class CatchStateMachine:
             w = c.wait_position_m
             entry[0], entry[1], entry[2] = w[0], w[1], w[2] + c.sync_offset_m
             yaw = self._armed_yaw
-        t = self.p_t0_m
-        self.task_space.clip_into(entry[0], entry[1], entry[2] - c.sync_offset_m, t, 0.0)
+        self.task_space.clip_into(entry[0], entry[1], entry[2] - c.sync_offset_m, self.p_t0_m,
+                                  0.0)
+        return yaw
+
+    def _command_wait(self, inputs: CatchInputs) -> None:
+        """TRACK toward P_T0, a still target that moves at most `catch.wait_speed_mps` (P_T0
+        follows the noisy velocity estimate; the TCP need not jump with it)."""
+        yaw = self._update_p_t0(inputs)
+        goal, w = self.p_t0_m, self._wait_target
+        dx, dy, dz = goal[0] - w[0], goal[1] - w[1], goal[2] - w[2]
+        dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+        step = self._wait_step_m
+        if dist <= step:
+            w[0], w[1], w[2] = goal[0], goal[1], goal[2]
+        else:
+            k = step / dist
+            w[0] += dx * k
+            w[1] += dy * k
+            w[2] += dz * k
+        cmd = self.command
         cmd.motion = _TRACK
         cmd.feed_forward = False
-        _set3(cmd.target_position_m, t[0], t[1], t[2])
+        _set3(cmd.target_position_m, w[0], w[1], w[2])
         _set3(cmd.target_velocity_mps, 0.0, 0.0, 0.0)
         _set3(cmd.target_acceleration_mps2, 0.0, 0.0, 0.0)
         cmd.target_yaw_rad = yaw
         cmd.target_yaw_rate_radps = 0.0
+
+    def _start_waiting_from(self, position) -> None:
+        w = self._wait_target
+        w[0], w[1], w[2] = position.item(0), position.item(1), position.item(2)
 
     def _command_follow(self, inputs: CatchInputs, offset: float, offset_rate: float,
                         offset_accel: float) -> None:
@@ -427,6 +452,7 @@ class CatchStateMachine:
     def _step_sync(self, inputs: CatchInputs) -> None:
         if not self._sync_point_in_t(inputs):
             self._enter(_ARMED, inputs.now_s)
+            self._start_waiting_from(self.command.target_position_m)
             self._command_wait(inputs)
             return
         if self.f_t >= self.config.f_t_threshold:
@@ -551,10 +577,9 @@ class CatchStateMachine:
         tcp = inputs.tcp_position_m
         src, dst = self._retreat_from, self._retreat_to
         src[0], src[1], src[2] = tcp.item(0), tcp.item(1), tcp.item(2)
-        self._command_wait(inputs)       # computes P_T0
+        self._retreat_yaw = self._update_p_t0(inputs)
         t = self.p_t0_m
         dst[0], dst[1], dst[2] = t[0], t[1], t[2]
-        self._retreat_yaw = self.command.target_yaw_rad
         dist = math.sqrt((dst[0] - src[0]) ** 2 + (dst[1] - src[1]) ** 2
                          + (dst[2] - src[2]) ** 2)
         self._retreat_s = max(1.875 * dist / c.retreat_speed_mps, 0.2)  # quintic peak 1.875
