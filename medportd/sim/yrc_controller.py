@@ -19,14 +19,19 @@ Speaks the real bytes over real sockets (reference `yrc1000_rt_interface.md`, ch
   STOP halts increments at once and no final packet is sent.
 - ROBOT_STATUS server (TCP 50241): one message on connect, then on change (checked every 25 ms);
   the update flag is shared, so with several clients only one receives each update.
-- The servo and encoder of `yrc_servo` (dead time + lag).
+- The servo and encoder of `yrc_servo`: dead time, following error (lag), and the joint
+  acceleration (torque) limits with the payload at the TCP (`set_payload(kg)`), so commands
+  outside the limits cost extra lag; `pos_fb` is the encoder of the limited axis.
 - Fault injection (config `sim.robot.*`, or attributes of `faults` at run time): DEMO_MODE,
   dropped or delayed state packets, going silent, an alarm.
 
 Clocks: `start_realtime()` runs the controller's own 4 ms clock in a thread (absolute
 deadlines, whole periods skipped when late). For lockstep runs (a virtual clock drives the
-world faster than real time over the same sockets) leave it off and call `step()`: one
-controller cycle, receiving without waiting (loopback delivers a datagram within `sendto`).
+world faster than real time over the same sockets) leave it off and call `step_to(t_s)`: every
+4 ms controller cycle due by simulated time t_s (cycle k at t = k * 4 ms, k = 1, 2, ...),
+receiving without waiting (loopback delivers a datagram within `sendto`); `step()` is one such
+cycle. The servo keeps its own time in every cycle, also while no RT task runs (a robot
+stopped mid-motion still plays out its dead time).
 The RT task's pre-loop (hello wait, start-up delay, first IDLE packet) always runs in its own
 thread, as it blocks on the real controller too.
 
@@ -379,9 +384,13 @@ class YrcControllerSim:
         self.codes = CodeQueue()
         self.factors = MotionFactors()                        # static: persists across tasks
         self.sync = MotionSync(self.factors, self.codes)
-        self.servo = ServoModel(rad_to_pulses(self.config.initial_joint_rad),
-                                self.config.servo_dead_time_s, self.config.servo_lag_s,
-                                self.config.vel_fb_sign_quirk)
+        self.servo = ServoModel(
+            rad_to_pulses(self.config.initial_joint_rad), self.config.servo_dead_time_s,
+            self.config.servo_lag_s, self.config.vel_fb_sign_quirk,
+            acceleration_radps2=self.config.servo_acceleration_radps2,
+            rated_payload_acceleration_radps2=self.config.servo_rated_payload_acceleration_radps2,
+            rated_payload_kg=self.config.rated_payload_kg, payload_kg=self.config.payload_kg)
+        self.sim_time_s = 0.0          # lockstep: the time of the last cycle run by step_to
         self.stop_flag = False
         self.task: _RtTask | None = None
         self.lock = threading.RLock()
@@ -476,14 +485,40 @@ class YrcControllerSim:
 
     def step(self) -> bool:
         """Lockstep: one controller cycle (no wait for the datagram). False if no RT task is in
-        its loop."""
+        its loop (the servo still advances one cycle)."""
         with self.lock:
+            if self._closed:
+                return False
             task = self.task
             if task is None or not task.in_loop:
+                self.servo.step()
                 return False
             self._flush_delayed()
+            servo_cycles = self.servo.cycles
             task.cycle(0.0)
+            if self.servo.cycles == servo_cycles:       # the task exited this cycle
+                self.servo.step()
             return True
+
+    def step_to(self, t_s: float) -> int:
+        """Lockstep: run every controller cycle due by simulated time t_s [s] (cycle k at
+        k * 4 ms); returns how many ran. A time not later than the last cycle runs none."""
+        n = 0
+        while self.sim_time_s + CYCLE_S <= t_s + 1e-9:
+            self.sim_time_s += CYCLE_S
+            self.step()
+            n += 1
+        return n
+
+    def set_payload(self, payload_kg: float) -> None:
+        """The mass at the TCP [kg] (gripper; gripper and aircraft after a catch): lowers the
+        servos' acceleration limits (`yrc_servo`). Raises ValueError for a negative mass."""
+        with self.lock:
+            self.servo.set_payload(payload_kg)
+
+    @property
+    def payload_kg(self) -> float:
+        return self.servo.payload_kg
 
     def wait_ready(self, timeout_s: float = 5.0) -> bool:
         """Wait until the current RT task has sent its first IDLE packet (or ended)."""
@@ -506,12 +541,17 @@ class YrcControllerSim:
                 task = self.task
                 if task is not None and task.in_loop:
                     timeout = max(0.0, (window_end - time.monotonic_ns()) / 1e9)
+                    servo_cycles = self.servo.cycles
                     try:
                         task.cycle(min(CYCLE_S, timeout))
                     except OSError:
                         if self._closed:
                             return
                         raise
+                    if self.servo.cycles == servo_cycles:
+                        self.servo.step()
+                else:
+                    self.servo.step()             # the arm keeps its own time
             next_tick += period_ns
             now = time.monotonic_ns()
             if now > next_tick + period_ns:                # late: skip whole periods
@@ -715,55 +755,79 @@ class YrcControllerSim:
 # ---- program --------------------------------------------------------------------------------
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m medportd.sim.yrc_controller",
-                                description="Simulated YRC1000 micro running the adv4ncr "
-                                "real-time server (real bytes over real sockets).")
-    p.add_argument("--config", metavar="PATH", help="medport.yaml to read sim.robot from")
-    p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides",
-                   help="override a config key, e.g. sim.robot.demo_mode=true (repeatable)")
+    from medportd.cli import args as types
+    p = types.ArgumentParser(prog="python -m medportd.sim.yrc_controller",
+                             description="Simulated YRC1000 micro running the adv4ncr "
+                             "real-time server (real bytes over real sockets).")
+    types.add_config_arguments(p)
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
-    p.add_argument("--motion-port", type=int, default=codec.MOTION_PORT,
+    p.add_argument("--motion-port", type=types.port_or_zero, default=codec.MOTION_PORT,
                    help="TCP START/STOP port (default 50243; 0: ephemeral)")
-    p.add_argument("--status-port", type=int, default=codec.STATUS_PORT,
+    p.add_argument("--status-port", type=types.port_or_zero, default=codec.STATUS_PORT,
                    help="TCP ROBOT_STATUS port (default 50241; 0: ephemeral)")
-    p.add_argument("--udp-port", type=int, default=codec.UDP_PORT,
+    p.add_argument("--udp-port", type=types.port_or_zero, default=codec.UDP_PORT,
                    help="UDP real-time port (default 50244; 0: ephemeral)")
-    p.add_argument("--seed", type=int, default=None, help="fault RNG seed (default sim.seed)")
-    p.add_argument("--demo-mode", action="store_true", help="start-up fails: DEMO_MODE")
+    p.add_argument("--seed", type=types.non_negative_int, default=None,
+                   help="fault RNG seed (default sim.seed)")
+    p.add_argument("--demo-mode", action="store_true", default=None,
+                   help="start-up fails: DEMO_MODE")
     p.add_argument("--alarm", type=int, metavar="CODE", help="an active alarm from start-up on")
-    p.add_argument("--alarm-after", type=float, metavar="S",
+    p.add_argument("--alarm-after", type=types.finite_float, metavar="S",
                    help="raise an alarm S seconds after the loop starts")
-    p.add_argument("--drop", type=float, metavar="P", help="drop each state packet with P")
-    p.add_argument("--delay", type=float, metavar="P", help="delay each state packet with P")
-    p.add_argument("--delay-s", type=float, metavar="S", help="delay of a delayed packet")
-    p.add_argument("--silent-after", type=float, metavar="S",
+    p.add_argument("--drop", type=types.finite_float, metavar="P",
+                   help="drop each state packet with P")
+    p.add_argument("--delay", type=types.finite_float, metavar="P",
+                   help="delay each state packet with P")
+    p.add_argument("--delay-s", type=types.finite_float, metavar="S",
+                   help="delay of a delayed packet")
+    p.add_argument("--silent-after", type=types.finite_float, metavar="S",
                    help="stop sending states S seconds after the loop starts")
-    p.add_argument("--silent-for", type=float, metavar="S", help="length of the silence")
-    p.add_argument("--startup-delay", type=float, metavar="S", help="StartTrajMode time")
+    p.add_argument("--silent-for", type=types.finite_float, metavar="S",
+                   help="length of the silence")
+    p.add_argument("--startup-delay", type=types.finite_float, metavar="S",
+                   help="StartTrajMode time")
     p.add_argument("--initial-sequence", type=int, metavar="N", help="u8 sequence at boot")
     return p
 
 
+# argparse dest -> (flag, sim.robot field)
+_FLAGS = {"demo_mode": ("demo-mode", "demo_mode"), "alarm": ("alarm", "alarm_code"),
+          "alarm_after": ("alarm-after", "alarm_after_s"),
+          "drop": ("drop", "drop_state_probability"),
+          "delay": ("delay", "delay_state_probability"), "delay_s": ("delay-s", "delay_state_s"),
+          "silent_after": ("silent-after", "silent_after_s"),
+          "silent_for": ("silent-for", "silent_for_s"),
+          "startup_delay": ("startup-delay", "startup_delay_s"),
+          "initial_sequence": ("initial-sequence", "initial_sequence")}
+
+
 def main(argv: list[str] | None = None) -> int:
-    from medportd.config import Config, load_config, resolve_config_path
-    args = build_parser().parse_args(argv)
-    if args.config is None and not args.overrides:
-        config = Config()
-    else:
-        path, _ = resolve_config_path(args.config)
-        config = load_config(path, args.overrides)
-    cfg = config.sim.robot
-    changes = {k: v for k, v in {
-        "demo_mode": True if args.demo_mode else None, "alarm_code": args.alarm,
-        "alarm_after_s": args.alarm_after, "drop_state_probability": args.drop,
-        "delay_state_probability": args.delay, "delay_state_s": args.delay_s,
-        "silent_after_s": args.silent_after, "silent_for_s": args.silent_for,
-        "startup_delay_s": args.startup_delay, "initial_sequence": args.initial_sequence,
-    }.items() if v is not None}
-    cfg = dataclasses.replace(cfg, **changes)
+    from medportd.cli.args import bind_failure, config_from_args, fail, flag_changes
+    from medportd.config import replace_checked
+    from medportd.errors import ConfigError
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        config = config_from_args(args)
+        changes = flag_changes(args, {dest: flag for dest, (flag, _) in _FLAGS.items()},
+                               rename={dest: field for dest, (_, field) in _FLAGS.items()})
+        cfg = replace_checked(config.sim.robot, "sim.robot", changes)
+    except ConfigError as exc:
+        return fail(parser.prog, str(exc))
     sim = YrcControllerSim(cfg, host=args.host, motion_port=args.motion_port,
                            status_port=args.status_port, udp_port=args.udp_port,
-                           seed=config.sim.seed if args.seed is None else args.seed).start()
+                           seed=config.sim.seed if args.seed is None else args.seed)
+    try:
+        sim.start()
+    except OSError as exc:
+        for name in ("motion_srv", "status_srv", "udp"):     # what start() bound before failing
+            bound = getattr(sim, name, None)
+            if bound is not None:
+                bound.close()
+        ports = [("--motion-port", args.motion_port, "tcp"),
+                 ("--status-port", args.status_port if cfg.status_server else 0, "tcp"),
+                 ("--udp-port", args.udp_port, "udp")]
+        return fail(parser.prog, bind_failure(exc, args.host, ports))
     sim.start_realtime()
     print(f"yrc_controller: motion_port={sim.motion_port} status_port={sim.status_port} "
           f"udp_port={sim.udp_port}", flush=True)
