@@ -129,6 +129,19 @@ def test_armed_waits_below_where_the_predicted_trajectory_enters_t():
     assert np.all(np.array([c[4] for c in rig.commands]) == 0.0)
 
 
+def test_a_non_finite_estimate_never_reaches_the_target():
+    rig = armed_rig(aircraft=None)
+    rig.inputs.catch_position_m[0] = math.nan
+    rig.inputs.tcp_position_m[1] = math.nan
+    rig.run(20)
+    assert set(rig.phases) == {Phase.ARMED}
+    assert all(np.isfinite(c[3]).all() for c in rig.commands)
+    rig.inputs.catch_position_m[0] = 0.6
+    rig.run_until(Phase.SYNC)
+    rig.inputs.catch_velocity_mps[2] = math.inf
+    assert _abort_reason_after(rig) == TRACKING_LOST
+
+
 def test_armed_enters_sync_when_the_aircraft_enters_t():
     rig = armed_rig(aircraft=lambda t: ((1.0 - 0.5 * t, 0.0, 1.6), (-0.5, 0.0, 0.0),
                                         (0.0, 0.0, 0.0)))

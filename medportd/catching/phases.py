@@ -337,8 +337,7 @@ class CatchStateMachine:
         elif phase == _SYNC or phase == _CAPTURE:
             if not inputs.qtm_measuring:
                 reason = REASON_QTM_NOT_MEASURING
-            elif not inputs.estimate_valid \
-                    or not inputs.tracking_age_s <= self.config.max_tracking_gap_s:
+            elif not self._tracking_fresh(inputs):
                 reason = self._reason_tracking
         if reason is not None:
             self._abort(now, reason, inputs)
@@ -358,8 +357,13 @@ class CatchStateMachine:
     # ---- phases ----------------------------------------------------------------------------
 
     def _tracking_fresh(self, inputs: CatchInputs) -> bool:
-        return bool(inputs.estimate_valid and inputs.qtm_measuring
-                    and inputs.tracking_age_s <= self.config.max_tracking_gap_s)
+        """A valid, finite estimate with QTM measuring and tracking younger than the limit."""
+        if not (inputs.estimate_valid and inputs.qtm_measuring
+                and inputs.tracking_age_s <= self.config.max_tracking_gap_s):
+            return False
+        p, v = inputs.catch_position_m, inputs.catch_velocity_mps
+        return math.isfinite(p.item(0) + p.item(1) + p.item(2) + v.item(0) + v.item(1)
+                             + v.item(2) + inputs.yaw_rad)
 
     def _sync_point_in_t(self, inputs: CatchInputs) -> bool:
         """The aircraft can be followed: its SYNC target (catch point - sync offset) is in T
@@ -427,8 +431,12 @@ class CatchStateMachine:
         cmd.target_yaw_rate_radps = 0.0
 
     def _start_waiting_from(self, position) -> None:
+        """The ARMED target starts here (a non-finite position: at P_T0 at once)."""
         w = self._wait_target
-        w[0], w[1], w[2] = position.item(0), position.item(1), position.item(2)
+        x, y, z = position.item(0), position.item(1), position.item(2)
+        if not math.isfinite(x + y + z):
+            x, y, z = self.p_t0_m
+        w[0], w[1], w[2] = x, y, z
 
     def _command_follow(self, inputs: CatchInputs, offset: float, offset_rate: float,
                         offset_accel: float) -> None:
