@@ -147,7 +147,7 @@ catch:
     margin_m: 0.05        # how far the TCP may stray outside T before a setpoint is refused [m]
   # Geometry of the catch (station frame unless said otherwise; README "The catch").
   catch_point_body_m: [0.0, 0.0, 0.0] # where the closed jaws hold the fuselage, aircraft body frame, from the QTM rigid body origin [m]: measure on the aircraft
-  robot_latency_s: 0.04   # setpoint-to-TCP dead time the catch inputs are predicted across [s] (source paper: 40 ms)
+  robot_latency_s: 0.044  # setpoint-to-TCP latency the catch inputs are predicted across [s]: ~40 ms servo dead time (source paper) + one 4 ms cycle
   wait_position_m: [0.6, 0.0, 1.45] # ARMED: TCP waiting point while there is no estimate, inside T [m]
   wait_inset_m: 0.05      # P_T0 keeps this far inside T's faces [m]
   entry_horizon_s: 2.0    # P_T0 looks this far ahead along the estimated velocity [s]

@@ -446,8 +446,8 @@ class CatchConfig:
         "the fuselage, relative to the QTM rigid body's origin", unit="m", length=3, lo=-2.0,
         hi=2.0)
     robot_latency_s: float = setting(
-        0.04, "setpoint-to-TCP dead time the catch inputs are predicted across (source paper: "
-        "40 ms)", unit="s", lo=0.0, hi=1.0)
+        0.044, "setpoint-to-TCP latency the catch inputs are predicted across: the servo's "
+        "~40 ms dead time (source paper) plus one 4 ms command cycle", unit="s", lo=0.0, hi=1.0)
     wait_position_m: tuple[float, float, float] = setting(
         (0.6, 0.0, 1.45), "TCP waiting point in ARMED while there is no estimate (inside T)",
         unit="m", length=3, lo=-5.0, hi=5.0)
