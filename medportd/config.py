@@ -446,14 +446,17 @@ class CatchConfig:
         "the fuselage, relative to the QTM rigid body's origin", unit="m", length=3, lo=-2.0,
         hi=2.0)
     robot_latency_s: float = setting(
-        0.04, "setpoint-to-TCP dead time the catch inputs are predicted across (source paper: "
-        "40 ms)", unit="s", lo=0.0, hi=1.0)
+        0.044, "setpoint-to-TCP latency the catch inputs are predicted across: the servo's "
+        "~40 ms dead time (source paper) plus one 4 ms command cycle", unit="s", lo=0.0, hi=1.0)
     wait_position_m: tuple[float, float, float] = setting(
         (0.6, 0.0, 1.45), "TCP waiting point in ARMED while there is no estimate (inside T)",
         unit="m", length=3, lo=-5.0, hi=5.0)
     wait_inset_m: float = setting(
         0.05, "P_T0 (the waiting point on the predicted trajectory) keeps this far inside T's "
         "faces", unit="m", lo=0.0, hi=1.0)
+    wait_speed_mps: float = setting(
+        0.5, "ARMED: the TCP target moves toward P_T0 at most this fast (P_T0 follows the "
+        "noisy velocity estimate)", unit="m/s", lo=0.01, hi=5.0)
     entry_horizon_s: float = setting(
         2.0, "how far ahead along the estimated velocity P_T0 looks for the entry into T",
         unit="s", lo=0.0, hi=60.0)
