@@ -40,6 +40,7 @@ devices:
     frequency_divisor: 1  # stream every n-th captured frame (1: StreamFrames AllFrames)
     connect_timeout_s: 0.5     # TCP connect timeout at set-up [s]
     reply_timeout_s: 2.0       # wait for each set-up reply (welcome, version, parameters) [s]
+    stale_s: 0.1               # health STALE when no pose was accepted for this long [s]
     reconnect_interval_s: 1.0  # pause between reconnection attempts; attempts never block a tick [s]
     world_axes: [+x, +y, +z]   # world x, y, z as signed QTM global axes ([+x, -z, +y] for QTM with Y up)
     body_axes: [+x, +y, +z]    # body x fwd, y left, z up as signed axes of the rigid body defined in QTM
@@ -48,6 +49,7 @@ devices:
     baudrate: 460800      # serial line rate [bit/s]; >= 230400 for 250 Hz of 39-byte frames
     body_axes: [+x, +y, +z]    # body x fwd, y left, z up as signed IMU axes (FRD-mounted IMU: [+x, -y, -z])
     buffer_bytes: 4096    # preallocated receive buffer [bytes]
+    stale_s: 0.05              # health STALE when no sample was accepted for this long [s]
     reopen_interval_s: 0.5     # pause between attempts to reopen a vanished port [s]
   yrc:          # YRC1000 micro real-time interface (the controller is the server on every port)
     host: 192.168.255.1         # controller IP address, for TCP and UDP
@@ -61,6 +63,8 @@ devices:
     first_state_timeout_s: 30.0 # wait for the first IDLE state after the hello [s] (start-up takes up to ~20 s)
     status_timeout_s: 1.0       # wait for the first ROBOT_STATUS message [s]
     require_motion_possible: true # refuse to start when ROBOT_STATUS says motion_possible = 0 (DEMO_MODE)
+    restart_delay_s: 0.5        # maintain(): wait between closing a lost link and START again (the controller must see the old connection close) [s]
+    restart_interval_s: 2.0     # maintain(): pause between failed restart attempts [s]
     link_timeout_s: 0.1         # no state packet for this long: health LINK_LOST (a fault) [s]
     sync_grace_cycles: 4        # cycles after (re)entering RUN before a not-IN_SYNC axis counts as OUT_OF_SYNC
     follow_tolerance_rad: 0.002 # feedback-follows-command check: allowed |pos_set - pos_fb| at rest [rad]
@@ -76,6 +80,7 @@ devices:
     port: /dev/ttyUSB1          # serial device or pyserial URL (the IMU modem is on ttyUSB0)
     baudrate: 115200            # serial speed [baud]
     feedback_timeout_s: 0.1     # no valid feedback frame for this long: health LINK_LOST [s]
+    reopen_interval_s: 0.5      # pause between attempts to reopen a vanished port [s]
     close_torque: 0.6           # default torque limit of a close command, fraction of the servos' maximum (0, 1]
     closed_load: 0.5            # a jaw counts as holding when its load reaches this fraction of the torque limit
 

@@ -139,6 +139,8 @@ class QtmConfig:
                                        hi=30.0)
     reply_timeout_s: float = setting(2.0, "wait for each set-up reply (welcome, version, "
                                      "parameters)", unit="s", lo=0.01, hi=30.0)
+    stale_s: float = setting(0.1, "health STALE when no pose was accepted for this long",
+                             unit="s", lo=0.004, hi=10.0)
     reconnect_interval_s: float = setting(1.0, "pause between reconnection attempts after the "
                                           "link is lost (attempts never block a tick)", unit="s",
                                           lo=0.01, hi=60.0)
@@ -166,6 +168,8 @@ class ImuConfig:
         "IMU (an FRD-mounted IMU: [+x, -y, -z])", length=3, choices=AXIS_CHOICES)
     buffer_bytes: int = setting(4096, "preallocated receive buffer", unit="bytes", lo=256,
                                 hi=1 << 20)
+    stale_s: float = setting(0.05, "health STALE when no sample was accepted for this long",
+                             unit="s", lo=0.004, hi=10.0)
     reopen_interval_s: float = setting(0.5, "pause between attempts to reopen a vanished port",
                                        unit="s", lo=0.01, hi=60.0)
 
@@ -195,6 +199,13 @@ class YrcConfig:
                                       lo=0.01, hi=30.0)
     require_motion_possible: bool = setting(
         True, "refuse to start when ROBOT_STATUS says motion_possible = 0 (DEMO_MODE)")
+    restart_delay_s: float = setting(
+        0.5, "maintain(): after a lost link, wait this long between closing the old connection "
+        "and START_RT_MODE (the controller serves one motion connection and closes a second "
+        "one at once until it has seen the old one close)", unit="s", lo=0.0, hi=60.0)
+    restart_interval_s: float = setting(
+        2.0, "maintain(): pause between restart attempts that failed", unit="s", lo=0.05,
+        hi=600.0)
     link_timeout_s: float = setting(0.1, "no state packet for this long: health LINK_LOST",
                                     unit="s", lo=0.008, hi=10.0)
     sync_grace_cycles: int = setting(
@@ -235,6 +246,8 @@ class GripperConfig:
     feedback_timeout_s: float = setting(
         0.1, "no valid feedback frame for this long: health LINK_LOST", unit="s", lo=0.005,
         hi=10.0)
+    reopen_interval_s: float = setting(0.5, "pause between attempts to reopen a vanished port",
+                                       unit="s", lo=0.01, hi=60.0)
     close_torque: float = setting(
         0.6, "default torque limit of a close command, fraction of the servos' maximum",
         lo=0.01, hi=1.0)

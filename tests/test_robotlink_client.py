@@ -45,7 +45,7 @@ def test_ten_seconds_of_streaming_follow_exactly_with_no_miss():
         assert c.out_of_sync_states == 0 and c.guard_limited == 0
         assert sim.echo_mismatches == 0 and sim.sequence_fixes == 0   # every echo right
         assert sim.hello_datagrams == 1 and c.hellos == 1
-        assert link.client.health == YrcHealth.OK and link.client.fault is None
+        assert link.client.link_health == YrcHealth.OK and link.client.fault is None
         run = [r for r in sim.cycle_log if r.rt_state == RtMsgState.RUN]
         assert len(run) == 2500
         for r in run[4:]:                    # after the INIT cycles: followed exactly
@@ -86,7 +86,7 @@ def test_recovers_from_injected_stalls_and_rejoins_in_sync():
         tail = log[-150:]
         assert all(r.sync_state == (SyncState.IN_SYNC,) * 6 for r in tail)
         assert all(r.pos_set_pulses == r.pos_cmd_pulses for r in tail)
-        assert link.client.fault is None and link.client.health == YrcHealth.OK
+        assert link.client.fault is None and link.client.link_health == YrcHealth.OK
         assert link.sim.task.in_loop
 
 
@@ -164,12 +164,12 @@ def test_demo_mode_detected_within_half_a_second_of_commanded_motion():
         for k in range(500):             # from the first displacement beyond the tolerance)
             target = smooth_target(q0, k, amplitude=(0.1,) * 6, period_s=2.0)
             if t_motion is None and np.max(np.abs(target - q0)) > 0:
-                t_motion = link.clock.now_ns
+                t_motion = link.clock.now_ns()
             link.tick(target)
             if link.client.fault is not None:
                 break
         assert link.client.fault == YrcHealth.FEEDBACK_NOT_FOLLOWING
-        assert (link.clock.now_ns - t_motion) / 1e9 <= 0.5
+        assert (link.clock.now_ns() - t_motion) / 1e9 <= 0.5
         assert np.allclose(link.sample.pos_fb_rad, q0)          # nothing moved
 
 
@@ -219,7 +219,7 @@ def test_stop_ramps_the_velocity_to_zero_before_stop_rt_mode():
         jerk_cap = y.stop_jerk_radps3 * PULSES_PER_RAD * CYCLE_S ** 3
         assert (np.abs(jerk) <= jerk_cap + 4).all()
         assert (ramp[-y.settle_cycles:] == 0).all()              # at rest when STOP went out
-        assert link.client.health == YrcHealth.STOPPED
+        assert link.client.link_health == YrcHealth.STOPPED
 
 
 def test_datagrams_from_another_address_are_dropped_and_counted():
@@ -253,7 +253,7 @@ def test_sequence_persists_across_restarts_and_start_seeds_from_pos_set():
         while link.sim.motion_connected and time.monotonic() < deadline:
             time.sleep(0.005)
         last_seq = link.sim.sequence
-        link.client = type(link.client)(link.client.yrc, link.config.robot, clock_ns=link.clock)
+        link.new_client()
         again = link.start()
         # the first IDLE packet carries the counter as it stands (no ++ before it): no reset
         assert last_seq > 30 and again.seq == last_seq
@@ -320,7 +320,7 @@ def test_silent_controller_is_link_lost_after_the_timeout():
         first = link.start()
         for _ in range(50):
             link.tick(first.pos_set_rad)
-        assert link.client.health == YrcHealth.OK
+        assert link.client.link_health == YrcHealth.OK
         for _ in range(int(link.client.yrc.link_timeout_s / CYCLE_S) + 3):
             link.tick(first.pos_set_rad)
         assert link.client.fault == YrcHealth.LINK_LOST
@@ -356,7 +356,7 @@ def test_feedback_follows_the_command_after_the_dead_time():
         for k in range(60):
             if k == 10:
                 target = q0 + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.001])   # one small step
-                sent_at = link.clock.now_ns
+                sent_at = link.clock.now_ns()
             s = link.tick(target)
             if sent_at is not None and seen_at is None and s is not None and \
                     abs(s.pos_fb_rad[5] - q0[5]) > 0.0005:
@@ -385,7 +385,7 @@ def test_no_speed_feedback_feature_zero_sync_state_is_not_out_of_sync():
         assert link.sample.sync_bytes == bytes(6)
         assert (link.sample.wire_vel_fb_rad_s == 0).all()
         assert link.client.counters.out_of_sync_states == 0
-        assert link.client.health == YrcHealth.OK
+        assert link.client.link_health == YrcHealth.OK
 
 
 def test_a_stall_in_the_middle_of_the_stop_ramp_replans_without_reversing():
@@ -492,14 +492,14 @@ def test_demo_mode_detected_within_half_a_second_even_for_slow_motion(speed_radp
         for _ in range(50):
             link.tick(q0)
         assert link.client.fault is None
-        t_start = link.clock.now_ns
+        t_start = link.clock.now_ns()
         direction = np.array([1.0, 0, 0, 0, 0, 0])
         for k in range(1, 250):
             link.tick(q0 + direction * speed_radps * k * CYCLE_S)
             if link.client.fault is not None:
                 break
         assert link.client.fault == YrcHealth.FEEDBACK_NOT_FOLLOWING
-        assert (link.clock.now_ns - t_start) / 1e9 <= 0.5
+        assert (link.clock.now_ns() - t_start) / 1e9 <= 0.5
 
 
 @pytest.mark.parametrize("speed_radps", [0.002, 0.01])

@@ -12,24 +12,17 @@ from medportd.config import GripperConfig, SimGripperConfig
 from medportd.devices import gripper_codec as codec
 from medportd.devices.gripper import GripperClient, GripperHealth
 from medportd.errors import DeviceError
+from medportd.rt.clock import VirtualClock
 from medportd.sim.gripper import GripperSim
 
 DT = 0.005
 
 
-class Clock:
-    def __init__(self):
-        self.now_ns = 0
-
-    def __call__(self):
-        return self.now_ns
-
-
 @pytest.fixture
 def rig():
-    clock = Clock()
+    clock = VirtualClock()
     sim = GripperSim(SimGripperConfig()).start()
-    client = GripperClient(GripperConfig(), clock_ns=clock, port=sim.port)
+    client = GripperClient(GripperConfig(), clock=clock, port=sim.port)
     client.start()
     yield sim, client, clock
     client.close()
@@ -40,7 +33,7 @@ def step(sim, client, clock, n=1, wait_s=0.2):
     fb = None
     for _ in range(n):
         sim.step(DT)
-        clock.now_ns += int(DT * 1e9)
+        clock.advance_by(int(DT * 1e9))
         select.select([client.fileno()], [], [], wait_s)   # the pty's line discipline is async
         got = client.poll()
         fb = got if got is not None else fb
@@ -84,7 +77,7 @@ def test_close_on_object_stops_at_the_fuselage_within_the_closing_time(rig):
     assert fb.closed_on_object and fb.holding and not fb.moving
     assert all(abs(p - 0.35) < 1e-3 for p in fb.position)
     assert all(abs(q - 0.6) < 1e-3 for q in fb.load)
-    assert client.health == GripperHealth.OK
+    assert client.link_health == GripperHealth.OK
     assert sim.commands[-1].torque_fraction == 0.6
 
 
@@ -103,8 +96,8 @@ def test_world_hook_decides_whether_an_object_is_between_the_jaws():
     present = {"v": False}
     sim = GripperSim(dataclasses.replace(SimGripperConfig(), closing_time_s=0.05),
                      object_between_jaws=lambda: present["v"]).start()
-    clock = Clock()
-    client = GripperClient(GripperConfig(), clock_ns=clock, port=sim.port)
+    clock = VirtualClock()
+    client = GripperClient(GripperConfig(), clock=clock, port=sim.port)
     client.start()
     try:
         present["v"] = True
@@ -129,7 +122,7 @@ def test_corrupted_bytes_are_dropped_and_counted_and_silence_is_link_lost(rig):
     sim.faults.corrupt_probability = 0.0
     sim.faults.silent = True
     step(sim, client, clock, 30, wait_s=0.0)      # 0.15 s without feedback
-    assert client.health == GripperHealth.LINK_LOST
+    assert client.link_health == GripperHealth.LINK_LOST
 
 
 def test_unknown_port_is_an_actionable_error():

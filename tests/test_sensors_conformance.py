@@ -21,18 +21,11 @@ import pytest
 from medportd.config import ImuConfig, QtmConfig
 from medportd.devices.qtm import QtmClient
 from medportd.devices.imu import ImuReader
+from medportd.rt.clock import VirtualClock
 from medportd.sim.imu_modem import ImuModem
 from medportd.sim.qtm_server import QtmServer
 
 PERIOD_S = 1 / 250
-
-
-class Clock:
-    def __init__(self):
-        self.ns = 5_000_000_000
-
-    def __call__(self):
-        return self.ns
 
 
 class QtmUdpBackend:
@@ -41,7 +34,7 @@ class QtmUdpBackend:
     def __init__(self, clock):
         self.server = QtmServer(port=0, realtime=False, seed=5).start()
         config = dataclasses.replace(QtmConfig(), port=self.server.port)
-        self.device = QtmClient(config, clock_ns=clock)
+        self.device = QtmClient(config, clock=clock)
         self.device.open()
         for _ in range(1000):
             if self.server.streaming_count:
@@ -78,7 +71,7 @@ class ImuBackend:
         self.name = f"imu-{transport}"
         self.modem = ImuModem(realtime=False, transport=transport, seed=5).start()
         self.device = ImuReader(dataclasses.replace(ImuConfig(), port=self.modem.url),
-                                clock_ns=clock)
+                                clock=clock)
         self.device.open()
         self.modem.step_to(0.0)          # socket://: accept the connection
         self.t = 0.0
@@ -124,7 +117,7 @@ BACKENDS = {
 
 @pytest.fixture(params=sorted(BACKENDS))
 def backend(request):
-    clock = Clock()
+    clock = VirtualClock(5_000_000_000)
     instance = BACKENDS[request.param](clock)
     instance.clock = clock
     yield instance
@@ -160,7 +153,7 @@ def test_the_sample_is_one_preallocated_object_overwritten_in_place(backend):
 
 
 def test_rx_time_comes_from_the_device_clock(backend):
-    backend.clock.ns = 123_456_789_000
+    backend.clock.advance_to(123_456_789_000)
     backend.produce(1)
     settle(backend)
     assert backend.device.poll().rx_ns == 123_456_789_000

@@ -15,8 +15,10 @@ import pytest
 
 from medportd.config import ImuConfig
 from medportd.devices import imu_codec
+from medportd.devices.base import DeviceHealth
 from medportd.devices.imu import ImuReader
 from medportd.errors import DeviceError
+from medportd.rt.clock import VirtualClock
 from medportd.sim.imu_modem import ImuFaults, ImuModem
 from medportd.sim.truth import GRAVITY_MPS2, StillAircraft
 
@@ -213,8 +215,8 @@ def test_duplicates_resets_and_timestamp_wrap_from_raw_bytes():
 def test_unplugged_pty_is_reported_and_reopened_outside_the_tick(tmp_path):
     link = str(tmp_path / "ttyIMU")
     with ImuModem(realtime=False, link_path=link) as modem:
-        clock = [0]
-        reader = ImuReader(dataclasses.replace(ImuConfig(), port=link), clock_ns=lambda: clock[0])
+        clock = VirtualClock(1_000_000_000)
+        reader = ImuReader(dataclasses.replace(ImuConfig(), port=link), clock=clock)
         reader.open()
         step(modem, reader, PERIOD_S)
         assert reader.poll().seq == 0
@@ -222,9 +224,10 @@ def test_unplugged_pty_is_reported_and_reopened_outside_the_tick(tmp_path):
         assert reader.poll() is None and reader.lost and reader.counters.port_lost == 1
         assert reader.fileno() == -1 and reader.poll() is None
         modem.replug()
-        assert reader.maintain() is False                    # not before reopen_interval_s
-        clock[0] += int(reader.config.reopen_interval_s * 1e9)
-        assert reader.maintain() is True and not reader.lost
+        assert reader.health() == DeviceHealth.DOWN and "lost" in reader.last_error
+        assert reader.maintain(clock.now_ns()) is False      # not before reopen_interval_s
+        clock.advance_by(int(reader.config.reopen_interval_s * 1e9))
+        assert reader.maintain(clock.now_ns()) is True and not reader.lost
         assert reader.counters.reopens == 1
         step(modem, reader, 2 * PERIOD_S)
         assert reader.poll().seq == 1
@@ -252,19 +255,20 @@ def test_closed_socket_is_reported_and_reconnected():
 def test_a_port_that_cannot_be_opened_is_a_setup_error_naming_the_key(tmp_path):
     reader = ImuReader(dataclasses.replace(ImuConfig(), port=str(tmp_path / "nope")))
     with pytest.raises(DeviceError, match="devices.imu.port"):
-        reader.open()
-    assert reader.poll() is None
+        reader.open(strict=True)
+    assert reader.poll() is None and reader.health() == DeviceHealth.CLOSED
 
 
-def test_a_missing_port_can_be_left_to_maintain(tmp_path):
+def test_a_missing_port_at_open_is_down_and_left_to_maintain(tmp_path):
     link = str(tmp_path / "ttyIMU")
-    clock = [0]
-    reader = ImuReader(dataclasses.replace(ImuConfig(), port=link), clock_ns=lambda: clock[0])
-    reader.open(retry_later=True)
+    clock = VirtualClock(1_000_000_000)
+    reader = ImuReader(dataclasses.replace(ImuConfig(), port=link), clock=clock)
+    reader.open()
     assert reader.lost and "devices.imu.port" in reader.last_error and reader.poll() is None
+    assert reader.health() == DeviceHealth.DOWN
     with ImuModem(realtime=False, link_path=link) as modem:
-        clock[0] += int(reader.config.reopen_interval_s * 1e9)
-        assert reader.maintain()
+        clock.advance_by(int(reader.config.reopen_interval_s * 1e9))
+        assert reader.maintain(clock.now_ns())
         step(modem, reader, PERIOD_S)
         assert reader.poll().seq == 0
         reader.close()

@@ -51,7 +51,7 @@ def run(args, config) -> int:
                  if value is not None}
     imu_config = dataclasses.replace(config.devices.imu, **overrides)
     reader = ImuReader(imu_config)
-    reader.open()
+    reader.open(strict=True)
 
     def emit(sample) -> None:
         if args.json:

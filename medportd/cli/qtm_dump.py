@@ -67,7 +67,7 @@ def run(args, config) -> int:
                  if value is not None}
     qtm_config = dataclasses.replace(config.devices.qtm, **overrides)
     client = QtmClient(qtm_config)
-    client.open()
+    client.open(strict=True)
     printed, status = 0, 1
     try:
         emit = (lambda pose: print(json.dumps(pose_record(pose)))) if args.json else _print_pose

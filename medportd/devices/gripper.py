@@ -1,7 +1,9 @@
 """The 4-jaw servo gripper client: non-blocking, over its own serial link.
 
 Wire format: `medportd.devices.gripper_codec` (framed, CRC-16 checked). Set-up outside the tick:
-`start()` opens the port (raises DeviceError saying which port and what to check). In the tick:
+`open()` opens the port; a port that cannot be opened leaves the client DOWN (`last_error` says
+which port and what to check) and `maintain()` retries every reopen_interval_s, as it does after
+the port vanishes; `open(strict=True)` (or `start()`, the old name) raises DeviceError. In the tick:
 `fileno()`, `poll()` (drains the port, returns the newest valid GripperFeedback or None; never
 raises; bad bytes, CRC errors and malformed frames are dropped and counted), `open_jaws()` and
 `close_on(torque_fraction)` (one frame each, written without blocking; False and counted if the
@@ -11,19 +13,24 @@ Feedback: each jaw's position (1 = open, 0 = closed) and load (fraction of the s
 torque), the gripper's own "closed on object" flag, and `holding`: the client's cross-check
 (commanded closed, not moving, every jaw's load at least devices.gripper.closed_load of the
 commanded torque limit).
+
+Device contract (`medportd.devices.base`): `health()` is CLOSED, DOWN (port lost or absent, or
+no valid feedback for feedback_timeout_s: LINK_LOST), STARTING (no feedback yet), FAULT (the
+gripper reports a fault), OK; `health_detail()` names the GripperHealth.
 """
 
 from __future__ import annotations
 
 import enum
-import time
 from dataclasses import dataclass, fields
 
 import numpy as np
 
 from medportd.config import GripperConfig
 from medportd.devices import gripper_codec as codec
+from medportd.devices.base import Device, DeviceHealth
 from medportd.errors import DeviceError
+from medportd.rt.clock import as_clock
 
 JAWS = codec.JAWS
 
@@ -67,17 +74,37 @@ class GripperCounters:
     lost_feedback: int = 0     # gaps in the feedback sequence
     superseded: int = 0        # valid frames drained but not the newest
     read_errors: int = 0
+    port_lost: int = 0         # times the port vanished (read error)
+    reopens: int = 0           # successful reopens after a loss
+    reopen_failures: int = 0
 
     def as_dict(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
-class GripperClient:
-    def __init__(self, config: GripperConfig, clock_ns=time.monotonic_ns, port: str | None = None):
+_DEVICE_HEALTH = {GripperHealth.OK: DeviceHealth.OK, GripperHealth.STARTING: DeviceHealth.STARTING,
+                  GripperHealth.FAULT: DeviceHealth.FAULT,
+                  GripperHealth.LINK_LOST: DeviceHealth.DOWN,
+                  GripperHealth.CLOSED: DeviceHealth.CLOSED}
+
+
+class GripperClient(Device):
+    """The gripper device. `clock`: an object with now_ns() (medportd.rt.clock; default
+    CLOCK_MONOTONIC); `clock_ns`: the deprecated callable form; `port` overrides config.port."""
+
+    name = "gripper"
+
+    def __init__(self, config: GripperConfig, clock=None, port: str | None = None, *,
+                 clock_ns=None):
         self.config = config
         self.port_name = port or config.port
-        self.clock_ns = clock_ns
+        self.clock = as_clock(clock, clock_ns)
+        self.clock_ns = self.clock.now_ns
         self.counters = GripperCounters()
+        self.last_error: str | None = None
+        self.last_sample_ns = 0
+        self.lost = False
+        self._next_reopen_ns = 0
         self.latest = GripperFeedback()
         self._have = False
         self._serial = None
@@ -87,16 +114,46 @@ class GripperClient:
         self._closed = False
         self._started_ns = 0
 
-    def start(self) -> None:
+    def open(self, strict: bool = False) -> None:
+        """Open the port (one open() call: bounded). Failure: DOWN with `last_error`, and
+        maintain() retries; with `strict`, DeviceError naming the port and what to check."""
+        if self._serial is not None:
+            return
         import serial
+        self._closed = False
         try:
             self._serial = serial.serial_for_url(self.port_name, baudrate=self.config.baudrate,
                                                  timeout=0, write_timeout=0)
         except (serial.SerialException, OSError, ValueError) as exc:
-            raise DeviceError(f"cannot open the gripper port {self.port_name!r}: {exc}; check "
-                              f"devices.gripper.port and that this user may open it "
-                              f"(group dialout)") from None
+            error = DeviceError(f"cannot open the gripper port {self.port_name!r}: {exc}; check "
+                                f"devices.gripper.port and that this user may open it "
+                                f"(group dialout)")
+            if strict:
+                raise error from None
+            self.last_error = str(error)
+            self.lost = True
+            self._next_reopen_ns = self.clock_ns() + int(self.config.reopen_interval_s * 1e9)
+            return
+        self.lost = False
+        self._parser = codec.FrameParser()
         self._started_ns = self.clock_ns()
+
+    def start(self) -> None:
+        """The old name of `open(strict=True)`."""
+        self.open(strict=True)
+
+    def maintain(self, now_ns: int) -> None:
+        """Outside the tick: reopen a lost port, at most once per reopen_interval_s."""
+        if not self.lost or now_ns < self._next_reopen_ns:
+            return
+        self._next_reopen_ns = now_ns + int(self.config.reopen_interval_s * 1e9)
+        try:
+            self.open(strict=True)
+        except DeviceError as exc:
+            self.counters.reopen_failures += 1
+            self.last_error = str(exc)
+            return
+        self.counters.reopens += 1
 
     def fileno(self) -> int:
         return self._serial.fileno() if self._serial is not None else -1
@@ -108,9 +165,10 @@ class GripperClient:
         try:
             n = self._serial.in_waiting
             data = self._serial.read(n) if n else b""
-        except (OSError, Exception):            # pyserial raises SerialException on I/O errors
+        except (OSError, Exception) as exc:     # pyserial raises SerialException on I/O errors
             c.read_errors += 1
-            data = b""
+            self._mark_lost(exc)
+            return None
         newest = None
         if data:
             p = self._parser
@@ -140,7 +198,7 @@ class GripperClient:
     def _store(self, fb: codec.Feedback) -> None:
         s = self.latest
         s.seq = fb.fb_seq
-        s.rx_ns = self.clock_ns()
+        s.rx_ns = self.last_sample_ns = self.clock_ns()
         s.last_cmd_seq = fb.last_cmd_seq
         s.position[:] = fb.position
         s.load[:] = fb.load
@@ -153,10 +211,24 @@ class GripperClient:
         self._have = True
         self.counters.feedback += 1
 
+    def _mark_lost(self, exc: BaseException) -> None:
+        self.counters.port_lost += 1
+        self.last_error = f"gripper port {self.port_name!r} lost: {exc}"
+        self.lost = True
+        self._next_reopen_ns = self.clock_ns() + int(self.config.reopen_interval_s * 1e9)
+        self._release()
+
+    def health(self) -> DeviceHealth:
+        return _DEVICE_HEALTH[self.link_health]
+
+    def health_detail(self) -> str:
+        return self.link_health.name
+
     @property
-    def health(self) -> GripperHealth:
+    def link_health(self) -> GripperHealth:
+        """The gripper's own health (GripperHealth)."""
         if self._serial is None:
-            return GripperHealth.CLOSED
+            return GripperHealth.LINK_LOST if self.lost else GripperHealth.CLOSED
         now = self.clock_ns()
         if not self._have:
             if now - self._started_ns > self.config.feedback_timeout_s * 1e9:
@@ -199,9 +271,12 @@ class GripperClient:
         return self._cmd_seq
 
     def close(self) -> None:
-        if self._closed:
-            return
+        """Close the port; idempotent (a closed client is CLOSED: maintain() leaves it)."""
         self._closed = True
+        self.lost = False
+        self._release()
+
+    def _release(self) -> None:
         if self._serial is not None:
             try:
                 self._serial.close()

@@ -21,14 +21,19 @@ monotonic integer (restarted on a sequence reset).
 A vanished port (USB unplug, pty closed, socket closed) is noticed in poll() (`counters.port_lost`,
 `lost` becomes True) and reopened by `maintain()`, which the daemon calls outside the tick's read
 phase; it tries at most once per `reopen_interval_s` and an attempt costs one open() of the port.
+
+Device contract (`medportd.devices.base`): `open()` leaves the reader DOWN (reason in
+`last_error`) when the port cannot be opened, and `maintain()` keeps trying; `open(strict=True)`
+(the commissioning tools) raises instead. `health()`: CLOSED, DOWN (port lost or absent),
+STARTING (no sample yet), STALE (none for `stale_s`), OK.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import os
 import struct
-import time
 from binascii import crc_hqx as _crc_hqx
 from dataclasses import dataclass
 
@@ -37,8 +42,10 @@ import numpy as np
 from medportd.config import ImuConfig
 from medportd.devices import imu_codec
 from medportd.devices.axes import axes_matrix, is_identity
+from medportd.devices.base import Device, DeviceHealth
 from medportd.devices.imu_codec import FrameDecoder
 from medportd.errors import DeviceError
+from medportd.rt.clock import as_clock
 
 STALE_WINDOW = 64       # a sequence number this far behind the last one is a stale duplicate
 _FRAME_BYTES = imu_codec.FRAME_BYTES
@@ -65,6 +72,9 @@ class ImuCounters:
     port_lost: int = 0                # times the port vanished
     reopens: int = 0                  # successful reopens after a loss
     reopen_failures: int = 0          # failed reopen attempts
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
 
 
 class ImuSample:
@@ -93,15 +103,23 @@ class ImuSample:
         self.status = 0
 
 
-class ImuReader:
-    """The IMU device. `open()` at set-up, `poll()` in the tick, `maintain()` outside it."""
+class ImuReader(Device):
+    """The IMU device. `open()` at set-up, `poll()` in the tick, `maintain()` outside it.
 
-    def __init__(self, config: ImuConfig, clock_ns=time.monotonic_ns):
+    `clock`: an object with now_ns() (medportd.rt.clock; default CLOCK_MONOTONIC); `clock_ns`:
+    the deprecated callable form."""
+
+    name = "imu"
+
+    def __init__(self, config: ImuConfig, clock=None, *, clock_ns=None):
         self.config = config
         self.counters = ImuCounters()
         self.lost = False
         self.last_error: str | None = None
-        self._clock_ns = clock_ns
+        self.last_sample_ns = 0
+        self.clock = as_clock(clock, clock_ns)
+        self._clock_ns = self.clock.now_ns
+        self._stale_ns = int(config.stale_s * 1e9)
         self._decoder = FrameDecoder(config.buffer_bytes)
         self._sample = ImuSample()
         self._axes = None if is_identity(config.body_axes) else axes_matrix(config.body_axes)
@@ -117,10 +135,11 @@ class ImuReader:
 
     # ---- set-up -----------------------------------------------------------------------------
 
-    def open(self, retry_later: bool = False) -> None:
-        """Open the port. Raises DeviceError naming the port and what to check; with
-        `retry_later` it does not raise but marks the port lost, so that maintain() keeps
-        trying every reopen_interval_s (`last_error` says why)."""
+    def open(self, strict: bool = False) -> None:
+        """Open the port (one open() call: bounded). A port that cannot be opened leaves the
+        reader DOWN, lost, with `last_error` saying why, and maintain() keeps trying every
+        reopen_interval_s; with `strict` it raises DeviceError naming the port and what to
+        check."""
         if self._port is not None:
             return
         import serial
@@ -130,7 +149,7 @@ class ImuReader:
         except (serial.SerialException, OSError, ValueError) as exc:
             error = DeviceError(f"cannot open the IMU modem port {cfg.port!r}: {exc}; check "
                                 "devices.imu.port, the cable and the dialout group")
-            if not retry_later:
+            if strict:
                 raise error from None
             self.last_error = str(error)
             self.lost = True
@@ -166,7 +185,11 @@ class ImuReader:
         return self._fd
 
     def close(self) -> None:
-        """Close the port. Idempotent."""
+        """Close the port (a closed reader is CLOSED, not lost: maintain() leaves it). Idempotent."""
+        self.lost = False
+        self._release()
+
+    def _release(self) -> None:
         port, self._port = self._port, None
         self._fd = -1
         self._readinto = None
@@ -176,6 +199,22 @@ class ImuReader:
                 port.close()
             except Exception:
                 pass
+
+    def health(self) -> DeviceHealth:
+        if self._port is None:
+            return DeviceHealth.DOWN if self.lost else DeviceHealth.CLOSED
+        if not self.last_sample_ns:
+            return DeviceHealth.STARTING
+        if self._clock_ns() - self.last_sample_ns > self._stale_ns:
+            return DeviceHealth.STALE
+        return DeviceHealth.OK
+
+    def health_detail(self) -> str:
+        """PORT_LOST, CLOSED, NO_SAMPLE_YET, STALE or OK."""
+        if self._port is None:
+            return "PORT_LOST" if self.lost else "CLOSED"
+        health = self.health()
+        return "NO_SAMPLE_YET" if health == DeviceHealth.STARTING else health.name
 
     def maintain(self, now_ns: int | None = None) -> bool:
         """Outside the tick: reopen a lost port, at most once per reopen_interval_s. Returns
@@ -187,7 +226,7 @@ class ImuReader:
             return False
         self._next_reopen_ns = now_ns + int(self.config.reopen_interval_s * 1e9)
         try:
-            self.open()
+            self.open(strict=True)
         except DeviceError as exc:
             self.counters.reopen_failures += 1
             self.last_error = str(exc)
@@ -290,7 +329,7 @@ class ImuReader:
             sample = self._sample
             sample.seq = best[1]
             sample.timestamp_us = (self._timestamp_epoch << 32) | best[2]
-            sample.rx_ns = self._clock_ns()
+            sample.rx_ns = self.last_sample_ns = self._clock_ns()
             _SAMPLE_VALUES.pack_into(sample._storage, 0, best[3], best[4], best[5], best[6],
                                      best[7], best[8])
             if self._axes is not None:
@@ -335,4 +374,4 @@ class ImuReader:
         self.last_error = f"IMU modem port {self.config.port!r} lost: {exc}"
         self.lost = True
         self._next_reopen_ns = self._clock_ns() + int(self.config.reopen_interval_s * 1e9)
-        self.close()
+        self._release()

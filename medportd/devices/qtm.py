@@ -13,8 +13,15 @@ decode), and after `TCP_CHECK_AT_LATEST` polls even in one that has a pose, so t
 never pauses still sees QTM's events within a second at 250 Hz.
 
 A lost TCP link (QTM closed, QTM shutting down, garbage on the stream) is re-established by the
-same set-up steps run as a non-blocking state machine from `poll()`: one connect/send/recv step
-at a time, never a wait; the host name is resolved once, in `open()`.
+same set-up steps run as a non-blocking state machine from `maintain(now_ns)` (outside the read
+phase: the parameters XML is parsed there, never in `poll()`): one connect/send/recv step per
+call, never a wait; the host name is resolved once, in `open()`.
+
+Device contract (`medportd.devices.base`): `open()` leaves the client DOWN (reason in
+`last_error`) when QTM is absent and `maintain()` keeps trying every reconnect_interval_s;
+`open(strict=True)` (the commissioning tools) raises instead. `health()`: CLOSED, STARTING
+(set-up in progress, or no pose yet), DOWN (link lost or QTM absent), STALE (no pose for
+`stale_s`, or QTM sent No-More-Data: `health_detail()` "NOT_MEASURING"), OK.
 
 Frame acceptance (in arrival order, against the last accepted frame): a higher frame number with
 a timestamp not going backwards is accepted (a jump counts the missing frames as `drops`); frame
@@ -28,6 +35,7 @@ the stream out.
 
 from __future__ import annotations
 
+import dataclasses
 import errno
 import math
 import select
@@ -42,6 +50,8 @@ import numpy as np
 from medportd.config import QtmConfig
 from medportd.devices import qtm_codec as codec
 from medportd.devices.axes import axes_matrix, is_identity
+from medportd.devices.base import Device, DeviceHealth
+from medportd.rt.clock import as_clock
 from medportd.errors import DeviceError, DeviceTimeout, ProtocolError
 
 RESET_WINDOW_FRAMES = 1000      # a frame number this far below the last one is a QTM reset
@@ -100,6 +110,9 @@ class QtmCounters:
     reconnects: int = 0         # successful set-ups after a link loss
     connect_failures: int = 0   # failed set-up attempts after a link loss
 
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
 
 _POSE_VALUES = struct.Struct("=12d")    # position (m), rotation row-major: native float64
 _NAN12 = (math.nan,) * 12
@@ -138,10 +151,16 @@ class QtmPose:
         self.residual_mm = math.nan
 
 
-class QtmClient:
-    """The QTM device. `open()` sets up (blocking, bounded); `poll()` runs in the tick."""
+class QtmClient(Device):
+    """The QTM device. `open()` sets up (blocking, bounded); `poll()` runs in the tick;
+    `maintain()` reconnects outside it.
 
-    def __init__(self, config: QtmConfig, clock_ns=time.monotonic_ns):
+    `clock`: an object with now_ns() (medportd.rt.clock; default CLOCK_MONOTONIC); `clock_ns`:
+    the deprecated callable form."""
+
+    name = "qtm"
+
+    def __init__(self, config: QtmConfig, clock=None, *, clock_ns=None):
         self.config = config
         self.counters = QtmCounters()
         self.state = LinkState.CLOSED
@@ -149,8 +168,13 @@ class QtmClient:
         self.body_index = -1
         self.body_names: list[str] = []
         self.protocol_version: str | None = None
-        self.last_failure: DeviceError | None = None
-        self._clock_ns = clock_ns
+        self.last_error: str | None = None
+        self.last_sample_ns = 0
+        self.measuring = True         # False after No-More-Data until the next accepted frame
+        self._failure: DeviceError | None = None
+        self.clock = as_clock(clock, clock_ns)
+        self._clock_ns = self.clock.now_ns
+        self._stale_ns = int(config.stale_s * 1e9)
         self._pose = QtmPose()
         self._world = None if is_identity(config.world_axes) else axes_matrix(config.world_axes)
         self._body_t = None if is_identity(config.body_axes) else axes_matrix(config.body_axes).T
@@ -188,14 +212,16 @@ class QtmClient:
 
     # ---- set-up -----------------------------------------------------------------------------
 
-    def open(self, retry_later: bool = False) -> None:
+    def open(self, strict: bool = False) -> None:
         """Connect and start the UDP stream. Blocks at most connect_timeout_s plus
-        reply_timeout_s per reply. Raises DeviceError (cannot connect, body not defined),
-        DeviceTimeout (no reply in time) or ProtocolError (QTM answered something else).
+        reply_timeout_s per reply.
 
-        With `retry_later`, a failed connection does not raise: the client stays DOWN (the
-        error in `last_failure`) and poll() keeps trying every reconnect_interval_s. Errors in
-        binding the UDP socket or resolving the host always raise."""
+        QTM absent, silent or answering something else: the client stays DOWN (the reason in
+        `last_error`) and maintain() tries again every reconnect_interval_s. Always raised, as
+        a retry cannot fix them: DeviceError for an unresolvable host, a UDP port that cannot
+        be bound, or a body QTM does not define. With `strict` (the commissioning tools) every
+        failure raises: DeviceError (cannot connect), DeviceTimeout (no reply in time) or
+        ProtocolError (QTM answered something else), and the client is closed."""
         if self.state != LinkState.CLOSED:
             return
         cfg = self.config
@@ -228,8 +254,8 @@ class QtmClient:
             if self.state == LinkState.STREAMING:
                 return
             if self.state == LinkState.DOWN:
-                failure = self.last_failure
-                if retry_later:
+                failure = self._failure
+                if not strict and not getattr(failure, "config_error", False):
                     self._reconnecting = True
                     self._next_attempt_ns = self._clock_ns() + int(
                         cfg.reconnect_interval_s * 1e9)
@@ -269,6 +295,38 @@ class QtmClient:
             self._udp = None
             self._udp_fd = -1
         self.state = LinkState.CLOSED
+        self._reconnecting = False
+
+    def maintain(self, now_ns: int) -> None:
+        """Outside the read phase: one non-blocking step of the set-up state machine when the
+        TCP link is not streaming (reconnect after a loss, re-read the parameters after a
+        camera-settings change). Never raises, never waits."""
+        if self.state != _STREAMING and self.state != _CLOSED:
+            try:
+                self._advance(now_ns)
+            except Exception as exc:          # the wall: never out of maintain()
+                self._fail(DeviceError(f"QTM set-up step failed: {exc}"), now_ns)
+
+    def health(self) -> DeviceHealth:
+        state = self.state
+        if state == _STREAMING:
+            if not self.last_sample_ns:
+                return DeviceHealth.STARTING
+            if not self.measuring or self._clock_ns() - self.last_sample_ns > self._stale_ns:
+                return DeviceHealth.STALE
+            return DeviceHealth.OK
+        if state == _CLOSED:
+            return DeviceHealth.CLOSED
+        if state == LinkState.DOWN or self._reconnecting:
+            return DeviceHealth.DOWN
+        return DeviceHealth.STARTING
+
+    def health_detail(self) -> str:
+        """The link state (LinkState name), or NOT_MEASURING while streaming when QTM said
+        No-More-Data after the last accepted frame."""
+        if self.state == _STREAMING and not self.measuring:
+            return "NOT_MEASURING"
+        return LinkState(self.state).name
 
     # ---- the tick ---------------------------------------------------------------------------
 
@@ -283,9 +341,7 @@ class QtmClient:
             recvfrom_into = self._recvfrom_into
             if recvfrom_into is None:
                 return None
-            if self.state != _STREAMING:
-                self._advance(self._clock_ns())
-            else:
+            if self.state == _STREAMING:
                 self._polls_to_tcp_check -= 1
                 if self._polls_to_tcp_check <= _TCP_OVERDUE:
                     self._check_tcp()
@@ -325,6 +381,7 @@ class QtmClient:
                     if reject:
                         if reject == _NOT_DATA and n == 8 and buf[4] == _NO_MORE_DATA:
                             counters.no_more_data += 1
+                            self.measuring = False
                         else:
                             counters.rejected += 1
                             counters.last_reject = reject
@@ -355,6 +412,8 @@ class QtmClient:
             pose.frame = best[3]
             pose.timestamp_us = best[2]
             pose.rx_ns = best_rx
+            self.last_sample_ns = best_rx
+            self.measuring = True
             # best[8:21]: x, y, z (mm), the 9 column-major matrix entries, the residual (mm).
             if _isfinite(best[8] + best[9] + best[10] + best[11] + best[12] + best[13]
                              + best[14] + best[15] + best[16] + best[17] + best[18] + best[19]):
@@ -479,6 +538,7 @@ class QtmClient:
                 counters.tcp_errors += 1
             elif packet_type == codec.PacketType.NO_MORE_DATA:
                 counters.no_more_data += 1
+                self.measuring = False
         if self._stream.corrupt:
             self._link_lost()
 
@@ -517,6 +577,7 @@ class QtmClient:
             self._tcp.close()
             self._tcp = None
         self.counters.link_losses += 1
+        self.last_error = f"QTM at {self.config.host}:{self.config.port}: the TCP link was lost"
         self._reconnecting = True
         self.state = LinkState.DOWN
         self._next_attempt_ns = self._clock_ns() + int(self.config.reconnect_interval_s * 1e9)
@@ -526,7 +587,8 @@ class QtmClient:
         if self._tcp is not None:
             self._tcp.close()
             self._tcp = None
-        self.last_failure = failure
+        self._failure = failure
+        self.last_error = str(failure)
         if self._reconnecting:
             self.counters.connect_failures += 1
         self.state = LinkState.DOWN
@@ -633,9 +695,11 @@ class QtmClient:
                 self._fail(exc, now_ns)
                 return
             if cfg.body not in parameters.body_names:
-                self._fail(DeviceError(f"{where} defines no 6D body {cfg.body!r} (bodies: "
-                                       f"{', '.join(parameters.body_names) or 'none'}); set "
-                                       "devices.qtm.body"), now_ns)
+                error = DeviceError(f"{where} defines no 6D body {cfg.body!r} (bodies: "
+                                    f"{', '.join(parameters.body_names) or 'none'}); set "
+                                    "devices.qtm.body")
+                error.config_error = True         # open() raises it: a retry cannot fix it
+                self._fail(error, now_ns)
                 return
             self._set_body(parameters.body_names, parameters.body_names.index(cfg.body))
             self.frequency_hz = parameters.frequency_hz

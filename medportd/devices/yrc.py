@@ -5,14 +5,42 @@ guarded against here). The controller is the server on every port and its 4 ms c
 master: it sends one 272-byte state per cycle and executes the one 44-byte command that echoes
 that state's sequence number.
 
-Set-up, outside the tick (`start()`; bounded waits; raises DeviceError, ProtocolError or
-DeviceTimeout with what to do):
+Set-up, outside the tick (`open()` / `start()`; bounded waits):
   TCP :50243 START_RT_MODE (BUSY = a stale loop: STOP, then START again), replies read by their
   length prefix (the reference client's 72-of-76-byte bug is not repeated); one UDP hello after
   `hello_delay_s` (never again: any datagram accepted in RUN is executed); wait up to
   `first_state_timeout_s` for the first IDLE state (on timeout: STOP, then raise); seed the
   setpoint from `pos_set` (no step of even a few pulses); read ROBOT_STATUS on :50241 when it
-  answers and refuse to go on when `motion_possible` is 0 (DEMO_MODE).
+  answers and refuse to go on when `motion_possible` is 0 (DEMO_MODE). Last, the newest IDLE
+  state is made fresh: if the one in hand is older than `FRESH_IDLE_NS` (the status read took
+  time), the next one is awaited. In IDLE the controller waits up to one cycle for an answer
+  before it sends the next IDLE state; a caller that answers the state open() returns at once
+  (command() right after open()) gets the first RUN state within one cycle, and counts its
+  first deadline from that state's `rx_ns`, not from when open() returned. (Answering a state
+  that is several ms old was the cause of robot-check's spurious "missed 1, superseded 1".)
+  Unanswered IDLE states before the first command are not counted as superseded: IDLE needs
+  no answer, the controller just waits.
+  `start()` raises DeviceError, ProtocolError or DeviceTimeout with what to do and returns the
+  state; `open()` (the device contract) raises only for what a retry cannot fix (an
+  unresolvable host) and otherwise leaves the link DOWN with `last_error`, for maintain().
+
+Reconnection (`maintain(now_ns)`, outside the read phase, never inside poll): when the link is
+lost (LINK_LOST: no state for link_timeout_s), the controller ran out (RUN_OUT: > 100 misses,
+it braked and holds) or open() could not start it, maintain() restarts it in steps, each
+bounded by the config's timeouts and none waiting for the controller's start-up:
+  1. STOP_RT_MODE on the old connection if it still answers (bounded by reply_timeout_s), close
+     every socket (DOWN, `link_health` RESTARTING);
+  2. wait `restart_delay_s`: the controller serves one motion connection and closes a second
+     one at once until it has seen the old one close;
+  3. connect and START_RT_MODE (BUSY: STOP, START again), bind the UDP socket; a connection
+     refused, closed at once or not answered fails the attempt: back to 2 after
+     `restart_interval_s` (`counters.restart_failures`, `last_error` says why);
+  4. after hello_delay_s the one hello; 5. each maintain() call then looks (without waiting)
+     for the first IDLE state, for at most first_state_timeout_s; 6. the same checks and seed
+     as open(), the status read (bounded by status_timeout_s), streaming again
+     (`counters.restarts`). The station's next tick answers the newest IDLE state.
+A latched FEEDBACK_NOT_FOLLOWING or CONTROLLER_CODE is not restarted: the stream still flows,
+and the operator must see the fault (close() and open() clear it).
 
 In the tick:
   `fileno()` is the UDP socket for the loop's select (the state's arrival paces the loop);
@@ -50,15 +78,18 @@ import numpy as np
 
 from medportd.config import RobotConfig, YrcConfig
 from medportd.devices import yrc_codec as codec
+from medportd.devices.base import Device, DeviceHealth
 from medportd.devices.yrc_codec import (POS_CMD, POS_FB, POS_SET, VEL_CMD, MotionResult,
                                         RtMsgState, StateSample)
 from medportd.devices.yrc_guard import SetpointGuard
 from medportd.errors import DeviceError, DeviceTimeout, ProtocolError
 from medportd.hc10 import CYCLE_S, PULSES_PER_RAD, increment_limits, rad_to_pulses
+from medportd.rt.clock import as_clock
 
 JOINTS = 6
 START_HOLD_COMMANDS = 3       # the IDLE trigger and the two INIT cycles: hold the seed
 RESPOND_RING = 1 << 16
+FRESH_IDLE_NS = 1_000_000     # open() returns an IDLE state at most this old (client clock)
 
 
 class YrcHealth(enum.IntEnum):
@@ -72,6 +103,20 @@ class YrcHealth(enum.IntEnum):
     FEEDBACK_NOT_FOLLOWING = 6   # pos_fb does not follow pos_set: DEMO_MODE, alarm, servo off
     LINK_LOST = 7                # no state packet for link_timeout_s
     STOPPED = 8                  # STOP_RT_MODE sent / closed
+    RESTARTING = 9               # maintain() is restarting a lost link (or one open() could
+                                 # not start): last_error says why it is down
+
+
+_DEVICE_HEALTH = {
+    YrcHealth.OK: DeviceHealth.OK, YrcHealth.STARTING: DeviceHealth.STARTING,
+    YrcHealth.OUT_OF_SYNC: DeviceHealth.STALE, YrcHealth.STALL: DeviceHealth.STALE,
+    YrcHealth.RUN_OUT: DeviceHealth.FAULT, YrcHealth.CONTROLLER_CODE: DeviceHealth.FAULT,
+    YrcHealth.FEEDBACK_NOT_FOLLOWING: DeviceHealth.FAULT, YrcHealth.LINK_LOST: DeviceHealth.DOWN,
+    YrcHealth.STOPPED: DeviceHealth.CLOSED, YrcHealth.RESTARTING: DeviceHealth.DOWN}
+RESTART_ON = frozenset({YrcHealth.LINK_LOST, YrcHealth.RUN_OUT})
+
+# maintain()'s restart steps
+_IDLE, _WAIT, _HELLO, _FIRST_STATE = range(4)
 
 
 FAULTS = frozenset({YrcHealth.RUN_OUT, YrcHealth.CONTROLLER_CODE,
@@ -117,6 +162,9 @@ class YrcCounters:
     send_errors: int = 0
     recv_errors: int = 0
     link_lost: int = 0             # link-timeout events
+    restarts: int = 0              # maintain() brought the link back (streaming again)
+    restart_failures: int = 0      # maintain() restart attempts that failed (retried)
+    idle_unanswered: int = 0       # IDLE states drained before the first command (need none)
 
     def as_dict(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -129,19 +177,29 @@ def _describe_result(result: int) -> str:
         return f"unknown result {result}"
 
 
-class YrcClient:
+class YrcClient(Device):
     """The real-time link to one controller. See the module docstring for the protocol.
 
-    `yrc`: devices.yrc settings; `robot`: joint ranges and INC/ACC factors; `clock_ns`: the
-    monotonic clock in integer ns (a virtual clock in lockstep runs)."""
+    `yrc`: devices.yrc settings; `robot`: joint ranges and INC/ACC factors; `clock`: an object
+    with now_ns() (medportd.rt.clock; default CLOCK_MONOTONIC; a VirtualClock in lockstep
+    runs); `clock_ns`: the deprecated callable form."""
 
-    def __init__(self, yrc: YrcConfig, robot: RobotConfig, clock_ns=time.monotonic_ns):
+    name = "robot"
+
+    def __init__(self, yrc: YrcConfig, robot: RobotConfig, clock=None, *, clock_ns=None):
         if not (0.0 < robot.inc_factor <= 1.0 and 0.0 < robot.acc_factor <= 1.0):
             raise DeviceError(f"robot.inc_factor/acc_factor must be in (0, 1], got "
                               f"{robot.inc_factor}, {robot.acc_factor}")
         self.yrc = yrc
         self.robot = robot
-        self.clock_ns = clock_ns
+        self.clock = as_clock(clock, clock_ns)
+        self.clock_ns = self.clock.now_ns
+        self.last_error: str | None = None
+        self.last_sample_ns = 0
+        self.first_state: StateSample | None = None   # a copy of the first IDLE state seen
+        self.busy_restarts = 0
+        self._phase = _IDLE
+        self._phase_at_ns = 0
         self.inc_factor = float(robot.inc_factor)
         self.acc_factor = float(robot.acc_factor)
         self.limits = increment_limits(self.inc_factor, self.acc_factor)
@@ -180,6 +238,7 @@ class YrcClient:
         self._last_rx_ns = 0
         self._streaming = False
         self._closed = False
+        self._commanded = False
         self._follow_bad_since_ns: int | None = None
         self.respond_ns = np.zeros(RESPOND_RING, dtype=np.int64)
         self.respond_count = 0
@@ -188,24 +247,56 @@ class YrcClient:
         self._set_p_prev = [0] * JOINTS
 
     # ---- set-up ---------------------------------------------------------------------------
+    def open(self, strict: bool = False) -> None:
+        """The device contract's set-up: start() (bounded as it is). A controller that is not
+        there, refuses or fails the start-up checks leaves the link DOWN (link_health
+        RESTARTING, the reason in `last_error`) and maintain() tries again; an unresolvable
+        host raises DeviceError (a retry cannot fix it). With `strict`, as start()."""
+        if strict:
+            self.start()
+            return
+        try:
+            socket.gethostbyname(self.yrc.host)
+        except OSError as exc:
+            raise DeviceError(f"cannot resolve devices.yrc.host {self.yrc.host!r}: {exc}") \
+                from None
+        try:
+            self.start()
+        except (DeviceError, OSError) as exc:
+            self.last_error = str(exc)
+            self._schedule_restart(self.clock_ns(), self.yrc.restart_interval_s)
+
     def start(self) -> StateSample:
-        """Start RT mode and wait for the first IDLE state; returns it (the seed). Bounded by
-        connect_timeout_s, reply_timeout_s, first_state_timeout_s and status_timeout_s. On any
-        failure part-way, RT mode is stopped again (if it was started) and every socket closed,
-        so a retry with a new start() is clean."""
-        if self._closed:
-            raise DeviceError("this YrcClient was closed; make a new one")
+        """Start RT mode and wait for the first IDLE state; returns the newest IDLE state (the
+        seed, fresh: see the module docstring; answer it at once). Bounded by
+        connect_timeout_s, reply_timeout_s, hello_delay_s, first_state_timeout_s and
+        status_timeout_s. On any failure part-way, RT mode is stopped again (if it was
+        started) and every socket closed, so a retry with a new start() is clean."""
         if self._tcp is not None:
             raise DeviceError("this YrcClient is already started")
+        self._closed = False
+        self._phase = _IDLE
         try:
-            return self._start()
+            self._begin_start()
+            time.sleep(self.yrc.hello_delay_s)
+            self._send_hello()
+            first = self._wait_first_state(self.yrc.first_state_timeout_s)
+            self._finish_start(first)
+            return self._fresh_idle()
         except BaseException:
             self._stop_quietly()
             raise
 
-    def _start(self) -> StateSample:
+    def _begin_start(self) -> None:
+        """Connect, START_RT_MODE (BUSY: STOP, START again), bind the UDP socket."""
         y = self.yrc
         where = f"{y.host}:{y.motion_port}"
+        self._have_state = False
+        self._unanswered = False
+        self._streaming = False
+        self._commanded = False
+        self.robot_status = None
+        self.status_available = False
         try:
             self._tcp = socket.create_connection((y.host, y.motion_port),
                                                  timeout=y.connect_timeout_s)
@@ -245,28 +336,32 @@ class YrcClient:
         self._udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._udp.bind(("0.0.0.0" if peer_ip != "127.0.0.1" else "127.0.0.1", 0))
         self._udp.setblocking(False)
-        time.sleep(y.hello_delay_s)
+
+    def _send_hello(self) -> None:
         try:
             self._udp.sendto(codec.encode_hello(), self._peer)
         except OSError as exc:
-            self._stop_quietly()
-            raise DeviceError(f"cannot send the UDP hello to {peer_ip}:{y.udp_port}: "
+            raise DeviceError(f"cannot send the UDP hello to {self._peer[0]}:{self._peer[1]}: "
                               f"{exc.strerror or exc}") from None
         self.counters.hellos += 1
-        first = self._wait_first_state(y.first_state_timeout_s)
+
+    def _finish_start(self, first: StateSample) -> None:
+        """The start-up checks on the first state, the seed, the status read."""
+        y = self.yrc
+        peer_ip = self._peer[0]
         if first.msg_state != RtMsgState.IDLE:
-            self._stop_quietly()
             raise ProtocolError(f"first state packet from {peer_ip}:{y.udp_port} has msg_state "
                                 f"{first.msg_state}, expected IDLE (3); restart RT mode")
+        if self.first_state is None:
+            self.first_state = StateSample()
+        self.first_state.copy_from(first)
         gap = float(np.max(np.abs(first.pos_set_rad - first.pos_fb_rad)))
         if gap > max(self.yrc.follow_tolerance_rad, 1e-3):
-            self._stop_quietly()
             raise DeviceError(
                 f"the first state's pos_set and pos_fb differ by {gap:.4f} rad: the controller "
                 f"is in DEMO_MODE (start-up failed: not REMOTE, E-stop, HOLD, alarm, servo off "
                 f"or no INIT_ROS job) or still moving; fix it on the pendant, then start again")
         if not self.guard.in_range(first.pos_set_rad):
-            self._stop_quietly()
             raise DeviceError(
                 f"the robot stands at {np.round(first.pos_set_rad, 4).tolist()} rad, outside "
                 f"robot.joint_lower_rad/joint_upper_rad; jog it inside the ranges first")
@@ -276,7 +371,6 @@ class YrcClient:
         if self.robot_status is not None and self.robot_status.motion_possible == 0 \
                 and y.require_motion_possible:
             st = self.robot_status
-            self._stop_quietly()
             raise DeviceError(
                 "the controller reports motion_possible = 0 (it would run in DEMO_MODE and not "
                 f"move): mode={st.mode} (0 = REMOTE needed), e_stopped={st.e_stopped}, "
@@ -286,11 +380,107 @@ class YrcClient:
         self._streaming = True
         self._health = YrcHealth.STARTING
         self.fault = None
+        self.last_error = None
+        self._phase = _IDLE
         self._hold_commands = START_HOLD_COMMANDS
         self._prev_state_run = False
         self._run_cycles = 0
+        self._follow_bad_since_ns = None
         self._last_rx_ns = self.clock_ns()
-        return first
+
+    def _fresh_idle(self) -> StateSample:
+        """The newest IDLE state, at most FRESH_IDLE_NS old on the client's clock: drain, and
+        if the newest is older (the status read took time), wait for the next one (the
+        controller sends one per cycle while it waits for an answer). Bounded by a few cycles;
+        a virtual clock does not advance here, so in lockstep the state in hand is fresh."""
+        self.poll()
+        deadline = time.monotonic() + 4 * CYCLE_S
+        while self.clock_ns() - self._latest.rx_ns > FRESH_IDLE_NS:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                break
+            select.select([self._udp], [], [], remaining)
+            self.poll()
+        return self._latest
+
+    def _schedule_restart(self, now_ns: int, delay_s: float) -> None:
+        self._phase = _WAIT
+        self._phase_at_ns = now_ns + int(delay_s * 1e9)
+        self._streaming = False
+        self._health = YrcHealth.RESTARTING
+
+    def maintain(self, now_ns: int) -> None:
+        """Outside the read phase: restart a lost link in bounded steps (module docstring).
+        Never raises; does nothing while the link is healthy or the client is closed."""
+        try:
+            self._maintain(now_ns)
+        except Exception as exc:              # the wall: a failed step is retried later
+            self.last_error = f"robot link restart failed: {exc}"
+            self.counters.restart_failures += 1
+            self._stop_quietly()
+            self._schedule_restart(now_ns, self.yrc.restart_interval_s)
+
+    def _maintain(self, now_ns: int) -> None:
+        y = self.yrc
+        phase = self._phase
+        if phase == _IDLE:
+            if self._closed or not self._streaming or self._health not in RESTART_ON:
+                return
+            self.last_error = f"robot link {self._health.name}: restarting RT mode"
+            self._streaming = False
+            self._stop_quietly()
+            self._schedule_restart(now_ns, y.restart_delay_s)
+            return
+        if phase == _WAIT:
+            if now_ns < self._phase_at_ns:
+                return
+            try:
+                self._begin_start()
+            except (DeviceError, OSError) as exc:
+                self.last_error = str(exc)
+                self.counters.restart_failures += 1
+                self._stop_quietly()
+                self._schedule_restart(now_ns, y.restart_interval_s)
+                return
+            self._phase = _HELLO
+            self._phase_at_ns = now_ns + int(y.hello_delay_s * 1e9)
+            return
+        if phase == _HELLO:
+            if now_ns < self._phase_at_ns:
+                return
+            self._send_hello()
+            self._phase = _FIRST_STATE
+            self._phase_at_ns = now_ns + int(y.first_state_timeout_s * 1e9)
+            return
+        if phase == _FIRST_STATE:
+            if not self._have_state:
+                self.poll()            # the station's read phase may have drained it already
+            if self._have_state:
+                try:
+                    self._finish_start(self._latest)
+                except (DeviceError, OSError) as exc:
+                    self.last_error = str(exc)
+                    self.counters.restart_failures += 1
+                    self._stop_quietly()
+                    self._schedule_restart(now_ns, y.restart_interval_s)
+                    return
+                self.counters.restarts += 1
+                return
+            if now_ns >= self._phase_at_ns:
+                self.last_error = (f"no state packet from {self._peer[0]}:{self._peer[1]} "
+                                   f"within {y.first_state_timeout_s} s of the hello")
+                self.counters.restart_failures += 1
+                self._stop_quietly()
+                self._schedule_restart(now_ns, y.restart_interval_s)
+
+    def health(self) -> DeviceHealth:
+        return _DEVICE_HEALTH[self._health]
+
+    def health_detail(self) -> str:
+        """The YrcHealth name; while down, with the reason."""
+        if self._health in (YrcHealth.RESTARTING, YrcHealth.LINK_LOST) and self.last_error:
+            return f"{self._health.name}: {self.last_error}"
+        return self._health.name
 
     def _motion_request(self, command: int) -> int:
         y = self.yrc
@@ -332,7 +522,6 @@ class YrcClient:
         while True:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
-                self._stop_quietly()
                 raise DeviceTimeout(
                     f"no state packet from {self._peer[0]}:{self._peer[1]} within {timeout_s} s "
                     f"of START_RT_MODE and the hello: the controller may be starting servos or "
@@ -447,7 +636,10 @@ class YrcClient:
                 dseq = 1
             sample.rx_ns = rx_ns
             if newest is not None or self._unanswered:
-                c.superseded += 1
+                if self._commanded:
+                    c.superseded += 1
+                else:
+                    c.idle_unanswered += 1
             self._accept(sample, dseq)
             self._scratch, self._latest = self._latest, sample
             newest = sample
@@ -465,7 +657,7 @@ class YrcClient:
         had_state = self._have_state
         self._have_state = True
         self._unanswered = True
-        self._last_rx_ns = s.rx_ns
+        self._last_rx_ns = self.last_sample_ns = s.rx_ns
         if had_state and dseq > 1:
             c.lost_states += dseq - 1
         dt = dseq * CYCLE_S
@@ -582,8 +774,8 @@ class YrcClient:
         self._health = health
 
     @property
-    def health(self) -> YrcHealth:
-        """Current health; a fault stays latched in `fault` (restart RT mode to clear it)."""
+    def link_health(self) -> YrcHealth:
+        """The link's own health; a fault stays latched in `fault` (a restart clears it)."""
         return self._health
 
     @property
@@ -631,6 +823,7 @@ class YrcClient:
             self.counters.send_errors += 1
             return CommandStatus.SEND_FAILED
         self._unanswered = False
+        self._commanded = True
         self.counters.commands += 1
         i = self.respond_count & (RESPOND_RING - 1)
         self.respond_ns[i] = self.clock_ns() - s.rx_ns
@@ -708,6 +901,7 @@ class YrcClient:
     def close(self) -> None:
         """Ramp to rest (bounded by stop_timeout_s), STOP_RT_MODE, close the sockets.
         Idempotent; never raises."""
+        self._phase = _IDLE
         if self._closed:
             return
         self._closed = True

@@ -13,6 +13,9 @@ Both offer the same three calls:
   With no descriptors it is `sleep_until`. This is how a device (the robot link's state
   packet) paces the loop (DESIGN.md §5).
 
+Device clients take such a clock object (`clock=`); `as_clock()` turns the deprecated
+`clock_ns=` callable (one batch of grace) into one, and `None` into the shared monotonic clock.
+
 The virtual clock never sleeps: `sleep_until` jumps to the deadline, and `wait_readable` asks
 the descriptors with a zero timeout, then jumps. Its `on_advance` hook lets a simulated world step
 in lockstep with the loop, over the same sockets.
@@ -113,6 +116,10 @@ class VirtualClock:
             if self.on_advance is not None:
                 self.on_advance(t_ns)
 
+    def advance_by(self, dt_ns: int) -> None:
+        """advance_to(now + dt_ns): a test's or harness's fixed step."""
+        self.advance_to(self._now_ns + int(dt_ns))
+
     def sleep_until(self, deadline_ns: int) -> None:
         self.advance_to(deadline_ns)
 
@@ -122,6 +129,31 @@ class VirtualClock:
             return False
         _register(self, fds)
         return _has_data(self._poller.poll(0))
+
+
+class _CallableClock:
+    """Adapter for the deprecated `clock_ns=` keyword: a callable returning ns."""
+
+    def __init__(self, clock_ns: Callable[[], int]):
+        self.now_ns = clock_ns
+
+
+_shared_monotonic: MonotonicClock | None = None
+
+
+def as_clock(clock=None, clock_ns: Callable[[], int] | None = None):
+    """The clock object a device client uses: `clock` (an object with now_ns()), else the
+    deprecated `clock_ns` callable wrapped, else one shared MonotonicClock."""
+    global _shared_monotonic
+    if clock is not None:
+        if not callable(getattr(clock, "now_ns", None)):
+            raise TypeError("clock= takes an object with now_ns() (medportd.rt.clock)")
+        return clock
+    if clock_ns is not None:
+        return _CallableClock(clock_ns)
+    if _shared_monotonic is None:
+        _shared_monotonic = MonotonicClock()
+    return _shared_monotonic
 
 
 def _register(clock, fds: Sequence[int]) -> None:

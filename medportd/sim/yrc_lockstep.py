@@ -9,7 +9,8 @@ sockets, driven by a virtual clock (DESIGN.md §5) faster than real time.
 Each `tick(q)` is one 4 ms controller cycle: the client polls (the state the controller sent in
 the previous cycle is already in its socket: loopback UDP delivers inside sendto), commands
 `q` (None: no command this tick, as if the loop missed it), then the controller runs one cycle
-and the virtual clock advances by 4 ms. `tick_ramp()` is the same with the stop ramp.
+and the virtual clock (`medportd.rt.clock.VirtualClock`, the loop's) advances by 4 ms.
+`tick_ramp()` is the same with the stop ramp. `link.clock.now_ns()` is the client's time.
 """
 
 from __future__ import annotations
@@ -19,20 +20,11 @@ import dataclasses
 from medportd.config import Config
 from medportd.devices.yrc import YrcClient
 from medportd.hc10 import CYCLE_S
+from medportd.rt.clock import VirtualClock
 from medportd.sim.yrc_controller import YrcControllerSim
 
 CYCLE_NS = int(round(CYCLE_S * 1e9))
-
-
-class VirtualClock:
-    def __init__(self, start_ns: int = 1_000_000_000):
-        self.now_ns = start_ns
-
-    def __call__(self) -> int:
-        return self.now_ns
-
-    def advance(self, dt_ns: int = CYCLE_NS) -> None:
-        self.now_ns += dt_ns
+START_NS = 1_000_000_000
 
 
 class YrcLockstep:
@@ -47,9 +39,9 @@ class YrcLockstep:
                                    "status_port": self.sim.status_port,
                                    "udp_port": self.sim.udp_port, "hello_delay_s": 0.005,
                                    **(yrc_overrides or {})})
-        self.clock = VirtualClock()
+        self.clock = VirtualClock(START_NS)
         self.config = config
-        self.client = YrcClient(yrc, config.robot, clock_ns=self.clock)
+        self.client = YrcClient(yrc, config.robot, clock=self.clock)
         self.sample = None
 
     def start(self):
@@ -57,13 +49,18 @@ class YrcLockstep:
         self.sample = first
         return first
 
+    def new_client(self) -> YrcClient:
+        """A fresh client on the same settings and clock (after close(), for a restart)."""
+        self.client = YrcClient(self.client.yrc, self.config.robot, clock=self.clock)
+        return self.client
+
     def tick(self, q_setpoint_rad=None):
         """One cycle; returns the state the client polled this tick (or None)."""
         sample = self.client.poll()
         if q_setpoint_rad is not None:
             self.client.command(q_setpoint_rad)
         self.sim.step()
-        self.clock.advance()
+        self.clock.advance_by(CYCLE_NS)
         if sample is not None:
             self.sample = sample
         return sample
@@ -72,7 +69,7 @@ class YrcLockstep:
         self.client.poll()
         done = self.client.ramp_command()
         self.sim.step()
-        self.clock.advance()
+        self.clock.advance_by(CYCLE_NS)
         return done
 
     def close(self, max_ramp_cycles: int = 2000) -> None:
