@@ -421,3 +421,106 @@ def test_tcp_events_are_seen_within_tcp_check_every_polls_without_a_pose(qtm):
     for _ in range(TCP_CHECK_EVERY):
         assert client.poll() is None
     assert client.counters.events == events + 1
+
+
+# ---- every component layout the protocol allows, through poll() -------------------------------
+
+ROLL, PITCH, YAW = 10.0, -20.0, 30.0            # degrees, QTM's default "Qualisys standard"
+BODY_MM = (120.0, -340.0, 1500.0)
+
+
+def _qualisys_standard(roll_deg, pitch_deg, yaw_deg):
+    """R = Rx(roll) Ry(pitch) Rz(yaw), built independently of the codec."""
+    r, p, y = np.radians([roll_deg, pitch_deg, yaw_deg])
+    rx = np.array([[1, 0, 0], [0, np.cos(r), -np.sin(r)], [0, np.sin(r), np.cos(r)]])
+    ry = np.array([[np.cos(p), 0, np.sin(p)], [0, 1, 0], [-np.sin(p), 0, np.cos(p)]])
+    rz = np.array([[np.cos(y), -np.sin(y), 0], [np.sin(y), np.cos(y), 0], [0, 0, 1]])
+    return rx @ ry @ rz
+
+
+ROTATION = _qualisys_standard(ROLL, PITCH, YAW)
+OTHER_MM = (9e3, 9e3, 9e3)                       # the other body: never what we read
+
+
+def _six_d(kind, residual_mm=0.75):
+    """A 6DOF component of kind 5/6/11/12 with two bodies: ("wand", "aircraft")."""
+    if kind in (5, 11):
+        ours = codec.Body6D(BODY_MM, codec.matrix_to_wire(ROTATION), residual_mm)
+        other = codec.Body6D(OTHER_MM)
+        return codec.pack_6d([other, ours], residual=kind == 11)
+    ours = codec.BodyEuler(BODY_MM, (ROLL, PITCH, YAW), residual_mm)
+    return codec.pack_6d_euler([codec.BodyEuler(OTHER_MM), ours], residual=kind == 12)
+
+
+TIMECODE = codec.pack_timecode([(2, 12, 34567)])
+MARKERS_3D = codec.pack_component(codec.ComponentType.C3D, bytes(8 + 12 * 2))
+UNKNOWN = codec.pack_component(99, b"future component")
+SKELETON = codec.pack_component(codec.ComponentType.SKELETON, (0).to_bytes(4, "little"))
+
+LAYOUTS = {
+    "alone": lambda six: [six],
+    "timecode-before": lambda six: [TIMECODE, six],
+    "timecode-after": lambda six: [six, TIMECODE],
+    "3d-timecode-before-skeleton-after": lambda six: [MARKERS_3D, TIMECODE, six, SKELETON],
+    "unknown-type-before": lambda six: [UNKNOWN, six],
+}
+KINDS = {"6d": 5, "6dres": 11, "6deuler": 6, "6deulerres": 12}
+
+
+@pytest.mark.parametrize("layout", sorted(LAYOUTS))
+@pytest.mark.parametrize("kind", sorted(KINDS))
+def test_every_component_layout_gives_a_pose_with_frame_and_timestamp(qtm, sender, kind, layout):
+    _, client = qtm(bodies=("wand", "aircraft"))
+    assert client.body_index == 1
+    target = ("127.0.0.1", client.udp_port)
+    for frame in (7, 8):
+        components = LAYOUTS[layout](_six_d(KINDS[kind]))
+        sender.sendto(codec.pack_data(frame * 4000, frame, components), target)
+    pose = client.poll()
+    assert pose is not None, codec.Reject(client.counters.last_reject).name
+    assert pose.frame == 8 and pose.timestamp_us == 32000 and pose.tracked
+    assert client.counters.frames == 2 and client.counters.drops == 0
+    np.testing.assert_allclose(pose.position_m, np.array(BODY_MM) / 1000, atol=1e-6)
+    np.testing.assert_allclose(pose.rotation, ROTATION, atol=1e-6)
+    if KINDS[kind] in (11, 12):
+        assert pose.residual_mm == pytest.approx(0.75)
+    else:
+        assert math.isnan(pose.residual_mm)
+
+
+@pytest.mark.parametrize("components,kind", [
+    ([5, 11], 11), ([11, 5], 11), ([6, 5], 5), ([12, 6], 12), ([6, 12, 11, 5], 11),
+])
+def test_several_6dof_components_take_the_matrix_with_residual_first(qtm, sender, components,
+                                                                       kind):
+    _, client = qtm(bodies=("wand", "aircraft"))
+    parts = [_six_d(k, residual_mm=float(k)) for k in components]
+    sender.sendto(codec.pack_data(4000, 1, parts), ("127.0.0.1", client.udp_port))
+    pose = client.poll()
+    assert pose.frame == 1 and pose.timestamp_us == 4000
+    np.testing.assert_allclose(pose.rotation, ROTATION, atol=1e-6)
+    assert (math.isnan(pose.residual_mm) if kind in (5, 6) else pose.residual_mm == kind)
+
+
+def test_untracked_body_in_an_euler_component_is_nan(qtm, sender):
+    _, client = qtm(bodies=("wand", "aircraft"))
+    component = codec.pack_6d_euler([codec.BodyEuler(OTHER_MM), None], residual=True)
+    sender.sendto(codec.pack_data(4000, 1, [TIMECODE, component]), ("127.0.0.1", client.udp_port))
+    pose = client.poll()
+    assert pose.frame == 1 and not pose.tracked
+    assert np.isnan(pose.position_m).all() and np.isnan(pose.rotation).all()
+
+
+def test_a_timecode_first_in_every_7th_frame_loses_no_frame_number_or_timestamp(qtm, sender):
+    """The independent server of issue 9 §2: 28 of 200 poses had neither."""
+    _, client = qtm()
+    target = ("127.0.0.1", client.udp_port)
+    seen = []
+    for frame in range(1, 201):
+        six = codec.pack_6d([codec.Body6D(BODY_MM, residual_mm=0.5)], residual=True)
+        components = [TIMECODE, six] if frame % 7 == 0 else [six]
+        sender.sendto(codec.pack_data(frame * 4000, frame, components), target)
+        pose = client.poll()
+        seen.append((pose.frame, pose.timestamp_us))
+    assert seen == [(frame, frame * 4000) for frame in range(1, 201)]
+    assert client.counters.frames == 200 and client.counters.rejected == 0

@@ -199,8 +199,9 @@ def _check_agreement(packet, kinds, n_bodies):
         assert len(sdk_bodies) == len(component.bodies) == n_bodies
         for mine, theirs in zip(component.bodies, sdk_bodies):
             assert _same(mine, theirs)
-    # The hot-path decoder picks 6D residual, else 6D, and agrees with the SDK on each body.
-    preferred = 11 if 11 in kinds else 5 if 5 in kinds else None
+    # The pose decoder picks 6D residual, else 6D, else 6D-Euler residual, else 6D-Euler, and
+    # agrees with the SDK on each body (Euler angles as the matrix of the Qualisys standard).
+    preferred = next((kind for kind in (11, 5, 12, 6) if kind in kinds), None)
     for index in range(n_bodies + 1):
         reject, timestamp, frame, values = codec.decode_pose(packet, len(packet), index)
         if preferred is None:
@@ -210,7 +211,9 @@ def _check_agreement(packet, kinds, n_bodies):
         else:
             assert reject == Reject.OK and (timestamp, frame) == (sdk.timestamp, sdk.framenumber)
             expected = _sdk_bodies(sdk, preferred)[1][index]
-            if preferred == 5:
+            if preferred in (6, 12):
+                expected = expected[:3] + codec.euler_to_wire(*expected[3:6]) + expected[6:]
+            if preferred in (5, 6):
                 expected = expected + (math.nan,)
             assert _same(values, expected)
 

@@ -34,7 +34,6 @@ import dataclasses
 import io
 import os
 import struct
-from binascii import crc_hqx as _crc_hqx
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,10 +47,6 @@ from medportd.errors import DeviceError
 from medportd.rt.clock import as_clock
 
 STALE_WINDOW = 64       # a sequence number this far behind the last one is a stale duplicate
-_FRAME_BYTES = imu_codec.FRAME_BYTES
-_HEAD = imu_codec._HEAD.unpack_from                 # sync word, length, format: one u32
-_HEAD_VALUE = imu_codec._HEAD_VALUE
-_FIELDS_AND_CRC = imu_codec.FIELDS_AND_CRC.unpack_from
 _SAMPLE_VALUES = struct.Struct("=6d")     # gyro, accel: native float64
 
 
@@ -271,21 +266,9 @@ class ImuReader(Device):
                         break
                 decoder.end += n
                 counters.bytes += n
-                buf = decoder.buffer
+                next_frame = decoder.next         # the codec owns the fast path
                 while decoder.end > decoder.start:
-                    # FrameDecoder.next()'s fast path, inlined for the usual case (an intact
-                    # frame at the start of the buffer, no resync pending): the same checks,
-                    # the same result, one call fewer per tick. Anything else: next().
-                    if not decoder.start and decoder.end >= _FRAME_BYTES and \
-                            _HEAD(buf, 0)[0] == _HEAD_VALUE and not decoder._discarding:
-                        fields = _FIELDS_AND_CRC(buf, 3)
-                        if _crc_hqx(decoder._crc_span_at_0, 0xFFFF) == fields[10]:
-                            decoder.start = _FRAME_BYTES
-                            decoder.frames += 1
-                        else:
-                            fields = decoder.next()
-                    else:
-                        fields = decoder.next()
+                    fields = next_frame()
                     if fields is None:
                         break
                     seq = fields[1]

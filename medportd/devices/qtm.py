@@ -68,10 +68,6 @@ _STREAMING = 4          # LinkState.STREAMING, as a plain int for the hot path
 _CLOSED = 0
 _NOT_DATA = codec.Reject.NOT_DATA
 _NO_MORE_DATA = int(codec.PacketType.NO_MORE_DATA)
-_DATA = int(codec.PacketType.DATA)
-_C6D_RES = int(codec.ComponentType.C6D_RESIDUAL)
-_DATA_OFFSET = codec.DATA_OFFSET
-_EIGHT_UNUSED = (None,) * 8       # the fast unpack's header fields, for the general decoder
 
 
 class LinkState(IntEnum):
@@ -195,9 +191,7 @@ class QtmClient(Device):
         self._udp_more = self._udp_poller.poll      # poll(0): does another datagram wait?
         self._recvfrom_into = None                  # the UDP socket's, while it is open
         self._polls_to_tcp_check = TCP_CHECK_EVERY
-        self._fast = None                   # set with the parameters (_set_body)
-        self._fast_bytes = 1 << 30          # no datagram is this long: the general decoder
-        self._fast_body_count = -1
+        self._decoder = codec.PoseDecoder()     # rebuilt with the parameters (_set_body)
         self._stream = codec.PacketStream()
         self._host_ip: str | None = None
         self._udp_port = 0
@@ -353,47 +347,39 @@ class QtmClient(Device):
                     self._check_tcp()
                 return None
             # The drain, inlined (this runs cache-cold once per tick: every call and attribute
-            # look-up saved shows). For each datagram: the usual packet -- one 6D-residual
-            # component with the body count of the parameters -- is decoded by one unpack of
-            # headers and body together (`_fast`, built from the codec's layouts when the
-            # parameters arrive); anything else goes through codec.decode_pose.
+            # look-up saved shows). Each datagram is decoded by the codec's PoseDecoder (its
+            # fast path: QTM's usual datagram in one unpack; any other layout through
+            # codec.decode_pose), which returns the same record layout either way.
             counters = self.counters
-            fast = self._fast
+            decoder = self._decoder
+            decode = decoder.decode
             best = None
             while True:
                 counters.datagrams += 1
                 if address[0] != self._host_ip:
                     counters.foreign += 1
                 else:
-                    if n >= self._fast_bytes:
-                        fields = fast(buf)
-                        if fields[0] == n and fields[1] == _DATA and fields[4] == 1 and \
-                                fields[6] == _C6D_RES and fields[5] == n - _DATA_OFFSET and \
-                                fields[7] == self._fast_body_count and \
-                                fields[5] == 16 + 52 * fields[7]:
-                            reject = 0
-                            timestamp_us = fields[2]
-                            frame = fields[3]
-                        else:
-                            reject, timestamp_us, frame, fields = self._decode_general(buf, n)
-                    else:
-                        reject, timestamp_us, frame, fields = self._decode_general(buf, n)
-                    if reject:
+                    fields = decode(buf, n)
+                    if fields is None:
+                        reject = decoder.reject
                         if reject == _NOT_DATA and n == 8 and buf[4] == _NO_MORE_DATA:
                             counters.no_more_data += 1
                             self.measuring = False
                         else:
                             counters.rejected += 1
                             counters.last_reject = reject
-                    elif frame == self._last_frame + 1 and \
-                            timestamp_us >= self._last_timestamp_us:
-                        self._last_frame = frame        # the usual case, inlined
-                        self._last_timestamp_us = timestamp_us
-                        self._dropped_streak = 0
-                        counters.frames += 1
-                        best = fields
-                    elif self._accept(frame, timestamp_us):
-                        best = fields
+                    else:
+                        timestamp_us = fields[2]
+                        frame = fields[3]
+                        if frame == self._last_frame + 1 and \
+                                timestamp_us >= self._last_timestamp_us:
+                            self._last_frame = frame        # the usual case, inlined
+                            self._last_timestamp_us = timestamp_us
+                            self._dropped_streak = 0
+                            counters.frames += 1
+                            best = fields
+                        elif self._accept(frame, timestamp_us):
+                            best = fields
                 # poll(0) says when to stop: cheaper than a would-block exception.
                 if not self._udp_more(0):
                     break
@@ -441,25 +427,11 @@ class QtmClient(Device):
         if self._tcp_poller.poll(0):
             self._service_tcp()
 
-    def _decode_general(self, buf, n: int):
-        """codec.decode_pose, its values placed as the fast unpack places them (at 8..20)."""
-        reject, timestamp_us, frame, values = codec.decode_pose(buf, n, self.body_index,
-                                                                len(self.body_names))
-        if reject:
-            return reject, timestamp_us, frame, None
-        return 0, timestamp_us, frame, _EIGHT_UNUSED + values
-
     def _set_body(self, body_names: list[str], body_index: int) -> None:
-        """Take the 6D parameters and build the one-unpack decoder for the usual packet:
-        the data and component headers through the body count (codec._FAST_6D_RES), the
-        bodies before ours skipped, our 6D-residual record (codec.BODY_6D_RES)."""
+        """Take the 6D parameters: the codec's decoder for this body and body count."""
         self.body_names = body_names
         self.body_index = body_index
-        layout = struct.Struct(codec._FAST_6D_RES.format + f"{52 * body_index}x"
-                               + codec.BODY_6D_RES.format.lstrip("<"))
-        self._fast = layout.unpack_from
-        self._fast_bytes = layout.size
-        self._fast_body_count = len(body_names)
+        self._decoder = codec.PoseDecoder(body_index, len(body_names))
 
     def _accept(self, frame: int, timestamp_us: int) -> bool:
         """The frame-acceptance rules of the module docstring; counts what it drops."""

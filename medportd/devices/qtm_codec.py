@@ -12,6 +12,15 @@ simulator and the SDK cross-checks see exactly the wire values.
 
 Decoding untrusted bytes never raises: `decode_pose` and `decode_data` return a `Reject` code
 for anything malformed. Only the set-up helpers (`parse_parameters`) raise, with `ProtocolError`.
+
+Pose layouts (`decode_pose`, `PoseDecoder`): any number of components in any order (timecode,
+3D, analog, unknown types: skipped by their size fields); the body is taken from the best 6DOF
+component present, 6D residual > 6D > 6D-Euler residual > 6D-Euler (a matrix before angles,
+which depend on the QTM project's Euler setting). Euler angles are converted to the matrix with
+QTM's default "Qualisys standard" convention (R = Rx(roll) Ry(pitch) Rz(yaw), degrees, reference
+§9.2); a custom convention set in the QTM project is not detected (the client streams 6DRes).
+A component without a residual gives a NaN residual. The frame number and timestamp always come
+from the data header.
 """
 
 from __future__ import annotations
@@ -235,15 +244,36 @@ def matrix_to_wire(rotation) -> tuple[float, ...]:
 _DATA = int(PacketType.DATA)
 _C6D = int(ComponentType.C6D)
 _C6D_RES = int(ComponentType.C6D_RESIDUAL)
+_C6D_EULER = int(ComponentType.C6D_EULER)
+_C6D_EULER_RES = int(ComponentType.C6D_EULER_RESIDUAL)
 _NAN_RESIDUAL = (math.nan,)
+# which 6DOF component a pose is taken from when several are present: the highest rank
+_RANK = {_C6D_RES: 4, _C6D: 3, _C6D_EULER_RES: 2, _C6D_EULER: 1}
+_STRIDE = {int(k): v for k, v in _SIX_D_STRIDE.items()}
+_DEG = math.pi / 180.0
+_NAN_MATRIX = (math.nan,) * 9
+
+
+def euler_to_wire(roll_deg: float, pitch_deg: float, yaw_deg: float) -> tuple[float, ...]:
+    """QTM's default Euler angles ("Qualisys standard": R = Rx(roll) Ry(pitch) Rz(yaw), in
+    degrees, reference §9.2) as the 9 column-major matrix floats of a 6D record. Non-finite
+    angles (an untracked body: NaN) give a NaN matrix. Never raises."""
+    if not math.isfinite(roll_deg + pitch_deg + yaw_deg):
+        return _NAN_MATRIX
+    cr, sr = math.cos(roll_deg * _DEG), math.sin(roll_deg * _DEG)
+    cp, sp = math.cos(pitch_deg * _DEG), math.sin(pitch_deg * _DEG)
+    cy, sy = math.cos(yaw_deg * _DEG), math.sin(yaw_deg * _DEG)
+    return (cp * cy, sr * sp * cy + cr * sy, -cr * sp * cy + sr * sy,      # column 1
+            -cp * sy, -sr * sp * sy + cr * cy, cr * sp * sy + sr * cy,     # column 2
+            sp, -sr * cp, cr * cp)                                         # column 3
 
 
 def locate_6d(buf, n: int) -> tuple[int, int, int, int, int]:
     """Walk a data packet held in `buf[:n]` and find its 6D body data.
 
     Returns (reject, timestamp_us, frame, offset, component type). `offset` is the byte offset
-    of the 6D-residual component (preferred) or else the 6D component; every other component,
-    known or not, is skipped by its size field. Never raises.
+    of the best 6DOF component (6D residual, else 6D, else 6D-Euler residual, else 6D-Euler);
+    every other component, known or not, is skipped by its size field. Never raises.
     """
     if n < DATA_OFFSET:
         if n >= 8:
@@ -260,18 +290,22 @@ def locate_6d(buf, n: int) -> tuple[int, int, int, int, int]:
     pos = DATA_OFFSET
     found_offset = 0
     found_type = 0
+    found_rank = 0
     unpack_component = COMPONENT_HEADER.unpack_from
+    rank_of = _RANK.get
     for _ in range(count):
         if pos + 8 > n:
             return _BAD_COMPONENT, timestamp_us, frame, 0, 0
         csize, ctype = unpack_component(buf, pos)
         if csize < 8 or pos + csize > n:
             return _BAD_COMPONENT, timestamp_us, frame, 0, 0
-        if ctype == _C6D_RES or (ctype == _C6D and found_type != _C6D_RES):
+        rank = rank_of(ctype, 0)
+        if rank > found_rank:
             if csize < 16:
                 return _BAD_BODY_COUNT, timestamp_us, frame, 0, 0
             found_offset = pos
             found_type = ctype
+            found_rank = rank
         pos += csize
     if pos != n:
         return _BAD_SIZE, timestamp_us, frame, 0, 0
@@ -284,8 +318,8 @@ def decode_pose(buf, n: int, body_index: int, body_count_expected: int = -1):
     """Decode one body of a data packet in `buf[:n]` (wire units).
 
     Returns (reject, timestamp_us, frame, values): `values` is a tuple of 13 floats — x, y, z
-    (mm), the 9 column-major matrix entries, the residual (mm; NaN for a plain 6D component) —
-    or None when rejected. An untracked body is accepted; its values are NaN. With
+    (mm), the 9 column-major matrix entries (from the angles for a 6D-Euler component), the
+    residual (mm; NaN for a component without one) — or None when rejected. An untracked body is accepted; its values are NaN. With
     `body_count_expected` >= 0, a packet with another body count is rejected
     (BODY_COUNT_CHANGED): the body indices from the parameters no longer hold. Never raises.
     """
@@ -296,28 +330,85 @@ def decode_pose(buf, n: int, body_index: int, body_count_expected: int = -1):
                 csize == n - DATA_OFFSET and csize == 16 + body_count * 52:
             if body_count_expected >= 0 and body_count != body_count_expected:
                 return _BODY_COUNT_CHANGED, timestamp_us, frame, None
-            if body_index < body_count:
+            if 0 <= body_index < body_count:
                 return _OK, timestamp_us, frame, BODY_6D_RES.unpack_from(buf, 40 + body_index * 52)
             return _NO_BODY, timestamp_us, frame, None
     reject, timestamp_us, frame, offset, ctype = locate_6d(buf, n)
     if reject:
         return reject, timestamp_us, frame, None
     csize, _, body_count = _COMPONENT_AND_COUNT.unpack_from(buf, offset)
-    stride = 52 if ctype == _C6D_RES else 48
+    stride = _STRIDE[ctype]
     if csize != 16 + body_count * stride:
         return _BAD_BODY_COUNT, timestamp_us, frame, None
     if body_count_expected >= 0 and body_count != body_count_expected:
         return _BODY_COUNT_CHANGED, timestamp_us, frame, None
-    if body_index >= body_count:
+    if not 0 <= body_index < body_count:
         return _NO_BODY, timestamp_us, frame, None
     at = offset + 16 + body_index * stride
-    if stride == 52:
+    if ctype == _C6D_RES:
         return _OK, timestamp_us, frame, BODY_6D_RES.unpack_from(buf, at)
-    return _OK, timestamp_us, frame, BODY_6D.unpack_from(buf, at) + _NAN_RESIDUAL
+    if ctype == _C6D:
+        return _OK, timestamp_us, frame, BODY_6D.unpack_from(buf, at) + _NAN_RESIDUAL
+    if ctype == _C6D_EULER_RES:
+        x, y, z, a1, a2, a3, residual = BODY_6D_EULER_RES.unpack_from(buf, at)
+    else:
+        x, y, z, a1, a2, a3 = BODY_6D_EULER.unpack_from(buf, at)
+        residual = math.nan
+    return _OK, timestamp_us, frame, (x, y, z) + euler_to_wire(a1, a2, a3) + (residual,)
 
 
 _COMPONENT_AND_COUNT = struct.Struct("<IIIxxxx")  # component size, type, body count, rates
 _FAST_6D_RES = struct.Struct("<IIqIIIIIxxxx")     # headers through the 6D body count (40 B)
+
+# The record PoseDecoder.decode returns (the fast unpack's layout, whatever the path).
+FIELD_TIMESTAMP_US = 2
+FIELD_FRAME = 3
+FIELD_VALUES = 8                  # [8:21]: x, y, z (mm), 9 column-major floats, residual (mm)
+
+
+class PoseDecoder:
+    """Decodes one body (index `body_index` of `body_count`, from QTM's 6D parameters) from
+    data datagrams, as the client's poll() needs it: QTM's usual datagram — exactly one
+    6D-residual component with the expected body count — by one unpack of headers and body
+    together; any other layout `decode_pose` allows through decode_pose.
+
+    `decode(buf, n)` returns one tuple laid out as the fast unpack lays it out, whichever path
+    decoded it: [FIELD_TIMESTAMP_US], [FIELD_FRAME], and the 13 values at [FIELD_VALUES:]
+    (decode_pose's order and units). On a reject it returns None and sets `reject` (a Reject).
+    A decoder without a body (the default, before the parameters) rejects everything as
+    NO_BODY. Never raises."""
+
+    __slots__ = ("body_index", "body_count", "reject", "_fast", "_fast_bytes")
+
+    def __init__(self, body_index: int = -1, body_count: int = -1):
+        self.body_index = body_index
+        self.body_count = body_count
+        self.reject = _OK
+        if body_index >= 0:
+            layout = struct.Struct(_FAST_6D_RES.format + f"{52 * body_index}x"
+                                   + BODY_6D_RES.format.lstrip("<"))
+            self._fast = layout.unpack_from
+            self._fast_bytes = layout.size
+        else:
+            self._fast = None
+            self._fast_bytes = 1 << 62            # no datagram is this long
+
+    def decode(self, buf, n: int):
+        if n >= self._fast_bytes:
+            fields = self._fast(buf)
+            if fields[0] == n and fields[1] == _DATA and fields[4] == 1 and \
+                    fields[6] == _C6D_RES and fields[5] == n - DATA_OFFSET and \
+                    fields[7] == self.body_count and fields[5] == 16 + 52 * fields[7]:
+                return fields
+        if self.body_index < 0:
+            self.reject = _NO_BODY
+            return None
+        reject, timestamp_us, frame, values = decode_pose(buf, n, self.body_index,
+                                                          self.body_count)
+        if reject:
+            self.reject = reject
+            return None
+        return (n, _DATA, timestamp_us, frame, 0, 0, 0, self.body_count) + values
 
 
 # ---- decoding data packets (complete; for tools, tests, the simulator) --------------------
