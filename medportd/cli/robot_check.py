@@ -3,11 +3,15 @@
 Starts RT mode, holds the current position for --seconds while checking the link (optionally
 moves joint T by --probe-rad and back to prove that the encoder follows: the DEMO_MODE check
 when the status port is not served), ramps to rest, stops, and prints what it saw. The loop is
-the daemon's: it waits on the state socket with a timeout to an absolute deadline one and a half
-periods after the last state's arrival; a deadline without a state is a missed cycle.
+the daemon's: it answers the state the start-up returns at once (in IDLE the controller waits
+for that answer before it sends its next state), then waits on the state socket with a timeout
+to an absolute deadline one and a half periods after the last state's arrival; a deadline
+without a state is a missed cycle.
 
 Exit status: 0 when the link is clean (no missed or stalled cycles, all axes IN_SYNC, no fault,
-no DEMO_MODE), 1 otherwise, 2 when RT mode could not be started (the error says why).
+no DEMO_MODE), 1 otherwise (the report names every check that failed; Ctrl-C ends the run
+early, still ramps to rest and prints what was seen, and counts as a failure: "interrupted"),
+2 when RT mode could not be started (the error says why).
 """
 
 from __future__ import annotations
@@ -18,6 +22,9 @@ import math
 import select
 import sys
 import time
+
+PROBE_S = 1.0
+MISSED_LISTED = 20            # missed deadlines listed by time in the report
 
 
 def add_arguments(parser) -> None:
@@ -34,6 +41,14 @@ def add_arguments(parser) -> None:
                              "to check that pos_fb follows (default 0: the robot does not move)")
 
 
+def probe_offset_rad(t_s: float, probe_rad: float, probe_s: float = PROBE_S) -> float:
+    """The probe's joint-T offset t_s into the probe: out and back, a raised cosine
+    (zero speed and offset at both ends; peak speed pi * probe_rad / probe_s)."""
+    if not probe_rad or not 0.0 <= t_s <= probe_s:
+        return 0.0
+    return probe_rad * 0.5 * (1 - math.cos(2 * math.pi * t_s / probe_s))
+
+
 def _percentiles_us(samples_ns) -> dict:
     import numpy as np
     if len(samples_ns) == 0:
@@ -45,9 +60,28 @@ def _percentiles_us(samples_ns) -> dict:
             "max": round(float(us.max()), 1)}
 
 
+def failed_checks(report: dict) -> list[str]:
+    """Every check of the report that failed, in words (empty: the link is clean)."""
+    failed = []
+    if report["interrupted"]:
+        failed.append("interrupted (Ctrl-C): the run is incomplete")
+    if report["missed"]:
+        failed.append(f"missed cycles: {report['missed']} deadlines without a state")
+    if report["stall_cycles"]:
+        failed.append(f"stalled cycles: {report['stall_cycles']} RUN_STALL/RUN_OUT states "
+                      f"({report['run_out_cycles']} RUN_OUT)")
+    if report["sync_state_available"] and not report["in_sync"]:
+        failed.append(f"not in sync: {report['out_of_sync_cycles']} out-of-sync cycles")
+    if report["fault"] is not None:
+        failed.append(f"fault: {report['fault']}")
+    if report["demo_mode"]:
+        failed.append("DEMO_MODE: the robot does not move")
+    return failed
+
+
 def run(args, config) -> int:
 
-    from medportd.devices.yrc import FAULTS, YrcClient, YrcHealth
+    from medportd.devices.yrc import YrcClient
     from medportd.hc10 import CYCLE_S
 
     changes = {k: v for k, v in {"host": args.host, "motion_port": args.motion_port,
@@ -57,93 +91,141 @@ def run(args, config) -> int:
     if not (args.seconds >= 0 and math.isfinite(args.seconds)):
         print("medportd robot-check: --seconds must be >= 0", file=sys.stderr)
         return 2
+    if not math.isfinite(args.probe_rad):
+        print("medportd robot-check: --probe-rad must be a finite number", file=sys.stderr)
+        return 2
     client = YrcClient(yrc, config.robot)
-    first = client.start()
+    client.start(waiting=lambda text: print(f"medportd robot-check: {text}", file=sys.stderr,
+                                            flush=True))
+    seed = client.latest
     period_ns = int(CYCLE_S * 1e9)
-    hold = first.pos_set_rad.copy()
+    hold = seed.pos_set_rad.copy()
     target = hold.copy()
+    client.command(hold)               # answer the start-up's state at once
     missed = 0
+    missed_at_s: list[float] = []
     last_sync_all = None
     sync_available = False
-    probe_s = 1.0 if args.probe_rad else 0.0
-    t_start = time.monotonic_ns()
+    interrupted = False
+    status = None
+    probe_s = PROBE_S if args.probe_rad else 0.0
+    t_start = seed.rx_ns
     t_end = t_start + int((args.seconds + probe_s) * 1e9)
-    deadline = t_start + period_ns + period_ns // 2
+    deadline = seed.rx_ns + period_ns + period_ns // 2
     fd = client.fileno()
     try:
-        while True:
-            now = time.monotonic_ns()
-            if now >= t_end:
-                break
-            timeout = max(0.0, (deadline - now) / 1e9)
-            ready, _, _ = select.select([fd], [], [], timeout)
-            sample = client.poll()
-            if sample is None:
-                if time.monotonic_ns() >= deadline:
-                    missed += 1
-                    deadline += period_ns            # the local clock ticks on
-                continue
-            deadline = sample.rx_ns + period_ns + period_ns // 2
-            t = (sample.rx_ns - t_start) / 1e9 - args.seconds
-            target[:] = hold
-            if probe_s and 0.0 <= t <= probe_s:
-                target[5] = hold[5] + args.probe_rad * 0.5 * (1 - math.cos(2 * math.pi * t / probe_s))
-            client.command(target)
-            last_sync_all = sample.all_in_sync
-            sync_available = sync_available or any(sample.sync_bytes)
-        # ramp to rest, in the loop
-        stop_deadline = time.monotonic() + yrc.stop_timeout_s
-        while not client.ramp_command() and time.monotonic() < stop_deadline:
-            select.select([fd], [], [], 0.02)
-            client.poll()
-        status = client.poll_status()
+        try:
+            while True:
+                now = time.monotonic_ns()
+                if now >= t_end:
+                    break
+                timeout = max(0.0, (deadline - now) / 1e9)
+                select.select([fd], [], [], timeout)
+                sample = client.poll()
+                if sample is None:
+                    if time.monotonic_ns() >= deadline:
+                        missed += 1
+                        if len(missed_at_s) < MISSED_LISTED:
+                            missed_at_s.append(round((deadline - t_start) / 1e9, 4))
+                        deadline += period_ns            # the local clock ticks on
+                    continue
+                deadline = sample.rx_ns + period_ns + period_ns // 2
+                t = (sample.rx_ns - t_start) / 1e9 - args.seconds
+                target[:] = hold
+                target[5] = hold[5] + probe_offset_rad(t, args.probe_rad, probe_s)
+                client.command(target)
+                last_sync_all = sample.all_in_sync
+                sync_available = sync_available or any(sample.sync_bytes)
+        except KeyboardInterrupt:
+            interrupted = True
+        # ramp to rest, in the loop (a second Ctrl-C leaves it to close(), which ramps too)
+        try:
+            stop_deadline = time.monotonic() + yrc.stop_timeout_s
+            while not client.ramp_command() and time.monotonic() < stop_deadline:
+                select.select([fd], [], [], 0.02)
+                client.poll()
+            status = client.poll_status()
+        except KeyboardInterrupt:
+            interrupted = True
     finally:
         client.close()
+    report = build_report(client, yrc, args, hold, missed, last_sync_all, sync_available,
+                          interrupted, status)
+    report["missed_at_s"] = missed_at_s
+    print_report(report, args.json)
+    return 0 if not report["failed_checks"] else 1
+
+
+def build_report(client, yrc, args, hold, missed, last_sync_all, sync_available, interrupted,
+                 status) -> dict:
+    from medportd.devices.yrc import YrcHealth
     c = client.counters
     fault = client.fault
-    demo_by_status = status is not None and status.motion_possible == 0
-    demo_by_follow = fault == YrcHealth.FEEDBACK_NOT_FOLLOWING
     checked_by = [name for name, on in (("robot_status", client.status_available),
                                         ("probe", bool(args.probe_rad))) if on]
-    in_sync = c.out_of_sync_states == 0 and bool(last_sync_all)
+    demo_by_status = status is not None and status.motion_possible == 0
+    demo_by_follow = fault == YrcHealth.FEEDBACK_NOT_FOLLOWING
+    if demo_by_status or demo_by_follow:
+        demo_mode = True
+    else:
+        demo_mode = False if checked_by else None      # None: nothing could have seen it
     # without the speed-feedback feature dbg_axs_sync_state is all zero: not a failure
+    in_sync = c.out_of_sync_states == 0 and bool(last_sync_all)
     report = {
         "host": yrc.host,
         "seconds": args.seconds,
+        "probe_rad": args.probe_rad,
+        "interrupted": interrupted,
         "states": c.states,
         "commands": c.commands,
         "missed": missed,
         "lost_states": c.lost_states,
+        "superseded": c.superseded,
         "stall_cycles": c.stall_states + c.run_out_states,
         "run_out_cycles": c.run_out_states,
         "out_of_sync_cycles": c.out_of_sync_states,
         "respond_us": _percentiles_us(client.respond_samples_ns()),
         "in_sync": in_sync,
         "sync_state_available": sync_available,
-        "demo_mode": bool(demo_by_status or demo_by_follow),
+        "demo_mode": demo_mode,
         "demo_mode_checked_by": checked_by,
         "fault": fault.name if fault is not None else None,
-        "first_sequence": first.seq,
+        "first_sequence": client.first_state.seq if client.first_state is not None else None,
         "start_position_rad": [round(float(v), 6) for v in hold],
-        "busy_restarts": getattr(client, "busy_restarts", 0),
+        "busy_restarts": client.busy_restarts,
         "stop_result": client.stop_result.name if client.stop_result is not None else None,
         "robot_status": dataclasses.asdict(status) if status is not None else None,
         "counters": c.as_dict(),
     }
-    ok = (missed == 0 and report["stall_cycles"] == 0 and (in_sync or not sync_available)
-          and fault not in FAULTS and fault is None and not report["demo_mode"])
-    if args.json:
-        print(json.dumps(report))
+    report["failed_checks"] = failed_checks(report)
+    report["ok"] = not report["failed_checks"]
+    return report
+
+
+def print_report(report: dict, as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(report), flush=True)
+        return
+    r = report["respond_us"]
+    failed = report["failed_checks"]
+    verdict = "OK" if not failed else "FAILED: " + "; ".join(failed)
+    print(f"robot-check {report['host']}: {verdict}")
+    print(f"  states {report['states']}  commands {report['commands']}  missed "
+          f"{report['missed']}  lost {report['lost_states']}  superseded "
+          f"{report['superseded']}  stall/run-out cycles {report['stall_cycles']}")
+    print(f"  respond (state arrival -> command sent) us: p50 {r['p50']}  p99 {r['p99']}  "
+          f"p99.9 {r['p999']}  max {r['max']}")
+    if report["sync_state_available"]:
+        print(f"  in sync: {'yes' if report['in_sync'] else 'NO'} (out-of-sync cycles "
+              f"{report['out_of_sync_cycles']})")
     else:
-        r = report["respond_us"]
-        print(f"robot-check {yrc.host}: {'OK' if ok else 'PROBLEMS'}")
-        print(f"  states {c.states}  commands {c.commands}  missed {missed}  lost "
-              f"{c.lost_states}  stall/run-out cycles {report['stall_cycles']}")
-        print(f"  respond (state arrival -> command sent) us: p50 {r['p50']}  p99 {r['p99']}  "
-              f"p99.9 {r['p999']}  max {r['max']}")
-        print(f"  in sync: {'yes' if in_sync else 'NO'} (out-of-sync cycles "
-              f"{c.out_of_sync_states})")
+        print("  in sync: not reported by the controller (no speed-feedback feature)")
+    if report["demo_mode"] is None:
+        print("  DEMO_MODE: NOT CHECKED (no ROBOT_STATUS read and no probe: use --probe-rad, "
+              "or a status port)")
+    else:
         print(f"  DEMO_MODE: {'YES: the robot does not move' if report['demo_mode'] else 'no'}"
-              f" (checked by: {', '.join(checked_by) or 'nothing; use --probe-rad'})")
-        print(f"  fault: {report['fault'] or 'none'}   stop: {report['stop_result']}")
-    return 0 if ok else 1
+              f" (checked by: {', '.join(report['demo_mode_checked_by'])})")
+    print(f"  fault: {report['fault'] or 'none'}   stop: {report['stop_result']}   first "
+          f"sequence: {report['first_sequence']}")
+    sys.stdout.flush()

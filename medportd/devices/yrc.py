@@ -90,6 +90,8 @@ JOINTS = 6
 START_HOLD_COMMANDS = 3       # the IDLE trigger and the two INIT cycles: hold the seed
 RESPOND_RING = 1 << 16
 FRESH_IDLE_NS = 1_000_000     # open() returns an IDLE state at most this old (client clock)
+WAITING_NOTICE_S = 2.0        # start(waiting=...) says what it waits for after this long
+IP_RECVERR = getattr(socket, "IP_RECVERR", 11)     # Linux
 
 
 class YrcHealth(enum.IntEnum):
@@ -200,6 +202,7 @@ class YrcClient(Device):
         self.busy_restarts = 0
         self._phase = _IDLE
         self._phase_at_ns = 0
+        self._errors_at_hello = 0
         self.inc_factor = float(robot.inc_factor)
         self.acc_factor = float(robot.acc_factor)
         self.limits = increment_limits(self.inc_factor, self.acc_factor)
@@ -225,8 +228,9 @@ class YrcClient(Device):
         self._ppr = [float(p) for p in PULSES_PER_RAD]
         self._vel_peak = [0.0] * JOINTS
         self._fb_last = [math.nan] * JOINTS       # frozen-encoder check: pos_fb last seen,
-        self._fb_since_ns = [0] * JOINTS          # when it last changed,
-        self._set_at_fb = [0.0] * JOINTS          # and pos_set then
+        self._set_at_fb = [0.0] * JOINTS          # pos_set when it last changed,
+        self._moving_since_ns = [-1] * JOINTS     # and since when pos_set moved away from
+                                                  # that while pos_fb stood still (-1: not)
         # the peak hold falls to 1/e over follow_lag_s
         self._peak_decay = math.exp(-CYCLE_S / max(yrc.follow_lag_s, CYCLE_S))
         self._have_state = False
@@ -266,12 +270,14 @@ class YrcClient(Device):
             self.last_error = str(exc)
             self._schedule_restart(self.clock_ns(), self.yrc.restart_interval_s)
 
-    def start(self) -> StateSample:
+    def start(self, waiting=None) -> StateSample:
         """Start RT mode and wait for the first IDLE state; returns the newest IDLE state (the
         seed, fresh: see the module docstring; answer it at once). Bounded by
         connect_timeout_s, reply_timeout_s, hello_delay_s, first_state_timeout_s and
         status_timeout_s. On any failure part-way, RT mode is stopped again (if it was
-        started) and every socket closed, so a retry with a new start() is clean."""
+        started) and every socket closed, so a retry with a new start() is clean. `waiting`
+        (optional, text -> None) hears once, after WAITING_NOTICE_S without a first state, what
+        the client waits for."""
         if self._tcp is not None:
             raise DeviceError("this YrcClient is already started")
         self._closed = False
@@ -280,7 +286,7 @@ class YrcClient(Device):
             self._begin_start()
             time.sleep(self.yrc.hello_delay_s)
             self._send_hello()
-            first = self._wait_first_state(self.yrc.first_state_timeout_s)
+            first = self._wait_first_state(self.yrc.first_state_timeout_s, waiting)
             self._finish_start(first)
             return self._fresh_idle()
         except BaseException:
@@ -336,6 +342,15 @@ class YrcClient(Device):
         self._udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._udp.bind(("0.0.0.0" if peer_ip != "127.0.0.1" else "127.0.0.1", 0))
         self._udp.setblocking(False)
+        # Until the first state: hear ICMP port-unreachable for the hello (an unconnected UDP
+        # socket reports it only with IP_RECVERR), so a wrong udp_port is said at once.
+        self._report_icmp(True)
+
+    def _report_icmp(self, on: bool) -> None:
+        try:
+            self._udp.setsockopt(socket.IPPROTO_IP, IP_RECVERR, 1 if on else 0)
+        except OSError:           # not Linux: the first-state timeout says it, later
+            pass
 
     def _send_hello(self) -> None:
         try:
@@ -365,6 +380,7 @@ class YrcClient(Device):
             raise DeviceError(
                 f"the robot stands at {np.round(first.pos_set_rad, 4).tolist()} rad, outside "
                 f"robot.joint_lower_rad/joint_upper_rad; jog it inside the ranges first")
+        self._report_icmp(False)            # (0 also purges the socket's error queue)
         self.guard.rebase(first.pos_set_rad, None)
         self._set_p_prev[:] = [int(p) for p in rad_to_pulses(first.pos_set_rad)]
         self._read_status_at_start()
@@ -386,6 +402,9 @@ class YrcClient(Device):
         self._prev_state_run = False
         self._run_cycles = 0
         self._follow_bad_since_ns = None
+        self._fb_last[:] = [math.nan] * JOINTS
+        self._moving_since_ns[:] = [-1] * JOINTS
+        self._vel_peak[:] = [0.0] * JOINTS
         self._last_rx_ns = self.clock_ns()
 
     def _fresh_idle(self) -> StateSample:
@@ -448,6 +467,7 @@ class YrcClient(Device):
         if phase == _HELLO:
             if now_ns < self._phase_at_ns:
                 return
+            self._errors_at_hello = self.counters.recv_errors
             self._send_hello()
             self._phase = _FIRST_STATE
             self._phase_at_ns = now_ns + int(y.first_state_timeout_s * 1e9)
@@ -466,12 +486,17 @@ class YrcClient(Device):
                     return
                 self.counters.restarts += 1
                 return
-            if now_ns >= self._phase_at_ns:
+            if self.counters.recv_errors > self._errors_at_hello:
+                self.last_error = (f"the UDP hello to {self._peer[0]}:{self._peer[1]} was "
+                                   "refused (ICMP port unreachable): check devices.yrc.udp_port")
+            elif now_ns >= self._phase_at_ns:
                 self.last_error = (f"no state packet from {self._peer[0]}:{self._peer[1]} "
                                    f"within {y.first_state_timeout_s} s of the hello")
-                self.counters.restart_failures += 1
-                self._stop_quietly()
-                self._schedule_restart(now_ns, y.restart_interval_s)
+            else:
+                return
+            self.counters.restart_failures += 1
+            self._stop_quietly()
+            self._schedule_restart(now_ns, y.restart_interval_s)
 
     def health(self) -> DeviceHealth:
         return _DEVICE_HEALTH[self._health]
@@ -517,22 +542,44 @@ class YrcClient(Device):
                                   f"client? only one connection is served)")
             self._tcp_reader.feed(data)
 
-    def _wait_first_state(self, timeout_s: float) -> StateSample:
-        deadline = time.monotonic() + timeout_s
+    def _wait_first_state(self, timeout_s: float, waiting=None) -> StateSample:
+        """Wait (bounded) for the first state. An ICMP port-unreachable answer to the hello
+        (nothing listens on the UDP port: a wrong port) raises at once; `waiting(text)` is
+        called once after WAITING_NOTICE_S saying what is awaited."""
+        now = time.monotonic()
+        deadline = now + timeout_s
+        notice_at = now + WAITING_NOTICE_S
+        errors_before = self.counters.recv_errors
+        y = self.yrc
         while True:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
+            now = time.monotonic()
+            if waiting is not None and now >= notice_at:
+                local = self._udp.getsockname()
+                waiting(f"waiting for the first state packet from {self._peer[0]}:{self._peer[1]} "
+                        f"(UDP, devices.yrc.udp_port) to {local[0]}:{local[1]}; START_RT_MODE was "
+                        f"answered and the hello sent; giving up after {timeout_s:g} s "
+                        f"(devices.yrc.first_state_timeout_s). No state: a wrong UDP port, a "
+                        f"firewall, or a controller still starting (up to ~20 s)")
+                waiting = None
+            remaining = min(deadline, notice_at if waiting is not None else deadline) - now
+            if deadline - now <= 0:
                 raise DeviceTimeout(
                     f"no state packet from {self._peer[0]}:{self._peer[1]} within {timeout_s} s "
                     f"of START_RT_MODE and the hello: the controller may be starting servos or "
                     f"the INIT_ROS job (up to ~20 s), a firewall may drop UDP "
                     f"{self.yrc.udp_port}; RT mode was stopped, start again")
-            ready, _, _ = select.select([self._udp], [], [], remaining)
+            ready, _, _ = select.select([self._udp], [], [], max(0.0, remaining))
             if not ready:
                 continue
             sample = self.poll()
             if sample is not None:
                 return sample
+            if self.counters.recv_errors > errors_before:
+                raise DeviceError(
+                    f"the UDP hello to {self._peer[0]}:{self._peer[1]} was refused (ICMP port "
+                    f"unreachable): nothing listens on UDP port {y.udp_port} there; check "
+                    f"devices.yrc.udp_port (robot-check --udp-port), or raise "
+                    f"devices.yrc.hello_delay_s if the controller's task starts late")
 
     def _read_status_at_start(self) -> None:
         y = self.yrc
@@ -728,8 +775,12 @@ class YrcClient(Device):
         follow pos_cmd (an alarm, HOLD or servo-off: increments are no longer executed), each
         within tol + lag * recent peak speed (a peak hold decaying over follow_lag_s), for
         longer than follow_fault_s. Slow motion stays inside that tolerance for long, so a
-        second check catches DEMO_MODE at any speed: pos_fb bit-identical for frozen_s while
-        pos_set moved more than frozen_motion_rad. Scalar Python: six axes."""
+        second check catches DEMO_MODE at any speed: pos_fb bit-identical for frozen_s *since
+        pos_set began to move* while pos_set moved more than frozen_motion_rad. The time at
+        rest before the motion does not count: the encoder answers a start of motion only after
+        the servo's dead time (~40 ms), during which pos_set may well move frozen_motion_rad
+        (robot-check's --probe-rad 0.05 did, and was reported as DEMO_MODE). Scalar Python:
+        six axes."""
         y = self.yrc
         tol, lag = y.follow_tolerance_rad, y.follow_lag_s
         prev = self._prev_set
@@ -754,10 +805,13 @@ class YrcClient(Device):
             # DEMO_MODE at any speed: the encoder stands bit-still while pos_set moves on.
             if fb != self._fb_last[a]:
                 self._fb_last[a] = fb
-                self._fb_since_ns[a] = s.rx_ns
                 self._set_at_fb[a] = pset
+                self._moving_since_ns[a] = -1
+            elif self._moving_since_ns[a] < 0:
+                if pset != self._set_at_fb[a]:
+                    self._moving_since_ns[a] = s.rx_ns      # pos_set starts to move
             elif abs(pset - self._set_at_fb[a]) > y.frozen_motion_rad and \
-                    s.rx_ns - self._fb_since_ns[a] >= y.frozen_s * 1e9:
+                    s.rx_ns - self._moving_since_ns[a] >= y.frozen_s * 1e9:
                 self._set_fault(YrcHealth.FEEDBACK_NOT_FOLLOWING)
         self._prev_set = f[POS_SET:POS_SET + JOINTS]
         if bad:
