@@ -8,9 +8,10 @@ one (cycling through --probes), first at normal priority, then with both program
 SCHED_FIFO (chrt; needs root or CAP_SYS_NICE). Every run of a healthy controller must exit 0.
 
 Prints each configuration's pass count, the failed checks of any run that failed (with the
-times of its missed deadlines: a miss within STARTUP_S of the start-up's state is the start-up
-cause of the issue, later ones are the machine's scheduling), the number of start-up misses, and
-a verdict computed from the counts (aim: every run exits 0, no start-up miss at all).
+times of its missed deadlines), the number of runs with the start-up signature of the issue
+(every miss within STARTUP_S of the start-up's state; misses spread over a run are the
+machine's scheduling, not the link's start-up), and a verdict computed from the counts (aim:
+every run exits 0).
 
     python benchmarks/robot_check_repeat.py [--runs 20] [--seconds 3] [--modes normal,fifo]
 """
@@ -118,14 +119,15 @@ def main(argv=None) -> int:
                     else:
                         checks = report["failed_checks"] if report else [last_err]
                         at = report.get("missed_at_s", []) if report else []
-                        startup_misses += sum(1 for t in at if t <= STARTUP_S)
+                        if at and report["missed"] == len(at) and max(at) <= STARTUP_S:
+                            startup_misses += 1
                         failures.append(f"run {k + 1} (probe {probe:g}): rc {rc}: "
                                         + "; ".join(checks)
                                         + (f" (missed at {at} s)" if at else ""))
             finally:
                 stop_simulator(proc)
             name = f"{mode:6s} {'probe ' + args.probes if probe_runs else 'no probe':>22s}"
-            print(f"{name}: {passed}/{args.runs} exit 0, start-up misses {startup_misses}  "
+            print(f"{name}: {passed}/{args.runs} exit 0, start-up failures {startup_misses}  "
                   f"({time.monotonic() - started:.0f} s)", flush=True)
             for line in failures:
                 print(f"    {line}", flush=True)
@@ -133,9 +135,9 @@ def main(argv=None) -> int:
             passed_total += passed
             startup_total += startup_misses
     ok = passed_total == total and startup_total == 0
-    print(f"robot_check_repeat: {passed_total}/{total} runs exit 0, {startup_total} start-up "
-          f"misses: {'meets' if ok else 'MISSES'} the aim (every run of a healthy controller "
-          f"exits 0)")
+    print(f"robot_check_repeat: {passed_total}/{total} runs exit 0, {startup_total} with the "
+          f"start-up signature: {'meets' if ok else 'MISSES'} the aim (every run of a healthy "
+          f"controller exits 0)")
     return 0 if ok else 1
 
 

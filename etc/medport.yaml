@@ -25,7 +25,8 @@ control:
   group: null                       # group owning the socket (null: the daemon's own group)
   max_clients: 8                    # connections served at once; further ones are closed
   max_line_bytes: 4096              # longest request line [bytes]; longer closes the connection
-  max_bytes_per_tick: 16384         # bytes read from all clients in one tick [bytes]
+  max_bytes_per_tick: 8192          # bytes read from all clients in one tick [bytes]
+  max_us_per_tick: 100.0            # time budget of the socket's work per tick (accept, read, answer, close) [us]
 
 # ---- devices ------------------------------------------------------------------------------
 devices:

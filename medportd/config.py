@@ -101,8 +101,11 @@ class ControlConfig:
     max_clients: int = setting(8, "connections served at once; more are closed", lo=1, hi=1024)
     max_line_bytes: int = setting(4096, "longest request line; longer closes the connection",
                                   unit="bytes", lo=64, hi=1 << 20)
-    max_bytes_per_tick: int = setting(16384, "bytes read from all clients in one tick",
+    max_bytes_per_tick: int = setting(8192, "bytes read from all clients in one tick",
                                       unit="bytes", lo=64, hi=1 << 22)
+    max_us_per_tick: float = setting(
+        100.0, "time budget of the control socket's work in one tick (accept, read, answer, "
+        "close); the rest waits for the next tick", unit="us", lo=10.0, hi=4000.0)
 
 
 # ---- devices: each device module owns its subsection --------------------------------------

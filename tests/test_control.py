@@ -176,16 +176,61 @@ def test_a_stale_socket_file_is_replaced(tmp_path):
 
 
 def test_requests_answered_per_tick_are_bounded(server):
+    """At most one request per client per tick, at most MAX_REQUESTS_PER_TICK in all; the
+    rest is answered on later ticks without new data."""
     from medportd.devices.control import MAX_REQUESTS_PER_TICK
-    sock = _client(server)
+    socks = [_client(server) for _ in range(3)]
     server.receive(0)                  # accepts
-    sock.sendall(b"1\n" * 100)
     server.receive(0)
-    assert server.counters.requests == MAX_REQUESTS_PER_TICK
-    for k in range(1, 20):          # the rest is answered on later ticks without new data
+    for sock in socks:
+        sock.sendall(b"1\n" * 40)
+    server.receive(1)
+    assert server.counters.requests == 3 <= MAX_REQUESTS_PER_TICK
+    for k in range(2, 60):
         server.receive(k)
         server.flush()
-    assert server.counters.requests == 100
+    assert server.counters.requests == 120
+
+
+def test_a_line_too_long_to_be_a_request_is_refused_without_parsing(tmp_path):
+    from medportd.devices.control import MAX_REQUEST_BYTES
+    config = dataclasses.replace(Config().control, socket=str(tmp_path / "c.sock"))
+    srv = ControlServer(config, lambda req: {"ok": True, "cmd": req["cmd"]})
+    srv.open()
+    sock = _client(srv)
+    sock.sendall(b"[" * (MAX_REQUEST_BYTES + 1) + b"\n")
+    [reply] = _reply(srv, sock)
+    assert reply["ok"] is False and "not parsed" in reply["error"]
+    sock.sendall(b'{"cmd": "status"}\n')                  # the connection stays
+    assert _reply(srv, sock) == [{"ok": True, "cmd": "status"}]
+    srv.close()
+
+
+def test_the_sockets_work_per_tick_stops_at_its_time_budget(tmp_path):
+    """A handler that takes 1 ms: with a 100 us budget, one request is answered per tick, not
+    MAX_REQUESTS_PER_TICK, and the tick says it stopped at the budget."""
+    config = dataclasses.replace(Config().control, socket=str(tmp_path / "c.sock"),
+                                 max_clients=4, max_us_per_tick=100.0)
+
+    def slow(request):
+        end = time.perf_counter_ns() + 1_000_000
+        while time.perf_counter_ns() < end:
+            pass
+        return {"ok": True, "cmd": request["cmd"]}
+    srv = ControlServer(config, slow)
+    srv.open()
+    socks = [_client(srv) for _ in range(4)]
+    srv.receive(0)
+    srv.receive(0)
+    for sock in socks:
+        sock.sendall(b'{"cmd": "status"}\n')
+    srv.receive(1)
+    assert srv.counters.requests == 1 and srv.counters.budget_stops >= 1
+    for k in range(2, 6):
+        srv.receive(k)
+        srv.flush()
+    assert srv.counters.requests == 4
+    srv.close()
 
 
 def test_idle_connections_cannot_lock_out_a_new_client(server):

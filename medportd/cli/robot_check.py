@@ -17,6 +17,7 @@ early, still ramps to rest and prints what was seen, and counts as a failure: "i
 from __future__ import annotations
 
 import dataclasses
+import gc
 import json
 import math
 import select
@@ -83,6 +84,7 @@ def run(args, config) -> int:
 
     from medportd.devices.yrc import YrcClient
     from medportd.hc10 import CYCLE_S
+    from medportd.rt.scheduling import freeze_gc
 
     changes = {k: v for k, v in {"host": args.host, "motion_port": args.motion_port,
                                  "status_port": args.status_port,
@@ -95,8 +97,13 @@ def run(args, config) -> int:
         print("medportd robot-check: --probe-rad must be a finite number", file=sys.stderr)
         return 2
     client = YrcClient(yrc, config.robot)
-    client.start(waiting=lambda text: print(f"medportd robot-check: {text}", file=sys.stderr,
-                                            flush=True))
+    freeze_gc()          # as the daemon does: no collection pauses from here to the report
+    try:
+        client.start(waiting=lambda text: print(f"medportd robot-check: {text}",
+                                                file=sys.stderr, flush=True))
+    except BaseException:
+        gc.enable()
+        raise
     seed = client.latest
     period_ns = int(CYCLE_S * 1e9)
     hold = seed.pos_set_rad.copy()
@@ -148,6 +155,7 @@ def run(args, config) -> int:
         except KeyboardInterrupt:
             interrupted = True
     finally:
+        gc.enable()
         client.close()
     report = build_report(client, yrc, args, hold, missed, last_sync_all, sync_available,
                           interrupted, status)

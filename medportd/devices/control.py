@@ -4,16 +4,26 @@ Requests are one JSON object per line, `{"cmd": "status" | "arm" | "abort"}`; ea
 reply line, `{"ok": true|false, "cmd": ..., ...}` (an error reply has `"error": "reason"`).
 
 Everything is non-blocking and bounded per tick, so no client can cost the loop a deadline:
+- a time budget: the socket's work in one tick (accepting, reading, answering, closing) stops
+  for this tick once `max_us_per_tick` is spent (what is left waits in the kernel or in the
+  client's buffer for the next tick; `budget_stops` counts the ticks it happened);
 - at most `ACCEPTS_PER_TICK` new connections are accepted per tick; when `max_clients`
   connections are open, the one idle longest is closed to make room (so idle connections can
   never lock out the operator), and counted as `evicted`;
-- at most `max_bytes_per_tick` bytes are read from all clients together per tick, and at most
-  `MAX_REQUESTS_PER_TICK` requests are answered per tick (clients take turns first; the rest
-  wait in the client's buffer for the next tick);
+- at most `max_bytes_per_tick` bytes are read from all clients together per tick, at most
+  `MAX_REQUESTS_PER_TICK` requests are answered per tick and at most one per client (clients
+  take turns first; the rest wait in the client's buffer for the next tick);
 - a line longer than `max_line_bytes` gets an error reply and the connection is closed;
-- non-UTF-8, non-JSON or malformed requests get an error reply; the connection stays open;
+- non-UTF-8, non-JSON or malformed requests get an error reply; the connection stays open; a
+  line longer than `MAX_REQUEST_BYTES` is refused without being parsed (no request is that
+  long, and parsing 4 KB of nested brackets costs the tick ~100 us);
 - replies queue in a bounded output buffer; a client that does not read its replies and lets
-  more than `MAX_PENDING_REPLY_BYTES` pile up is closed (`closed_unread`).
+  more than `MAX_PENDING_REPLY_BYTES` pile up is closed (`closed_unread`);
+- at most `CLOSES_PER_TICK` connections are closed per tick (closing one frees whatever its
+  peer queued, up to the peer's send buffer: ~200 KB); the rest are closed on later ticks.
+
+What the abuse of issue 9 §9 cost, and what bounds it, is measured by
+`benchmarks/control_abuse.py` (figures in the README, section Control socket).
 
 The socket file is created with the configured mode (and group), in a directory created if
 missing. `close()` is idempotent and removes the socket file.
@@ -26,14 +36,17 @@ import json
 import os
 import select
 import socket
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-ACCEPTS_PER_TICK = 4
+ACCEPTS_PER_TICK = 2
 MAX_PENDING_REPLY_BYTES = 65536
 RECV_CHUNK = 4096
-MAX_REQUESTS_PER_TICK = 8
+MAX_REQUESTS_PER_TICK = 4
+MAX_REQUEST_BYTES = 512          # the longest line that is parsed as a request
+CLOSES_PER_TICK = 4
 
 
 @dataclass
@@ -45,6 +58,7 @@ class ControlCounters:
     closed_oversize: int = 0   # closed for a line longer than max_line_bytes
     closed_unread: int = 0     # closed for not reading replies
     closed_by_peer: int = 0
+    budget_stops: int = 0      # ticks whose work stopped at max_us_per_tick
 
 
 class _Client:
@@ -69,6 +83,11 @@ def _error(cmd, reason: str) -> dict:
     return {"ok": False, "cmd": cmd, "error": reason}
 
 
+_TOO_LONG_TO_PARSE = _error(None, f"request is not valid JSON for the control protocol: longer "
+                                  f"than {MAX_REQUEST_BYTES} bytes (not parsed)")
+_now = time.perf_counter_ns
+
+
 class ControlServer:
     """Serves the control socket. `handle(request: dict) -> dict` produces each reply; it runs
     inside the tick and must be quick."""
@@ -88,6 +107,9 @@ class ControlServer:
         self._ready: set[int] = set()
         self._backlog = False      # some client holds complete lines not yet answered
         self._inode: int | None = None
+        self._listener_fd = -1
+        self._budget_ns = int(config.max_us_per_tick * 1000)
+        self._deadline = 0
 
     # ---- set-up ---------------------------------------------------------------------------
 
@@ -124,6 +146,7 @@ class ControlServer:
             self._unlink_own()
             raise
         self._listener = listener
+        self._listener_fd = listener.fileno()
         self._poller.register(listener.fileno(), select.POLLIN)
 
     def _unlink_own(self) -> None:
@@ -145,30 +168,38 @@ class ControlServer:
     # ---- in the tick ----------------------------------------------------------------------
 
     def receive(self, now_ns: int) -> None:
-        """Read phase: accept, read and answer (replies are queued), all bounded. Never raises
-        on client behaviour."""
+        """Read phase: accept, read and answer (replies are queued), all bounded (module
+        docstring). Never raises on client behaviour."""
         if self._listener is None:
             return
         events = self._poller.poll(0)
-        ready = self._ready
-        ready.clear()
         if not events and not self._backlog:
             return
-        listener_fd = self._listener.fileno()
+        self._deadline = _now() + self._budget_ns
+        ready = self._ready
+        ready.clear()
+        listener_fd = self._listener_fd
+        accept = False
         for fd, _mask in events:
             if fd == listener_fd:
-                self._accept(now_ns)
+                accept = True
             else:
                 ready.add(fd)
         if ready or self._backlog:
-            self._read(now_ns)
+            self._read(now_ns)          # the connected clients first: the operator is one
+        if accept and _now() < self._deadline:
+            self._accept(now_ns)
+        if _now() >= self._deadline:
+            self.counters.budget_stops += 1
 
     def flush(self) -> None:
-        """Write phase: send queued replies without blocking; close what must go."""
+        """Write phase: send queued replies without blocking; close what must go (at most
+        CLOSES_PER_TICK, within what is left of the tick's budget)."""
         if self._clients:
             self._flush()
 
     def _accept(self, now_ns: int) -> None:
+        clients = self._clients
         for _ in range(ACCEPTS_PER_TICK):
             try:
                 sock, _ = self._listener.accept()
@@ -177,32 +208,42 @@ class ControlServer:
             except OSError:
                 return
             sock.setblocking(False)
-            if len(self._clients) >= self.config.max_clients:
-                oldest = min(self._clients, key=lambda c: c.last_active_ns)
+            if len(clients) >= self.config.max_clients:
+                oldest = clients[0]
+                for client in clients:        # no key function, no allocation
+                    if client.last_active_ns < oldest.last_active_ns:
+                        oldest = client
                 self._drop(oldest)
                 self.counters.evicted += 1
-            self._clients.append(_Client(sock, now_ns))
+            clients.append(_Client(sock, now_ns))
             self._poller.register(sock.fileno(), select.POLLIN)
             self.counters.accepted += 1
+            if _now() >= self._deadline:
+                return
 
     def _read(self, now_ns: int) -> None:
         budget = self.config.max_bytes_per_tick
         allowance = MAX_REQUESTS_PER_TICK
-        n = len(self._clients)
+        clients = self._clients
+        n = len(clients)
         if n == 0:
             self._backlog = False
             return
         start = self._turn % n
         self._turn += 1
+        deadline = self._deadline
+        ready = self._ready
         for k in range(n):
-            if allowance <= 0:
+            if allowance <= 0 or _now() >= deadline:
                 break
-            client = self._clients[(start + k) % n]
+            client = clients[(start + k) % n]
             if client.closing:
                 continue
-            if client.inbuf:     # lines left over from an earlier tick's allowance
-                allowance -= self._lines(client, allowance)
-            if budget <= 0 or allowance <= 0 or client.sock.fileno() not in self._ready:
+            if client.inbuf and b"\n" in client.inbuf:
+                # lines left over from an earlier tick: this client's turn is spent on them
+                allowance -= self._lines(client, 1)
+                continue
+            if budget <= 0 or client.sock.fileno() not in ready:
                 continue
             want = min(budget, RECV_CHUNK)
             try:
@@ -220,8 +261,8 @@ class ControlServer:
             budget -= got
             client.last_active_ns = now_ns
             client.inbuf += self._chunk_view[:got]
-            allowance -= self._lines(client, allowance)
-        self._backlog = any(b"\n" in c.inbuf for c in self._clients if not c.closing)
+            allowance -= self._lines(client, 1)
+        self._backlog = any(b"\n" in c.inbuf for c in clients if not c.closing)
 
     def _lines(self, client: _Client, allowance: int) -> int:
         """Answer up to `allowance` complete lines of the client's input; returns how many."""
@@ -237,6 +278,13 @@ class ControlServer:
                 client.inbuf.clear()
                 client.closing = True
                 return handled
+            if end > MAX_REQUEST_BYTES:
+                del client.inbuf[:end + 1]
+                self.counters.requests += 1
+                self.counters.errors += 1
+                self._queue(client, _TOO_LONG_TO_PARSE)
+                handled += 1
+                continue
             line = bytes(client.inbuf[:end])
             del client.inbuf[:end + 1]
             if line.strip():
@@ -284,6 +332,8 @@ class ControlServer:
 
     def _flush(self) -> None:
         keep = []
+        closes = CLOSES_PER_TICK
+        deadline = self._deadline
         for client in self._clients:
             if client.outbuf:
                 try:
@@ -294,7 +344,10 @@ class ControlServer:
                 except OSError:
                     client.outbuf.clear()
                     client.closing = True
-            if client.closing:    # one attempt at the last reply, then it goes
+            # one attempt at the last reply, then it goes (a few per tick: see the docstring)
+            if client.closing and closes > 0 and (closes == CLOSES_PER_TICK
+                                                  or _now() < deadline):
+                closes -= 1
                 self._forget(client)
             else:
                 keep.append(client)
