@@ -22,13 +22,13 @@ MAX_TICK_GAP_S = 10.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from medportd.cli.args import non_negative_float, output_file
+    from medportd.cli.args import finite_float, output_file
 
     parser.add_argument("--input", required=True, metavar="LOG.csv",
                         help="sensor log (CSV; '-' reads stdin)")
     parser.add_argument("--output", required=True, metavar="EST.csv", type=output_file,
                         help="estimate per tick (CSV; '-' writes stdout)")
-    parser.add_argument("--predict", type=non_negative_float, default=None, metavar="S",
+    parser.add_argument("--predict", type=finite_float, default=None, metavar="S",
                         help="add columns px_m,py_m,pz_m: the position predicted S seconds "
                              "ahead at each tick")
     parser.add_argument("--json", action="store_true",
