@@ -66,7 +66,7 @@ def test_every_package_the_tests_import_is_declared_for_test():
                                                                                    module)])}
         if not names & declared:
             missing[module] = sorted(names)
-    assert not missing, f"imported by tests/ but not in pyproject's dependencies or [test]: {missing}"
+    assert not missing, f"imported by tests/, not in pyproject's dependencies or [test]: {missing}"
 
 
 def test_plot_and_cluster_extras_are_in_test():

@@ -70,80 +70,32 @@ def fail(prog: str, message: str) -> int:
 
 # ---- argument types -------------------------------------------------------------------------
 
-def _number(text: str, what: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
-    return value
+def _checked(name: str, convert, what: str, accept=lambda value: True):
+    """An argparse type: `convert(text)` (float: finite only) that `accept`s the value, else
+    ArgumentTypeError `must be WHAT, got 'TEXT'`."""
+    def parse(text: str):
+        try:
+            value = convert(text)
+        except ValueError:
+            value = None
+        if value is None or (convert is float and not math.isfinite(value)) or not accept(value):
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
+        return value
+    parse.__name__ = name          # what argparse would call it
+    return parse
 
 
-def _integer(text: str, what: str) -> int:
-    try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}") from None
-
-
-def finite_float(text: str) -> float:
-    return _number(text, "a finite number")
-
-
-def positive_float(text: str) -> float:
-    value = _number(text, "a number > 0")
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text!r}")
-    return value
-
-
-def non_negative_float(text: str) -> float:
-    value = _number(text, "a number >= 0")
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text!r}")
-    return value
-
-
-def probability(text: str) -> float:
-    value = _number(text, "a probability 0..1")
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"must be a probability 0..1, got {text!r}")
-    return value
-
-
-def integer(text: str) -> int:
-    return _integer(text, "a whole number")
-
-
-def positive_int(text: str) -> int:
-    value = _integer(text, "a whole number >= 1")
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text!r}")
-    return value
-
-
-def non_negative_int(text: str) -> int:
-    value = _integer(text, "a whole number >= 0")
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text!r}")
-    return value
-
-
-def port(text: str) -> int:
-    """A TCP/UDP port to connect to: 1..65535."""
-    value = _integer(text, "a port number 1..65535")
-    if not 1 <= value <= 65535:
-        raise argparse.ArgumentTypeError(f"must be a port number 1..65535, got {text!r}")
-    return value
-
-
-def port_or_zero(text: str) -> int:
-    """A port to bind or a port that may be switched off: 0..65535 (0 as documented per flag)."""
-    value = _integer(text, "a port number 0..65535")
-    if not 0 <= value <= 65535:
-        raise argparse.ArgumentTypeError(f"must be a port number 0..65535, got {text!r}")
-    return value
+finite_float = _checked("finite_float", float, "a finite number")
+positive_float = _checked("positive_float", float, "a number > 0", lambda v: v > 0)
+non_negative_float = _checked("non_negative_float", float, "a number >= 0", lambda v: v >= 0)
+probability = _checked("probability", float, "a probability 0..1", lambda v: 0 <= v <= 1)
+integer = _checked("integer", int, "a whole number")
+positive_int = _checked("positive_int", int, "a whole number >= 1", lambda v: v >= 1)
+non_negative_int = _checked("non_negative_int", int, "a whole number >= 0", lambda v: v >= 0)
+# a TCP/UDP port to connect to
+port = _checked("port", int, "a port number 1..65535", lambda v: 1 <= v <= 65535)
+# a port to bind (0: the OS picks) or one that may be switched off (0, as each flag says)
+port_or_zero = _checked("port_or_zero", int, "a port number 0..65535", lambda v: 0 <= v <= 65535)
 
 
 def output_file(text: str) -> str:
@@ -243,6 +195,15 @@ def flag_changes(args, flags: dict[str, str], rename: dict[str, str] | None = No
             shown = str(value)
         changes[rename.get(dest, dest)] = (value, f"--{flag} {shown}")
     return changes
+
+
+def simulator_config(args, section: str, flags: dict[str, str], rename=None):
+    """(config, config.sim.<section> with the given flags applied and validated like the file)
+    for a simulator's program. Raises ConfigError naming the flag and the key."""
+    from medportd.config import replace_checked
+    config = config_from_args(args)
+    changes = flag_changes(args, flags, rename)
+    return config, replace_checked(getattr(config.sim, section), f"sim.{section}", changes)
 
 
 def bind_failure(exc: OSError, host: str, ports) -> str:

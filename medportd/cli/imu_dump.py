@@ -22,7 +22,8 @@ from medportd.cli.args import non_negative_int, positive_float, positive_int
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--port", metavar="URL", help="pyserial URL: /dev/ttyUSB0, a pty path "
                         "or socket://host:port (default devices.imu.port)")
-    parser.add_argument("--baudrate", type=positive_int, help="line rate (default devices.imu.baudrate)")
+    parser.add_argument("--baudrate", type=positive_int,
+                        help="line rate (default devices.imu.baudrate)")
     parser.add_argument("--frames", type=non_negative_int, default=10, metavar="N",
                         help="stop after N samples (0: run until interrupted; default 10)")
     parser.add_argument("--timeout", type=positive_float, default=5.0, metavar="S",

@@ -244,8 +244,7 @@ def main(argv: list[str] | None = None) -> int:
     """Run the simulator; print the port to open (the pty, or --link) on the first line."""
     import sys
 
-    from medportd.cli.args import config_from_args, fail, flag_changes
-    from medportd.config import replace_checked
+    from medportd.cli.args import fail, simulator_config
     from medportd.errors import ConfigError
     from medportd.sim.run import run_until_stopped
     parser = build_parser()
@@ -253,11 +252,10 @@ def main(argv: list[str] | None = None) -> int:
     flags = {"closing_time": "closing-time", "opening_time": "opening-time",
              "contact_position": "contact-position", "feedback_rate": "feedback-rate"}
     try:
-        config = config_from_args(args)
-        cfg = replace_checked(config.sim.gripper, "sim.gripper", flag_changes(
-            args, flags, rename={"closing_time": "closing_time_s",
-                                 "opening_time": "opening_time_s",
-                                 "feedback_rate": "feedback_rate_hz"}))
+        config, cfg = simulator_config(args, "gripper", flags,
+                                       rename={"closing_time": "closing_time_s",
+                                               "opening_time": "opening_time_s",
+                                               "feedback_rate": "feedback_rate_hz"})
     except ConfigError as exc:
         return fail(parser.prog, str(exc))
     sim = GripperSim(cfg, seed=config.sim.seed if args.seed is None else args.seed).start()

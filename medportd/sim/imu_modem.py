@@ -417,8 +417,7 @@ _FAULT_FLAGS = ("gyro-sigma-radps", "accel-sigma-mps2", "dropout-probability", "
 
 
 def main(argv: list[str] | None = None) -> int:
-    from medportd.cli.args import bind_failure, config_from_args, fail, flag_changes
-    from medportd.config import replace_checked
+    from medportd.cli.args import bind_failure, fail, simulator_config
     from medportd.errors import ConfigError
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -426,9 +425,8 @@ def main(argv: list[str] | None = None) -> int:
              (*_FAULT_FLAGS, "burst-max-bytes", "gyro-bias-radps", "accel-bias-mps2", "rate",
               "link")}
     try:
-        config = config_from_args(args)
-        changes = flag_changes(args, flags, rename={"rate": "rate_hz", "link": "link_path"})
-        cfg = replace_checked(config.sim.imu, "sim.imu", changes)
+        config, cfg = simulator_config(args, "imu", flags,
+                                       rename={"rate": "rate_hz", "link": "link_path"})
     except ConfigError as exc:
         return fail(parser.prog, str(exc))
     truth = StillAircraft(euler_rad=np.array(args.euler))

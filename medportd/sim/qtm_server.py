@@ -764,17 +764,14 @@ _FAULT_FLAGS = (("position-sigma-m", "position noise [m]"),
 
 
 def main(argv: list[str] | None = None) -> int:
-    from medportd.cli.args import bind_failure, config_from_args, fail, flag_changes
-    from medportd.config import replace_checked
+    from medportd.cli.args import bind_failure, fail, simulator_config
     from medportd.errors import ConfigError
     parser = build_parser()
     args = parser.parse_args(argv)
+    flags = {"host": "host", "port": "port", "bodies": "body", "frequency": "frequency",
+             **{key.replace("-", "_"): key for key, _ in _FAULT_FLAGS}}
     try:
-        config = config_from_args(args)
-        flags = {"host": "host", "port": "port", "bodies": "body", "frequency": "frequency",
-                 **{key.replace("-", "_"): key for key, _ in _FAULT_FLAGS}}
-        changes = flag_changes(args, flags, rename={"frequency": "frequency_hz"})
-        cfg = replace_checked(config.sim.qtm, "sim.qtm", changes)
+        config, cfg = simulator_config(args, "qtm", flags, rename={"frequency": "frequency_hz"})
     except ConfigError as exc:
         return fail(parser.prog, str(exc))
     truth = StillAircraft(position_m=np.array(args.position), euler_rad=np.array(args.euler))

@@ -777,7 +777,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="fault RNG seed (default sim.seed)")
     p.add_argument("--demo-mode", action="store_true", default=None,
                    help="start-up fails: DEMO_MODE")
-    p.add_argument("--alarm", type=types.integer, metavar="CODE", help="an active alarm from start-up on")
+    p.add_argument("--alarm", type=types.integer, metavar="CODE",
+                   help="an active alarm from start-up on")
     p.add_argument("--alarm-after", type=types.finite_float, metavar="S",
                    help="raise an alarm S seconds after the loop starts")
     p.add_argument("--drop", type=types.finite_float, metavar="P",
@@ -792,7 +793,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="length of the silence")
     p.add_argument("--startup-delay", type=types.finite_float, metavar="S",
                    help="StartTrajMode time")
-    p.add_argument("--initial-sequence", type=types.integer, metavar="N", help="u8 sequence at boot")
+    p.add_argument("--initial-sequence", type=types.integer, metavar="N",
+                   help="u8 sequence at boot")
     return p
 
 
@@ -808,16 +810,14 @@ _FLAGS = {"demo_mode": ("demo-mode", "demo_mode"), "alarm": ("alarm", "alarm_cod
 
 
 def main(argv: list[str] | None = None) -> int:
-    from medportd.cli.args import bind_failure, config_from_args, fail, flag_changes
-    from medportd.config import replace_checked
+    from medportd.cli.args import bind_failure, fail, simulator_config
     from medportd.errors import ConfigError
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        config = config_from_args(args)
-        changes = flag_changes(args, {dest: flag for dest, (flag, _) in _FLAGS.items()},
-                               rename={dest: field for dest, (_, field) in _FLAGS.items()})
-        cfg = replace_checked(config.sim.robot, "sim.robot", changes)
+        config, cfg = simulator_config(
+            args, "robot", {dest: flag for dest, (flag, _) in _FLAGS.items()},
+            rename={dest: field for dest, (_, field) in _FLAGS.items()})
     except ConfigError as exc:
         return fail(parser.prog, str(exc))
     sim = YrcControllerSim(cfg, host=args.host, motion_port=args.motion_port,
