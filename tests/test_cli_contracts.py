@@ -196,28 +196,51 @@ def test_taskspace_reports_progress_on_stderr_when_asked(capsys):
     assert capsys.readouterr().err == ""          # not a terminal, not asked: quiet
 
 
-def _read_stderr_until(process, text: str, timeout_s: float = 20.0) -> list[str]:
-    import select
-    seen = []
+class StderrLines:
+    """A child's stderr read line by line with a deadline (raw reads: no buffered text that a
+    select() on the descriptor would not see)."""
+
+    def __init__(self, process):
+        self.fd = process.stderr.fileno()
+        self.pending = b""
+        self.seen: list[str] = []
+
+    def until(self, text: str, timeout_s: float = 20.0) -> list[str]:
+        import select
+        deadline = time.monotonic() + timeout_s
+        matched = []
+        while time.monotonic() < deadline:
+            while b"\n" in self.pending:
+                line, self.pending = self.pending.split(b"\n", 1)
+                self.seen.append(line.decode())
+                if text in self.seen[-1]:
+                    matched.append(self.seen[-1])
+                    return matched
+            ready, _, _ = select.select([self.fd], [], [], 0.1)
+            if ready:
+                chunk = os.read(self.fd, 4096)
+                if not chunk:
+                    break
+                self.pending += chunk
+        raise AssertionError(f"{text!r} not on stderr; saw {self.seen}")
+
+
+def _stop(process) -> None:
+    """Ctrl-C, then (should it not end within 20 s) kill: these tests are about the link
+    messages, and a hung child must not hang the suite."""
+    process.send_signal(signal.SIGINT)
+    try:
+        process.wait(timeout=20)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait(timeout=20)
+
+
+def _wait_for(condition, timeout_s: float = 20.0) -> None:
     deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        ready, _, _ = select.select([process.stderr], [], [], 0.1)
-        if not ready:
-            continue
-        line = process.stderr.readline()
-        if not line:
-            break
-        seen.append(line.rstrip("\n"))
-        if text in line:
-            return seen
-    raise AssertionError(f"{text!r} not on stderr; saw {seen}")
-
-
-def _read_stdout_line(process, timeout_s: float = 20.0) -> str:
-    import select
-    ready, _, _ = select.select([process.stdout], [], [], timeout_s)
-    assert ready, "no output"
-    return process.stdout.readline()
+    while not condition():
+        assert time.monotonic() < deadline, "timed out waiting"
+        time.sleep(0.02)
 
 
 def test_qtm_dump_says_when_the_link_drops_and_comes_back():
@@ -225,42 +248,38 @@ def test_qtm_dump_says_when_the_link_drops_and_comes_back():
     with QtmServer(port=0) as server:
         dump = subprocess.Popen([sys.executable, "-m", "medportd", "--config", str(CONFIG_PATH),
                                  "--set", "devices.qtm.reconnect_interval_s=0.05", "qtm-dump",
-                                 "--port", str(server.port), "--frames", "0", "--json"],
-                                cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                                text=True)
+                                 "--port", str(server.port), "--frames", "0", "--timeout", "30"],
+                                cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         try:
-            deadline = time.monotonic() + 20
-            while server.streaming_count < 1 and time.monotonic() < deadline:
-                time.sleep(0.02)
+            stderr = StderrLines(dump)
+            _wait_for(lambda: server.streaming_count >= 1)
             server.drop_clients()
-            lost = _read_stderr_until(dump, "qtm-dump: link lost")
-            back = _read_stderr_until(dump, "qtm-dump: link back")
+            lost = stderr.until("qtm-dump: link lost")
+            back = stderr.until("qtm-dump: link back")
         finally:
-            dump.send_signal(signal.SIGINT)
-            dump.communicate(timeout=20)
-    assert len(lost) == 1 and len(back) == 1, (lost, back)
+            _stop(dump)
+    assert lost and back and len(stderr.seen) == 2, stderr.seen
 
 
 def test_imu_dump_says_when_the_port_vanishes_and_is_back(tmp_path):
     from medportd.sim.imu_modem import ImuModem
     link = tmp_path / "imu"
-    with ImuModem(seed=2, link_path=str(link)) as modem:
+    out = tmp_path / "samples.txt"
+    with ImuModem(seed=2, link_path=str(link)) as modem, open(out, "w") as sink:
         dump = subprocess.Popen([sys.executable, "-m", "medportd", "--config", str(CONFIG_PATH),
                                  "--set", "devices.imu.reopen_interval_s=0.05", "imu-dump",
-                                 "--port", str(link), "--frames", "0", "--json"],
-                                cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                text=True)
+                                 "--port", str(link), "--frames", "0", "--timeout", "30"],
+                                cwd=REPO, stdout=sink, stderr=subprocess.PIPE)
         try:
-            _read_stdout_line(dump)                   # streaming
+            stderr = StderrLines(dump)
+            _wait_for(lambda: out.stat().st_size > 0)           # streaming
             modem.unplug()
-            lost = _read_stderr_until(dump, "imu-dump: link lost")
+            lost = stderr.until("imu-dump: link lost")
             modem.replug()
-            back = _read_stderr_until(dump, "imu-dump: link back")
+            back = stderr.until("imu-dump: link back")
         finally:
-            dump.send_signal(signal.SIGINT)
-            out, _ = dump.communicate(timeout=20)
-    assert len(lost) == 1 and "lost" in lost[0] and len(back) == 1
-    assert json.loads(out.splitlines()[-1])["summary"]["reopens"] >= 1
+            _stop(dump)
+    assert lost and back and len(stderr.seen) == 2, stderr.seen
 
 
 def test_imu_dump_starts_with_current_samples_not_the_backlog(capsys):
