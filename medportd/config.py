@@ -412,6 +412,34 @@ class CatchConfig:
     task_space: TaskSpaceConfig = setting(TaskSpaceConfig, "task space T (station frame)")
 
 
+
+# ---- the tick handler -----------------------------------------------------------------------
+
+@section
+class StationConfig:
+    """The daemon's tick handler (medportd/station.py)."""
+    prediction_horizon_s: float = setting(
+        0.044, "the catch point is predicted this far ahead for the robot: the controller's "
+        "servo dead time (~40 ms, source paper) plus one command cycle", unit="s", lo=0.0,
+        hi=0.5)
+    jerk_time_constant_s: float = setting(
+        0.02, "low-pass time constant of the jerk estimate (rate of change of the filtered "
+        "acceleration) that makes the prediction constant-jerk (0: no low-pass)", unit="s",
+        lo=0.0, hi=1.0)
+    qtm_min_rate_hz: float = setting(
+        100.0, "QTM frames arriving slower than this over 0.5 s (or No-More-Data): 'QTM not "
+        "measuring'", unit="Hz", lo=0.0, hi=2000.0)
+    stall_streak_ticks: int = setting(
+        5, "consecutive RUN_STALL states that count as a robot link fault", lo=1, hi=10000)
+    robot_restart_wait_s: float = setting(
+        1.0, "after the robot link failed or was closed, wait this long before starting RT "
+        "mode again (the controller must have seen the old connection close)", unit="s",
+        lo=0.0, hi=600.0)
+    gripper_reopen_interval_s: float = setting(
+        1.0, "pause between attempts to reopen a lost gripper port", unit="s", lo=0.01,
+        hi=600.0)
+
+
 # ---- simulated station ----------------------------------------------------------------------
 
 @section
@@ -585,6 +613,7 @@ class Config:
     filter: FilterConfig = setting(FilterConfig, "two-stage Kalman filter")
     robot: RobotConfig = setting(RobotConfig, "robot model and limits")
     catch: CatchConfig = setting(CatchConfig, "catch state machine")
+    station: StationConfig = setting(StationConfig, "the daemon's tick handler")
     sim: SimConfig = setting(SimConfig, "simulated station")
 
     @property

@@ -1,51 +1,44 @@
-"""Start-up, lifecycle and shutdown of the daemon (`medportd` with no subcommand).
+"""Start-up, lifecycle and shutdown of the daemon (`medportd` with no subcommand); the tick
+itself is `medportd.station.Station`.
 
-Start-up, in order: log the effective config; create the recorder ring (`recorder.path`) and
-the control socket (`control.socket`); install SIGTERM/SIGINT handlers that only ask the loop to
-stop; apply the real-time set-up (SCHED_FIFO, mlockall, affinity; enforced unless `--no-rt`);
-freeze the garbage collector; tell systemd READY=1; tick. Shutdown: STOPPING=1, close the
-sockets; the recorder file stays for `medportctl latency`.
+Start-up, in order: refuse the packaged default config when devices are used (its frames are
+not this station's calibration: the daemon needs `/etc/medport/medport.yaml` or `--config`);
+log the effective config (YAML, one line per key); create the recorder ring (`recorder.path`)
+and the control socket (`control.socket`); open the devices (bounded: a peer that is not there
+yet stays DOWN and reconnects from the loop); install SIGTERM/SIGINT handlers that only ask the
+loop to stop; apply the real-time set-up (SCHED_FIFO, mlockall, affinity; enforced unless
+`--no-rt`); freeze the garbage collector; tell systemd READY=1; tick, paced by the robot's
+state packets. Shutdown: STOPPING=1, complete a pending flight dump, close the devices (the
+robot link ramps to rest and sends STOP_RT_MODE) and the sockets; the recorder file stays for
+`medportctl latency`.
 
-Lifecycle (`State`): reading and filtering run while DISARMED; commanding starts only on `arm`,
-and only if every input is fresh (STYLE.md 10). Until the catch pipeline is wired in, `arm` is
-refused with the reason; `abort` is always accepted, and every abort (and a crash) dumps the
-flight recorder (the last `recorder.dump_seconds`) into `recorder.dump_dir`.
+Lifecycle: reading and filtering run while DISARMED; commanding starts only on `arm`, and only
+if every input is fresh (STYLE.md 10; the catch state machine decides); `abort` is always
+accepted, and every abort (and a crash) dumps the flight recorder (the last
+`recorder.dump_seconds`) into `recorder.dump_dir`.
 """
 
 from __future__ import annotations
 
 import argparse
-import enum
 import gc
-import json
 import logging
-import os
 import signal
 import sys
-import time
 from pathlib import Path
 
-from medportd.config import config_as_dict
-from medportd.devices.control import ControlServer
-from medportd.errors import SetupError
+import yaml
+
+from medportd.config import config_as_dict, packaged_config_path, resolve_config_path
+from medportd.errors import DeviceError, SetupError
 from medportd.loop import TickLoop
 from medportd.rt.clock import MonotonicClock
-from medportd.rt.recorder import Field, FlightDump, Recorder, RecorderBusyError
+from medportd.rt.recorder import Recorder, RecorderBusyError
 from medportd.rt.scheduling import apply_realtime, freeze_gc
 from medportd.rt.sdnotify import SdNotifier
+from medportd.station import METHODS, State, Station
 
 log = logging.getLogger("medportd")
-
-DUMP_RECORDS_PER_TICK = 25          # 12.6 KB of dump I/O per tick at most
-DUMP_PATHS_IN_STATUS = 10
-
-
-class State(enum.IntEnum):
-    STARTING = 0
-    DISARMED = 1
-    ARMED = 2
-    ABORTING = 3
-    STOPPING = 4
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -55,6 +48,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="run the bare loop with no device opened (host qualification)")
     parser.add_argument("--seconds", type=_positive_seconds, default=None, metavar="N",
                         help="stop after N seconds (default: run until SIGTERM/SIGINT)")
+    parser.add_argument("--method", choices=METHODS, default="predictive",
+                        help="predictive (default): the catch point predicted for the robot's "
+                             "latency with velocity and acceleration feed-forward; direct: the "
+                             "paper's baseline (IK of the current filtered pose only)")
 
 
 def _positive_seconds(text: str) -> float:
@@ -62,157 +59,6 @@ def _positive_seconds(text: str) -> float:
     if not (0 < value < 1e7):
         raise argparse.ArgumentTypeError(f"must be a number of seconds > 0, got {text}")
     return value
-
-
-class Station:
-    """The daemon's tick handler: control socket, lifecycle, watchdog, flight recorder.
-
-    Device stages (sensors, filter, catch, motion, robot) plug into read/update/write here as
-    the later issues wire them in; with `--no-devices` the loop runs bare.
-    """
-
-    def __init__(self, config, recorder: Recorder, notifier: SdNotifier,
-                 devices_enabled: bool, realtime: bool):
-        self.config = config
-        self.recorder = recorder
-        self.notifier = notifier
-        self.devices_enabled = devices_enabled
-        self.realtime = realtime
-        self.state = State.STARTING
-        self.loop: TickLoop | None = None
-        self.control = ControlServer(config.control, self.handle_request)
-        self.dump: FlightDump | None = None
-        self.dumps_written: list[str] = []     # newest last, at most DUMP_PATHS_IN_STATUS
-        self.dump_counts = {"written": 0, "failed": 0, "skipped": 0}
-        self._last_dump_ns: int | None = None
-        self._next_watchdog_ns = 0
-
-    # ---- the tick -------------------------------------------------------------------------
-
-    def wake_fds(self) -> tuple[int, ...]:
-        return ()   # the control socket must never pace the loop; the robot link will
-
-    def read(self, loop: TickLoop) -> None:
-        self.recorder.scratch_i[Field.state] = self.state   # also right if a later phase faults
-        self.control.receive(loop.wake_ns)
-
-    def update(self, loop: TickLoop) -> None:
-        if self.state is State.ABORTING:
-            # Nothing is commanded yet, so the jerk-limited stop is complete at once.
-            self.state = State.DISARMED
-
-    def write(self, loop: TickLoop) -> None:
-        self.recorder.scratch_i[Field.state] = self.state
-        self.control.flush()
-        if self.dump is not None and self.dump.step(DUMP_RECORDS_PER_TICK):
-            self._dump_done()
-        notifier = self.notifier
-        if notifier.enabled and loop.late_streak < self.config.loop.watchdog_late_ticks:
-            if loop.wake_ns >= self._next_watchdog_ns:
-                notifier.watchdog()
-                self._next_watchdog_ns = loop.wake_ns + (notifier.watchdog_interval_ns
-                                                         or 1_000_000_000)
-
-    def on_fault(self, loop: TickLoop, exc: BaseException) -> None:
-        self.abort("fault: " + type(exc).__name__)
-
-    # ---- lifecycle ------------------------------------------------------------------------
-
-    def abort(self, reason: str) -> None:
-        if self.state in (State.ARMED, State.DISARMED, State.ABORTING):
-            self.state = State.ABORTING
-        self.start_dump(reason)
-
-    def start_dump(self, reason: str, rate_limited: bool = True) -> None:
-        """Start a flight-recorder dump of the last `recorder.dump_seconds`. At most one dump
-        per `recorder.dump_seconds` (an abort storm must not fill the disk; a crash dump is
-        always written); at most `recorder.max_dumps` dump files are kept, the oldest go
-        first."""
-        if self.dump is not None or self.recorder.written == 0:
-            return
-        now = self.loop.clock.now_ns() if self.loop is not None else time.monotonic_ns()
-        if (rate_limited and self._last_dump_ns is not None
-                and now - self._last_dump_ns < self.config.recorder.dump_seconds * 1e9):
-            self.dump_counts["skipped"] += 1
-            return
-        self._last_dump_ns = now
-        records = round(self.config.recorder.dump_seconds * self.config.loop.rate_hz)
-        stamp = time.strftime("%Y%m%dT%H%M%S")
-        kind = reason.split(":")[0].replace(" ", "_")
-        path = (Path(self.config.recorder.dump_dir)
-                / f"flight-{stamp}-{self.recorder.written}-{kind}.bin")
-        try:
-            self.dump = FlightDump(self.recorder, path, records)
-        except OSError:
-            self.dump = None   # a full disk must not take the loop down; the ring still has it
-            self.dump_counts["failed"] += 1
-
-    def _dump_done(self) -> None:
-        dump, self.dump = self.dump, None
-        if dump.error is not None:
-            self.dump_counts["failed"] += 1
-            return
-        self.dump_counts["written"] += 1
-        self.dumps_written.append(str(dump.path))
-        del self.dumps_written[:-DUMP_PATHS_IN_STATUS]
-        old = sorted(Path(self.config.recorder.dump_dir).glob("flight-*.bin"),
-                     key=lambda p: p.stat().st_mtime)
-        for stale in old[:-self.config.recorder.max_dumps]:
-            try:
-                stale.unlink()
-            except OSError:
-                pass
-
-    def finish_dump(self) -> None:
-        """Complete a pending dump at once (shutdown and crash paths, outside the tick)."""
-        if self.dump is not None:
-            while not self.dump.step(10_000):
-                pass
-            self._dump_done()
-
-    def arm_refusal(self) -> str | None:
-        if not self.devices_enabled:
-            return "refused: --no-devices runs the bare loop; there is nothing to command"
-        return "refused: the catch pipeline (sensors, filter, robot link) is not wired in yet"
-
-    def handle_request(self, request: dict) -> dict:
-        cmd = request["cmd"]
-        if cmd == "status":
-            return self.status()
-        if cmd == "arm":
-            reason = self.arm_refusal()
-            if reason is not None:
-                return {"ok": False, "cmd": "arm", "error": reason,
-                        "state": self.state.name.lower()}
-            self.state = State.ARMED
-            return {"ok": True, "cmd": "arm", "state": self.state.name.lower()}
-        if cmd == "abort":
-            self.abort("abort command")
-            return {"ok": True, "cmd": "abort", "state": self.state.name.lower()}
-        return {"ok": False, "cmd": cmd, "error": f"unknown command {cmd!r} "
-                "(known: status, arm, abort)"}
-
-    def status(self) -> dict:
-        loop = self.loop
-        now = loop.clock.now_ns() if loop is not None else 0
-        return {
-            "ok": True, "cmd": "status",
-            "state": self.state.name.lower(),
-            "ticks": loop.tick + 1 if loop is not None else 0,
-            "overruns": loop.overruns if loop is not None else 0,
-            "faults": loop.faults if loop is not None else 0,
-            "device_misses": loop.device_misses if loop is not None else 0,
-            "gc_collections": loop.gc_collections if loop is not None else 0,
-            "period_us": self.config.period_ns / 1000,
-            "uptime_s": (now - loop.start_ns) / 1e9 if loop is not None else 0.0,
-            "realtime": self.realtime,
-            "devices": self.devices_enabled,
-            "pid": os.getpid(),
-            "recorder": str(self.recorder.path),
-            "dumps": list(self.dumps_written),
-            "dump_counts": dict(self.dump_counts),
-            "control": dict(vars(self.control.counters)),
-        }
 
 
 def _open_recorder(config) -> Recorder:
@@ -252,24 +98,52 @@ def _open_control(station: Station, config) -> None:
         ) from None
 
 
+
+
+def _refuse_packaged_config(args) -> None:
+    """The daemon with devices needs this station's calibration: an explicit config."""
+    path, _note = resolve_config_path(args.config)
+    packaged = packaged_config_path()
+    try:
+        same = Path(path).resolve() == packaged.resolve() or \
+            Path(path).read_bytes() == packaged.read_bytes()
+    except OSError:
+        same = False
+    if same:
+        where = "the packaged default" if args.config is None else f"{args.config}, the packaged default,"
+        raise SetupError(
+            f"{where} is not this station's calibration (frames, addresses, ports): put the "
+            f"station's config at /etc/medport/medport.yaml or pass --config PATH "
+            f"(`--no-devices` qualifies a host without one)")
+
+
+def effective_config_yaml(config) -> str:
+    """The effective config as YAML, one key per line, in the config's own order."""
+    return yaml.safe_dump(config_as_dict(config), sort_keys=False, default_flow_style=None,
+                          width=100)
+
+
 def run(args, config) -> int:
     logging.basicConfig(level=logging.INFO, stream=sys.stderr,
                         format="medportd: %(levelname)s: %(message)s")
-    if not args.no_devices:
-        log.error("the device stages are not wired into the loop yet: run `medportd "
-                  "--no-devices` to qualify this host (the catch pipeline lands with the catch "
-                  "issue)")
-        return 2
-    log.info("effective config: %s", json.dumps(config_as_dict(config), sort_keys=True))
+    devices = not args.no_devices
+    if devices:
+        _refuse_packaged_config(args)
+    log.info("effective config:\n%s", effective_config_yaml(config).rstrip())
     notifier = SdNotifier()
     recorder = _open_recorder(config)
-    station = Station(config, recorder, notifier, devices_enabled=not args.no_devices,
-                      realtime=not args.no_rt)
     clock = MonotonicClock()
+    station = Station(config, clock, recorder, notifier, devices_enabled=devices,
+                      realtime=not args.no_rt, method=args.method)
     loop = TickLoop(clock, config.period_ns, station, recorder)
     station.loop = loop
     try:
         _open_control(station, config)
+        if devices:
+            try:
+                station.open_devices()
+            except DeviceError as exc:
+                raise SetupError(str(exc)) from None
         previous = {sig: signal.signal(sig, lambda *_: loop.request_stop())
                     for sig in (signal.SIGTERM, signal.SIGINT)}
         if args.no_rt:
@@ -278,7 +152,7 @@ def run(args, config) -> int:
         report = apply_realtime(config.rt, enforce=not args.no_rt)
         report.gc_frozen = freeze_gc()
         log.info("real-time: %s", report.describe())
-        station.state = State.DISARMED
+        station.state = State.RUNNING
         notifier.ready(f"ticking at {config.loop.rate_hz:g} Hz")
         until_ns = None
         if args.seconds is not None:
@@ -302,6 +176,7 @@ def run(args, config) -> int:
         return 0
     finally:
         gc.enable()
+        station.close_devices()
         station.control.close()
         notifier.close()
         recorder.close()

@@ -19,7 +19,10 @@ device):
   whole: no burst of catch-up ticks.
 
 The handler is any object with `wake_fds() -> tuple[int, ...]`, `read(loop)`, `update(loop)`,
-`write(loop)` and `on_fault(loop, exc)`. An exception from any phase is caught once, at the
+`write(loop)` and `on_fault(loop, exc)`, and optionally `after_tick(loop)`: called after the
+three timed phases, inside the period (its time counts toward an overrun, not toward the phase
+timings), behind the same wall; for work that belongs to no phase (device reconnection,
+formatting the operator log on the rare ticks that have something to say). An exception from any phase is caught once, at the
 wall in `_tick`; it is counted, passed to `on_fault` (the abort path), and the loop goes on.
 Stages must not sleep or block. `request_stop()` (e.g. from a signal handler) only sets a flag;
 the loop stops at the next tick boundary.
@@ -56,6 +59,7 @@ class TickLoop:
         self._next_deadline_ns = 0
         self._stop = False
         self._gc_callback = self._count_collection
+        self._after_tick = getattr(handler, "after_tick", None)
 
     # ---- control -------------------------------------------------------------------------
 
@@ -117,6 +121,8 @@ class TickLoop:
         self.wake_ns = wake
         self.woken_by_device = woken
         self._tick(wake)
+        if self._after_tick is not None:
+            self._after(wake)
         end = clock.now_ns()
         if woken:
             next_deadline = wake + self.period_ns + self.device_slack_ns
@@ -134,6 +140,17 @@ class TickLoop:
         if recorder is not None:
             recorder.scratch_i[Field.overruns] = self.overruns
             recorder.commit()
+
+    def _after(self, wake: int) -> None:
+        try:
+            self._after_tick(self)
+        except Exception as exc:     # the same wall
+            self.faults += 1
+            self.last_fault = exc
+            try:
+                self.handler.on_fault(self, exc)
+            except Exception as second:
+                self.last_fault = second
 
     def _tick(self, wake: int) -> None:
         """The phases behind the wall; timings into the scratch record (committed by step)."""

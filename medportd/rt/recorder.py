@@ -47,10 +47,21 @@ Record fields (see `FIELDS`; -1 / NaN where a value is not known):
 | imu_fresh | i | 1 if a new IMU sample arrived this tick |
 | imu_gyro_radps | f x3 | body rates p, q, r |
 | imu_accel_mps2 | f x3 | body specific force |
-| est_position_m, est_velocity_mps, est_euler_rad, est_sigma_m | f x3 | filter output |
+| est_position_m, est_velocity_mps, est_euler_rad, est_sigma_m | f x3 | filter output (the aircraft body origin, station frame) |
 | q_setpoint_rad | f x6 | joint setpoint sent this tick |
 | q_feedback_rad | f x6 | measured joint position (pos_fb) |
 | setpoint_status | i | validation status of this tick's setpoint |
+| robot_fresh, gripper_fresh | i | 1 if a new robot state / gripper feedback arrived this tick |
+| gripper_age_ns | i | age of the newest gripper feedback at read time |
+| respond_ns | i | robot state arrival -> command sent [ns] this tick (-1: no command) |
+| motion_request | i | the state machine's MotionRequest (0 idle, 1 track, 2 stop) |
+| motion_status | i | the motion stage's MotionStatus (-1: not engaged, the link holds) |
+| f_t | f | F_t, the probability that a capture started now succeeds |
+| catch_position_m | f x3 | the aircraft's catch point, predicted, station frame |
+| target_position_m, target_yaw_rad | f x3, f | the TCP target of the state machine (station frame) |
+| tcp_position_m, tcp_yaw_rad | f x3, f | TCP feedback pose, FK of pos_fb (station frame) |
+| tracking_error_m | f x3 | TCP minus the target's current position, in SYNC and CAPTURE |
+| jaw_position | f | mean jaw position, 1 open ... 0 closed |
 | reserved | i x8 | room for later fields without changing the record size |
 """
 
@@ -85,6 +96,12 @@ FIELDS: tuple[tuple[str, str, int], ...] = (
     ("est_position_m", "f", 3), ("est_velocity_mps", "f", 3), ("est_euler_rad", "f", 3),
     ("est_sigma_m", "f", 3),
     ("q_setpoint_rad", "f", 6), ("q_feedback_rad", "f", 6), ("setpoint_status", "i", 1),
+    # the wired station (medportd/station.py)
+    ("robot_fresh", "i", 1), ("gripper_fresh", "i", 1), ("gripper_age_ns", "i", 1),
+    ("respond_ns", "i", 1), ("motion_request", "i", 1), ("motion_status", "i", 1),
+    ("f_t", "f", 1), ("catch_position_m", "f", 3), ("target_position_m", "f", 3),
+    ("target_yaw_rad", "f", 1), ("tcp_position_m", "f", 3), ("tcp_yaw_rad", "f", 1),
+    ("tracking_error_m", "f", 3), ("jaw_position", "f", 1),
     ("reserved", "i", 8),
 )
 
