@@ -21,6 +21,7 @@ SYNC_OFFSET_M = 0.10
 MAX_TRACKING_GAP_S = 0.308
 REST_SPEED_MPS = 0.005
 REST_TICKS = 10
+INSET_M = 0.1             # P_T0 stays this far inside T
 
 
 class Phase(enum.IntEnum):
@@ -162,10 +163,10 @@ class CatchStateMachine:
             cmd.feed_forward = True
         else:
             if inputs.estimate_valid and math.isfinite(float(p[0] + p[1] + p[2])):
-                np.clip(p, self._lo, self._hi, out=target)
+                np.clip(p, self._lo + INSET_M, self._hi - INSET_M, out=target)
             else:
                 target[:] = 0.5 * (self._lo + self._hi)
-            target[2] = self._lo[2]
+            target[2] = self._lo[2] + INSET_M
             cmd.target_velocity_mps[:] = 0.0
             cmd.target_acceleration_mps2[:] = 0.0
             cmd.target_yaw_rad = inputs.yaw_rad if inputs.estimate_valid else 0.0

@@ -684,13 +684,21 @@ class Station:
             reason = self.arm()
             if reason is not None:
                 return {"ok": False, "cmd": "arm", "error": reason,
-                        "phase": self.catch.phase.name.lower()}
-            return {"ok": True, "cmd": "arm", "phase": self.catch.phase.name.lower()}
+                        "state": self.state_name(), "phase": self.catch.phase.name.lower()}
+            return {"ok": True, "cmd": "arm", "state": self.state_name(),
+                    "phase": self.catch.phase.name.lower()}
         if cmd == "abort":
             self.abort("abort command")
-            return {"ok": True, "cmd": "abort", "phase": self.catch.phase.name.lower()}
+            return {"ok": True, "cmd": "abort", "state": self.state_name(),
+                    "phase": self.catch.phase.name.lower()}
         return {"ok": False, "cmd": cmd, "error": f"unknown command {cmd!r} "
                 "(known: status, arm, abort)"}
+
+    def state_name(self) -> str:
+        """`starting` / `stopping` around the loop; while it runs, the catch phase."""
+        if self.state is State.RUNNING:
+            return self.catch.phase.name.lower()
+        return self.state.name.lower()
 
     def status(self) -> dict:
         """What `medportctl status --json` prints (allocates: outside the hot path)."""
@@ -715,7 +723,7 @@ class Station:
         f_t = catch.f_t
         return {
             "ok": True, "cmd": "status",
-            "state": self.state.name.lower(),
+            "state": self.state_name(),
             "phase": catch.phase.name.lower(),
             "method": self.method,
             "armable": self.not_ready_reason is None,

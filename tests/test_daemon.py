@@ -7,7 +7,7 @@ import subprocess
 import sys
 
 from medportd.config import parse_config
-from medportd.daemon import State, Station
+from medportd.station import State, Station
 from medportd.loop import TickLoop
 from medportd.rt.clock import MonotonicClock, VirtualClock
 from medportd.rt.recorder import Recorder, read_records
@@ -23,11 +23,12 @@ def _station(tmp_path, *overrides, clock=None):
                                        "recorder.seconds=4", "recorder.dump_seconds=1",
                                        *overrides])
     recorder = Recorder(config.recorder.path, 1000, config.period_ns)
-    station = Station(config, recorder, SdNotifier(environ={}), devices_enabled=False,
+    clock = clock or VirtualClock(1_000_000_000)
+    station = Station(config, clock, recorder, SdNotifier(environ={}), devices_enabled=False,
                       realtime=False)
-    loop = TickLoop(clock or VirtualClock(), config.period_ns, station, recorder)
+    loop = TickLoop(clock, config.period_ns, station, recorder)
     station.loop = loop
-    station.state = State.DISARMED
+    station.state = State.RUNNING
     return station, loop
 
 
@@ -36,11 +37,11 @@ def test_abort_dumps_the_last_seconds_in_bounded_chunks(tmp_path):
     loop.run(max_ticks=500)
     assert station.handle_request({"cmd": "abort"})["ok"]
     loop.run(max_ticks=20)          # 250 records at 25 per tick: done within 10 ticks
-    assert station.dump_counts["written"] == 1
+    assert station.dumps.counts["written"] == 1
     [dump] = (tmp_path / "flights").glob("flight-*-abort_command.bin")
     header, records = read_records(dump)
     assert header.written == 250 and records["tick"][-1] == 499
-    assert station.state is State.DISARMED
+    assert station.phase.name == "DISARMED"
 
 
 def test_an_abort_storm_neither_fills_the_disk_nor_locks_out_status(tmp_path):
@@ -62,12 +63,12 @@ def test_a_dump_that_fails_to_write_is_abandoned_and_counted(tmp_path):
     station, loop = _station(tmp_path)
     loop.run(max_ticks=300)
     station.handle_request({"cmd": "abort"})
-    station.dump._file.close()
-    station.dump._file = open("/dev/full", "wb", buffering=0)     # every write: ENOSPC
+    station.dumps.dump._file.close()
+    station.dumps.dump._file = open("/dev/full", "wb", buffering=0)     # every write: ENOSPC
     loop.run(max_ticks=20)
     assert loop.faults == 0
-    assert station.dump is None and station.dump_counts == {"written": 0, "failed": 1,
-                                                           "skipped": 0}
+    assert station.dumps.dump is None and station.dumps.counts == {"written": 0, "failed": 1,
+                                                                   "skipped": 0}
     assert not list((tmp_path / "flights").glob("*.tmp"))
 
 

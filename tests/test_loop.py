@@ -155,19 +155,20 @@ def test_steady_state_is_allocation_free_and_collection_free(tmp_path):
     """2,500 ticks of the daemon's own tick handler (control socket served, recorder written)
     with the GC enabled after a freeze: no collection happens, and memory does not grow."""
     from medportd.config import parse_config
-    from medportd.daemon import State, Station
+    from medportd.station import State, Station
     from medportd.rt.sdnotify import SdNotifier
 
     config = parse_config("", "test", [f"control.socket={tmp_path / 'c.sock'}",
                                        f"recorder.path={tmp_path / 'r.bin'}",
                                        "loop.rate_hz=2000"])
     recorder = Recorder(config.recorder.path, 4096, config.period_ns)
-    station = Station(config, recorder, SdNotifier(environ={}), devices_enabled=False,
+    clock = MonotonicClock()
+    station = Station(config, clock, recorder, SdNotifier(environ={}), devices_enabled=False,
                       realtime=False)
     station.control.open()
-    loop = TickLoop(MonotonicClock(), config.period_ns, station, recorder)
+    loop = TickLoop(clock, config.period_ns, station, recorder)
     station.loop = loop
-    station.state = State.DISARMED
+    station.state = State.RUNNING
     was_enabled = gc.isenabled()
     try:
         gc.collect()

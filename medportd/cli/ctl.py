@@ -87,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(reply))
     elif reply.get("ok"):
         print(_format_status(reply) if args.command == "status"
-              else f"{args.command}: ok (state {reply.get('state')})")
+              else f"{args.command}: ok (phase {reply.get('phase', reply.get('state'))})")
     else:
         print(f"{args.command}: {reply.get('error')}")
     return 0 if reply.get("ok") else 1

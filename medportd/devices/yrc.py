@@ -564,8 +564,12 @@ class YrcClient:
                 self._fb_last[a] = fb
                 self._fb_since_ns[a] = s.rx_ns
                 self._set_at_fb[a] = pset
-            elif abs(pset - self._set_at_fb[a]) > y.frozen_motion_rad and \
-                    s.rx_ns - self._fb_since_ns[a] >= y.frozen_s * 1e9:
+            elif abs(pset - self._set_at_fb[a]) <= y.frozen_motion_rad:
+                # pos_set has not moved away yet: a standstill of both is no frozen encoder,
+                # so the frozen_s clock starts only once pos_set leaves (else the first motion
+                # after a long rest would trip at once).
+                self._fb_since_ns[a] = s.rx_ns
+            elif s.rx_ns - self._fb_since_ns[a] >= y.frozen_s * 1e9:
                 self._set_fault(YrcHealth.FEEDBACK_NOT_FOLLOWING)
         self._prev_set = f[POS_SET:POS_SET + JOINTS]
         if bad:

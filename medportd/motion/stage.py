@@ -43,6 +43,7 @@ _MOTION_STOPPING = MotionStatus.STOPPING
 _MOTION_TRACKING = MotionStatus.TRACKING
 _IK_NEAR_SINGULAR = IkStatus.NEAR_SINGULAR
 _IK_OK = IkStatus.OK
+_IK_NOT_CONVERGED = IkStatus.NOT_CONVERGED
 _SMOOTHER_REACHED = SmootherStatus.REACHED
 _SMOOTHER_STOPPED = SmootherStatus.STOPPED
 _SMOOTHER_TRACKING = SmootherStatus.TRACKING
@@ -89,6 +90,10 @@ class MotionStage:
         status = self.ik_status = result.status
         self.ik_condition = result.condition
         if status is not _IK_OK and status is not _IK_NEAR_SINGULAR:
+            if status is _IK_NOT_CONVERGED:
+                # A target far from the last solution (the first target after arming) takes
+                # more than one tick's iterations: go on from where this tick's ended.
+                self.q_ik[:] = result.q_rad
             self.smoother_status = self.smoother.stop()
             self._validate()
             if self.status != _MOTION_HOLD:

@@ -2,7 +2,9 @@
 
 Wake latency is actual minus scheduled wake time (ticks woken early by a pacing device count
 from their own arrival, so they are reported apart as `woken_by_device`); compute time is
-read + update + write. Figures are in microseconds.
+read + update + write; `respond_us` is the robot state's arrival to the command sent (ticks
+that sent one); `sensor_age_us` the age of each device's newest sample when the tick read it.
+Figures are in microseconds.
 """
 
 from __future__ import annotations
@@ -48,7 +50,26 @@ def latency_report(header, records: np.ndarray, source: str = "") -> dict:
         "phases_us": {phase: stats_us(records[f"{phase}_ns"])
                       for phase in ("read", "update", "write")},
         "wake_histogram_us": histogram(wake),
+        "sensor_age_us": sensor_ages(records),
+        "respond_us": stats_us(_known(records, "respond_ns")),
     }
+
+
+SENSOR_AGES = (("qtm", "qtm_age_ns"), ("imu", "imu_age_ns"), ("robot", "robot_age_ns"),
+               ("gripper", "gripper_age_ns"))
+
+
+def _known(records: np.ndarray, name: str) -> np.ndarray:
+    """The values of a field where known (>= 0); empty for records without the field."""
+    if records.dtype.names is None or name not in records.dtype.names:
+        return np.zeros(0, dtype=np.int64)
+    values = records[name]
+    return values[values >= 0]
+
+
+def sensor_ages(records: np.ndarray) -> dict:
+    """Age of each input's newest sample at read time, per device: {name: stats_us}."""
+    return {device: stats_us(_known(records, field)) for device, field in SENSOR_AGES}
 
 
 def histogram(values_ns: np.ndarray, bins: int = 12) -> list[dict]:
@@ -79,6 +100,14 @@ def format_report(report: dict) -> str:
     row("compute", report["compute_us"])
     for phase, st in report["phases_us"].items():
         row(" " + phase, st)
+    if report.get("respond_us", {}).get("p50") is not None:
+        row("respond", report["respond_us"])
+    ages = {name: st for name, st in report.get("sensor_age_us", {}).items()
+            if st["p50"] is not None}
+    if ages:
+        lines += ["", "  sensor age at read time"]
+        for name, st in ages.items():
+            row(" " + name, st)
     hist = report["wake_histogram_us"]
     if hist:
         lines += ["", "  wake latency histogram [us]"]
