@@ -105,13 +105,16 @@ class QtmDevice(Device):
             return _DOWN if self._streamed or self.client.last_failure is not None \
                 else _STARTING
         if not self.last_sample_ns:
-            return _STARTING
+            return _STALE if self.last_frame_ns else _STARTING
         if self._clock.now_ns() - self.last_sample_ns > self.fresh_ns:
             return _STALE
         return _OK
 
     def health_detail(self) -> str:
         health = self.health()
+        if health == _STARTING:
+            return "streaming set up, no frame yet" if self.client.state == LinkState.STREAMING \
+                else f"connecting ({self.client.state.name})"
         if health in (_STALE, _OK) and not self.measuring and self.frame_rate_hz == \
                 self.frame_rate_hz:
             return (f"QTM not measuring ({self.frame_rate_hz:.0f} Hz, no-more-data "

@@ -94,11 +94,12 @@ class CatchPointPredictor:
                 a = float(acc[i])
                 jerk[i] += alpha * ((a - last[i]) * inv_dt - jerk[i])
                 last[i] = a
-        else:
+        elif not self._have_acc or t < self._last_t:     # first, or the filter restarted
             for i in range(3):
                 last[i] = float(acc[i])
             jerk[:] = 0.0
             self._have_acc = True
+        # (the same tick again: the jerk estimate stands)
         self._last_t = t
 
         h = horizon_s if horizon_s > 0.0 else 0.0

@@ -24,10 +24,10 @@ class DifferentialMap:
     """Maps TCP velocity/acceleration to joint velocity/acceleration at the last IK solution.
 
     `map(velocity_mps, yaw_rate_radps, acceleration_mps2, yaw_acceleration_radps2)` returns
-    (qd_radps, qdd_radps2) at the solver's last solution `solver.result.q_rad`, also kept as the
-    attributes `qd_radps` and `qdd_radps2`; the arrays are new each call when the acceleration
-    is given and valid until the next call otherwise. Without an acceleration the joint
-    acceleration is zero.
+    (qd_radps, qdd_radps2) at the solver's last solution `solver.result.q_rad`: the attributes
+    `qd_radps` and `qdd_radps2`, preallocated and overwritten by each call (copy to keep them).
+    Without an acceleration the joint acceleration is zero. (The solves themselves return
+    small temporaries, freed at once: eigenpy has no out= form.)
 
     The Jacobian is the solver's `jacobian_lwa` and the drift term runs on the solver's own
     pinocchio data, which still holds the kinematics at its solution
@@ -50,7 +50,6 @@ class DifferentialMap:
         self._jjt = np.zeros((6, 6))
         self.qd_radps = np.zeros(6)
         self.qdd_radps2 = np.zeros(6)
-        self._zero_qdd = np.zeros(6)
 
     def map(self, velocity_mps, yaw_rate_radps: float, acceleration_mps2=None,
             yaw_acceleration_radps2: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -81,11 +80,12 @@ class DifferentialMap:
             def solve(rhs, _solve=self._llt.solve, _jt=jt):
                 return _jt @ _solve(rhs)
             qd = solve(twist)
-        self.qd_radps = qd
+        qd_out = self.qd_radps
+        qd_out[:] = qd
+        qd = qd_out
         if acceleration_mps2 is None:
-            qdd = self._zero_qdd
+            qdd = self.qdd_radps2
             qdd[:] = 0.0
-            self.qdd_radps2 = qdd
             return qd, qdd
         # Second-order kinematics at (q, qd, 0): the same placements (q is unchanged), so the
         # solver's data stays at its solution.
@@ -101,5 +101,6 @@ class DifferentialMap:
         # a - Jdot qd in plain Python (a numpy ufunc costs more, cold, than six subtractions).
         rhs = self._rhs
         rhs[:] = (a0 - d0, a1 - d1, a2 - d2, -d3, -d4, yaw_acceleration_radps2 - d5)
-        qdd = self.qdd_radps2 = solve(rhs)
+        qdd = self.qdd_radps2
+        qdd[:] = solve(rhs)
         return qd, qdd
