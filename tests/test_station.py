@@ -28,12 +28,13 @@ from conftest import CONFIG_PATH
 # The rest pose of the simulated robot: TCP at (0.6, 0, 1.4) m in the station frame, inside T
 # (from the zero pose the joint-space path to P_T0 leaves T + margin, and the validator holds).
 REST_IN_T = "sim.robot.initial_joint_rad=[-0.2734, 0.3606, -0.4875, 0.0, 2.4189, -0.2734]"
+QUICK_CLOSE = "devices.yrc.stop_timeout_s=0.1"   # lockstep: nothing steps the controller at close
 HOVER_IN_T = ("sim.aircraft.setpoint_m=[0.6, 0.0, 1.5]", "sim.aircraft.wind_mps=1.0",
               "sim.aircraft.approach_duration_s=0")
 
 
 def _config(*overrides):
-    return load_config(CONFIG_PATH, [REST_IN_T, *HOVER_IN_T, *overrides])
+    return load_config(CONFIG_PATH, [REST_IN_T, QUICK_CLOSE, *HOVER_IN_T, *overrides])
 
 
 @pytest.fixture
