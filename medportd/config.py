@@ -10,6 +10,14 @@ YAML and validated like the file; their errors name the override instead of a li
 A section may define `check(self) -> list[tuple[str, str]]` for cross-field rules; each returned
 (field name, message) is reported at that field's line.
 
+Numbers in any float notation (`1e-5`, `5e-3`, `1E+3`, `.5`) are numbers, in the file and in
+`--set` (YAML 1.1, which PyYAML implements, wants a dot and a signed exponent and would read
+`1e-5` as a string). A file with no settings at all (empty, or comments only) is refused: it
+is far more likely the wrong file than a wish for every default. A relative path in a setting
+declared with `path=True` is relative to the directory of the file that sets it (a `--set`
+value: to the current directory), so that every program reading the same file finds the same
+files.
+
 Supported field types: bool, int, float, str, `X | None`, `tuple[T, ...]`, fixed-length
 `tuple[T, T, T]`, and nested section dataclasses.
 """
@@ -19,6 +27,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import re
 import types
 import typing
 from dataclasses import dataclass
@@ -34,9 +43,12 @@ DEFAULT_CONFIG_PATH = Path("/etc/medport/medport.yaml")
 
 
 def setting(default: Any, doc: str = "", *, unit: str = "", lo: float | None = None,
-            hi: float | None = None, choices: tuple | None = None, length: int | None = None):
-    """Declare a config field. `lo`/`hi` bound numbers (and every element of a numeric tuple)."""
-    meta = {"doc": doc, "unit": unit, "lo": lo, "hi": hi, "choices": choices, "length": length}
+            hi: float | None = None, choices: tuple | None = None, length: int | None = None,
+            path: bool = False):
+    """Declare a config field. `lo`/`hi` bound numbers (and every element of a numeric tuple);
+    `path=True` marks a file-system path (a relative one is relative to the config file)."""
+    meta = {"doc": doc, "unit": unit, "lo": lo, "hi": hi, "choices": choices, "length": length,
+            "path": path}
     if dataclasses.is_dataclass(default) or isinstance(default, type):
         factory = default if isinstance(default, type) else (lambda d=default: d)
         return dataclasses.field(default_factory=factory, metadata=meta)
@@ -78,10 +90,11 @@ class LoopConfig:
 
 @section
 class RecorderConfig:
-    path: str = setting("/run/medport/recorder.bin", "memory-mapped tick ring file")
+    path: str = setting("/run/medport/recorder.bin", "memory-mapped tick ring file", path=True)
     seconds: float = setting(60.0, "length of the ring", unit="s", lo=1.0, hi=3600.0)
     dump_dir: str = setting("/var/lib/medport/flights",
-                            "where the flight recorder dumps the last seconds on abort or crash")
+                            "where the flight recorder dumps the last seconds on abort or crash",
+                            path=True)
     dump_seconds: float = setting(10.0, "how much history a dump holds; also the shortest "
                                   "interval between two dumps", unit="s", lo=0.1, hi=3600.0)
     max_dumps: int = setting(50, "dump files kept in dump_dir; the oldest are removed",
@@ -95,7 +108,8 @@ class RecorderConfig:
 
 @section
 class ControlConfig:
-    socket: str = setting("/run/medport/control.sock", "UNIX stream socket of medportctl")
+    socket: str = setting("/run/medport/control.sock", "UNIX stream socket of medportctl",
+                          path=True)
     mode: int = setting(0o660, "file mode of the socket", lo=0, hi=0o777)
     group: str | None = setting(None, "group that owns the socket (null: the daemon's group)")
     max_clients: int = setting(8, "connections served at once; more are closed", lo=1, hi=1024)
@@ -142,6 +156,11 @@ class QtmConfig:
     reconnect_interval_s: float = setting(1.0, "pause between reconnection attempts after the "
                                           "link is lost (attempts never block a tick)", unit="s",
                                           lo=0.01, hi=60.0)
+    latency_s: float = setting(
+        0.006, "known capture-to-read latency of a QTM frame, from commissioning (the shortest "
+        "seen; it cannot be measured without a shared clock): the sample's age is this plus "
+        "how much later than the fastest frame of the last seconds it arrived "
+        "(medportd.estimation.sample_age)", unit="s", lo=0.0, hi=1.0)
     world_axes: tuple[str, str, str] = setting(
         ("+x", "+y", "+z"), "world x, y, z as signed QTM global axes (QTM set up with another "
         "AxisUpwards, e.g. [+x, -z, +y] for Y up)", length=3, choices=AXIS_CHOICES)
@@ -168,6 +187,10 @@ class ImuConfig:
                                 hi=1 << 20)
     reopen_interval_s: float = setting(0.5, "pause between attempts to reopen a vanished port",
                                        unit="s", lo=0.01, hi=60.0)
+    latency_s: float = setting(
+        0.003, "known sampling-to-read latency of an IMU frame, from commissioning (the "
+        "shortest seen; the paper's modem: < 4 ms) (medportd.estimation.sample_age)", unit="s",
+        lo=0.0, hi=1.0)
 
     def check(self):
         return _axes_check("body_axes", self.body_axes)
@@ -407,9 +430,147 @@ class TaskSpaceConfig:
                 for name in ("x_m", "y_m", "z_m") if getattr(self, name)[0] >= getattr(self, name)[1]]
 
 
+_DEG = math.pi / 180.0
+_GRAVITY_MPS2 = 9.80665
+
+
 @section
 class CatchConfig:
+    """The catch state machine (medportd.catching): phases, F_t, tolerances, deceleration.
+
+    Tolerances are in the gripper frame (x along the fuselage, y lateral, z up; DESIGN.md §2,
+    source paper §2.3.5); the sign convention of each Δ is in the README ("The catch")."""
     task_space: TaskSpaceConfig = setting(TaskSpaceConfig, "task space T (station frame)")
+    catch_point_body_m: tuple[float, float, float] = setting(
+        (0.0, 0.0, 0.0), "the catch point in the aircraft body frame: where the closed jaws hold "
+        "the fuselage, relative to the QTM rigid body's origin", unit="m", length=3, lo=-2.0,
+        hi=2.0)
+    robot_latency_s: float = setting(
+        0.044, "setpoint-to-TCP latency the catch inputs are predicted across: the servo's "
+        "~40 ms dead time (source paper) plus one 4 ms command cycle", unit="s", lo=0.0, hi=1.0)
+    wait_position_m: tuple[float, float, float] = setting(
+        (0.6, 0.0, 1.45), "TCP waiting point in ARMED while there is no estimate (inside T)",
+        unit="m", length=3, lo=-5.0, hi=5.0)
+    wait_inset_m: float = setting(
+        0.05, "P_T0 (the waiting point on the predicted trajectory) keeps this far inside T's "
+        "faces", unit="m", lo=0.0, hi=1.0)
+    wait_speed_mps: float = setting(
+        0.5, "ARMED: the TCP target moves toward P_T0 at most this fast (P_T0 follows the "
+        "noisy velocity estimate)", unit="m/s", lo=0.01, hi=5.0)
+    entry_horizon_s: float = setting(
+        2.0, "how far ahead along the estimated velocity P_T0 looks for the entry into T",
+        unit="s", lo=0.0, hi=60.0)
+    sync_offset_m: float = setting(
+        0.12, "SYNC: the TCP follows this far below the catch point (the open jaws clear the "
+        "fuselage)", unit="m", lo=0.0, hi=1.0)
+    grip_offset_m: float = setting(
+        0.0, "the TCP's distance below the catch point when the fuselage sits in the closed "
+        "jaws (Δz = 0)", unit="m", lo=-0.5, hi=0.5)
+    capture_rise_s: float = setting(
+        0.25, "CAPTURE: duration of the jerk-limited (quintic) rise from the sync offset to the "
+        "grip height", unit="s", lo=0.02, hi=5.0)
+    f_t_threshold: float = setting(
+        0.9, "CAPTURE starts when F_t stays at or above this", lo=0.0, hi=1.0)
+    f_t_hold_ticks: int = setting(5, "... for this many consecutive ticks", lo=1, hi=100000)
+    f_t_close_threshold: float = setting(
+        0.5, "the jaws close at the planned moment only if F_t (for the remaining time to "
+        "contact) is at or above this", lo=0.0, hi=1.0)
+    close_wait_s: float = setting(
+        0.1, "how long past the planned moment the jaws may wait for F_t to recover before the "
+        "capture aborts", unit="s", lo=0.0, hi=5.0)
+    tolerance_x_m: tuple[float, float] = setting(
+        (-0.06, 0.06), "Δx tolerance along the fuselage (source paper: ±60 mm)", unit="m",
+        lo=-1.0, hi=1.0)
+    tolerance_y_m: tuple[float, float] = setting(
+        (-0.02, 0.02), "Δy tolerance, lateral (source paper: ±20 mm)", unit="m", lo=-1.0,
+        hi=1.0)
+    tolerance_z_m: tuple[float, float] = setting(
+        (-0.045, 0.0), "Δz tolerance, up (source paper: -45...0 mm)", unit="m", lo=-1.0,
+        hi=1.0)
+    tolerance_roll_rad: tuple[float, float] = setting(
+        (-20 * _DEG, 20 * _DEG), "Δroll tolerance (source paper: ±20 deg)", unit="rad",
+        lo=-math.pi, hi=math.pi)
+    tolerance_pitch_rad: tuple[float, float] = setting(
+        (-5 * _DEG, 5 * _DEG), "Δpitch tolerance (source paper: ±5 deg)", unit="rad",
+        lo=-math.pi, hi=math.pi)
+    tolerance_yaw_rad: tuple[float, float] = setting(
+        (-10 * _DEG, 10 * _DEG), "Δyaw tolerance (source paper: ±10 deg)", unit="rad",
+        lo=-math.pi, hi=math.pi)
+    tracking_sigma_m: float = setting(
+        0.003, "F_t: 1 sigma per axis of the TCP's following error at contact beyond the "
+        "current tracking error (servo noise, unmodelled lag)", unit="m", lo=0.0, hi=1.0)
+    max_tracking_gap_s: float = setting(
+        0.308, "abort when no QTM position was fused for longer than this (source paper: the "
+        "prediction reaches the 20 mm y tolerance after ~308 ms)", unit="s", lo=0.004, hi=10.0)
+    aircraft_mass_kg: float = setting(7.5, "take-off mass (source paper)", unit="kg", lo=0.1,
+                                      hi=100.0)
+    max_force_n: tuple[float, float, float] = setting(
+        (75.0, 37.5, 110.0), "permitted force of the gripper on the fuselage along gripper x "
+        "(longitudinal), y (lateral, radial), z (vertical, radial, carries the weight); the "
+        "paper gives no figures (README)", unit="N", length=3, lo=0.1, hi=10000.0)
+    force_use_fraction: float = setting(
+        0.8, "share of max_force_n the deceleration profile plans with (the rest is for the "
+        "servo's following error)", lo=0.05, hi=1.0)
+    weight_carried_fraction: float = setting(
+        1.0, "share of the aircraft's weight the gripper carries once it holds (1: thrust cut "
+        "at the catch; 0: the aircraft still hovers on its own thrust)", lo=0.0, hi=1.0)
+    max_decel_mps2: float = setting(
+        15.0, "robot side: largest TCP acceleration of the deceleration profile, per axis",
+        unit="m/s^2", lo=0.1, hi=100.0)
+    decel_jerk_mps3: float = setting(
+        150.0, "jerk of the deceleration profile, per axis", unit="m/s^3", lo=1.0, hi=1e5)
+    decel_yaw_accel_radps2: float = setting(
+        5.0, "angular deceleration of the yaw rate after the catch", unit="rad/s^2", lo=0.01,
+        hi=1000.0)
+    decel_yaw_jerk_radps3: float = setting(
+        100.0, "angular jerk of the yaw deceleration", unit="rad/s^3", lo=0.1, hi=1e5)
+    max_overrun_streak: int = setting(
+        5, "abort after this many consecutive overrun ticks", lo=1, hi=100000)
+    gripper_closing_time_s: float = setting(
+        0.15, "full open-to-closed travel time of the jaws (the gripper simulator's figure; "
+        "measure on the gripper)", unit="s", lo=0.001, hi=10.0)
+    gripper_contact_position: float = setting(
+        0.35, "jaw position (1 open, 0 closed) where the jaws meet the fuselage", lo=0.0,
+        hi=1.0)
+    gripper_latency_s: float = setting(
+        0.005, "from the CLOSE command to the jaws moving (serial link and servo)", unit="s",
+        lo=0.0, hi=1.0)
+    jaws_missed_position: float = setting(
+        0.2, "jaws closed past this position without holding: the capture missed", lo=0.0,
+        hi=1.0)
+    grip_confirm_s: float = setting(
+        0.1, "after the planned contact, how long the gripper may take to report holding",
+        unit="s", lo=0.0, hi=5.0)
+    rest_speed_mps: float = setting(
+        0.01, "ABORT: the TCP counts as at rest below this speed", unit="m/s", lo=1e-4, hi=1.0)
+    retreat_speed_mps: float = setting(
+        0.25, "ABORT: peak TCP speed of the retreat to P_T0", unit="m/s", lo=0.01, hi=2.0)
+    retreat_tolerance_m: float = setting(
+        0.02, "ABORT: the retreat is done when the TCP is this close to P_T0", unit="m",
+        lo=1e-4, hi=1.0)
+
+    def check(self):
+        problems = []
+        for name in ("tolerance_x_m", "tolerance_y_m", "tolerance_z_m", "tolerance_roll_rad",
+                     "tolerance_pitch_rad", "tolerance_yaw_rad"):
+            lo, hi = getattr(self, name)
+            if not lo < hi:
+                problems.append((name, "must be (min, max) with min < max"))
+        if self.sync_offset_m <= self.grip_offset_m:
+            problems.append(("sync_offset_m", f"must exceed grip_offset_m "
+                             f"({self.grip_offset_m:g})"))
+        weight_n = self.weight_carried_fraction * self.aircraft_mass_kg * _GRAVITY_MPS2
+        if self.force_use_fraction * self.max_force_n[2] <= weight_n:
+            problems.append(("max_force_n", f"force_use_fraction x z force must exceed the "
+                             f"carried weight ({weight_n:.1f} N)"))
+        if self.jaws_missed_position >= self.gripper_contact_position:
+            problems.append(("jaws_missed_position", "must be below gripper_contact_position"))
+        t = self.task_space
+        inside = all(lo <= p <= hi for p, (lo, hi) in
+                     zip(self.wait_position_m, (t.x_m, t.y_m, t.z_m)))
+        if not inside:
+            problems.append(("wait_position_m", "must lie inside catch.task_space"))
+        return problems
 
 
 
@@ -418,10 +579,6 @@ class CatchConfig:
 @section
 class StationConfig:
     """The daemon's tick handler (medportd/station.py)."""
-    prediction_horizon_s: float = setting(
-        0.044, "the catch point is predicted this far ahead for the robot: the controller's "
-        "servo dead time (~40 ms, source paper) plus one command cycle", unit="s", lo=0.0,
-        hi=0.5)
     jerk_time_constant_s: float = setting(
         0.02, "low-pass time constant of the jerk estimate (rate of change of the filtered "
         "acceleration) that makes the prediction constant-jerk (0: no low-pass)", unit="s",
@@ -488,6 +645,9 @@ class SimQtmConfig:
     gap_probability: float = setting(0.0, "chance a detection gap (NaN body) starts", lo=0.0,
                                      hi=1.0)
     gap_s: float = setting(0.1, "length of a detection gap", unit="s", lo=0.0, hi=60.0)
+    gap_s_range: tuple[float, float] | None = setting(
+        None, "each gap's length uniform in [min, max] instead of gap_s (null: gap_s)",
+        unit="s", lo=0.0, hi=60.0)
     drop_probability: float = setting(0.0, "chance a UDP datagram is not sent", lo=0.0, hi=1.0)
     duplicate_probability: float = setting(0.0, "chance a UDP datagram is sent twice", lo=0.0,
                                            hi=1.0)
@@ -497,6 +657,20 @@ class SimQtmConfig:
                               lo=0.0, hi=1.0)
     reset_period_s: float = setting(0.0, "frame number resets to 1 every this long (an RT-from-"
                                     "file loop; 0: never)", unit="s", lo=0.0, hi=1e6)
+    latency_s: float = setting(
+        0.006, "capture-to-datagram latency (Qualisys reports under 6 ms at 160 Hz; 6-7 ms "
+        "were measured at 200 Hz)", unit="s", lo=0.0, hi=1.0)
+    clock_offset_s: float = setting(
+        12.5, "QTM's timestamp clock at the simulation's t = 0 (QTM counts from its measurement "
+        "start: any value; the receiver must not rely on it)", unit="s", lo=0.0, hi=1e6)
+    clock_drift_ppm: float = setting(
+        0.0, "rate error of QTM's timestamp clock against the host's", unit="ppm", lo=-1000.0,
+        hi=1000.0)
+
+    def check(self):
+        if self.gap_s_range is not None and self.gap_s_range[0] > self.gap_s_range[1]:
+            return [("gap_s_range", "must be (min, max) with min <= max")]
+        return []
 
 
 @section
@@ -528,6 +702,15 @@ class SimImuConfig:
     stall_s: float = setting(0.05, "length of a stall", unit="s", lo=0.0, hi=60.0)
     link_path: str | None = setting(None, "keep a symlink to the simulator's pty here (point "
                                     "devices.imu.port at it); null: use the pty path itself")
+    latency_s: float = setting(
+        0.003, "sampling-to-serial latency of the radio modem (the paper: < 4 ms)", unit="s",
+        lo=0.0, hi=1.0)
+    clock_offset_s: float = setting(
+        47.0, "the aircraft clock at the simulation's t = 0 (it runs since the aircraft booted)",
+        unit="s", lo=0.0, hi=4294.0)
+    clock_drift_ppm: float = setting(
+        20.0, "rate error of the aircraft clock against the host's (a crystal's tolerance, "
+        "typically 10-50 ppm)", unit="ppm", lo=-1000.0, hi=1000.0)
 
 
 @section
@@ -547,8 +730,26 @@ class SimRobotConfig:
     servo_dead_time_s: float = setting(
         0.036, "dead time from pos_set to pos_fb (with the 4 ms cycle: the >= 40 ms chain)",
         unit="s", lo=0.0, hi=1.0)
-    servo_lag_s: float = setting(0.004, "first-order lag of pos_fb after the dead time",
+    servo_lag_s: float = setting(0.004, "first-order lag of pos_fb after the dead time: the "
+                                 "servo's following error (v * lag in steady motion)",
                                  unit="s", lo=0.0, hi=1.0)
+    servo_acceleration_radps2: tuple[float, ...] = setting(
+        (12.0, 12.0, 15.0, 25.0, 25.0, 30.0),
+        "joint acceleration the servos reach with no payload (torque limit); Yaskawa publishes "
+        "none: chosen so that maxSpeed is reached in ~0.15-0.2 s (typical of 10 kg arms) and "
+        "the paper's 'up to ~50 ms' extra lag holds for a step to the hover's top speed "
+        "(~1 rad/s) with the gripper as payload", unit="rad/s^2", length=6, lo=0.1, hi=1e9)
+    servo_rated_payload_acceleration_radps2: tuple[float, ...] = setting(
+        (8.0, 8.0, 10.0, 18.0, 18.0, 22.0),
+        "joint acceleration at the rated payload (assumed, as above: ~0.3 s to maxSpeed on "
+        "S/L); between the two, 1/a is linear in the payload mass (rigid-body torque model, "
+        "medportd.sim.yrc_servo)", unit="rad/s^2", length=6, lo=0.1, hi=1e9)
+    rated_payload_kg: float = setting(10.0, "rated payload of the arm (HC10DT P: 10 kg)",
+                                      unit="kg", lo=0.1, hi=1000.0)
+    payload_kg: float = setting(
+        2.0, "payload at the TCP at start: the gripper (the paper gives no mass: assumed); the "
+        "simulated world adds the aircraft (7.5 kg) after a catch with set_payload()",
+        unit="kg", lo=0.0, hi=1000.0)
     speed_feedback: bool = setting(
         True, "speed-feedback registers available (false: vel_fb, acc_* and dbg_* are zero)")
     vel_fb_sign_quirk: bool = setting(
@@ -575,6 +776,14 @@ class SimRobotConfig:
     silent_for_s: float | None = setting(
         None, "how long the silence lasts (null: for good)", unit="s", lo=0.0, hi=1e6)
     status_server: bool = setting(True, "serve ROBOT_STATUS on the status port")
+
+    def check(self):
+        if any(r > e for e, r in zip(self.servo_acceleration_radps2,
+                                     self.servo_rated_payload_acceleration_radps2)):
+            return [("servo_rated_payload_acceleration_radps2",
+                     "must not exceed servo_acceleration_radps2 on any joint (a payload never "
+                     "speeds an axis up)")]
+        return []
 
 
 @section
@@ -627,19 +836,41 @@ class Config:
 # --------------------------------------------------------------------------------------------
 
 class _Node:
-    """A YAML value with where it came from: `where` is 'file:line' or '--set key=value'."""
-    __slots__ = ("value", "where")
+    """A YAML value with where it came from: `where` is 'file:line' or '--set key=value';
+    `base` is the directory relative paths are relative to (None: as given)."""
+    __slots__ = ("value", "where", "base")
 
-    def __init__(self, value, where):
+    def __init__(self, value, where, base: Path | None = None):
         self.value = value
         self.where = where
+        self.base = base
+
+
+_FLOAT_TAG = "tag:yaml.org,2002:float"
+
+
+class _Loader(yaml.SafeLoader):
+    """PyYAML's safe loader with one change: every float notation is a float (`1e-5`, `1E+3`,
+    `.5`, as in YAML 1.2 and Python), not only YAML 1.1's `1.0e-5`."""
+
+
+_Loader.yaml_implicit_resolvers = {
+    first: [(tag, regexp) for tag, regexp in resolvers if tag != _FLOAT_TAG]
+    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+_Loader.add_implicit_resolver(_FLOAT_TAG, re.compile(r"""^(?:
+     [-+]?[0-9][0-9_]*\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+    |[-+]?[0-9][0-9_]*[eE][-+]?[0-9]+
+    |[-+]?\.[0-9][0-9_]*(?:[eE][-+]?[0-9]+)?
+    |[-+]?[0-9][0-9_]*(?::[0-5]?[0-9])+\.[0-9_]*
+    |[-+]?\.(?:inf|Inf|INF)
+    |\.(?:nan|NaN|NAN))$""", re.X), list("-+0123456789."))
 
 
 _PLAIN_TAGS = {f"tag:yaml.org,2002:{t}" for t in
                ("str", "int", "float", "bool", "null", "map", "seq", "timestamp")}
 
 
-def _convert(node: yaml.Node, path: str, dotted: str = "") -> _Node:
+def _convert(node: yaml.Node, path: str, dotted: str = "", base: Path | None = None) -> _Node:
     """YAML node tree -> _Node tree, each value with its 'file:line'. Explicit tags other than
     the plain YAML types are refused, and values YAML cannot build are ConfigErrors naming
     the line and key."""
@@ -657,20 +888,20 @@ def _convert(node: yaml.Node, path: str, dotted: str = "") -> _Node:
             child = f"{dotted}.{key}" if dotted else key
             if key in out:
                 raise ConfigError(f"{key_where}: {child}: duplicate key")
-            out[key] = _convert(value_node, path, child)
-        return _Node(out, where)
+            out[key] = _convert(value_node, path, child, base)
+        return _Node(out, where, base)
     if isinstance(node, yaml.SequenceNode):
-        return _Node([_convert(item, path, f"{dotted}[{i}]") for i, item in enumerate(node.value)],
-                     where)
+        return _Node([_convert(item, path, f"{dotted}[{i}]", base)
+                      for i, item in enumerate(node.value)], where, base)
     try:
         value = _SCALAR_LOADER.construct_object(node, deep=True)
     except (yaml.YAMLError, ValueError, OverflowError) as exc:
         problem = getattr(exc, "problem", None) or str(exc)
         raise ConfigError(f"{where}: {name}: cannot read the value: {problem}") from None
-    return _Node(value, where)
+    return _Node(value, where, base)
 
 
-_SCALAR_LOADER = yaml.SafeLoader("")
+_SCALAR_LOADER = _Loader("")
 
 
 def _plain(value: Any, where: str) -> _Node:
@@ -749,6 +980,8 @@ def _build_value(tp, node: _Node, key: str, meta):
     elif tp is str:
         if not isinstance(value, str):
             _fail(node, key, f"must be a string, got {_describe(value)}")
+        if meta.get("path") and node.base is not None and value and not os.path.isabs(value):
+            value = str(node.base / value)
     else:  # pragma: no cover - a schema bug, not a config error
         raise TypeError(f"unsupported config type {tp!r} at {key}")
     choices = meta.get("choices")
@@ -783,14 +1016,14 @@ def _build_section(cls, node: _Node, prefix: str):
     return instance
 
 
-def _apply_override(root: _Node, override: str):
+def _apply_override(root: _Node, override: str, origin: str = "--set"):
     if "=" not in override:
-        raise ConfigError(f"--set {override}: expected dotted.key=VALUE")
+        raise ConfigError(f"{origin} {override}: expected dotted.key=VALUE")
     dotted, text = override.split("=", 1)
     dotted = dotted.strip()
-    where = f"--set {override}"
+    where = f"{origin} {override}"
     try:
-        value = yaml.safe_load(text) if text.strip() else None
+        value = yaml.load(text, Loader=_Loader) if text.strip() else None
     except yaml.YAMLError as exc:
         raise ConfigError(f"{where}: {dotted}: value is not valid YAML ({exc.problem})") from None
     parts = dotted.split(".")
@@ -804,6 +1037,30 @@ def _apply_override(root: _Node, override: str):
             node.value[part] = child
         node = child
     node.value[parts[-1]] = _plain(value, where)
+
+
+def replace_checked(instance, prefix: str, changes: dict[str, tuple[Any, str]]):
+    """`dataclasses.replace(instance, ...)` with every new value validated like the file.
+
+    `changes` maps a field name to (value, where); `where` names the source in the error
+    (a command-line flag: `"--frequency -100"`), `prefix` is the section's dotted key
+    (`"sim.qtm"`). Raises ConfigError `--frequency -100: sim.qtm.frequency_hz: must be
+    1..2000, got -100.0`; the section's cross-field check runs on the result."""
+    hints = typing.get_type_hints(type(instance))
+    fields = {f.name: f for f in dataclasses.fields(instance)}
+    built = {}
+    for name, (value, where) in changes.items():
+        if isinstance(value, tuple):
+            value = list(value)
+        built[name] = _build_value(hints[name], _plain(value, where), f"{prefix}.{name}",
+                                   fields[name].metadata)
+    result = dataclasses.replace(instance, **built)
+    check = getattr(result, "check", None)
+    if check is not None:
+        for name, message in check():
+            where = changes[name][1] if name in changes else "the configuration"
+            raise ConfigError(f"{where}: {prefix}.{name}: {message}")
+    return result
 
 
 def packaged_config_path() -> Path:
@@ -823,16 +1080,24 @@ def resolve_config_path(path: str | os.PathLike | None) -> tuple[Path, str | Non
                       f"configuration {packaged}")
 
 
-def parse_config(text: str, source: str, overrides: typing.Sequence[str] = ()) -> Config:
-    """Parse YAML text (named `source` in messages) plus overrides into a Config."""
+def parse_config(text: str, source: str, overrides: typing.Sequence[str] = (), *,
+                 base_dir: str | os.PathLike | None = None, allow_empty: bool = True) -> Config:
+    """Parse YAML text (named `source` in messages) plus overrides into a Config. Relative
+    `path=True` settings of the text are made relative to `base_dir` (None: left as given);
+    `allow_empty=False` refuses a text with no settings (ConfigError)."""
     try:
-        document = yaml.compose(text, Loader=yaml.SafeLoader)
+        document = yaml.compose(text, Loader=_Loader)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = f":{mark.line + 1}" if mark is not None else ""
         problem = getattr(exc, "problem", None) or str(exc)
         raise ConfigError(f"{source}{line}: not valid YAML: {problem}") from None
-    root = _convert(document, source) if document is not None else _Node({}, f"{source}:1")
+    if document is None and not allow_empty:
+        raise ConfigError(f"{source}: the configuration is empty (no settings, only comments or "
+                          f"blank lines); give the station's config file")
+    base = None if base_dir is None else Path(base_dir)
+    root = (_convert(document, source, base=base) if document is not None
+            else _Node({}, f"{source}:1"))
     if not isinstance(root.value, dict):
         raise ConfigError(f"{root.where}: the top level must be a mapping")
     for override in overrides:
@@ -849,7 +1114,20 @@ def load_config(path: str | os.PathLike, overrides: typing.Sequence[str] = ()) -
         raise ConfigError(f"{path}: cannot read the config file: {exc.strerror}") from None
     except UnicodeDecodeError:
         raise ConfigError(f"{path}: the config file is not UTF-8 text") from None
-    return parse_config(text, str(path), overrides)
+    return parse_config(text, str(path), overrides, base_dir=path.absolute().parent,
+                        allow_empty=False)
+
+
+def apply_overrides(config: Config, overrides: typing.Sequence[str],
+                    origin: str = "--set") -> Config:
+    """A copy of `config` with `dotted.key=VALUE` overrides applied and validated like the
+    file's; errors name `origin override: dotted.key` (e.g. `--set sim.x=1: sim.x: ...`)."""
+    if not overrides:
+        return config
+    root = _plain(config_as_dict(config), "(configuration)")
+    for override in overrides:
+        _apply_override(root, override, origin)
+    return _build_section(Config, root, "")
 
 
 def config_as_dict(config) -> dict:

@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import gc
 import logging
+import math
 import signal
 import sys
 from pathlib import Path
@@ -30,6 +31,7 @@ from pathlib import Path
 import yaml
 
 from medportd.config import config_as_dict, packaged_config_path, resolve_config_path
+from medportd.devices.control import SocketInUseError
 from medportd.errors import DeviceError, SetupError
 from medportd.loop import TickLoop
 from medportd.rt.clock import MonotonicClock
@@ -55,7 +57,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _positive_seconds(text: str) -> float:
-    value = float(text)
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
     if not (0 < value < 1e7):
         raise argparse.ArgumentTypeError(f"must be a number of seconds > 0, got {text}")
     return value
@@ -85,6 +90,11 @@ def _open_recorder(config) -> Recorder:
 def _open_control(station: Station, config) -> None:
     try:
         station.control.open()
+    except SocketInUseError as exc:
+        raise SetupError(
+            f"control.socket: another medportd is already listening on {exc.filename}; stop it "
+            f"first (systemctl stop medportd, or `medportctl abort` and end its run) or give "
+            f"this run its own control.socket and recorder.path") from None
     except (OSError, KeyError) as exc:
         if isinstance(exc, FileExistsError):
             reason = str(exc)
@@ -98,8 +108,6 @@ def _open_control(station: Station, config) -> None:
         ) from None
 
 
-
-
 def _refuse_packaged_config(args) -> None:
     """The daemon with devices needs this station's calibration: an explicit config."""
     path, _note = resolve_config_path(args.config)
@@ -110,7 +118,8 @@ def _refuse_packaged_config(args) -> None:
     except OSError:
         same = False
     if same:
-        where = "the packaged default" if args.config is None else f"{args.config}, the packaged default,"
+        where = ("the packaged default" if args.config is None
+                 else f"{args.config}, the packaged default,")
         raise SetupError(
             f"{where} is not this station's calibration (frames, addresses, ports): put the "
             f"station's config at /etc/medport/medport.yaml or pass --config PATH "

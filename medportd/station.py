@@ -8,7 +8,7 @@ read    poll every device without blocking: QTM (newest pose), IMU (newest sampl
         `arm`/`abort` act on this tick). Ages and fresh-sample flags go into the record.
 update  the filter tick (QTM pose in the world frame, IMU gyro and specific force); the
         estimate into the station frame and to the aircraft's catch point, predicted
-        `station.prediction_horizon_s` ahead with a constant-jerk term (`CatchPointPredictor`);
+        `catch.robot_latency_s` ahead with a constant-jerk term (`CatchPointPredictor`);
         the TCP feedback pose by FK of the robot's pos_fb; `not_ready` / `robot_fault` /
         `gripper_fault` from the devices' health; fill `CatchInputs`, step the
         `CatchStateMachine`, and turn its `CatchCommand` into `MotionStage.track()` / `stop()`
@@ -28,7 +28,7 @@ ring, and `after_tick` formats and logs what is queued -- on the rare ticks that
 A full ring drops events and counts them (`events_dropped`).
 
 Methods: "predictive" (the default) feeds the motion stage the catch point predicted
-`prediction_horizon_s` ahead with its velocity and acceleration; "direct" is the paper's
+`catch.robot_latency_s` ahead with its velocity and acceleration; "direct" is the paper's
 baseline: IK of the current filtered pose, no prediction, no velocity or acceleration
 feed-forward.
 
@@ -185,8 +185,8 @@ class Station:
         period_s = 1.0 / config.loop.rate_hz
         self.filter = TwoStageFilter.from_config(config)
         self.motion = MotionStage(config)
-        catch_point = getattr(config.catch, "catch_point_body_m", (0.0, 0.0, 0.0))
-        self.predictor = CatchPointPredictor(config.frames.station_from_world, catch_point,
+        self.predictor = CatchPointPredictor(config.frames.station_from_world,
+                                             config.catch.catch_point_body_m,
                                              period_s, config.station.jerk_time_constant_s)
         self.catch = _build_catch(config)
         self.inputs = CatchInputs()
@@ -202,7 +202,7 @@ class Station:
         self._health = {name: DeviceHealth.CLOSED for name in devices}
         self.control = ControlServer(config.control, self.handle_request)
         self.dumps = FlightDumps(config, recorder)
-        self._horizon_s = config.station.prediction_horizon_s if method == "predictive" else 0.0
+        self._horizon_s = config.catch.robot_latency_s if method == "predictive" else 0.0
         self._stall_limit = config.station.stall_streak_ticks
         self._wake_fds: tuple[int, ...] = ()
         self._next_watchdog_ns = 0

@@ -11,15 +11,22 @@ NUL-terminated; exactly one reply per reply-expecting command, in order.
 
 Frames come from a truth source (`truth(t_s) -> AircraftTruth`, `StillAircraft` by default):
 the first defined body follows it with the paper's noise (σ 5 mm position, 5e-5 rad rotation),
-other bodies are untracked (NaN). Frame k (k = 1, 2, ...) is captured at t = k / f; its QTM
-timestamp is k / f in microseconds (both restart at a frame-number reset). Scripted faults
+other bodies are untracked (NaN). Frame k (k = 1, 2, ...) is captured at t = k / f and leaves
+the simulator `latency_s` later (QTM's capture-to-datagram latency: Qualisys reports under 6 ms at
+160 Hz; 6-7 ms were measured at 200 Hz), the UDP faults below on top. Its QTM timestamp is QTM's
+own clock at capture, in microseconds: `clock_offset_s + (k / f) * (1 + clock_drift_ppm * 1e-6)`
+(the offset: QTM's clock started that long before the simulation's t = 0; both the timestamp and
+the frame number restart at a frame-number reset). The receiving side cannot see the latency in
+the timestamp: it is a different clock (medportd.estimation.sample_age). Scripted faults
 (`QtmFaults`): outliers, detection gaps (NaN), and on UDP only: dropped, duplicated and reordered
 datagrams, send jitter; frame-number resets.
 
 Time: with `realtime=True` a service thread captures frames against CLOCK_MONOTONIC. With
 `realtime=False` frames are produced only by `step_to(t_s)`, called by a lockstep driver (the
-simulated world with a virtual clock); loopback UDP and TCP deliver synchronously, so a client
-polled right after `step_to` sees the frames. Commands are always served by the service thread.
+simulated world with a virtual clock): every frame captured at t <= t_s is captured, and every
+frame whose emission time t + latency_s <= t_s is sent; loopback UDP and TCP deliver
+synchronously, so a client polled right after `step_to` sees the frames. Commands are always
+served by the service thread. `close()` (alias of `stop()`) is idempotent.
 
 Run it: `python -m medportd.sim.qtm_server --port 22223 [--seconds N] [fault options]`.
 """
@@ -60,6 +67,7 @@ class QtmFaults:
     outlier_m: float = 0.1
     gap_probability: float = 0.0
     gap_s: float = 0.1
+    gap_s_range: tuple[float, float] | None = None   # gap length uniform in it instead of gap_s
     gaps: list[tuple[float, float]] = field(default_factory=list)   # NaN in [t0, t1) (sim s)
     drop_probability: float = 0.0
     duplicate_probability: float = 0.0
@@ -72,6 +80,7 @@ class QtmFaults:
     def from_config(cls, cfg) -> "QtmFaults":
         return cls(outlier_probability=cfg.outlier_probability, outlier_m=cfg.outlier_m,
                    gap_probability=cfg.gap_probability, gap_s=cfg.gap_s,
+                   gap_s_range=cfg.gap_s_range,
                    drop_probability=cfg.drop_probability,
                    duplicate_probability=cfg.duplicate_probability,
                    reorder_probability=cfg.reorder_probability, jitter_s=cfg.jitter_s,
@@ -139,7 +148,8 @@ class QtmServer:
                  bodies=("aircraft",), frequency_hz: float = 250.0,
                  position_sigma_m: float = 5e-3, rotation_sigma_rad: float = 5e-5,
                  faults: QtmFaults | None = None, seed: int = 1, realtime: bool = True,
-                 max_version: str = "1.25", history: int = 1000):
+                 max_version: str = "1.25", history: int = 1000, latency_s: float = 0.0,
+                 clock_offset_s: float = 0.0, clock_drift_ppm: float = 0.0):
         self.truth = truth if truth is not None else StillAircraft()
         self.host = host
         self.port = port
@@ -149,6 +159,13 @@ class QtmServer:
         self.rotation_sigma_rad = rotation_sigma_rad
         self.faults = faults or QtmFaults()
         self.realtime = realtime
+        if not (latency_s >= 0.0 and clock_offset_s >= 0.0 and math.isfinite(clock_drift_ppm)):
+            raise ValueError("latency_s and clock_offset_s must be >= 0, clock_drift_ppm finite")
+        self.latency_s = float(latency_s)
+        self.clock_offset_s = float(clock_offset_s)
+        self.clock_drift_ppm = float(clock_drift_ppm)
+        self._clock_rate = 1.0 + self.clock_drift_ppm * 1e-6
+        self._in_flight: deque[tuple[float, int, SentFrame]] = deque()   # (emit_s, k, frame)
         self.max_version = _version_tuple(max_version)
         self.history: deque[SentFrame] = deque(maxlen=history)
         self.measuring = True
@@ -183,7 +200,9 @@ class QtmServer:
         options = dict(host=cfg.host, port=cfg.port, bodies=cfg.bodies,
                        frequency_hz=cfg.frequency_hz, position_sigma_m=cfg.position_sigma_m,
                        rotation_sigma_rad=cfg.rotation_sigma_rad,
-                       faults=QtmFaults.from_config(cfg), seed=seed, realtime=realtime)
+                       faults=QtmFaults.from_config(cfg), seed=seed, realtime=realtime,
+                       latency_s=cfg.latency_s, clock_offset_s=cfg.clock_offset_s,
+                       clock_drift_ppm=cfg.clock_drift_ppm)
         options.update(kwargs)
         return cls(truth, **options)
 
@@ -229,6 +248,10 @@ class QtmServer:
                 os.close(fd)
         self._wake_r = self._wake_w = -1
 
+    def close(self) -> None:
+        """The same as `stop()` (every simulator closes with `close()`). Idempotent."""
+        self.stop()
+
     def __enter__(self):
         return self.start()
 
@@ -258,13 +281,18 @@ class QtmServer:
     # ---- simulated time ---------------------------------------------------------------------
 
     def step_to(self, t_s: float) -> None:
-        """Capture every frame due up to simulated time t_s and send every datagram due by
-        then (lockstep mode; with realtime=True the service thread does this itself)."""
+        """Capture every frame due up to simulated time t_s [s], emit every frame captured at
+        least `latency_s` before t_s, and send every datagram due by then (lockstep mode; with
+        realtime=True the service thread does this itself)."""
         with self._lock:
             self._sim_time_s = max(self._sim_time_s, t_s)
             while (self._capture_index + 1) / self.frequency_hz <= t_s + 1e-12:
                 self._capture_index += 1
                 self._capture(self._capture_index)
+            in_flight = self._in_flight
+            while in_flight and in_flight[0][0] <= t_s + 1e-12:
+                emit_s, k, sent = in_flight.popleft()
+                self._emit(sent, k, emit_s)
             self._flush_schedule(t_s)
 
     def push_event(self, event: int) -> None:
@@ -287,6 +315,9 @@ class QtmServer:
             self.push_event(codec.Event.CAPTURE_STARTED if measuring
                             else codec.Event.CAPTURE_STOPPED)
             if not measuring:
+                # Frames still in flight are not sent after No-More-Data (a client takes
+                # No-More-Data for "not measuring").
+                self._in_flight.clear()
                 for client in list(self._clients):
                     if client.stream is not None:
                         self._send_no_more_data(client)
@@ -326,14 +357,16 @@ class QtmServer:
                 self._next_reset_s += faults.reset_period_s
             self._frame_base = k - 1
         frame = k - self._frame_base
-        timestamp_us = round(frame * 1e6 / self.frequency_hz)
+        timestamp_us = round((self.clock_offset_s + frame / self.frequency_hz * self._clock_rate)
+                             * 1e6)
         self.frames_captured += 1
         if not self.measuring:
             return
         truth = self.truth.truth(t_s)
         rng = self._rng
         if faults.gap_probability and rng.random() < faults.gap_probability:
-            self._gap_until_s = t_s + faults.gap_s
+            self._gap_until_s = t_s + (faults.gap_s if faults.gap_s_range is None
+                                       else rng.uniform(*faults.gap_s_range))
         in_gap = t_s < self._gap_until_s or any(t0 <= t_s < t1 for t0, t1 in faults.gaps)
         bodies: list[codec.Body6D | None] = [None] * len(self.bodies)
         if self.bodies and truth.tracked and not in_gap:
@@ -348,8 +381,15 @@ class QtmServer:
             bodies[0] = codec.Body6D(tuple(float(v) for v in position * 1e3),
                                      codec.matrix_to_wire(rotation), float(residual))
         sent = SentFrame(frame, timestamp_us, bodies)
-        self._last_frame = sent
         self.history.append(sent)
+        if self.latency_s > 0.0:
+            self._in_flight.append((t_s + self.latency_s, k, sent))
+        else:
+            self._emit(sent, k, t_s)
+
+    def _emit(self, sent: SentFrame, k: int, t_s: float) -> None:
+        """Hand one captured frame to the clients at simulated time t_s (capture + latency)."""
+        self._last_frame = sent
         cache: dict[tuple[str, ...], bytes] = {}
         for client in list(self._clients):
             if client.pending_current:
@@ -457,6 +497,8 @@ class QtmServer:
             if self.realtime:
                 now_s = (time.monotonic_ns() - self._t0_ns) / 1e9
                 next_s = (self._capture_index + 1) / self.frequency_hz
+                if self._in_flight:
+                    next_s = min(next_s, self._in_flight[0][0])
                 if self._schedule:
                     next_s = min(next_s, self._schedule[0][0])
                 timeout = min(timeout, max(0.0, next_s - now_s))
@@ -683,55 +725,66 @@ class QtmServer:
 # ---- command line ---------------------------------------------------------------------------
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m medportd.sim.qtm_server",
-                                     description="QTM RT server simulator (real time)")
-    parser.add_argument("--config", metavar="PATH", help="config file (defaults: sim.qtm)")
+    from medportd.cli import args as types
+    parser = types.ArgumentParser(prog="python -m medportd.sim.qtm_server",
+                                  description="QTM RT server simulator (real time)")
+    types.add_config_arguments(parser)
     parser.add_argument("--host", help="listen address (sim.qtm.host)")
-    parser.add_argument("--port", type=int, help="TCP port (sim.qtm.port, default 22223)")
+    parser.add_argument("--port", type=types.port_or_zero,
+                        help="TCP port (sim.qtm.port, default 22223; 0: the OS picks)")
     parser.add_argument("--body", action="append", dest="bodies", metavar="NAME",
                         help="a rigid body name, repeatable (sim.qtm.bodies)")
-    parser.add_argument("--frequency", type=float, metavar="HZ", help="capture rate")
-    parser.add_argument("--position", type=float, nargs=3, metavar=("X", "Y", "Z"),
+    parser.add_argument("--frequency", type=types.finite_float, metavar="HZ",
+                        help="capture rate (sim.qtm.frequency_hz)")
+    parser.add_argument("--position", type=types.finite_float, nargs=3, metavar=("X", "Y", "Z"),
                         default=(0.6, 0.0, 1.5), help="still aircraft position [m]")
-    parser.add_argument("--euler", type=float, nargs=3, metavar=("ROLL", "PITCH", "YAW"),
-                        default=(0.0, 0.0, 0.0), help="still aircraft attitude [rad], Z-Y-X")
-    parser.add_argument("--seed", type=int, help="random seed (sim.seed)")
-    parser.add_argument("--seconds", type=float, help="stop after N seconds (default: run "
-                        "until interrupted)")
-    for key, help_text in (("position-sigma-m", "position noise [m]"),
-                           ("rotation-sigma-rad", "rotation noise [rad]"),
-                           ("outlier-probability", "outlier chance per frame"),
-                           ("outlier-m", "outlier size [m]"),
-                           ("gap-probability", "detection-gap chance per frame"),
-                           ("gap-s", "gap length [s]"),
-                           ("drop-probability", "UDP drop chance"),
-                           ("duplicate-probability", "UDP duplicate chance"),
-                           ("reorder-probability", "UDP reorder chance"),
-                           ("jitter-s", "UDP send jitter [s]"),
-                           ("reset-period-s", "frame-number reset period [s] (0: never)")):
-        parser.add_argument(f"--{key}", type=float, help=help_text + f" (sim.qtm.{key.replace('-', '_')})")
+    parser.add_argument("--euler", type=types.finite_float, nargs=3,
+                        metavar=("ROLL", "PITCH", "YAW"), default=(0.0, 0.0, 0.0),
+                        help="still aircraft attitude [rad], Z-Y-X")
+    parser.add_argument("--seed", type=types.non_negative_int, help="random seed (sim.seed)")
+    parser.add_argument("--seconds", type=types.positive_float, help="stop after N seconds "
+                        "(default: run until interrupted)")
+    for key, help_text in _FAULT_FLAGS:
+        parser.add_argument(f"--{key}", type=types.finite_float,
+                            help=help_text + f" (sim.qtm.{key.replace('-', '_')})")
     return parser
 
 
+_FAULT_FLAGS = (("position-sigma-m", "position noise [m]"),
+                ("rotation-sigma-rad", "rotation noise [rad]"),
+                ("outlier-probability", "outlier chance per frame"),
+                ("outlier-m", "outlier size [m]"),
+                ("gap-probability", "detection-gap chance per frame"),
+                ("gap-s", "gap length [s]"),
+                ("drop-probability", "UDP drop chance"),
+                ("duplicate-probability", "UDP duplicate chance"),
+                ("reorder-probability", "UDP reorder chance"),
+                ("jitter-s", "UDP send jitter [s]"),
+                ("reset-period-s", "frame-number reset period [s] (0: never)"))
+
+
 def main(argv: list[str] | None = None) -> int:
-    from medportd.config import Config, load_config
-    args = build_parser().parse_args(argv)
-    config = load_config(args.config) if args.config else Config()
-    cfg = config.sim.qtm
-    overrides = {k: v for k, v in vars(args).items() if v is not None and k in {
-        "host", "port", "position_sigma_m", "rotation_sigma_rad", "outlier_probability",
-        "outlier_m", "gap_probability", "gap_s", "drop_probability", "duplicate_probability",
-        "reorder_probability", "jitter_s", "reset_period_s"}}
-    if args.bodies:
-        overrides["bodies"] = tuple(args.bodies)
-    if args.frequency:
-        overrides["frequency_hz"] = args.frequency
-    import dataclasses
-    cfg = dataclasses.replace(cfg, **overrides)
+    from medportd.cli.args import bind_failure, config_from_args, fail, flag_changes
+    from medportd.config import replace_checked
+    from medportd.errors import ConfigError
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        config = config_from_args(args)
+        flags = {"host": "host", "port": "port", "bodies": "body", "frequency": "frequency",
+                 **{key.replace("-", "_"): key for key, _ in _FAULT_FLAGS}}
+        changes = flag_changes(args, flags, rename={"frequency": "frequency_hz"})
+        cfg = replace_checked(config.sim.qtm, "sim.qtm", changes)
+    except ConfigError as exc:
+        return fail(parser.prog, str(exc))
     truth = StillAircraft(position_m=np.array(args.position), euler_rad=np.array(args.euler))
     server = QtmServer.from_config(cfg, truth, seed=config.sim.seed if args.seed is None
                                    else args.seed)
-    server.start()
+    try:
+        server.start()
+    except OSError as exc:
+        server.stop()
+        return fail(parser.prog, bind_failure(exc, cfg.host, [("--port", cfg.port, "tcp")]))
     print(f"qtm_server: listening on {server.host}:{server.port}, bodies "
           f"{', '.join(server.bodies)}, {server.frequency_hz:g} Hz", file=sys.stderr, flush=True)
     run_until_stopped(server.stop, args.seconds)
