@@ -403,7 +403,7 @@ def build_parser() -> argparse.ArgumentParser:
     for key in _FAULT_FLAGS:
         parser.add_argument(f"--{key}", type=types.finite_float,
                             help=f"sim.imu.{key.replace('-', '_')}")
-    parser.add_argument("--burst-max-bytes", type=int, help="sim.imu.burst_max_bytes")
+    parser.add_argument("--burst-max-bytes", type=types.integer, help="sim.imu.burst_max_bytes")
     parser.add_argument("--gyro-bias-radps", type=types.finite_float, nargs=3,
                         help="sim.imu.gyro_bias_radps")
     parser.add_argument("--accel-bias-mps2", type=types.finite_float, nargs=3,
@@ -417,8 +417,7 @@ _FAULT_FLAGS = ("gyro-sigma-radps", "accel-sigma-mps2", "dropout-probability", "
 
 
 def main(argv: list[str] | None = None) -> int:
-    from medportd.cli.args import bind_failure, config_from_args, fail, flag_changes
-    from medportd.config import replace_checked
+    from medportd.cli.args import bind_failure, fail, simulator_config
     from medportd.errors import ConfigError
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -426,9 +425,8 @@ def main(argv: list[str] | None = None) -> int:
              (*_FAULT_FLAGS, "burst-max-bytes", "gyro-bias-radps", "accel-bias-mps2", "rate",
               "link")}
     try:
-        config = config_from_args(args)
-        changes = flag_changes(args, flags, rename={"rate": "rate_hz", "link": "link_path"})
-        cfg = replace_checked(config.sim.imu, "sim.imu", changes)
+        config, cfg = simulator_config(args, "imu", flags,
+                                       rename={"rate": "rate_hz", "link": "link_path"})
     except ConfigError as exc:
         return fail(parser.prog, str(exc))
     truth = StillAircraft(euler_rad=np.array(args.euler))
