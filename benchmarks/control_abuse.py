@@ -121,7 +121,11 @@ def window_figures(records, start_ns: int, end_ns: int) -> dict:
     if len(sel) < 2:
         return {"ticks": int(len(sel))}
     compute = (sel["read_ns"] + sel["update_ns"] + sel["write_ns"]) / 1e3
+    timed = sel[sel["woken_by"] == 0]
+    wake = (timed["wake_ns"] - timed["scheduled_ns"]) / 1e3
     return {"ticks": int(len(sel)),
+            "wake_p999_us": round(float(np.percentile(wake, 99.9)), 1),
+            "wake_max_us": round(float(wake.max()), 1),
             "overruns": int(sel["overruns"][-1] - sel["overruns"][0]),
             "compute_p999_us": round(float(np.percentile(compute, 99.9)), 1),
             "compute_max_us": round(float(compute.max()), 1),
@@ -192,7 +196,8 @@ def main(argv=None) -> int:
         f = figures[name]
         print(f"{name:6s}: ticks {f['ticks']}  overruns {f.get('overruns')}  compute p99.9 "
               f"{f.get('compute_p999_us')} us (max {f.get('compute_max_us')})  read p99.9 "
-              f"{f.get('read_p999_us')} us (max {f.get('read_max_us')})")
+              f"{f.get('read_p999_us')} us (max {f.get('read_max_us')})  wake p99.9 "
+              f"{f.get('wake_p999_us')} us (max {f.get('wake_max_us')})")
     print(f"abuser: {json.dumps(tally)}")
     print(f"control counters during the abuse: {json.dumps(control)}")
     q, a = figures["quiet"].get("overruns"), figures["abused"].get("overruns")

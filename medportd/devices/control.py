@@ -7,9 +7,11 @@ Everything is non-blocking and bounded per tick, so no client can cost the loop 
 - a time budget: the socket's work in one tick (accepting, reading, answering, closing) stops
   for this tick once `max_us_per_tick` is spent (what is left waits in the kernel or in the
   client's buffer for the next tick; `budget_stops` counts the ticks it happened);
-- at most `ACCEPTS_PER_TICK` new connections are accepted per tick; when `max_clients`
-  connections are open, the one idle longest is closed to make room (so idle connections can
-  never lock out the operator), and counted as `evicted`;
+- at most `ACCEPTS_PER_TICK` new connections are accepted per tick (`ACCEPTS_BEFORE_READING`
+  of them before the connected clients are read, the rest after, within the budget: a flood of
+  connections can neither starve the connected clients nor keep a new one out for long); when
+  `max_clients` connections are open, the one idle longest is closed to make room (so idle
+  connections can never lock out the operator), and counted as `evicted`;
 - at most `max_bytes_per_tick` bytes are read from all clients together per tick, at most
   `MAX_REQUESTS_PER_TICK` requests are answered per tick and at most one per client (clients
   take turns first; the rest wait in the client's buffer for the next tick);
@@ -41,7 +43,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-ACCEPTS_PER_TICK = 2
+ACCEPTS_PER_TICK = 8
+ACCEPTS_BEFORE_READING = 4       # the first accepts of a tick come before the reads
 MAX_PENDING_REPLY_BYTES = 65536
 RECV_CHUNK = 4096
 MAX_REQUESTS_PER_TICK = 4
@@ -185,10 +188,11 @@ class ControlServer:
                 accept = True
             else:
                 ready.add(fd)
+        accepted = self._accept(now_ns, ACCEPTS_BEFORE_READING) if accept else -1
         if ready or self._backlog:
-            self._read(now_ns)          # the connected clients first: the operator is one
-        if accept and _now() < self._deadline:
-            self._accept(now_ns)
+            self._read(now_ns)
+        if accepted == ACCEPTS_BEFORE_READING and _now() < self._deadline:
+            self._accept(now_ns, ACCEPTS_PER_TICK - ACCEPTS_BEFORE_READING)
         if _now() >= self._deadline:
             self.counters.budget_stops += 1
 
@@ -198,15 +202,18 @@ class ControlServer:
         if self._clients:
             self._flush()
 
-    def _accept(self, now_ns: int) -> None:
+    def _accept(self, now_ns: int, at_most: int) -> int:
+        """Accept up to `at_most` connections (fewer when the budget runs out or none wait);
+        returns how many."""
         clients = self._clients
-        for _ in range(ACCEPTS_PER_TICK):
+        accepted = 0
+        while accepted < at_most:
             try:
                 sock, _ = self._listener.accept()
             except (BlockingIOError, InterruptedError):
-                return
+                return accepted
             except OSError:
-                return
+                return accepted
             sock.setblocking(False)
             if len(clients) >= self.config.max_clients:
                 oldest = clients[0]
@@ -218,8 +225,10 @@ class ControlServer:
             clients.append(_Client(sock, now_ns))
             self._poller.register(sock.fileno(), select.POLLIN)
             self.counters.accepted += 1
+            accepted += 1
             if _now() >= self._deadline:
-                return
+                return accepted
+        return accepted
 
     def _read(self, now_ns: int) -> None:
         budget = self.config.max_bytes_per_tick
