@@ -43,6 +43,7 @@ devices:
     reply_timeout_s: 2.0       # wait for each set-up reply (welcome, version, parameters) [s]
     stale_s: 0.1               # health STALE when no pose was accepted for this long [s]
     reconnect_interval_s: 1.0  # pause between reconnection attempts; attempts never block a tick [s]
+    latency_s: 0.006           # known capture-to-read latency of a frame, from commissioning (shortest seen) [s]
     world_axes: [+x, +y, +z]   # world x, y, z as signed QTM global axes ([+x, -z, +y] for QTM with Y up)
     body_axes: [+x, +y, +z]    # body x fwd, y left, z up as signed axes of the rigid body defined in QTM
   imu:                    # aircraft IMU over the radio modem (frame format: README, section Sensors)
@@ -52,6 +53,7 @@ devices:
     buffer_bytes: 4096    # preallocated receive buffer [bytes]
     stale_s: 0.05              # health STALE when no sample was accepted for this long [s]
     reopen_interval_s: 0.5     # pause between attempts to reopen a vanished port [s]
+    latency_s: 0.003           # known sampling-to-read latency of a frame, from commissioning (paper: < 4 ms) [s]
   yrc:          # YRC1000 micro real-time interface (the controller is the server on every port)
     host: 192.168.255.1         # controller IP address, for TCP and UDP
     motion_port: 50243          # TCP port of START_RT_MODE / STOP_RT_MODE (SimpleMessage MOTION_CTRL)
@@ -149,6 +151,52 @@ catch:
     y_m: [-0.5, 0.5]      # y range (min, max) [m]
     z_m: [1.3, 1.7]       # z range (min, max) [m]
     margin_m: 0.05        # how far the TCP may stray outside T before a setpoint is refused [m]
+  # Geometry of the catch (station frame unless said otherwise; README "The catch").
+  catch_point_body_m: [0.0, 0.0, 0.0] # where the closed jaws hold the fuselage, aircraft body frame, from the QTM rigid body origin [m]: measure on the aircraft
+  robot_latency_s: 0.044  # setpoint-to-TCP latency the catch inputs are predicted across [s]: ~40 ms servo dead time (source paper) + one 4 ms cycle
+  wait_position_m: [0.6, 0.0, 1.45] # ARMED: TCP waiting point while there is no estimate, inside T [m]
+  wait_inset_m: 0.05      # P_T0 keeps this far inside T's faces [m]
+  entry_horizon_s: 2.0    # P_T0 looks this far ahead along the estimated velocity [s]
+  wait_speed_mps: 0.5     # ARMED: the TCP target moves toward P_T0 at most this fast [m/s] (P_T0 follows the noisy velocity)
+  sync_offset_m: 0.12     # SYNC: TCP this far below the catch point, open jaws clear the fuselage [m]
+  grip_offset_m: 0.0      # TCP below the catch point with the fuselage in the closed jaws (Δz = 0) [m]
+  capture_rise_s: 0.25    # CAPTURE: quintic rise from sync offset to grip height [s] (0.12 m: peak 0.9 m/s, 11.1 m/s^2)
+  # F_t and when the capture starts (README "The catch": how F_t is computed).
+  f_t_threshold: 0.9      # CAPTURE starts when F_t stays >= this ...
+  f_t_hold_ticks: 5       # ... for this many consecutive ticks
+  f_t_close_threshold: 0.5 # the jaws close at the planned moment only if F_t for the remaining time is >= this
+  close_wait_s: 0.1       # ... else they wait up to this long for it before the capture aborts [s]
+  # Tolerances, gripper frame (x along the fuselage, y lateral, z up): source paper §2.3.5.
+  tolerance_x_m: [-0.06, 0.06]     # Δx ±60 mm [m]
+  tolerance_y_m: [-0.02, 0.02]     # Δy ±20 mm [m]
+  tolerance_z_m: [-0.045, 0.0]     # Δz -45...0 mm [m]
+  tolerance_roll_rad: [-0.3490658503988659, 0.3490658503988659]    # Δroll ±20 deg [rad]
+  tolerance_pitch_rad: [-0.08726646259971647, 0.08726646259971647] # Δpitch ±5 deg [rad]
+  tolerance_yaw_rad: [-0.17453292519943295, 0.17453292519943295]   # Δyaw ±10 deg [rad]
+  tracking_sigma_m: 0.003 # F_t: 1 sigma per axis of the TCP following error at contact beyond today's tracking error [m] (assumed)
+  max_tracking_gap_s: 0.308 # abort after this long without a fused QTM position [s] (source paper: ~308 ms to the 20 mm y tolerance)
+  # Deceleration of the held aircraft (phase 3). The paper gives no force figures ("determined by
+  # practical experiments"; the fuselage is far stiffer along and around than radially): these are
+  # assumptions, 1 g along the fuselage, 0.5 g lateral, the weight + 0.5 g vertical. Measure them.
+  aircraft_mass_kg: 7.5   # take-off mass [kg] (source paper)
+  max_force_n: [75.0, 37.5, 110.0] # permitted force on the fuselage along gripper x, y, z [N] (assumed, see above)
+  force_use_fraction: 0.8 # share of max_force_n the profile plans with; the rest covers the servo's following error
+  weight_carried_fraction: 1.0 # share of the weight the gripper carries once holding (1: thrust cut at the catch)
+  max_decel_mps2: 15.0    # robot side: largest TCP acceleration of the profile per axis [m/s^2] (well inside the joint limits in T)
+  decel_jerk_mps3: 150.0  # jerk of the profile per axis [m/s^3]
+  decel_yaw_accel_radps2: 5.0 # angular deceleration of the yaw rate [rad/s^2]
+  decel_yaw_jerk_radps3: 100.0 # angular jerk of the yaw deceleration [rad/s^3]
+  max_overrun_streak: 5   # abort after this many consecutive overrun ticks
+  # Gripper timing (the gripper simulator's figures; measure on the gripper).
+  gripper_closing_time_s: 0.15   # full open-to-closed travel of the jaws [s]
+  gripper_contact_position: 0.35 # jaw position (1 open, 0 closed) where the jaws meet the fuselage
+  gripper_latency_s: 0.005       # CLOSE command to the jaws moving [s] (assumed: serial frame + servo)
+  jaws_missed_position: 0.2      # jaws closed past this without holding: the capture missed
+  grip_confirm_s: 0.1            # after the planned contact, time for the gripper to report holding [s]
+  # ABORT: stop, then retreat to P_T0.
+  rest_speed_mps: 0.01    # the TCP counts as at rest below this speed [m/s]
+  retreat_speed_mps: 0.25 # peak TCP speed of the retreat [m/s]
+  retreat_tolerance_m: 0.02 # the retreat is done this close to P_T0 [m]
 
 # ---- simulated station --------------------------------------------------------------------
 sim:
@@ -175,11 +223,15 @@ sim:
     outlier_m: 0.1            # size of an outlier's position jump [m]
     gap_probability: 0.0      # chance a detection gap (NaN body) starts
     gap_s: 0.1                # length of a detection gap [s]
+    gap_s_range: null         # [min, max]: each gap's length uniform in it instead of gap_s [s]; null: gap_s
     drop_probability: 0.0     # chance a UDP datagram is not sent
     duplicate_probability: 0.0  # chance a UDP datagram is sent twice
     reorder_probability: 0.0  # chance a UDP datagram is held back and sent after the next one
     jitter_s: 0.0             # UDP send delay, uniform in [0, jitter_s] [s]
     reset_period_s: 0.0       # frame number resets to 1 this often (RT-from-file loop; 0: never) [s]
+    latency_s: 0.006          # capture-to-datagram latency [s] (Qualisys: < 6 ms at 160 Hz; 6-7 ms measured at 200 Hz)
+    clock_offset_s: 12.5      # QTM's timestamp clock at the simulation's t = 0 [s] (any value: QTM counts from its start)
+    clock_drift_ppm: 0.0      # rate error of QTM's timestamp clock against the host's [ppm]
   imu:             # IMU radio modem simulator; probabilities are per frame
     rate_hz: 250.0            # frame rate [Hz]
     gyro_sigma_radps: 0.003   # angular-rate noise per axis [rad/s] (source paper)
@@ -195,13 +247,25 @@ sim:
     stall_probability: 0.0    # chance the port stalls (frames held, then delivered at once)
     stall_s: 0.05             # length of a stall [s]
     link_path: null           # symlink kept to the simulator's pty (point devices.imu.port at it); null: none
+    latency_s: 0.003          # sampling-to-serial latency of the radio modem [s] (paper: < 4 ms)
+    clock_offset_s: 47.0      # the aircraft clock at the simulation's t = 0 [s] (it runs since boot)
+    clock_drift_ppm: 20.0     # rate error of the aircraft clock against the host's [ppm] (crystal: 10-50)
   robot:           # YRC1000 micro controller simulator (python -m medportd.sim.yrc_controller)
     startup_delay_s: 0.5        # StartTrajMode time between hello and first IDLE state [s] (real: up to ~20 s)
     hello_timeout_s: 10.0       # the RT task exits when no hello arrives within this time [s]
     initial_joint_rad: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0] # joint position at simulator start, S L U R B T [rad]
     initial_sequence: 0         # the controller's u8 sequence counter at boot; it persists across START/STOP
     servo_dead_time_s: 0.036    # dead time pos_set -> pos_fb [s]; with the 4 ms cycle the >= 40 ms chain
-    servo_lag_s: 0.004          # first-order lag of pos_fb after the dead time (time constant) [s]
+    servo_lag_s: 0.004          # first-order lag of pos_fb after the dead time [s]: following error v * lag
+    # Servo torque limits as joint accelerations [rad/s^2], S L U R B T. Yaskawa publishes none: chosen so
+    # that maxSpeed is reached in ~0.15-0.2 s empty, ~0.3 s at the rated payload (typical of 10 kg arms),
+    # and so that the paper's "up to ~50 ms" extra lag holds for a step to the hover's top speed (~1 rad/s)
+    # with the gripper as payload (v / (2 a) = 46 ms on S/L). Between the two lines 1/a is linear in the
+    # payload mass (rigid-body torque model: a = tau / (J + m r^2); medportd.sim.yrc_servo).
+    servo_acceleration_radps2: [12.0, 12.0, 15.0, 25.0, 25.0, 30.0]                  # with no payload
+    servo_rated_payload_acceleration_radps2: [8.0, 8.0, 10.0, 18.0, 18.0, 22.0]      # at rated_payload_kg
+    rated_payload_kg: 10.0      # rated payload of the arm [kg] (HC10DT P: 10 kg)
+    payload_kg: 2.0             # payload at the TCP at start [kg]: the gripper (no mass in the paper: assumed)
     speed_feedback: true        # speed-feedback registers available (false: vel_fb, acc_*, dbg_* are zero)
     vel_fb_sign_quirk: true     # report vel_fb without its sign (unsigned join of the speed registers)
     demo_mode: false            # start-up fails: protocol runs, nothing moves, pos_set shows the integrator

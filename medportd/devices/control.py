@@ -33,6 +33,7 @@ missing. `close()` is idempotent and removes the socket file.
 
 from __future__ import annotations
 
+import errno
 import grp
 import json
 import os
@@ -50,6 +51,10 @@ RECV_CHUNK = 4096
 MAX_REQUESTS_PER_TICK = 4
 MAX_REQUEST_BYTES = 512          # the longest line that is parsed as a request
 CLOSES_PER_TICK = 4
+
+
+class SocketInUseError(FileExistsError):
+    """`open()` found another daemon answering on the socket (filename: its path)."""
 
 
 @dataclass
@@ -132,7 +137,8 @@ class ControlServer:
             except ConnectionRefusedError:
                 self.path.unlink()          # stale: nobody listens
             else:
-                raise FileExistsError(f"{self.path}: another daemon is listening on it")
+                raise SocketInUseError(errno.EADDRINUSE, "another daemon is listening on it",
+                                       str(self.path))
             finally:
                 probe.close()
         listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM | socket.SOCK_CLOEXEC)
