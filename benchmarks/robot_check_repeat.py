@@ -94,7 +94,9 @@ def main(argv=None) -> int:
                         help="probe sizes [rad] the probe runs cycle through")
     parser.add_argument("--modes", default="normal,fifo",
                         help="normal (SCHED_OTHER) and/or fifo (both programs under chrt -f)")
-    parser.add_argument("--priority", type=int, default=50, help="SCHED_FIFO priority for fifo")
+    parser.add_argument("--priority", type=int, default=90,
+                        help="SCHED_FIFO priority for fifo (default 90: above the daemon's 80, "
+                             "so that a daemon left running on the machine cannot preempt it)")
     args = parser.parse_args(argv)
     probes = [float(p) for p in args.probes.split(",") if p.strip()]
     modes = [m.strip() for m in args.modes.split(",") if m.strip()]

@@ -75,7 +75,8 @@ def run(args, config) -> int:
     try:
         emit = (lambda pose: print(json.dumps(pose_record(pose)))) if args.json else _print_pose
         link = LinkWatch("qtm-dump", up=lambda: client.state == LinkState.STREAMING,
-                         why=lambda: str(client.last_error or "") or None)
+                         why=lambda: str(client.last_error or "") or None,
+                         maintain=client.maintain)     # QTM reconnects in maintain()
         printed, status = stream(client, args.frames, args.timeout, emit, link)
     finally:
         summary = dataclasses.asdict(client.counters)
