@@ -32,13 +32,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_common import RT_HELP, realtime_like_the_daemon  # noqa: E402
+from bench_common import RT_HELP, Aim, judged, realtime_like_the_daemon  # noqa: E402
 from medportd.catching.phases import (CatchInputs, CatchStateMachine, MotionRequest,  # noqa: E402
                                       Phase)
 from medportd.config import Config  # noqa: E402
 
-AIM_P99_US = 50.0
-AIM_CORRELATED_P99_US = 100.0
+AIM_P99 = Aim("<=", 50.0, "us")
+AIM_CORRELATED_P99 = Aim("<=", 100.0, "us")
 PERIOD_S = 0.004
 
 
@@ -87,10 +87,10 @@ def _run(machine: CatchStateMachine, inputs: CatchInputs, ticks: int, want: Phas
     return out / 1e3
 
 
-def _stats(us: np.ndarray) -> tuple[str, float]:
+def _stats(us: np.ndarray, aim: Aim) -> tuple[str, bool]:
     p99 = float(np.quantile(us, 0.99))
-    return (f"p50 {np.median(us):5.1f}  p99 {p99:5.1f}  p99.9 {np.quantile(us, 0.999):5.1f}  "
-            f"max {us.max():6.1f} us (n={us.size})"), p99
+    return (f"p50 {np.median(us):5.1f}  p99.9 {np.quantile(us, 0.999):5.1f}  "
+            f"max {us.max():6.1f} us (n={us.size})  p99 [us] {judged(p99, aim)}"), aim.met(p99)
 
 
 def main(argv=None) -> int:
@@ -114,10 +114,10 @@ def main(argv=None) -> int:
         machine.arm(inputs)
 
     cases = [
-        ("SYNC, diagonal covariance (product)", never, diagonal, Phase.SYNC, None, AIM_P99_US),
+        ("SYNC, diagonal covariance (product)", never, diagonal, Phase.SYNC, None, AIM_P99),
         ("SYNC, rotated covariance (quadrature)", never, rotated, Phase.SYNC, None,
-         AIM_CORRELATED_P99_US),
-        ("CAPTURE", config.catch, diagonal, Phase.CAPTURE, capture_again, AIM_P99_US),
+         AIM_CORRELATED_P99),
+        ("CAPTURE", config.catch, diagonal, Phase.CAPTURE, capture_again, AIM_P99),
     ]
     gc.collect()
     gc.freeze()
@@ -128,11 +128,11 @@ def main(argv=None) -> int:
         inputs = _inputs(cov)
         machine.arm(inputs)
         _run(machine, inputs, 500, phase, restart)          # warm-up
-        line, p99 = _stats(_run(machine, inputs, args.ticks, phase, restart))
-        verdict &= p99 <= aim
-        print(f"{name:40s} {line}  aim p99 <= {aim:g}")
+        line, met = _stats(_run(machine, inputs, args.ticks, phase, restart), aim)
+        verdict &= met
+        print(f"{name:38s} {line}")
     gc.enable()
-    print(f"verdict: {'PASS' if verdict else 'FAIL'} (every case within its aim)")
+    print(f"every case within its aim: {'yes' if verdict else 'NO'}")
     return 0 if verdict else 1
 
 

@@ -215,6 +215,20 @@ def test_capture_starts_only_after_f_t_held_above_the_threshold():
     assert ticks_above == config.catch.f_t_hold_ticks - 1
 
 
+def test_no_capture_without_room_to_decelerate():
+    """Near T's y face and moving toward it at 0.5 m/s: the stop would end outside T, so F_t is
+    0 however well the TCP tracks, and the capture never starts."""
+    face = Config().catch.task_space.y_m[1]
+    rig = armed_rig(aircraft=lambda t: ((0.6, face - 0.02, 1.6), (0.0, 0.5, 0.0),
+                                        (0.0, 0.0, 0.0)))
+    rig.inputs.catch_position_cov[:] = np.eye(3) * 0.001 ** 2
+    rig.run(300)
+    assert Phase.CAPTURE not in rig.phases and rig.machine.phase == Phase.SYNC
+    assert rig.machine.f_t == 0.0 and not rig.machine.success.room_ok
+    rig.aircraft = lambda t: ((0.6, face - 0.02, 1.6), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    rig.run_until(Phase.CAPTURE, 100)                # the same place, at rest: room
+
+
 # ---- CAPTURE, DECELERATE, HOLD ---------------------------------------------------------------
 
 def test_capture_rises_then_closes_at_the_planned_moment_then_decelerates_and_holds():
@@ -461,6 +475,17 @@ def test_losing_the_hold_during_deceleration_aborts_without_opening():
     rig.auto_grip = False
     rig.inputs.gripper_holding = False
     assert _abort_reason_after(rig) == REASON_HOLD_LOST
+
+
+def test_losing_the_hold_in_hold_aborts_without_opening():
+    rig = capturing_rig()
+    rig.auto_grip = True
+    rig.run_until(Phase.HOLD, 800)
+    rig.auto_grip = False
+    rig.inputs.gripper_holding = False
+    assert _abort_reason_after(rig) == REASON_HOLD_LOST
+    rig.run(5)
+    assert not any(c[2] == GripperRequest.OPEN for c in rig.commands[:-6])
 
 
 # ---- ABORT: stop, retreat, disarm ---------------------------------------------------------
