@@ -496,6 +496,10 @@ class CatchConfig:
     tolerance_yaw_rad: tuple[float, float] = setting(
         (-10 * _DEG, 10 * _DEG), "Δyaw tolerance (source paper: ±10 deg)", unit="rad",
         lo=-math.pi, hi=math.pi)
+    capture_clearance_m: float = setting(
+        0.02, "F_t's room check wants the capture's targets this far inside the box whose "
+        "leaving aborts the capture (the prediction over the rise is not exact)", unit="m",
+        lo=0.0, hi=0.5)
     tracking_sigma_m: float = setting(
         0.003, "F_t: 1 sigma per axis of the TCP's following error at contact beyond the "
         "current tracking error (servo noise, unmodelled lag)", unit="m", lo=0.0, hi=1.0)

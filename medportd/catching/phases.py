@@ -20,7 +20,7 @@ Transition table (first matching row wins; "armed" = ARMED, SYNC, CAPTURE, DECEL
 | ARMED, SYNC, CAPTURE, DECELERATE | `setpoint_refused` | ABORT | "setpoint refused by the last check" |
 | SYNC, CAPTURE | QTM not measuring | ABORT | "QTM not measuring" |
 | SYNC, CAPTURE | no valid estimate, or `tracking_age_s` > `catch.max_tracking_gap_s` | ABORT | "tracking lost longer than 0.308 s" |
-| CAPTURE | the grip aim below the aircraft outside T | ABORT | "aircraft left the task space during capture" |
+| CAPTURE | the CAPTURE target (catch point - the rise profile's offset) outside T | ABORT | "aircraft left the task space during capture" |
 | CAPTURE | jaws past `jaws_missed_position` without holding, or no hold by contact + `grip_confirm_s` | ABORT | "jaws closed without holding the aircraft" |
 | CAPTURE | at the planned close moment F_t < `f_t_close_threshold` for longer than `close_wait_s` | ABORT | "capture window lost: F_t below the close threshold" |
 | DECELERATE, HOLD | the gripper stops reporting holding | ABORT | "gripper lost its hold on the aircraft" |
@@ -365,21 +365,16 @@ class CatchStateMachine:
         return math.isfinite(p.item(0) + p.item(1) + p.item(2) + v.item(0) + v.item(1)
                              + v.item(2) + inputs.yaw_rad)
 
-    def _sync_point_in_t(self, inputs: CatchInputs) -> bool:
-        """The aircraft can be followed: its SYNC target (catch point - sync offset) is in T
-        (grown by half of `catch.task_space.margin_m`, as every target)."""
+    def _target_in_t(self, inputs: CatchInputs, offset_m: float) -> bool:
+        """Following the aircraft `offset_m` below its catch point keeps the TCP target in T
+        (grown by half of `catch.task_space.margin_m`, as every target): the SYNC target with
+        the sync offset, the CAPTURE target with the rise profile's offset of the moment."""
         p = inputs.catch_position_m
-        return self.task_space.contains(p.item(0), p.item(1),
-                                        p.item(2) - self.config.sync_offset_m, self._clip_grow_m)
-
-    def _grip_point_in_t(self, inputs: CatchInputs) -> bool:
-        """The aircraft can be gripped: the TCP's grip aim below it is in T (grown likewise)."""
-        p = inputs.catch_position_m
-        return self.task_space.contains(p.item(0), p.item(1),
-                                        p.item(2) - self.grip_aim_offset_m, self._clip_grow_m)
+        return self.task_space.contains(p.item(0), p.item(1), p.item(2) - offset_m,
+                                        self._clip_grow_m)
 
     def _step_armed(self, inputs: CatchInputs) -> None:
-        if self._tracking_fresh(inputs) and self._sync_point_in_t(inputs):
+        if self._tracking_fresh(inputs) and self._target_in_t(inputs, self.config.sync_offset_m):
             self._hold_count = 0
             self._offset_m = self.config.sync_offset_m
             self._enter(_SYNC, inputs.now_s)
@@ -458,7 +453,7 @@ class CatchStateMachine:
         self._offset_m = p.item(2) - t[2]
 
     def _step_sync(self, inputs: CatchInputs) -> None:
-        if not self._sync_point_in_t(inputs):
+        if not self._target_in_t(inputs, self.config.sync_offset_m):
             self._enter(_ARMED, inputs.now_s)
             self._start_waiting_from(self.command.target_position_m)
             self._command_wait(inputs)
@@ -484,14 +479,14 @@ class CatchStateMachine:
     def _step_capture(self, inputs: CatchInputs) -> None:
         c = self.config
         now = inputs.now_s
-        if not self._grip_point_in_t(inputs):
-            self._abort(now, REASON_LEFT_T, inputs)
-            return
         rise = c.capture_rise_s
         s, ds, dds = _quintic((now - self._capture_t0) / rise)
         span = self.grip_aim_offset_m - self._offset_start_m
-        self._command_follow(inputs, self._offset_start_m + span * s, span * ds / rise,
-                             span * dds / (rise * rise))
+        offset = self._offset_start_m + span * s
+        if not self._target_in_t(inputs, offset):
+            self._abort(now, REASON_LEFT_T, inputs)
+            return
+        self._command_follow(inputs, offset, span * ds / rise, span * dds / (rise * rise))
         if self._closed_at_s < 0.0:
             if now >= self._close_at_s:
                 if self.f_t >= c.f_t_close_threshold:
@@ -682,9 +677,12 @@ class CatchStateMachine:
             self.success.reset()
             self.f_t = 0.0
             return
+        rise = c.capture_rise_s
         if phase == _CAPTURE:
             horizon = self._capture_t0 + self.contact_horizon_s - inputs.now_s
             horizon = horizon if horizon > 0.0 else 0.0
+            rise = self._capture_t0 + rise - inputs.now_s
+            rise = rise if rise > 0.0 else 0.0
         else:
             horizon = self.contact_horizon_s
         dt = horizon - self.latency_s
@@ -694,9 +692,17 @@ class CatchStateMachine:
         cx, cy, cz = px + vx * dt + ax * half, py + vy * dt + ay * half, pz + vz * dt + az * half
         yaw_contact = yaw + float(inputs.yaw_rate_radps) * dt
         gripper_yaw = yaw_contact + self.yaw_error_rad
-        room = self.task_space.room_to_decelerate(
-            self._room_stop, cx + err[0], cy + err[1], cz - self.grip_aim_offset_m + err[2],
-            vx + ax * dt, vy + ay * dt, vz + az * dt, ax, ay, az, gripper_yaw, self._clip_grow_m)
+        # Room: the target at the end of the rise (the offset change is done) and the TCP at
+        # contact inside T, and the stop from contact ending inside T, all with
+        # `capture_clearance_m` to spare against the abort's box (the prediction is not exact).
+        half_rise = 0.5 * rise * rise
+        grow = self._clip_grow_m - self.config.capture_clearance_m
+        room = self.task_space.contains(
+            px + vx * rise + ax * half_rise, py + vy * rise + ay * half_rise,
+            pz + vz * rise + az * half_rise - self.grip_aim_offset_m, grow) \
+            and self.task_space.room_to_decelerate(
+                self._room_stop, cx + err[0], cy + err[1], cz - self.grip_aim_offset_m + err[2],
+                vx + ax * dt, vy + ay * dt, vz + az * dt, ax, ay, az, gripper_yaw, grow)
         self.f_t = self.success.evaluate(
             err[0], err[1], err[2], inputs.catch_position_cov, dt, inputs.catch_velocity_cov,
             gripper_yaw, float(inputs.roll_rad), float(inputs.pitch_rad), -self.yaw_error_rad,

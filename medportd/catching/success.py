@@ -38,9 +38,10 @@ How it is computed (`SuccessModel.evaluate`; the state machine supplies the inpu
    with `attitude_sigma_rad`: the product of three interval probabilities. Δroll and Δpitch are
    the aircraft's (the gripper is level), Δyaw = aircraft yaw predicted at contact minus the
    gripper yaw at contact (minus the current yaw tracking error).
-6. Room: 1 if the TCP at contact is inside T and the force-limited stop from its state there
-   ends inside T (`TaskSpace.room_to_decelerate`; T grown by half its margin, as every target),
-   else 0.
+6. Room: 1 if the grip target at the end of the rise and the TCP at contact are inside T and
+   the force-limited stop from the state at contact ends inside T (`TaskSpace.contains`,
+   `room_to_decelerate`; T grown by half its margin, as every target, less
+   `catch.capture_clearance_m`: the prediction over the rise is not exact), else 0.
 
 F_t = P_position x P_attitude x room. It is 0 without a valid estimate, while QTM is not
 measuring, or when tracking is older than `catch.max_tracking_gap_s` (no statement possible,

@@ -2,9 +2,9 @@
 
 T is an axis-aligned box in the station frame, analysed for the TCP (`medportd taskspace`), so
 the state machine asks whether the TCP target that goes with the aircraft is in T: the SYNC
-target (catch point less `catch.sync_offset_m`) to follow it, the grip aim (less the grip
-offset) to catch it; targets may use half of `catch.task_space.margin_m` beyond T (the last
-check accepts the whole margin).
+target (catch point less `catch.sync_offset_m`) to follow it, the CAPTURE target (less the rise
+profile's offset of the moment) to catch it; targets may use half of
+`catch.task_space.margin_m` beyond T (the last check accepts the whole margin).
 
 P_T0 (source paper §2.2, phase 1: "the intersection of the task space boundary and the
 estimated trajectory of the aircraft") is computed by `entry_point`: the straight line of the
