@@ -66,9 +66,13 @@ where the station also feeds a non-predicted estimate); ARMED is always False (a
 DECELERATE and the retreat are the machine's own profiles and always carry their velocity and
 acceleration. `last_fault` latches (time, reason) of every abort and fault, and of a robot or
 gripper fault appearing while disarmed, until the next successful `arm()`. `arm()` refusals
-are, in order: the station's `not_ready` verbatim (it names the controller's not-ready
-condition), "QTM not measuring", "robot fault: ...", "gripper fault: ...", "gripper jaws are
-not open", "already armed (PHASE)".
+are, in order: "already armed (PHASE)", the station's `not_ready` verbatim (it names the
+controller's not-ready condition), "QTM not measuring", "robot fault: ...", "gripper fault:
+...", "gripper jaws are not open".
+
+An abort during DECELERATE (IK failure, refused setpoint, overrun streak, medportctl abort)
+hands the held aircraft to the motion stage's STOP, which keeps the joint limits but knows
+nothing of the force budget on the fuselage.
 """
 
 from __future__ import annotations
