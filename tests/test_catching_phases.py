@@ -215,6 +215,24 @@ def test_capture_starts_only_after_f_t_held_above_the_threshold():
     assert ticks_above == config.catch.f_t_hold_ticks - 1
 
 
+def test_capture_waits_until_the_tcp_has_caught_up_with_the_aircraft():
+    """Entering SYNC with the TCP 0.3 m away: the target commanded one latency ago (still the
+    waiting point) says nothing about following, so F_t measures the TCP against the sync
+    target of now and stays low until the TCP is there."""
+    config = Config().catch
+    rig = Rig(aircraft=hover(amplitude=(0.0, 0.0, 0.0)))
+    rig.inputs.tcp_position_m[:] = (0.6, 0.3, 1.45)
+    rig.sent.append(rig.inputs.tcp_position_m.copy())
+    assert rig.arm() is None
+    rig.run_until(Phase.CAPTURE, 500)
+    sync_target = np.array(rig.aircraft(rig.t)[0]) - (0.0, 0.0, config.sync_offset_m)
+    hold = config.f_t_hold_ticks
+    tcp_at_start = rig.inputs.tcp_position_m
+    assert np.linalg.norm(tcp_at_start - sync_target) < 0.01
+    first_sync = rig.phases.index(Phase.SYNC)
+    assert rig.phases.index(Phase.CAPTURE) - first_sync >= rig.delay + hold
+
+
 def test_no_capture_without_room_to_decelerate():
     """Near T's y face and moving toward it at 0.5 m/s: the stop would end outside T, so F_t is
     0 however well the TCP tracks, and the capture never starts."""

@@ -246,7 +246,7 @@ class CatchStateMachine:
         self._ring_size = self._delay_ticks + 1
         self._ring = [[0.0, 0.0, 0.0, 0.0] for _ in range(self._ring_size)]
         self._ring_index = 0
-        self._ring_filled = 0
+        self._follow_ticks = 0       # consecutive ticks whose command followed the aircraft
         self._point = [0.0, 0.0, 0.0]
         self._target = [0.0, 0.0, 0.0]
         self._last_robot_fault: str | None = None
@@ -287,7 +287,7 @@ class CatchStateMachine:
         self.last_fault = None
         self._abort_request = None
         self._armed_yaw = float(inputs.tcp_yaw_rad)
-        self._ring_filled = 0
+        self._follow_ticks = 0
         self._start_waiting_from(inputs.tcp_position_m)
         self._enter(_ARMED, inputs.now_s)
         return None
@@ -650,8 +650,9 @@ class CatchStateMachine:
     # ---- F_t and the tracking error -----------------------------------------------------------
 
     def _update_f_t(self, inputs: CatchInputs) -> None:
-        """Tracking error against the target commanded one latency ago (or, outside SYNC and
-        CAPTURE, against the sync target of now), then F_t (success.py)."""
+        """Tracking error against the follow target commanded one latency ago (or, before the
+        TCP has followed for one latency, against the sync target of now: a TCP still on its
+        way from P_T0 has the error of where it is), then F_t (success.py)."""
         c = self.config
         p, v, a = inputs.catch_position_m, inputs.catch_velocity_mps, \
             inputs.catch_acceleration_mps2
@@ -664,7 +665,8 @@ class CatchStateMachine:
         yaw = float(inputs.yaw_rad)
         err = self.tracking_error_m
         phase = self.phase
-        if (phase == _SYNC or phase == _CAPTURE) and self._ring_filled >= self._ring_size:
+        if (phase == _SYNC or phase == _CAPTURE) and self._follow_ticks > self._delay_ticks:
+            # The target commanded one latency ago was already a follow target.
             ref = self._ring[(self._ring_index - self._delay_ticks) % self._ring_size]
             err[0], err[1], err[2] = tx - ref[0], ty - ref[1], tz - ref[2]
             self.yaw_error_rad = wrap_pi(tyaw - ref[3])
@@ -720,8 +722,11 @@ class CatchStateMachine:
         slot[0], slot[1], slot[2], slot[3] = tp.item(0), tp.item(1), tp.item(2), \
             cmd.target_yaw_rad
         self._ring_index = (self._ring_index + 1) % self._ring_size
-        if self._ring_filled < self._ring_size:
-            self._ring_filled += 1
+        phase = self.phase
+        if phase == _SYNC or phase == _CAPTURE:
+            self._follow_ticks += 1
+        else:
+            self._follow_ticks = 0
         return cmd
 
 
