@@ -216,21 +216,24 @@ def test_capture_starts_only_after_f_t_held_above_the_threshold():
 
 
 def test_capture_waits_until_the_tcp_has_caught_up_with_the_aircraft():
-    """Entering SYNC with the TCP 0.3 m away: the target commanded one latency ago (still the
-    waiting point) says nothing about following, so F_t measures the TCP against the sync
-    target of now and stays low until the TCP is there."""
+    """The TCP waits at P_T0 while the aircraft is outside T, then the aircraft appears inside
+    T 0.4 m away. The target commanded one latency ago (the waiting point, where the TCP is)
+    says nothing about following: F_t measures the TCP against the sync target of now and
+    stays low until the TCP is there."""
     config = Config().catch
-    rig = Rig(aircraft=hover(amplitude=(0.0, 0.0, 0.0)))
-    rig.inputs.tcp_position_m[:] = (0.6, 0.3, 1.45)
-    rig.sent.append(rig.inputs.tcp_position_m.copy())
-    assert rig.arm() is None
+    rig = armed_rig(aircraft=lambda t: ((1.2, 0.3, 1.6), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+    rig.run(300)                                    # waiting at P_T0, on target
+    assert set(rig.phases) == {Phase.ARMED}
+    inside = (0.6, -0.1, 1.6)
+    rig.aircraft = lambda t: (inside, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    rig.run_until(Phase.SYNC, 5)
+    first_sync = len(rig.phases) - 1
+    tcp_at_sync = rig.inputs.tcp_position_m.copy()
     rig.run_until(Phase.CAPTURE, 500)
-    sync_target = np.array(rig.aircraft(rig.t)[0]) - (0.0, 0.0, config.sync_offset_m)
-    hold = config.f_t_hold_ticks
-    tcp_at_start = rig.inputs.tcp_position_m
-    assert np.linalg.norm(tcp_at_start - sync_target) < 0.01
-    first_sync = rig.phases.index(Phase.SYNC)
-    assert rig.phases.index(Phase.CAPTURE) - first_sync >= rig.delay + hold
+    sync_target = np.array(inside) - (0.0, 0.0, config.sync_offset_m)
+    assert np.linalg.norm(tcp_at_sync - sync_target) > 0.3
+    assert np.linalg.norm(rig.inputs.tcp_position_m - sync_target) < 0.01
+    assert len(rig.phases) - 1 - first_sync >= rig.delay + config.f_t_hold_ticks
 
 
 def test_no_capture_without_room_to_decelerate():
