@@ -512,6 +512,10 @@ class CatchConfig:
     tolerance_yaw_rad: tuple[float, float] = setting(
         (-10 * _DEG, 10 * _DEG), "Δyaw tolerance (source paper: ±10 deg)", unit="rad",
         lo=-math.pi, hi=math.pi)
+    wall_decel_mps2: float = setting(
+        5.0, "SYNC/CAPTURE: near a face of T the target's outward velocity is limited so that "
+        "a stop at this deceleration ends inside T + task_space.margin_m", unit="m/s^2",
+        lo=0.1, hi=100.0)
     capture_clearance_m: float = setting(
         0.02, "F_t's room check wants the capture's targets this far inside the box whose "
         "leaving aborts the capture (the prediction over the rise is not exact)", unit="m",

@@ -148,8 +148,7 @@ def test_armed_enters_sync_when_the_aircraft_enters_t():
     rig.inputs.catch_position_cov[:] = np.eye(3) * 0.05 ** 2      # keep F_t low
     rig.run_until(Phase.SYNC)
     x_at_sync = rig.inputs.catch_position_m[0]
-    grow = 0.5 * Config().catch.task_space.margin_m     # targets may use half the margin
-    assert 0.9 + grow - 0.003 <= x_at_sync <= 0.9 + grow
+    assert 0.9 - 0.003 <= x_at_sync <= 0.9
 
 
 def test_an_aircraft_too_low_to_follow_with_the_sync_offset_is_waited_for():
@@ -172,6 +171,18 @@ def test_sync_follows_the_catch_point_below_with_feed_forward():
     np.testing.assert_allclose(target, np.array(p) - (0, 0, Config().catch.sync_offset_m))
     np.testing.assert_allclose(velocity, v)
     np.testing.assert_allclose(accel, a)
+
+
+def test_sync_near_a_face_limits_the_outward_velocity_to_a_stop_inside_t_plus_margin():
+    config = Config().catch
+    face = config.task_space.x_m[1]
+    rig = synced_rig(aircraft=lambda t: ((face - 0.01, 0.0, 1.6), (0.8, 0.3, 0.0),
+                                         (2.0, 0.0, 0.0)))
+    t, motion, gripper, target, velocity, accel, ff = rig.commands[-1]
+    d = face + config.task_space.margin_m - target[0]
+    assert velocity[0] == pytest.approx(math.sqrt(2 * config.wall_decel_mps2 * d))
+    assert velocity[0] < 0.8 and accel[0] == 0.0
+    assert velocity[1] == 0.3                       # far from the y faces: untouched
 
 
 def test_direct_method_passes_no_feed_forward():

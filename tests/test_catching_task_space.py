@@ -63,6 +63,21 @@ def test_entry_point_without_an_entry_is_the_clipped_closest_approach():
     assert out == pytest.approx([0.6, 0.1, 1.5])
 
 
+def test_limit_outward_keeps_a_stop_inside_t_plus_margin():
+    t = _space()                                   # x 0.3..0.9, margin 0.05
+    position, velocity, accel = [0.88, 0.0, 1.5], [1.0, -0.2, 0.0], [3.0, 1.0, 0.0]
+    t.limit_outward(position, velocity, accel, 5.0)
+    assert velocity[0] == pytest.approx(math.sqrt(2 * 5.0 * 0.07))
+    assert accel[0] == 0.0 and velocity[1] == -0.2 and accel[1] == 1.0
+    # Moving inward is never limited; beyond the grown face an outward velocity becomes 0.
+    position, velocity, accel = [0.96, 0.0, 1.5], [-1.0, 0.0, 0.0], [0.0, 0.0, 0.0]
+    t.limit_outward(position, velocity, accel, 5.0)
+    assert velocity[0] == -1.0
+    velocity[0] = 0.5
+    t.limit_outward(position, velocity, accel, 5.0)
+    assert velocity[0] == 0.0
+
+
 def test_room_to_decelerate_depends_on_speed_and_distance_to_the_face():
     config = Config().catch
     t = _space()

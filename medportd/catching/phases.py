@@ -7,7 +7,7 @@ frame [m]; the TCP target is what the motion stage should track (its target reac
 one `catch.robot_latency_s` later, which is why the catch inputs are predicted that far ahead).
 
 Transition table (first matching row wins; "armed" = ARMED, SYNC, CAPTURE, DECELERATE, HOLD;
-"in T": inside T grown by half of `catch.task_space.margin_m`, see task_space.py):
+"in T": the TCP target that goes with the aircraft inside T, see task_space.py):
 
 | from | condition | to | reason (abort_reason / last_fault) |
 |---|---|---|---|
@@ -42,8 +42,10 @@ What each phase commands (`CatchCommand`):
   `wait_position_m` while there is no fresh estimate; the target moves toward it at most at
   `wait_speed_mps` (from the TCP at arm), with zero target velocity (feed_forward False); yaw =
   the aircraft's (the gripper is pre-aligned) or the TCP's yaw at arm.
-- SYNC (phase 1): TRACK p_c = catch point - `sync_offset_m` z (clipped into T as above), target
-  velocity and acceleration = the aircraft's (feed-forward), yaw and yaw rate = the aircraft's.
+- SYNC (phase 1): TRACK p_c = catch point - `sync_offset_m` z (clipped into T), target
+  velocity and acceleration = the aircraft's (feed-forward; near a face of T the outward
+  velocity is limited so that a stop at `wall_decel_mps2` ends inside T + the task-space
+  margin, where the last check would refuse), yaw and yaw rate = the aircraft's.
 - CAPTURE (phase 2): as SYNC, but the vertical offset follows a quintic (jerk-limited) profile
   over `capture_rise_s` from the current offset to the grip height (aiming at the middle of
   the Δz tolerance; its velocity and acceleration are added to the aircraft's). The TCP arrives
@@ -238,7 +240,9 @@ class CatchStateMachine:
             (1.0 - c.gripper_contact_position) * c.gripper_closing_time_s
         self.contact_horizon_s = c.capture_rise_s + c.robot_latency_s + self.gripper_contact_s
         self.grip_aim_offset_m = c.grip_offset_m + self.success.z_aim   # TCP below catch point
-        self._clip_grow_m = 0.5 * task_space.margin_m
+        self._wall_decel = c.wall_decel_mps2
+        self._follow_velocity = [0.0, 0.0, 0.0]
+        self._follow_acceleration = [0.0, 0.0, 0.0]
         self._reason_tracking = f"tracking lost longer than {c.max_tracking_gap_s:g} s"
         self._reason_overrun = f"overrun streak of {c.max_overrun_streak} ticks"
         # Ring of the commanded targets (x, y, z, yaw), one per tick, for the tracking error.
@@ -371,11 +375,10 @@ class CatchStateMachine:
 
     def _target_in_t(self, inputs: CatchInputs, offset_m: float) -> bool:
         """Following the aircraft `offset_m` below its catch point keeps the TCP target in T
-        (grown by half of `catch.task_space.margin_m`, as every target): the SYNC target with
+        (the region `medportd taskspace` analysed for reach): the SYNC target with
         the sync offset, the CAPTURE target with the rise profile's offset of the moment."""
         p = inputs.catch_position_m
-        return self.task_space.contains(p.item(0), p.item(1), p.item(2) - offset_m,
-                                        self._clip_grow_m)
+        return self.task_space.contains(p.item(0), p.item(1), p.item(2) - offset_m)
 
     def _step_armed(self, inputs: CatchInputs) -> None:
         if self._tracking_fresh(inputs) and self._target_in_t(inputs, self.config.sync_offset_m):
@@ -439,19 +442,23 @@ class CatchStateMachine:
 
     def _command_follow(self, inputs: CatchInputs, offset: float, offset_rate: float,
                         offset_accel: float) -> None:
-        """TRACK the catch point less `offset` vertically, with the aircraft's motion."""
+        """TRACK the catch point less `offset` vertically, with the aircraft's motion: the
+        position clipped into T, the outward velocity near a face limited so that a stop at
+        `catch.wall_decel_mps2` ends inside T + `task_space.margin_m` (TaskSpace.limit_outward)."""
         cmd = self.command
         p, v, a = inputs.catch_position_m, inputs.catch_velocity_mps, \
             inputs.catch_acceleration_mps2
         t = self._target
-        self.task_space.clip_into(p.item(0), p.item(1), p.item(2) - offset, t,
-                                  -self._clip_grow_m)
+        self.task_space.clip_into(p.item(0), p.item(1), p.item(2) - offset, t, 0.0)
+        fv, fa = self._follow_velocity, self._follow_acceleration
+        fv[0], fv[1], fv[2] = v.item(0), v.item(1), v.item(2) - offset_rate
+        fa[0], fa[1], fa[2] = a.item(0), a.item(1), a.item(2) - offset_accel
+        self.task_space.limit_outward(t, fv, fa, self._wall_decel)
         cmd.motion = _TRACK
         cmd.feed_forward = self.feed_forward
         _set3(cmd.target_position_m, t[0], t[1], t[2])
-        _set3(cmd.target_velocity_mps, v.item(0), v.item(1), v.item(2) - offset_rate)
-        _set3(cmd.target_acceleration_mps2, a.item(0), a.item(1),
-              a.item(2) - offset_accel)
+        _set3(cmd.target_velocity_mps, fv[0], fv[1], fv[2])
+        _set3(cmd.target_acceleration_mps2, fa[0], fa[1], fa[2])
         cmd.target_yaw_rad = float(inputs.yaw_rad)
         cmd.target_yaw_rate_radps = float(inputs.yaw_rate_radps)
         self._offset_m = p.item(2) - t[2]
@@ -702,7 +709,7 @@ class CatchStateMachine:
         # contact inside T, and the stop from contact ending inside T, all with
         # `capture_clearance_m` to spare against the abort's box (the prediction is not exact).
         half_rise = 0.5 * rise * rise
-        grow = self._clip_grow_m - self.config.capture_clearance_m
+        grow = -self.config.capture_clearance_m
         room = self.task_space.contains(
             px + vx * rise + ax * half_rise, py + vy * rise + ay * half_rise,
             pz + vz * rise + az * half_rise - self.grip_aim_offset_m, grow) \

@@ -3,8 +3,9 @@
 T is an axis-aligned box in the station frame, analysed for the TCP (`medportd taskspace`), so
 the state machine asks whether the TCP target that goes with the aircraft is in T: the SYNC
 target (catch point less `catch.sync_offset_m`) to follow it, the CAPTURE target (less the rise
-profile's offset of the moment) to catch it; targets may use half of
-`catch.task_space.margin_m` beyond T (the last check accepts the whole margin).
+profile's offset of the moment) to catch it. Targets stay inside T (just outside, the IK can
+fail: the analysis covered T); `catch.task_space.margin_m` is the smoother's room beyond T
+(the last check refuses a setpoint outside T + margin), which `limit_outward` keeps it inside.
 
 P_T0 (source paper §2.2, phase 1: "the intersection of the task space boundary and the
 estimated trajectory of the aircraft") is computed by `entry_point`: the straight line of the
@@ -25,6 +26,8 @@ Everything is plain floats on preallocated lists; nothing allocates per call.
 """
 
 from __future__ import annotations
+
+import math
 
 from medportd.config import TaskSpaceConfig
 
@@ -94,6 +97,27 @@ class TaskSpace:
             t = 0.0 if t < 0.0 else (horizon_s if t > horizon_s else t)
         self.clip_into(px + vx * t, py + vy * t, pz + vz * t, out, inset_m)
         return False
+
+    def limit_outward(self, position, velocity, acceleration, decel_mps2: float) -> None:
+        """Near a face, limit the velocity toward it (in place, lists of 3) so that a stop at
+        `decel_mps2` ends inside T + `margin_m`: |v_out| <= sqrt(2 decel d), d the distance
+        from `position` to the grown face; a limited axis also loses its outward acceleration.
+        """
+        lo, hi, m = self.lower_m, self.upper_m, self.margin_m
+        for axis in range(3):
+            v = velocity[axis]
+            if v > 0.0:
+                d = hi[axis] + m - position[axis]
+            elif v < 0.0:
+                d = position[axis] - lo[axis] + m
+            else:
+                continue
+            limit = math.sqrt(2.0 * decel_mps2 * d) if d > 0.0 else 0.0
+            if abs(v) > limit:
+                velocity[axis] = limit if v > 0.0 else -limit
+                a = acceleration[axis]
+                if (a > 0.0) == (v > 0.0) and a != 0.0:
+                    acceleration[axis] = 0.0
 
     def room_to_decelerate(self, stop, px: float, py: float, pz: float, vx: float, vy: float,
                            vz: float, ax: float, ay: float, az: float, yaw_rad: float,
