@@ -91,7 +91,10 @@ class IncrementClamp:
             self.out_rad[a] = self.pos_p[a] / self._ppr[a]
 
     def hold(self) -> list:
-        """The setpoint that brakes as hard as allowed toward standing still."""
+        """The setpoint that brakes as hard as allowed (ACC_MAX, not jerk-limited) toward
+        standing still: what the wire gets when the caller hands nothing usable. Not a planned
+        stop -- the daemon's stops come from `motion.brake.JerkLimitedBrake`, and the validator
+        upstream never hands the clamp a non-finite value."""
         return self.next(None)
 
     def next(self, q_rad) -> list:
