@@ -17,6 +17,7 @@ from medportd.devices import gripper_codec
 from medportd.devices.imu import ImuReader
 from medportd.devices.qtm import QtmClient
 from medportd.hc10 import CYCLE_S, PULSES_PER_RAD
+from medportd.rt.clock import VirtualClock
 from medportd.sim.gripper import GripperSim
 from medportd.sim.imu_modem import ImuModem
 from medportd.sim.qtm_server import QtmServer
@@ -177,9 +178,8 @@ def test_qtm_frames_leave_after_the_latency_with_qtms_own_clock():
     config = Config()
     cfg = config.sim.qtm
     server = QtmServer.from_config(cfg, port=0, realtime=False, seed=2).start()
-    clock = [1_000_000_000]
     client = QtmClient(dataclasses.replace(config.devices.qtm, host="127.0.0.1",
-                                           port=server.port), clock_ns=lambda: clock[0])
+                                           port=server.port), clock=VirtualClock(10**9))
     try:
         client.open()
         for _ in range(500):

@@ -28,6 +28,7 @@ from medportd.devices.imu import ImuReader
 from medportd.devices.qtm import QtmClient
 from medportd.estimation.filter import TwoStageFilter
 from medportd.estimation.sample_age import SampleAge
+from medportd.rt.clock import VirtualClock
 from medportd.sim.imu_modem import ImuModem
 from medportd.sim.qtm_server import QtmServer
 
@@ -51,15 +52,14 @@ class SensorLockstep:
         self.server = QtmServer.from_config(config.sim.qtm, truth, port=0, realtime=False,
                                             seed=seed)
         self.modem = ImuModem.from_config(config.sim.imu, truth, realtime=False, seed=seed)
-        self.now_ns = HOST_EPOCH_NS
+        self.clock = VirtualClock(HOST_EPOCH_NS)       # the clients' (the loop's) clock
         self.k = 0
         self.server.start()
         self.modem.start()
-        clock = self._clock
         self.qtm = QtmClient(dataclasses.replace(config.devices.qtm, host="127.0.0.1",
-                                                 port=self.server.port), clock_ns=clock)
+                                                 port=self.server.port), clock=self.clock)
         self.imu = ImuReader(dataclasses.replace(config.devices.imu, port=self.modem.url),
-                             clock_ns=clock)
+                             clock=self.clock)
         self._waiting = array.array("i", [0])
         try:
             self.qtm.open()
@@ -71,12 +71,13 @@ class SensorLockstep:
             self.close()
             raise
 
-    def _clock(self) -> int:
-        return self.now_ns
+    @property
+    def now_ns(self) -> int:
+        return self.clock.now_ns()
 
     def tick(self) -> SensorTick:
         self.k += 1
-        self.now_ns = HOST_EPOCH_NS + self.k * self.period_ns
+        self.clock.advance_to(HOST_EPOCH_NS + self.k * self.period_ns)
         t_s = self.k * self.period_ns / 1e9
         self.server.step_to(t_s)
         self.modem.step_to(t_s)
