@@ -253,3 +253,17 @@ def test_gripper_step_to_sends_feedback_at_its_own_rate_and_moves_the_jaws_conti
     finally:
         sim.close()
         sim.close()
+
+
+def test_qtm_timestamps_run_on_qtms_clock_with_its_offset_and_drift():
+    server = QtmServer(port=0, realtime=False, clock_offset_s=3.0, clock_drift_ppm=100.0,
+                       latency_s=0.006).start()
+    try:
+        server.step_to(10.0)
+        last = server.history[-1]
+        assert last.frame == 2500
+        assert last.timestamp_us == round((3.0 + 10.0 * (1 + 100e-6)) * 1e6)   # 1 ms fast
+    finally:
+        server.close()
+    with pytest.raises(ValueError):
+        QtmServer(port=0, realtime=False, latency_s=-0.001)
