@@ -203,8 +203,6 @@ station:
   jerk_time_constant_s: 0.02    # low-pass of the jerk estimate for the constant-jerk prediction (0: none) [s]
   qtm_min_rate_hz: 100.0        # QTM frames slower than this over 0.5 s, or No-More-Data: "QTM not measuring" [Hz]
   stall_streak_ticks: 5         # consecutive RUN_STALL states that count as a robot link fault
-  robot_restart_wait_s: 1.0     # wait after the robot link failed/closed before starting RT mode again [s]
-  gripper_reopen_interval_s: 1.0  # pause between attempts to reopen a lost gripper port [s]
 
 # ---- simulated station --------------------------------------------------------------------
 sim:

@@ -604,13 +604,6 @@ class StationConfig:
         "measuring'", unit="Hz", lo=0.0, hi=2000.0)
     stall_streak_ticks: int = setting(
         5, "consecutive RUN_STALL states that count as a robot link fault", lo=1, hi=10000)
-    robot_restart_wait_s: float = setting(
-        1.0, "after the robot link failed or was closed, wait this long before starting RT "
-        "mode again (the controller must have seen the old connection close)", unit="s",
-        lo=0.0, hi=600.0)
-    gripper_reopen_interval_s: float = setting(
-        1.0, "pause between attempts to reopen a lost gripper port", unit="s", lo=0.01,
-        hi=600.0)
 
 
 # ---- simulated station ----------------------------------------------------------------------

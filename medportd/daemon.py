@@ -129,7 +129,7 @@ def _refuse_packaged_config(args) -> None:
 def effective_config_yaml(config) -> str:
     """The effective config as YAML, one key per line, in the config's own order."""
     return yaml.safe_dump(config_as_dict(config), sort_keys=False, default_flow_style=None,
-                          width=100)
+                          width=90)
 
 
 def run(args, config) -> int:

@@ -53,27 +53,23 @@ import os
 
 import numpy as np
 
-from medportd import _device_adapters as adapters
+from medportd.catching.phases import (CatchInputs, CatchStateMachine, GripperRequest,
+                                      MotionRequest, Phase)
 from medportd.devices.base import DeviceHealth
 from medportd.devices.control import ControlServer
-from medportd.devices.yrc import YrcHealth
+from medportd.devices.gripper import GripperClient
+from medportd.devices.imu import ImuReader
+from medportd.devices.qtm import QtmClient
+from medportd.devices.yrc import RESPOND_RING, CommandStatus, YrcClient, YrcHealth
 from medportd.estimation.catch_point import CatchPointPredictor
 from medportd.estimation.filter import HealthFlag, TwoStageFilter
+from medportd.estimation.sample_age import SampleAge
 from medportd.flight_dumps import FlightDumps
 from medportd.motion.ik import IkStatus
 from medportd.motion.limits import ValidationStatus
 from medportd.motion.model import yaw_of
 from medportd.motion.stage import MotionStage, MotionStatus
 from medportd.rt.recorder import Field
-
-try:                                   # engineer "catching"'s module, once it is on main
-    from medportd.catching.phases import (CatchInputs, CatchStateMachine, GripperRequest,
-                                          MotionRequest, Phase)
-    _INTERIM_CATCHING = False
-except ImportError:                    # until then: the interface with a minimal behaviour
-    from medportd._catching_interim import (CatchInputs, CatchStateMachine, GripperRequest,
-                                            MotionRequest, Phase)
-    _INTERIM_CATCHING = True
 
 log = logging.getLogger("medportd")
 
@@ -118,11 +114,15 @@ _IK_NEAR = IkStatus.NEAR_SINGULAR
 _VALID_OK = ValidationStatus.OK
 _NAN = math.nan
 _YRC_STALL = YrcHealth.STALL
+_SENT = CommandStatus.SENT
+_RESPOND_MASK = RESPOND_RING - 1
 _ROBOT_FAULT_TEXT = {
     YrcHealth.LINK_LOST: "robot link lost",
     YrcHealth.RUN_OUT: "robot link RUN_OUT (commands missed, controller braked)",
     YrcHealth.CONTROLLER_CODE: "robot controller error code",
     YrcHealth.FEEDBACK_NOT_FOLLOWING: "robot DEMO_MODE (feedback not following)",
+    YrcHealth.RESTARTING: "robot link down (restarting RT mode)",
+    YrcHealth.STOPPED: "robot link stopped",
 }
 _QTM_STALE = int(HealthFlag.QTM_STALE)
 _IMU_STALE = int(HealthFlag.IMU_STALE)
@@ -130,16 +130,36 @@ _POSITION_UNCERTAIN = int(HealthFlag.POSITION_UNCERTAIN)
 
 
 def build_devices(config, clock) -> dict:
-    """name -> Device for every device of config.devices (not opened)."""
-    st = config.station
+    """name -> Device for every device of config.devices (not opened), on `clock`."""
+    d = config.devices
     return {
-        "qtm": adapters.QtmDevice(config, clock, fresh_s=config.filter.qtm_stale_s,
-                                  min_rate_hz=st.qtm_min_rate_hz),
-        "imu": adapters.ImuDevice(config, clock, fresh_s=config.filter.imu_stale_s),
-        "robot": adapters.RobotDevice(config, clock, restart_wait_s=st.robot_restart_wait_s),
-        "gripper": adapters.GripperDevice(config, clock,
-                                          reopen_interval_s=st.gripper_reopen_interval_s),
+        "qtm": QtmClient(d.qtm, clock),
+        "imu": ImuReader(d.imu, clock),
+        "robot": YrcClient(d.yrc, config.robot, clock),
+        "gripper": GripperClient(d.gripper, clock),
     }
+
+
+class FrameRateWatch:
+    """QTM's effective frame rate over windows of `window_s` (it drops when markers crowd the
+    volume): `measuring` is False below `min_rate_hz`. Updated outside the timed phases."""
+
+    def __init__(self, min_rate_hz: float, window_s: float = 0.5):
+        self.min_rate_hz = float(min_rate_hz)
+        self.window_ns = int(window_s * 1e9)
+        self.rate_hz = math.nan
+        self.measuring = False
+        self._start_ns = 0
+        self._frames = 0
+
+    def update(self, frames: int, now_ns: int) -> None:
+        if now_ns - self._start_ns < self.window_ns:
+            return
+        if self._start_ns:
+            self.rate_hz = (frames - self._frames) / ((now_ns - self._start_ns) * 1e-9)
+            self.measuring = self.rate_hz >= self.min_rate_hz
+        self._start_ns = now_ns
+        self._frames = frames
 
 
 def controller_not_ready(status) -> str | None:
@@ -188,7 +208,12 @@ class Station:
         self.predictor = CatchPointPredictor(config.frames.station_from_world,
                                              config.catch.catch_point_body_m,
                                              period_s, config.station.jerk_time_constant_s)
-        self.catch = _build_catch(config)
+        self.catch = _build_catch(config, method)
+        self.qtm_rate = FrameRateWatch(config.station.qtm_min_rate_hz)
+        self.qtm_age = SampleAge(config.devices.qtm.latency_s)
+        self.imu_age = SampleAge(config.devices.imu.latency_s)
+        self.qtm_age_s = 0.0
+        self.imu_age_s = 0.0
         self.inputs = CatchInputs()
         self.inputs.not_ready = "starting"
         if devices is None:
@@ -212,6 +237,10 @@ class Station:
         self._robot_state = None
         self._gripper_fb = None
         self._qtm_arg = None
+        self._last_tracked_ns = 0
+        self._body_unseen = ("QTM does not see the body " + repr(config.devices.qtm.body)
+                             + " (untracked frames: markers hidden or out of the volume)")
+        self._tracked_fresh_ns = int(config.filter.qtm_stale_s * 1e9)
         self._qtm_arg_of = None
         self._imu_arg = None
         self._imu_arg_of = None
@@ -285,7 +314,11 @@ class Station:
             if qtm.last_sample_ns:
                 rec_i[Field.qtm_age_ns] = now - qtm.last_sample_ns
             if pose is not None:
-                rec_i[Field.qtm_fresh] = 1 if pose.tracked else 2
+                if pose.tracked:
+                    rec_i[Field.qtm_fresh] = 1
+                    self._last_tracked_ns = now
+                else:
+                    rec_i[Field.qtm_fresh] = 2
         if imu is not None:
             self._imu_sample = sample = imu.poll()
             if imu.last_sample_ns:
@@ -316,6 +349,7 @@ class Station:
                 self._qtm_arg = (pose.position_m, pose.rotation)
                 self._qtm_arg_of = pose
             qtm_arg = self._qtm_arg
+            self.qtm_age_s = self.qtm_age.age_s(pose.timestamp_us, pose.rx_ns, now)
             rec_f[Field.qtm_position_m:Field.qtm_position_m + 3] = pose.position_m
         sample = self._imu_sample
         imu_arg = None
@@ -324,11 +358,12 @@ class Station:
                 self._imu_arg = (sample.gyro_radps, sample.accel_mps2)
                 self._imu_arg_of = sample
             imu_arg = self._imu_arg
+            self.imu_age_s = self.imu_age.age_s(sample.timestamp_us, sample.rx_ns, now)
             rec_f[Field.imu_gyro_radps:Field.imu_gyro_radps + 3] = sample.gyro_radps
             rec_f[Field.imu_accel_mps2:Field.imu_accel_mps2 + 3] = sample.accel_mps2
         filt = self.filter
         if self.devices_enabled:
-            filt.tick(now_s, qtm_arg, imu_arg)
+            filt.tick(now_s, qtm_arg, imu_arg, self.qtm_age_s, self.imu_age_s)
         predictor = self.predictor
         valid = predictor.update(filt, self._horizon_s, jerk_on=True) \
             if self.devices_enabled else False
@@ -383,7 +418,7 @@ class Station:
         health = filt.health
         inputs.tracking_age_s = health.qtm_position_age_s
         qtm = self._qtm
-        inputs.qtm_measuring = qtm is not None and qtm.measuring
+        inputs.qtm_measuring = qtm is not None and qtm.measuring and self.qtm_rate.measuring
         self._device_faults(inputs)
         inputs.not_ready = self.not_ready_reason = self._not_ready(inputs, valid)
         motion = self.motion
@@ -418,20 +453,17 @@ class Station:
         if cmd.gripper != _G_NONE:
             self._gripper_request = cmd.gripper
 
-        # ---- tracking error: TCP vs where the target is now (the target's offset from the
-        # predicted catch point, applied to the current catch point)
+        # ---- tracking error (the state machine's: the TCP feedback minus the target it was
+        # commanded one robot latency ago), while following the aircraft
         err = self.tracking_error_m
-        if valid and (phase == _SYNC or phase == _CAPTURE) and state is not None:
-            tgt, pred, cur, tcp = cmd.target_position_m, predictor.position_m, \
-                predictor.current_position_m, self.tcp_position_m
-            sq = 0.0
-            for i in range(3):
-                e = float(tcp[i]) - (float(tgt[i]) - float(pred[i]) + float(cur[i]))
-                err[i] = e
-                sq += e * e
-            self.tracking_error_mm = 1e3 * math.sqrt(sq)
+        if phase == _SYNC or phase == _CAPTURE:
+            e0, e1, e2 = catch.tracking_error_m
+            err[0] = e0
+            err[1] = e1
+            err[2] = e2
+            self.tracking_error_mm = 1e3 * math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
             rec_f[Field.tracking_error_m:Field.tracking_error_m + 3] = err
-        elif phase != _SYNC and phase != _CAPTURE:
+        else:
             err[:] = _NAN
             self.tracking_error_mm = _NAN
         rec_i[Field.phase] = phase
@@ -449,10 +481,9 @@ class Station:
         if self._engaged:
             return True
         robot = self._robot
-        client = robot.client if robot is not None else None
-        if client is None or not client.streaming or client.latest is None:
+        if robot is None or not robot.streaming or robot.latest is None:
             return False
-        self.motion.reset(client.guard.out_rad)
+        self.motion.reset(robot.guard.out_rad)
         self._engaged = True
         return True
 
@@ -460,26 +491,21 @@ class Station:
         robot = self._robot
         fault = None
         if robot is not None:
-            client = robot.client
-            if client is None:
-                fault = "robot link down"
+            h = robot.health()
+            link = robot.link_health
+            if h == _FAULT_H or h == _DOWN:
+                fault = _ROBOT_FAULT_TEXT.get(robot.fault if robot.fault is not None else link,
+                                              "robot link down")
+            if link == _YRC_STALL:
+                self._stall_streak += 1
+                if self._stall_streak >= self._stall_limit and fault is None:
+                    fault = "robot link stall streak"
             else:
-                h = robot.health()
-                if h == _FAULT_H or h == _DOWN:
-                    fault = "robot link fault"
-                    detail = client.fault
-                    if detail is not None:
-                        fault = _ROBOT_FAULT_TEXT.get(detail, fault)
-                if client.health == _YRC_STALL:
-                    self._stall_streak += 1
-                    if self._stall_streak >= self._stall_limit and fault is None:
-                        fault = "robot link stall streak"
-                else:
-                    self._stall_streak = 0
-                status = client.robot_status
-                if fault is None and status is not None and client.streaming and \
-                        (not status.motion_possible or status.e_stopped):
-                    fault = "protective stop" if not status.e_stopped else "E-stop"
+                self._stall_streak = 0
+            status = robot.robot_status
+            if fault is None and status is not None and robot.streaming and \
+                    (not status.motion_possible or status.e_stopped):
+                fault = "protective stop" if not status.e_stopped else "E-stop"
         inputs.robot_fault = fault
         gripper = self._gripper
         gfault = None
@@ -490,7 +516,7 @@ class Station:
                 gfault = "gripper fault"
             elif h == _DOWN:
                 gfault = "gripper link lost"
-            fb = gripper.latest
+            fb = gripper.latest if gripper.last_sample_ns else None
         inputs.gripper_fault = gfault
         if fb is not None:
             inputs.gripper_holding = fb.holding
@@ -504,18 +530,23 @@ class Station:
         if not self.devices_enabled:
             return "--no-devices runs the bare loop; there is nothing to command"
         robot = self._robot
-        if robot is not None and robot.client is not None:
-            reason = controller_not_ready(robot.client.robot_status)
+        if robot is not None and robot.streaming:
+            reason = controller_not_ready(robot.robot_status)
             if reason is not None:
                 return reason
         for device in self._device_list:
             h = device.health()
             if h != _OK:
                 return device.name + " " + h.name.lower() + ": " + device.health_detail()
+        rate = self.qtm_rate
         qtm = self._qtm
-        if qtm is not None and not qtm.measuring:
-            return qtm.health_detail() if qtm.frame_rate_hz == qtm.frame_rate_hz \
-                else "QTM frame rate not measured yet"
+        if qtm is not None and not rate.measuring:
+            return ("QTM frame rate not measured yet" if rate.rate_hz != rate.rate_hz else
+                    "QTM not measuring (" + format(rate.rate_hz, ".0f") + " Hz < "
+                    + format(rate.min_rate_hz, "g") + " Hz)")
+        if qtm is not None and self.loop is not None and \
+                self.loop.wake_ns - self._last_tracked_ns > self._tracked_fresh_ns:
+            return self._body_unseen
         if not valid:
             return "filter not initialised (no QTM pose fused yet)"
         flags = self.filter.health.flags
@@ -537,21 +568,19 @@ class Station:
         rec_i[Field.state] = self.state
         robot = self._robot
         self.respond_ns = -1
+        if robot is not None and self._robot_state is not None:
+            # the state this tick read gets its one answer
+            if self._commanding:
+                sent = robot.command(self.motion.q_setpoint)
+                rec_i[Field.setpoint_status] = self.motion.validation_status
+            else:
+                sent = robot.command(robot.guard.out_rad)   # hold: streaming, nothing moves
+            if sent == _SENT:
+                rec_f[Field.q_setpoint_rad:Field.q_setpoint_rad + 6] = robot.guard.out_rad
+                self.respond_ns = int(robot.respond_ns[(robot.respond_count - 1)
+                                                       & _RESPOND_MASK])
+                rec_i[Field.respond_ns] = self.respond_ns
         if robot is not None:
-            client = robot.client
-            if client is not None and client._unanswered:
-                if self._commanding:
-                    q = self.motion.q_setpoint
-                    client.command(q)
-                    rec_i[Field.setpoint_status] = self.motion.validation_status
-                else:
-                    q = client.guard.out_rad
-                    client.command(q)    # hold: the link keeps streaming, nothing moves
-                rec_f[Field.q_setpoint_rad:Field.q_setpoint_rad + 6] = client.guard.out_rad
-                if client.respond_count:
-                    self.respond_ns = int(client.respond_ns[(client.respond_count - 1)
-                                                            & 0xFFFF])
-                    rec_i[Field.respond_ns] = self.respond_ns
             state = self._robot_state
             if state is not None:
                 rec_f[Field.q_feedback_rad:Field.q_feedback_rad + 6] = state.pos_fb_rad
@@ -581,6 +610,12 @@ class Station:
     def after_tick(self, loop) -> None:
         """Outside the timed phases: device maintenance, the wake set, the operator log."""
         now = self.clock.now_ns()
+        qtm = self._qtm
+        if qtm is not None:
+            self.qtm_rate.update(qtm.counters.frames, now)
+        robot = self._robot
+        if robot is not None and robot.streaming:
+            robot.poll_status()          # ROBOT_STATUS, pushed on change (non-blocking)
         health = self._health
         for device in self._device_list:
             device.maintain(now)
@@ -654,8 +689,12 @@ class Station:
             reason = "refused: --no-devices runs the bare loop; there is nothing to command"
         else:
             reason = self.catch.arm(self.inputs)
+            if reason is not None:
+                reason = "refused: " + reason
         if reason is None:
             self._event(Event.ARMED, now, "")
+            if self.catch.phase is not self._phase:
+                self._phase_changed(self.catch.phase, now)
         else:
             self._event(Event.ARM_REFUSED, now, reason)
         return reason
@@ -715,9 +754,9 @@ class Station:
                 "last_error": device.last_error,
             }
         if self._qtm is not None:
-            rate = self._qtm.frame_rate_hz
+            rate = self.qtm_rate.rate_hz
             devices["qtm"]["frame_rate_hz"] = rate if rate == rate else None
-            devices["qtm"]["measuring"] = self._qtm.measuring
+            devices["qtm"]["measuring"] = self._qtm.measuring and self.qtm_rate.measuring
         last_fault = catch.last_fault
         err = self.tracking_error_mm
         f_t = catch.f_t
@@ -752,5 +791,6 @@ class Station:
         }
 
 
-def _build_catch(config):
-    return CatchStateMachine(config.catch, None)
+def _build_catch(config, method: str):
+    return CatchStateMachine(config.catch, None, period_s=1.0 / config.loop.rate_hz,
+                             feed_forward=method == "predictive")

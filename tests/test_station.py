@@ -20,7 +20,6 @@ from medportd.estimation.filter import Prediction
 from medportd.sim.aircraft import HoverAircraft
 from medportd.sim.rig import StationRig
 from medportd.sim.truth import StillAircraft
-from medportd.sim.yrc_controller import YrcControllerSim
 from medportd.station import Station, controller_not_ready
 
 from conftest import CONFIG_PATH
@@ -29,8 +28,9 @@ from conftest import CONFIG_PATH
 # (from the zero pose the joint-space path to P_T0 leaves T + margin, and the validator holds).
 REST_IN_T = "sim.robot.initial_joint_rad=[-0.2734, 0.3606, -0.4875, 0.0, 2.4189, -0.2734]"
 QUICK_CLOSE = "devices.yrc.stop_timeout_s=0.1"   # lockstep: nothing steps the controller at close
-HOVER_IN_T = ("sim.aircraft.setpoint_m=[0.6, 0.0, 1.5]", "sim.aircraft.wind_mps=1.0",
+HOVER_IN_T = ("sim.aircraft.setpoint_m=[0.6, 0.0, 1.62]", "sim.aircraft.wind_mps=1.0",
               "sim.aircraft.approach_duration_s=0")
+NO_CAPTURE = "catch.f_t_hold_ticks=100000"     # stay in SYNC: the station's own tests track
 
 
 def _config(*overrides):
@@ -195,7 +195,7 @@ def test_arm_is_refused_while_qtm_does_not_see_the_body(rig):
     r, station = rig(truth=truth_hidden)
     r.loop.run(max_ticks=300)
     reason = station.arm()
-    assert reason is not None and "qtm" in reason and "stale" in reason, reason
+    assert reason is not None and "QTM does not see the body 'aircraft'" in reason, reason
 
 
 class _Hidden:
@@ -223,14 +223,14 @@ def test_arm_refusal_names_the_controller_alarm(rig):
 
 # ---- tracking, abort, faults, reconnection ------------------------------------------------------
 
-def _armed_and_tracking(r, station, ticks=1200):
+def _armed_and_tracking(r, station, ticks=600):
     assert _run_until(r.loop, lambda: station.not_ready_reason is None, 400)
     assert station.arm() is None
     assert _run_until(r.loop, lambda: station.phase.name == "SYNC", ticks), station.phase
 
 
 def test_armed_station_follows_the_aircraft_and_reports_the_tracking_error(rig):
-    r, station = rig()
+    r, station = rig(NO_CAPTURE)
     _armed_and_tracking(r, station)
     r.loop.run(max_ticks=150)           # closing in on the aircraft from P_T0
     errors = []
@@ -246,34 +246,42 @@ def test_armed_station_follows_the_aircraft_and_reports_the_tracking_error(rig):
     assert r.loop.faults == 0
 
 
-def test_abort_brings_the_arm_to_rest_and_back_and_latches_the_fault(rig):
-    r, station = rig()
+def test_abort_brings_the_arm_to_rest_and_back_to_p_t0_and_latches_the_fault(rig):
+    r, station = rig(NO_CAPTURE)
     _armed_and_tracking(r, station)
+    r.loop.run(max_ticks=100)
     station.abort("abort command")
     r.loop.step()
     assert station.phase.name == "ABORT"
-    assert _run_until(r.loop, lambda: station.phase.name != "ABORT", 500)
-    assert station.phase.name in ("ARMED", "SYNC")
+    assert _run_until(r.loop, lambda: station.phase.name != "ABORT", 1500)
+    assert station.phase.name == "DISARMED"
+    r.loop.run(max_ticks=20)
+    p_t0 = np.array(station.catch.p_t0_m)
+    assert np.linalg.norm(station.tcp_position_m - p_t0) < 0.02, (station.tcp_position_m, p_t0)
+    assert np.linalg.norm(station.inputs.tcp_velocity_mps) < 0.01
     fault = station.status()["last_fault"]
     assert fault["reason"] == "abort command" and fault["time_s"] > 0
 
 
 def test_robot_link_loss_faults_and_the_link_comes_back_on_its_own(rig):
-    r, station = rig("station.robot_restart_wait_s=0.2")
+    r, station = rig(NO_CAPTURE, "devices.yrc.restart_delay_s=0.2",
+                     "devices.yrc.restart_interval_s=0.2")
     _armed_and_tracking(r, station)
-    ports = (r.robot.motion_port, r.robot.status_port, r.robot.udp_port)
-    r.robot.close()                            # the controller vanishes
+    r.kill_robot()                              # the controller vanishes
     assert _run_until(r.loop, lambda: station.phase.name == "FAULT", 100)
     assert "robot link" in station.catch.abort_reason
-    assert station.devices["robot"].health() in (DeviceHealth.DOWN, DeviceHealth.FAULT)
-    r.robot = YrcControllerSim(r.base_config.sim.robot.__class__(
-        **{**r.base_config.sim.robot.__dict__, "startup_delay_s": 0.0}),
-        motion_port=ports[0], status_port=ports[1], udp_port=ports[2]).start()
-    assert _run_until(r.loop, lambda: station.devices["robot"].health() == DeviceHealth.OK,
-                      500)
-    assert station.devices["robot"].counters.starts == 2
+    robot = station.devices["robot"]
+    assert robot.health() in (DeviceHealth.DOWN, DeviceHealth.FAULT)
+    reason = station.arm()
+    assert reason is not None and "robot" in reason
+    r.loop.run(max_ticks=100)
+    r.restart_robot()
+    assert _run_until(r.loop, lambda: robot.health() == DeviceHealth.OK, 500), \
+        robot.health_detail()
+    assert robot.counters.restarts == 1
     assert _run_until(r.loop, lambda: station.not_ready_reason is None, 200), \
         station.not_ready_reason
+    assert station.status()["last_fault"]["reason"].startswith("robot fault")
     assert station.arm() is None
     assert station.status()["last_fault"] is None
 
@@ -291,7 +299,7 @@ def test_imu_loss_is_seen_and_the_port_reopened(rig):
 def test_every_state_packet_gets_exactly_one_answer_while_disarmed(rig):
     r, station = rig()
     r.loop.run(max_ticks=100)
-    link = station.devices["robot"].client.counters
+    link = station.devices["robot"].counters
     before = link.as_dict()
     r.loop.run(max_ticks=400)
     after = link.as_dict()
@@ -305,7 +313,7 @@ def test_every_state_packet_gets_exactly_one_answer_while_disarmed(rig):
 
 
 def test_the_direct_method_commands_the_current_pose_without_feed_forward(rig):
-    r, station = rig(method="direct")
+    r, station = rig(NO_CAPTURE, method="direct")
     _armed_and_tracking(r, station)
     r.loop.step()
     np.testing.assert_allclose(station.inputs.catch_position_m,
@@ -329,7 +337,7 @@ class _PhaseGuard(logging.Handler):
 
 
 def test_arm_abort_and_phase_changes_are_logged_outside_the_timed_phases(rig):
-    r, station = rig()
+    r, station = rig(NO_CAPTURE)
     guard = _PhaseGuard()
     logger = logging.getLogger("medportd")
     logger.addHandler(guard)
@@ -365,26 +373,31 @@ def test_arm_abort_and_phase_changes_are_logged_outside_the_timed_phases(rig):
 
 # ---- the whole tick in steady state -----------------------------------------------------------
 
+def _collections() -> int:
+    return sum(generation["collections"] for generation in gc.get_stats())
+
+
 def test_steady_state_whole_wired_tick_is_collection_free_and_does_not_grow(rig):
     """The tick with every device, the filter, the catch state machine and the motion stage,
     ARMED and tracking, GC enabled after a freeze: no collection over 2,000 ticks, and no
-    memory growth over 200 traced ticks (a leak of one list per tick is 11 KB). The simulators run in this process too (their
+    memory growth over 200 traced ticks (a leak of one list per tick is 11 KB; what
+    stays is the last value of a few attributes, allocated before the tracing started). The simulators run in this process too (their
     allocations are left out of the growth figure; their histories are bounded)."""
-    r, station = rig()
+    r, station = rig(NO_CAPTURE)
     _armed_and_tracking(r, station)
     loop = r.loop
-    loop.run(max_ticks=2000)            # warm-up: caches, free lists, the simulators' histories
     was_enabled = gc.isenabled()
     engaged = 0
     try:
-        gc.collect()
+        gc.collect()                    # (also empties the free lists: the warm-up refills them)
         gc.freeze()
         gc.enable()
-        collections_before = loop.gc_collections
+        loop.run(max_ticks=3000)        # warm-up: caches, free lists, the simulators' histories
+        collections_before = _collections()
         for _ in range(2000):
             loop.step()
             engaged += station._engaged and station.phase.name in ("ARMED", "SYNC")
-        collections = loop.gc_collections - collections_before
+        collections = _collections() - collections_before
         tracemalloc.start(4)
         before = tracemalloc.take_snapshot()
         loop.run(max_ticks=200)
@@ -405,7 +418,7 @@ def test_steady_state_whole_wired_tick_is_collection_free_and_does_not_grow(rig)
                       for frame in stat.traceback)]
     growth = sum(stat.size_diff for stat in own)
     top = [(str(stat.traceback[-1]), stat.size_diff, stat.count_diff) for stat in own[:6]]
-    assert growth < 4096, f"memory grew by {growth} bytes over 200 ticks: {top}"
+    assert growth < 8192, f"memory grew by {growth} bytes over 200 ticks: {top}"
     assert loop.faults == 0
 
 

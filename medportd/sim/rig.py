@@ -25,7 +25,6 @@ import os
 import tempfile
 
 from medportd.config import parse_config
-from medportd.hc10 import CYCLE_S
 from medportd.loop import TickLoop
 from medportd.rt.clock import VirtualClock
 from medportd.rt.recorder import Recorder
@@ -35,7 +34,6 @@ from medportd.sim.qtm_server import QtmServer
 from medportd.sim.yrc_controller import YrcControllerSim
 
 START_NS = 1_000_000_000          # a virtual clock at 0 would read as "no sample yet"
-CYCLE_NS = int(round(CYCLE_S * 1e9))
 
 
 class StationRig:
@@ -49,8 +47,6 @@ class StationRig:
         self.config = None
         self.loop = None
         self.recorder = None
-        self._next_cycle_ns = START_NS
-        self._last_ns = START_NS
 
     # ---- lifecycle --------------------------------------------------------------------------
 
@@ -92,6 +88,19 @@ class StationRig:
         station.loop = self.loop
         return station
 
+    def kill_robot(self) -> None:
+        """The controller vanishes (its sockets close, no more states)."""
+        self.robot.close()
+
+    def restart_robot(self) -> None:
+        """A new controller on the same ports, its clock at the rig's time."""
+        ports = self.robot.motion_port, self.robot.status_port, self.robot.udp_port
+        robot_cfg = dataclasses.replace(self.base_config.sim.robot, startup_delay_s=0.0)
+        robot = YrcControllerSim(robot_cfg, seed=self.seed, motion_port=ports[0],
+                                 status_port=ports[1], udp_port=ports[2])
+        robot.sim_time_s = (self.clock.now_ns() - START_NS) * 1e-9
+        self.robot = robot.start()
+
     def close(self) -> None:
         for sim, stop in ((self.qtm, "stop"), (self.imu, "stop"), (self.robot, "close"),
                           (self.gripper, "close")):
@@ -116,11 +125,8 @@ class StationRig:
         t_s = (t_ns - START_NS) * 1e-9
         self.qtm.step_to(t_s)
         self.imu.step_to(t_s)
-        self.gripper.step((t_ns - self._last_ns) * 1e-9)
-        self._last_ns = t_ns
-        while self._next_cycle_ns <= t_ns:
-            self._next_cycle_ns += CYCLE_NS
-            self.robot.step()
+        self.gripper.step_to(t_s)
+        self.robot.step_to(t_s)
 
 
 def _with_overrides(config, overrides):
