@@ -564,6 +564,74 @@ class SimGripperConfig:
 
 
 @section
+class SimWorldConfig:
+    """The world of `medportd sim` (medportd.sim.world): who starts where, the geometry of the
+    fuselage and the gripper (contact and capture), the cameras (occlusion), the held aircraft
+    (force) and the run. The paper gives the tolerances and the mass, not the dimensions: the
+    dimensions below are assumptions, stated as such in etc/medport.yaml."""
+    robot_start_tcp_m: tuple[float, float, float] | None = setting(
+        (0.6, 0.0, 1.25), "the arm starts with its TCP here (station frame; IK from the middle "
+        "of the configuration type); null: start at sim.robot.initial_joint_rad", unit="m",
+        length=3, lo=-5.0, hi=5.0)
+    robot_start_yaw_rad: float = setting(0.0, "TCP yaw of the start pose", unit="rad",
+                                         lo=-math.pi, hi=math.pi)
+    aircraft_mass_kg: float = setting(7.5, "mass of the aircraft (source paper)", unit="kg",
+                                      lo=0.1, hi=100.0)
+    thrust_after_capture: float = setting(
+        0.0, "fraction of the hover thrust left once the jaws hold the aircraft (0: cut)",
+        lo=0.0, hi=1.0)
+    thrust_cut_s: float = setting(0.3, "time the thrust takes to fall to that fraction",
+                                  unit="s", lo=0.0, hi=10.0)
+    impact_s: float = setting(
+        0.05, "the foam of the jaws absorbs the relative velocity at the catch over this time "
+        "(impact force = mass * relative velocity / impact_s)", unit="s", lo=0.001, hi=1.0)
+    force_limit_n: tuple[float, float, float] = setting(
+        (60.0, 60.0, 150.0), "permitted force on the fuselage along the gripper's x, y, z "
+        "(the paper gives none; z carries the weight, 73.5 N); over it: missed", unit="N",
+        length=3, lo=1.0, hi=1e4)
+    fuselage_half_width_m: float = setting(0.06, "half the fuselage's width at the catch "
+                                           "point (elliptic cross-section)", unit="m", lo=0.005,
+                                           hi=1.0)
+    fuselage_half_height_m: float = setting(0.07, "half the fuselage's height there",
+                                            unit="m", lo=0.005, hi=1.0)
+    jaw_open_half_width_m: float = setting(
+        0.11, "lateral distance of an open jaw from the gripper axis (y)", unit="m", lo=0.01,
+        hi=1.0)
+    jaw_height_m: float = setting(0.09, "height of the jaw tips above the TCP (the cradle)",
+                                  unit="m", lo=0.0, hi=1.0)
+    palm_clearance_m: float = setting(
+        0.005, "how far the cradle may push into the fuselage's underside (foam) before it "
+        "counts as a strike", unit="m", lo=0.0, hi=0.1)
+    occlusion: bool = setting(True, "the gripper and the arm hide markers from the cameras")
+    camera_center_m: tuple[float, float] = setting(
+        (0.3, 0.0), "centre of the square of four cameras (station x, y)", unit="m", length=2,
+        lo=-50.0, hi=50.0)
+    camera_square_m: float = setting(4.0, "edge of the camera square (source paper: 4 m)",
+                                     unit="m", lo=0.5, hi=100.0)
+    camera_height_m: float = setting(1.2, "height of the cameras (station z)", unit="m",
+                                     lo=0.0, hi=20.0)
+    min_markers: int = setting(3, "QTM tracks the rigid body with at least this many markers, "
+                               "each seen by two cameras", lo=1, hi=10)
+    gripper_radius_m: float = setting(
+        0.12, "the gripper hides what passes within this distance of its axis (from the "
+        "wrist to the jaw tips)", unit="m", lo=0.0, hi=1.0)
+    arm_radius_m: float = setting(0.07, "the forearm hides what passes within this distance "
+                                  "of it (wrist to elbow)", unit="m", lo=0.0, hi=1.0)
+    arm_after_s: float = setting(0.5, "first arm request this long after the start (repeated "
+                                 "every 0.1 s until accepted)", unit="s", lo=0.0, hi=600.0)
+    settle_s: float = setting(1.0, "the run goes on this long after its outcome (when "
+                              "--seconds is not given)", unit="s", lo=0.0, hi=600.0)
+    max_seconds: float = setting(40.0, "longest run when --seconds is not given (then: "
+                                 "timeout)", unit="s", lo=1.0, hi=3600.0)
+
+    def check(self):
+        if self.jaw_open_half_width_m <= self.fuselage_half_width_m:
+            return [("jaw_open_half_width_m", "must exceed fuselage_half_width_m (the open "
+                     "jaws must pass the fuselage)")]
+        return []
+
+
+@section
 class SimConfig:
     seed: int = setting(1, "seed of every random process in the simulated station", lo=0,
                         hi=2**63 - 1)
@@ -572,6 +640,7 @@ class SimConfig:
     imu: SimImuConfig = setting(SimImuConfig, "IMU radio modem simulator")
     robot: SimRobotConfig = setting(SimRobotConfig, "YRC1000 micro controller simulator")
     gripper: SimGripperConfig = setting(SimGripperConfig, "gripper simulator")
+    world: SimWorldConfig = setting(SimWorldConfig, "the world of `medportd sim`")
 
 
 @section
