@@ -62,6 +62,7 @@ class GripperSim:
         self.parser = codec.FrameParser()
         self.bad_commands = 0
         self.sim_time_s = 0.0
+        self.bytes_written = 0        # feedback bytes the pty accepted
         self._master = None
         self._slave = None
         self.port = None
@@ -92,6 +93,19 @@ class GripperSim:
             now = time.monotonic_ns()
             if now > next_ns + period_ns:
                 next_ns += ((now - next_ns) // period_ns) * period_ns
+
+    @property
+    def slave_fd(self) -> int:
+        """The pty's reader side held by the simulator (-1: none)."""
+        return -1 if self._slave is None else self._slave
+
+    def receive_commands(self) -> int:
+        """Read and apply the commands waiting now (lockstep drivers, before `step`); returns
+        the sequence number of the last command seen."""
+        with self._lock:
+            if not self._closed:
+                self._read_commands()
+            return self.last_cmd_seq
 
     def set_object_between_jaws(self, present: bool) -> None:
         self._object = bool(present)
@@ -174,7 +188,7 @@ class GripperSim:
                     self.rng.random() < self.faults.corrupt_probability:
                 frame[self.rng.randrange(len(frame))] ^= 1 << self.rng.randrange(8)
             try:
-                os.write(self._master, bytes(frame))
+                self.bytes_written += os.write(self._master, bytes(frame))
             except (BlockingIOError, OSError):
                 pass
 

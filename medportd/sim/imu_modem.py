@@ -136,6 +136,12 @@ class ImuModem:
     # ---- lifecycle --------------------------------------------------------------------------
 
     @property
+    def slave_fd(self) -> int:
+        """The pty's reader side held by the simulator (-1: none), e.g. for FIONREAD: how many
+        bytes wait for the reader."""
+        return self._slave
+
+    @property
     def url(self) -> str:
         """What the reader opens: the pty path (or link_path), or socket://host:port."""
         if self.transport == "tcp":

@@ -255,6 +255,22 @@ class QtmServer:
         with self._lock:
             return sum(1 for c in self._clients if c.stream is not None)
 
+    def commands_pending(self) -> bool:
+        """True while a client's command (or connection) waits to be served or a reply waits
+        to be sent: a lockstep driver waits for False so that every command is answered before
+        the next tick, whatever the service thread's timing."""
+        with self._lock:
+            socks = [c.sock for c in self._clients if not c.closed]
+            if any(c.out for c in self._clients):
+                return True
+            if self._listener is None:
+                return False
+            try:
+                readable, _, _ = select.select([self._listener, *socks], [], [], 0)
+            except (OSError, ValueError):
+                return False
+            return bool(readable)
+
     # ---- simulated time ---------------------------------------------------------------------
 
     def step_to(self, t_s: float) -> None:
@@ -337,14 +353,15 @@ class QtmServer:
         in_gap = t_s < self._gap_until_s or any(t0 <= t_s < t1 for t0, t1 in faults.gaps)
         bodies: list[codec.Body6D | None] = [None] * len(self.bodies)
         if self.bodies and truth.tracked and not in_gap:
+            scale = getattr(truth, "position_sigma_scale", 1.0)
             position = np.asarray(truth.position_m, dtype=float) + rng.normal(
-                0.0, self.position_sigma_m, 3)
+                0.0, self.position_sigma_m * scale, 3)
             if faults.outlier_probability and rng.random() < faults.outlier_probability:
                 direction = rng.normal(size=3)
                 position += faults.outlier_m * direction / np.linalg.norm(direction)
             rotation = np.asarray(truth.rotation, dtype=float) @ _small_rotation(
                 rng.normal(0.0, self.rotation_sigma_rad, 3))
-            residual = 0.5 + abs(rng.normal(0.0, 0.2))
+            residual = (0.5 + abs(rng.normal(0.0, 0.2))) * scale
             bodies[0] = codec.Body6D(tuple(float(v) for v in position * 1e3),
                                      codec.matrix_to_wire(rotation), float(residual))
         sent = SentFrame(frame, timestamp_us, bodies)

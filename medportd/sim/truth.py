@@ -29,6 +29,7 @@ class AircraftTruth:
     body_rates_radps: np.ndarray                 # (3,) p, q, r about body x, y, z
     specific_force_mps2: np.ndarray              # (3,) body frame; +g on z when level at rest
     tracked: bool = True                         # False: the markers are hidden (no QTM pose)
+    position_sigma_scale: float = 1.0            # > 1: fewer markers seen, QTM's fit is noisier
 
 
 @dataclass

@@ -364,8 +364,9 @@ class YrcControllerSim:
 
     def __init__(self, config: SimRobotConfig | None = None, host: str = "127.0.0.1",
                  motion_port: int = 0, status_port: int = 0, udp_port: int = 0,
-                 seed: int = 1, record: bool = False):
+                 seed: int = 1, record: bool = False, status_thread: bool = True):
         self.config = config or SimRobotConfig()
+        self.status_thread = status_thread
         self.host = host
         self._req_ports = (motion_port, status_port, udp_port)
         self.rng = random.Random(seed)
@@ -392,6 +393,7 @@ class YrcControllerSim:
         self._threads: list[threading.Thread] = []
         self._last_reply: bytes | None = None
         self._status_flag = threading.Event()
+        self._status_last: codec.RobotStatus | None = None
         self._status_clients: list[socket.socket] = []
         self._motion_conn: socket.socket | None = None
         self._delayed: list = []
@@ -426,9 +428,11 @@ class YrcControllerSim:
         self.udp.setblocking(False)
         self.udp_port = self.udp.getsockname()[1]
         self._spawn(self._motion_accept_loop, "yrc-sim-motion")
+        self._status_last = self.robot_status()
         if self.status_srv is not None:
             self._spawn(self._status_accept_loop, "yrc-sim-status-accept")
-            self._spawn(self._status_push_loop, "yrc-sim-status")
+            if self.status_thread:
+                self._spawn(self._status_push_loop, "yrc-sim-status")
         return self
 
     def start_realtime(self) -> None:
@@ -696,20 +700,24 @@ class YrcControllerSim:
             self._status_clients.append(conn)
 
     def _status_push_loop(self) -> None:
-        last = self.robot_status()
         while not self._closed:
             time.sleep(STATUS_PERIOD_S)
-            status = self.robot_status()
-            if status != last or self._status_flag.is_set():
-                self._status_flag.clear()
-                last = status
-                # One shared update flag: only one client receives each update.
-                for conn in list(self._status_clients):
-                    try:
-                        conn.sendall(codec.encode_robot_status(status))
-                        break
-                    except OSError:
-                        self._status_clients.remove(conn)
+            self.push_status_if_changed()
+
+    def push_status_if_changed(self) -> None:
+        """One ROBOT_STATUS check (every 25 ms: the thread, or a lockstep driver in virtual
+        time when built with status_thread=False): send the status if it changed."""
+        status = self.robot_status()
+        if status != self._status_last or self._status_flag.is_set():
+            self._status_flag.clear()
+            self._status_last = status
+            # One shared update flag: only one client receives each update.
+            for conn in list(self._status_clients):
+                try:
+                    conn.sendall(codec.encode_robot_status(status))
+                    break
+                except OSError:
+                    self._status_clients.remove(conn)
 
 
 # ---- program --------------------------------------------------------------------------------

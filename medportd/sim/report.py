@@ -1,0 +1,316 @@
+"""What `medportd sim` reports: the `--json` object, the `--log` CSV, the `--plot` figure and the
+readable report, all from one table of ticks.
+
+The table joins, for every daemon tick (a recorder record), the world's truth at that tick (the
+newest world step at or before the tick's wake time) with what the daemon recorded: phase,
+joint setpoint, estimate and F_t. `--log` is that table; `--json` is computed from it by the
+formulas below, so the log reproduces the JSON (README: "Recomputing the figures from the log"):
+
+- tracking error, in SYNC ticks: d = tcp − ac (station frame; ac = the true catch point),
+  rotated into the gripper frame by the TCP's yaw (the gripper is held level):
+  Δx = cos ψ dx + sin ψ dy, Δy = −sin ψ dx + cos ψ dy, Δz = dz + sync_offset_m (the intended
+  offset of p_c below the catch point, `catch.sync_offset_m`); p50, p99 and max of |Δ| in mm
+  (numpy.percentile, linear interpolation);
+- yaw error, in SYNC ticks: |wrap(tcp_yaw − ac_yaw)| in degrees;
+- lag: the delay τ that maximises Σ_axes Σ_t (ac(t − τ) − mean)(tcp(t) − mean) / (overlap)
+  over the longest SYNC stretch (at least 1 s; τ in whole ticks from −50 to +300 ms, refined
+  by a parabola through the peak); positive: the TCP follows behind the aircraft.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+
+import numpy as np
+
+from medportd.frames import rotation_from_euler
+from medportd.report.latency import latency_report
+
+LOG_COLUMNS = (
+    "t_s", "phase", "ac_x_m", "ac_y_m", "ac_z_m", "ac_roll_rad", "ac_pitch_rad", "ac_yaw_rad",
+    "q1_rad", "q2_rad", "q3_rad", "q4_rad", "q5_rad", "q6_rad",
+    "tcp_x_m", "tcp_y_m", "tcp_z_m", "tcp_yaw_rad",
+    "q1_cmd_rad", "q2_cmd_rad", "q3_cmd_rad", "q4_cmd_rad", "q5_cmd_rad", "q6_cmd_rad",
+    "jaw_position", "f_t", "est_x_m", "est_y_m", "est_z_m")
+_WORLD_COLUMNS = ("ac_x_m", "ac_y_m", "ac_z_m", "ac_roll_rad", "ac_pitch_rad", "ac_yaw_rad",
+                  "q1_rad", "q2_rad", "q3_rad", "q4_rad", "q5_rad", "q6_rad",
+                  "tcp_x_m", "tcp_y_m", "tcp_z_m", "tcp_yaw_rad", "jaw_position")
+LAG_MIN_S = 1.0
+LAG_RANGE_S = (-0.05, 0.3)
+
+
+def phase_names() -> dict[int, str]:
+    """Phase value -> name (catching.phases.Phase when it exists)."""
+    try:
+        from medportd.catching.phases import Phase
+    except ImportError:
+        return {}
+    return {int(p): p.name for p in Phase}
+
+
+def tick_table(run, config) -> dict[str, np.ndarray]:
+    """One row per daemon tick: the columns of LOG_COLUMNS (phase as its name)."""
+    records = run.records
+    log = run.world_log
+    t_s = (records["wake_ns"].astype(np.int64) - run.t0_ns) / 1e9
+    index = np.searchsorted(log["t_s"], t_s + 1e-9, side="right") - 1
+    index = np.clip(index, 0, max(len(log["t_s"]) - 1, 0))
+    table: dict[str, np.ndarray] = {"t_s": t_s}
+    names = phase_names()
+    table["phase"] = np.array([names.get(int(p), "" if p < 0 else str(int(p)))
+                               for p in records["phase"]], dtype=object)
+    for key in _WORLD_COLUMNS:
+        table[key] = log[key][index] if len(log["t_s"]) else np.full(len(t_s), math.nan)
+    for j in range(6):
+        table[f"q{j + 1}_cmd_rad"] = records["q_setpoint_rad"][:, j]
+    dtype_names = records.dtype.names
+    table["f_t"] = records["f_t"].astype(float) if "f_t" in dtype_names else \
+        np.full(len(t_s), math.nan)
+    sw = config.frames.station_from_world
+    estimate = records["est_position_m"] @ rotation_from_euler(*sw.rpy_rad).T + \
+        np.array(sw.xyz_m)
+    for axis, name in enumerate(("est_x_m", "est_y_m", "est_z_m")):
+        table[name] = estimate[:, axis]
+    return table
+
+
+def gripper_errors(table, sync_offset_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """(Δ (n, 3) [m] in the gripper frame, yaw error (n,) [rad]) for every row."""
+    dx = table["tcp_x_m"] - table["ac_x_m"]
+    dy = table["tcp_y_m"] - table["ac_y_m"]
+    dz = table["tcp_z_m"] - table["ac_z_m"]
+    c, s = np.cos(table["tcp_yaw_rad"]), np.sin(table["tcp_yaw_rad"])
+    delta = np.stack([c * dx + s * dy, -s * dx + c * dy, dz + sync_offset_m], axis=1)
+    yaw = np.mod(table["tcp_yaw_rad"] - table["ac_yaw_rad"] + math.pi, 2 * math.pi) - math.pi
+    return delta, yaw
+
+
+def spread(values) -> dict | None:
+    """{p50, p99, max} of |values| (None when there are none)."""
+    values = np.abs(np.asarray(values, dtype=float))
+    values = values[np.isfinite(values)]
+    if len(values) == 0:
+        return None
+    p50, p99 = np.percentile(values, [50, 99])
+    return {"p50": round(float(p50), 4), "p99": round(float(p99), 4),
+            "max": round(float(values.max()), 4)}
+
+
+def longest_run(mask: np.ndarray) -> slice:
+    """The longest stretch of True in a boolean array."""
+    best, start, best_slice = 0, None, slice(0, 0)
+    for i, value in enumerate(list(mask) + [False]):
+        if value and start is None:
+            start = i
+        elif not value and start is not None:
+            if i - start > best:
+                best, best_slice = i - start, slice(start, i)
+            start = None
+    return best_slice
+
+
+def lag_s(t_s, aircraft, tcp) -> float | None:
+    """TCP-behind-aircraft delay by cross-correlation (module docstring); None if the stretch
+    is shorter than LAG_MIN_S."""
+    n = len(t_s)
+    if n < 3 or t_s[-1] - t_s[0] < LAG_MIN_S:
+        return None
+    dt = float(np.median(np.diff(t_s)))
+    a = aircraft - aircraft.mean(axis=0)
+    b = tcp - tcp.mean(axis=0)
+    lags = range(int(round(LAG_RANGE_S[0] / dt)), int(round(LAG_RANGE_S[1] / dt)) + 1)
+    scores = []
+    for k in lags:
+        if k >= 0:
+            x, y = a[:n - k], b[k:]
+        else:
+            x, y = a[-k:], b[:n + k]
+        scores.append(float(np.sum(x * y)) / max(len(x), 1))
+    scores = np.array(scores)
+    i = int(np.argmax(scores))
+    shift = 0.0
+    if 0 < i < len(scores) - 1:
+        y0, y1, y2 = scores[i - 1], scores[i], scores[i + 1]
+        denominator = y0 - 2 * y1 + y2
+        if denominator < 0:
+            shift = 0.5 * (y0 - y2) / denominator
+    return (lags[0] + i + shift) * dt
+
+
+def build_report(run, config, *, seed: int, method: str, scenario: str | None,
+                 fast: bool) -> dict:
+    """The `medportd sim --json` object (README, "medportd sim")."""
+    table = tick_table(run, config)
+    delta, yaw = gripper_errors(table, run.sync_offset_m)
+    sync = table["phase"] == "SYNC"
+    tracking = {axis: spread(delta[sync, i] * 1e3) for i, axis in enumerate("xyz")}
+    stretch = longest_run(sync)
+    ac = np.stack([table[k] for k in ("ac_x_m", "ac_y_m", "ac_z_m")], axis=1)[stretch]
+    tcp = np.stack([table[k] for k in ("tcp_x_m", "tcp_y_m", "tcp_z_m")], axis=1)[stretch]
+    lag = lag_s(table["t_s"][stretch], ac, tcp)
+    latency = latency_report(run.header, run.records, "medportd sim")
+    records = run.records
+    capture = None
+    if run.capture_delta is not None:
+        dp, dr = run.capture_delta
+        capture = {"x_mm": round(float(dp[0]) * 1e3, 3), "y_mm": round(float(dp[1]) * 1e3, 3),
+                   "z_mm": round(float(dp[2]) * 1e3, 3),
+                   "roll_deg": round(math.degrees(dr[0]), 3),
+                   "pitch_deg": round(math.degrees(dr[1]), 3),
+                   "yaw_deg": round(math.degrees(dr[2]), 3)}
+    return {
+        "outcome": run.outcome,
+        "abort_reason": run.abort_reason,
+        "catch_time_s": None if run.capture_t_s is None else round(run.capture_t_s, 4),
+        "max_force_n": round(float(run.max_force_n), 3),
+        "tracking_error_mm": tracking,
+        "yaw_error_deg": spread(np.degrees(yaw[sync])),
+        "lag_ms": None if lag is None else round(lag * 1e3, 2),
+        "tick": {"compute_us": latency["compute_us"], "wake_us": latency["wake_us"],
+                 "overruns": latency["overruns"]},
+        "gc_collections": int(records["gc_collections"][-1]) if len(records) else 0,
+        # beyond issue 11's list:
+        "seed": int(seed),
+        "method": method,
+        "scenario": scenario,
+        "mode": "fast" if fast else "realtime",
+        "simulated_s": round(run.simulated_s, 4),
+        "ticks": int(len(records)),
+        "outcome_detail": run.outcome_detail,
+        "outcome_time_s": None if run.outcome_t_s is None else round(run.outcome_t_s, 4),
+        "capture_delta": capture,
+        "capture_relative_speed_mps": None if run.capture_relative_speed_mps is None else
+        round(run.capture_relative_speed_mps, 4),
+        "force_n": {axis: round(float(v), 3) for axis, v in zip("xyz", run.max_force_axis_n)},
+        "force_limit_n": {axis: float(v) for axis, v in zip("xyz", run.force_limit_n)},
+        "sync_s": round(float(np.sum(sync)) * config.period_ns / 1e9, 3),
+        "sync_offset_m": run.sync_offset_m,
+        "phases_entered_s": {k: round(v, 4) for k, v in run.phase_entered.items()},
+        "qtm_occluded_frames": int(run.occluded_frames),
+        "arm_refusals": [{"t_s": t, "reason": r} for t, r in run.arm_refusals],
+        "faults": latency["faults"],
+    }
+
+
+def write_log(run, config, path) -> None:
+    """The `--log` CSV: LOG_COLUMNS, one row per tick, floats in full precision."""
+    table = tick_table(run, config)
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        writer = csv.writer(f)
+        writer.writerow(LOG_COLUMNS)
+        columns = [table[c] for c in LOG_COLUMNS]
+        for i in range(len(table["t_s"])):
+            writer.writerow([repr(float(columns[0][i])), columns[1][i]]
+                            + [repr(float(col[i])) for col in columns[2:]])
+
+
+_PHASE_COLOURS = {"ARMED": "#dddddd", "SYNC": "#cfe8ff", "CAPTURE": "#ffe3b3",
+                  "DECELERATE": "#e2f0cb", "HOLD": "#c8f0c8", "ABORT": "#ffcccc",
+                  "FAULT": "#ff9999"}
+
+
+def write_plot(run, config, path) -> None:
+    """The paper's Fig. 11/12: aircraft catch point vs TCP per axis, and Δy with its ±20 mm
+    band, phases shaded."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    table = tick_table(run, config)
+    t = table["t_s"]
+    delta, _ = gripper_errors(table, run.sync_offset_m)
+    fig, axes = plt.subplots(4, 1, figsize=(10, 10), sharex=True)
+    for ax, axis in zip(axes[:3], "xyz"):
+        ax.plot(t, table[f"ac_{axis}_m"], label="aircraft catch point (true)", lw=1.2)
+        ax.plot(t, table[f"tcp_{axis}_m"], label="TCP (true, FK of the encoders)", lw=1.0)
+        ax.plot(t, table[f"est_{axis}_m"], label="estimate (body origin)", lw=0.6, alpha=0.6)
+        ax.set_ylabel(f"{axis} [m]")
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[3].plot(t, delta[:, 1] * 1e3, color="C3", lw=1.0, label="Δy (gripper frame)")
+    for bound in (-20.0, 20.0):
+        axes[3].axhline(bound, color="k", ls="--", lw=0.8)
+    axes[3].set_ylim(-80, 80)
+    axes[3].set_ylabel("Δy [mm]")
+    axes[3].set_xlabel("time [s]")
+    axes[3].legend(loc="upper right", fontsize=8)
+    phases = table["phase"]
+    seen = set()
+    start = 0
+    for i in range(1, len(phases) + 1):
+        if i == len(phases) or phases[i] != phases[start]:
+            name = phases[start]
+            colour = _PHASE_COLOURS.get(name)
+            if colour is not None:
+                for ax in axes:
+                    ax.axvspan(t[start], t[i - 1], color=colour, alpha=0.6, lw=0,
+                               label=name if (ax is axes[3] and name not in seen) else None)
+                seen.add(name)
+            start = i
+    axes[3].legend(loc="upper right", fontsize=8, ncol=4)
+    title = f"medportd sim: {run.outcome}"
+    if run.capture_t_s is not None:
+        title += f", caught at {run.capture_t_s:.2f} s"
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def format_report(report: dict, wall_s: float | None = None) -> str:
+    """The readable report: what a newcomer sees first."""
+    r = report
+    lines = [f"medportd sim: seed {r['seed']}, scenario {r['scenario'] or 'default'}, method "
+             f"{r['method']}, {'fast (virtual time, lockstep)' if r['mode'] == 'fast' else 'real time'}"]
+    outcome = r["outcome"].upper()
+    if r["outcome"] == "caught":
+        lines.append(f"  outcome      CAUGHT: the jaws closed on the aircraft at "
+                     f"{r['catch_time_s']:.2f} s and the arm brought it to rest (HOLD)")
+    elif r["outcome"] == "aborted":
+        lines.append(f"  outcome      ABORTED at {r['outcome_time_s']:.2f} s: {r['abort_reason']}")
+    elif r["outcome"] == "missed":
+        lines.append(f"  outcome      MISSED at {r['outcome_time_s']:.2f} s: {r['outcome_detail']}")
+    else:
+        lines.append(f"  outcome      {outcome}: no catch within {r['simulated_s']:.1f} s")
+    c = r["capture_delta"]
+    if c is not None:
+        lines.append(f"  at the catch dx {c['x_mm']:+.1f} mm, dy {c['y_mm']:+.1f} mm, dz "
+                     f"{c['z_mm']:+.1f} mm, roll {c['roll_deg']:+.1f}, pitch "
+                     f"{c['pitch_deg']:+.1f}, yaw {c['yaw_deg']:+.1f} deg (TCP - catch point, "
+                     f"gripper frame; tolerance +-60, +-20, -45..0 mm, +-20, +-5, +-10 deg)")
+        lines.append(f"  force        max {r['max_force_n']:.1f} N on the fuselage (x "
+                     f"{r['force_n']['x']:.1f}, y {r['force_n']['y']:.1f}, z "
+                     f"{r['force_n']['z']:.1f} N; limits {r['force_limit_n']['x']:.0f}, "
+                     f"{r['force_limit_n']['y']:.0f}, {r['force_limit_n']['z']:.0f} N)")
+    phases = ", ".join(f"{k} {v:.2f} s" for k, v in r["phases_entered_s"].items())
+    lines.append(f"  phases       {phases or '-'}")
+    te = r["tracking_error_mm"]
+    if te["x"] is None:
+        lines.append("  tracking     no SYNC phase: nothing to score")
+    else:
+        lines.append(f"  tracking in SYNC ({r['sync_s']:.2f} s), true catch point vs true TCP, "
+                     f"gripper frame:")
+        lines.append(f"               {'p50':>8} {'p99':>8} {'max':>8}")
+        for axis, tol in (("x", "+-60"), ("y", "+-20"), ("z", "")):
+            st = te[axis]
+            lines.append(f"    {axis} [mm]     {st['p50']:8.1f} {st['p99']:8.1f} {st['max']:8.1f}"
+                         f"   {('tolerance ' + tol) if tol else ''}")
+        ye = r["yaw_error_deg"]
+        lines.append(f"    yaw [deg]  {ye['p50']:8.2f} {ye['p99']:8.2f} {ye['max']:8.2f}"
+                     f"   tolerance +-10")
+        lag = r["lag_ms"]
+        lag_text = "-" if lag is None else f"{lag:.1f} ms"
+        lines.append(f"  lag          {lag_text} (TCP behind the aircraft, cross-correlation; "
+                     f"the paper's direct method: ~116 ms)")
+    tick = r["tick"]
+    cu, wu = tick["compute_us"], tick["wake_us"]
+    if cu["p50"] is not None:
+        what = "virtual time: 0 by construction" if r["mode"] == "fast" else "real time"
+        wake = "-" if wu["p99"] is None else f"{wu['p99']:.0f}"
+        lines.append(f"  tick         {r['ticks']} ticks, compute p50 {cu['p50']:.0f} / p99 "
+                     f"{cu['p99']:.0f} / p99.9 {cu['p999']:.0f} us, wake p99 {wake} us "
+                     f"({what}), overruns {tick['overruns']}, gc {r['gc_collections']}")
+    if wall_s is not None and r["mode"] == "fast" and wall_s > 0:
+        lines.append(f"  speed        {r['simulated_s']:.1f} s simulated in {wall_s:.1f} s "
+                     f"({r['simulated_s'] / wall_s:.1f}x real time)")
+    return "\n".join(lines)
