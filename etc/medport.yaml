@@ -282,19 +282,18 @@ sim:
     thrust_after_capture: 0.0   # fraction of hover thrust left once held (0: cut; assumption: the autopilot cuts on capture)
     thrust_cut_s: 0.3           # time the thrust takes to fall to that fraction [s] (assumption)
     impact_s: 0.05              # foam absorbs the relative velocity at the catch over this time [s] (assumption)
-    force_limit_n: [60.0, 60.0, 150.0] # permitted force on the fuselage, gripper x, y, z [N] (paper: none given; z carries 73.5 N weight)
     fuselage_half_width_m: 0.06 # fuselage half width at the catch point [m] (assumption)
     fuselage_half_height_m: 0.07 # fuselage half height there [m] (assumption)
     jaw_open_half_width_m: 0.11 # lateral distance of an open jaw from the gripper axis [m] (assumption)
-    jaw_height_m: 0.09          # jaw tips above the TCP (cradle) [m] (assumption)
-    palm_clearance_m: 0.005     # cradle may push this far into the underside (foam) before a strike [m]
+    jaw_height_m: 0.09          # open jaw tips above the jaws' grip centre (TCP + catch.grip_offset_m) [m] (assumption)
+    palm_clearance_m: 0.005     # the cradle (b + 45 mm below the grip centre) may push this far into the underside (foam) [m]
     occlusion: true             # gripper and arm hide markers from the cameras
     camera_center_m: [0.3, 0.0] # centre of the square of four cameras, station x, y [m] (assumption)
     camera_square_m: 4.0        # edge of the camera square [m] (source paper)
     camera_height_m: 1.2        # camera height, station z [m] (assumption)
     min_markers: 3              # QTM tracks the body with at least this many markers seen by two cameras
-    gripper_radius_m: 0.12      # the gripper hides lines of sight within this distance of its axis [m] (assumption)
-    arm_radius_m: 0.07          # the forearm hides lines of sight within this distance [m] (assumption)
+    gripper_radius_m: 0.10      # the gripper hides lines of sight within this distance of its axis, cradle to tips [m] (assumption)
+    arm_radius_m: 0.07          # the arm hides lines of sight within this distance, elbow-wrist-cradle [m] (assumption)
     arm_after_s: 0.5            # first arm request this long after the start, repeated every 0.1 s [s]
     settle_s: 1.0               # the run goes on this long after its outcome (without --seconds) [s]
     max_seconds: 40.0           # longest run without --seconds (then: timeout) [s]

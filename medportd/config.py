@@ -777,8 +777,11 @@ class SimGripperConfig:
 class SimWorldConfig:
     """The world of `medportd sim` (medportd.sim.world): who starts where, the geometry of the
     fuselage and the gripper (contact and capture), the cameras (occlusion), the held aircraft
-    (force) and the run. The paper gives the tolerances and the mass, not the dimensions: the
-    dimensions below are assumptions, stated as such in etc/medport.yaml."""
+    and the run. The paper gives the tolerances and the mass, not the dimensions: the dimensions
+    below are assumptions, stated as such in etc/medport.yaml. The judge's tolerances, grip
+    point and force limit are the station's own (catch.tolerance_*, catch.catch_point_body_m,
+    catch.grip_offset_m, catch.max_force_n); the truth here may differ from the station's
+    belief (mass, thrust)."""
     robot_start_tcp_m: tuple[float, float, float] | None = setting(
         (0.6, 0.0, 1.25), "the arm starts with its TCP here (station frame; IK from the middle "
         "of the configuration type); null: start at sim.robot.initial_joint_rad", unit="m",
@@ -795,10 +798,6 @@ class SimWorldConfig:
     impact_s: float = setting(
         0.05, "the foam of the jaws absorbs the relative velocity at the catch over this time "
         "(impact force = mass * relative velocity / impact_s)", unit="s", lo=0.001, hi=1.0)
-    force_limit_n: tuple[float, float, float] = setting(
-        (60.0, 60.0, 150.0), "permitted force on the fuselage along the gripper's x, y, z "
-        "(the paper gives none; z carries the weight, 73.5 N); over it: missed", unit="N",
-        length=3, lo=1.0, hi=1e4)
     fuselage_half_width_m: float = setting(0.06, "half the fuselage's width at the catch "
                                            "point (elliptic cross-section)", unit="m", lo=0.005,
                                            hi=1.0)
@@ -807,11 +806,11 @@ class SimWorldConfig:
     jaw_open_half_width_m: float = setting(
         0.11, "lateral distance of an open jaw from the gripper axis (y)", unit="m", lo=0.01,
         hi=1.0)
-    jaw_height_m: float = setting(0.09, "height of the jaw tips above the TCP (the cradle)",
-                                  unit="m", lo=0.0, hi=1.0)
+    jaw_height_m: float = setting(0.09, "height of the open jaws' tips above the jaws' grip "
+                                  "centre (TCP + catch.grip_offset_m)", unit="m", lo=0.0, hi=1.0)
     palm_clearance_m: float = setting(
-        0.005, "how far the cradle may push into the fuselage's underside (foam) before it "
-        "counts as a strike", unit="m", lo=0.0, hi=0.1)
+        0.005, "how far the cradle (b + 45 mm below the grip centre) may push into the "
+        "fuselage's underside (foam) before it counts as a strike", unit="m", lo=0.0, hi=0.1)
     occlusion: bool = setting(True, "the gripper and the arm hide markers from the cameras")
     camera_center_m: tuple[float, float] = setting(
         (0.3, 0.0), "centre of the square of four cameras (station x, y)", unit="m", length=2,
@@ -823,10 +822,10 @@ class SimWorldConfig:
     min_markers: int = setting(3, "QTM tracks the rigid body with at least this many markers, "
                                "each seen by two cameras", lo=1, hi=10)
     gripper_radius_m: float = setting(
-        0.12, "the gripper hides what passes within this distance of its axis (from the "
-        "wrist to the jaw tips)", unit="m", lo=0.0, hi=1.0)
-    arm_radius_m: float = setting(0.07, "the forearm hides what passes within this distance "
-                                  "of it (wrist to elbow)", unit="m", lo=0.0, hi=1.0)
+        0.10, "the gripper hides what passes within this distance of its axis (from the "
+        "cradle to the jaw tips)", unit="m", lo=0.0, hi=1.0)
+    arm_radius_m: float = setting(0.07, "the arm hides what passes within this distance of "
+                                  "it (elbow to wrist to cradle)", unit="m", lo=0.0, hi=1.0)
     arm_after_s: float = setting(0.5, "first arm request this long after the start (repeated "
                                  "every 0.1 s until accepted)", unit="s", lo=0.0, hi=600.0)
     settle_s: float = setting(1.0, "the run goes on this long after its outcome (when "

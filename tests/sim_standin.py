@@ -33,6 +33,9 @@ class HoldStation:
         self.qtm_poses = []          # (tick, frame, x) of every pose polled
         self.imu_samples = 0
         self.close_gripper_at_tick = None
+        self.move_after_tick = None      # then joint S turns at move_rate_radps
+        self.move_rate_radps = 0.2
+        self.phase_value = -1            # written into the record's phase field
         self.loop = None
 
     def open_devices(self):
@@ -67,6 +70,9 @@ class HoldStation:
         pass
 
     def write(self, loop):
+        if self.move_after_tick is not None and loop.tick >= self.move_after_tick:
+            self.q_hold[0] += self.move_rate_radps * 0.004
+        self.recorder.scratch_i[Field.phase] = self.phase_value
         self.devices["yrc"].command(self.q_hold)
         self.recorder.scratch_f[Field.q_setpoint_rad:Field.q_setpoint_rad + 6] = self.q_hold
         if self.close_gripper_at_tick is not None and loop.tick == self.close_gripper_at_tick:

@@ -1,43 +1,45 @@
-"""The true geometry of a catch: where the fuselage is relative to the gripper, whether the jaws
+"""The true geometry of a catch: where the fuselage is relative to the jaws, whether the jaws
 can close on it, whether the gripper strikes it, and which markers the cameras still see.
 
 Everything here is truth (the world's), never an estimate. Station frame, SI units.
 
-**Relative pose, and the sign of Δ (used everywhere in `medportd sim`):**
+**Relative pose: the one sign convention of Δ** (the station's F_t uses the same, README "The
+catch"):
 
-    Δp = R_tcpᵀ (p_tcp − p_catch)          gripper frame: x along the fuselage, y lateral, z up
+    Δp = R_tcpᵀ (p_catch − p_jaws),   p_jaws = p_tcp + catch.grip_offset_m · z_tcp
     ΔR = R_tcpᵀ R_aircraft  ->  (Δroll, Δpitch, Δyaw), Z-Y-X Euler angles
 
-`p_catch` is the aircraft's catch point (the fuselage underside at `catch.catch_point_body_m`,
-body frame), `p_tcp` the gripper's TCP (the cradle between the jaws), both from the true poses.
-So Δz < 0 means the cradle is below the underside: DESIGN.md §2's Δz −45…0 mm is "the cradle at
-most 45 mm below the underside, never above it" when the jaws meet the fuselage; Δx > 0 means
-the TCP is ahead of the catch point along the fuselage; Δy > 0 to its left.
+in the gripper frame (x along the fuselage, y lateral, z up). `p_catch` is the aircraft's catch
+point (`catch.catch_point_body_m` in the body frame: where the closed jaws hold the fuselage,
+the centre of its cross-section there); `p_jaws` the jaws' grip centre. Δz < 0: the fuselage
+sits lower than the jaws' centre; the tolerance −45…0 mm lets it sit up to 45 mm low, never
+high. Δx > 0: the catch point is ahead of the jaws along the fuselage; Δy > 0: to their left.
 
-**Tolerances** (DESIGN.md §2): |Δx| ≤ 60 mm, |Δy| ≤ 20 mm, −45 mm ≤ Δz ≤ 0, |Δroll| ≤ 20°,
-|Δpitch| ≤ 5°, |Δyaw| ≤ 10°. The jaws close on the fuselage only inside them.
+**Tolerances** (`catch.tolerance_*`, DESIGN.md §2): Δx ±60 mm, Δy ±20 mm, Δz −45…0 mm, Δroll
+±20°, Δpitch ±5°, Δyaw ±10°. The jaws close on the fuselage only inside them.
 
-**Strike** (the gripper hits the fuselage before its jaws close), in the gripper's y-z plane,
-with the fuselage an ellipse of half axes (a, b) = (`fuselage_half_width_m`,
-`fuselage_half_height_m`) whose lowest point is the catch point (centre at y = −Δy,
-z = −Δz + b relative to the TCP):
-- the cradle (the segment |y| ≤ `jaw_open_half_width_m` at z = 0) is higher than the underside
-  by more than `palm_clearance_m` (foam), with the underside over the cradle;
-- an open jaw (the vertical segment y = ±`jaw_open_half_width_m`, 0 ≤ z ≤ `jaw_height_m`)
-  enters the ellipse: the fuselage came down on a jaw, off to one side.
+**Strike** (the gripper hits the fuselage before its jaws close), in the gripper's y-z plane
+relative to the jaws' centre, the fuselage an ellipse of half axes (a, b) =
+(`fuselage_half_width_m`, `fuselage_half_height_m`) centred at (Δy, Δz):
+- the cradle (the palm, |y| ≤ `jaw_open_half_width_m`) lies b + 45 mm below the jaws' centre,
+  deep enough for the whole Δz tolerance; the fuselage's underside reaching more than
+  `palm_clearance_m` (foam) below it is a strike: the gripper rose into the fuselage;
+- an open jaw (the vertical segment y = ±`jaw_open_half_width_m` from the palm up to
+  `jaw_height_m` above the jaws' centre) inside the ellipse is a strike: the fuselage came down
+  on a jaw, off to one side.
 Along x the fuselage is long and the jaws are short: a displacement along x is judged by the
 tolerance when the jaws close, not as a strike. Roll is not part of the strike model.
 
-**Occlusion** (QTM's view): ten markers on the fuselage in a fixed, irregular pattern (the
-paper's "randomized pattern", `MARKERS_BODY`), four cameras on the corners of a square
-(`camera_square_m`, source paper 4 m) at `camera_height_m`, looking at the aircraft. A marker is
-seen by a camera when it faces it (its surface normal points to the camera side) and the line of
-sight passes farther than `gripper_radius_m` from the gripper's axis (from the wrist to the jaw
-tips) and farther than `arm_radius_m` from the forearm (wrist to elbow). QTM tracks the rigid body
-when at least `min_markers` markers are seen by two cameras each; with fewer it reports the body
-untracked (a gap), and with fewer than all ten its residual grows (position noise scaled by
-sqrt(seen at the start / seen now), the least-squares fit over fewer points). As the gripper
-closes in under the fuselage, it hides the underside markers: the gaps peak at the catch.
+**Occlusion** (QTM's view): ten markers on the fuselage around the catch point in a fixed,
+irregular pattern (the paper's "randomized pattern", `markers_body`), four cameras on the
+corners of a square (`camera_square_m`, source paper 4 m) at `camera_height_m`, looking at the
+aircraft. A marker is seen by a camera when it faces it (its surface normal points to the
+camera's side) and the line of sight passes farther than `gripper_radius_m` from the gripper's
+axis (from the cradle to the jaw tips) and farther than `arm_radius_m` from the arm (elbow to
+wrist to cradle). QTM tracks the rigid body when at least `min_markers` markers are seen by two cameras
+each; with fewer it reports the body untracked (a gap), and with some hidden its residual grows
+(position noise scaled by sqrt(seen without the arm / seen)). As the gripper closes in under the
+fuselage it hides the underside markers: the gaps peak at the catch.
 """
 
 from __future__ import annotations
@@ -49,73 +51,72 @@ import numpy as np
 
 from medportd.frames import euler_from_rotation
 
-DEFAULT_CATCH_POINT_BODY_M = (0.0, 0.0, -0.08)   # used when catch.catch_point_body_m is absent
-
-
 @dataclass(frozen=True)
 class Tolerances:
-    """Catch tolerances in the gripper frame (DESIGN.md §2), SI units."""
-    x_m: float = 0.060
-    y_m: float = 0.020
-    z_lo_m: float = -0.045
-    z_hi_m: float = 0.0
-    roll_rad: float = math.radians(20.0)
-    pitch_rad: float = math.radians(5.0)
-    yaw_rad: float = math.radians(10.0)
+    """Catch tolerances in the gripper frame, (lo, hi) per axis [m] and per angle [rad]."""
+    x_m: tuple = (-0.060, 0.060)
+    y_m: tuple = (-0.020, 0.020)
+    z_m: tuple = (-0.045, 0.0)
+    roll_rad: tuple = (-math.radians(20.0), math.radians(20.0))
+    pitch_rad: tuple = (-math.radians(5.0), math.radians(5.0))
+    yaw_rad: tuple = (-math.radians(10.0), math.radians(10.0))
+
+    @classmethod
+    def from_catch_config(cls, catch) -> "Tolerances":
+        return cls(x_m=tuple(catch.tolerance_x_m), y_m=tuple(catch.tolerance_y_m),
+                   z_m=tuple(catch.tolerance_z_m), roll_rad=tuple(catch.tolerance_roll_rad),
+                   pitch_rad=tuple(catch.tolerance_pitch_rad),
+                   yaw_rad=tuple(catch.tolerance_yaw_rad))
 
     def violations(self, delta_m, delta_rad) -> list[str]:
         """The tolerances a relative pose (Δp [m], Δroll/pitch/yaw [rad]) breaks, as text."""
         out = []
-        dx, dy, dz = (float(v) for v in delta_m)
-        droll, dpitch, dyaw = (float(v) for v in delta_rad)
-        if abs(dx) > self.x_m:
-            out.append(f"dx {dx * 1e3:+.1f} mm (limit +-{self.x_m * 1e3:.0f})")
-        if abs(dy) > self.y_m:
-            out.append(f"dy {dy * 1e3:+.1f} mm (limit +-{self.y_m * 1e3:.0f})")
-        if not self.z_lo_m <= dz <= self.z_hi_m:
-            out.append(f"dz {dz * 1e3:+.1f} mm (limit {self.z_lo_m * 1e3:.0f}..."
-                       f"{self.z_hi_m * 1e3:.0f})")
-        for name, value, limit in (("roll", droll, self.roll_rad), ("pitch", dpitch,
-                                   self.pitch_rad), ("yaw", dyaw, self.yaw_rad)):
-            if abs(value) > limit:
-                out.append(f"d{name} {math.degrees(value):+.1f} deg (limit "
-                           f"+-{math.degrees(limit):.0f})")
+        for name, value, (lo, hi) in zip("xyz", delta_m, (self.x_m, self.y_m, self.z_m)):
+            if not lo <= float(value) <= hi:
+                out.append(f"d{name} {float(value) * 1e3:+.1f} mm (tolerance {lo * 1e3:.0f}..."
+                           f"{hi * 1e3:.0f})")
+        for name, value, (lo, hi) in zip(("roll", "pitch", "yaw"), delta_rad,
+                                         (self.roll_rad, self.pitch_rad, self.yaw_rad)):
+            if not lo <= float(value) <= hi:
+                out.append(f"d{name} {math.degrees(value):+.1f} deg (tolerance "
+                           f"{math.degrees(lo):.0f}...{math.degrees(hi):.0f})")
         return out
 
 
-def relative_pose(p_tcp, r_tcp, p_catch, r_aircraft, delta_m: np.ndarray,
+def relative_pose(p_jaws, r_tcp, p_catch, r_aircraft, delta_m: np.ndarray,
                   delta_rad: np.ndarray) -> None:
     """Δp and (Δroll, Δpitch, Δyaw) as defined in the module docstring, written in place."""
-    np.dot(r_tcp.T, np.subtract(p_tcp, p_catch), out=delta_m)
+    np.dot(r_tcp.T, np.subtract(p_catch, p_jaws), out=delta_m)
     euler_from_rotation(r_tcp.T @ r_aircraft, delta_rad)
 
 
 class StrikeModel:
     """The strike test of the module docstring. `check(delta_m)` -> None or the reason."""
 
-    def __init__(self, world_config):
+    def __init__(self, world_config, tolerances: Tolerances):
         w = world_config
         self.a = w.fuselage_half_width_m
         self.b = w.fuselage_half_height_m
         self.jaw_y = w.jaw_open_half_width_m
-        self.jaw_h = w.jaw_height_m
+        self.palm_z = -(self.b - tolerances.z_m[0])      # below the jaws' centre
+        self.tip_z = w.jaw_height_m
         self.clearance = w.palm_clearance_m
 
     def check(self, delta_m) -> str | None:
-        dy, dz = float(delta_m[1]), float(delta_m[2])
+        yc, zc = float(delta_m[1]), float(delta_m[2])   # the fuselage's centre
         a, b = self.a, self.b
-        yc, zc = -dy, -dz + b            # fuselage centre relative to the TCP (gripper y, z)
-        if -dz < -self.clearance and abs(yc) < self.jaw_y:
-            return (f"the cradle struck the fuselage's underside ({dz * 1e3:+.1f} mm above it, "
-                    f"foam {self.clearance * 1e3:.0f} mm)")
+        underside = zc - b
+        if underside < self.palm_z - self.clearance and abs(yc) < self.jaw_y:
+            return (f"the cradle struck the fuselage's underside (dz {zc * 1e3:+.1f} mm, "
+                    f"{(self.palm_z - underside) * 1e3:.1f} mm into it)")
         for side in (-1.0, 1.0):
             u = (side * self.jaw_y - yc) / a
             if abs(u) >= 1.0:
                 continue
             half = b * math.sqrt(1.0 - u * u)          # the ellipse's z extent at this y
-            if zc - half < self.jaw_h and zc + half > 0.0:
-                return (f"an open jaw struck the fuselage's side (dy {dy * 1e3:+.1f} mm, "
-                        f"dz {dz * 1e3:+.1f} mm)")
+            if zc - half < self.tip_z and zc + half > self.palm_z:
+                return (f"an open jaw struck the fuselage's side (dy {yc * 1e3:+.1f} mm, "
+                        f"dz {zc * 1e3:+.1f} mm)")
         return None
 
 
@@ -129,12 +130,13 @@ def _marker_pattern(count: int = 10, seed: int = 11):
 
 
 def markers_body(catch_point_body_m, half_width_m: float, half_height_m: float):
-    """Marker positions (10, 3) and outward unit normals (10, 3) in the body frame."""
+    """Marker positions (10, 3) and outward unit normals (10, 3) in the body frame, on the
+    elliptic fuselage whose axis passes through the catch point."""
     angles, xs = _marker_pattern()
     a, b = half_width_m, half_height_m
     c = np.asarray(catch_point_body_m, dtype=float)
     s, co = np.sin(angles), np.cos(angles)
-    positions = np.stack([xs, a * s, b - b * co], axis=1) + c
+    positions = np.stack([xs, a * s, -b * co], axis=1) + c
     normals = np.stack([np.zeros_like(s), s / a, -co / b], axis=1)
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     return positions, normals
@@ -155,13 +157,15 @@ class OcclusionModel:
 
     SAMPLES = 7                                 # points along each occluder axis
 
-    def __init__(self, world_config, catch_point_body_m):
+    def __init__(self, world_config, catch_point_body_m, grip_offset_m: float = 0.0):
         w = world_config
+        self.grip_offset = grip_offset_m
         self.enabled = w.occlusion
         self.min_markers = w.min_markers
         self.gripper_radius = w.gripper_radius_m
         self.arm_radius = w.arm_radius_m
         self.jaw_h = w.jaw_height_m
+        self.palm_depth = w.fuselage_half_height_m + 0.045     # as in StrikeModel
         half = w.camera_square_m / 2.0
         cx, cy = w.camera_center_m
         self.cameras = np.array([[cx + sx * half, cy + sy * half, w.camera_height_m]
@@ -180,16 +184,20 @@ class OcclusionModel:
         facing = np.einsum("mci,mi->mc", to_camera, normals) > 0.0
         seen_free = int((facing.sum(axis=1) >= 2).sum())
         if self.enabled and p_tcp is not None:
-            tips = p_tcp + self.jaw_h * r_tcp[:, 2]
+            up = r_tcp[:, 2]
+            jaws = p_tcp + self.grip_offset * up
+            palm = jaws - self.palm_depth * up
+            tips = jaws + self.jaw_h * up
             f = self._fractions[:, None]
-            gripper = p_wrist + f * (tips - p_wrist)                      # (S, 3)
+            gripper = palm + f * (tips - palm)                            # (S, 3)
             forearm = p_elbow + f * (p_wrist - p_elbow)
-            occluders = np.concatenate([gripper, forearm])                # (2S, 3)
+            wrist = p_wrist + f * (palm - p_wrist)
+            occluders = np.concatenate([gripper, forearm, wrist])          # (3S, 3)
             radius = np.concatenate([np.full(self.SAMPLES, self.gripper_radius),
-                                     np.full(self.SAMPLES, self.arm_radius)])
+                                     np.full(2 * self.SAMPLES, self.arm_radius)])
             d = _point_segment_distance(occluders[None, None, :, :],
                                         markers[:, None, None, :],
-                                        self.cameras[None, :, None, :])   # (10, 4, 2S)
+                                        self.cameras[None, :, None, :])   # (10, 4, 3S)
             blocked = (d < radius).any(axis=2)
             facing &= ~blocked
         return int((facing.sum(axis=1) >= 2).sum()), seen_free
@@ -201,5 +209,4 @@ class OcclusionModel:
         return True, math.sqrt(max(seen_free, seen) / seen)
 
 
-__all__ = ["Tolerances", "relative_pose", "StrikeModel", "OcclusionModel", "markers_body",
-           "DEFAULT_CATCH_POINT_BODY_M"]
+__all__ = ["Tolerances", "relative_pose", "StrikeModel", "OcclusionModel", "markers_body"]

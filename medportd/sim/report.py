@@ -6,12 +6,12 @@ newest world step at or before the tick's wake time) with what the daemon record
 joint setpoint, estimate and F_t. `--log` is that table; `--json` is computed from it by the
 formulas below, so the log reproduces the JSON (README: "Recomputing the figures from the log"):
 
-- tracking error, in SYNC ticks: d = tcp − ac (station frame; ac = the true catch point),
-  rotated into the gripper frame by the TCP's yaw (the gripper is held level):
-  Δx = cos ψ dx + sin ψ dy, Δy = −sin ψ dx + cos ψ dy, Δz = dz + sync_offset_m (the intended
-  offset of p_c below the catch point, `catch.sync_offset_m`); p50, p99 and max of |Δ| in mm
-  (numpy.percentile, linear interpolation);
-- yaw error, in SYNC ticks: |wrap(tcp_yaw − ac_yaw)| in degrees;
+- tracking error, in SYNC ticks: d = ac − tcp (station frame; ac = the true catch point, tcp
+  the true TCP), rotated into the gripper frame by the TCP's yaw ψ (the gripper is held level):
+  ex = cos ψ dx + sin ψ dy, ey = −sin ψ dx + cos ψ dy, ez = dz − sync_offset_m (in SYNC the TCP
+  follows p_c = catch point − `catch.sync_offset_m` z); p50, p99 and max of |e| in mm
+  (numpy.percentile, linear interpolation). The sign is that of Δ (catch point minus gripper);
+- yaw error, in SYNC ticks: |wrap(ac_yaw − tcp_yaw)| in degrees;
 - lag: the delay τ that maximises Σ_axes Σ_t (ac(t − τ) − mean)(tcp(t) − mean) / (overlap)
   over the longest SYNC stretch (at least 1 s; τ in whole ticks from −50 to +300 ms, refined
   by a parabola through the peak); positive: the TCP follows behind the aircraft.
@@ -76,13 +76,14 @@ def tick_table(run, config) -> dict[str, np.ndarray]:
 
 
 def gripper_errors(table, sync_offset_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """(Δ (n, 3) [m] in the gripper frame, yaw error (n,) [rad]) for every row."""
-    dx = table["tcp_x_m"] - table["ac_x_m"]
-    dy = table["tcp_y_m"] - table["ac_y_m"]
-    dz = table["tcp_z_m"] - table["ac_z_m"]
+    """(tracking error e (n, 3) [m] in the gripper frame, yaw error (n,) [rad]) for every row
+    (module docstring)."""
+    dx = table["ac_x_m"] - table["tcp_x_m"]
+    dy = table["ac_y_m"] - table["tcp_y_m"]
+    dz = table["ac_z_m"] - table["tcp_z_m"]
     c, s = np.cos(table["tcp_yaw_rad"]), np.sin(table["tcp_yaw_rad"])
-    delta = np.stack([c * dx + s * dy, -s * dx + c * dy, dz + sync_offset_m], axis=1)
-    yaw = np.mod(table["tcp_yaw_rad"] - table["ac_yaw_rad"] + math.pi, 2 * math.pi) - math.pi
+    delta = np.stack([c * dx + s * dy, -s * dx + c * dy, dz - sync_offset_m], axis=1)
+    yaw = np.mod(table["ac_yaw_rad"] - table["tcp_yaw_rad"] + math.pi, 2 * math.pi) - math.pi
     return delta, yaw
 
 
@@ -227,7 +228,8 @@ def write_plot(run, config, path) -> None:
         ax.plot(t, table[f"est_{axis}_m"], label="estimate (body origin)", lw=0.6, alpha=0.6)
         ax.set_ylabel(f"{axis} [m]")
     axes[0].legend(loc="upper right", fontsize=8)
-    axes[3].plot(t, delta[:, 1] * 1e3, color="C3", lw=1.0, label="Δy (gripper frame)")
+    axes[3].plot(t, delta[:, 1] * 1e3, color="C3", lw=1.0,
+                 label="Δy = catch point − TCP (gripper frame)")
     for bound in (-20.0, 20.0):
         axes[3].axhline(bound, color="k", ls="--", lw=0.8)
     axes[3].set_ylim(-80, 80)
@@ -276,7 +278,7 @@ def format_report(report: dict, wall_s: float | None = None) -> str:
     if c is not None:
         lines.append(f"  at the catch dx {c['x_mm']:+.1f} mm, dy {c['y_mm']:+.1f} mm, dz "
                      f"{c['z_mm']:+.1f} mm, roll {c['roll_deg']:+.1f}, pitch "
-                     f"{c['pitch_deg']:+.1f}, yaw {c['yaw_deg']:+.1f} deg (TCP - catch point, "
+                     f"{c['pitch_deg']:+.1f}, yaw {c['yaw_deg']:+.1f} deg (catch point - jaws, "
                      f"gripper frame; tolerance +-60, +-20, -45..0 mm, +-20, +-5, +-10 deg)")
         lines.append(f"  force        max {r['max_force_n']:.1f} N on the fuselage (x "
                      f"{r['force_n']['x']:.1f}, y {r['force_n']['y']:.1f}, z "

@@ -8,8 +8,9 @@ The truth is one aircraft, one arm and one gripper:
 - the arm is the controller simulator's servo: the forward kinematics (`motion.model`) of its
   actual joint positions (the encoder) is the true TCP, wrist and elbow;
 - the gripper is the gripper simulator: its jaws close on the fuselage only if the fuselage is
-  between them, i.e. the true relative pose is inside the tolerances of DESIGN.md §2
-  (`sim.catch_geometry`, which also defines the sign of Δ).
+  between them, i.e. the true relative pose is inside the station's tolerances
+  (`catch.tolerance_*`, DESIGN.md §2; `sim.catch_geometry` defines the sign of Δ, the same as
+  the station's F_t).
 The QTM server and the IMU modem sample this truth (`truth(t_s)`, the `sim.truth` interface):
 QTM loses the body or gets noisier when the arm hides markers (occlusion from geometry); the
 IMU feels the held motion once the aircraft is caught.
@@ -28,7 +29,7 @@ velocity at the catch over the foam's `impact_s`.
 Outcome (`outcome`, judged from the truth and the station's phase):
 - `caught`: the jaws closed on the aircraft inside the tolerances and the station reached HOLD;
 - `missed` (the unsafe one): the jaws closed with the aircraft outside the tolerances, the gripper
-  struck the fuselage before its jaws closed, the force limit (`sim.world.force_limit_n`) was
+  struck the fuselage before its jaws closed, the force limit (`catch.max_force_n`) was
   exceeded, or the jaws let go of a held aircraft;
 - `aborted`: the station entered ABORT or FAULT (its reason), or never accepted the arm request;
 - `timeout`: none of these before the end of the run.
@@ -64,8 +65,8 @@ from medportd.frames import euler_from_rotation, rotation_from_euler, wrap_pi
 from medportd.hc10 import CYCLE_S, PULSES_PER_RAD
 from medportd.motion.model import Hc10dtpModel, yaw_of
 from medportd.sim.aircraft import HoverAircraft
-from medportd.sim.catch_geometry import (DEFAULT_CATCH_POINT_BODY_M, OcclusionModel,
-                                         StrikeModel, Tolerances, relative_pose)
+from medportd.sim.catch_geometry import (OcclusionModel, StrikeModel, Tolerances,
+                                         relative_pose)
 from medportd.sim.gripper import GripperSim
 from medportd.sim.imu_modem import ImuModem
 from medportd.sim.qtm_server import QtmServer
@@ -77,28 +78,6 @@ STATUS_PERIOD_S = 0.025            # the controller's ROBOT_STATUS check (lockst
 SETTLE_TIMEOUT_S = 0.5             # longest wall-clock wait for bytes in flight (lockstep)
 _FORCE_BASE_CYCLES = 3             # second differences over 3 cycles (12 ms)
 _Z = np.array([0.0, 0.0, 1.0])
-
-
-def catch_point_body_m(config) -> tuple[float, float, float]:
-    """The catch point in the body frame: catch.catch_point_body_m (the station's), else the
-    world's default (the fuselage underside 80 mm below the body origin)."""
-    return tuple(getattr(config.catch, "catch_point_body_m", DEFAULT_CATCH_POINT_BODY_M))
-
-
-def tolerances(config) -> Tolerances:
-    """The catch tolerances: catch.tolerances (the station's) when it exists, else DESIGN.md §2."""
-    tol = getattr(config.catch, "tolerances", None)
-    if tol is None:
-        return Tolerances()
-    fields = {f.name for f in dataclasses.fields(Tolerances)}
-    return Tolerances(**{k: getattr(tol, k) for k in fields if hasattr(tol, k)})
-
-
-def force_limit_n(config) -> tuple[float, float, float]:
-    """Per-axis force limit on the fuselage, gripper frame: catch.force_limit_n when the
-    station's config has it (the planner's limit is then also the judge's), else
-    sim.world.force_limit_n."""
-    return tuple(getattr(config.catch, "force_limit_n", config.sim.world.force_limit_n))
 
 
 def _seed(seed: int, stream: int) -> int:
@@ -149,11 +128,13 @@ class World:
         sw = config.frames.station_from_world
         self._r_sw = rotation_from_euler(*sw.rpy_rad)
         self._p_sw = np.array(sw.xyz_m, dtype=float)
-        self.catch_point_body = np.array(catch_point_body_m(config), dtype=float)
-        self.tolerances = tolerances(config)
-        self.force_limit = np.array(force_limit_n(config), dtype=float)
-        self.strike = StrikeModel(w)
-        self.occlusion = OcclusionModel(w, self.catch_point_body)
+        catch = config.catch
+        self.catch_point_body = np.array(catch.catch_point_body_m, dtype=float)
+        self.grip_offset_m = catch.grip_offset_m
+        self.tolerances = Tolerances.from_catch_config(catch)
+        self.force_limit = np.array(catch.max_force_n, dtype=float)
+        self.strike = StrikeModel(w, self.tolerances)
+        self.occlusion = OcclusionModel(w, self.catch_point_body, self.grip_offset_m)
         self.contact_position = config.sim.gripper.contact_position
 
         robot_cfg = config.sim.robot
@@ -175,9 +156,6 @@ class World:
         self.t_s = 0.0
         self._cycles = 0
         self._next_status_s = 0.0
-        self._gripper_t_s = 0.0
-        self._feedback_period_s = 1.0 / config.sim.gripper.feedback_rate_hz
-        self._next_feedback_s = self._feedback_period_s
         self.q_rad = np.array(start_q, dtype=float)
         self.tcp = _Pose(0.0, np.zeros(3), np.eye(3))
         self._wrist = np.zeros(3)
@@ -335,7 +313,7 @@ class World:
     def _advance(self, t_s: float, controller_cycle: bool) -> None:
         lockstep = not self.realtime
         if lockstep and controller_cycle:
-            self.robot.step()
+            self.robot.step_to(t_s)
             if t_s >= self._next_status_s - 1e-9:
                 self.robot.push_status_if_changed()
                 self._next_status_s += STATUS_PERIOD_S
@@ -344,16 +322,10 @@ class World:
         self._update_aircraft(t_s)
         if lockstep:
             self._settle_gripper_commands()
-            dt = t_s - self._gripper_t_s
-            if dt > 0 and t_s >= self._next_feedback_s - 1e-9:
-                self._next_feedback_s += self._feedback_period_s
-                if self._next_feedback_s <= t_s:
-                    self._next_feedback_s = t_s + self._feedback_period_s
-                before = self._pty_waiting(self.gripper)
-                written = self.gripper.bytes_written
-                self.gripper.step(dt)
-                self._gripper_t_s = t_s
-                self._settle_pty(self.gripper, before, self.gripper.bytes_written - written)
+            before = self._pty_waiting(self.gripper)
+            written = self.gripper.bytes_written
+            self.gripper.step_to(t_s)
+            self._settle_pty(self.gripper, before, self.gripper.bytes_written - written)
         self._judge_jaws(t_s)
         if lockstep:
             self.qtm.step_to(t_s)
@@ -382,7 +354,7 @@ class World:
             free = self.free_truth(t_s)
             p_s, r_s = self._to_station(free.position_m, free.rotation)
             catch = p_s + r_s @ self.catch_point_body
-            relative_pose(tcp.p, tcp.r, catch, r_s, self.delta_m, self.delta_rad)
+            relative_pose(self._jaws(), tcp.r, catch, r_s, self.delta_m, self.delta_rad)
             self._ac_station = (p_s, r_s)
             if self.outcome is None and self._jaws_open():
                 reason = self.strike.check(self.delta_m)
@@ -394,11 +366,15 @@ class World:
         p_s = tcp.p + tcp.r @ self._hold_p
         self._ac_station = (p_s, r_s)
         catch = p_s + r_s @ self.catch_point_body
-        relative_pose(tcp.p, tcp.r, catch, r_s, self.delta_m, self.delta_rad)
+        relative_pose(self._jaws(), tcp.r, catch, r_s, self.delta_m, self.delta_rad)
         history = self._held_history
         history.append((t_s, p_s.copy(), r_s.copy()))
         self._held_truth = self._held_state(t_s, history)
         self._update_force(t_s, history)
+
+    def _jaws(self) -> np.ndarray:
+        """The jaws' grip centre: TCP + catch.grip_offset_m along the TCP's z."""
+        return self.tcp.p + self.grip_offset_m * self.tcp.r[:, 2]
 
     def _held_state(self, t_s: float, history) -> AircraftTruth:
         """The held aircraft as a truth (world frame): velocity and acceleration by differences
