@@ -130,6 +130,14 @@ def _station_class():
     return Station
 
 
+def _last_cmd_seq(gripper) -> int | None:
+    """The sequence number of the gripper client's last command (None: no client open)."""
+    seq = getattr(gripper, "last_cmd_seq", None)
+    if seq is None:
+        seq = getattr(getattr(gripper, "client", None), "last_cmd_seq", None)
+    return seq
+
+
 def phase_name(station) -> str | None:
     phase = getattr(station, "phase", None)
     return None if phase is None else getattr(phase, "name", str(phase))
@@ -170,8 +178,8 @@ def run_lockstep(config, *, seed: int, method: str = "predictive",
                 raise SimulationError("the QTM simulator never received the daemon's stream "
                                       "request (devices.qtm)")
             gripper = getattr(station, "devices", {}).get("gripper")
-            if gripper is not None and hasattr(gripper, "last_cmd_seq"):
-                world.follow_gripper_commands(lambda: gripper.last_cmd_seq)
+            if gripper is not None:
+                world.follow_gripper_commands(lambda: _last_cmd_seq(gripper))
             loop = TickLoop(clock, dconfig.period_ns, station, recorder)
             station.loop = loop
             gc.collect()

@@ -185,6 +185,7 @@ class World:
         self._lock = threading.RLock()
         self._free_cache: AircraftTruth | None = None
         self._peer_gripper_seq = None
+        self._peer_seq_seen = None
         self._started = False
         self.log: dict[str, list] = {k: [] for k in LOG_KEYS}
 
@@ -232,8 +233,9 @@ class World:
 
     def follow_gripper_commands(self, last_cmd_seq) -> None:
         """Lockstep: `last_cmd_seq()` gives the sequence number of the last command the
-        daemon's gripper client wrote; each step waits (bounded) until the simulator has read
-        it, so a command written in one tick is seen in the next, whatever the pty's timing."""
+        daemon's gripper client wrote (None: no client); when it changed, the next step waits
+        (bounded) until the simulator has read it, so a command written in one tick is seen in
+        the next, whatever the pty's timing."""
         self._peer_gripper_seq = last_cmd_seq
 
     def wait_streaming(self, timeout_s: float = 5.0) -> bool:
@@ -547,7 +549,11 @@ class World:
         peer = self._peer_gripper_seq
         if peer is None:
             return
-        want = peer() & 0xFF
+        want = peer()
+        if want is None or want == self._peer_seq_seen:
+            return                     # no new command written since the last step
+        self._peer_seq_seen = want
+        want &= 0xFF
         deadline = time.monotonic() + SETTLE_TIMEOUT_S
         while (self.gripper.receive_commands() & 0xFF) != want and \
                 time.monotonic() < deadline:
