@@ -276,16 +276,16 @@ sim:
     contact_position: 0.35      # jaw position (1 open, 0 closed) where the jaws meet the fuselage
     feedback_rate_hz: 200.0     # feedback frames per second [Hz]
   world:           # the world of `medportd sim`: start pose, geometry (contact, capture), cameras, held aircraft, run
-    robot_start_tcp_m: [0.6, 0.0, 1.25] # the arm starts with its TCP here (station frame, IK); null: sim.robot.initial_joint_rad [m]
+    robot_start_tcp_m: [0.6, 0.0, 1.35] # the arm starts with its TCP here (station frame, IK); null: sim.robot.initial_joint_rad [m]
     robot_start_yaw_rad: 0.0    # TCP yaw of that start pose [rad]
     aircraft_mass_kg: 7.5       # aircraft mass (source paper) [kg]
     thrust_after_capture: 0.0   # fraction of hover thrust left once held (0: cut; assumption: the autopilot cuts on capture)
     thrust_cut_s: 0.3           # time the thrust takes to fall to that fraction [s] (assumption)
     impact_s: 0.05              # foam absorbs the relative velocity at the catch over this time [s] (assumption)
     fuselage_half_width_m: 0.06 # fuselage half width at the catch point [m] (assumption)
-    fuselage_half_height_m: 0.07 # fuselage half height there [m] (assumption)
+    fuselage_half_height_m: 0.06 # fuselage half height there [m] (assumption)
     jaw_open_half_width_m: 0.11 # lateral distance of an open jaw from the gripper axis [m] (assumption)
-    jaw_height_m: 0.09          # open jaw tips above the jaws' grip centre (TCP + catch.grip_offset_m) [m] (assumption)
+    jaw_height_m: 0.04          # open jaw tips above the jaws' grip centre (TCP + catch.grip_offset_m) [m] (assumption; in SYNC they clear the fuselage by sync_offset - b - this)
     palm_clearance_m: 0.005     # the cradle (b + 45 mm below the grip centre) may push this far into the underside (foam) [m]
     occlusion: true             # gripper and arm hide markers from the cameras
     camera_center_m: [0.3, 0.0] # centre of the square of four cameras, station x, y [m] (assumption)

@@ -783,7 +783,7 @@ class SimWorldConfig:
     catch.grip_offset_m, catch.max_force_n); the truth here may differ from the station's
     belief (mass, thrust)."""
     robot_start_tcp_m: tuple[float, float, float] | None = setting(
-        (0.6, 0.0, 1.25), "the arm starts with its TCP here (station frame; IK from the middle "
+        (0.6, 0.0, 1.35), "the arm starts with its TCP here (station frame; IK from the middle "
         "of the configuration type); null: start at sim.robot.initial_joint_rad", unit="m",
         length=3, lo=-5.0, hi=5.0)
     robot_start_yaw_rad: float = setting(0.0, "TCP yaw of the start pose", unit="rad",
@@ -801,13 +801,15 @@ class SimWorldConfig:
     fuselage_half_width_m: float = setting(0.06, "half the fuselage's width at the catch "
                                            "point (elliptic cross-section)", unit="m", lo=0.005,
                                            hi=1.0)
-    fuselage_half_height_m: float = setting(0.07, "half the fuselage's height there",
+    fuselage_half_height_m: float = setting(0.06, "half the fuselage's height there",
                                             unit="m", lo=0.005, hi=1.0)
     jaw_open_half_width_m: float = setting(
         0.11, "lateral distance of an open jaw from the gripper axis (y)", unit="m", lo=0.01,
         hi=1.0)
-    jaw_height_m: float = setting(0.09, "height of the open jaws' tips above the jaws' grip "
-                                  "centre (TCP + catch.grip_offset_m)", unit="m", lo=0.0, hi=1.0)
+    jaw_height_m: float = setting(
+        0.04, "height of the open jaws' tips above the jaws' grip centre (TCP + "
+        "catch.grip_offset_m); with catch.sync_offset_m it sets the clearance under the "
+        "fuselage in SYNC", unit="m", lo=0.0, hi=1.0)
     palm_clearance_m: float = setting(
         0.005, "how far the cradle (b + 45 mm below the grip centre) may push into the "
         "fuselage's underside (foam) before it counts as a strike", unit="m", lo=0.0, hi=0.1)
