@@ -206,6 +206,11 @@ class ImuModem:
         """The same as `stop()` (every simulator closes with `close()`). Idempotent."""
         self.stop()
 
+    @property
+    def start_ns(self) -> int:
+        """CLOCK_MONOTONIC at `start()`: the simulator's time 0 in real time."""
+        return self._t0_ns
+
     def __enter__(self):
         return self.start()
 

@@ -92,11 +92,18 @@ class _Pose:
         self.t_s, self.p, self.r = t_s, p, r
 
 
-class _CameraView:
-    """The truth source handed to the QTM server: the world through the cameras."""
+class _View:
+    """The truth source handed to one simulator: the world's truth at the simulator's time.
+    `offset_s` maps the simulator's own time to world time (real time: the simulators started
+    before world time 0; lockstep: 0). Before world time 0 the aircraft waits at t = 0."""
 
-    def __init__(self, world: "World"):
-        self.truth = world.camera_truth
+    def __init__(self, truth_at):
+        self._truth_at = truth_at
+        self.offset_s: float | None = 0.0
+
+    def truth(self, t_s: float) -> AircraftTruth:
+        offset = self.offset_s
+        return self._truth_at(0.0 if offset is None else max(0.0, t_s - offset))
 
 
 class World:
@@ -144,10 +151,13 @@ class World:
             robot_cfg = dataclasses.replace(robot_cfg, startup_delay_s=0.0)
         self.robot = YrcControllerSim(robot_cfg, seed=_seed(seed, 1),
                                       status_thread=realtime)
-        self.qtm_view = _CameraView(self)
+        self.qtm_view = _View(self.camera_truth)
+        self.imu_view = _View(self.truth)
+        if realtime:
+            self.qtm_view.offset_s = self.imu_view.offset_s = None   # until begin_realtime
         self.qtm = QtmServer.from_config(config.sim.qtm, self.qtm_view, seed=_seed(seed, 2),
                                          realtime=realtime, port=0)
-        self.imu = ImuModem.from_config(config.sim.imu, self, seed=_seed(seed, 3),
+        self.imu = ImuModem.from_config(config.sim.imu, self.imu_view, seed=_seed(seed, 3),
                                         realtime=realtime, link_path=None)
         self.gripper = GripperSim(config.sim.gripper, object_between_jaws=self._object_present,
                                   seed=_seed(seed, 4))
@@ -219,6 +229,20 @@ class World:
             self.gripper.start_realtime()
         self._started = True
         return self
+
+    def begin_realtime(self, t0_ns: int) -> None:
+        """Real time: world time 0 is CLOCK_MONOTONIC t0_ns (the aircraft starts its approach);
+        the simulators' own clocks started earlier."""
+        self.t0_ns = t0_ns
+        self.qtm_view.offset_s = (t0_ns - self.qtm.start_ns) / 1e9
+        self.imu_view.offset_s = (t0_ns - self.imu.start_ns) / 1e9
+
+    def update_realtime(self, t_s: float) -> None:
+        """Real time: update the truth to world time t_s from the simulators' current state
+        (they step themselves)."""
+        with self._lock:
+            if t_s > self.t_s:
+                self._advance(t_s, controller_cycle=False)
 
     def daemon_overrides(self) -> list[str]:
         """`--set` overrides that point the daemon's devices at these simulators."""
