@@ -20,7 +20,8 @@ Force on the held aircraft (world frame, then gripper frame for the per-axis lim
     F = m (a_held − a_free) + m (v_tcp − v_aircraft)|capture / impact_s   (the impact, for impact_s)
 
 `a_held` is the acceleration of the held catch point (the TCP's motion: second differences of
-the held positions over 3 controller cycles, 12 ms), `a_free` what the aircraft would do on its
+the held positions, one per servo cycle stamped with the servo's time, over 3 cycles, 12 ms;
+the foam of the jaws does not pass on what is faster), `a_free` what the aircraft would do on its
 own: with its thrust falling from hover to `thrust_after_capture` over `thrust_cut_s`, a_free =
 s (a_model + g) − g (s = 1: the hover model's acceleration, s = 0: free fall). At rest with the
 thrust cut, F = m g: the gripper carries the weight. The impact term spreads the relative
@@ -178,6 +179,7 @@ class World:
         self._hold_r = np.eye(3)
         self._held_history: deque = deque(maxlen=2 * _FORCE_BASE_CYCLES + 1)
         self._held_truth: AircraftTruth | None = None
+        self._held_cycle = -1
         self._impact_n = np.zeros(3)
         self.force_n = np.zeros(3)           # gripper frame, this step
         self.max_force_n = 0.0
@@ -393,9 +395,15 @@ class World:
         self._ac_station = (p_s, r_s)
         catch = p_s + r_s @ self.catch_point_body
         relative_pose(self._jaws(), tcp.r, catch, r_s, self.delta_m, self.delta_rad)
+        # One held sample per servo cycle, stamped with the servo's own time: the encoder moves
+        # once per 4 ms cycle, and the truth thread of a real-time run does not tick in step
+        # with the controller, so differences over the world's own steps would be noise.
+        cycle = self.robot.servo.cycles
         history = self._held_history
-        history.append((t_s, p_s.copy(), r_s.copy()))
-        self._held_truth = self._held_state(t_s, history)
+        if cycle != self._held_cycle or not history:
+            self._held_cycle = cycle
+            history.append((cycle * CYCLE_S, p_s.copy(), r_s.copy()))
+            self._held_truth = self._held_state(t_s, history)
         self._update_force(t_s, history)
 
     def _jaws(self) -> np.ndarray:
@@ -504,7 +512,8 @@ class World:
         self.capture_relative_speed_mps = float(np.linalg.norm(v_tcp - v_ac))
         self.held = True
         self._held_history.clear()
-        self._held_history.append((t_s, p_s.copy(), r_s.copy()))
+        self._held_cycle = self.robot.servo.cycles
+        self._held_history.append((self._held_cycle * CYCLE_S, p_s.copy(), r_s.copy()))
         if hasattr(self.robot, "set_payload"):
             self.robot.set_payload(self.mass_kg)
 
