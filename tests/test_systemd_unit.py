@@ -124,6 +124,16 @@ def test_dropin_refuses_what_it_cannot_allow_precisely(capsys, override, key):
     assert err.startswith("medportd systemd-dropin: " + key + ":") and err.count("\n") == 1
 
 
+def test_dropin_refuses_the_packaged_default_config(capsys, tmp_path, monkeypatch):
+    import medportd.config
+    monkeypatch.setattr(medportd.config, "DEFAULT_CONFIG_PATH", tmp_path / "absent.yaml")
+    assert main(["systemd-dropin"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert "medportd systemd-dropin: --config:" in captured.err
+    assert "packaged default" in captured.err.splitlines()[-1]
+
+
 def test_dropin_output_writes_the_file_and_refuses_an_unwritable_place(capsys, tmp_path):
     target = tmp_path / "medportd.service.d"
     assert main(["--config", str(CONFIG_PATH), "systemd-dropin", "--output", str(target)]) == 0
@@ -210,6 +220,42 @@ def test_the_daemon_starts_and_ticks_under_the_units_syscall_filter(tmp_path):
 
 @needs_analyze
 @needs_seccomp
+def test_the_daemon_serves_requests_dumps_and_stops_under_the_units_syscall_filter(tmp_path):
+    """The control socket (accept, requests), an abort's flight dump (file writes), SIGTERM."""
+    import signal
+    import time
+
+    from medportd.devices.control import request
+
+    argv = [a for a in daemon_argv(tmp_path) if a not in ("--seconds", "2")]
+    args, env = unit_seccomp.filtered_argv(unit_text(), argv)
+    proc = subprocess.Popen(args, env=env, cwd=REPO, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    sock = tmp_path / "control.sock"
+    try:
+        deadline = time.monotonic() + 30
+        while not sock.exists():
+            assert proc.poll() is None, proc.communicate()[1][-2000:]
+            assert time.monotonic() < deadline, "no control socket"
+            time.sleep(0.05)
+        while request(sock, "status", timeout_s=5).get("ticks", 0) < 50:
+            time.sleep(0.05)
+        assert request(sock, "abort", timeout_s=5)["ok"]
+        while request(sock, "status", timeout_s=5)["dump_counts"]["written"] < 1:
+            assert time.monotonic() < deadline + 30, "no flight dump"
+            time.sleep(0.05)
+        status = request(sock, "status", timeout_s=5)
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=20)
+    assert proc.returncode == 0, err[-2000:]
+    assert status["faults"] == 0 and status["dump_counts"]["failed"] == 0, status
+    assert list((tmp_path / "flights").glob("flight-*.bin")), err[-2000:]
+
+
+@needs_analyze
+@needs_seccomp
 def test_the_filter_harness_does_filter(tmp_path):
     # The same run with sched_setscheduler taken off the list must die of SIGSYS: the harness
     # applies the list, it does not just run the daemon.
@@ -218,6 +264,18 @@ def test_the_filter_harness_does_filter(tmp_path):
     text = unit_text().replace("SystemCallFilter=sched_setscheduler ", "SystemCallFilter=")
     result = run_filtered(daemon_argv(tmp_path, "1"), unit=text)
     assert result.returncode == unit_seccomp.SIGSYS_EXIT, result.stderr[-2000:]
+
+
+@needs_analyze
+@needs_seccomp
+def test_the_ticks_stages_run_under_the_units_syscall_filter():
+    """What the wired tick adds to the bare loop: the two-stage filter (numpy), IK (pinocchio)
+    and Ruckig, run by their benchmarks (SCHED_FIFO when permitted) under the filter."""
+    for argv in ([sys.executable, "benchmarks/filter_step.py", "--ticks", "1500"],
+                 [sys.executable, "benchmarks/motion_tick.py", "--seconds", "1"]):
+        result = run_filtered(argv, timeout=120)
+        assert result.returncode == 0, (argv, result.stderr[-2000:])
+        assert "aim <= " in result.stdout, result.stdout
 
 
 def spawn_simulator(module, *args):
