@@ -89,6 +89,15 @@ CASES = {
     "ctl-timeout": (CTL + ["status", "--socket", "/nonexist/c.sock", "--timeout", "-1"],
                     "--timeout"),
     "daemon-seconds-abc": (MEDPORTD + ["--seconds", "abc"], "--seconds"),
+    # medportd sim
+    "sim-seconds-negative": (MEDPORTD + ["sim", "--fast", "--seconds", "-1"], "--seconds"),
+    "sim-seed-negative": (MEDPORTD + ["sim", "--fast", "--seed", "-3"], "--seed"),
+    "sim-method": (MEDPORTD + ["sim", "--fast", "--method", "magic"], "--method"),
+    "sim-scenario-unknown": (MEDPORTD + ["sim", "--fast", "--scenario", "storm"], "--scenario"),
+    "sim-log-no-dir": (MEDPORTD + ["sim", "--fast", "--log", "/nonexist/x.csv"], "--log"),
+    "sim-plot-format": (MEDPORTD + ["sim", "--fast", "--plot", "x.jpgg"], ".jpgg"),
+    "sim-set-unknown-key": (MEDPORTD + ["sim", "--fast", "--set", "sim.world.nope=1"],
+                            "sim.world.nope"),
     "robot-check-seconds-abc": (MEDPORTD + ["robot-check", "--seconds", "abc"], "--seconds"),
 }
 

@@ -3,7 +3,8 @@
     medportd sim [--seed N] [--seconds S] [--fast] [--method predictive|direct]
                  [--scenario NAME] [--json] [--plot FILE.png] [--log FILE.csv] [--set sim.K=V]
 
-The work is `medportd.sim.world.simulate`; this module parses, applies the scenario and prints.
+The work is `medportd.sim.world.simulate`; this module parses, applies the scenario (then the
+command line's --set on top) and prints.
 """
 
 from __future__ import annotations
@@ -13,9 +14,11 @@ import json
 import sys
 import time
 
+from medportd.cli.args import config_overrides, non_negative_int, output_file, plot_file
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--seed", type=_seed, default=None, metavar="N",
+    parser.add_argument("--seed", type=non_negative_int, default=None, metavar="N",
                         help="seed of every random process (default sim.seed)")
     parser.add_argument("--seconds", type=_seconds, default=None, metavar="S",
                         help="run exactly S simulated seconds (default: until the outcome plus "
@@ -27,24 +30,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="predictive (default) or direct: the paper's baseline (IK of the "
                              "filtered pose, no prediction, no feed-forward)")
     parser.add_argument("--scenario", metavar="NAME", default=None,
-                        help="a named scenario (calm, paper, rated, tracking-gaps, imu-loss, "
-                             "robot-stall, ...); --set applies on top")
+                        help="a named scenario: calm, paper (the default), rated, "
+                             "tracking-gaps, imu-loss, robot-stall (README); --set applies on "
+                             "top")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead")
-    parser.add_argument("--plot", metavar="FILE.png", default=None,
+    parser.add_argument("--plot", metavar="FILE.png", default=None, type=plot_file,
                         help="draw aircraft vs TCP per axis and the y error (the paper's "
                              "Fig. 11/12)")
-    parser.add_argument("--log", metavar="FILE.csv", default=None,
+    parser.add_argument("--log", metavar="FILE.csv", default=None, type=output_file,
                         help="write one CSV row per tick (columns: README)")
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text}")
-    return value
 
 
 def _seconds(text: str) -> float:
@@ -57,33 +51,17 @@ def _seconds(text: str) -> float:
     return value
 
 
-def scenario_config(config, name: str | None, overrides):
-    """The config of a scenario (medportd.sim.scenarios) with the command line's overrides on
-    top; without a scenario, the config as loaded (its overrides are already in)."""
-    if name is None:
-        return config
-    from medportd.errors import ConfigError
-    try:
-        from medportd.sim.scenarios import SCENARIOS, scenario_config as build
-    except ModuleNotFoundError:
-        raise ConfigError("--scenario: no scenarios in this build (medportd.sim.scenarios is "
-                          "missing)") from None
-    if name not in SCENARIOS:
-        raise ConfigError(f"--scenario: unknown scenario {name!r} (known: "
-                          f"{', '.join(SCENARIOS)})")
-    return build(config, name, overrides)
-
-
 def run(args, config) -> int:
     from medportd.sim.report import format_report
     from medportd.sim.world import simulate
-    overrides = [*args.overrides, *getattr(args, "sub_overrides", [])]
-    config = scenario_config(config, args.scenario, overrides)
+    from medportd.sim.scenarios import DEFAULT_SCENARIO, scenario_config
+    scenario = args.scenario or DEFAULT_SCENARIO
+    config = scenario_config(config, scenario, config_overrides(args))
     seed = config.sim.seed if args.seed is None else args.seed
     started = time.monotonic()
     report = simulate(config, seed=seed, method=args.method, seconds=args.seconds,
                       fast=args.fast, log_path=args.log, plot_path=args.plot,
-                      scenario=args.scenario)
+                      scenario=scenario)
     wall_s = time.monotonic() - started
     if args.json:
         print(json.dumps(report, indent=2))

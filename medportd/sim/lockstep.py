@@ -109,8 +109,8 @@ def daemon_config(config, world: World, workdir: Path, run_seconds: float):
 
 def with_overrides(config, overrides):
     """`config` with `--set`-style overrides applied (validated like the file)."""
-    from medportd.config import parse_config
-    return parse_config(config_yaml(config), "<medportd sim>", overrides)
+    from medportd.config import apply_overrides
+    return apply_overrides(config, list(overrides), origin="medportd sim:")
 
 
 def config_yaml(config) -> str:
