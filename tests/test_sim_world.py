@@ -208,3 +208,70 @@ def test_lockstep_runs_are_deterministic_and_device_paced(config):
     assert set(np.diff(a.records["wake_ns"][5:]).tolist()) == {4_000_000}
     assert a.records["woken_by"][5:].all()
     assert len(polled[0][0]) > 0.9 * len(a.records)      # QTM poses arrive every tick
+
+
+# ---- the report and its log -----------------------------------------------------------
+
+def _recompute(log, sync_offset_m):
+    """The README's recipe ("Recomputing the JSON figures from the log"), from the CSV alone."""
+    import csv
+    with open(log, newline="") as f:
+        rows = [r for r in csv.DictReader(f) if r["phase"] == "SYNC"]
+    col = {k: np.array([float(r[k]) for r in rows]) for k in rows[0] if k != "phase"}
+    d = {a: col[f"ac_{a}_m"] - col[f"tcp_{a}_m"] for a in "xyz"}
+    psi = col["tcp_yaw_rad"]
+    e = {"x": np.cos(psi) * d["x"] + np.sin(psi) * d["y"],
+         "y": -np.sin(psi) * d["x"] + np.cos(psi) * d["y"],
+         "z": d["z"] - sync_offset_m}
+    yaw = np.degrees(np.abs((col["ac_yaw_rad"] - col["tcp_yaw_rad"] + math.pi)
+                            % (2 * math.pi) - math.pi))
+
+    def spread(v):
+        v = np.abs(v)
+        return {"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)),
+                "max": float(v.max())}
+    return {a: spread(e[a] * 1e3) for a in "xyz"}, spread(yaw), len(rows)
+
+
+def test_the_log_reproduces_the_json_figures(config, tmp_path):
+    from medportd.catching.phases import Phase
+    from medportd.sim.report import build_report, write_log
+
+    class Station(HoldStation):
+        """Says SYNC from tick 250 to 750 while the arm turns under the hovering aircraft."""
+
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.move_after_tick = 200
+
+        def write(self, loop):
+            self.phase_value = int(Phase.SYNC) if 250 <= loop.tick < 750 else \
+                int(Phase.ARMED)
+            super().write(loop)
+
+    run = run_lockstep(config, seed=4, seconds=4.0, station_class=Station)
+    report = build_report(run, config, seed=4, method="predictive", scenario=None, fast=True)
+    log = tmp_path / "run.csv"
+    write_log(run, config, log)
+    tracking, yaw, rows = _recompute(log, report["sync_offset_m"])
+    assert rows == 500 and report["sync_s"] == pytest.approx(2.0)
+    for axis in "xyz":
+        for stat in ("p50", "p99", "max"):
+            assert tracking[axis][stat] == pytest.approx(
+                report["tracking_error_mm"][axis][stat], abs=1e-3), (axis, stat)
+    for stat in ("p50", "p99", "max"):
+        assert yaw[stat] == pytest.approx(report["yaw_error_deg"][stat], abs=1e-3)
+    assert report["tracking_error_mm"]["y"]["max"] > 10.0      # real errors, not zeros
+    assert report["lag_ms"] is not None
+
+
+def test_lag_by_cross_correlation_finds_a_known_delay():
+    from medportd.sim.report import lag_s
+    t = np.arange(0, 4.0, 0.004)
+    aircraft = np.stack([0.1 * np.sin(1.3 * t), 0.2 * np.sin(0.9 * t + 1.0),
+                         0.05 * np.sin(2.1 * t)], axis=1)
+    for delay in (0.0, 0.042, 0.116):
+        tcp = np.stack([0.1 * np.sin(1.3 * (t - delay)), 0.2 * np.sin(0.9 * (t - delay) + 1.0),
+                        0.05 * np.sin(2.1 * (t - delay))], axis=1)
+        assert lag_s(t, aircraft, tcp) == pytest.approx(delay, abs=0.002)
+    assert lag_s(t[:100], aircraft[:100], aircraft[:100]) is None      # under 1 s: no figure

@@ -12,9 +12,11 @@ formulas below, so the log reproduces the JSON (README: "Recomputing the figures
   follows p_c = catch point − `catch.sync_offset_m` z); p50, p99 and max of |e| in mm
   (numpy.percentile, linear interpolation). The sign is that of Δ (catch point minus gripper);
 - yaw error, in SYNC ticks: |wrap(ac_yaw − tcp_yaw)| in degrees;
-- lag: the delay τ that maximises Σ_axes Σ_t (ac(t − τ) − mean)(tcp(t) − mean) / (overlap)
-  over the longest SYNC stretch (at least 1 s; τ in whole ticks from −50 to +300 ms, refined
-  by a parabola through the peak); positive: the TCP follows behind the aircraft.
+- lag: the delay τ that maximises the normalised cross-correlation of the catch point and the
+  TCP, Σ_axes Σ_t (ac(t − τ) − mean)(tcp(t) − mean) / (|ac| |tcp|), over the longest SYNC
+  stretch (at least 1 s; the TCP's window fixed, τ in whole ticks from −50 to +300 ms but at
+  most a third of the stretch, refined by a parabola through the peak); positive: the TCP
+  follows behind the aircraft.
 """
 
 from __future__ import annotations
@@ -118,16 +120,18 @@ def lag_s(t_s, aircraft, tcp) -> float | None:
     if n < 3 or t_s[-1] - t_s[0] < LAG_MIN_S:
         return None
     dt = float(np.median(np.diff(t_s)))
-    a = aircraft - aircraft.mean(axis=0)
-    b = tcp - tcp.mean(axis=0)
-    lags = range(int(round(LAG_RANGE_S[0] / dt)), int(round(LAG_RANGE_S[1] / dt)) + 1)
+    k_lo, k_hi = int(round(LAG_RANGE_S[0] / dt)), int(round(LAG_RANGE_S[1] / dt))
+    k_hi = min(k_hi, n // 3)
+    lo, hi = max(k_hi, 0), n + min(k_lo, 0)        # the TCP window, the same for every shift
+    b = tcp[lo:hi] - tcp[lo:hi].mean(axis=0)
+    b_norm = math.sqrt(float(np.sum(b * b))) or 1.0
+    lags = range(k_lo, k_hi + 1)
     scores = []
-    for k in lags:
-        if k >= 0:
-            x, y = a[:n - k], b[k:]
-        else:
-            x, y = a[-k:], b[:n + k]
-        scores.append(float(np.sum(x * y)) / max(len(x), 1))
+    for k in lags:                                 # aircraft k ticks earlier than the TCP
+        a = aircraft[lo - k:hi - k]
+        a = a - a.mean(axis=0)
+        scores.append(float(np.sum(a * b)) / ((math.sqrt(float(np.sum(a * a))) or 1.0)
+                                              * b_norm))
     scores = np.array(scores)
     i = int(np.argmax(scores))
     shift = 0.0
