@@ -142,20 +142,27 @@ def markers_body(catch_point_body_m, half_width_m: float, half_height_m: float):
     return positions, normals
 
 
-def _point_segment_distance(points, a, b):
-    """Distance of points (..., 3) to the segments a->b (..., 3), broadcasting."""
-    ab = b - a
-    t = np.einsum("...i,...i->...", points - a, ab) / np.maximum(
-        np.einsum("...i,...i->...", ab, ab), 1e-18)
+def _segment_distance(p1, q1, p2, q2):
+    """Shortest distance between segments p1-q1 and p2-q2 (..., 3), broadcasting (the clamped
+    closest-point method, Ericson, Real-Time Collision Detection §5.1.9)."""
+    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
+    a = np.maximum((d1 * d1).sum(-1), 1e-18)
+    e = np.maximum((d2 * d2).sum(-1), 1e-18)
+    f = (d2 * r).sum(-1)
+    c = (d1 * r).sum(-1)
+    b = (d1 * d2).sum(-1)
+    denominator = np.maximum(a * e - b * b, 1e-18)
+    s = np.clip((b * f - c * e) / denominator, 0.0, 1.0)
+    t = (b * s + f) / e
+    s = np.where(t < 0.0, np.clip(-c / a, 0.0, 1.0), np.where(t > 1.0, np.clip((b - c) / a,
+                                                                             0.0, 1.0), s))
     t = np.clip(t, 0.0, 1.0)
-    closest = a + t[..., None] * ab
-    return np.linalg.norm(points - closest, axis=-1)
+    gap = r + s[..., None] * d1 - t[..., None] * d2
+    return np.sqrt((gap * gap).sum(-1))
 
 
 class OcclusionModel:
     """Which markers the cameras see, given the aircraft's and the arm's true poses."""
-
-    SAMPLES = 7                                 # points along each occluder axis
 
     def __init__(self, world_config, catch_point_body_m, grip_offset_m: float = 0.0):
         w = world_config
@@ -172,7 +179,7 @@ class OcclusionModel:
                                  for sx in (-1, 1) for sy in (-1, 1)])
         self.markers_body, self.normals_body = markers_body(
             catch_point_body_m, w.fuselage_half_width_m, w.fuselage_half_height_m)
-        self._fractions = np.linspace(0.0, 1.0, self.SAMPLES)
+        self._radii = np.array([w.gripper_radius_m, w.arm_radius_m, w.arm_radius_m])
 
     def visible_markers(self, p_aircraft, r_aircraft, p_tcp=None, r_tcp=None, p_wrist=None,
                         p_elbow=None) -> tuple[int, int]:
@@ -188,17 +195,11 @@ class OcclusionModel:
             jaws = p_tcp + self.grip_offset * up
             palm = jaws - self.palm_depth * up
             tips = jaws + self.jaw_h * up
-            f = self._fractions[:, None]
-            gripper = palm + f * (tips - palm)                            # (S, 3)
-            forearm = p_elbow + f * (p_wrist - p_elbow)
-            wrist = p_wrist + f * (palm - p_wrist)
-            occluders = np.concatenate([gripper, forearm, wrist])          # (3S, 3)
-            radius = np.concatenate([np.full(self.SAMPLES, self.gripper_radius),
-                                     np.full(2 * self.SAMPLES, self.arm_radius)])
-            d = _point_segment_distance(occluders[None, None, :, :],
-                                        markers[:, None, None, :],
-                                        self.cameras[None, :, None, :])   # (10, 4, 3S)
-            blocked = (d < radius).any(axis=2)
+            starts = np.array([palm, p_elbow, p_wrist])          # gripper, forearm, wrist
+            ends = np.array([tips, p_wrist, palm])
+            d = _segment_distance(markers[:, None, None, :], self.cameras[None, :, None, :],
+                                  starts[None, None, :, :], ends[None, None, :, :])  # (10, 4, 3)
+            blocked = (d < self._radii).any(axis=2)
             facing &= ~blocked
         return int((facing.sum(axis=1) >= 2).sum()), seen_free
 
