@@ -163,6 +163,7 @@ def run_lockstep(config, *, seed: int, method: str = "predictive",
     world = World(config, seed=seed, realtime=False).start()
     station = None
     loop = None
+    recorder = None
     gc_was_enabled = gc.isenabled()
     with tempfile.TemporaryDirectory(prefix="medportd-sim-") as tmp:
         workdir = Path(tmp)
@@ -223,6 +224,8 @@ def run_lockstep(config, *, seed: int, method: str = "predictive",
                 world.robot.start_realtime()
             if station is not None:
                 station.close_devices()
+            if recorder is not None:
+                recorder.close()
             world.close()
     return _collect(world, records, header, clock.t0_ns, simulated_s,
                     time.monotonic() - wall_start, refusals, config)
