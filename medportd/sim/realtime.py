@@ -4,7 +4,11 @@
   thread, the IMU modem's thread, the controller's 4 ms interpolation clock, the gripper's
   feedback thread) and a truth thread that updates the arm, the aircraft, contact and capture at
   250 Hz on CLOCK_MONOTONIC. This process keeps off the daemon's CPU (it takes the CPUs the
-  daemon's `rt.cpus` leaves, when there are any).
+  daemon's `rt.cpus` leaves, when there are any) and, where this user may, runs its threads
+  with SCHED_FIFO `SIMULATOR_PRIORITY_BELOW` under the daemon's priority (threads inherit the
+  policy of the thread that starts them): a real controller, camera system and modem keep time
+  whatever else the machine does, and a simulated one must too, or the daemon would be judged
+  on the simulator's lateness. The GIL's switch interval is 0.5 ms for the same reason.
 - The daemon is `python -m medportd --config <the run's config> --method M --seconds N`, the
   production start-up: SCHED_FIFO, mlockall and affinity where this user may set them (else
   `--no-rt`, said in the report), its real clock, its own recorder ring and control socket in a
@@ -41,6 +45,8 @@ from medportd.sim.lockstep import ARM_RETRY_S, SimRun, _collect, config_yaml, da
 from medportd.sim.world import World
 
 TRUTH_PERIOD_S = 0.004
+SIMULATOR_PRIORITY_BELOW = 10
+SWITCH_INTERVAL_S = 0.0005
 STATUS_PERIOD_S = 0.02
 START_TIMEOUT_S = 60.0
 
@@ -80,6 +86,19 @@ def realtime_allowed(priority: int) -> bool:
     return soft == resource.RLIM_INFINITY or soft >= priority
 
 
+def _simulators_in_real_time(config) -> str:
+    """SCHED_FIFO for this thread (and so for every thread it starts), below the daemon."""
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    priority = max(1, config.rt.priority - SIMULATOR_PRIORITY_BELOW)
+    if not realtime_allowed(priority):
+        return "normal scheduling"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as exc:
+        return f"normal scheduling ({exc.strerror})"
+    return f"SCHED_FIFO {priority}"
+
+
 def _keep_off_daemon_cpus(config) -> None:
     cpus = set(range(os.cpu_count() or 1))
     rest = cpus - set(config.rt.cpus)
@@ -112,6 +131,10 @@ def run_realtime(config, *, seed: int, method: str = "predictive",
     w = config.sim.world
     run_seconds = float(seconds) if seconds is not None else w.max_seconds
     world = World(config, seed=seed, realtime=True)
+    _keep_off_daemon_cpus(config)
+    previous_policy = os.sched_getscheduler(0), os.sched_getparam(0)
+    previous_switch = sys.getswitchinterval()
+    world.scheduling = _simulators_in_real_time(config)
     with tempfile.TemporaryDirectory(prefix="medportd-sim-rt-") as tmp:
         workdir = Path(tmp)
         world.start()
@@ -132,7 +155,6 @@ def run_realtime(config, *, seed: int, method: str = "predictive",
                        "--method", method, "--seconds", f"{run_seconds + 30.0:g}"]
             if not realtime_allowed(dconfig.rt.priority):
                 command.append("--no-rt")
-            _keep_off_daemon_cpus(dconfig)
             daemon = subprocess.Popen(command, stdout=output, stderr=subprocess.STDOUT, env=env,
                                       cwd=tmp)
             client = _wait_for_daemon(daemon, dconfig.control.socket, output)
@@ -192,6 +214,11 @@ def run_realtime(config, *, seed: int, method: str = "predictive",
                 truth.join(timeout=1.0)
             world.close()
             output.close()
+            sys.setswitchinterval(previous_switch)
+            try:
+                os.sched_setscheduler(0, *previous_policy)
+            except OSError:
+                pass
     return _collect(world, records, header, t0_ns, simulated_s, time.monotonic() - wall_start,
                     refusals, config)
 
