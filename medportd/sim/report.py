@@ -255,8 +255,10 @@ def write_plot(run, config, path) -> None:
             start = i
     axes[3].legend(loc="upper right", fontsize=8, ncol=4)
     title = f"medportd sim: {run.outcome}"
+    if run.outcome != "caught" and run.outcome_detail:
+        title += f" ({run.outcome_detail[:70]})"
     if run.capture_t_s is not None:
-        title += f", caught at {run.capture_t_s:.2f} s"
+        title += f"; the jaws closed on it at {run.capture_t_s:.2f} s"
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
