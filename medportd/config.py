@@ -115,8 +115,11 @@ class ControlConfig:
     max_clients: int = setting(8, "connections served at once; more are closed", lo=1, hi=1024)
     max_line_bytes: int = setting(4096, "longest request line; longer closes the connection",
                                   unit="bytes", lo=64, hi=1 << 20)
-    max_bytes_per_tick: int = setting(16384, "bytes read from all clients in one tick",
+    max_bytes_per_tick: int = setting(8192, "bytes read from all clients in one tick",
                                       unit="bytes", lo=64, hi=1 << 22)
+    max_us_per_tick: float = setting(
+        100.0, "time budget of the control socket's work in one tick (accept, read, answer, "
+        "close); the rest waits for the next tick", unit="us", lo=10.0, hi=4000.0)
 
 
 # ---- devices: each device module owns its subsection --------------------------------------
@@ -153,6 +156,8 @@ class QtmConfig:
                                        hi=30.0)
     reply_timeout_s: float = setting(2.0, "wait for each set-up reply (welcome, version, "
                                      "parameters)", unit="s", lo=0.01, hi=30.0)
+    stale_s: float = setting(0.1, "health STALE when no pose was accepted for this long",
+                             unit="s", lo=0.004, hi=10.0)
     reconnect_interval_s: float = setting(1.0, "pause between reconnection attempts after the "
                                           "link is lost (attempts never block a tick)", unit="s",
                                           lo=0.01, hi=60.0)
@@ -185,6 +190,8 @@ class ImuConfig:
         "IMU (an FRD-mounted IMU: [+x, -y, -z])", length=3, choices=AXIS_CHOICES)
     buffer_bytes: int = setting(4096, "preallocated receive buffer", unit="bytes", lo=256,
                                 hi=1 << 20)
+    stale_s: float = setting(0.05, "health STALE when no sample was accepted for this long",
+                             unit="s", lo=0.004, hi=10.0)
     reopen_interval_s: float = setting(0.5, "pause between attempts to reopen a vanished port",
                                        unit="s", lo=0.01, hi=60.0)
     latency_s: float = setting(
@@ -218,6 +225,13 @@ class YrcConfig:
                                       lo=0.01, hi=30.0)
     require_motion_possible: bool = setting(
         True, "refuse to start when ROBOT_STATUS says motion_possible = 0 (DEMO_MODE)")
+    restart_delay_s: float = setting(
+        0.5, "maintain(): after a lost link, wait this long between closing the old connection "
+        "and START_RT_MODE (the controller serves one motion connection and closes a second "
+        "one at once until it has seen the old one close)", unit="s", lo=0.0, hi=60.0)
+    restart_interval_s: float = setting(
+        2.0, "maintain(): pause between restart attempts that failed", unit="s", lo=0.05,
+        hi=600.0)
     link_timeout_s: float = setting(0.1, "no state packet for this long: health LINK_LOST",
                                     unit="s", lo=0.008, hi=10.0)
     sync_grace_cycles: int = setting(
@@ -258,6 +272,8 @@ class GripperConfig:
     feedback_timeout_s: float = setting(
         0.1, "no valid feedback frame for this long: health LINK_LOST", unit="s", lo=0.005,
         hi=10.0)
+    reopen_interval_s: float = setting(0.5, "pause between attempts to reopen a vanished port",
+                                       unit="s", lo=0.01, hi=60.0)
     close_torque: float = setting(
         0.6, "default torque limit of a close command, fraction of the servos' maximum",
         lo=0.01, hi=1.0)
@@ -446,14 +462,17 @@ class CatchConfig:
         "the fuselage, relative to the QTM rigid body's origin", unit="m", length=3, lo=-2.0,
         hi=2.0)
     robot_latency_s: float = setting(
-        0.04, "setpoint-to-TCP dead time the catch inputs are predicted across (source paper: "
-        "40 ms)", unit="s", lo=0.0, hi=1.0)
+        0.044, "setpoint-to-TCP latency the catch inputs are predicted across: the servo's "
+        "~40 ms dead time (source paper) plus one 4 ms command cycle", unit="s", lo=0.0, hi=1.0)
     wait_position_m: tuple[float, float, float] = setting(
         (0.6, 0.0, 1.45), "TCP waiting point in ARMED while there is no estimate (inside T)",
         unit="m", length=3, lo=-5.0, hi=5.0)
     wait_inset_m: float = setting(
         0.05, "P_T0 (the waiting point on the predicted trajectory) keeps this far inside T's "
         "faces", unit="m", lo=0.0, hi=1.0)
+    wait_speed_mps: float = setting(
+        0.5, "ARMED: the TCP target moves toward P_T0 at most this fast (P_T0 follows the "
+        "noisy velocity estimate)", unit="m/s", lo=0.01, hi=5.0)
     entry_horizon_s: float = setting(
         2.0, "how far ahead along the estimated velocity P_T0 looks for the entry into T",
         unit="s", lo=0.0, hi=60.0)

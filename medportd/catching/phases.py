@@ -6,7 +6,8 @@ I/O, no allocation in steady state. Times are `inputs.now_s` [s]; positions in t
 frame [m]; the TCP target is what the motion stage should track (its target reaches the TCP
 one `catch.robot_latency_s` later, which is why the catch inputs are predicted that far ahead).
 
-Transition table (first matching row wins; "armed" = ARMED, SYNC, CAPTURE, DECELERATE, HOLD):
+Transition table (first matching row wins; "armed" = ARMED, SYNC, CAPTURE, DECELERATE, HOLD;
+"in T": inside T grown by half of `catch.task_space.margin_m`, see task_space.py):
 
 | from | condition | to | reason (abort_reason / last_fault) |
 |---|---|---|---|
@@ -19,12 +20,12 @@ Transition table (first matching row wins; "armed" = ARMED, SYNC, CAPTURE, DECEL
 | ARMED, SYNC, CAPTURE, DECELERATE | `setpoint_refused` | ABORT | "setpoint refused by the last check" |
 | SYNC, CAPTURE | QTM not measuring | ABORT | "QTM not measuring" |
 | SYNC, CAPTURE | no valid estimate, or `tracking_age_s` > `catch.max_tracking_gap_s` | ABORT | "tracking lost longer than 0.308 s" |
-| CAPTURE | aircraft (its grip point) outside T | ABORT | "aircraft left the task space during capture" |
+| CAPTURE | the grip aim below the aircraft outside T | ABORT | "aircraft left the task space during capture" |
 | CAPTURE | jaws past `jaws_missed_position` without holding, or no hold by contact + `grip_confirm_s` | ABORT | "jaws closed without holding the aircraft" |
 | CAPTURE | at the planned close moment F_t < `f_t_close_threshold` for longer than `close_wait_s` | ABORT | "capture window lost: F_t below the close threshold" |
 | DECELERATE, HOLD | the gripper stops reporting holding | ABORT | "gripper lost its hold on the aircraft" |
-| ARMED | estimate valid, tracking fresh, QTM measuring, aircraft in T | SYNC | |
-| SYNC | aircraft outside T | ARMED | (not an abort: wait for it again) |
+| ARMED | estimate valid, tracking fresh, QTM measuring, SYNC target in T | SYNC | |
+| SYNC | SYNC target outside T | ARMED | (not an abort: wait for it again) |
 | SYNC | F_t >= `f_t_threshold` for `f_t_hold_ticks` consecutive ticks | CAPTURE | |
 | CAPTURE | the gripper reports holding | DECELERATE | |
 | DECELERATE | the force-limited profile has reached rest | HOLD | |
@@ -36,11 +37,12 @@ Transition table (first matching row wins; "armed" = ARMED, SYNC, CAPTURE, DECEL
 What each phase commands (`CatchCommand`):
 
 - DISARMED: motion IDLE (hold where the robot is), nothing else; F_t is still computed.
-- ARMED: TRACK to the waiting point: P_T0 (`task_space.TaskSpace.entry_point`, the catch point
-  predicted forward along its velocity into T) less `sync_offset_m` vertically, or
-  `wait_position_m` while there is no fresh estimate; zero target velocity (feed_forward False);
-  yaw = the aircraft's (the gripper is pre-aligned) or the TCP's yaw at arm.
-- SYNC (phase 1): TRACK p_c = catch point - `sync_offset_m` z (clipped into T), target
+- ARMED: TRACK toward P_T0, the waiting point (`task_space.TaskSpace.entry_point`: the catch
+  point predicted forward along its velocity into T, less `sync_offset_m` vertically), or
+  `wait_position_m` while there is no fresh estimate; the target moves toward it at most at
+  `wait_speed_mps` (from the TCP at arm), with zero target velocity (feed_forward False); yaw =
+  the aircraft's (the gripper is pre-aligned) or the TCP's yaw at arm.
+- SYNC (phase 1): TRACK p_c = catch point - `sync_offset_m` z (clipped into T as above), target
   velocity and acceleration = the aircraft's (feed-forward), yaw and yaw rate = the aircraft's.
 - CAPTURE (phase 2): as SYNC, but the vertical offset follows a quintic (jerk-limited) profile
   over `capture_rise_s` from the current offset to the grip height (aiming at the middle of
@@ -225,6 +227,8 @@ class CatchStateMachine:
         self.yaw_error_rad = 0.0
         self.p_t0_m = list(c.wait_position_m)     # P_T0: where the TCP waits in ARMED
         self.entry_point_m = [0.0, 0.0, 0.0]       # where the catch point enters T
+        self._wait_target = [0.0, 0.0, 0.0]        # the ARMED target, moving toward P_T0
+        self._wait_step_m = c.wait_speed_mps * self.period_s
         self.latency_s = c.robot_latency_s
         self.gripper_contact_s = c.gripper_latency_s + \
             (1.0 - c.gripper_contact_position) * c.gripper_closing_time_s
@@ -280,6 +284,7 @@ class CatchStateMachine:
         self._abort_request = None
         self._armed_yaw = float(inputs.tcp_yaw_rad)
         self._ring_filled = 0
+        self._start_waiting_from(inputs.tcp_position_m)
         self._enter(_ARMED, inputs.now_s)
         return None
 
@@ -332,8 +337,7 @@ class CatchStateMachine:
         elif phase == _SYNC or phase == _CAPTURE:
             if not inputs.qtm_measuring:
                 reason = REASON_QTM_NOT_MEASURING
-            elif not inputs.estimate_valid \
-                    or not inputs.tracking_age_s <= self.config.max_tracking_gap_s:
+            elif not self._tracking_fresh(inputs):
                 reason = self._reason_tracking
         if reason is not None:
             self._abort(now, reason, inputs)
@@ -353,16 +357,29 @@ class CatchStateMachine:
     # ---- phases ----------------------------------------------------------------------------
 
     def _tracking_fresh(self, inputs: CatchInputs) -> bool:
-        return bool(inputs.estimate_valid and inputs.qtm_measuring
-                    and inputs.tracking_age_s <= self.config.max_tracking_gap_s)
+        """A valid, finite estimate with QTM measuring and tracking younger than the limit."""
+        if not (inputs.estimate_valid and inputs.qtm_measuring
+                and inputs.tracking_age_s <= self.config.max_tracking_gap_s):
+            return False
+        p, v = inputs.catch_position_m, inputs.catch_velocity_mps
+        return math.isfinite(p.item(0) + p.item(1) + p.item(2) + v.item(0) + v.item(1)
+                             + v.item(2) + inputs.yaw_rad)
 
-    def _aircraft_in_t(self, inputs: CatchInputs) -> bool:
+    def _sync_point_in_t(self, inputs: CatchInputs) -> bool:
+        """The aircraft can be followed: its SYNC target (catch point - sync offset) is in T
+        (grown by half of `catch.task_space.margin_m`, as every target)."""
         p = inputs.catch_position_m
-        return self.task_space.contains(float(p[0]), float(p[1]),
-                                        float(p[2]) - self.config.grip_offset_m)
+        return self.task_space.contains(p.item(0), p.item(1),
+                                        p.item(2) - self.config.sync_offset_m, self._clip_grow_m)
+
+    def _grip_point_in_t(self, inputs: CatchInputs) -> bool:
+        """The aircraft can be gripped: the TCP's grip aim below it is in T (grown likewise)."""
+        p = inputs.catch_position_m
+        return self.task_space.contains(p.item(0), p.item(1),
+                                        p.item(2) - self.grip_aim_offset_m, self._clip_grow_m)
 
     def _step_armed(self, inputs: CatchInputs) -> None:
-        if self._tracking_fresh(inputs) and self._aircraft_in_t(inputs):
+        if self._tracking_fresh(inputs) and self._sync_point_in_t(inputs):
             self._hold_count = 0
             self._offset_m = self.config.sync_offset_m
             self._enter(_SYNC, inputs.now_s)
@@ -370,31 +387,56 @@ class CatchStateMachine:
             return
         self._command_wait(inputs)
 
-    def _command_wait(self, inputs: CatchInputs) -> None:
-        """TRACK to P_T0, the waiting point below where the predicted trajectory enters T (or
-        the configured one without a fresh estimate); a still target."""
+    def _update_p_t0(self, inputs: CatchInputs) -> float:
+        """P_T0 into `p_t0_m`: the waiting point below where the predicted trajectory enters T
+        (or the configured one without a fresh estimate). Returns the yaw to wait with."""
         c = self.config
-        cmd = self.command
         entry = self.entry_point_m
         if self._tracking_fresh(inputs):
             p, v = inputs.catch_position_m, inputs.catch_velocity_mps
-            self.task_space.entry_point(float(p[0]), float(p[1]), float(p[2]),
-                                        float(v[0]), float(v[1]), float(v[2]),
+            self.task_space.entry_point(p.item(0), p.item(1), p.item(2),
+                                        v.item(0), v.item(1), v.item(2),
                                         c.entry_horizon_s, c.wait_inset_m, entry)
             yaw = float(inputs.yaw_rad)
         else:
             w = c.wait_position_m
             entry[0], entry[1], entry[2] = w[0], w[1], w[2] + c.sync_offset_m
             yaw = self._armed_yaw
-        t = self.p_t0_m
-        self.task_space.clip_into(entry[0], entry[1], entry[2] - c.sync_offset_m, t, 0.0)
+        self.task_space.clip_into(entry[0], entry[1], entry[2] - c.sync_offset_m, self.p_t0_m,
+                                  0.0)
+        return yaw
+
+    def _command_wait(self, inputs: CatchInputs) -> None:
+        """TRACK toward P_T0, a still target that moves at most `catch.wait_speed_mps` (P_T0
+        follows the noisy velocity estimate; the TCP need not jump with it)."""
+        yaw = self._update_p_t0(inputs)
+        goal, w = self.p_t0_m, self._wait_target
+        dx, dy, dz = goal[0] - w[0], goal[1] - w[1], goal[2] - w[2]
+        dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+        step = self._wait_step_m
+        if dist <= step:
+            w[0], w[1], w[2] = goal[0], goal[1], goal[2]
+        else:
+            k = step / dist
+            w[0] += dx * k
+            w[1] += dy * k
+            w[2] += dz * k
+        cmd = self.command
         cmd.motion = _TRACK
         cmd.feed_forward = False
-        _set3(cmd.target_position_m, t[0], t[1], t[2])
+        _set3(cmd.target_position_m, w[0], w[1], w[2])
         _set3(cmd.target_velocity_mps, 0.0, 0.0, 0.0)
         _set3(cmd.target_acceleration_mps2, 0.0, 0.0, 0.0)
         cmd.target_yaw_rad = yaw
         cmd.target_yaw_rate_radps = 0.0
+
+    def _start_waiting_from(self, position) -> None:
+        """The ARMED target starts here (a non-finite position: at P_T0 at once)."""
+        w = self._wait_target
+        x, y, z = position.item(0), position.item(1), position.item(2)
+        if not math.isfinite(x + y + z):
+            x, y, z = self.p_t0_m
+        w[0], w[1], w[2] = x, y, z
 
     def _command_follow(self, inputs: CatchInputs, offset: float, offset_rate: float,
                         offset_accel: float) -> None:
@@ -403,21 +445,22 @@ class CatchStateMachine:
         p, v, a = inputs.catch_position_m, inputs.catch_velocity_mps, \
             inputs.catch_acceleration_mps2
         t = self._target
-        self.task_space.clip_into(float(p[0]), float(p[1]), float(p[2]) - offset, t,
+        self.task_space.clip_into(p.item(0), p.item(1), p.item(2) - offset, t,
                                   -self._clip_grow_m)
         cmd.motion = _TRACK
         cmd.feed_forward = self.feed_forward
         _set3(cmd.target_position_m, t[0], t[1], t[2])
-        _set3(cmd.target_velocity_mps, float(v[0]), float(v[1]), float(v[2]) - offset_rate)
-        _set3(cmd.target_acceleration_mps2, float(a[0]), float(a[1]),
-              float(a[2]) - offset_accel)
+        _set3(cmd.target_velocity_mps, v.item(0), v.item(1), v.item(2) - offset_rate)
+        _set3(cmd.target_acceleration_mps2, a.item(0), a.item(1),
+              a.item(2) - offset_accel)
         cmd.target_yaw_rad = float(inputs.yaw_rad)
         cmd.target_yaw_rate_radps = float(inputs.yaw_rate_radps)
-        self._offset_m = float(p[2]) - t[2]
+        self._offset_m = p.item(2) - t[2]
 
     def _step_sync(self, inputs: CatchInputs) -> None:
-        if not self._aircraft_in_t(inputs):
+        if not self._sync_point_in_t(inputs):
             self._enter(_ARMED, inputs.now_s)
+            self._start_waiting_from(self.command.target_position_m)
             self._command_wait(inputs)
             return
         if self.f_t >= self.config.f_t_threshold:
@@ -441,7 +484,7 @@ class CatchStateMachine:
     def _step_capture(self, inputs: CatchInputs) -> None:
         c = self.config
         now = inputs.now_s
-        if not self._aircraft_in_t(inputs):
+        if not self._grip_point_in_t(inputs):
             self._abort(now, REASON_LEFT_T, inputs)
             return
         rise = c.capture_rise_s
@@ -468,8 +511,8 @@ class CatchStateMachine:
         now = inputs.now_s
         cmd = self.command
         p, v, a = cmd.target_position_m, cmd.target_velocity_mps, cmd.target_acceleration_mps2
-        self.stop.plan(float(p[0]), float(p[1]), float(p[2]), float(v[0]), float(v[1]),
-                       float(v[2]), float(a[0]), float(a[1]), float(a[2]),
+        self.stop.plan(p.item(0), p.item(1), p.item(2), v.item(0), v.item(1),
+                       v.item(2), a.item(0), a.item(1), a.item(2),
                        cmd.target_yaw_rad, cmd.target_yaw_rate_radps)
         self._decel_t0 = now
         self._enter(_DECELERATE, now)
@@ -517,8 +560,8 @@ class CatchStateMachine:
                 self._command_retreat(now)
                 tcp = inputs.tcp_position_m
                 goal = self._retreat_to
-                dist = math.sqrt((float(tcp[0]) - goal[0]) ** 2 + (float(tcp[1]) - goal[1]) ** 2
-                                 + (float(tcp[2]) - goal[2]) ** 2)
+                dist = math.sqrt((tcp.item(0) - goal[0]) ** 2 + (tcp.item(1) - goal[1]) ** 2
+                                 + (tcp.item(2) - goal[2]) ** 2)
                 elapsed = now - self._t_phase
                 if (elapsed >= self._retreat_s and dist <= c.retreat_tolerance_m) \
                         or elapsed >= self._retreat_s + 2.0:
@@ -528,7 +571,7 @@ class CatchStateMachine:
         cmd.motion = _STOP
         cmd.feed_forward = False
         v = inputs.tcp_velocity_mps
-        speed = math.sqrt(float(v[0]) ** 2 + float(v[1]) ** 2 + float(v[2]) ** 2)
+        speed = math.sqrt(v.item(0) ** 2 + v.item(1) ** 2 + v.item(2) ** 2)
         if now - self._t_phase >= self.latency_s + 0.02 and speed < c.rest_speed_mps:
             if self._abort_stage == 2 or inputs.gripper_holding:
                 self._enter(_DISARMED, now)
@@ -541,11 +584,10 @@ class CatchStateMachine:
         now = inputs.now_s
         tcp = inputs.tcp_position_m
         src, dst = self._retreat_from, self._retreat_to
-        src[0], src[1], src[2] = float(tcp[0]), float(tcp[1]), float(tcp[2])
-        self._command_wait(inputs)       # computes P_T0
+        src[0], src[1], src[2] = tcp.item(0), tcp.item(1), tcp.item(2)
+        self._retreat_yaw = self._update_p_t0(inputs)
         t = self.p_t0_m
         dst[0], dst[1], dst[2] = t[0], t[1], t[2]
-        self._retreat_yaw = self.command.target_yaw_rad
         dist = math.sqrt((dst[0] - src[0]) ** 2 + (dst[1] - src[1]) ** 2
                          + (dst[2] - src[2]) ** 2)
         self._retreat_s = max(1.875 * dist / c.retreat_speed_mps, 0.2)  # quintic peak 1.875
@@ -614,11 +656,11 @@ class CatchStateMachine:
         c = self.config
         p, v, a = inputs.catch_position_m, inputs.catch_velocity_mps, \
             inputs.catch_acceleration_mps2
-        px, py, pz = float(p[0]), float(p[1]), float(p[2])
-        vx, vy, vz = float(v[0]), float(v[1]), float(v[2])
-        ax, ay, az = float(a[0]), float(a[1]), float(a[2])
+        px, py, pz = p.item(0), p.item(1), p.item(2)
+        vx, vy, vz = v.item(0), v.item(1), v.item(2)
+        ax, ay, az = a.item(0), a.item(1), a.item(2)
         tcp = inputs.tcp_position_m
-        tx, ty, tz = float(tcp[0]), float(tcp[1]), float(tcp[2])
+        tx, ty, tz = tcp.item(0), tcp.item(1), tcp.item(2)
         tyaw = float(inputs.tcp_yaw_rad)
         yaw = float(inputs.yaw_rad)
         err = self.tracking_error_m
@@ -652,10 +694,9 @@ class CatchStateMachine:
         cx, cy, cz = px + vx * dt + ax * half, py + vy * dt + ay * half, pz + vz * dt + az * half
         yaw_contact = yaw + float(inputs.yaw_rate_radps) * dt
         gripper_yaw = yaw_contact + self.yaw_error_rad
-        grip_z = cz - c.grip_offset_m
-        room = self.task_space.contains(cx, cy, grip_z) and self.task_space.room_to_decelerate(
+        room = self.task_space.room_to_decelerate(
             self._room_stop, cx + err[0], cy + err[1], cz - self.grip_aim_offset_m + err[2],
-            vx + ax * dt, vy + ay * dt, vz + az * dt, ax, ay, az, gripper_yaw)
+            vx + ax * dt, vy + ay * dt, vz + az * dt, ax, ay, az, gripper_yaw, self._clip_grow_m)
         self.f_t = self.success.evaluate(
             err[0], err[1], err[2], inputs.catch_position_cov, dt, inputs.catch_velocity_cov,
             gripper_yaw, float(inputs.roll_rad), float(inputs.pitch_rad), -self.yaw_error_rad,
@@ -666,7 +707,7 @@ class CatchStateMachine:
         cmd = self.command
         slot = self._ring[self._ring_index]
         tp = cmd.target_position_m
-        slot[0], slot[1], slot[2], slot[3] = float(tp[0]), float(tp[1]), float(tp[2]), \
+        slot[0], slot[1], slot[2], slot[3] = tp.item(0), tp.item(1), tp.item(2), \
             cmd.target_yaw_rad
         self._ring_index = (self._ring_index + 1) % self._ring_size
         if self._ring_filled < self._ring_size:
