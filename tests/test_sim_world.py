@@ -246,7 +246,7 @@ def test_the_log_reproduces_the_json_figures(config, tmp_path):
 
         def write(self, loop):
             self.phase_value = int(Phase.SYNC) if 250 <= loop.tick < 750 else \
-                int(Phase.ARMED)
+                int(Phase.CAPTURE) if 750 <= loop.tick < 800 else int(Phase.ARMED)
             super().write(loop)
 
     run = run_lockstep(config, seed=4, seconds=4.0, station_class=Station)
@@ -274,4 +274,5 @@ def test_lag_by_cross_correlation_finds_a_known_delay():
         tcp = np.stack([0.1 * np.sin(1.3 * (t - delay)), 0.2 * np.sin(0.9 * (t - delay) + 1.0),
                         0.05 * np.sin(2.1 * (t - delay))], axis=1)
         assert lag_s(t, aircraft, tcp) == pytest.approx(delay, abs=0.002)
-    assert lag_s(t[:100], aircraft[:100], aircraft[:100]) is None      # under 1 s: no figure
+        assert lag_s(t[:150], aircraft[:150], tcp[:150]) == pytest.approx(delay, abs=0.004)
+    assert lag_s(t[:100], aircraft[:100], aircraft[:100]) is None    # under 0.5 s: no figure

@@ -13,10 +13,11 @@ formulas below, so the log reproduces the JSON (README: "Recomputing the figures
   (numpy.percentile, linear interpolation). The sign is that of Δ (catch point minus gripper);
 - yaw error, in SYNC ticks: |wrap(ac_yaw − tcp_yaw)| in degrees;
 - lag: the delay τ that maximises the normalised cross-correlation of the catch point and the
-  TCP, Σ_axes Σ_t (ac(t − τ) − mean)(tcp(t) − mean) / (|ac| |tcp|), over the longest SYNC
-  stretch (at least 1 s; the TCP's window fixed, τ in whole ticks from −50 to +300 ms but at
-  most a third of the stretch, refined by a parabola through the peak); positive: the TCP
-  follows behind the aircraft.
+  TCP in x and y, Σ_axes Σ_t (ac(t − τ) − mean)(tcp(t) − mean) / (|ac| |tcp|), over the
+  longest stretch of SYNC and CAPTURE ticks, where the TCP follows the aircraft (at least
+  0.5 s; z is left out: CAPTURE closes the vertical gap on purpose; the TCP's window fixed, τ
+  in whole ticks from −50 to +300 ms but at most a third of the stretch, refined by a parabola
+  through the peak); positive: the TCP follows behind the aircraft.
 """
 
 from __future__ import annotations
@@ -38,7 +39,8 @@ LOG_COLUMNS = (
 _WORLD_COLUMNS = ("ac_x_m", "ac_y_m", "ac_z_m", "ac_roll_rad", "ac_pitch_rad", "ac_yaw_rad",
                   "q1_rad", "q2_rad", "q3_rad", "q4_rad", "q5_rad", "q6_rad",
                   "tcp_x_m", "tcp_y_m", "tcp_z_m", "tcp_yaw_rad", "jaw_position")
-LAG_MIN_S = 1.0
+LAG_MIN_S = 0.5
+LAG_PHASES = ("SYNC", "CAPTURE")
 LAG_RANGE_S = (-0.05, 0.3)
 
 
@@ -150,9 +152,9 @@ def build_report(run, config, *, seed: int, method: str, scenario: str | None,
     delta, yaw = gripper_errors(table, run.sync_offset_m)
     sync = table["phase"] == "SYNC"
     tracking = {axis: spread(delta[sync, i] * 1e3) for i, axis in enumerate("xyz")}
-    stretch = longest_run(sync)
-    ac = np.stack([table[k] for k in ("ac_x_m", "ac_y_m", "ac_z_m")], axis=1)[stretch]
-    tcp = np.stack([table[k] for k in ("tcp_x_m", "tcp_y_m", "tcp_z_m")], axis=1)[stretch]
+    stretch = longest_run(np.isin(table["phase"], LAG_PHASES))
+    ac = np.stack([table[k] for k in ("ac_x_m", "ac_y_m")], axis=1)[stretch]
+    tcp = np.stack([table[k] for k in ("tcp_x_m", "tcp_y_m")], axis=1)[stretch]
     lag = lag_s(table["t_s"][stretch], ac, tcp)
     latency = latency_report(run.header, run.records, "medportd sim")
     records = run.records
