@@ -4,7 +4,6 @@ the four real device clients; the station itself is tested in test_sim_cli.py.""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import sys
 from pathlib import Path

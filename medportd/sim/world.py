@@ -53,7 +53,6 @@ import array
 import dataclasses
 import fcntl
 import math
-import os
 import select
 import termios
 import threading
@@ -62,7 +61,7 @@ from collections import deque
 
 import numpy as np
 
-from medportd.frames import euler_from_rotation, rotation_from_euler, wrap_pi
+from medportd.frames import euler_from_rotation, rotation_from_euler
 from medportd.hc10 import CYCLE_S, PULSES_PER_RAD
 from medportd.motion.model import Hc10dtpModel, yaw_of
 from medportd.sim.aircraft import HoverAircraft
@@ -616,8 +615,6 @@ class World:
         with self._lock:
             return {k: np.array(v, dtype=float) for k, v in self.log.items()}
 
-    def yaw_error_rad(self) -> float:
-        return wrap_pi(yaw_of(self.tcp.r) - float(euler_from_rotation(self._ac_station[1])[2]))
 
 
 LOG_KEYS = ("t_s", "ac_x_m", "ac_y_m", "ac_z_m", "ac_roll_rad", "ac_pitch_rad", "ac_yaw_rad",
