@@ -15,17 +15,8 @@ The QTM server and the IMU modem sample this truth (`truth(t_s)`, the `sim.truth
 QTM loses the body or gets noisier when the arm hides markers (occlusion from geometry); the
 IMU feels the held motion once the aircraft is caught.
 
-Force on the held aircraft (world frame, then gripper frame for the per-axis limits):
-
-    F = m (a_held − a_free) + m (v_tcp − v_aircraft)|capture / impact_s   (the impact, for impact_s)
-
-`a_held` is the acceleration of the held catch point (the TCP's motion: second differences of
-the held positions, one per servo cycle stamped with the servo's time, over 3 cycles, 12 ms;
-the foam of the jaws does not pass on what is faster), `a_free` what the aircraft would do on its
-own: with its thrust falling from hover to `thrust_after_capture` over `thrust_cut_s`, a_free =
-s (a_model + g) − g (s = 1: the hover model's acceleration, s = 0: free fall). At rest with the
-thrust cut, F = m g: the gripper carries the weight. The impact term spreads the relative
-velocity at the catch over the foam's `impact_s`.
+The held aircraft and the force on its fuselage are `sim.held` (F = m (a_held − a_free) plus
+the impact of the catch; over `catch.max_force_n` on any gripper axis: missed).
 
 Outcome (`outcome`, judged from the truth and the station's phase):
 - `caught`: the jaws closed on the aircraft inside the tolerances and the station reached HOLD;
@@ -57,8 +48,6 @@ import select
 import termios
 import threading
 import time
-from collections import deque
-
 import numpy as np
 
 from medportd.frames import euler_from_rotation, rotation_from_euler
@@ -68,16 +57,15 @@ from medportd.sim.aircraft import HoverAircraft
 from medportd.sim.catch_geometry import (OcclusionModel, StrikeModel, Tolerances,
                                          relative_pose)
 from medportd.sim.gripper import GripperSim
+from medportd.sim.held import HeldAircraft
 from medportd.sim.imu_modem import ImuModem
 from medportd.sim.qtm_server import QtmServer
-from medportd.sim.truth import GRAVITY_MPS2, AircraftTruth
+from medportd.sim.truth import AircraftTruth
 from medportd.sim.yrc_controller import YrcControllerSim
 
 OUTCOMES = ("caught", "missed", "aborted", "timeout")
 STATUS_PERIOD_S = 0.025            # the controller's ROBOT_STATUS check (lockstep: virtual)
 SETTLE_TIMEOUT_S = 0.5             # longest wall-clock wait for bytes in flight (lockstep)
-_FORCE_BASE_CYCLES = 3             # second differences over 3 cycles (12 ms)
-_Z = np.array([0.0, 0.0, 1.0])
 
 
 def _seed(seed: int, stream: int) -> int:
@@ -124,7 +112,6 @@ class World:
         self.realtime = realtime
         w = config.sim.world
         self.world_config = w
-        self.mass_kg = w.aircraft_mass_kg
         sim_config = dataclasses.replace(config.sim, seed=seed)
         # `aircraft`: any truth source (sim.truth) instead of the hover model, e.g. for tests
         self.aircraft = aircraft if aircraft is not None else HoverAircraft.from_config(
@@ -174,12 +161,7 @@ class World:
         self.delta_m = np.zeros(3)
         self.delta_rad = np.zeros(3)
         self.held = False
-        self._hold_p = np.zeros(3)          # catch point... body origin in the TCP frame
-        self._hold_r = np.eye(3)
-        self._held_history: deque = deque(maxlen=2 * _FORCE_BASE_CYCLES + 1)
-        self._held_truth: AircraftTruth | None = None
-        self._held_cycle = -1
-        self._impact_n = np.zeros(3)
+        self.hold = HeldAircraft(w, self._r_sw, self._p_sw)
         self.force_n = np.zeros(3)           # gripper frame, this step
         self.max_force_n = 0.0
         self.max_force_axis_n = np.zeros(3)
@@ -284,7 +266,7 @@ class World:
     def truth(self, t_s: float) -> AircraftTruth:
         """The aircraft at t_s, world (QTM) frame (what the IMU feels). Free: the hover model.
         Held: the newest held state."""
-        held = self._held_truth
+        held = self.hold.truth
         if held is not None and t_s >= self.capture_t_s:
             return held
         return self.free_truth(t_s)
@@ -389,77 +371,15 @@ class World:
                     self._decide("missed", t_s, "strike: " + reason)
             return
         # held: the aircraft moves with the jaws, at the pose it had when they met it
-        r_s = tcp.r @ self._hold_r
-        p_s = tcp.p + tcp.r @ self._hold_p
+        hold = self.hold
+        hold.sample(t_s, self.robot.servo.cycles, tcp.p, tcp.r)
+        p_s, r_s = hold.pose(tcp.p, tcp.r)
         self._ac_station = (p_s, r_s)
         catch = p_s + r_s @ self.catch_point_body
         relative_pose(self._jaws(), tcp.r, catch, r_s, self.delta_m, self.delta_rad)
-        # One held sample per servo cycle, stamped with the servo's own time: the encoder moves
-        # once per 4 ms cycle, and the truth thread of a real-time run does not tick in step
-        # with the controller, so differences over the world's own steps would be noise.
-        cycle = self.robot.servo.cycles
-        history = self._held_history
-        if cycle != self._held_cycle or not history:
-            self._held_cycle = cycle
-            history.append((cycle * CYCLE_S, p_s.copy(), r_s.copy()))
-            self._held_truth = self._held_state(t_s, history)
-        self._update_force(t_s, history)
-
-    def _jaws(self) -> np.ndarray:
-        """The jaws' grip centre: TCP + catch.grip_offset_m along the TCP's z."""
-        return self.tcp.p + self.grip_offset_m * self.tcp.r[:, 2]
-
-    def _held_state(self, t_s: float, history) -> AircraftTruth:
-        """The held aircraft as a truth (world frame): velocity and acceleration by differences
-        of the held positions, body rates from the last rotation step."""
-        p_w, r_w = self._to_world(history[-1][1], history[-1][2])
-        velocity = np.zeros(3)
-        acceleration = np.zeros(3)
-        rates = np.zeros(3)
-        if len(history) >= 2:
-            (t0, p0, r0), (t1, p1, r1) = history[-2], history[-1]
-            dt = max(t1 - t0, 1e-9)
-            velocity = self._r_sw.T @ (p1 - p0) / dt
-            dr = r0.T @ r1                       # body-frame rotation over the step
-            rates = np.array([dr[2, 1] - dr[1, 2], dr[0, 2] - dr[2, 0],
-                              dr[1, 0] - dr[0, 1]]) / (2.0 * dt)
-        if len(history) == history.maxlen:
-            acceleration = self._r_sw.T @ self._held_acceleration(history)
-        specific_force = r_w.T @ (acceleration + GRAVITY_MPS2 * _Z)
-        return AircraftTruth(t_s=t_s, position_m=p_w, velocity_mps=velocity,
-                             acceleration_mps2=acceleration, rotation=r_w,
-                             euler_rad=euler_from_rotation(r_w), body_rates_radps=rates,
-                             specific_force_mps2=specific_force, tracked=True)
-
-    @staticmethod
-    def _held_acceleration(history) -> np.ndarray:
-        n = _FORCE_BASE_CYCLES
-        (ta, pa, _), (tb, pb, _), (tc, pc, _) = history[0], history[n], history[2 * n]
-        h1, h2 = tb - ta, tc - tb
-        return 2.0 * ((pc - pb) / h2 - (pb - pa) / h1) / (h1 + h2)
-
-    def _update_force(self, t_s: float, history) -> None:
-        w = self.world_config
-        since = t_s - self.capture_t_s
-        thrust = w.thrust_after_capture
-        if w.thrust_cut_s > 0:
-            s = 1.0 + (thrust - 1.0) * min(1.0, since / w.thrust_cut_s)
-        else:
-            s = thrust
-        free = self.free_truth(t_s)
-        a_model_s = self._r_sw @ free.acceleration_mps2
-        a_free = s * (a_model_s + GRAVITY_MPS2 * _Z) - GRAVITY_MPS2 * _Z
-        force_s = np.zeros(3)
-        if len(history) == history.maxlen:
-            force_s = self.mass_kg * (self._held_acceleration(history) - a_free)
-        else:
-            force_s = self.mass_kg * (0.0 - a_free)      # until 12 ms of held motion exist
-        if since < w.impact_s:
-            force_s = force_s + self._impact_n
-        f = self.tcp.r.T @ force_s
+        f = hold.force(t_s, self._r_sw @ self.free_truth(t_s).acceleration_mps2, tcp.r)
         self.force_n = f
-        magnitude = float(np.linalg.norm(f))
-        self.max_force_n = max(self.max_force_n, magnitude)
+        self.max_force_n = max(self.max_force_n, float(np.linalg.norm(f)))
         np.maximum(self.max_force_axis_n, np.abs(f), out=self.max_force_axis_n)
         if self.outcome in (None, "caught"):
             over = [f"{axis} {abs(v):.0f} N > {lim:.0f} N" for axis, v, lim
@@ -467,6 +387,10 @@ class World:
             if over:
                 self._decide("missed", t_s, "force limit exceeded: " + ", ".join(over),
                              overrule=True)
+
+    def _jaws(self) -> np.ndarray:
+        """The jaws' grip centre: TCP + catch.grip_offset_m along the TCP's z."""
+        return self.tcp.p + self.grip_offset_m * self.tcp.r[:, 2]
 
     # ---- the gripper ----------------------------------------------------------------------
 
@@ -500,21 +424,14 @@ class World:
     def _capture(self, t_s: float) -> None:
         tcp = self.tcp
         p_s, r_s = self._ac_station
-        self._hold_r = tcp.r.T @ r_s
-        self._hold_p = tcp.r.T @ (p_s - tcp.p)
-        free = self.free_truth(t_s)
-        v_ac = self._r_sw @ free.velocity_mps
-        v_tcp = self._tcp_velocity()
-        self._impact_n = self.mass_kg * (v_tcp - v_ac) / self.world_config.impact_s
+        v_aircraft = self._r_sw @ self.free_truth(t_s).velocity_mps
+        self.hold.catch(t_s, self.robot.servo.cycles, tcp.p, tcp.r, p_s, r_s,
+                        self._tcp_velocity(), v_aircraft)
         self.capture_t_s = t_s
         self.capture_delta = (self.delta_m.copy(), self.delta_rad.copy())
-        self.capture_relative_speed_mps = float(np.linalg.norm(v_tcp - v_ac))
+        self.capture_relative_speed_mps = self.hold.relative_speed_mps
         self.held = True
-        self._held_history.clear()
-        self._held_cycle = self.robot.servo.cycles
-        self._held_history.append((self._held_cycle * CYCLE_S, p_s.copy(), r_s.copy()))
-        if hasattr(self.robot, "set_payload"):
-            self.robot.set_payload(self.mass_kg)
+        self.robot.set_payload(self.config.sim.robot.payload_kg + self.hold.mass_kg)
 
     def _tcp_velocity(self) -> np.ndarray:
         log = self.log
