@@ -275,3 +275,29 @@ def test_lag_by_cross_correlation_finds_a_known_delay():
         assert lag_s(t, aircraft, tcp) == pytest.approx(delay, abs=0.002)
         assert lag_s(t[:150], aircraft[:150], tcp[:150]) == pytest.approx(delay, abs=0.004)
     assert lag_s(t[:100], aircraft[:100], aircraft[:100]) is None    # under 0.5 s: no figure
+
+
+def test_held_force_is_mass_times_the_acceleration_the_jaws_impose(config):
+    from medportd.sim.held import HeldAircraft
+    w = config.sim.world
+    held = HeldAircraft(w, np.eye(3), np.zeros(3))
+    m, a = w.aircraft_mass_kg, 2.0
+    r_tcp = rotation_from_euler(0.0, 0.0, math.pi / 2)        # gripper x along station y
+
+    def tcp_at(k):
+        t = k * 0.004
+        return np.array([0.0, 0.5 * a * t * t, 1.5]), t
+
+    p0, _ = tcp_at(0)
+    held.catch(0.0, 0, p0, r_tcp, p0 + [0.0, 0.0, 0.02], r_tcp, np.zeros(3), [0.0, -0.4, 0.0])
+    assert held.relative_speed_mps == pytest.approx(0.4)
+    impact = held.force(0.0, np.zeros(3), r_tcp)               # 0.4 m/s taken up over impact_s
+    assert impact[0] == pytest.approx(m * 0.4 / w.impact_s + 0.0, abs=1e-9)
+    for k in range(1, 120):
+        p, t = tcp_at(k)
+        held.sample(t, k, p, r_tcp)
+    f = held.force(t, np.zeros(3), r_tcp)                      # thrust long cut, past the impact
+    assert f == pytest.approx([m * a, 0.0, m * GRAVITY_MPS2], abs=1e-6)
+    assert held.truth.velocity_mps[1] == pytest.approx(a * t, abs=a * 0.004)
+    # body x is station y (yawed 90 deg): the IMU feels the push along its x, and gravity
+    assert held.truth.specific_force_mps2 == pytest.approx([a, 0.0, GRAVITY_MPS2], abs=1e-6)
