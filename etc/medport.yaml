@@ -126,7 +126,10 @@ robot:
   inc_factor: 1.0     # INC_FACTOR in every command: per-cycle increment cap = maxIncrement * inc_factor, (0, 1]; 1.0 = the HC10DTP's rated joint speeds (0.5 saturates S when tracking the hover, benchmarks/tracking.py)
   acc_factor: 0.05    # ACC_FACTOR in every command: cap on the increment change = 2 * maxIncrement * acc_factor, (0, 1]
   # Smoother limits: the smoother uses min(these, controller_cap_fraction * controller cap).
-  max_acceleration_radps2: [56.0, 56.0, 78.0, 78.0, 108.0, 108.0] # arm-side joint acceleration (Yaskawa publishes none) [rad/s^2]
+  # Arm-side joint acceleration [rad/s^2]. Yaskawa publishes none: 92 % of the servo's torque limit with the
+  # gripper as payload (sim.robot.servo_*acceleration_radps2 at payload_kg 2), so that commands stay inside
+  # the axis limits (beyond them the servo lags up to ~50 ms more, DESIGN.md §3). Measure on the station.
+  max_acceleration_radps2: [10.0, 10.0, 12.5, 21.3, 21.3, 25.7]
   max_jerk_radps3: [10000.0, 10000.0, 10000.0, 10000.0, 10000.0, 10000.0] # joint jerk; the controller has none, benchmarks/tracking.py chose these [rad/s^3]
   controller_cap_fraction: 0.95 # share of INC_MAX/ACC_MAX (less 1 and 2 pulses of rounding) the smoother may use, 0.1..1
   flange_from_tcp:        # gripper TCP expressed in the flange frame (TCP z along the flange x axis, TCP x = -flange z)

@@ -392,9 +392,11 @@ class RobotConfig:
         0.05, "ACC_FACTOR sent in every command: the cap on the change of increment per cycle "
         "is 2 * maxIncrement * acc_factor (medportd.hc10)", lo=1e-3, hi=1.0)
     max_acceleration_radps2: tuple[float, ...] = setting(
-        (56.0, 56.0, 78.0, 78.0, 108.0, 108.0),
-        "arm-side joint acceleration limits (Yaskawa publishes none; the smoother uses the "
-        "smaller of these and the controller's ACC cap)", unit="rad/s^2", length=6, lo=1.0,
+        (10.0, 10.0, 12.5, 21.3, 21.3, 25.7),
+        "arm-side joint acceleration limits (Yaskawa publishes none): 92 % of the servo's torque "
+        "limit with the gripper as payload (sim.robot servo model), so that commands stay inside "
+        "the axis limits (DESIGN.md §3: beyond them the servo lags up to ~50 ms more); the "
+        "smoother uses the smaller of these and the controller's ACC cap", unit="rad/s^2", length=6, lo=1.0,
         hi=1e4)
     max_jerk_radps3: tuple[float, ...] = setting(
         (10000.0, 10000.0, 10000.0, 10000.0, 10000.0, 10000.0),

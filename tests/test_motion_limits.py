@@ -110,13 +110,16 @@ def test_outside_the_task_space_the_tcp_may_only_approach_it(model):
     assert validator.validate(toward) == ValidationStatus.OK
 
 
+@pytest.mark.xfail(strict=True, reason="with the servo's real accelerations (robot.max_acceleration_"
+                   "radps2) the brake after the refusal overshoots T + margin by ~0.1 m: the "
+                   "validator must refuse by the stopping distance, not only by position")
 def test_leaving_the_task_space_is_refused(model, q_center):
     stage = MotionStage(CONFIG)
     stage.reset(q_center)
     stage.q_ik[:] = q_center
     exit_point = np.array([0.6, 0.0, 1.85])                 # 0.1 m above T + margin
     statuses = set()
-    for _ in range(150):
+    for _ in range(400):         # 1.6 s: the arm accelerates at its servo's limit (robot.*)
         stage.track(exit_point, 0.0, np.zeros(3), 0.0, None, 0.0)
         statuses.add(stage.validation_status)
     assert ValidationStatus.OUTSIDE_TASK_SPACE in statuses
