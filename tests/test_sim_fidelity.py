@@ -17,6 +17,7 @@ from medportd.devices import gripper_codec
 from medportd.devices.imu import ImuReader
 from medportd.devices.qtm import QtmClient
 from medportd.hc10 import CYCLE_S, PULSES_PER_RAD
+from medportd.rt.clock import VirtualClock
 from medportd.sim.gripper import GripperSim
 from medportd.sim.imu_modem import ImuModem
 from medportd.sim.qtm_server import QtmServer
@@ -177,9 +178,8 @@ def test_qtm_frames_leave_after_the_latency_with_qtms_own_clock():
     config = Config()
     cfg = config.sim.qtm
     server = QtmServer.from_config(cfg, port=0, realtime=False, seed=2).start()
-    clock = [1_000_000_000]
     client = QtmClient(dataclasses.replace(config.devices.qtm, host="127.0.0.1",
-                                           port=server.port), clock_ns=lambda: clock[0])
+                                           port=server.port), clock=VirtualClock(10**9))
     try:
         client.open()
         for _ in range(500):
@@ -253,3 +253,17 @@ def test_gripper_step_to_sends_feedback_at_its_own_rate_and_moves_the_jaws_conti
     finally:
         sim.close()
         sim.close()
+
+
+def test_qtm_timestamps_run_on_qtms_clock_with_its_offset_and_drift():
+    server = QtmServer(port=0, realtime=False, clock_offset_s=3.0, clock_drift_ppm=100.0,
+                       latency_s=0.006).start()
+    try:
+        server.step_to(10.0)
+        last = server.history[-1]
+        assert last.frame == 2500
+        assert last.timestamp_us == round((3.0 + 10.0 * (1 + 100e-6)) * 1e6)   # 1 ms fast
+    finally:
+        server.close()
+    with pytest.raises(ValueError):
+        QtmServer(port=0, realtime=False, latency_s=-0.001)

@@ -7,7 +7,7 @@ frame [m]; the TCP target is what the motion stage should track (its target reac
 one `catch.robot_latency_s` later, which is why the catch inputs are predicted that far ahead).
 
 Transition table (first matching row wins; "armed" = ARMED, SYNC, CAPTURE, DECELERATE, HOLD;
-"in T": inside T grown by half of `catch.task_space.margin_m`, see task_space.py):
+"in T": the TCP target that goes with the aircraft inside T, see task_space.py):
 
 | from | condition | to | reason (abort_reason / last_fault) |
 |---|---|---|---|
@@ -20,7 +20,7 @@ Transition table (first matching row wins; "armed" = ARMED, SYNC, CAPTURE, DECEL
 | ARMED, SYNC, CAPTURE, DECELERATE | `setpoint_refused` | ABORT | "setpoint refused by the last check" |
 | SYNC, CAPTURE | QTM not measuring | ABORT | "QTM not measuring" |
 | SYNC, CAPTURE | no valid estimate, or `tracking_age_s` > `catch.max_tracking_gap_s` | ABORT | "tracking lost longer than 0.308 s" |
-| CAPTURE | the grip aim below the aircraft outside T | ABORT | "aircraft left the task space during capture" |
+| CAPTURE | the CAPTURE target (catch point - the rise profile's offset) outside T | ABORT | "aircraft left the task space during capture" |
 | CAPTURE | jaws past `jaws_missed_position` without holding, or no hold by contact + `grip_confirm_s` | ABORT | "jaws closed without holding the aircraft" |
 | CAPTURE | at the planned close moment F_t < `f_t_close_threshold` for longer than `close_wait_s` | ABORT | "capture window lost: F_t below the close threshold" |
 | DECELERATE, HOLD | the gripper stops reporting holding | ABORT | "gripper lost its hold on the aircraft" |
@@ -42,8 +42,10 @@ What each phase commands (`CatchCommand`):
   `wait_position_m` while there is no fresh estimate; the target moves toward it at most at
   `wait_speed_mps` (from the TCP at arm), with zero target velocity (feed_forward False); yaw =
   the aircraft's (the gripper is pre-aligned) or the TCP's yaw at arm.
-- SYNC (phase 1): TRACK p_c = catch point - `sync_offset_m` z (clipped into T as above), target
-  velocity and acceleration = the aircraft's (feed-forward), yaw and yaw rate = the aircraft's.
+- SYNC (phase 1): TRACK p_c = catch point - `sync_offset_m` z (clipped into T), target
+  velocity and acceleration = the aircraft's (feed-forward; near a face of T the outward
+  velocity is limited so that a stop at `wall_decel_mps2` ends inside T + the task-space
+  margin, where the last check would refuse), yaw and yaw rate = the aircraft's.
 - CAPTURE (phase 2): as SYNC, but the vertical offset follows a quintic (jerk-limited) profile
   over `capture_rise_s` from the current offset to the grip height (aiming at the middle of
   the Δz tolerance; its velocity and acceleration are added to the aircraft's). The TCP arrives
@@ -66,9 +68,13 @@ where the station also feeds a non-predicted estimate); ARMED is always False (a
 DECELERATE and the retreat are the machine's own profiles and always carry their velocity and
 acceleration. `last_fault` latches (time, reason) of every abort and fault, and of a robot or
 gripper fault appearing while disarmed, until the next successful `arm()`. `arm()` refusals
-are, in order: the station's `not_ready` verbatim (it names the controller's not-ready
-condition), "QTM not measuring", "robot fault: ...", "gripper fault: ...", "gripper jaws are
-not open", "already armed (PHASE)".
+are, in order: "already armed (PHASE)", the station's `not_ready` verbatim (it names the
+controller's not-ready condition), "QTM not measuring", "robot fault: ...", "gripper fault:
+...", "gripper jaws are not open".
+
+An abort during DECELERATE (IK failure, refused setpoint, overrun streak, medportctl abort)
+hands the held aircraft to the motion stage's STOP, which keeps the joint limits but knows
+nothing of the force budget on the fuselage.
 """
 
 from __future__ import annotations
@@ -234,7 +240,9 @@ class CatchStateMachine:
             (1.0 - c.gripper_contact_position) * c.gripper_closing_time_s
         self.contact_horizon_s = c.capture_rise_s + c.robot_latency_s + self.gripper_contact_s
         self.grip_aim_offset_m = c.grip_offset_m + self.success.z_aim   # TCP below catch point
-        self._clip_grow_m = 0.5 * task_space.margin_m
+        self._wall_decel = c.wall_decel_mps2
+        self._follow_velocity = [0.0, 0.0, 0.0]
+        self._follow_acceleration = [0.0, 0.0, 0.0]
         self._reason_tracking = f"tracking lost longer than {c.max_tracking_gap_s:g} s"
         self._reason_overrun = f"overrun streak of {c.max_overrun_streak} ticks"
         # Ring of the commanded targets (x, y, z, yaw), one per tick, for the tracking error.
@@ -242,7 +250,7 @@ class CatchStateMachine:
         self._ring_size = self._delay_ticks + 1
         self._ring = [[0.0, 0.0, 0.0, 0.0] for _ in range(self._ring_size)]
         self._ring_index = 0
-        self._ring_filled = 0
+        self._follow_ticks = 0       # consecutive ticks whose command followed the aircraft
         self._point = [0.0, 0.0, 0.0]
         self._target = [0.0, 0.0, 0.0]
         self._last_robot_fault: str | None = None
@@ -283,7 +291,7 @@ class CatchStateMachine:
         self.last_fault = None
         self._abort_request = None
         self._armed_yaw = float(inputs.tcp_yaw_rad)
-        self._ring_filled = 0
+        self._follow_ticks = 0
         self._start_waiting_from(inputs.tcp_position_m)
         self._enter(_ARMED, inputs.now_s)
         return None
@@ -365,21 +373,15 @@ class CatchStateMachine:
         return math.isfinite(p.item(0) + p.item(1) + p.item(2) + v.item(0) + v.item(1)
                              + v.item(2) + inputs.yaw_rad)
 
-    def _sync_point_in_t(self, inputs: CatchInputs) -> bool:
-        """The aircraft can be followed: its SYNC target (catch point - sync offset) is in T
-        (grown by half of `catch.task_space.margin_m`, as every target)."""
+    def _target_in_t(self, inputs: CatchInputs, offset_m: float) -> bool:
+        """Following the aircraft `offset_m` below its catch point keeps the TCP target in T
+        (the region `medportd taskspace` analysed for reach): the SYNC target with
+        the sync offset, the CAPTURE target with the rise profile's offset of the moment."""
         p = inputs.catch_position_m
-        return self.task_space.contains(p.item(0), p.item(1),
-                                        p.item(2) - self.config.sync_offset_m, self._clip_grow_m)
-
-    def _grip_point_in_t(self, inputs: CatchInputs) -> bool:
-        """The aircraft can be gripped: the TCP's grip aim below it is in T (grown likewise)."""
-        p = inputs.catch_position_m
-        return self.task_space.contains(p.item(0), p.item(1),
-                                        p.item(2) - self.grip_aim_offset_m, self._clip_grow_m)
+        return self.task_space.contains(p.item(0), p.item(1), p.item(2) - offset_m)
 
     def _step_armed(self, inputs: CatchInputs) -> None:
-        if self._tracking_fresh(inputs) and self._sync_point_in_t(inputs):
+        if self._tracking_fresh(inputs) and self._target_in_t(inputs, self.config.sync_offset_m):
             self._hold_count = 0
             self._offset_m = self.config.sync_offset_m
             self._enter(_SYNC, inputs.now_s)
@@ -440,25 +442,29 @@ class CatchStateMachine:
 
     def _command_follow(self, inputs: CatchInputs, offset: float, offset_rate: float,
                         offset_accel: float) -> None:
-        """TRACK the catch point less `offset` vertically, with the aircraft's motion."""
+        """TRACK the catch point less `offset` vertically, with the aircraft's motion: the
+        position clipped into T, the outward velocity near a face limited so that a stop at
+        `catch.wall_decel_mps2` ends inside T + `task_space.margin_m` (TaskSpace.limit_outward)."""
         cmd = self.command
         p, v, a = inputs.catch_position_m, inputs.catch_velocity_mps, \
             inputs.catch_acceleration_mps2
         t = self._target
-        self.task_space.clip_into(p.item(0), p.item(1), p.item(2) - offset, t,
-                                  -self._clip_grow_m)
+        self.task_space.clip_into(p.item(0), p.item(1), p.item(2) - offset, t, 0.0)
+        fv, fa = self._follow_velocity, self._follow_acceleration
+        fv[0], fv[1], fv[2] = v.item(0), v.item(1), v.item(2) - offset_rate
+        fa[0], fa[1], fa[2] = a.item(0), a.item(1), a.item(2) - offset_accel
+        self.task_space.limit_outward(t, fv, fa, self._wall_decel)
         cmd.motion = _TRACK
         cmd.feed_forward = self.feed_forward
         _set3(cmd.target_position_m, t[0], t[1], t[2])
-        _set3(cmd.target_velocity_mps, v.item(0), v.item(1), v.item(2) - offset_rate)
-        _set3(cmd.target_acceleration_mps2, a.item(0), a.item(1),
-              a.item(2) - offset_accel)
+        _set3(cmd.target_velocity_mps, fv[0], fv[1], fv[2])
+        _set3(cmd.target_acceleration_mps2, fa[0], fa[1], fa[2])
         cmd.target_yaw_rad = float(inputs.yaw_rad)
         cmd.target_yaw_rate_radps = float(inputs.yaw_rate_radps)
         self._offset_m = p.item(2) - t[2]
 
     def _step_sync(self, inputs: CatchInputs) -> None:
-        if not self._sync_point_in_t(inputs):
+        if not self._target_in_t(inputs, self.config.sync_offset_m):
             self._enter(_ARMED, inputs.now_s)
             self._start_waiting_from(self.command.target_position_m)
             self._command_wait(inputs)
@@ -484,14 +490,14 @@ class CatchStateMachine:
     def _step_capture(self, inputs: CatchInputs) -> None:
         c = self.config
         now = inputs.now_s
-        if not self._grip_point_in_t(inputs):
-            self._abort(now, REASON_LEFT_T, inputs)
-            return
         rise = c.capture_rise_s
         s, ds, dds = _quintic((now - self._capture_t0) / rise)
         span = self.grip_aim_offset_m - self._offset_start_m
-        self._command_follow(inputs, self._offset_start_m + span * s, span * ds / rise,
-                             span * dds / (rise * rise))
+        offset = self._offset_start_m + span * s
+        if not self._target_in_t(inputs, offset):
+            self._abort(now, REASON_LEFT_T, inputs)
+            return
+        self._command_follow(inputs, offset, span * ds / rise, span * dds / (rise * rise))
         if self._closed_at_s < 0.0:
             if now >= self._close_at_s:
                 if self.f_t >= c.f_t_close_threshold:
@@ -651,8 +657,9 @@ class CatchStateMachine:
     # ---- F_t and the tracking error -----------------------------------------------------------
 
     def _update_f_t(self, inputs: CatchInputs) -> None:
-        """Tracking error against the target commanded one latency ago (or, outside SYNC and
-        CAPTURE, against the sync target of now), then F_t (success.py)."""
+        """Tracking error against the follow target commanded one latency ago (or, before the
+        TCP has followed for one latency, against the sync target of now: a TCP still on its
+        way from P_T0 has the error of where it is), then F_t (success.py)."""
         c = self.config
         p, v, a = inputs.catch_position_m, inputs.catch_velocity_mps, \
             inputs.catch_acceleration_mps2
@@ -665,7 +672,8 @@ class CatchStateMachine:
         yaw = float(inputs.yaw_rad)
         err = self.tracking_error_m
         phase = self.phase
-        if (phase == _SYNC or phase == _CAPTURE) and self._ring_filled >= self._ring_size:
+        if (phase == _SYNC or phase == _CAPTURE) and self._follow_ticks > self._delay_ticks:
+            # The target commanded one latency ago was already a follow target.
             ref = self._ring[(self._ring_index - self._delay_ticks) % self._ring_size]
             err[0], err[1], err[2] = tx - ref[0], ty - ref[1], tz - ref[2]
             self.yaw_error_rad = wrap_pi(tyaw - ref[3])
@@ -682,9 +690,12 @@ class CatchStateMachine:
             self.success.reset()
             self.f_t = 0.0
             return
+        rise = c.capture_rise_s
         if phase == _CAPTURE:
             horizon = self._capture_t0 + self.contact_horizon_s - inputs.now_s
             horizon = horizon if horizon > 0.0 else 0.0
+            rise = self._capture_t0 + rise - inputs.now_s
+            rise = rise if rise > 0.0 else 0.0
         else:
             horizon = self.contact_horizon_s
         dt = horizon - self.latency_s
@@ -694,9 +705,17 @@ class CatchStateMachine:
         cx, cy, cz = px + vx * dt + ax * half, py + vy * dt + ay * half, pz + vz * dt + az * half
         yaw_contact = yaw + float(inputs.yaw_rate_radps) * dt
         gripper_yaw = yaw_contact + self.yaw_error_rad
-        room = self.task_space.room_to_decelerate(
-            self._room_stop, cx + err[0], cy + err[1], cz - self.grip_aim_offset_m + err[2],
-            vx + ax * dt, vy + ay * dt, vz + az * dt, ax, ay, az, gripper_yaw, self._clip_grow_m)
+        # Room: the target at the end of the rise (the offset change is done) and the TCP at
+        # contact inside T, and the stop from contact ending inside T, all with
+        # `capture_clearance_m` to spare against the abort's box (the prediction is not exact).
+        half_rise = 0.5 * rise * rise
+        grow = -self.config.capture_clearance_m
+        room = self.task_space.contains(
+            px + vx * rise + ax * half_rise, py + vy * rise + ay * half_rise,
+            pz + vz * rise + az * half_rise - self.grip_aim_offset_m, grow) \
+            and self.task_space.room_to_decelerate(
+                self._room_stop, cx + err[0], cy + err[1], cz - self.grip_aim_offset_m + err[2],
+                vx + ax * dt, vy + ay * dt, vz + az * dt, ax, ay, az, gripper_yaw, grow)
         self.f_t = self.success.evaluate(
             err[0], err[1], err[2], inputs.catch_position_cov, dt, inputs.catch_velocity_cov,
             gripper_yaw, float(inputs.roll_rad), float(inputs.pitch_rad), -self.yaw_error_rad,
@@ -710,8 +729,11 @@ class CatchStateMachine:
         slot[0], slot[1], slot[2], slot[3] = tp.item(0), tp.item(1), tp.item(2), \
             cmd.target_yaw_rad
         self._ring_index = (self._ring_index + 1) % self._ring_size
-        if self._ring_filled < self._ring_size:
-            self._ring_filled += 1
+        phase = self.phase
+        if phase == _SYNC or phase == _CAPTURE:
+            self._follow_ticks += 1
+        else:
+            self._follow_ticks = 0
         return cmd
 
 

@@ -155,6 +155,12 @@ class ImuModem:
     # ---- lifecycle --------------------------------------------------------------------------
 
     @property
+    def slave_fd(self) -> int:
+        """The pty's reader side held by the simulator (-1: none), e.g. for FIONREAD: how many
+        bytes wait for the reader."""
+        return self._slave
+
+    @property
     def url(self) -> str:
         """What the reader opens: the pty path (or link_path), or socket://host:port."""
         if self.transport == "tcp":
@@ -199,6 +205,11 @@ class ImuModem:
     def close(self) -> None:
         """The same as `stop()` (every simulator closes with `close()`). Idempotent."""
         self.stop()
+
+    @property
+    def start_ns(self) -> int:
+        """CLOCK_MONOTONIC at `start()`: the simulator's time 0 in real time."""
+        return self._t0_ns
 
     def __enter__(self):
         return self.start()
