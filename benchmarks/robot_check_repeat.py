@@ -10,8 +10,9 @@ SCHED_FIFO (chrt; needs root or CAP_SYS_NICE). Every run of a healthy controller
 Prints each configuration's pass count, the failed checks of any run that failed (with the
 times of its missed deadlines), the number of runs with the start-up signature of the issue
 (every miss within STARTUP_S of the start-up's state; misses spread over a run are the
-machine's scheduling, not the link's start-up), and a verdict computed from the counts (aim:
-every run exits 0).
+machine's scheduling, not the link's start-up), the runs in which any state was superseded (the
+old start-up superseded the first IDLE state in every run), and a verdict computed from the
+counts (aim: every run exits 0).
 
     python benchmarks/robot_check_repeat.py [--runs 20] [--seconds 3] [--modes normal,fifo]
 """
@@ -110,12 +111,15 @@ def main(argv=None) -> int:
             proc, ports = start_simulator(prefix)
             passed = 0
             startup_misses = 0
+            superseded_runs = 0
             failures = []
             started = time.monotonic()
             try:
                 for k in range(args.runs):
                     probe = probes[k % len(probes)] if probe_runs else 0.0
                     rc, report, last_err = one_run(prefix, ports, args.seconds, probe)
+                    if report and report.get("superseded"):
+                        superseded_runs += 1
                     if rc == 0:
                         passed += 1
                     else:
@@ -129,7 +133,8 @@ def main(argv=None) -> int:
             finally:
                 stop_simulator(proc)
             name = f"{mode:6s} {'probe ' + args.probes if probe_runs else 'no probe':>22s}"
-            print(f"{name}: {passed}/{args.runs} exit 0, start-up failures {startup_misses}  "
+            print(f"{name}: {passed}/{args.runs} exit 0, start-up failures {startup_misses}, "
+                  f"runs with a superseded state {superseded_runs}  "
                   f"({time.monotonic() - started:.0f} s)", flush=True)
             for line in failures:
                 print(f"    {line}", flush=True)

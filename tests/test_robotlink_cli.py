@@ -4,43 +4,16 @@ the simulator runs as its own process with its own 4 ms clock)."""
 from __future__ import annotations
 
 import json
-import re
 import select
-import subprocess
-import sys
 import time
-from pathlib import Path
 
 import pytest
 
 from medportd.cli.main import main
 from medportd.config import Config
 from medportd.devices.yrc import YrcClient
+from yrc_sim_program import SimProcess
 
-REPO = Path(__file__).resolve().parent.parent
-
-
-class SimProcess:
-    def __init__(self, *extra):
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "medportd.sim.yrc_controller", "--motion-port", "0",
-             "--status-port", "0", "--udp-port", "0", "--startup-delay", "0.05", *extra],
-            cwd=REPO, stdout=subprocess.PIPE, text=True)
-        line = self.proc.stdout.readline()
-        m = re.search(r"motion_port=(\d+) status_port=(\d+) udp_port=(\d+)", line)
-        assert m, line
-        self.motion_port, self.status_port, self.udp_port = map(int, m.groups())
-        self.summary = {}
-
-    def args(self):
-        return ["--host", "127.0.0.1", "--motion-port", str(self.motion_port),
-                "--status-port", str(self.status_port), "--udp-port", str(self.udp_port)]
-
-    def stop(self):
-        self.proc.send_signal(2)
-        out, _ = self.proc.communicate(timeout=10)
-        self.summary = dict(re.findall(r"(\w+)=(\d+)", out))
-        return self.summary
 
 
 @pytest.fixture

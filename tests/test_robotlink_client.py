@@ -122,8 +122,12 @@ def test_busy_start_stops_the_stale_loop_and_starts_again():
         assert (reply.group_no, reply.sequence, reply.command, reply.reply_type) == \
             (-1, -1, 2001, 1)                                    # the echo quirk
         hello = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        hello.sendto(codec.encode_hello(), ("127.0.0.1", sim.udp_port))
-        assert sim.wait_ready(2.0)
+        # (a hello that arrives before the task's first drain of the port is drained: resend)
+        for _ in range(20):
+            hello.sendto(codec.encode_hello(), ("127.0.0.1", sim.udp_port))
+            if sim.wait_ready(0.2):
+                break
+        assert sim.task.in_loop
         stale.close()
         time.sleep(0.05)
         first = link.start()

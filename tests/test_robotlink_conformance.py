@@ -22,7 +22,7 @@ from medportd.devices.base import DeviceHealth
 from medportd.devices.yrc import CommandStatus, YrcClient, YrcHealth
 from medportd.devices.yrc_codec import RtMsgState
 from medportd.sim.yrc_controller import YrcControllerSim
-from medportd.sim.yrc_lockstep import CYCLE_NS, YrcLockstep
+from medportd.sim.yrc_lockstep import YrcLockstep
 
 
 class LockstepBackend:

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import re
 import select
 import signal
 import socket
@@ -22,7 +21,6 @@ import threading
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from medportd.cli.main import main
@@ -33,30 +31,9 @@ from medportd.devices.yrc import FRESH_IDLE_NS, YrcClient, YrcHealth
 from medportd.devices.yrc_codec import RtMsgState
 from medportd.hc10 import CYCLE_S
 from medportd.sim.yrc_lockstep import YrcLockstep
+from yrc_sim_program import SimProcess
 
 REPO = Path(__file__).resolve().parent.parent
-
-
-class SimProcess:
-    def __init__(self, *extra):
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "medportd.sim.yrc_controller", "--motion-port", "0",
-             "--status-port", "0", "--udp-port", "0", "--startup-delay", "0.05", *extra],
-            cwd=REPO, stdout=subprocess.PIPE, text=True)
-        line = self.proc.stdout.readline()
-        m = re.search(r"motion_port=(\d+) status_port=(\d+) udp_port=(\d+)", line)
-        assert m, line
-        self.motion_port, self.status_port, self.udp_port = map(int, m.groups())
-
-    def args(self, udp_port=None, status_port=None):
-        return ["--host", "127.0.0.1", "--motion-port", str(self.motion_port),
-                "--status-port", str(self.status_port if status_port is None else status_port),
-                "--udp-port", str(self.udp_port if udp_port is None else udp_port)]
-
-    def stop(self):
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            self.proc.communicate(timeout=10)
 
 
 class SlowStatusServer:

@@ -89,3 +89,22 @@ class Device(abc.ABC):
         """Seconds since the newest valid sample (inf before any)."""
         last = self.last_sample_ns
         return (now_ns - last) * 1e-9 if last else math.inf
+
+
+def reopen_when_due(device, now_ns: int, interval_s: float) -> bool:
+    """maintain() of a device on a port that can vanish (IMU modem, gripper): when `lost` and
+    its `_next_reopen_ns` has come, one `open(strict=True)` attempt (a retry `interval_s` later
+    if it fails: `counters.reopen_failures`, `last_error`; `counters.reopens` when it works).
+    Returns True if the port was reopened. Never raises."""
+    if not device.lost or now_ns < device._next_reopen_ns:
+        return False
+    device._next_reopen_ns = now_ns + int(interval_s * 1e9)
+    try:
+        device.open(strict=True)
+    except Exception as exc:              # DeviceError, or anything a port driver raises
+        device.counters.reopen_failures += 1
+        device.last_error = str(exc)
+        return False
+    device.counters.reopens += 1
+    return True
+

@@ -28,7 +28,7 @@ import numpy as np
 
 from medportd.config import GripperConfig
 from medportd.devices import gripper_codec as codec
-from medportd.devices.base import Device, DeviceHealth
+from medportd.devices.base import Device, DeviceHealth, reopen_when_due
 from medportd.errors import DeviceError
 from medportd.rt.clock import as_clock
 
@@ -144,16 +144,7 @@ class GripperClient(Device):
 
     def maintain(self, now_ns: int) -> None:
         """Outside the tick: reopen a lost port, at most once per reopen_interval_s."""
-        if not self.lost or now_ns < self._next_reopen_ns:
-            return
-        self._next_reopen_ns = now_ns + int(self.config.reopen_interval_s * 1e9)
-        try:
-            self.open(strict=True)
-        except DeviceError as exc:
-            self.counters.reopen_failures += 1
-            self.last_error = str(exc)
-            return
-        self.counters.reopens += 1
+        reopen_when_due(self, now_ns, self.config.reopen_interval_s)
 
     def fileno(self) -> int:
         return self._serial.fileno() if self._serial is not None else -1

@@ -41,7 +41,7 @@ import numpy as np
 from medportd.config import ImuConfig
 from medportd.devices import imu_codec
 from medportd.devices.axes import axes_matrix, is_identity
-from medportd.devices.base import Device, DeviceHealth
+from medportd.devices.base import Device, DeviceHealth, reopen_when_due
 from medportd.devices.imu_codec import FrameDecoder
 from medportd.errors import DeviceError
 from medportd.rt.clock import as_clock
@@ -217,17 +217,7 @@ class ImuReader(Device):
         if not self.lost:
             return self._port is not None
         now_ns = self._clock_ns() if now_ns is None else now_ns
-        if now_ns < self._next_reopen_ns:
-            return False
-        self._next_reopen_ns = now_ns + int(self.config.reopen_interval_s * 1e9)
-        try:
-            self.open(strict=True)
-        except DeviceError as exc:
-            self.counters.reopen_failures += 1
-            self.last_error = str(exc)
-            return False
-        self.counters.reopens += 1
-        return True
+        return reopen_when_due(self, now_ns, self.config.reopen_interval_s)
 
     # ---- the tick ---------------------------------------------------------------------------
 

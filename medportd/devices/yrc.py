@@ -439,10 +439,15 @@ class YrcClient(Device):
         try:
             self._maintain(now_ns)
         except Exception as exc:              # the wall: a failed step is retried later
-            self.last_error = f"robot link restart failed: {exc}"
-            self.counters.restart_failures += 1
-            self._stop_quietly()
-            self._schedule_restart(now_ns, self.yrc.restart_interval_s)
+            self._restart_failed(now_ns, f"robot link restart failed: {exc}")
+
+    def _restart_failed(self, now_ns: int, reason: str) -> None:
+        """A restart attempt failed: say why, stop RT mode if it was started, try again after
+        restart_interval_s."""
+        self.last_error = reason
+        self.counters.restart_failures += 1
+        self._stop_quietly()
+        self._schedule_restart(now_ns, self.yrc.restart_interval_s)
 
     def _maintain(self, now_ns: int) -> None:
         y = self.yrc
@@ -461,10 +466,7 @@ class YrcClient(Device):
             try:
                 self._begin_start()
             except (DeviceError, OSError) as exc:
-                self.last_error = str(exc)
-                self.counters.restart_failures += 1
-                self._stop_quietly()
-                self._schedule_restart(now_ns, y.restart_interval_s)
+                self._restart_failed(now_ns, str(exc))
                 return
             self._phase = _HELLO
             self._phase_at_ns = now_ns + int(y.hello_delay_s * 1e9)
@@ -484,24 +486,18 @@ class YrcClient(Device):
                 try:
                     self._finish_start(self._latest)
                 except (DeviceError, OSError) as exc:
-                    self.last_error = str(exc)
-                    self.counters.restart_failures += 1
-                    self._stop_quietly()
-                    self._schedule_restart(now_ns, y.restart_interval_s)
+                    self._restart_failed(now_ns, str(exc))
                     return
                 self.counters.restarts += 1
                 return
             if self.counters.recv_errors > self._errors_at_hello:
-                self.last_error = (f"the UDP hello to {self._peer[0]}:{self._peer[1]} was "
-                                   "refused (ICMP port unreachable): check devices.yrc.udp_port")
+                self._restart_failed(now_ns, f"the UDP hello to {self._peer[0]}:{self._peer[1]} "
+                                     "was refused (ICMP port unreachable): check "
+                                     "devices.yrc.udp_port")
             elif now_ns >= self._phase_at_ns:
-                self.last_error = (f"no state packet from {self._peer[0]}:{self._peer[1]} "
-                                   f"within {y.first_state_timeout_s} s of the hello")
-            else:
-                return
-            self.counters.restart_failures += 1
-            self._stop_quietly()
-            self._schedule_restart(now_ns, y.restart_interval_s)
+                self._restart_failed(now_ns, f"no state packet from {self._peer[0]}:"
+                                     f"{self._peer[1]} within {y.first_state_timeout_s} s of "
+                                     "the hello")
 
     def health(self) -> DeviceHealth:
         return _DEVICE_HEALTH[self._health]
@@ -951,6 +947,8 @@ class YrcClient(Device):
                         select.select([self._udp], [], [], 0.02)
                     self.poll()
                 self._streaming = False
+                self._send_stop()
+            elif self._tcp is not None:       # a restart half-way: RT mode may be started
                 self._send_stop()
         finally:
             self._streaming = False
