@@ -392,9 +392,11 @@ class RobotConfig:
         0.05, "ACC_FACTOR sent in every command: the cap on the change of increment per cycle "
         "is 2 * maxIncrement * acc_factor (medportd.hc10)", lo=1e-3, hi=1.0)
     max_acceleration_radps2: tuple[float, ...] = setting(
-        (56.0, 56.0, 78.0, 78.0, 108.0, 108.0),
-        "arm-side joint acceleration limits (Yaskawa publishes none; the smoother uses the "
-        "smaller of these and the controller's ACC cap)", unit="rad/s^2", length=6, lo=1.0,
+        (10.0, 10.0, 12.5, 21.3, 21.3, 25.7),
+        "arm-side joint acceleration limits (Yaskawa publishes none): 92 % of the servo's torque "
+        "limit with the gripper as payload (sim.robot servo model), so that commands stay inside "
+        "the axis limits (DESIGN.md §3: beyond them the servo lags up to ~50 ms more); the "
+        "smoother uses the smaller of these and the controller's ACC cap", unit="rad/s^2", length=6, lo=1.0,
         hi=1e4)
     max_jerk_radps3: tuple[float, ...] = setting(
         (10000.0, 10000.0, 10000.0, 10000.0, 10000.0, 10000.0),
@@ -512,6 +514,14 @@ class CatchConfig:
     tolerance_yaw_rad: tuple[float, float] = setting(
         (-10 * _DEG, 10 * _DEG), "Δyaw tolerance (source paper: ±10 deg)", unit="rad",
         lo=-math.pi, hi=math.pi)
+    wall_decel_mps2: float = setting(
+        5.0, "SYNC/CAPTURE: near a face of T the target's outward velocity is limited so that "
+        "a stop at this deceleration ends inside T + task_space.margin_m", unit="m/s^2",
+        lo=0.1, hi=100.0)
+    capture_clearance_m: float = setting(
+        0.02, "F_t's room check wants the capture's targets this far inside the box whose "
+        "leaving aborts the capture (the prediction over the rise is not exact)", unit="m",
+        lo=0.0, hi=0.5)
     tracking_sigma_m: float = setting(
         0.003, "F_t: 1 sigma per axis of the TCP's following error at contact beyond the "
         "current tracking error (servo noise, unmodelled lag)", unit="m", lo=0.0, hi=1.0)
@@ -587,6 +597,23 @@ class CatchConfig:
         if not inside:
             problems.append(("wait_position_m", "must lie inside catch.task_space"))
         return problems
+
+
+
+# ---- the tick handler -----------------------------------------------------------------------
+
+@section
+class StationConfig:
+    """The daemon's tick handler (medportd/station.py)."""
+    jerk_time_constant_s: float = setting(
+        0.02, "low-pass time constant of the jerk estimate (rate of change of the filtered "
+        "acceleration) that makes the prediction constant-jerk (0: no low-pass)", unit="s",
+        lo=0.0, hi=1.0)
+    qtm_min_rate_hz: float = setting(
+        100.0, "QTM frames arriving slower than this over 0.5 s (or No-More-Data): 'QTM not "
+        "measuring'", unit="Hz", lo=0.0, hi=2000.0)
+    stall_streak_ticks: int = setting(
+        5, "consecutive RUN_STALL states that count as a robot link fault", lo=1, hi=10000)
 
 
 # ---- simulated station ----------------------------------------------------------------------
@@ -793,6 +820,75 @@ class SimGripperConfig:
 
 
 @section
+class SimWorldConfig:
+    """The world of `medportd sim` (medportd.sim.world): who starts where, the geometry of the
+    fuselage and the gripper (contact and capture), the cameras (occlusion), the held aircraft
+    and the run. The paper gives the tolerances and the mass, not the dimensions: the dimensions
+    below are assumptions, stated as such in etc/medport.yaml. The judge's tolerances, grip
+    point and force limit are the station's own (catch.tolerance_*, catch.catch_point_body_m,
+    catch.grip_offset_m, catch.max_force_n); the truth here may differ from the station's
+    belief (mass, thrust)."""
+    robot_start_tcp_m: tuple[float, float, float] | None = setting(
+        (0.6, 0.0, 1.35), "the arm starts with its TCP here (station frame; IK from the middle "
+        "of the configuration type); null: start at sim.robot.initial_joint_rad", unit="m",
+        length=3, lo=-5.0, hi=5.0)
+    robot_start_yaw_rad: float = setting(0.0, "TCP yaw of the start pose", unit="rad",
+                                         lo=-math.pi, hi=math.pi)
+    aircraft_mass_kg: float = setting(7.5, "mass of the aircraft (source paper)", unit="kg",
+                                      lo=0.1, hi=100.0)
+    thrust_after_capture: float = setting(
+        0.0, "fraction of the hover thrust left once the jaws hold the aircraft (0: cut)",
+        lo=0.0, hi=1.0)
+    thrust_cut_s: float = setting(0.3, "time the thrust takes to fall to that fraction",
+                                  unit="s", lo=0.0, hi=10.0)
+    impact_s: float = setting(
+        0.05, "the foam of the jaws absorbs the relative velocity at the catch over this time "
+        "(impact force = mass * relative velocity / impact_s)", unit="s", lo=0.001, hi=1.0)
+    fuselage_half_width_m: float = setting(0.06, "half the fuselage's width at the catch "
+                                           "point (elliptic cross-section)", unit="m", lo=0.005,
+                                           hi=1.0)
+    fuselage_half_height_m: float = setting(0.06, "half the fuselage's height there",
+                                            unit="m", lo=0.005, hi=1.0)
+    jaw_open_half_width_m: float = setting(
+        0.11, "lateral distance of an open jaw from the gripper axis (y)", unit="m", lo=0.01,
+        hi=1.0)
+    jaw_height_m: float = setting(
+        0.04, "height of the open jaws' tips above the jaws' grip centre (TCP + "
+        "catch.grip_offset_m); with catch.sync_offset_m it sets the clearance under the "
+        "fuselage in SYNC", unit="m", lo=0.0, hi=1.0)
+    palm_clearance_m: float = setting(
+        0.005, "how far the cradle (b + 45 mm below the grip centre) may push into the "
+        "fuselage's underside (foam) before it counts as a strike", unit="m", lo=0.0, hi=0.1)
+    occlusion: bool = setting(True, "the gripper and the arm hide markers from the cameras")
+    camera_center_m: tuple[float, float] = setting(
+        (0.3, 0.0), "centre of the square of four cameras (station x, y)", unit="m", length=2,
+        lo=-50.0, hi=50.0)
+    camera_square_m: float = setting(4.0, "edge of the camera square (source paper: 4 m)",
+                                     unit="m", lo=0.5, hi=100.0)
+    camera_height_m: float = setting(1.2, "height of the cameras (station z)", unit="m",
+                                     lo=0.0, hi=20.0)
+    min_markers: int = setting(3, "QTM tracks the rigid body with at least this many markers, "
+                               "each seen by two cameras", lo=1, hi=10)
+    gripper_radius_m: float = setting(
+        0.10, "the gripper hides what passes within this distance of its axis (from the "
+        "cradle to the jaw tips)", unit="m", lo=0.0, hi=1.0)
+    arm_radius_m: float = setting(0.07, "the arm hides what passes within this distance of "
+                                  "it (elbow to wrist to cradle)", unit="m", lo=0.0, hi=1.0)
+    arm_after_s: float = setting(0.5, "first arm request this long after the start (repeated "
+                                 "every 0.1 s until accepted)", unit="s", lo=0.0, hi=600.0)
+    settle_s: float = setting(1.0, "the run goes on this long after its outcome (when "
+                              "--seconds is not given)", unit="s", lo=0.0, hi=600.0)
+    max_seconds: float = setting(40.0, "longest run when --seconds is not given (then: "
+                                 "timeout)", unit="s", lo=1.0, hi=3600.0)
+
+    def check(self):
+        if self.jaw_open_half_width_m <= self.fuselage_half_width_m:
+            return [("jaw_open_half_width_m", "must exceed fuselage_half_width_m (the open "
+                     "jaws must pass the fuselage)")]
+        return []
+
+
+@section
 class SimConfig:
     seed: int = setting(1, "seed of every random process in the simulated station", lo=0,
                         hi=2**63 - 1)
@@ -801,6 +897,7 @@ class SimConfig:
     imu: SimImuConfig = setting(SimImuConfig, "IMU radio modem simulator")
     robot: SimRobotConfig = setting(SimRobotConfig, "YRC1000 micro controller simulator")
     gripper: SimGripperConfig = setting(SimGripperConfig, "gripper simulator")
+    world: SimWorldConfig = setting(SimWorldConfig, "the world of `medportd sim`")
 
 
 @section
@@ -814,6 +911,7 @@ class Config:
     filter: FilterConfig = setting(FilterConfig, "two-stage Kalman filter")
     robot: RobotConfig = setting(RobotConfig, "robot model and limits")
     catch: CatchConfig = setting(CatchConfig, "catch state machine")
+    station: StationConfig = setting(StationConfig, "the daemon's tick handler")
     sim: SimConfig = setting(SimConfig, "simulated station")
 
     @property
@@ -972,7 +1070,7 @@ def _build_value(tp, node: _Node, key: str, meta):
         if not isinstance(value, str):
             _fail(node, key, f"must be a string, got {_describe(value)}")
         if meta.get("path") and node.base is not None and value and not os.path.isabs(value):
-            value = str(node.base / value)
+            value = os.path.normpath(node.base / value)
     else:  # pragma: no cover - a schema bug, not a config error
         raise TypeError(f"unsupported config type {tp!r} at {key}")
     choices = meta.get("choices")
