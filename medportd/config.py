@@ -517,8 +517,8 @@ class CatchConfig:
         "a stop at this deceleration ends inside T + task_space.margin_m", unit="m/s^2",
         lo=0.1, hi=100.0)
     capture_clearance_m: float = setting(
-        0.02, "F_t's room check wants the capture's targets this far inside the box whose "
-        "leaving aborts the capture (the prediction over the rise is not exact)", unit="m",
+        0.02, "F_t's room check before CAPTURE wants the capture's targets this far inside the "
+        "box whose leaving aborts it (the prediction over the rise is not exact)", unit="m",
         lo=0.0, hi=0.5)
     tracking_sigma_m: float = setting(
         0.003, "F_t: 1 sigma per axis of the TCP's following error at contact beyond the "

@@ -706,10 +706,11 @@ class CatchStateMachine:
         yaw_contact = yaw + float(inputs.yaw_rate_radps) * dt
         gripper_yaw = yaw_contact + self.yaw_error_rad
         # Room: the target at the end of the rise (the offset change is done) and the TCP at
-        # contact inside T, and the stop from contact ending inside T, all with
+        # contact inside T, and the stop from contact ending inside T; before CAPTURE with
         # `capture_clearance_m` to spare against the abort's box (the prediction is not exact).
         half_rise = 0.5 * rise * rise
-        grow = -self.config.capture_clearance_m
+        # The clearance is for starting a capture; once it runs, its own abort box counts.
+        grow = 0.0 if phase == _CAPTURE else -self.config.capture_clearance_m
         room = self.task_space.contains(
             px + vx * rise + ax * half_rise, py + vy * rise + ay * half_rise,
             pz + vz * rise + az * half_rise - self.grip_aim_offset_m, grow) \

@@ -40,8 +40,8 @@ How it is computed (`SuccessModel.evaluate`; the state machine supplies the inpu
    gripper yaw at contact (minus the current yaw tracking error).
 6. Room: 1 if the grip target at the end of the rise and the TCP at contact are inside T and
    the force-limited stop from the state at contact ends inside T (`TaskSpace.contains`,
-   `room_to_decelerate`; with `catch.capture_clearance_m` to spare: the prediction over the
-   rise is not exact), else 0.
+   `room_to_decelerate`; before CAPTURE with `catch.capture_clearance_m` to spare: the
+   prediction over the rise is not exact), else 0.
 
 F_t = P_position x P_attitude x room. It is 0 without a valid estimate, while QTM is not
 measuring, or when tracking is older than `catch.max_tracking_gap_s` (no statement possible,
