@@ -283,8 +283,19 @@ def test_capture_rises_then_closes_at_the_planned_moment_then_decelerates_and_ho
     vz = [c[4][2] for c in rig.commands if c[0] >= t0]
     assert max(abs(b - a) for a, b in zip(vz, vz[1:])) < 0.2
     rig.run_until(Phase.HOLD, 500)
-    rig.tick()
-    assert rig.commands[-1][1] == MotionRequest.IDLE
+    # HOLD tracks the rest point until the TCP is at rest there, then hands over to IDLE.
+    rest = np.array(rig.machine.stop.final_position_m)
+    rig.run(40)
+    holds = [c for c, ph in zip(rig.commands, rig.phases) if ph == Phase.HOLD]
+    motions = [c[1] for c in holds]
+    first_idle = motions.index(MotionRequest.IDLE)
+    assert set(motions[:first_idle]) == {MotionRequest.TRACK}
+    assert set(motions[first_idle:]) == {MotionRequest.IDLE}
+    for c in holds[:first_idle]:
+        np.testing.assert_allclose(c[3], rest)
+        np.testing.assert_allclose(c[4], 0.0)
+    assert first_idle * PERIOD_S >= Config().catch.robot_latency_s
+    np.testing.assert_allclose(rig.inputs.tcp_position_m, rest, atol=1e-9)
     assert rig.machine.abort_reason is None
 
 

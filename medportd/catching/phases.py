@@ -54,7 +54,9 @@ What each phase commands (`CatchCommand`):
   `gripper_latency_s` + (1 - contact) x closing time later: the contact horizon of F_t).
 - DECELERATE (phase 3): TRACK the force-limited, jerk-limited stop of
   `deceleration.CartesianStop` planned from the target state at the catch (feed-forward).
-- HOLD: motion IDLE; the gripper stays closed.
+- HOLD: TRACK the profile's rest point until the TCP is at rest there (>= latency + 20 ms and
+  speed < `rest_speed_mps`: an IDLE earlier would hand a still-moving smoother to the motion
+  stage's joint-limited stop, a jolt on the fuselage), then IDLE; the gripper stays closed.
 - ABORT: motion STOP (the motion stage's jerk-limited stop) until at rest; then, if nothing is
   held, TRACK a quintic retreat (peak `retreat_speed_mps`) to P_T0, then DISARMED. The gripper
   gets OPEN on entry only if nothing is held.
@@ -264,6 +266,7 @@ class CatchStateMachine:
         self._close_at_s = 0.0
         self._closed_at_s = -1.0
         self._decel_t0 = 0.0
+        self._hold_settled = False
         self._armed_yaw = 0.0
         self._abort_stage = 0     # 0 stopping, 1 retreating, 2 final stop
         self._retreat_from = [0.0, 0.0, 0.0]
@@ -542,6 +545,7 @@ class CatchStateMachine:
         cmd.target_yaw_rad = stop.yaw_rad
         cmd.target_yaw_rate_radps = stop.yaw_rate_radps
         if tau >= stop.duration_s:
+            self._hold_settled = False
             self._enter(_HOLD, now)
 
     def _step_hold(self, inputs: CatchInputs) -> None:
@@ -549,10 +553,23 @@ class CatchStateMachine:
             self._abort(inputs.now_s, REASON_HOLD_LOST, inputs)
             return
         cmd = self.command
-        cmd.motion = _IDLE
         _set3(cmd.target_velocity_mps, 0.0, 0.0, 0.0)
         _set3(cmd.target_acceleration_mps2, 0.0, 0.0, 0.0)
         cmd.target_yaw_rate_radps = 0.0
+        if self._hold_settled:
+            cmd.motion = _IDLE
+            return
+        # Keep tracking the profile's rest point until the TCP is at rest there: an IDLE now
+        # would hand a still-moving smoother to the motion stage's (joint-limited) stop.
+        rest = self.stop.final_position_m
+        cmd.motion = _TRACK
+        cmd.feed_forward = True
+        _set3(cmd.target_position_m, rest[0], rest[1], rest[2])
+        v = inputs.tcp_velocity_mps
+        speed = math.sqrt(v.item(0) ** 2 + v.item(1) ** 2 + v.item(2) ** 2)
+        if inputs.now_s - self._t_phase >= self.latency_s + 0.02 \
+                and speed < self.config.rest_speed_mps:
+            self._hold_settled = True
 
     def _step_abort(self, inputs: CatchInputs) -> None:
         c = self.config

@@ -1,0 +1,145 @@
+"""The state machine driving the real motion stage (IK, Ruckig, the last check) against the
+paper's hover model at the rated 10 m/s wind: the joint setpoints reach the TCP one latency
+later (an ideal servo with dead time; FK gives the feedback), the prediction is exact. Every
+seed must catch without an abort, the jaws must meet the fuselage inside the tolerances, and
+HOLD must be reached. The force the executed setpoints put on the held fuselage is a known
+miss of the motion stage (see the xfail below): the commanded profile keeps the limits
+(test_catching_phases, test_catching_task_space), the smoother's finish does not."""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+import pytest
+
+from conftest import CONFIG_PATH
+from medportd.catching.deceleration import GRAVITY_MPS2
+from medportd.catching.phases import (CatchInputs, CatchStateMachine, GripperRequest,
+                                      MotionRequest, Phase)
+from medportd.config import load_config
+from medportd.motion.limits import ValidationStatus
+from medportd.motion.model import yaw_of
+from medportd.motion.stage import MotionStage, MotionStatus
+from medportd.sim.aircraft import HoverAircraft
+
+PERIOD_S = 0.004
+Q_REST_IN_T = np.array([-0.2734, 0.3606, -0.4875, 0.0, 2.4189, -0.2734])
+
+
+@functools.lru_cache(maxsize=None)
+def _run(seed: int, wind_mps: float, seconds: float = 25.0):
+    config = load_config(CONFIG_PATH)
+    catch = config.catch
+    latency = catch.robot_latency_s
+    delay = round(latency / PERIOD_S)
+    aircraft = HoverAircraft(seed=seed, approach_duration_s=8.0, wind_mps=wind_mps)
+    times = np.arange(0.0, seconds + 1.0, PERIOD_S)
+    truth = aircraft.sample(times)
+    position, velocity = truth["position_m"], truth["velocity_mps"]
+    acceleration, euler = truth["acceleration_mps2"], truth["euler_rad"]
+
+    def at(t):
+        return min(int(round(t / PERIOD_S)), len(times) - 1)
+
+    stage = MotionStage(config)
+    stage.reset(Q_REST_IN_T)
+    machine = CatchStateMachine(catch, None, period_s=PERIOD_S)
+    inputs = CatchInputs()
+    inputs.not_ready = None
+    inputs.qtm_measuring = inputs.estimate_valid = True
+    inputs.tracking_age_s = PERIOD_S
+    inputs.catch_position_cov[:] = np.eye(3) * 0.004 ** 2
+    inputs.catch_velocity_cov[:] = np.eye(3) * 0.02 ** 2
+    inputs.attitude_sigma_rad[:] = 0.003
+    sent = [Q_REST_IN_T.copy()] * (delay + 2)
+    tcp_history = []
+    result = {"contact_delta": None, "phases": [], "decel_tcp": []}
+    closed_at = None
+    last_tcp = None
+    t = 0.0
+    while t < seconds:
+        k = at(t + latency)
+        inputs.now_s = t
+        inputs.catch_position_m[:] = position[k]
+        inputs.catch_velocity_mps[:] = velocity[k]
+        inputs.catch_acceleration_mps2[:] = acceleration[k]
+        inputs.roll_rad, inputs.pitch_rad, inputs.yaw_rad = euler[k]
+        inputs.yaw_rate_radps = (euler[at(t + latency + PERIOD_S), 2] - euler[k, 2]) / PERIOD_S
+        tcp, rotation = stage.model.fk(sent[-1 - delay])
+        tcp = np.asarray(tcp, dtype=float).ravel().copy()
+        if last_tcp is not None:
+            inputs.tcp_velocity_mps[:] = (tcp - last_tcp) / PERIOD_S
+        last_tcp = tcp
+        inputs.tcp_position_m[:] = tcp
+        inputs.tcp_yaw_rad = yaw_of(np.asarray(rotation))
+        if closed_at is not None:
+            elapsed = t - closed_at
+            inputs.jaw_position = max(catch.gripper_contact_position,
+                                      1.0 - elapsed / catch.gripper_closing_time_s)
+            inputs.gripper_holding = elapsed >= machine.gripper_contact_s
+        if t == 0.0:
+            assert machine.arm(inputs) is None
+        command = machine.step(inputs)
+        if command.gripper == GripperRequest.CLOSE:
+            closed_at = t
+        if command.motion == MotionRequest.TRACK:
+            stage.track(command.target_position_m, command.target_yaw_rad,
+                        command.target_velocity_mps, command.target_yaw_rate_radps,
+                        command.target_acceleration_mps2, 0.0)
+        elif command.motion == MotionRequest.STOP or stage.status != MotionStatus.STOPPED:
+            stage.stop()
+        inputs.ik_failed = stage.status == MotionStatus.IK_FAILED
+        inputs.setpoint_refused = stage.validation_status != ValidationStatus.OK
+        sent.append(stage.q_setpoint.copy())
+        del sent[0]
+        result["phases"].append(machine.phase)
+        if machine.phase == Phase.ABORT:
+            result["abort_reason"] = machine.abort_reason
+            return result
+        if closed_at is not None and result["contact_delta"] is None \
+                and t >= closed_at + machine.gripper_contact_s:
+            d = position[at(t)] - (tcp + np.array([0.0, 0.0, catch.grip_offset_m]))
+            yaw = euler[at(t), 2]
+            c, s = math.cos(yaw), math.sin(yaw)
+            result["contact_delta"] = (c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2])
+            result["yaw"] = inputs.tcp_yaw_rad
+        if machine.phase in (Phase.DECELERATE, Phase.HOLD):
+            tcp_history.append(tcp)
+        if machine.phase == Phase.HOLD and len(result["phases"]) > 2 \
+                and result["phases"][-50:].count(Phase.HOLD) == 50:
+            break
+        t += PERIOD_S
+    result["decel_tcp"] = np.array(tcp_history)
+    return result
+
+
+@pytest.mark.parametrize("seed", range(1, 5))
+def test_rated_wind_catch_through_the_motion_stage(seed):
+    config = load_config(CONFIG_PATH).catch
+    result = _run(seed, 10.0)
+    assert "abort_reason" not in result, result.get("abort_reason")
+    assert result["phases"][-1] == Phase.HOLD
+    delta = result["contact_delta"]
+    for value, (lo, hi) in zip(delta, (config.tolerance_x_m, config.tolerance_y_m,
+                                       config.tolerance_z_m)):
+        assert lo <= value <= hi, (seed, delta)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "motion stage: Ruckig's finish of a tracked profile coming to rest jerks the joints "
+    "(joint accelerations jump, e.g. -4.5, -9.8, -7.4, +17.7 rad/s^2 in the last 20 ms), "
+    "up to ~2x the lateral force budget on the fuselage; the commanded profile is within it"))
+@pytest.mark.parametrize("seed", range(1, 5))
+def test_executed_deceleration_keeps_the_force_on_the_fuselage_inside_the_limits(seed):
+    config = load_config(CONFIG_PATH).catch
+    result = _run(seed, 10.0)
+    tcp = result["decel_tcp"]
+    accel = np.diff(tcp, n=2, axis=0) / PERIOD_S ** 2
+    c, s = math.cos(result["yaw"]), math.sin(result["yaw"])
+    gx = c * accel[:, 0] + s * accel[:, 1]
+    gy = -s * accel[:, 0] + c * accel[:, 1]
+    m, f = config.aircraft_mass_kg, config.weight_carried_fraction
+    forces = np.abs(np.stack([m * gx, m * gy, m * (accel[:, 2] + f * GRAVITY_MPS2)]))
+    assert np.all(forces.max(axis=1) <= np.array(config.max_force_n)), forces.max(axis=1)
