@@ -71,7 +71,7 @@ devices:
     link_timeout_s: 0.1         # no state packet for this long: health LINK_LOST (a fault) [s]
     sync_grace_cycles: 4        # cycles after (re)entering RUN before a not-IN_SYNC axis counts as OUT_OF_SYNC
     follow_tolerance_rad: 0.002 # feedback-follows-command check: allowed |pos_set - pos_fb| at rest [rad]
-    follow_lag_s: 0.1           # allowed lag of pos_fb behind pos_set; adds lag * recent speed to the tolerance [s]
+    follow_lag_s: 0.25          # allowed lag of pos_fb behind pos_set [s]; adds lag * recent speed to the tolerance; >= dead time + v/(2a) of the servo (~0.18 s with the aircraft)
     follow_fault_s: 0.1         # feedback not following this long: health FEEDBACK_NOT_FOLLOWING (DEMO_MODE) [s]
     frozen_motion_rad: 3.0e-4   # frozen-encoder check: pos_set moved this far while pos_fb stayed bit-identical [rad]
     frozen_s: 0.15              # ... for at least this long (more than the servo dead time): FEEDBACK_NOT_FOLLOWING [s]

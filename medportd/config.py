@@ -241,8 +241,10 @@ class YrcConfig:
         0.002, "feedback-follows-command check: allowed |pos_set - pos_fb| at rest", unit="rad",
         lo=1e-5, hi=1.0)
     follow_lag_s: float = setting(
-        0.1, "feedback-follows-command check: allowed lag of pos_fb behind pos_set (adds "
-        "lag * recent speed to the tolerance)", unit="s", lo=0.0, hi=2.0)
+        0.25, "feedback-follows-command check: allowed lag of pos_fb behind pos_set (adds "
+        "lag * recent speed to the tolerance); at least the servo's dead time plus what its "
+        "acceleration limit adds in a fast move (~40 ms + v / (2 a): up to ~0.18 s with the "
+        "caught aircraft)", unit="s", lo=0.0, hi=2.0)
     follow_fault_s: float = setting(
         0.1, "feedback not following for this long: health FEEDBACK_NOT_FOLLOWING (DEMO_MODE)",
         unit="s", lo=0.004, hi=5.0)
