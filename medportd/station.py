@@ -491,7 +491,7 @@ class Station:
         robot = self._robot
         fault = None
         if robot is not None:
-            h = robot.health()
+            h = self._health["robot"]
             link = robot.link_health
             if h == _FAULT_H or h == _DOWN:
                 fault = _ROBOT_FAULT_TEXT.get(robot.fault if robot.fault is not None else link,
@@ -511,7 +511,7 @@ class Station:
         gfault = None
         fb = None
         if gripper is not None:
-            h = gripper.health()
+            h = self._health["gripper"]
             if h == _FAULT_H:
                 gfault = "gripper fault"
             elif h == _DOWN:
@@ -534,8 +534,9 @@ class Station:
             reason = controller_not_ready(robot.robot_status)
             if reason is not None:
                 return reason
+        health = self._health          # as after the last tick (after_tick keeps it)
         for device in self._device_list:
-            h = device.health()
+            h = health[device.name]
             if h != _OK:
                 return device.name + " " + h.name.lower() + ": " + device.health_detail()
         rate = self.qtm_rate

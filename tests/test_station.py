@@ -291,7 +291,8 @@ def test_imu_loss_is_seen_and_the_port_reopened(rig):
     r.loop.run(max_ticks=300)
     r.imu.unplug()
     assert _run_until(r.loop, lambda: station.devices["imu"].health() != DeviceHealth.OK, 50)
-    assert station.not_ready_reason is not None and "imu" in station.not_ready_reason
+    assert _run_until(r.loop, lambda: station.not_ready_reason is not None
+                      and "imu" in station.not_ready_reason, 3), station.not_ready_reason
     r.imu.replug()
     assert _run_until(r.loop, lambda: station.devices["imu"].health() == DeviceHealth.OK, 200)
 
@@ -459,3 +460,12 @@ def test_station_rejects_an_unknown_method(tmp_path):
             Station(config, VirtualClock(), recorder, method="psychic", devices_enabled=False)
     finally:
         recorder.close()
+
+
+def test_the_predictors_rotation_is_the_projects_one_convention():
+    from medportd.estimation.catch_point import _rotation
+    from medportd.frames import rotation_from_euler
+    rng = np.random.default_rng(3)
+    for roll, pitch, yaw in rng.uniform(-1.5, 1.5, size=(50, 3)):
+        np.testing.assert_allclose(np.array(_rotation(roll, pitch, yaw)).reshape(3, 3),
+                                   rotation_from_euler(roll, pitch, yaw), atol=1e-15)

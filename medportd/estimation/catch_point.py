@@ -28,7 +28,7 @@ import math
 import numpy as np
 
 from medportd.estimation.filter import Prediction
-from medportd.frames import euler_from_rotation, rotation_from_euler, rotation_from_euler_into
+from medportd.frames import rotation_from_euler
 
 
 class CatchPointPredictor:
@@ -62,9 +62,6 @@ class CatchPointPredictor:
         # scratch
         self._now = Prediction()
         self._ahead = Prediction()
-        self._r_wb = np.zeros((3, 3))
-        self._r_sb = np.zeros((3, 3))
-        self._euler = np.zeros(3)
         self._last_acc = [0.0, 0.0, 0.0]
         self._have_acc = False
         self._last_t = math.nan
@@ -107,18 +104,33 @@ class CatchPointPredictor:
         jh = h if jerk_on else 0.0
         c2, c3 = jh * jh / 2.0, jh * jh * jh / 6.0
         rsw, tsw, rb = self._rsw, self._tsw, self._rb
+        sw0, sw1, sw2 = rsw
 
-        # ---- attitude at the horizon, station frame
+        # ---- attitude at the horizon, station frame (plain floats: a 3x3 in numpy costs more)
         e = src.euler_rad
-        rotation_from_euler_into(float(e[0]), float(e[1]), float(e[2]), self._r_wb)
-        np.matmul(self.rotation_sw, self._r_wb, out=self._r_sb)
-        rsb = self._r_sb
-        euler_from_rotation(rsb, self.euler_rad)
-        roll, pitch = float(self.euler_rad[0]), float(self.euler_rad[1])
+        a00, a01, a02, a10, a11, a12, a20, a21, a22 = _rotation(float(e[0]), float(e[1]),
+                                                                float(e[2]))
+        # R_sb = R_sw R_wb
+        s00 = sw0[0] * a00 + sw0[1] * a10 + sw0[2] * a20
+        s01 = sw0[0] * a01 + sw0[1] * a11 + sw0[2] * a21
+        s02 = sw0[0] * a02 + sw0[1] * a12 + sw0[2] * a22
+        s10 = sw1[0] * a00 + sw1[1] * a10 + sw1[2] * a20
+        s11 = sw1[0] * a01 + sw1[1] * a11 + sw1[2] * a21
+        s12 = sw1[0] * a02 + sw1[1] * a12 + sw1[2] * a22
+        s20 = sw2[0] * a00 + sw2[1] * a10 + sw2[2] * a20
+        s21 = sw2[0] * a01 + sw2[1] * a11 + sw2[2] * a21
+        s22 = sw2[0] * a02 + sw2[1] * a12 + sw2[2] * a22
+        sp_ = -s20
+        pitch = math.asin(1.0 if sp_ > 1.0 else (-1.0 if sp_ < -1.0 else sp_))
+        roll = math.atan2(s21, s22)
+        eul = self.euler_rad
+        eul[0] = roll
+        eul[1] = pitch
+        eul[2] = math.atan2(s10, s00)
         w = src.body_rates_radps
-        wq, wr = float(w[1]), float(w[2])
+        wb0, wb1, wb2 = float(w[0]), float(w[1]), float(w[2])
         cp = math.cos(pitch)
-        self.yaw_rate_radps = ((wq * math.sin(roll) + wr * math.cos(roll)) / cp
+        self.yaw_rate_radps = ((wb1 * math.sin(roll) + wb2 * math.cos(roll)) / cp
                                if abs(cp) > 1e-6 else 0.0)
         ec = src.euler_cov
         sig = self.attitude_sigma_rad
@@ -126,31 +138,39 @@ class CatchPointPredictor:
             v = float(ec[i, i])
             sig[i] = math.sqrt(v) if v > 0.0 else 0.0
         # lever arm r = R_sb r_b and angular velocity w_s = R_sb w_b (station frame)
-        r0 = float(rsb[0, 0]) * rb[0] + float(rsb[0, 1]) * rb[1] + float(rsb[0, 2]) * rb[2]
-        r1 = float(rsb[1, 0]) * rb[0] + float(rsb[1, 1]) * rb[1] + float(rsb[1, 2]) * rb[2]
-        r2 = float(rsb[2, 0]) * rb[0] + float(rsb[2, 1]) * rb[1] + float(rsb[2, 2]) * rb[2]
-        wb0, wb1, wb2 = float(w[0]), wq, wr
-        w0 = float(rsb[0, 0]) * wb0 + float(rsb[0, 1]) * wb1 + float(rsb[0, 2]) * wb2
-        w1 = float(rsb[1, 0]) * wb0 + float(rsb[1, 1]) * wb1 + float(rsb[1, 2]) * wb2
-        w2 = float(rsb[2, 0]) * wb0 + float(rsb[2, 1]) * wb1 + float(rsb[2, 2]) * wb2
+        b0, b1, b2 = rb
+        r0 = s00 * b0 + s01 * b1 + s02 * b2
+        r1 = s10 * b0 + s11 * b1 + s12 * b2
+        r2 = s20 * b0 + s21 * b1 + s22 * b2
+        w0 = s00 * wb0 + s01 * wb1 + s02 * wb2
+        w1 = s10 * wb0 + s11 * wb1 + s12 * wb2
+        w2 = s20 * wb0 + s21 * wb1 + s22 * wb2
         # w x r and w x (w x r)
         x0, x1, x2 = w1 * r2 - w2 * r1, w2 * r0 - w0 * r2, w0 * r1 - w1 * r0
         y0, y1, y2 = w1 * x2 - w2 * x1, w2 * x0 - w0 * x2, w0 * x1 - w1 * x0
 
         # ---- body origin at the horizon (world), with the jerk term, rotated to the station
         sp, sv, sa = src.position_m, src.velocity_mps, src.acceleration_mps2
-        pw = [float(sp[i]) + jerk[i] * c3 for i in range(3)]
-        vw = [float(sv[i]) + jerk[i] * c2 for i in range(3)]
-        aw = [float(sa[i]) + jerk[i] * jh for i in range(3)]
+        j0, j1, j2 = float(jerk[0]), float(jerk[1]), float(jerk[2])
+        p0 = float(sp[0]) + j0 * c3
+        p1 = float(sp[1]) + j1 * c3
+        p2 = float(sp[2]) + j2 * c3
+        v0 = float(sv[0]) + j0 * c2
+        v1 = float(sv[1]) + j1 * c2
+        v2 = float(sv[2]) + j2 * c2
+        q0 = float(sa[0]) + j0 * jh
+        q1 = float(sa[1]) + j1 * jh
+        q2 = float(sa[2]) + j2 * jh
         pos, vel, acc_out = self.position_m, self.velocity_mps, self.acceleration_mps2
-        lever = (r0, r1, r2)
-        wxr = (x0, x1, x2)
-        wwr = (y0, y1, y2)
-        for i in range(3):
-            row = rsw[i]
-            pos[i] = row[0] * pw[0] + row[1] * pw[1] + row[2] * pw[2] + tsw[i] + lever[i]
-            vel[i] = row[0] * vw[0] + row[1] * vw[1] + row[2] * vw[2] + wxr[i]
-            acc_out[i] = row[0] * aw[0] + row[1] * aw[1] + row[2] * aw[2] + wwr[i]
+        pos[0] = sw0[0] * p0 + sw0[1] * p1 + sw0[2] * p2 + tsw[0] + r0
+        pos[1] = sw1[0] * p0 + sw1[1] * p1 + sw1[2] * p2 + tsw[1] + r1
+        pos[2] = sw2[0] * p0 + sw2[1] * p1 + sw2[2] * p2 + tsw[2] + r2
+        vel[0] = sw0[0] * v0 + sw0[1] * v1 + sw0[2] * v2 + x0
+        vel[1] = sw1[0] * v0 + sw1[1] * v1 + sw1[2] * v2 + x1
+        vel[2] = sw2[0] * v0 + sw2[1] * v1 + sw2[2] * v2 + x2
+        acc_out[0] = sw0[0] * q0 + sw0[1] * q1 + sw0[2] * q2 + y0
+        acc_out[1] = sw1[0] * q0 + sw1[1] * q1 + sw1[2] * q2 + y1
+        acc_out[2] = sw2[0] * q0 + sw2[1] * q1 + sw2[2] * q2 + y2
         # covariance: R P R^T (P diagonal in the world frame)
         pc = src.position_cov
         d0, d1, d2 = float(pc[0, 0]), float(pc[1, 1]), float(pc[2, 2])
@@ -161,19 +181,14 @@ class CatchPointPredictor:
                 rj = rsw[j]
                 cov[i, j] = ri[0] * rj[0] * d0 + ri[1] * rj[1] * d1 + ri[2] * rj[2] * d2
 
-        # ---- the catch point and body origin at the tick time (tracking error, recorder)
+        # ---- the catch point and body origin at the tick time (recorder, tracking views);
+        # the lever arm of the horizon's attitude (its rotation over the horizon is tens of
+        # mrad: sub-mm at the catch point's lever)
         npw, nvw = now.position_m, now.velocity_mps
         cur, body, bvel = self.current_position_m, self.body_position_m, self.body_velocity_mps
-        if h > 0.0:
-            e = now.euler_rad
-            rotation_from_euler_into(float(e[0]), float(e[1]), float(e[2]), self._r_wb)
-            np.matmul(self.rotation_sw, self._r_wb, out=self._r_sb)
-            r0 = float(rsb[0, 0]) * rb[0] + float(rsb[0, 1]) * rb[1] + float(rsb[0, 2]) * rb[2]
-            r1 = float(rsb[1, 0]) * rb[0] + float(rsb[1, 1]) * rb[1] + float(rsb[1, 2]) * rb[2]
-            r2 = float(rsb[2, 0]) * rb[0] + float(rsb[2, 1]) * rb[1] + float(rsb[2, 2]) * rb[2]
-            lever = (r0, r1, r2)
         p0, p1, p2 = float(npw[0]), float(npw[1]), float(npw[2])
         v0, v1, v2 = float(nvw[0]), float(nvw[1]), float(nvw[2])
+        lever = (r0, r1, r2)
         for i in range(3):
             row = rsw[i]
             b = row[0] * p0 + row[1] * p1 + row[2] * p2 + tsw[i]
@@ -182,3 +197,13 @@ class CatchPointPredictor:
             bvel[i] = row[0] * v0 + row[1] * v1 + row[2] * v2
         self.valid = True
         return True
+
+
+def _rotation(roll: float, pitch: float, yaw: float) -> tuple:
+    """Rz(yaw) Ry(pitch) Rx(roll) (frames.py's convention) as nine floats, row-major."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return (cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,
+            sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
+            -sp, cp * sr, cp * cr)
