@@ -173,6 +173,8 @@ catch:
   tolerance_roll_rad: [-0.3490658503988659, 0.3490658503988659]    # Δroll ±20 deg [rad]
   tolerance_pitch_rad: [-0.08726646259971647, 0.08726646259971647] # Δpitch ±5 deg [rad]
   tolerance_yaw_rad: [-0.17453292519943295, 0.17453292519943295]   # Δyaw ±10 deg [rad]
+  wall_decel_mps2: 5.0    # SYNC/CAPTURE: near a face of T the outward target velocity allows a stop at this deceleration inside T + margin [m/s^2] (the last check refuses beyond)
+  capture_clearance_m: 0.02 # F_t's room check wants the capture's targets this far inside the box whose leaving aborts it [m] (prediction error over the rise)
   tracking_sigma_m: 0.003 # F_t: 1 sigma per axis of the TCP following error at contact beyond today's tracking error [m] (assumed)
   max_tracking_gap_s: 0.308 # abort after this long without a fused QTM position [s] (source paper: ~308 ms to the 20 mm y tolerance)
   # Deceleration of the held aircraft (phase 3). The paper gives no force figures ("determined by
@@ -288,3 +290,25 @@ sim:
     opening_time_s: 0.15        # full closed-to-open travel time of the jaws [s]
     contact_position: 0.35      # jaw position (1 open, 0 closed) where the jaws meet the fuselage
     feedback_rate_hz: 200.0     # feedback frames per second [Hz]
+  world:           # the world of `medportd sim`: start pose, geometry (contact, capture), cameras, held aircraft, run
+    robot_start_tcp_m: [0.6, 0.0, 1.35] # the arm starts with its TCP here (station frame, IK); null: sim.robot.initial_joint_rad [m]
+    robot_start_yaw_rad: 0.0    # TCP yaw of that start pose [rad]
+    aircraft_mass_kg: 7.5       # aircraft mass (source paper) [kg]
+    thrust_after_capture: 0.0   # fraction of hover thrust left once held (0: cut; assumption: the autopilot cuts on capture)
+    thrust_cut_s: 0.3           # time the thrust takes to fall to that fraction [s] (assumption)
+    impact_s: 0.05              # foam absorbs the relative velocity at the catch over this time [s] (assumption)
+    fuselage_half_width_m: 0.06 # fuselage half width at the catch point [m] (assumption)
+    fuselage_half_height_m: 0.06 # fuselage half height there [m] (assumption)
+    jaw_open_half_width_m: 0.11 # lateral distance of an open jaw from the gripper axis [m] (assumption)
+    jaw_height_m: 0.04          # open jaw tips above the jaws' grip centre (TCP + catch.grip_offset_m) [m] (assumption; in SYNC they clear the fuselage by sync_offset - b - this)
+    palm_clearance_m: 0.005     # the cradle (b + 45 mm below the grip centre) may push this far into the underside (foam) [m]
+    occlusion: true             # gripper and arm hide markers from the cameras
+    camera_center_m: [0.3, 0.0] # centre of the square of four cameras, station x, y [m] (assumption)
+    camera_square_m: 4.0        # edge of the camera square [m] (source paper)
+    camera_height_m: 1.2        # camera height, station z [m] (assumption)
+    min_markers: 3              # QTM tracks the body with at least this many markers seen by two cameras
+    gripper_radius_m: 0.10      # the gripper hides lines of sight within this distance of its axis, cradle to tips [m] (assumption)
+    arm_radius_m: 0.07          # the arm hides lines of sight within this distance, elbow-wrist-cradle [m] (assumption)
+    arm_after_s: 0.5            # first arm request this long after the start, repeated every 0.1 s [s]
+    settle_s: 1.0               # the run goes on this long after its outcome (without --seconds) [s]
+    max_seconds: 40.0           # longest run without --seconds (then: timeout) [s]

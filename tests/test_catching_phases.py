@@ -148,8 +148,7 @@ def test_armed_enters_sync_when_the_aircraft_enters_t():
     rig.inputs.catch_position_cov[:] = np.eye(3) * 0.05 ** 2      # keep F_t low
     rig.run_until(Phase.SYNC)
     x_at_sync = rig.inputs.catch_position_m[0]
-    grow = 0.5 * Config().catch.task_space.margin_m     # targets may use half the margin
-    assert 0.9 + grow - 0.003 <= x_at_sync <= 0.9 + grow
+    assert 0.9 - 0.003 <= x_at_sync <= 0.9
 
 
 def test_an_aircraft_too_low_to_follow_with_the_sync_offset_is_waited_for():
@@ -172,6 +171,18 @@ def test_sync_follows_the_catch_point_below_with_feed_forward():
     np.testing.assert_allclose(target, np.array(p) - (0, 0, Config().catch.sync_offset_m))
     np.testing.assert_allclose(velocity, v)
     np.testing.assert_allclose(accel, a)
+
+
+def test_sync_near_a_face_limits_the_outward_velocity_to_a_stop_inside_t_plus_margin():
+    config = Config().catch
+    face = config.task_space.x_m[1]
+    rig = synced_rig(aircraft=lambda t: ((face - 0.01, 0.0, 1.6), (0.8, 0.3, 0.0),
+                                         (2.0, 0.0, 0.0)))
+    t, motion, gripper, target, velocity, accel, ff = rig.commands[-1]
+    d = face + config.task_space.margin_m - target[0]
+    assert velocity[0] == pytest.approx(math.sqrt(2 * config.wall_decel_mps2 * d))
+    assert velocity[0] < 0.8 and accel[0] == 0.0
+    assert velocity[1] == 0.3                       # far from the y faces: untouched
 
 
 def test_direct_method_passes_no_feed_forward():
@@ -213,6 +224,41 @@ def test_capture_starts_only_after_f_t_held_above_the_threshold():
         ticks_above = ticks_above + 1 if rig.machine.f_t >= config.catch.f_t_threshold else 0
     assert rig.machine.phase == Phase.CAPTURE
     assert ticks_above == config.catch.f_t_hold_ticks - 1
+
+
+def test_capture_waits_until_the_tcp_has_caught_up_with_the_aircraft():
+    """The TCP waits at P_T0 while the aircraft is outside T, then the aircraft appears inside
+    T 0.4 m away. The target commanded one latency ago (the waiting point, where the TCP is)
+    says nothing about following: F_t measures the TCP against the sync target of now and
+    stays low until the TCP is there."""
+    config = Config().catch
+    rig = armed_rig(aircraft=lambda t: ((1.2, 0.3, 1.6), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+    rig.run(300)                                    # waiting at P_T0, on target
+    assert set(rig.phases) == {Phase.ARMED}
+    inside = (0.6, -0.1, 1.6)
+    rig.aircraft = lambda t: (inside, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    rig.run_until(Phase.SYNC, 5)
+    first_sync = len(rig.phases) - 1
+    tcp_at_sync = rig.inputs.tcp_position_m.copy()
+    rig.run_until(Phase.CAPTURE, 500)
+    sync_target = np.array(inside) - (0.0, 0.0, config.sync_offset_m)
+    assert np.linalg.norm(tcp_at_sync - sync_target) > 0.3
+    assert np.linalg.norm(rig.inputs.tcp_position_m - sync_target) < 0.01
+    assert len(rig.phases) - 1 - first_sync >= rig.delay + config.f_t_hold_ticks
+
+
+def test_no_capture_without_room_to_decelerate():
+    """Near T's y face and moving toward it at 0.5 m/s: the stop would end outside T, so F_t is
+    0 however well the TCP tracks, and the capture never starts."""
+    face = Config().catch.task_space.y_m[1]
+    rig = armed_rig(aircraft=lambda t: ((0.6, face - 0.02, 1.6), (0.0, 0.5, 0.0),
+                                        (0.0, 0.0, 0.0)))
+    rig.inputs.catch_position_cov[:] = np.eye(3) * 0.001 ** 2
+    rig.run(300)
+    assert Phase.CAPTURE not in rig.phases and rig.machine.phase == Phase.SYNC
+    assert rig.machine.f_t == 0.0 and not rig.machine.success.room_ok
+    rig.aircraft = lambda t: ((0.6, face - 0.02, 1.6), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    rig.run_until(Phase.CAPTURE, 100)                # the same place, at rest: room
 
 
 # ---- CAPTURE, DECELERATE, HOLD ---------------------------------------------------------------
@@ -461,6 +507,17 @@ def test_losing_the_hold_during_deceleration_aborts_without_opening():
     rig.auto_grip = False
     rig.inputs.gripper_holding = False
     assert _abort_reason_after(rig) == REASON_HOLD_LOST
+
+
+def test_losing_the_hold_in_hold_aborts_without_opening():
+    rig = capturing_rig()
+    rig.auto_grip = True
+    rig.run_until(Phase.HOLD, 800)
+    rig.auto_grip = False
+    rig.inputs.gripper_holding = False
+    assert _abort_reason_after(rig) == REASON_HOLD_LOST
+    rig.run(5)
+    assert not any(c[2] == GripperRequest.OPEN for c in rig.commands[:-6])
 
 
 # ---- ABORT: stop, retreat, disarm ---------------------------------------------------------

@@ -63,6 +63,7 @@ class GripperSim:
         self.parser = codec.FrameParser()
         self.bad_commands = 0
         self.sim_time_s = 0.0
+        self.bytes_written = 0        # feedback bytes the pty accepted
         self._frames_sent = 0          # feedback periods stepped (frames written or silent)
         self._master = None
         self._slave = None
@@ -94,6 +95,19 @@ class GripperSim:
             now = time.monotonic_ns()
             if now > next_ns + period_ns:
                 next_ns += ((now - next_ns) // period_ns) * period_ns
+
+    @property
+    def slave_fd(self) -> int:
+        """The pty's reader side held by the simulator (-1: none)."""
+        return -1 if self._slave is None else self._slave
+
+    def receive_commands(self) -> int:
+        """Read and apply the commands waiting now (lockstep drivers, before `step`); returns
+        the sequence number of the last command seen."""
+        with self._lock:
+            if not self._closed:
+                self._read_commands()
+            return self.last_cmd_seq
 
     def set_object_between_jaws(self, present: bool) -> None:
         self._object = bool(present)
@@ -197,7 +211,7 @@ class GripperSim:
                     self.rng.random() < self.faults.corrupt_probability:
                 frame[self.rng.randrange(len(frame))] ^= 1 << self.rng.randrange(8)
             try:
-                os.write(self._master, bytes(frame))
+                self.bytes_written += os.write(self._master, bytes(frame))
             except (BlockingIOError, OSError):
                 pass
 
@@ -244,8 +258,7 @@ def main(argv: list[str] | None = None) -> int:
     """Run the simulator; print the port to open (the pty, or --link) on the first line."""
     import sys
 
-    from medportd.cli.args import config_from_args, fail, flag_changes
-    from medportd.config import replace_checked
+    from medportd.cli.args import fail, simulator_config
     from medportd.errors import ConfigError
     from medportd.sim.run import run_until_stopped
     parser = build_parser()
@@ -253,11 +266,10 @@ def main(argv: list[str] | None = None) -> int:
     flags = {"closing_time": "closing-time", "opening_time": "opening-time",
              "contact_position": "contact-position", "feedback_rate": "feedback-rate"}
     try:
-        config = config_from_args(args)
-        cfg = replace_checked(config.sim.gripper, "sim.gripper", flag_changes(
-            args, flags, rename={"closing_time": "closing_time_s",
-                                 "opening_time": "opening_time_s",
-                                 "feedback_rate": "feedback_rate_hz"}))
+        config, cfg = simulator_config(args, "gripper", flags,
+                                       rename={"closing_time": "closing_time_s",
+                                               "opening_time": "opening_time_s",
+                                               "feedback_rate": "feedback_rate_hz"})
     except ConfigError as exc:
         return fail(parser.prog, str(exc))
     sim = GripperSim(cfg, seed=config.sim.seed if args.seed is None else args.seed).start()
