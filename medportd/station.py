@@ -81,7 +81,7 @@ class State(enum.IntEnum):
     """Lifecycle of the daemon (recorder field `state`); the catch phase is `Station.phase`."""
     STARTING = 0
     RUNNING = 1
-    STOPPING = 4
+    STOPPING = 2
 
 
 class Event(enum.IntEnum):
@@ -414,6 +414,7 @@ class Station:
             rec_f[Field.est_velocity_mps:Field.est_velocity_mps + 3] = \
                 predictor.body_velocity_mps
             rec_f[Field.est_euler_rad:Field.est_euler_rad + 3] = euler
+            rec_f[Field.est_sigma_m:Field.est_sigma_m + 3] = predictor.position_sigma_m
             rec_f[Field.catch_position_m:Field.catch_position_m + 3] = predictor.position_m
         health = filt.health
         inputs.tracking_age_s = health.qtm_position_age_s
@@ -435,6 +436,9 @@ class Station:
             self._phase_changed(phase, now)
         request = cmd.motion
         self._commanding = False
+        robot = self._robot
+        if self._engaged and (robot is None or not robot.streaming):
+            self._engaged = False      # the link went down: restart from the new seed
         if request == _TRACK:
             if self._engage():
                 if self.method == "predictive" and cmd.feed_forward:

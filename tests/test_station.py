@@ -469,3 +469,19 @@ def test_the_predictors_rotation_is_the_projects_one_convention():
     for roll, pitch, yaw in rng.uniform(-1.5, 1.5, size=(50, 3)):
         np.testing.assert_allclose(np.array(_rotation(roll, pitch, yaw)).reshape(3, 3),
                                    rotation_from_euler(roll, pitch, yaw), atol=1e-15)
+
+
+def test_the_latency_report_has_sensor_ages_and_state_to_command_time(rig):
+    from medportd.report.latency import latency_report
+    from medportd.rt.recorder import load_records
+    r, station = rig()
+    r.loop.run(max_ticks=300)
+    header, records = load_records(station.recorder.path)
+    report = latency_report(header, records[100:])
+    for device in ("qtm", "imu", "robot", "gripper"):
+        ages = report["sensor_age_us"][device]
+        assert ages["p50"] is not None and 0 <= ages["min"] <= ages["p50"] < 100_000, device
+    assert report["respond_us"]["p50"] is not None and report["respond_us"]["min"] >= 0
+    assert (records["robot_fresh"][100:] == 1).all()
+    assert np.isfinite(records["q_setpoint_rad"][100:]).all()
+    assert np.isfinite(records["tcp_position_m"][100:]).all()

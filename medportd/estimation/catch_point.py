@@ -58,6 +58,7 @@ class CatchPointPredictor:
         self.euler_rad = np.full(3, math.nan)            # roll, pitch, yaw, station frame
         self.yaw_rate_radps = math.nan
         self.attitude_sigma_rad = np.full(3, math.nan)
+        self.position_sigma_m = np.full(3, math.nan)      # the estimate's 1 sigma per axis
         self.jerk_mps3 = np.zeros(3)                     # world frame, low-passed
         # scratch
         self._now = Prediction()
@@ -184,6 +185,7 @@ class CatchPointPredictor:
         # ---- the catch point and body origin at the tick time (recorder, tracking views);
         # the lever arm of the horizon's attitude (its rotation over the horizon is tens of
         # mrad: sub-mm at the catch point's lever)
+        self.position_sigma_m[:] = now.position_sigma_m
         npw, nvw = now.position_m, now.velocity_mps
         cur, body, bvel = self.current_position_m, self.body_position_m, self.body_velocity_mps
         p0, p1, p2 = float(npw[0]), float(npw[1]), float(npw[2])

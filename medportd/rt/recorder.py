@@ -36,7 +36,7 @@ Record fields (see `FIELDS`; -1 / NaN where a value is not known):
 | read_ns, update_ns, write_ns | i | duration of each phase [ns] |
 | overruns | i | periods missed since the loop started (cumulative) |
 | woken_by | i | 0: the deadline, 1: a device became readable |
-| state | i | lifecycle state (daemon.State value) |
+| state | i | lifecycle state (station.State: 0 starting, 1 running, 2 stopping) |
 | phase | i | catch phase (catching issue; -1 until then) |
 | faults | i | exceptions caught at the tick wall (cumulative) |
 | gc_collections | i | garbage collections seen since the loop started (cumulative) |
