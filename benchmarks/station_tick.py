@@ -91,6 +91,9 @@ def run(config, ticks: int, paced: bool, method: str, warmup: int = 1500) -> dic
         stages = {"filter": (station.filter, "tick"), "prediction": (station.predictor, "update"),
                   "state machine": (station.catch, "step"), "motion": (station.motion, "track")}
         stage_timers = {}
+        for name, device in station.devices.items():
+            stages[f"poll {name}"] = (device, "poll")
+        stages["poll control"] = (station.control, "receive")
         for label, (obj, name) in stages.items():
             stage_timers[label] = Timed(getattr(obj, name), size)
             setattr(obj, name, stage_timers[label])
@@ -112,9 +115,9 @@ def run(config, ticks: int, paced: bool, method: str, warmup: int = 1500) -> dic
                 loop.step()
                 sync += station.phase.name == "SYNC"
         finally:
+            collections = sum(g["collections"] for g in gc.get_stats()) - collections
             gc.enable()
             gc.unfreeze()
-        collections = sum(g["collections"] for g in gc.get_stats()) - collections
         n = min(t.n for t in phases.values())
         compute = sum(phases[p].values[:n] for p in ("read", "update", "write"))
         result = {"compute": compute, "sync_fraction": sync / ticks, "faults": loop.faults,
@@ -144,7 +147,12 @@ def main() -> int:
     parser.add_argument("--method", choices=("predictive", "direct"), default="predictive")
     parser.add_argument("--mode", choices=("both", "lockstep", "paced"), default="both")
     parser.add_argument("--rt", action="store_true", help=RT_HELP)
+    parser.add_argument("--switch-interval-us", type=float, default=None,
+                        help="sys.setswitchinterval for this process: the simulators' threads "
+                             "share the GIL with the tick (default: Python's 5000 us)")
     args = parser.parse_args()
+    if args.switch_interval_us is not None:
+        sys.setswitchinterval(args.switch_interval_us * 1e-6)
     if args.rt:
         realtime_like_the_daemon()
     config = load_config(args.config, [*BENCH_OVERRIDES, *args.overrides])
@@ -158,8 +166,10 @@ def main() -> int:
         print(f"\n{mode}: {100 * result['sync_fraction']:.0f} % of ticks in SYNC, "
               f"faults {result['faults']}, garbage collections {result['collections']}")
         print(row("compute (r+u+w)", result["compute"]))
-        for key in ("read", "update", "write", "after_tick", "stage filter", "stage prediction",
-                    "stage state machine", "stage motion"):
+        for key in ("read", "stage poll qtm", "stage poll imu", "stage poll robot",
+                    "stage poll gripper", "stage poll control", "update", "stage filter",
+                    "stage prediction", "stage state machine", "stage motion", "write",
+                    "after_tick"):
             print(row(key, result[key]))
         us = result["compute"] / 1e3
         p99, p999 = np.percentile(us, [99, 99.9])

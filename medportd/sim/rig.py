@@ -8,7 +8,10 @@ loopback sockets and ptys: the bench for tests and benchmarks of the wired tick.
 
 `rig.clock` is a `VirtualClock` whose `on_advance` steps every simulator to the new instant
 (QTM captures and datagrams, IMU frames, gripper feedback, one controller cycle per 4 ms), so
-the tick reads exactly what the world produced by then. The loop runs with no device slack:
+the tick reads exactly what the world produced by then (the IMU modem's bytes are waited for,
+bounded, until they reached the reader's side of the pty: the tty layer hands them over
+asynchronously, and a read racing that hand-over would time the kernel, not the station). The
+loop runs with no device slack:
 each state packet is answered at the next deadline, one per period, deterministic in time
 (the gripper's pty is the one asynchronous hand-over; see `sim/gripper.py`).
 
@@ -20,9 +23,13 @@ tests and `benchmarks/station_tick.py` need.
 
 from __future__ import annotations
 
+import array
 import dataclasses
+import fcntl
 import os
 import tempfile
+import termios
+import time
 
 from medportd.config import parse_config
 from medportd.loop import TickLoop
@@ -47,6 +54,8 @@ class StationRig:
         self.config = None
         self.loop = None
         self.recorder = None
+        self.station_handler = None
+        self._waiting = array.array("i", [0])
 
     # ---- lifecycle --------------------------------------------------------------------------
 
@@ -83,6 +92,7 @@ class StationRig:
         capacity = max(1, round(config.recorder.seconds * config.loop.rate_hz))
         self.recorder = Recorder(config.recorder.path, capacity, config.period_ns)
         station = Station(config, self.clock, self.recorder, **kwargs)
+        self.station_handler = station
         self.loop = TickLoop(self.clock, config.period_ns, station, self.recorder,
                              device_slack_ns=0)
         station.loop = self.loop
@@ -125,8 +135,28 @@ class StationRig:
         t_s = (t_ns - START_NS) * 1e-9
         self.qtm.step_to(t_s)
         self.imu.step_to(t_s)
+        self._wait_imu_pty()
         self.gripper.step_to(t_s)
         self.robot.step_to(t_s)
+
+
+    def _wait_imu_pty(self) -> None:
+        station = self.station_handler
+        reader = station.devices.get("imu") if station is not None else None
+        if reader is None:
+            return
+        fd = reader.fileno()
+        outstanding = self.imu.counters.bytes_written - reader.counters.bytes
+        for _ in range(100):                  # at most ~20 ms
+            if fd < 0 or outstanding <= 0:
+                return
+            try:
+                fcntl.ioctl(fd, termios.FIONREAD, self._waiting, True)
+            except OSError:
+                return
+            if self._waiting[0] >= outstanding:
+                return
+            time.sleep(0.0002)
 
 
 def _with_overrides(config, overrides):
