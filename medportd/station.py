@@ -81,7 +81,7 @@ class State(enum.IntEnum):
     """Lifecycle of the daemon (recorder field `state`); the catch phase is `Station.phase`."""
     STARTING = 0
     RUNNING = 1
-    STOPPING = 4
+    STOPPING = 2
 
 
 class Event(enum.IntEnum):
@@ -414,6 +414,7 @@ class Station:
             rec_f[Field.est_velocity_mps:Field.est_velocity_mps + 3] = \
                 predictor.body_velocity_mps
             rec_f[Field.est_euler_rad:Field.est_euler_rad + 3] = euler
+            rec_f[Field.est_sigma_m:Field.est_sigma_m + 3] = predictor.position_sigma_m
             rec_f[Field.catch_position_m:Field.catch_position_m + 3] = predictor.position_m
         health = filt.health
         inputs.tracking_age_s = health.qtm_position_age_s
@@ -435,6 +436,9 @@ class Station:
             self._phase_changed(phase, now)
         request = cmd.motion
         self._commanding = False
+        robot = self._robot
+        if self._engaged and (robot is None or not robot.streaming):
+            self._engaged = False      # the link went down: restart from the new seed
         if request == _TRACK:
             if self._engage():
                 if self.method == "predictive" and cmd.feed_forward:
@@ -491,7 +495,7 @@ class Station:
         robot = self._robot
         fault = None
         if robot is not None:
-            h = robot.health()
+            h = self._health["robot"]
             link = robot.link_health
             if h == _FAULT_H or h == _DOWN:
                 fault = _ROBOT_FAULT_TEXT.get(robot.fault if robot.fault is not None else link,
@@ -511,7 +515,7 @@ class Station:
         gfault = None
         fb = None
         if gripper is not None:
-            h = gripper.health()
+            h = self._health["gripper"]
             if h == _FAULT_H:
                 gfault = "gripper fault"
             elif h == _DOWN:
@@ -534,8 +538,9 @@ class Station:
             reason = controller_not_ready(robot.robot_status)
             if reason is not None:
                 return reason
+        health = self._health          # as after the last tick (after_tick keeps it)
         for device in self._device_list:
-            h = device.health()
+            h = health[device.name]
             if h != _OK:
                 return device.name + " " + h.name.lower() + ": " + device.health_detail()
         rate = self.qtm_rate
