@@ -27,6 +27,7 @@ all samples, which would need every run's samples (percentiles do not merge); `m
 
 from __future__ import annotations
 
+import logging
 import math
 import multiprocessing
 import signal
@@ -78,15 +79,24 @@ def wilson_interval(successes: int, trials: int, z: float = Z95) -> tuple[float,
 
 @dataclass(frozen=True)
 class SimulationRun:
-    """The production run function: one fast `simulate()` of `config` for a seed."""
+    """The production run function: one fast `simulate()` of `config` for a seed. The
+    daemon's operator log (phase changes, aborts) is silenced below ERROR during the run: a
+    campaign reports every run's outcome and abort reason itself, and hundreds of runs' log
+    lines would bury the progress bar."""
     config: Config
     method: str = "predictive"
     seconds: float | None = None
 
     def __call__(self, seed: int) -> dict:
         from medportd.sim.world import simulate
-        return simulate(self.config, seed=seed, method=self.method, seconds=self.seconds,
-                        fast=True)
+        logger = logging.getLogger("medportd")
+        level = logger.level
+        logger.setLevel(logging.ERROR)
+        try:
+            return simulate(self.config, seed=seed, method=self.method, seconds=self.seconds,
+                            fast=True)
+        finally:
+            logger.setLevel(level)
 
 
 def slim(result: dict) -> dict:
