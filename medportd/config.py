@@ -305,6 +305,13 @@ class FilterConfig:
     offset_psd: float = setting(
         1e-5, "process noise: random walk of the acceleration offsets (gravity, QTM tilt, bias)",
         unit="(m/s^2)^2/Hz", lo=0.0, hi=10.0)
+    accel_bias_window_s: float = setting(
+        60.0, "time constant of the window over which the IMU's body-frame specific-force bias "
+        "is fitted from the offsets and the attitude; 0 disables (the paper's world-frame "
+        "offsets only)", unit="s", lo=0.0, hi=1e5)
+    accel_bias_min_excursion_rad: float = setting(
+        0.03, "RMS attitude excursion over the window below which a bias direction is left to "
+        "the world-frame offsets (regularisation of the fit)", unit="rad", lo=0.0, hi=1.0)
     gravity_mps2: float = setting(9.80665, "initial z acceleration offset (gravity)",
                                   unit="m/s^2", lo=9.7, hi=9.9)
     initial_velocity_sigma_mps: float = setting(1.5, "1 sigma of the velocity at initialisation",

@@ -30,7 +30,10 @@ few tens of ms). `filt.health` holds the time since each source was last fused, 
 size, the gate counters and a flag word.
 
 Beyond the paper: innovation gating per measurement (`Gate`, chi-square bound, reset after
-consecutive rejections), the prediction with covariance, and health.
+consecutive rejections), the prediction with covariance, health, and the IMU's body-frame
+specific-force bias (`BodyAccelBias`, `filt.accel_bias`: fitted from the offsets and the attitude
+and subtracted before the rotation; `accel_offset_mps2` stays the whole offset of the rotated
+specific force, world-frame part plus the bias rotated into the world).
 
 Time: `now_s` is the tick time in seconds (any epoch, monotonic). The prediction advances the
 state to `now_s + period_s`; a tick that arrives off that grid by more than a quarter period first
@@ -52,6 +55,7 @@ import math
 
 import numpy as np
 
+from medportd.estimation.accel_bias import BodyAccelBias
 from medportd.estimation.attitude import AttitudeStage
 from medportd.frames import euler_from_rotation
 from medportd.estimation.gate import Gate, GateVerdict
@@ -71,6 +75,9 @@ class HealthFlag(enum.IntFlag):
 
 MAX_TICK_GAP_S = 1.0
 MAX_SAMPLE_AGE_S = 0.2     # older samples are compensated as if this old
+# The body-bias fit takes the stage's offsets only once they have settled after (re)initialisation
+# (from 0.5 m/s^2 1 sigma to ~0.005 in about 3 s; 0.01 is reached after ~1 s).
+BIAS_FIT_OFFSET_SIGMA_MPS2 = 0.01
 
 # Plain ints for the tick (no enum objects built per tick).
 _NOT_INITIALIZED = int(HealthFlag.NOT_INITIALIZED)
@@ -187,6 +194,11 @@ class TwoStageFilter:
             initial_accel_sigma_mps2=config.initial_accel_sigma_mps2,
             initial_offset_sigma_mps2=config.initial_offset_sigma_mps2,
             position_gate=self.gates["qtm_position"], accel_gate=self.gates["imu_accel"])
+        self.accel_bias = BodyAccelBias(
+            window_s=config.accel_bias_window_s, period_s=self.period_s,
+            min_excursion_rad=config.accel_bias_min_excursion_rad)
+        self._bias_fit_var = BIAS_FIT_OFFSET_SIGMA_MPS2 ** 2
+        self._bias_shift = [0.0, 0.0, 0.0]
         self.health = FilterHealth(self.gates)
         self._t_state = math.nan         # time the internal (predicted) state refers to
         self._t_post = math.nan          # time of the posterior (the last tick)
@@ -276,6 +288,7 @@ class TwoStageFilter:
                 self._last_imu_gyro = now_s - imu_age_s
 
         # ---- stage 2: position
+        position_fused = False
         if pos.initialized:
             if qtm is not None:
                 verdict = pos.correct_position(qtm_position, qtm_age_s)
@@ -283,17 +296,28 @@ class TwoStageFilter:
                     flags |= _QTM_REJECTED
                 else:
                     self._last_qtm_pos = now_s - qtm_age_s
+                    position_fused = verdict == GateVerdict.ACCEPT
         elif qtm is not None and att.initialized and _finite(qtm_position):
             pos.initialize(qtm_position)
             self._last_qtm_pos = now_s - qtm_age_s
         if imu is not None:
             if pos.initialized and att.initialized:
-                _rotate(att.x, accel, self._acc_world)
+                ax1 = att.x
+                self.accel_bias.to_world(ax1[3], ax1[4], ax1[5], accel, self._acc_world)
                 verdict = pos.correct_accel(self._acc_world)
                 if verdict == GateVerdict.REJECT:
                     flags |= _IMU_REJECTED
                 else:
                     self._last_imu_acc = now_s - imu_age_s
+                    # the offsets are separable from the acceleration only with a position
+                    if position_fused and verdict == GateVerdict.ACCEPT:
+                        x2, p2, lim = pos.x, pos.P, self._bias_fit_var
+                        if p2[0][9] < lim and p2[1][9] < lim and p2[2][9] < lim:
+                            shift = self._bias_shift
+                            if self.accel_bias.update(x2[0][3], x2[1][3], x2[2][3], shift):
+                                x2[0][3] -= shift[0]
+                                x2[1][3] -= shift[1]
+                                x2[2][3] -= shift[2]
             else:
                 health.imu_before_init += 1
 
@@ -355,10 +379,12 @@ class TwoStageFilter:
             h = 0.0
         if h == 0.0:
             self._fill(out, self._t_post, 0.0, self._x1, self._P1, self._x2, self._P2)
-            return out
-        self.attitude.propagate(self._x1, self._P1, h, self._x1h, self._P1h)
-        self.position.propagate(self._x2, self._P2, h, self._x2h, self._P2h)
-        self._fill(out, self._t_post + h, h, self._x1h, self._P1h, self._x2h, self._P2h)
+        else:
+            self.attitude.propagate(self._x1, self._P1, h, self._x1h, self._P1h)
+            self.position.propagate(self._x2, self._P2, h, self._x2h, self._P2h)
+            self._fill(out, self._t_post + h, h, self._x1h, self._P1h, self._x2h, self._P2h)
+        # the offset of the rotated specific force: the stage's part plus the body bias fed back
+        self.accel_bias.add_world_bias(out.accel_offset_mps2)
         return out
 
     @staticmethod
@@ -414,14 +440,3 @@ def _advance_euler(x1: list, dt: float, euler: list) -> None:
 
 def _finite(v) -> bool:
     return math.isfinite(float(v[0]) + float(v[1]) + float(v[2]))
-
-
-def _rotate(x1: list, body, out: list) -> None:
-    """out = R(roll, pitch, yaw) @ body, with the stage-1 angles x1[3:6] (Z-Y-X)."""
-    cr, sr = math.cos(x1[3]), math.sin(x1[3])
-    cp, sp = math.cos(x1[4]), math.sin(x1[4])
-    cy, sy = math.cos(x1[5]), math.sin(x1[5])
-    bx, by, bz = float(body[0]), float(body[1]), float(body[2])
-    out[0] = cy * cp * bx + (cy * sp * sr - sy * cr) * by + (cy * sp * cr + sy * sr) * bz
-    out[1] = sy * cp * bx + (sy * sp * sr + cy * cr) * by + (sy * sp * cr - cy * sr) * bz
-    out[2] = -sp * bx + cp * sr * by + cp * cr * bz
