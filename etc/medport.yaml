@@ -99,7 +99,7 @@ filter:                         # two-stage Kalman filter; noise defaults are th
   jerk_psd: 30.0                # process noise: white jerk driving the acceleration states [(m/s^3)^2/Hz]
   angular_accel_psd: 1.0        # process noise: white angular acceleration driving the body rates [(rad/s^2)^2/Hz]
   offset_psd: 1.0e-5            # process noise: random walk of the acceleration offsets [(m/s^2)^2/Hz]
-  accel_bias_window_s: 60.0     # window (time constant) of the fit of the IMU's body-frame specific-force bias [s]; 0 disables
+  accel_bias_window_s: 20.0     # window (time constant) of the fit of the IMU's body-frame specific-force bias [s]; 0 disables
   accel_bias_min_excursion_rad: 0.03 # RMS attitude excursion below which a bias direction is not fitted [rad]
   gravity_mps2: 9.80665         # initial z acceleration offset (gravity) [m/s^2]
   initial_velocity_sigma_mps: 1.5 # 1 sigma of the velocity at initialisation [m/s]

@@ -306,7 +306,7 @@ class FilterConfig:
         1e-5, "process noise: random walk of the acceleration offsets (gravity, QTM tilt, bias)",
         unit="(m/s^2)^2/Hz", lo=0.0, hi=10.0)
     accel_bias_window_s: float = setting(
-        60.0, "time constant of the window over which the IMU's body-frame specific-force bias "
+        20.0, "time constant of the window over which the IMU's body-frame specific-force bias "
         "is fitted from the offsets and the attitude; 0 disables (the paper's world-frame "
         "offsets only)", unit="s", lo=0.0, hi=1e5)
     accel_bias_min_excursion_rad: float = setting(
