@@ -1,6 +1,7 @@
 """HC10 controller constants of the YRC1000 micro and the per-cycle caps they give.
 
-Source: `reference/yrc1000_rt_interface.md` §7 and §11 (captured from the adv4ncr/motoman_ROS2
+Source: `docs/hc10dtp-kinematics.md` §4 "Controller constants" and `docs/yrc1000-rt-link.md`
+§6 "What the controller does with a setpoint" (captured from the adv4ncr/motoman_ROS2
 author's HC10, `hc10_params.h`; verify on the target controller: MotoROS prints pulses/rad,
 maxInc and maxSpeed at boot). The controller clamps each axis's per-cycle pulse increment to
 INC_MAX and its change per cycle to ACC_MAX, computed in float32:

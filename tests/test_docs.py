@@ -25,6 +25,19 @@ def test_every_document_the_readme_cites_is_in_the_repository():
         assert f"docs/{page}" in README, page
 
 
+def test_the_code_cites_only_documents_of_the_repository():
+    """Docstrings and comments of the package, the benchmarks and the tests point at docs/, not
+    at specification files that are not in the repository."""
+    files = [p for top in ("medportd", "benchmarks", "tests") for p in (REPO / top).rglob("*.py")
+             if p.name != "test_docs.py"]
+    assert files
+    for path in files:
+        text = path.read_text()
+        assert "reference/" not in text, path.relative_to(REPO)
+        for name in re.findall(r"docs/[\w.-]+\.md", text):
+            assert (REPO / name).is_file(), (path.relative_to(REPO), name)
+
+
 def test_the_docs_cite_only_documents_of_the_repository():
     for page in DOCS.glob("*.md"):
         for name in re.findall(r"`((?:docs/)?[\w.-]+\.md)`", page.read_text()):

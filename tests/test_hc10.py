@@ -1,4 +1,5 @@
-"""HC10 controller constants reproduce the reference's derived-limits table (§11.2)."""
+"""HC10 controller constants reproduce the derived-limits table of
+docs/hc10dtp-kinematics.md §4."""
 
 import numpy as np
 import pytest

@@ -14,7 +14,7 @@ from medportd.motion.model import Hc10dtpModel, urdf_text
 
 DEG = math.pi / 180.0
 
-# reference/hc10dtp_kinematics.md §1.6: flange origin in base_link [m].
+# docs/hc10dtp-kinematics.md §3 "Check values": flange origin in base_link [m].
 CHECK_VALUES = [
     ((0, 0, 0, 0, 0, 0), (0.670, 0.162, 0.975)),
     ((90 * DEG, 0, 0, 0, 0, 0), (-0.162, 0.670, 0.975)),

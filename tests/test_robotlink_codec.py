@@ -1,4 +1,4 @@
-"""The YRC1000 codec reproduces the reference's byte layouts (§2, §3, §9)."""
+"""The YRC1000 codec reproduces the byte layouts of docs/yrc1000-rt-link.md §3."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Controller-simulator behaviours of the reference checklist (§10.2) not covered elsewhere."""
+"""Controller-simulator behaviours of docs/yrc1000-rt-link.md §4-§9 not covered elsewhere."""
 
 from __future__ import annotations
 

@@ -1,6 +1,8 @@
-"""The simulator's synchronisation algorithm (reference §7) on hand-worked cases, in pulses.
+"""The simulator's synchronisation algorithm (docs/yrc1000-rt-link.md §6) on hand-worked cases,
+in pulses.
 
-Factors 0.5 / 0.05 on axis S: INC_MAX 694, ACC_MAX 138 pulses per cycle (reference §11.2).
+Factors 0.5 / 0.05 on axis S: INC_MAX 694, ACC_MAX 138 pulses per cycle
+(docs/hc10dtp-kinematics.md §4).
 """
 
 from __future__ import annotations
@@ -53,7 +55,7 @@ def test_feasible_stream_is_followed_exactly():
 
 def test_step_is_chased_by_bang_bang_interception_and_rejoins():
     m = synced_axis()
-    # Worked by hand (see §7): step to 1000 pulses and hold.
+    # Worked by hand (docs/yrc1000-rt-link.md §6): step to 1000 pulses and hold.
     # cycle 1: inc_set 1000 -> 694 (INC) -> 138 (ACC); |inc_cmd - inc_set| = 862 > ACC: out of
     #   sync; acc_itc = (207 - 1500)^2 / (2 (138 - 1000)) = -969.8, not beyond +138: stays
     #   OUT_OF_SYNC.

@@ -1,9 +1,10 @@
 """YRC1000 micro real-time client (the adv4ncr/motoman_ROS2 MotoPlus server on the controller).
 
-Reference: `reference/yrc1000_rt_interface.md` (client checklist §10.1; every quirk of §13 is
-guarded against here). The controller is the server on every port and its 4 ms clock is the
-master: it sends one 272-byte state per cycle and executes the one 44-byte command that echoes
-that state's sequence number.
+Reference: `docs/yrc1000-rt-link.md` (§4 "Start-up and stop", §5 "The cycle and the sequence
+rule", §8 "DEMO_MODE", §9 "Losing the link"; the controller quirks it describes are guarded
+against here). The controller is the server on every port and its 4 ms clock is the master: it
+sends one 272-byte state per cycle and executes the one 44-byte command that echoes that state's
+sequence number.
 
 Set-up, outside the tick (`start()`; bounded waits; raises DeviceError, ProtocolError or
 DeviceTimeout with what to do):

@@ -1,8 +1,8 @@
 """Bytes of the YRC1000 micro real-time interface (adv4ncr/motoman_ROS2), for client and simulator.
 
-Source: `reference/yrc1000_rt_interface.md` §2, §3 and §9. Everything is little-endian, packed,
-float32 on the UDP wire, int32 in SimpleMessage. Decoders never raise on untrusted bytes: they
-return None (or False) and the caller counts the drop.
+Source: `docs/yrc1000-rt-link.md` §2 "Ports" and §3 "Packets" (the § below are that page's).
+Everything is little-endian, packed, float32 on the UDP wire, int32 in SimpleMessage. Decoders
+never raise on untrusted bytes: they return None (or False) and the caller counts the drop.
 
 - TCP 50243, SimpleMessage MOTION_CTRL request (68 bytes, `'<4i3i10f'`) and MOTION_REPLY
   (76 bytes, `'<4i5i10f'`).
@@ -70,7 +70,7 @@ assert (MOTION_CTRL_SIZE, MOTION_REPLY_SIZE, ROBOT_STATUS_SIZE, COMMAND_SIZE, ST
 
 
 class RtMsgState(enum.IntEnum):
-    """`msg_state` of the UDP header (§3.4). The controller sends only IDLE, RUN, RUN_STALL and
+    """`msg_state` of the UDP header (§3). The controller sends only IDLE, RUN, RUN_STALL and
     RUN_OUT; INITIALIZE is sent only by the PC, in the hello."""
     UNDEFINED = 0
     INITIALIZE = 1
@@ -92,7 +92,7 @@ RT_MSG_STATE_VALUES = frozenset(int(s) for s in RtMsgState)
 
 
 class RtMsgCode(enum.IntEnum):
-    """`msg_code` of the UDP state header (§3.4)."""
+    """`msg_code` of the UDP state header (§3)."""
     UNDEFINED = 0
     CONFIRM = 1
     MAX_INC_ERROR = 10
@@ -113,7 +113,7 @@ class RtMsgCode(enum.IntEnum):
 
 
 class SyncState(enum.IntEnum):
-    """Per-axis `dbg_axs_sync_state` (§3.3, §7)."""
+    """Per-axis `dbg_axs_sync_state` (§3, §6)."""
     INIT_0 = 0
     INIT_1 = 1
     OUT_OF_SYNC = 2
@@ -122,7 +122,7 @@ class SyncState(enum.IntEnum):
 
 
 class MotionResult(enum.IntEnum):
-    """`result` of a MOTION_REPLY (§2.2)."""
+    """`result` of a MOTION_REPLY (§3)."""
     SUCCESS = 0
     BUSY = 1
     FAILURE = 2
@@ -147,7 +147,7 @@ class MotionCtrl:
 @dataclass(frozen=True)
 class MotionReply:
     """A decoded MOTION_REPLY. On the real controller group_no and sequence are always -1 and
-    command is 2001 (the echo quirk, §2.2); only `result` and `subcode` carry information."""
+    command is 2001 (the echo quirk, §3); only `result` and `subcode` carry information."""
     msg_type: int
     comm_type: int
     reply_type: int
@@ -160,7 +160,7 @@ class MotionReply:
 
 @dataclass(frozen=True)
 class RobotStatus:
-    """A decoded ROBOT_STATUS (int8 fields in this fork, §9). mode: 0 REMOTE, 1 TEACH, 2 PLAY,
+    """A decoded ROBOT_STATUS (int8 fields in this fork, §3). mode: 0 REMOTE, 1 TEACH, 2 PLAY,
     -1 unknown."""
     drives_powered: int
     e_stopped: int
@@ -191,7 +191,7 @@ def decode_motion_ctrl(data: bytes) -> MotionCtrl | None:
 
 def encode_motion_reply(result: int, subcode: int = 0) -> bytes:
     """MOTION_REPLY as the controller really sends it: replyType 1 (SUCCESS) always, group and
-    sequence -1, command 2001 (the request's msgType), whatever the result (§2.2 echo quirk)."""
+    sequence -1, command 2001 (the request's msgType), whatever the result (§3 echo quirk)."""
     return MOTION_REPLY.pack(MOTION_REPLY_SIZE - 4, MSG_MOTO_MOTION_REPLY, COMM_SERVICE_REPLY,
                              REPLY_SUCCESS, -1, -1, MSG_MOTO_MOTION_CTRL, result, subcode,
                              *([0.0] * 10))
@@ -308,7 +308,7 @@ class Command:
 
 def decode_command(data: bytes) -> Command:
     """The controller's reading of a datagram: received into a zeroed 44-byte buffer, so a short
-    datagram leaves zeros and a long one is truncated (§3.2). Never raises, never refuses."""
+    datagram leaves zeros and a long one is truncated (§3). Never raises, never refuses."""
     buf = bytes(data[:COMMAND_SIZE])
     if len(buf) < COMMAND_SIZE:
         buf = buf + bytes(COMMAND_SIZE - len(buf))

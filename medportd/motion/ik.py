@@ -5,7 +5,7 @@ the paper's phase-1 orientation: R = Rz(yaw)), or a full 6-D pose (position + ro
 
 Method (why not the paper's forward-dynamics solver): the paper used Scherzinger et al.'s
 forward-dynamics IK (a mass-weighted Jacobian-transpose law integrated over N virtual steps,
-`reference/realtime_python.md` §8). That solver smooths on purpose: it converges linearly, and
+FZI's `cartesian_controllers`). That solver smooths on purpose: it converges linearly, and
 with N = 20 and K_P = 5 it added ~16 ms of lag on its own (paper, Fig. 11). In medportd the
 smoothing belongs to Ruckig, so IK should be *exact* each tick. Damped least squares
 (Levenberg-Marquardt, with Sugihara's error-dependent damping lambda^2 = |e|^2 + lambda0^2) is a

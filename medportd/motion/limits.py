@@ -3,7 +3,7 @@
 Where each limit comes from (`motion_limits`):
 
 - velocity: the smaller of `robot.max_velocity_radps` (the HC10DTP specification, equal to the
-  controller's maxSpeed, `reference/hc10dtp_kinematics.md` §1.5) and the controller's per-cycle
+  controller's maxSpeed, `docs/hc10dtp-kinematics.md` §1 "Joints") and the controller's per-cycle
   increment cap INC_MAX at `robot.inc_factor` (`medportd.hc10.increment_limits`), less one pulse
   of rounding, times `robot.controller_cap_fraction`;
 - acceleration: the smaller of `robot.max_acceleration_radps2` (arm side; Yaskawa publishes no
@@ -13,9 +13,9 @@ Where each limit comes from (`motion_limits`):
   it: the jerk limit decides the tracking error, DESIGN.md §7a).
 
 A stream inside the first two is followed by the controller exactly (IN_SYNC,
-`reference/yrc1000_rt_interface.md` §7). The rounding allowance matters because the controller
-rounds each position to pulses: the increment of rounded positions can differ from the exact
-one by one pulse, the change of increment by two.
+`docs/yrc1000-rt-link.md` §6 "What the controller does with a setpoint"). The rounding
+allowance matters because the controller rounds each position to pulses: the increment of
+rounded positions can differ from the exact one by one pulse, the change of increment by two.
 
 `SetpointValidator.validate(q_setpoint)` checks, in this order: finite; inside the joint ranges
 together with the distance a jerk-limited stop from the setpoint's state would still travel

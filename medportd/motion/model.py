@@ -1,8 +1,9 @@
 """The HC10DT P kinematic model (pinocchio), expressed in the station frame, with the gripper TCP.
 
 The URDF (`medportd/data/hc10dtp.urdf`, package data) is the HC10DTP-B00 joint table of
-`reference/hc10dtp_kinematics.md` §1.3-1.4. Two changes are made to the loaded model so that
-every placement pinocchio computes is already in the station frame (DESIGN.md §6):
+`docs/hc10dtp-kinematics.md` §1 "Joints" and §2 "Fixed frames". Two changes are made to the
+loaded model so that every placement pinocchio computes is already in the station frame
+(DESIGN.md §6):
 
 - the robot's mounting pose `frames.station_from_base` (the controller's ROBOT frame, 0.275 m
   above `base_link`, expressed in the station frame) is folded into the placement of

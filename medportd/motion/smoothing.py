@@ -15,7 +15,7 @@ the controller's INC_MAX/ACC_MAX). Target velocities are clipped to 98 % of the 
 and target accelerations to what that velocity still allows (|a| <= sqrt(2 j (v_max - |v|))),
 since Ruckig rejects target states it cannot hold (issue #74).
 
-Pitfalls handled (`reference/realtime_python.md` §6): every binding error is raised as
+Pitfalls of Ruckig's Python binding handled: every binding error is raised as
 `RuckigError` and caught here (status ERROR, then a stop); the binding's list properties are
 assigned whole (element assignment is silently lost, issue #258); intermediate waypoints are
 never used (the community build computes them with a remote service); one constant cycle.

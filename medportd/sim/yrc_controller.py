@@ -1,6 +1,6 @@
 """A faithful YRC1000 micro controller running the adv4ncr/motoman_ROS2 real-time server.
 
-Speaks the real bytes over real sockets (reference `yrc1000_rt_interface.md`, checklist §10.2):
+Speaks the real bytes over real sockets (`docs/yrc1000-rt-link.md`, §2-§9):
 
 - TCP motion server (START/STOP_RT_MODE): one connection at a time (a second one is closed at
   once); replies with the -1/-1/2001 echo and replyType 1 whatever the result; START answers

@@ -33,7 +33,7 @@ SimRobotConfig.
 The encoder `pos_fb` is the axis position quantised to 1 pulse: what the protocol reports.
 `vel_fb` is derived from the encoder as the speed-feedback registers would give it: pulses per
 second truncated to an integer, optionally without its sign (the unsigned join of the two 16-bit
-registers, reference §8 caution).
+registers, `docs/yrc1000-rt-link.md` §7 "Feedback and dead time").
 
 Per-cycle cost: a ring buffer of preallocated lists for the dead time and a handful of float
 operations per joint, no allocation except the six-int feedback list.

@@ -1,7 +1,7 @@
 """The controller's synchronisation / limiting algorithm, in integer pulses, exactly as written.
 
-Reproduces `_Ros_RealTimeMotionServer_SetMotion` (reference `yrc1000_rt_interface.md` §7) with
-its quirks: 32-bit integer pulse arithmetic, C truncation toward zero, the static temporaries
+Reproduces `_Ros_RealTimeMotionServer_SetMotion` (`docs/yrc1000-rt-link.md` §6 "What the
+controller does with a setpoint") with its quirks: 32-bit integer pulse arithmetic, C truncation toward zero, the static temporaries
 that survive from one axis to the next (they only change the logged `acc_*` after INIT cycles),
 the factor fall-backs that push codes onto the LIFO code queue, the factors kept in statics
 across task restarts, and the STOP-mode return value that can never be STOP (an array compared
