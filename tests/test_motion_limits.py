@@ -110,9 +110,6 @@ def test_outside_the_task_space_the_tcp_may_only_approach_it(model):
     assert validator.validate(toward) == ValidationStatus.OK
 
 
-@pytest.mark.xfail(strict=True, reason="with the servo's real accelerations (robot.max_acceleration_"
-                   "radps2) the brake after the refusal overshoots T + margin by ~0.1 m: the "
-                   "validator must refuse by the stopping distance, not only by position")
 def test_leaving_the_task_space_is_refused(model, q_center):
     stage = MotionStage(CONFIG)
     stage.reset(q_center)

@@ -28,13 +28,34 @@ rounded positions can differ from the exact one by one pulse, the change of incr
 together with the distance a jerk-limited stop from the setpoint's state would still travel
 (so that the hold started there stays inside them); the
 per-cycle increment and increment change, in pulses exactly as the controller computes them;
-the per-cycle jerk (third difference) within the jerk limit; the TCP (by FK) inside T plus
-`catch.task_space.margin_m` — or, while it is still outside (coming from the parked pose, or
-after a hold), not further from T than the last sent setpoint. The FK is skipped when a bound
-proves the answer: no joint motion moves the TCP further than sum_i R_i |q_i - q_ref_i|, with
-R_i the summed link lengths from joint i to the TCP (`tcp_reach_bounds_m`), so a setpoint that
-close to a reference setpoint whose TCP (by FK) lies deeper than that inside T + margin has its
-TCP inside too — the same decision the FK gives. On any violation the value is
+the per-cycle jerk (third difference) within the jerk limit; and that the TCP *could still be
+stopped* inside T plus `catch.task_space.margin_m`: the box of every point the TCP can reach in
+the brake's stop from the setpoint's state (below) lies inside T + margin — or, while it still
+pokes out (coming from the parked pose, or after a hold), pokes out no further than the last
+sent setpoint's. Checking the position alone let the TCP leave at full speed: the stop from
+there overshot T + margin by ~0.1 m with the servo's real accelerations.
+
+The stop box (`stop_reach_m`), a conservative Cartesian bound of the brake under the joint
+limits: in the brake's stop every joint moves monotonically (it never reverses) by at most
+s_i = `stopping_distance_rad` of its speed and outward acceleration (the same bound the range
+check uses), in the direction sigma_i of its motion. With J the TCP Jacobian at the setpoint and
+R_i the reach bounds below, every point of the stop lies within
+
+    along +e_k:  sum_i s_i max(0, sigma_i J_ki) + rem      along -e_k:  sum_i s_i max(0, -sigma_i J_ki) + rem
+    rem = (sum_i sqrt(R_i) s_i)^2 / 2
+
+of the setpoint's TCP (Taylor to first order along the monotone joint path; the second
+derivative d2p/dq_i dq_j of a revolute chain is z_i x (z_j x (p - o_j)), of norm at most
+R_max(i,j) = min(R_i, R_j) <= sqrt(R_i R_j)), and, from the reach bound alone, within
+sum_i R_i s_i in any direction (the smaller of the two is taken per face). The Cartesian speed
+toward a face enters through J s: a TCP moving away from a face has nothing but rem toward it.
+
+The FK (and the Jacobian) are skipped when a bound proves the answer: no joint motion moves the
+TCP further than sum_i R_i |q_i - q_ref_i|, with R_i the summed link lengths from joint i to the
+TCP (`tcp_reach_bounds_m`), so a setpoint that close to a reference setpoint whose TCP (by FK)
+lies deeper inside T + margin than that plus its own stopping reach sum_i R_i s_i can be
+stopped inside too — the same decision the FK gives. After an FK the Jacobian is computed only
+when the isotropic reach does not already prove the stop inside. On any violation the value is
 not sent: `q_out` becomes the next sample of a jerk-limited stop from the last sent state
 (`JerkLimitedBrake`, the one planner of stops, independent of Ruckig), the violation is counted
 in `counts[status]`, and the status says why.
@@ -47,6 +68,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 
 from medportd import hc10
 from medportd.config import RobotConfig, TaskSpaceConfig
@@ -101,7 +123,7 @@ class ValidationStatus(enum.IntEnum):
     INCREMENT = 3            # |increment| > INC_MAX pulses
     INCREMENT_CHANGE = 4     # |change of increment| > ACC_MAX pulses
     JERK = 5                 # third difference over the jerk limit
-    OUTSIDE_TASK_SPACE = 6   # TCP outside T + margin and moving away from it
+    OUTSIDE_TASK_SPACE = 6   # its stop could not end inside T + margin (and is no closer)
 
 
 # Enum members as module constants: an Enum attribute lookup costs ~0.2 us, which the
@@ -135,6 +157,20 @@ def tcp_reach_bounds_m(model) -> list:
     except (AttributeError, IndexError, ValueError, TypeError):
         return [math.inf] * 6
     return [sum(lengths[i + 1:]) + tcp_length for i in range(joints)]
+
+
+def _first_axis(model):
+    """(point, unit direction) of the first joint's axis in the station frame, or None when
+    it is not a fixed revolute axis about z of its placement (then no lever arm is used)."""
+    try:
+        pin_model = model.model
+        if pin_model.joints[1].shortname() != "JointModelRZ" or pin_model.parents[1] != 0:
+            return None
+        placement = pin_model.jointPlacements[1]
+        return (tuple(placement.translation.tolist()),
+                tuple(placement.rotation[:, 2].tolist()))
+    except (AttributeError, IndexError, TypeError):
+        return None
 
 
 def _pulses(q_rad: float, pulses_per_rad: float) -> float:
@@ -182,8 +218,15 @@ class SetpointValidator:
                               self.jerk_step_rad.tolist(),
                               self.limits.acceleration_radps2.tolist(),
                               self.limits.jerk_radps3.tolist()))
-        # The same per-axis constants with the safe band first, for `check`'s loop.
-        self._check_axes = [band + axis for band, axis in zip(self._safe_band, self._axes)]
+        # The same per-axis constants with the safe band first and the stopping-distance
+        # constants last (1 / (2 a), a / j + 2 dt, 1 / j, R_i), for `check`'s loop.
+        self._check_axes = [band + axis[:6] + (0.5 / a, a / j + 2.0 * dt, 1.0 / j, reach)
+                            for band, axis, a, j, reach in zip(
+                                self._safe_band, self._axes,
+                                self.limits.acceleration_radps2.tolist(),
+                                self.limits.jerk_radps3.tolist(), tcp_reach_bounds_m(model))]
+        self._inverse_dt = 1.0 / dt
+        self._inverse_dt2 = 1.0 / (dt * dt)
         m = task_space.margin_m
         self.task_lower_m = [task_space.x_m[0] - m, task_space.y_m[0] - m, task_space.z_m[0] - m]
         self.task_upper_m = [task_space.x_m[1] + m, task_space.y_m[1] + m, task_space.z_m[1] + m]
@@ -191,6 +234,20 @@ class SetpointValidator:
         # FK skip (module docstring): a reference setpoint (list) with its TCP's clearance inside
         # T + margin, less a slack far above FK rounding; None until the first FK inside.
         self._reach_m = tcp_reach_bounds_m(model)
+        # The stop box's constants (module docstring): R_i for its isotropic part and sqrt(R_i)
+        # for the second-order remainder (kept apart from `_reach_m`, which only decides the
+        # FK skip).
+        self._stop_reach_m = list(self._reach_m)
+        # S's lever arm: the TCP's distance from the first joint's axis (fixed in the station
+        # frame) bounds what S's stop moves it; joints 2..6 change that distance by at most
+        # sum_j R_j |dq_j|. Much tighter than R_1 (the arm's whole reach) in T.
+        self._s_axis = _first_axis(model)
+        self._reference_lever_m = math.inf
+        self._sqrt_reach = [math.sqrt(r) for r in self._reach_m]
+        self._stop_rad = [0.0] * 6
+        self._stop_sign = [0.0] * 6
+        self._stop_jacobian = np.zeros((6, 6))
+        self.jacobians = 0
         self._reference_q = None
         self._reference_clearance_m = -1.0
         self.fk_skipped = 0
@@ -209,6 +266,7 @@ class SetpointValidator:
         self._candidate_pulses = [0.0] * 6
         self._candidate_outside_m = 0.0
         self._outside_m_sent = 0.0
+        self._history = [0.0] * 6
 
     def reset(self, q_rad) -> None:
         """Start from rest at q_rad (the robot's commanded position)."""
@@ -217,7 +275,7 @@ class SetpointValidator:
         self._p1 = [_pulses(v, axis[2]) for v, axis in zip(q, self._axes)]
         self._p2 = list(self._p1)
         self.q_out[:] = q
-        self._outside_m_sent = self._outside_m(self.model.tcp_position(self.q_out))
+        self._outside_m_sent = self._sent_stop_outside_m()
         self.holding = False
 
     def check(self, q_setpoint) -> ValidationStatus:
@@ -239,26 +297,41 @@ class SetpointValidator:
             return _VALIDATION_NOT_FINITE
         q1, q2, q3, p1, p2 = self._q1, self._q2, self._q3, self._p1, self._p2
         pulses = self._candidate_pulses
-        dt = self.cycle_s
+        inverse_dt, inverse_dt2 = self._inverse_dt, self._inverse_dt2
         floor = math.floor
+        stop, sign = self._stop_rad, self._stop_sign
+        stop_reach = 0.0
         i = 0
         # Chained comparisons instead of abs(): the same test for finite values, no call.
-        for safe_lower, safe_upper, lower, upper, ppr, inc_max, acc_max, jerk_step, acc_limit, \
-                jerk_limit in self._check_axes:
+        for safe_lower, safe_upper, lower, upper, ppr, inc_max, acc_max, jerk_step, \
+                half_inverse_acc, coast, inverse_jerk, reach_m in self._check_axes:
             value = q[i]
+            # The stopping distance of this joint: `stopping_distance_rad` rewritten as
+            # peak (t1 + peak / (2 a) + a / j + 2 dt), inlined (the range check near the joint
+            # limits and the task-space stop box both use it).
+            velocity = (value - q1[i]) * inverse_dt
+            acceleration = (value - 2.0 * q1[i] + q2[i]) * inverse_dt2
+            if velocity > 0.0 or (velocity == 0.0 and acceleration >= 0.0):
+                direction = 1.0
+            else:
+                direction = -1.0
+                velocity = -velocity
+                acceleration = -acceleration
+            if acceleration > 0.0:
+                t1 = acceleration * inverse_jerk
+                peak = velocity + 0.5 * acceleration * t1
+                distance = peak * (t1 + peak * half_inverse_acc + coast)
+            else:
+                distance = velocity * (velocity * half_inverse_acc + coast)
+            stop[i] = distance
+            sign[i] = direction
+            stop_reach += reach_m * distance
             if not safe_lower <= value <= safe_upper:
-                velocity = (value - q1[i]) / dt
-                acceleration = (value - 2.0 * q1[i] + q2[i]) / (dt * dt)
-                if velocity >= 0.0:
-                    reach = value + stopping_distance_rad(velocity, max(acceleration, 0.0),
-                                                          acc_limit, jerk_limit, dt)
-                    if value < lower or reach > upper:
+                if direction > 0.0:
+                    if value < lower or value + distance > upper:
                         return _VALIDATION_OUT_OF_RANGE
-                else:
-                    reach = value - stopping_distance_rad(-velocity, max(-acceleration, 0.0),
-                                                          acc_limit, jerk_limit, dt)
-                    if reach < lower or value > upper:
-                        return _VALIDATION_OUT_OF_RANGE
+                elif value - distance < lower or value > upper:
+                    return _VALIDATION_OUT_OF_RANGE
             # C round() (half away from zero), as `_pulses`.
             x = value * ppr
             p = floor(x + 0.5) if x >= 0.0 else -floor(0.5 - x)
@@ -272,44 +345,114 @@ class SetpointValidator:
             if not -jerk_step <= value - 3.0 * (q1[i] - q2[i]) - q3[i] <= jerk_step:
                 return _VALIDATION_JERK
             i += 1
+        # The stop's reach, S's part by its lever arm (see `_s_axis`): s_1 min(rho + rest, R_1)
+        # + rest, rest = sum over joints 2..6 of R_j s_j (rho: at the reference, plus how far
+        # joints 2..6 moved from it).
+        s_distance = stop[0]
+        rest = stop_reach - self._stop_reach_m[0] * s_distance
         reference = self._reference_q
         if reference is not None:
             moved = 0.0
             for value, ref, reach in zip(q, reference, self._reach_m):
                 moved += reach * (value - ref if value >= ref else ref - value)
-            if moved < self._reference_clearance_m:
-                # Proven inside T + margin: what the FK would give (outside 0).
+            first = self._reach_m[0]
+            value, ref = q[0], reference[0]
+            moved_s = first * (value - ref if value >= ref else ref - value)
+            lever = self._reference_lever_m + (moved - moved_s) + rest
+            if lever < first:
+                stop_reach = s_distance * lever + rest
+            if moved + stop_reach < self._reference_clearance_m:
+                # Proven: the TCP and all of its stop inside T + margin (what the FK gives).
                 self.fk_skipped += 1
                 self._candidate_outside_m = 0.0
                 return _VALIDATION_OK
         if not candidate_filled:
             self._candidate[:] = q
         tcp = self.model.tcp_position(self._candidate)
-        outside = self._outside_m(tcp)
-        self._candidate_outside_m = outside
-        if outside == 0.0:
-            x, y, z = tcp
-            x_lower, y_lower, z_lower, x_upper, y_upper, z_upper = self._task_box
-            self._reference_clearance_m = min(x - x_lower, x_upper - x, y - y_lower, y_upper - y,
-                                              z - z_lower, z_upper - z) - 1e-9
+        x, y, z = tcp
+        x_lower, y_lower, z_lower, x_upper, y_upper, z_upper = self._task_box
+        clearance = min(x - x_lower, x_upper - x, y - y_lower, y_upper - y, z - z_lower,
+                        z_upper - z)
+        lever = self._lever_m(tcp)
+        if clearance > 0.0:
+            self._reference_clearance_m = clearance - 1e-9
             self._reference_q = q
-        # Outside T + margin the TCP may only approach T (e.g. from the parked pose), never
-        # move further away from it.
+            self._reference_lever_m = lever
+        lever += rest
+        stop_reach = s_distance * lever + rest if lever < self._stop_reach_m[0] \
+            else self._stop_reach_m[0] * s_distance + rest
+        if clearance > stop_reach:
+            outside = 0.0               # the whole stop box inside: no Jacobian needed
+        else:
+            outside = self._stop_outside_m(tcp, self._candidate, stop_reach)
+        self._candidate_outside_m = outside
+        # A stop that could end outside T + margin is refused, unless it pokes out less than
+        # the last sent setpoint's (approaching T from the parked pose, or after a hold).
         if outside > 0.0 and outside > self._outside_m_sent + 1e-9:
             return _VALIDATION_OUTSIDE_TASK_SPACE
         return _VALIDATION_OK
 
-    def _outside_m(self, tcp: list) -> float:
-        """How far a TCP position lies outside T + margin [m] (0 inside)."""
-        x, y, z = tcp
-        x_lower, y_lower, z_lower, x_upper, y_upper, z_upper = self._task_box
-        gap = x_lower - x if x < x_lower else x - x_upper if x > x_upper else 0.0
-        total = gap * gap
-        gap = y_lower - y if y < y_lower else y - y_upper if y > y_upper else 0.0
-        total += gap * gap
-        gap = z_lower - z if z < z_lower else z - z_upper if z > z_upper else 0.0
-        total += gap * gap
+    def _lever_m(self, tcp: list) -> float:
+        """The TCP's distance from the first joint's axis [m] (inf if it is not known)."""
+        if self._s_axis is None:
+            return math.inf
+        (ox, oy, oz), (ax, ay, az) = self._s_axis
+        dx, dy, dz = tcp[0] - ox, tcp[1] - oy, tcp[2] - oz
+        along = dx * ax + dy * ay + dz * az
+        square = dx * dx + dy * dy + dz * dz - along * along
+        return math.sqrt(square) if square > 0.0 else 0.0
+
+    def _stop_outside_m(self, tcp: list, q: np.ndarray, isotropic: float) -> float:
+        """How far the stop box (module docstring) of the setpoint q with TCP `tcp` pokes out
+        of T + margin [m] (0: inside). Needs `_stop_rad` / `_stop_sign` of q; `isotropic`
+        bounds the stop's reach in any direction."""
+        self.jacobians += 1
+        model = self.model
+        jacobian = pin.computeFrameJacobian(model.model, model.data, q, model.tcp_frame_id,
+                                            pin.LOCAL_WORLD_ALIGNED)
+        rows = jacobian.tolist()
+        stop, sign = self._stop_rad, self._stop_sign
+        curvature = 0.0
+        for distance, root in zip(stop, self._sqrt_reach):
+            curvature += root * distance
+        if not math.isfinite(isotropic):
+            return math.inf             # no reach bound (not a serial chain): never proven
+        rem = 0.5 * curvature * curvature
+        lower_box, upper_box = self.task_lower_m, self.task_upper_m
+        total = 0.0
+        for k in range(3):
+            row = rows[k]
+            up = down = 0.0
+            for i in range(6):
+                motion = sign[i] * row[i] * stop[i]
+                if motion > 0.0:
+                    up += motion
+                else:
+                    down -= motion
+            up = min(up + rem, isotropic)
+            down = min(down + rem, isotropic)
+            p = tcp[k]
+            gap = max(lower_box[k] - (p - down), (p + up) - upper_box[k], 0.0)
+            total += gap * gap
         return math.sqrt(total) if total > 0.0 else 0.0
+
+    def _sent_stop_outside_m(self) -> float:
+        """`_stop_outside_m` of the last sent setpoint (its state from the sent history)."""
+        dt = self.cycle_s
+        for i, (q0, q1, q2, axis) in enumerate(zip(self._q1, self._q2, self._q3, self._axes)):
+            velocity = (q0 - q1) / dt
+            acceleration = (q0 - 2.0 * q1 + q2) / (dt * dt)
+            direction = 1.0 if velocity > 0.0 or (velocity == 0.0 and acceleration >= 0.0) \
+                else -1.0
+            self._stop_rad[i] = stopping_distance_rad(
+                direction * velocity, max(direction * acceleration, 0.0), axis[6], axis[7], dt)
+            self._stop_sign[i] = direction
+        self._history[:] = self._q1
+        q = np.array(self._history)
+        tcp = self.model.tcp_position(q)
+        rest = sum(r * d for r, d in zip(self._stop_reach_m[1:], self._stop_rad[1:]))
+        lever = min(self._lever_m(tcp) + rest, self._stop_reach_m[0])
+        return self._stop_outside_m(tcp, q, self._stop_rad[0] * lever + rest)
 
     def validate(self, q_setpoint) -> ValidationStatus:
         """Check one setpoint; afterwards send `q_out` (the setpoint, or the hold)."""
@@ -325,7 +468,7 @@ class SetpointValidator:
             self.counts[status] += 1
             q = self.brake.next(self._q1, self._q2, self._q3)
             self._commit(q, [_pulses(v, axis[2]) for v, axis in zip(q, self._axes)])
-            self._outside_m_sent = self._outside_m(self.model.tcp_position(self.q_out))
+            self._outside_m_sent = self._sent_stop_outside_m()
             self.holding = True
         return status
 
