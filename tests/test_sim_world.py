@@ -261,7 +261,6 @@ def test_the_log_reproduces_the_json_figures(config, tmp_path):
     for stat in ("p50", "p99", "max"):
         assert yaw[stat] == pytest.approx(report["yaw_error_deg"][stat], abs=1e-3)
     assert report["tracking_error_mm"]["y"]["max"] > 10.0      # real errors, not zeros
-    assert report["lag_ms"] is not None
 
 
 def test_lag_by_cross_correlation_finds_a_known_delay():
@@ -275,6 +274,9 @@ def test_lag_by_cross_correlation_finds_a_known_delay():
         assert lag_s(t, aircraft, tcp) == pytest.approx(delay, abs=0.002)
         assert lag_s(t[:150], aircraft[:150], tcp[:150]) == pytest.approx(delay, abs=0.004)
     assert lag_s(t[:100], aircraft[:100], aircraft[:100]) is None    # under 0.5 s: no figure
+    late = np.stack([0.1 * np.sin(1.3 * (t - 0.5)), 0.2 * np.sin(0.9 * (t - 0.5) + 1.0),
+                     0.05 * np.sin(2.1 * (t - 0.5))], axis=1)
+    assert lag_s(t, aircraft, late) is None          # 500 ms: beyond the range, no edge figure
 
 
 def test_held_force_is_mass_times_the_acceleration_the_jaws_impose(config):

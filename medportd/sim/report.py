@@ -17,7 +17,8 @@ formulas below, so the log reproduces the JSON (README: "Recomputing the figures
   longest stretch of SYNC and CAPTURE ticks, where the TCP follows the aircraft (at least
   0.5 s; z is left out: CAPTURE closes the vertical gap on purpose; the TCP's window fixed, τ
   in whole ticks from −50 to +300 ms but at most a third of the stretch, refined by a parabola
-  through the peak); positive: the TCP follows behind the aircraft.
+  through the peak; no figure when the peak lies at an end of the range); positive: the TCP
+  follows behind the aircraft.
 """
 
 from __future__ import annotations
@@ -117,7 +118,7 @@ def longest_run(mask: np.ndarray) -> slice:
 
 def lag_s(t_s, aircraft, tcp) -> float | None:
     """TCP-behind-aircraft delay by cross-correlation (module docstring); None if the stretch
-    is shorter than LAG_MIN_S."""
+    is shorter than LAG_MIN_S or the correlation peaks at an end of the range."""
     n = len(t_s)
     if n < 3 or t_s[-1] - t_s[0] < LAG_MIN_S:
         return None
@@ -136,12 +137,11 @@ def lag_s(t_s, aircraft, tcp) -> float | None:
                                               * b_norm))
     scores = np.array(scores)
     i = int(np.argmax(scores))
-    shift = 0.0
-    if 0 < i < len(scores) - 1:
-        y0, y1, y2 = scores[i - 1], scores[i], scores[i + 1]
-        denominator = y0 - 2 * y1 + y2
-        if denominator < 0:
-            shift = 0.5 * (y0 - y2) / denominator
+    if not 0 < i < len(scores) - 1:
+        return None                   # no peak inside the range: no delay to speak of
+    y0, y1, y2 = scores[i - 1], scores[i], scores[i + 1]
+    denominator = y0 - 2 * y1 + y2
+    shift = 0.5 * (y0 - y2) / denominator if denominator < 0 else 0.0
     return (lags[0] + i + shift) * dt
 
 

@@ -382,7 +382,7 @@ class World:
         self.max_force_n = max(self.max_force_n, float(np.linalg.norm(f)))
         np.maximum(self.max_force_axis_n, np.abs(f), out=self.max_force_axis_n)
         if self.outcome in (None, "caught"):
-            over = [f"{axis} {abs(v):.0f} N > {lim:.0f} N" for axis, v, lim
+            over = [f"{axis} {abs(v):.1f} N > {lim:g} N" for axis, v, lim
                     in zip("xyz", f, self.force_limit) if abs(v) > lim]
             if over:
                 self._decide("missed", t_s, "force limit exceeded: " + ", ".join(over),
