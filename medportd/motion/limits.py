@@ -159,6 +159,11 @@ def tcp_reach_bounds_m(model) -> list:
     return [sum(lengths[i + 1:]) + tcp_length for i in range(joints)]
 
 
+# Samples of the stop's time profile in the task-space check (`_stop_outside_m`): more is
+# tighter (the slack is half a sample of the TCP's speed) and slower.
+_STOP_SAMPLES = 16
+
+
 def _first_axis(model):
     """(point, unit direction) of the first joint's axis in the station frame, or None when
     it is not a fixed revolute axis about z of its placement (then no lever arm is used)."""
@@ -243,9 +248,14 @@ class SetpointValidator:
         # sum_j R_j |dq_j|. Much tighter than R_1 (the arm's whole reach) in T.
         self._s_axis = _first_axis(model)
         self._reference_lever_m = math.inf
-        self._sqrt_reach = [math.sqrt(r) for r in self._reach_m]
         self._stop_rad = [0.0] * 6
         self._stop_sign = [0.0] * 6
+        self._stop_speed = [0.0] * 6      # |v| in the direction of motion [rad/s]
+        self._stop_push = [0.0] * 6       # acceleration in that direction [rad/s^2] (< 0: braking)
+        # The stop's time profile (`_stop_outside_m`): per joint a, j and the sample times.
+        self._stop_acc = self.limits.acceleration_radps2.astype(float).copy()
+        self._stop_jerk = self.limits.jerk_radps3.astype(float).copy()
+        self._stop_fractions = np.linspace(0.0, 1.0, _STOP_SAMPLES + 1)
         self._stop_jacobian = np.zeros((6, 6))
         self.jacobians = 0
         self._reference_q = None
@@ -300,6 +310,7 @@ class SetpointValidator:
         inverse_dt, inverse_dt2 = self._inverse_dt, self._inverse_dt2
         floor = math.floor
         stop, sign = self._stop_rad, self._stop_sign
+        speed, push = self._stop_speed, self._stop_push
         stop_reach = 0.0
         i = 0
         # Chained comparisons instead of abs(): the same test for finite values, no call.
@@ -325,6 +336,8 @@ class SetpointValidator:
                 distance = velocity * (velocity * half_inverse_acc + coast)
             stop[i] = distance
             sign[i] = direction
+            speed[i] = velocity
+            push[i] = acceleration
             stop_reach += reach_m * distance
             if not safe_lower <= value <= safe_upper:
                 if direction > 0.0:
@@ -412,12 +425,27 @@ class SetpointValidator:
                                             pin.LOCAL_WORLD_ALIGNED)
         rows = jacobian.tolist()
         stop, sign = self._stop_rad, self._stop_sign
-        curvature = 0.0
-        for distance, root in zip(stop, self._sqrt_reach):
-            curvature += root * distance
         if not math.isfinite(isotropic):
             return math.inf             # no reach bound (not a serial chain): never proven
-        rem = 0.5 * curvature * curvature
+        # rem = 1/2 sum_ij s_i s_j C_max(i,j), C_k = min(R_k, rho_k + sum_{m>k} R_m s_m): rho_k,
+        # the TCP's distance from axis k, is the norm of J's linear column k; the later joints'
+        # stop changes it by at most their reach (module docstring).
+        x_row, y_row, z_row = rows[0], rows[1], rows[2]
+        rem = 0.0
+        after = 0.0                     # sum over later joints of R_m s_m
+        before = sum(stop)              # sum over joints up to k of s_i
+        for k in range(5, -1, -1):
+            distance = stop[k]
+            before -= distance
+            if distance > 0.0:
+                rho = math.sqrt(x_row[k] * x_row[k] + y_row[k] * y_row[k] + z_row[k] * z_row[k])
+                bound = rho + after
+                reach = self._stop_reach_m[k]
+                rem += (bound if bound < reach else reach) * distance * (distance + 2.0 * before)
+            after += self._stop_reach_m[k] * distance
+        rem *= 0.5
+        # First the plain box: along +e_k at most sum_i s_i max(0, c_i) (c = sigma J_k), which
+        # is all a check far enough from the faces needs.
         lower_box, upper_box = self.task_lower_m, self.task_upper_m
         total = 0.0
         for k in range(3):
@@ -434,7 +462,53 @@ class SetpointValidator:
             p = tcp[k]
             gap = max(lower_box[k] - (p - down), (p + up) - upper_box[k], 0.0)
             total += gap * gap
+        if total == 0.0:
+            return 0.0
+        up_profile, down_profile = self._stop_profile(jacobian)
+        total = 0.0
+        for k in range(3):
+            up = min(up_profile[k] + rem, isotropic)
+            down = min(down_profile[k] + rem, isotropic)
+            p = tcp[k]
+            gap = max(lower_box[k] - (p - down), (p + up) - upper_box[k], 0.0)
+            total += gap * gap
         return math.sqrt(total) if total > 0.0 else 0.0
+
+    def _stop_profile(self, jacobian: np.ndarray) -> tuple[list, list]:
+        """The first-order displacement of the stop along +e_k and -e_k (k = x, y, z) [m],
+        with the joints' timing (only when the plain box pokes out of T + margin).
+
+        Each joint's travel delta_i(t) lies between a lower profile (it cannot brake harder
+        than a, and the discrete brake lags by at most half a cycle: delta >= t (v - a (t + dt)
+        / 2)) and an upper one (speed <= v_peak, and <= v_peak - a (t - t_d) once the
+        deceleration has ramped in, t_d = (a_out + a) / j + 2 dt), capped by s_i. Along a face
+        normal the displacement c . delta(t) is at most c+ . hi(t) + c- . lo(t): sampled at
+        _STOP_SAMPLES + 1 times over the stop, plus half a sample's worth of its largest rate
+        (sum |c_i| v_peak_i). The plain box sum_i s_i max(0, c_i) ignores that a joint that
+        moves the TCP back toward T is still moving while the others brake."""
+        a = self._stop_acc
+        dt = self.cycle_s
+        v = np.array(self._stop_speed)
+        a_out = np.maximum(np.array(self._stop_push), 0.0)
+        s_vec = np.array(self._stop_rad)
+        peak = v + 0.5 * a_out * a_out / self._stop_jerk
+        ramp = (a_out + a) / self._stop_jerk + 2.0 * dt
+        end = ramp + peak / a
+        duration = float(end.max())
+        t = (self._stop_fractions * duration)[None, :]
+        low_t = np.minimum(t, np.maximum(v / a - 0.5 * dt, 0.0)[:, None])
+        lo = np.maximum(low_t * (v[:, None] - 0.5 * a[:, None] * (low_t + dt)), 0.0)
+        braking = np.clip(t - ramp[:, None], 0.0, (peak / a)[:, None])
+        hi = np.minimum(peak[:, None] * np.minimum(t, end[:, None])
+                        - 0.5 * a[:, None] * braking * braking, s_vec[:, None])
+        c = jacobian[:3] * np.array(self._stop_sign)
+        c_plus = np.maximum(c, 0.0)
+        c_minus = np.minimum(c, 0.0)
+        slack = (np.abs(c) @ peak) * (0.5 * duration / _STOP_SAMPLES)
+        up = np.minimum((c_plus @ hi + c_minus @ lo).max(axis=1) + slack, c_plus @ s_vec)
+        down = np.minimum((-(c_minus @ hi) - c_plus @ lo).max(axis=1) + slack,
+                          -(c_minus @ s_vec))
+        return up.tolist(), down.tolist()
 
     def _sent_stop_outside_m(self) -> float:
         """`_stop_outside_m` of the last sent setpoint (its state from the sent history)."""
@@ -447,6 +521,8 @@ class SetpointValidator:
             self._stop_rad[i] = stopping_distance_rad(
                 direction * velocity, max(direction * acceleration, 0.0), axis[6], axis[7], dt)
             self._stop_sign[i] = direction
+            self._stop_speed[i] = direction * velocity
+            self._stop_push[i] = direction * acceleration
         self._history[:] = self._q1
         q = np.array(self._history)
         tcp = self.model.tcp_position(q)
