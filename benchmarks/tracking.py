@@ -52,7 +52,7 @@ CYCLE_S = 0.004
 # Aims for case (c) with the constant-jerk prediction (issue 6: "a lag of a few ms"; the paper's
 # direct method violated the +-20 mm lateral tolerance at the catch).
 LAG_AIM = Aim("<=", 5.0, "ms", absolute=True)
-Y_ERROR_AIM = Aim("<=", 20.0, "mm")
+Y_ERROR_AIM = Aim("<=", 10.0, "mm")
 
 
 class ScriptedHover:

@@ -133,6 +133,11 @@ robot:
   # the axis limits (beyond them the servo lags up to ~50 ms more, DESIGN.md §3). Measure on the station.
   max_acceleration_radps2: [10.0, 10.0, 12.5, 21.3, 21.3, 25.7]
   max_jerk_radps3: [10000.0, 10000.0, 10000.0, 10000.0, 10000.0, 10000.0] # joint jerk; the controller has none, benchmarks/tracking.py chose these [rad/s^3]
+  # Smoother planning horizon for a moving target [s]: Ruckig plans to the target state this far ahead and takes
+  # at least this long (0: re-plan time-optimally one cycle ahead, which arrives early, coasts past the target and
+  # then loops back at full acceleration). From benchmarks/tracking.py through the simulated servo (2 kg): 12 ms
+  # tracks a consistent feed-forward best (y p99 1.1 mm), 40 ms also absorbs a noisy or stale one (2-9 mm).
+  tracking_horizon_s: 0.04
   controller_cap_fraction: 0.95 # share of INC_MAX/ACC_MAX (less 1 and 2 pulses of rounding) the smoother may use, 0.1..1
   flange_from_tcp:        # gripper TCP expressed in the flange frame (TCP z along the flange x axis, TCP x = -flange z)
     xyz_m: [0.2, 0.0, 0.0]                  # TCP 0.2 m out of the flange [m]: measure on the station

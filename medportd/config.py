@@ -411,6 +411,12 @@ class RobotConfig:
         (10000.0, 10000.0, 10000.0, 10000.0, 10000.0, 10000.0),
         "joint jerk limits of the smoother (the controller has none; the tracking benchmark "
         "chose them)", unit="rad/s^3", length=6, lo=1.0, hi=1e6)
+    tracking_horizon_s: float = setting(
+        0.04, "planning horizon of the smoother for a moving target: Ruckig plans to the target "
+        "state extrapolated this far ahead and takes at least this long (medportd.motion."
+        "smoothing); 0: the time-optimal one-cycle re-plan. 0.04 from benchmarks/tracking.py "
+        "through the simulated servo: 12 ms tracks a consistent feed-forward best, 40 ms also "
+        "absorbs a noisy one", unit="s", lo=0.0, hi=0.5)
     controller_cap_fraction: float = setting(
         0.95, "fraction of the controller's INC_MAX/ACC_MAX (after one and two pulses of "
         "rounding) that the smoother may use", lo=0.1, hi=1.0)

@@ -7,6 +7,20 @@ state and takes one cycle of the plan. Giving Ruckig the target's velocity and a
 moving target instead of lagging it (DESIGN.md §7a): with a zero target velocity Ruckig plans
 to arrive *at rest* and trails the target by tens of ms whatever the prediction.
 
+A moving target is planned over a horizon (`robot.tracking_horizon_s`, H): Ruckig gets the
+target state extrapolated to H ahead (q + v h + a h^2/2, v + a h, a with h = H - one cycle, the
+plan starting at the last commanded sample) and must take at least H to get there
+(`minimum_duration`, which Ruckig honours only with time synchronization). Without that,
+Ruckig's time-optimal plan to a target one cycle ahead arrives *early* (within the cycle) and
+coasts past it at the target's velocity for the rest of the cycle, so the commanded state
+creeps ahead of the target; a position behind the arm with a forward target velocity is only
+reachable with a loop (brake, reverse, re-accelerate at full acceleration): the 50-96 rad/s^2
+bursts of the old limits, and with the servo's real limits (~10 rad/s^2) 0.1 rad excursions
+and 37 mm y error p99 (`benchmarks/tracking.py`). Over H the same deviation is a small change
+of a plan that stays ahead of the arm, and a feed-forward that is not quite consistent (noise,
+a stale acceleration) is absorbed instead of triggering a loop. A target at rest (zero velocity
+and acceleration) is reached time-optimally as before.
+
 `stop()` is one cycle of the jerk-limited stop; call it every tick until STOPPED. The stop is
 planned by the one planner of stops, `motion.brake.JerkLimitedBrake`, from the last three
 commanded setpoints (not by Ruckig: the same brake serves the validator's hold and the robot
@@ -68,7 +82,7 @@ class JointSmoother:
     Ruckig errors and `invalid_target_count` refused targets. Never raises."""
 
     def __init__(self, limits: MotionLimits, joint_lower_rad, joint_upper_rad,
-                 synchronization: str = "none"):
+                 synchronization: str = "time", horizon_s: float = 0.0):
         self.limits = limits
         self.dofs = 6
         self.otg = ruckig.Ruckig(self.dofs, limits.cycle_s)
@@ -103,6 +117,11 @@ class JointSmoother:
                               velocity.tolist(), (0.98 * velocity).tolist(),
                               acceleration_cap.tolist(), jerk2.tolist(),
                               free_velocity.tolist()))
+        # The planning horizon (module docstring); Ruckig honours minimum_duration only when it
+        # synchronizes, so with "none" the target is not extrapolated either.
+        self.horizon_s = float(horizon_s) if synchronization != "none" else 0.0
+        self._extrapolate_s = max(self.horizon_s - limits.cycle_s, 0.0)
+        self._horizon_set = False
         self.error_count = 0
         self.invalid_target_count = 0
         self.status = _SMOOTHER_STOPPED
@@ -162,14 +181,26 @@ class JointSmoother:
         # elements cost about a microsecond each). Target velocity within 98 % of the limit;
         # target acceleration within what that velocity allows, sqrt(2 j (v_max - |v|)), so
         # Ruckig can reach and hold the target state (issue #74).
+        h = self._extrapolate_s
+        moving = h > 0.0 and (any(qd) or any(qdd))
         i = 0
         for lower, upper, v_max, v_cap, a_cap, jerk2, v_free in self._axes:
+            velocity = qd[i]
+            if moving:
+                # The target state H ahead (module docstring), with an acceleration inside
+                # the limit.
+                acceleration = qdd[i]
+                if acceleration < -a_cap:
+                    acceleration = qdd[i] = -a_cap
+                elif acceleration > a_cap:
+                    acceleration = qdd[i] = a_cap
+                q[i] += h * (velocity + 0.5 * h * acceleration)
+                velocity = qd[i] = velocity + h * acceleration
             value = q[i]
             if value < lower:
                 q[i] = lower
             elif value > upper:
                 q[i] = upper
-            velocity = qd[i]
             if velocity < -v_cap:
                 velocity = qd[i] = -v_cap
             elif velocity > v_cap:
@@ -188,6 +219,9 @@ class JointSmoother:
                 qdd[i] = bound
             i += 1
         inp = self.inp
+        if moving is not self._horizon_set:
+            inp.minimum_duration = self.horizon_s if moving else None
+            self._horizon_set = moving
         inp.target_position = q
         inp.target_velocity = qd
         inp.target_acceleration = qdd

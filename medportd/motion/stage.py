@@ -56,14 +56,15 @@ class MotionStage:
     Attributes after each call: `q_setpoint` (what to write), `status`, `ik_status`,
     `smoother_status`, `validation_status`, `ik_condition`. Never raises on bad numbers."""
 
-    def __init__(self, config: Config, synchronization: str = "none"):
+    def __init__(self, config: Config, synchronization: str = "time"):
         robot = config.robot
         self.model = Hc10dtpModel(robot, config.frames.station_from_base)
         self.limits = motion_limits(robot)
         self.ik = IkSolver(self.model, robot)
         self.differential = DifferentialMap(self.ik)
         self.smoother = JointSmoother(self.limits, robot.config_lower_rad, robot.config_upper_rad,
-                                      synchronization=synchronization)
+                                      synchronization=synchronization,
+                                      horizon_s=robot.tracking_horizon_s)
         self.validator = SetpointValidator(robot, config.catch.task_space, self.model,
                                            self.limits)
         self.q_setpoint = self.validator.q_out
