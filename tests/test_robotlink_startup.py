@@ -192,7 +192,9 @@ def test_ctrl_c_prints_the_partial_report(sim):
         [sys.executable, "-m", "medportd", "robot-check", *sim.args(), "--seconds", "30",
          "--json", "--set", "devices.yrc.hello_delay_s=0.02"],
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(1.5)
+    started = proc.stderr.readline()               # the run has begun (after start-up)
+    assert "RT mode started" in started, started
+    time.sleep(0.5)
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=20)
     report = json.loads(out.strip().splitlines()[-1])

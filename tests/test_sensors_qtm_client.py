@@ -524,3 +524,14 @@ def test_a_timecode_first_in_every_7th_frame_loses_no_frame_number_or_timestamp(
         seen.append((pose.frame, pose.timestamp_us))
     assert seen == [(frame, frame * 4000) for frame in range(1, 201)]
     assert client.counters.frames == 200 and client.counters.rejected == 0
+
+
+def test_every_accepted_untracked_frame_is_counted_even_when_superseded(qtm, sender):
+    _, client = qtm()
+    target = ("127.0.0.1", client.udp_port)
+    for frame in (1, 2, 3):                         # three untracked frames, one poll
+        sender.sendto(codec.pack_data(frame * 4000, frame, [codec.pack_6d([None], residual=True)]),
+                      target)
+    pose = client.poll()
+    assert pose.frame == 3 and not pose.tracked
+    assert client.counters.frames == client.counters.nan_frames == 3

@@ -111,6 +111,10 @@ def run(args, config) -> int:
     hold = seed.pos_set_rad.copy()
     target = hold.copy()
     client.command(hold)               # answer the start-up's state at once
+    print(f"medportd robot-check: RT mode started (first sequence {client.first_state.seq}); "
+          f"holding for {args.seconds:g} s" + (f", then probing joint T by {args.probe_rad:g} rad"
+                                              if args.probe_rad else "") + "; Ctrl-C ends early",
+          file=sys.stderr, flush=True)
     missed = 0
     missed_at_s: list[float] = []
     last_sync_all = None

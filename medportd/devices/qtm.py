@@ -377,8 +377,12 @@ class QtmClient(Device):
                             self._last_timestamp_us = timestamp_us
                             self._dropped_streak = 0
                             counters.frames += 1
+                            if best is not None:
+                                self._superseded(best)
                             best = fields
                         elif self._accept(frame, timestamp_us):
+                            if best is not None:
+                                self._superseded(best)
                             best = fields
                 # poll(0) says when to stop: cheaper than a would-block exception.
                 if not self._udp_more(0):
@@ -420,6 +424,12 @@ class QtmClient(Device):
         except Exception:       # the wall: a device never raises out of poll()
             self.counters.rejected += 1
             return None
+
+    def _superseded(self, fields) -> None:
+        """An accepted frame a newer one in the same poll replaced: still counted as untracked
+        when it was (nan_frames counts every accepted frame with the body untracked)."""
+        if not _isfinite(sum(fields[8:20])):
+            self.counters.nan_frames += 1
 
     def _check_tcp(self) -> None:
         """The look at the TCP control channel: service it if anything waits."""
