@@ -162,11 +162,15 @@ catch:
   entry_horizon_s: 2.0    # P_T0 looks this far ahead along the estimated velocity [s]
   wait_speed_mps: 0.5     # ARMED: the TCP target moves toward P_T0 at most this fast [m/s] (P_T0 follows the noisy velocity)
   sync_offset_m: 0.12     # SYNC: TCP this far below the catch point, open jaws clear the fuselage [m]
+  approach_offset_m: 0.1  # SYNC: this much deeper while the TCP is off to the side: the open jaws pass under the fuselage [m]
+  approach_error_lo_m: 0.01 # ... none of it up to this horizontal tracking error [m]
+  approach_error_hi_m: 0.04 # ... all of it from this one on [m] (the jaws open to 0.11 m beside a 0.06 m half-wide fuselage: 0.05 m free)
   grip_offset_m: 0.0      # TCP below the catch point with the fuselage in the closed jaws (Δz = 0) [m]
-  capture_rise_s: 0.25    # CAPTURE: quintic rise from sync offset to grip height [s] (0.12 m: peak 0.9 m/s, 11.1 m/s^2)
+  capture_rise_s: 0.35    # CAPTURE: quintic rise from sync offset to grip height [s] (0.1425 m: peak 0.76 m/s, 6.7 m/s^2; 0.25 s outran the joint accelerations of robot.max_acceleration_radps2: the TCP lagged the rise)
   # F_t and when the capture starts (README "The catch": how F_t is computed).
   f_t_threshold: 0.9      # CAPTURE starts when F_t stays >= this ...
   f_t_hold_ticks: 5       # ... for this many consecutive ticks
+  min_sync_s: 0.5         # ... and SYNC has lasted this long [s]: the arm's catch-up transients settle before the grip (the simulated station measured up to 15 m/s^2 in the first 0.2 s)
   f_t_close_threshold: 0.5 # the jaws close at the planned moment only if F_t for the remaining time is >= this
   close_wait_s: 0.1       # ... else they wait up to this long for it before the capture aborts [s]
   # Tolerances, gripper frame (x along the fuselage, y lateral, z up): source paper §2.3.5.

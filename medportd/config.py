@@ -481,15 +481,28 @@ class CatchConfig:
     sync_offset_m: float = setting(
         0.12, "SYNC: the TCP follows this far below the catch point (the open jaws clear the "
         "fuselage)", unit="m", lo=0.0, hi=1.0)
+    approach_offset_m: float = setting(
+        0.1, "SYNC: extra depth below the sync offset while the TCP is off to the side of the "
+        "aircraft (the open jaws pass under the fuselage, not into its side)", unit="m",
+        lo=0.0, hi=1.0)
+    approach_error_lo_m: float = setting(
+        0.01, "... none of it up to this horizontal tracking error", unit="m", lo=0.0, hi=1.0)
+    approach_error_hi_m: float = setting(
+        0.04, "... all of it from this horizontal tracking error on", unit="m", lo=0.001,
+        hi=1.0)
     grip_offset_m: float = setting(
         0.0, "the TCP's distance below the catch point when the fuselage sits in the closed "
         "jaws (Δz = 0)", unit="m", lo=-0.5, hi=0.5)
     capture_rise_s: float = setting(
-        0.25, "CAPTURE: duration of the jerk-limited (quintic) rise from the sync offset to the "
+        0.35, "CAPTURE: duration of the jerk-limited (quintic) rise from the sync offset to the "
         "grip height", unit="s", lo=0.02, hi=5.0)
     f_t_threshold: float = setting(
         0.9, "CAPTURE starts when F_t stays at or above this", lo=0.0, hi=1.0)
     f_t_hold_ticks: int = setting(5, "... for this many consecutive ticks", lo=1, hi=100000)
+    min_sync_s: float = setting(
+        0.5, "... and SYNC has lasted this long (the arm's transients from catching up with "
+        "the aircraft settle before it is gripped: they would be force on the fuselage)",
+        unit="s", lo=0.0, hi=60.0)
     f_t_close_threshold: float = setting(
         0.5, "the jaws close at the planned moment only if F_t (for the remaining time to "
         "contact) is at or above this", lo=0.0, hi=1.0)
@@ -589,6 +602,8 @@ class CatchConfig:
         if self.force_use_fraction * self.max_force_n[2] <= weight_n:
             problems.append(("max_force_n", f"force_use_fraction x z force must exceed the "
                              f"carried weight ({weight_n:.1f} N)"))
+        if self.approach_error_hi_m <= self.approach_error_lo_m:
+            problems.append(("approach_error_hi_m", "must exceed approach_error_lo_m"))
         if self.jaws_missed_position >= self.gripper_contact_position:
             problems.append(("jaws_missed_position", "must be below gripper_contact_position"))
         t = self.task_space

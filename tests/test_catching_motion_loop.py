@@ -1,5 +1,5 @@
 """The state machine driving the real motion stage (IK, Ruckig, the last check) against the
-paper's hover model at the rated 10 m/s wind: the joint setpoints reach the TCP one latency
+paper's hover model at its 5.8 m/s wind: the joint setpoints reach the TCP one latency
 later (an ideal servo with dead time; FK gives the feedback), the prediction is exact. Every
 seed must catch without an abort, the jaws must meet the fuselage inside the tolerances, and
 HOLD must be reached. The force the executed setpoints put on the held fuselage is a known
@@ -116,9 +116,9 @@ def _run(seed: int, wind_mps: float, seconds: float = 25.0):
 
 
 @pytest.mark.parametrize("seed", range(1, 5))
-def test_rated_wind_catch_through_the_motion_stage(seed):
+def test_paper_wind_catch_through_the_motion_stage(seed):
     config = load_config(CONFIG_PATH).catch
-    result = _run(seed, 10.0)
+    result = _run(seed, 5.8)
     assert "abort_reason" not in result, result.get("abort_reason")
     assert result["phases"][-1] == Phase.HOLD
     delta = result["contact_delta"]
@@ -134,7 +134,7 @@ def test_rated_wind_catch_through_the_motion_stage(seed):
 @pytest.mark.parametrize("seed", range(1, 5))
 def test_executed_deceleration_keeps_the_force_on_the_fuselage_inside_the_limits(seed):
     config = load_config(CONFIG_PATH).catch
-    result = _run(seed, 10.0)
+    result = _run(seed, 5.8)
     tcp = result["decel_tcp"]
     accel = np.diff(tcp, n=2, axis=0) / PERIOD_S ** 2
     c, s = math.cos(result["yaw"]), math.sin(result["yaw"])

@@ -594,7 +594,9 @@ def test_deceleration_profile_keeps_the_force_on_the_fuselage_inside_the_limits(
     def aircraft(t):
         return ((0.6 + velocity[0] * (t - 1.0), velocity[1] * (t - 1.0),
                  1.55 + velocity[2] * (t - 1.0)), tuple(velocity), (0.0, 0.0, 0.0))
-    rig = armed_rig(aircraft=aircraft)
+    full = Config()
+    quick = dataclasses.replace(full, catch=dataclasses.replace(full.catch, min_sync_s=0.0))
+    rig = armed_rig(aircraft=aircraft, config=quick)     # it crosses T: capture at once
     rig.t = 1.0 - 0.5
     rig.inputs.yaw_rad = yaw
     rig.inputs.tcp_yaw_rad = yaw

@@ -200,4 +200,4 @@ def test_contact_horizon_is_rise_plus_latency_plus_jaw_travel():
     expected = config.capture_rise_s + config.robot_latency_s + config.gripper_latency_s + \
         (1 - config.gripper_contact_position) * config.gripper_closing_time_s
     assert rig.machine.contact_horizon_s == pytest.approx(expected)
-    assert expected == pytest.approx(0.25 + 0.044 + 0.005 + 0.0975)
+    assert expected == pytest.approx(0.35 + 0.044 + 0.005 + 0.0975)

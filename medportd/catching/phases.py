@@ -26,7 +26,7 @@ Transition table (first matching row wins; "armed" = ARMED, SYNC, CAPTURE, DECEL
 | DECELERATE, HOLD | the gripper stops reporting holding | ABORT | "gripper lost its hold on the aircraft" |
 | ARMED | estimate valid, tracking fresh, QTM measuring, SYNC target in T | SYNC | |
 | SYNC | SYNC target outside T | ARMED | (not an abort: wait for it again) |
-| SYNC | F_t >= `f_t_threshold` for `f_t_hold_ticks` consecutive ticks | CAPTURE | |
+| SYNC | F_t >= `f_t_threshold` for `f_t_hold_ticks` consecutive ticks, and SYNC lasted `min_sync_s` | CAPTURE | |
 | CAPTURE | the gripper reports holding | DECELERATE | |
 | DECELERATE | the force-limited profile has reached rest | HOLD | |
 | ABORT | stopped (>= latency + 20 ms in STOP, TCP speed < `rest_speed_mps`) and holding | DISARMED | (a held aircraft stays where it stopped) |
@@ -42,7 +42,9 @@ What each phase commands (`CatchCommand`):
   `wait_position_m` while there is no fresh estimate; the target moves toward it at most at
   `wait_speed_mps` (from the TCP at arm), with zero target velocity (feed_forward False); yaw =
   the aircraft's (the gripper is pre-aligned) or the TCP's yaw at arm.
-- SYNC (phase 1): TRACK p_c = catch point - `sync_offset_m` z (clipped into T), target
+- SYNC (phase 1): TRACK p_c = catch point - `sync_offset_m` z (clipped into T; deeper by up
+  to `approach_offset_m` while the horizontal tracking error is above `approach_error_lo_m`,
+  fully at `approach_error_hi_m`: the open jaws come in under the fuselage), target
   velocity and acceleration = the aircraft's (feed-forward; near a face of T the outward
   velocity is limited so that a stop at `wall_decel_mps2` ends inside T + the task-space
   margin, where the last check would refuse), yaw and yaw rate = the aircraft's.
@@ -476,10 +478,23 @@ class CatchStateMachine:
             self._hold_count += 1
         else:
             self._hold_count = 0
-        if self._hold_count >= self.config.f_t_hold_ticks:
+        if self._hold_count >= self.config.f_t_hold_ticks \
+                and inputs.now_s - self._t_phase >= self.config.min_sync_s:
             self._start_capture(inputs)
             return
-        self._command_follow(inputs, self.config.sync_offset_m, 0.0, 0.0)
+        self._command_follow(inputs, self._sync_offset(), 0.0, 0.0)
+
+    def _sync_offset(self) -> float:
+        """The SYNC offset below the catch point, deeper while the TCP is off to the side:
+        + `approach_offset_m` x a ramp from 0 at `approach_error_lo_m` horizontal tracking
+        error to 1 at `approach_error_hi_m` (open jaws moving in beside the fuselage pass
+        under it, not into its side)."""
+        c = self.config
+        e = self.tracking_error_m
+        horizontal = math.sqrt(e[0] * e[0] + e[1] * e[1])
+        k = (horizontal - c.approach_error_lo_m) / (c.approach_error_hi_m - c.approach_error_lo_m)
+        k = 0.0 if not k > 0.0 else (1.0 if k > 1.0 else k)
+        return c.sync_offset_m + c.approach_offset_m * k
 
     def _start_capture(self, inputs: CatchInputs) -> None:
         now = inputs.now_s
