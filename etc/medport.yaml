@@ -182,6 +182,7 @@ catch:
   tolerance_yaw_rad: [-0.17453292519943295, 0.17453292519943295]   # Δyaw ±10 deg [rad]
   wall_decel_mps2: 5.0    # SYNC/CAPTURE: near a face of T the outward target velocity allows a stop at this deceleration inside T + margin [m/s^2] (the last check refuses beyond)
   capture_clearance_m: 0.02 # F_t's room check before CAPTURE wants the capture's targets this far inside the box whose leaving aborts it [m] (prediction error over the rise)
+  max_contact_speed_mps: [0.3, 0.15, 0.2] # F_t 0 while the TCP velocity error exceeds this along gripper x, y, z [m/s]: the jaws meet the fuselage at that speed (m v / 0.05 s of foam ~ 0.8 max_force_n; assumed)
   tracking_sigma_m: 0.003 # F_t: 1 sigma per axis of the TCP following error at contact beyond today's tracking error [m] (assumed)
   max_tracking_gap_s: 0.308 # abort after this long without a fused QTM position [s] (source paper: ~308 ms to the 20 mm y tolerance)
   # Deceleration of the held aircraft (phase 3). The paper gives no force figures ("determined by

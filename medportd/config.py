@@ -535,6 +535,11 @@ class CatchConfig:
         0.02, "F_t's room check before CAPTURE wants the capture's targets this far inside the "
         "box whose leaving aborts it (the prediction over the rise is not exact)", unit="m",
         lo=0.0, hi=0.5)
+    max_contact_speed_mps: tuple[float, float, float] = setting(
+        (0.3, 0.15, 0.2), "F_t is 0 while the TCP's velocity error (against the target "
+        "commanded one latency ago) exceeds this along gripper x, y, z: the jaws would meet the "
+        "fuselage at that speed (with ~50 ms of foam: about max_force_n x 0.8)", unit="m/s",
+        length=3, lo=0.001, hi=10.0)
     tracking_sigma_m: float = setting(
         0.003, "F_t: 1 sigma per axis of the TCP's following error at contact beyond the "
         "current tracking error (servo noise, unmodelled lag)", unit="m", lo=0.0, hi=1.0)

@@ -247,6 +247,25 @@ def test_capture_waits_until_the_tcp_has_caught_up_with_the_aircraft():
     assert len(rig.phases) - 1 - first_sync >= rig.delay + config.f_t_hold_ticks
 
 
+def test_no_capture_while_the_tcp_velocity_does_not_match_the_aircraft():
+    """The jaws would meet the fuselage at the TCP's velocity error: above
+    catch.max_contact_speed_mps on any gripper axis F_t is 0."""
+    limit = Config().catch.max_contact_speed_mps
+    rig = armed_rig(aircraft=hover(amplitude=(0.0, 0.0, 0.0)))
+    rig.inputs.catch_position_cov[:] = np.eye(3) * 0.05 ** 2   # stay in SYNC meanwhile
+    rig.run_until(Phase.SYNC)
+    rig.run(30)
+    rig.inputs.catch_position_cov[:] = np.eye(3) * 0.002 ** 2
+    machine, inputs = rig.machine, rig.inputs
+    for vy, expect_zero in ((limit[1] * 0.9, False), (limit[1] * 1.1, True)):
+        inputs.now_s = rig.t
+        inputs.tcp_velocity_mps[:] = (0.0, vy, 0.0)
+        machine.step(inputs)
+        assert (machine.f_t == 0.0) == expect_zero, (vy, machine.f_t)
+        assert machine.contact_speed_ok == (not expect_zero)
+        rig.t += PERIOD_S
+
+
 def test_no_capture_without_room_to_decelerate():
     """Near T's y face and moving toward it at 0.5 m/s: the stop would end outside T, so F_t is
     0 however well the TCP tracks, and the capture never starts."""

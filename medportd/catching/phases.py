@@ -252,7 +252,10 @@ class CatchStateMachine:
         # Ring of the commanded targets (x, y, z, yaw), one per tick, for the tracking error.
         self._delay_ticks = max(0, round(c.robot_latency_s / self.period_s))
         self._ring_size = self._delay_ticks + 1
-        self._ring = [[0.0, 0.0, 0.0, 0.0] for _ in range(self._ring_size)]
+        self._ring = [[0.0] * 7 for _ in range(self._ring_size)]   # x y z yaw vx vy vz
+        self.velocity_error_mps = [0.0, 0.0, 0.0]
+        self.contact_speed_ok = False
+        self._contact_speed = c.max_contact_speed_mps
         self._ring_index = 0
         self._follow_ticks = 0       # consecutive ticks whose command followed the aircraft
         self._point = [0.0, 0.0, 0.0]
@@ -709,6 +712,7 @@ class CatchStateMachine:
             ref = self._ring[(self._ring_index - self._delay_ticks) % self._ring_size]
             err[0], err[1], err[2] = tx - ref[0], ty - ref[1], tz - ref[2]
             self.yaw_error_rad = wrap_pi(tyaw - ref[3])
+            ref_vx, ref_vy, ref_vz = ref[4], ref[5], ref[6]
         else:
             # The catch point now (the input is one latency ahead), less the sync offset.
             lat = self.latency_s
@@ -717,6 +721,10 @@ class CatchStateMachine:
             err[1] = ty - (py - vy * lat + ay * half)
             err[2] = tz - (pz - vz * lat + az * half - c.sync_offset_m)
             self.yaw_error_rad = wrap_pi(tyaw - (yaw - float(inputs.yaw_rate_radps) * lat))
+            ref_vx, ref_vy, ref_vz = vx - ax * lat, vy - ay * lat, vz - az * lat
+        tv = inputs.tcp_velocity_mps
+        ev = self.velocity_error_mps
+        ev[0], ev[1], ev[2] = tv.item(0) - ref_vx, tv.item(1) - ref_vy, tv.item(2) - ref_vz
         if not (inputs.estimate_valid and inputs.qtm_measuring
                 and inputs.tracking_age_s <= c.max_tracking_gap_s):
             self.success.reset()
@@ -749,18 +757,26 @@ class CatchStateMachine:
             and self.task_space.room_to_decelerate(
                 self._room_stop, cx + err[0], cy + err[1], cz - self.grip_aim_offset_m + err[2],
                 vx + ax * dt, vy + ay * dt, vz + az * dt, ax, ay, az, gripper_yaw, grow)
+        # The jaws meet the fuselage at the TCP's velocity error: an impact on the foam.
+        cg, sg = math.cos(gripper_yaw), math.sin(gripper_yaw)
+        limit = self._contact_speed
+        speed_ok = (abs(cg * ev[0] + sg * ev[1]) <= limit[0]
+                    and abs(-sg * ev[0] + cg * ev[1]) <= limit[1] and abs(ev[2]) <= limit[2])
+        self.contact_speed_ok = speed_ok
         self.f_t = self.success.evaluate(
             err[0], err[1], err[2], inputs.catch_position_cov, dt, inputs.catch_velocity_cov,
             gripper_yaw, float(inputs.roll_rad), float(inputs.pitch_rad), -self.yaw_error_rad,
-            inputs.attitude_sigma_rad, room)
+            inputs.attitude_sigma_rad, room and speed_ok)
 
     def _finish(self, inputs: CatchInputs) -> CatchCommand:
         """Record this tick's commanded target in the ring (for the tracking error)."""
         cmd = self.command
         slot = self._ring[self._ring_index]
         tp = cmd.target_position_m
+        tv = cmd.target_velocity_mps
         slot[0], slot[1], slot[2], slot[3] = tp.item(0), tp.item(1), tp.item(2), \
             cmd.target_yaw_rad
+        slot[4], slot[5], slot[6] = tv.item(0), tv.item(1), tv.item(2)
         self._ring_index = (self._ring_index + 1) % self._ring_size
         phase = self.phase
         if phase == _SYNC or phase == _CAPTURE:

@@ -43,9 +43,14 @@ How it is computed (`SuccessModel.evaluate`; the state machine supplies the inpu
    `room_to_decelerate`; before CAPTURE with `catch.capture_clearance_m` to spare: the
    prediction over the rise is not exact), else 0.
 
-F_t = P_position x P_attitude x room. It is 0 without a valid estimate, while QTM is not
-measuring, or when tracking is older than `catch.max_tracking_gap_s` (no statement possible,
-source paper §3).
+7. (in phases.py) Contact speed: 1 if the TCP's velocity error (feedback minus the target
+   velocity commanded one latency ago), in the gripper frame, is within
+   `catch.max_contact_speed_mps` on every axis (the jaws meet the fuselage at that speed),
+   else 0; it enters through `room_ok`.
+
+F_t = P_position x P_attitude x room x contact speed. It is 0 without a valid estimate, while
+QTM is not measuring, or when tracking is older than `catch.max_tracking_gap_s` (no statement
+possible, source paper §3).
 
 Cost (benchmarks/catch_step.py, README): the product case ~1.5 us, the conditioned case
 ~10 us.
