@@ -26,7 +26,7 @@ Transition table (first matching row wins; "armed" = ARMED, SYNC, CAPTURE, DECEL
 | DECELERATE, HOLD | the gripper stops reporting holding | ABORT | "gripper lost its hold on the aircraft" |
 | ARMED | estimate valid, tracking fresh, QTM measuring, SYNC target in T | SYNC | |
 | SYNC | SYNC target outside T | ARMED | (not an abort: wait for it again) |
-| SYNC | F_t >= `f_t_threshold` for `f_t_hold_ticks` consecutive ticks | CAPTURE | |
+| SYNC | F_t >= `f_t_threshold` for `f_t_hold_ticks` consecutive ticks, and SYNC lasted `min_sync_s` | CAPTURE | |
 | CAPTURE | the gripper reports holding | DECELERATE | |
 | DECELERATE | the force-limited profile has reached rest | HOLD | |
 | ABORT | stopped (>= latency + 20 ms in STOP, TCP speed < `rest_speed_mps`) and holding | DISARMED | (a held aircraft stays where it stopped) |
@@ -42,7 +42,9 @@ What each phase commands (`CatchCommand`):
   `wait_position_m` while there is no fresh estimate; the target moves toward it at most at
   `wait_speed_mps` (from the TCP at arm), with zero target velocity (feed_forward False); yaw =
   the aircraft's (the gripper is pre-aligned) or the TCP's yaw at arm.
-- SYNC (phase 1): TRACK p_c = catch point - `sync_offset_m` z (clipped into T), target
+- SYNC (phase 1): TRACK p_c = catch point - `sync_offset_m` z (clipped into T; deeper by up
+  to `approach_offset_m` while the horizontal tracking error is above `approach_error_lo_m`,
+  fully at `approach_error_hi_m`: the open jaws come in under the fuselage), target
   velocity and acceleration = the aircraft's (feed-forward; near a face of T the outward
   velocity is limited so that a stop at `wall_decel_mps2` ends inside T + the task-space
   margin, where the last check would refuse), yaw and yaw rate = the aircraft's.
@@ -250,7 +252,10 @@ class CatchStateMachine:
         # Ring of the commanded targets (x, y, z, yaw), one per tick, for the tracking error.
         self._delay_ticks = max(0, round(c.robot_latency_s / self.period_s))
         self._ring_size = self._delay_ticks + 1
-        self._ring = [[0.0, 0.0, 0.0, 0.0] for _ in range(self._ring_size)]
+        self._ring = [[0.0] * 7 for _ in range(self._ring_size)]   # x y z yaw vx vy vz
+        self.velocity_error_mps = [0.0, 0.0, 0.0]
+        self.contact_speed_ok = False
+        self._contact_speed = c.max_contact_speed_mps
         self._ring_index = 0
         self._follow_ticks = 0       # consecutive ticks whose command followed the aircraft
         self._point = [0.0, 0.0, 0.0]
@@ -476,10 +481,23 @@ class CatchStateMachine:
             self._hold_count += 1
         else:
             self._hold_count = 0
-        if self._hold_count >= self.config.f_t_hold_ticks:
+        if self._hold_count >= self.config.f_t_hold_ticks \
+                and inputs.now_s - self._t_phase >= self.config.min_sync_s:
             self._start_capture(inputs)
             return
-        self._command_follow(inputs, self.config.sync_offset_m, 0.0, 0.0)
+        self._command_follow(inputs, self._sync_offset(), 0.0, 0.0)
+
+    def _sync_offset(self) -> float:
+        """The SYNC offset below the catch point, deeper while the TCP is off to the side:
+        + `approach_offset_m` x a ramp from 0 at `approach_error_lo_m` horizontal tracking
+        error to 1 at `approach_error_hi_m` (open jaws moving in beside the fuselage pass
+        under it, not into its side)."""
+        c = self.config
+        e = self.tracking_error_m
+        horizontal = math.sqrt(e[0] * e[0] + e[1] * e[1])
+        k = (horizontal - c.approach_error_lo_m) / (c.approach_error_hi_m - c.approach_error_lo_m)
+        k = 0.0 if not k > 0.0 else (1.0 if k > 1.0 else k)
+        return c.sync_offset_m + c.approach_offset_m * k
 
     def _start_capture(self, inputs: CatchInputs) -> None:
         now = inputs.now_s
@@ -694,6 +712,7 @@ class CatchStateMachine:
             ref = self._ring[(self._ring_index - self._delay_ticks) % self._ring_size]
             err[0], err[1], err[2] = tx - ref[0], ty - ref[1], tz - ref[2]
             self.yaw_error_rad = wrap_pi(tyaw - ref[3])
+            ref_vx, ref_vy, ref_vz = ref[4], ref[5], ref[6]
         else:
             # The catch point now (the input is one latency ahead), less the sync offset.
             lat = self.latency_s
@@ -702,6 +721,10 @@ class CatchStateMachine:
             err[1] = ty - (py - vy * lat + ay * half)
             err[2] = tz - (pz - vz * lat + az * half - c.sync_offset_m)
             self.yaw_error_rad = wrap_pi(tyaw - (yaw - float(inputs.yaw_rate_radps) * lat))
+            ref_vx, ref_vy, ref_vz = vx - ax * lat, vy - ay * lat, vz - az * lat
+        tv = inputs.tcp_velocity_mps
+        ev = self.velocity_error_mps
+        ev[0], ev[1], ev[2] = tv.item(0) - ref_vx, tv.item(1) - ref_vy, tv.item(2) - ref_vz
         if not (inputs.estimate_valid and inputs.qtm_measuring
                 and inputs.tracking_age_s <= c.max_tracking_gap_s):
             self.success.reset()
@@ -734,18 +757,26 @@ class CatchStateMachine:
             and self.task_space.room_to_decelerate(
                 self._room_stop, cx + err[0], cy + err[1], cz - self.grip_aim_offset_m + err[2],
                 vx + ax * dt, vy + ay * dt, vz + az * dt, ax, ay, az, gripper_yaw, grow)
+        # The jaws meet the fuselage at the TCP's velocity error: an impact on the foam.
+        cg, sg = math.cos(gripper_yaw), math.sin(gripper_yaw)
+        limit = self._contact_speed
+        speed_ok = (abs(cg * ev[0] + sg * ev[1]) <= limit[0]
+                    and abs(-sg * ev[0] + cg * ev[1]) <= limit[1] and abs(ev[2]) <= limit[2])
+        self.contact_speed_ok = speed_ok
         self.f_t = self.success.evaluate(
             err[0], err[1], err[2], inputs.catch_position_cov, dt, inputs.catch_velocity_cov,
             gripper_yaw, float(inputs.roll_rad), float(inputs.pitch_rad), -self.yaw_error_rad,
-            inputs.attitude_sigma_rad, room)
+            inputs.attitude_sigma_rad, room and speed_ok)
 
     def _finish(self, inputs: CatchInputs) -> CatchCommand:
         """Record this tick's commanded target in the ring (for the tracking error)."""
         cmd = self.command
         slot = self._ring[self._ring_index]
         tp = cmd.target_position_m
+        tv = cmd.target_velocity_mps
         slot[0], slot[1], slot[2], slot[3] = tp.item(0), tp.item(1), tp.item(2), \
             cmd.target_yaw_rad
+        slot[4], slot[5], slot[6] = tv.item(0), tv.item(1), tv.item(2)
         self._ring_index = (self._ring_index + 1) % self._ring_size
         phase = self.phase
         if phase == _SYNC or phase == _CAPTURE:
