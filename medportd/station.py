@@ -20,8 +20,9 @@ write   answer the robot's state packet (every state gets exactly one command: t
         control replies, the flight dump chunk and the systemd watchdog.
 
 After the tick (`after_tick`, called by the loop outside the three timed phases but inside the
-period): `maintain()` of every device (reconnection work; see `_device_adapters`), the device
-descriptor set for the next wait, and the operator log. Log lines (arm, abort with its reason,
+period): `maintain()` of every device (reconnection work, each client's docstring says how),
+ROBOT_STATUS, QTM's effective frame rate, the device descriptor set for the next wait, and the
+operator log. Log lines (arm, abort with its reason,
 phase changes, device health changes, flight dumps written) are never written inside a phase:
 the tick puts a bounded event (kind, time, text: preexisting strings only) into a preallocated
 ring, and `after_tick` formats and logs what is queued -- on the rare ticks that have events.
@@ -187,7 +188,8 @@ class Station:
     `config`: a medportd Config; `clock`: the loop's clock (`now_ns()`), shared with the device
     clients; `recorder`: the tick ring; `notifier`: sd_notify (None: none); `devices_enabled`:
     False runs the bare loop (host qualification, `--no-devices`); `realtime`: reported in
-    status; `method`: "predictive" or "direct"."""
+    status; `method`: "predictive" or "direct"; `devices`: name -> Device to use instead of
+    the clients built from config.devices (tests, other backends)."""
 
     def __init__(self, config, clock, recorder, notifier=None, *, devices_enabled: bool = True,
                  realtime: bool = False, method: str = "predictive", devices: dict | None = None):
@@ -256,7 +258,6 @@ class Station:
         self.tracking_error_m = np.full(3, _NAN)
         self.tracking_error_mm = _NAN
         self._phase = self.catch.phase
-        self._last_fault = None
         self.respond_ns = -1
         # the event ring (single producer: the tick; single consumer: after_tick)
         self._ev_kind = [0] * EVENT_RING

@@ -16,7 +16,6 @@ from medportd.config import load_config
 from medportd.devices.base import DeviceHealth
 from medportd.devices.yrc_codec import RobotStatus
 from medportd.estimation.catch_point import CatchPointPredictor
-from medportd.estimation.filter import Prediction
 from medportd.sim.aircraft import HoverAircraft
 from medportd.sim.rig import StationRig
 from medportd.sim.truth import StillAircraft
@@ -381,9 +380,10 @@ def _collections() -> int:
 def test_steady_state_whole_wired_tick_is_collection_free_and_does_not_grow(rig):
     """The tick with every device, the filter, the catch state machine and the motion stage,
     ARMED and tracking, GC enabled after a freeze: no collection over 2,000 ticks, and no
-    memory growth over 200 traced ticks (a leak of one list per tick is 11 KB; what
-    stays is the last value of a few attributes, allocated before the tracing started). The simulators run in this process too (their
-    allocations are left out of the growth figure; their histories are bounded)."""
+    memory growth over 200 traced ticks (a leak of one list per tick is 11 KB; what stays is
+    the last value of a few attributes, allocated before the tracing started). The simulators
+    run in this process too (their allocations are left out of the growth figure; their
+    histories are bounded)."""
     r, station = rig(NO_CAPTURE)
     _armed_and_tracking(r, station)
     loop = r.loop
