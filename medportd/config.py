@@ -241,8 +241,10 @@ class YrcConfig:
         0.002, "feedback-follows-command check: allowed |pos_set - pos_fb| at rest", unit="rad",
         lo=1e-5, hi=1.0)
     follow_lag_s: float = setting(
-        0.1, "feedback-follows-command check: allowed lag of pos_fb behind pos_set (adds "
-        "lag * recent speed to the tolerance)", unit="s", lo=0.0, hi=2.0)
+        0.25, "feedback-follows-command check: allowed lag of pos_fb behind pos_set (adds "
+        "lag * recent speed to the tolerance); at least the servo's dead time plus what its "
+        "acceleration limit adds in a fast move (~40 ms + v / (2 a): up to ~0.18 s with the "
+        "caught aircraft)", unit="s", lo=0.0, hi=2.0)
     follow_fault_s: float = setting(
         0.1, "feedback not following for this long: health FEEDBACK_NOT_FOLLOWING (DEMO_MODE)",
         unit="s", lo=0.004, hi=5.0)
@@ -321,6 +323,13 @@ class FilterConfig:
     offset_psd: float = setting(
         1e-5, "process noise: random walk of the acceleration offsets (gravity, QTM tilt, bias)",
         unit="(m/s^2)^2/Hz", lo=0.0, hi=10.0)
+    accel_bias_window_s: float = setting(
+        20.0, "time constant of the window over which the IMU's body-frame specific-force bias "
+        "is fitted from the offsets and the attitude; 0 disables (the paper's world-frame "
+        "offsets only)", unit="s", lo=0.0, hi=1e5)
+    accel_bias_min_excursion_rad: float = setting(
+        0.03, "RMS attitude excursion over the window below which a bias direction is left to "
+        "the world-frame offsets (regularisation of the fit)", unit="rad", lo=0.0, hi=1.0)
     gravity_mps2: float = setting(9.80665, "initial z acceleration offset (gravity)",
                                   unit="m/s^2", lo=9.7, hi=9.9)
     initial_velocity_sigma_mps: float = setting(1.5, "1 sigma of the velocity at initialisation",
@@ -519,8 +528,8 @@ class CatchConfig:
         "a stop at this deceleration ends inside T + task_space.margin_m", unit="m/s^2",
         lo=0.1, hi=100.0)
     capture_clearance_m: float = setting(
-        0.02, "F_t's room check wants the capture's targets this far inside the box whose "
-        "leaving aborts the capture (the prediction over the rise is not exact)", unit="m",
+        0.02, "F_t's room check before CAPTURE wants the capture's targets this far inside the "
+        "box whose leaving aborts it (the prediction over the rise is not exact)", unit="m",
         lo=0.0, hi=0.5)
     tracking_sigma_m: float = setting(
         0.003, "F_t: 1 sigma per axis of the TCP's following error at contact beyond the "
