@@ -70,7 +70,7 @@ class Timed:
 
 
 def run(config, ticks: int, paced: bool, method: str, warmup: int = 1500) -> dict:
-    with StationRig(config, HoverAircraft.from_config(config)) as rig:
+    with StationRig(config, HoverAircraft.from_config(config), settle_pty=True) as rig:
         station = rig.station(method=method)
         station.open_devices()
         loop = rig.loop

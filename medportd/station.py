@@ -76,6 +76,7 @@ log = logging.getLogger("medportd")
 
 METHODS = ("predictive", "direct")
 EVENT_RING = 64
+DEVICE_LOG_INTERVAL_NS = 1_000_000_000
 
 
 class State(enum.IntEnum):
@@ -266,6 +267,8 @@ class Station:
         self._ev_head = 0                # next slot to write
         self._ev_tail = 0                # next slot to log
         self.events_dropped = 0
+        self._device_logged_ns: dict[str, int] = {}
+        self._device_unlogged: dict[str, int] = {}
         self.not_ready_reason: str | None = "starting"
 
     # ---- devices ----------------------------------------------------------------------------
@@ -632,6 +635,8 @@ class Station:
         self._refresh_wake_fds()
         if self._ev_head != self._ev_tail:
             self._log_events()
+        if self._device_unlogged:
+            self._log_settled_devices(now)
 
     def on_fault(self, loop, exc: BaseException) -> None:
         self.abort("fault: " + type(exc).__name__)
@@ -670,14 +675,35 @@ class Station:
             elif kind == Event.DUMP:
                 log.info("flight dump written: %s", text)
             elif kind == Event.DEVICE:
+                # A link that flaps (a stall, recovered within ticks) logs at most once per
+                # DEVICE_LOG_INTERVAL_NS, saying how many changes it left out.
+                t_ns = self._ev_ns[i]
+                if t_ns - self._device_logged_ns.get(text, -DEVICE_LOG_INTERVAL_NS) < \
+                        DEVICE_LOG_INTERVAL_NS:
+                    self._device_unlogged[text] = self._device_unlogged.get(text, 0) + 1
+                    continue
+                self._device_logged_ns[text] = t_ns
+                skipped = self._device_unlogged.pop(text, 0)
                 device = self.devices[text]
-                log.info("device %s: %s (%s)", text, self._health[text].name,
-                         device.health_detail())
+                log.info("device %s: %s (%s)%s", text, self._health[text].name,
+                         device.health_detail(),
+                         f" [{skipped} earlier changes within 1 s not logged]" if skipped
+                         else "")
             elif kind == Event.FAULT:
                 log.error("tick fault: %s", text)
         if self.events_dropped:
             log.warning("%d operator log events dropped (ring full)", self.events_dropped)
             self.events_dropped = 0
+
+    def _log_settled_devices(self, now_ns: int) -> None:
+        """A device whose last changes were left out of the log: its state now, once the
+        interval has passed (so the log never ends on a state the device has left)."""
+        for name in list(self._device_unlogged):
+            if now_ns - self._device_logged_ns.get(name, 0) >= DEVICE_LOG_INTERVAL_NS:
+                skipped = self._device_unlogged.pop(name)
+                self._device_logged_ns[name] = now_ns
+                log.info("device %s: %s (%s) [%d changes within 1 s not logged]", name,
+                         self._health[name].name, self.devices[name].health_detail(), skipped)
 
     def _phase_changed(self, phase, now_ns: int) -> None:
         self._phase = phase

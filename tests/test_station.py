@@ -485,3 +485,21 @@ def test_the_latency_report_has_sensor_ages_and_state_to_command_time(rig):
     assert (records["robot_fresh"][100:] == 1).all()
     assert np.isfinite(records["q_setpoint_rad"][100:]).all()
     assert np.isfinite(records["tcp_position_m"][100:]).all()
+
+
+def test_a_flapping_device_is_logged_at_most_once_a_second_and_its_final_state_is(rig, caplog):
+    r, station = rig("devices.imu.reopen_interval_s=0.05")
+    r.loop.run(max_ticks=300)
+    caplog.set_level(logging.INFO, logger="medportd")
+    for _ in range(3):                          # three losses within ~1 s
+        r.imu.unplug()
+        assert _run_until(r.loop, lambda: station.devices["imu"].health() != DeviceHealth.OK,
+                          30)
+        r.imu.replug()
+        assert _run_until(r.loop, lambda: station.devices["imu"].health() == DeviceHealth.OK,
+                          60)
+    r.loop.run(max_ticks=300)                   # > 1 s later
+    lines = [rec.getMessage() for rec in caplog.records if rec.getMessage().startswith(
+        "device imu")]
+    assert 2 <= len(lines) <= 4, lines
+    assert lines[-1].startswith("device imu: OK") and "not logged" in lines[-1], lines

@@ -8,10 +8,10 @@ loopback sockets and ptys: the bench for tests and benchmarks of the wired tick.
 
 `rig.clock` is a `VirtualClock` whose `on_advance` steps every simulator to the new instant
 (QTM captures and datagrams, IMU frames, gripper feedback, one controller cycle per 4 ms), so
-the tick reads exactly what the world produced by then (the IMU modem's bytes are waited for,
-bounded, until they reached the reader's side of the pty: the tty layer hands them over
-asynchronously, and a read racing that hand-over would time the kernel, not the station). The
-loop runs with no device slack:
+the tick reads what the world produced by then. With `settle_pty` (the benchmark) the IMU
+modem's bytes are waited for, bounded, until they reached the reader's side of the pty: the tty
+layer hands them over asynchronously, and a read racing that hand-over times the kernel, not
+the station (without it a frame may be read one tick later). The loop runs with no device slack:
 each state packet is answered at the next deadline, one per period, deterministic in time
 (the gripper's pty is the one asynchronous hand-over; see `sim/gripper.py`).
 
@@ -44,7 +44,8 @@ START_NS = 1_000_000_000          # a virtual clock at 0 would read as "no sampl
 
 
 class StationRig:
-    def __init__(self, config, truth, *, seed: int = 1, workdir: str | None = None):
+    def __init__(self, config, truth, *, seed: int = 1, workdir: str | None = None,
+                 settle_pty: bool = False):
         self.base_config = config
         self.truth = truth
         self.seed = seed
@@ -55,6 +56,7 @@ class StationRig:
         self.loop = None
         self.recorder = None
         self.station_handler = None
+        self.settle_pty = settle_pty
         self._waiting = array.array("i", [0])
 
     # ---- lifecycle --------------------------------------------------------------------------
@@ -134,19 +136,21 @@ class StationRig:
     def _step_to(self, t_ns: int) -> None:
         t_s = (t_ns - START_NS) * 1e-9
         self.qtm.step_to(t_s)
+        written = self.imu.counters.bytes_written
         self.imu.step_to(t_s)
-        self._wait_imu_pty()
+        if self.settle_pty:
+            self._wait_imu_pty(self.imu.counters.bytes_written - written)
         self.gripper.step_to(t_s)
         self.robot.step_to(t_s)
 
 
-    def _wait_imu_pty(self) -> None:
+    def _wait_imu_pty(self, outstanding: int) -> None:
+        """Until the `outstanding` bytes just written are readable on the reader's side."""
         station = self.station_handler
         reader = station.devices.get("imu") if station is not None else None
         if reader is None:
             return
         fd = reader.fileno()
-        outstanding = self.imu.counters.bytes_written - reader.counters.bytes
         for _ in range(100):                  # at most ~20 ms
             if fd < 0 or outstanding <= 0:
                 return
