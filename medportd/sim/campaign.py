@@ -188,7 +188,8 @@ def details(records: Mapping[int, dict]) -> dict:
 
 class ProgressBar:
     """Runs done, by outcome, on a stream (stderr). On a terminal one line redrawn in place (at
-    most 10 times a second, and at the end); elsewhere (a log, a pipe) one line per 10 %."""
+    most 10 times a second, and at the end); elsewhere (a log, a pipe) one line per 10 % and
+    at least one a minute."""
 
     def __init__(self, total: int, stream: TextIO | None = None, width: int = 30):
         self.total = total
@@ -198,7 +199,7 @@ class ProgressBar:
         self.done = 0
         self.counts: Counter = Counter()
         self._started = time.monotonic()
-        self._drawn = -math.inf
+        self._drawn = self._started if not self.tty else -math.inf
         self._next_tenth = 1
 
     def update(self, seed: int, record: dict) -> None:
@@ -210,9 +211,10 @@ class ProgressBar:
                 self._drawn = now
                 self.stream.write("\r" + self._line(now))
                 self.stream.flush()
-        elif self.done * 10 >= self._next_tenth * self.total:
+        elif self.done * 10 >= self._next_tenth * self.total or now - self._drawn >= 60.0:
             while self.done * 10 >= self._next_tenth * self.total:
                 self._next_tenth += 1
+            self._drawn = now
             self.stream.write(self._line(now) + "\n")
             self.stream.flush()
 
