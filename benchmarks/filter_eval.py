@@ -13,7 +13,9 @@ Prints one table with:
 - outliers: 1 % of QTM frames replaced by 5-50 cm outliers: position error p99 against the clean
   run (aim: within 1.2x), outliers injected and rejected;
 - IMU bias (0.05 m/s^2, 0.002 rad/s on every axis) and QTM's z tilted 1 degree against gravity:
-  the offsets' convergence and the gap experiment (a) again.
+  the offsets' convergence (the whole offset of the rotated specific force: gravity in QTM's
+  frame plus the body bias rotated with the attitude), the body bias the filter fitted, and the
+  gap experiment (a) again.
 
 Samples come from `medportd.sim.aircraft.HoverAircraft` through `ideal_sensor_log` (noise
 drawn in numpy, no device bytes), 250 Hz for both sources.
@@ -222,7 +224,7 @@ def evaluate(seed: int, duration: float) -> tuple[list[Row], dict]:
     tilt = math.radians(1.0)
     log_b = flight_log(seed, duration, accel_bias_mps2=(0.05, 0.05, 0.05),
                        gyro_bias_radps=(0.002, 0.002, 0.002), qtm_tilt_rad=tilt)
-    est_b, offset_b, _ = run_filter(log_b)
+    est_b, offset_b, filt_b = run_filter(log_b)
     # expected offset: gravity seen in the tilted QTM frame plus the body bias rotated into it
     g_qtm = np.array([-math.sin(tilt), 0.0, math.cos(tilt)]) * 9.80665
     bias_world = np.einsum("mij,j->mi", log_b["truth"]["rotation"], np.full(3, 0.05))
@@ -243,6 +245,9 @@ def evaluate(seed: int, duration: float) -> tuple[list[Row], dict]:
                     f"{figure_text(median20, 4, offset_aim)} / "
                     f"{figure_text(p95_20, 4, offset_aim)}",
                     offset_aim, (median20, p95_20)))
+    bias_fit = filt_b.accel_bias.bias_body_mps2
+    rows.append(Row("bias+tilt: body bias fitted at end x/y [m/s^2] (true 0.05)",
+                    f"{bias_fit[0]:.3f} / {bias_fit[1]:.3f}"))
     curve_c, n_c = gap_experiment(log_b, both=False)
     t_c, hit_c = time_to(curve_c)
     rows.append(Row(f"bias+tilt (a) QTM gap, IMU on: time to 20 mm ({n_c} gaps)",
