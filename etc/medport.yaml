@@ -25,7 +25,8 @@ control:
   group: null                       # group owning the socket (null: the daemon's own group)
   max_clients: 8                    # connections served at once; further ones are closed
   max_line_bytes: 4096              # longest request line [bytes]; longer closes the connection
-  max_bytes_per_tick: 16384         # bytes read from all clients in one tick [bytes]
+  max_bytes_per_tick: 8192          # bytes read from all clients in one tick [bytes]
+  max_us_per_tick: 100.0            # time budget of the socket's work per tick (accept, read, answer, close) [us]
 
 # ---- devices ------------------------------------------------------------------------------
 devices:
@@ -40,6 +41,7 @@ devices:
     frequency_divisor: 1  # stream every n-th captured frame (1: StreamFrames AllFrames)
     connect_timeout_s: 0.5     # TCP connect timeout at set-up [s]
     reply_timeout_s: 2.0       # wait for each set-up reply (welcome, version, parameters) [s]
+    stale_s: 0.1               # health STALE when no pose was accepted for this long [s]
     reconnect_interval_s: 1.0  # pause between reconnection attempts; attempts never block a tick [s]
     latency_s: 0.006           # known capture-to-read latency of a frame, from commissioning (shortest seen) [s]
     world_axes: [+x, +y, +z]   # world x, y, z as signed QTM global axes ([+x, -z, +y] for QTM with Y up)
@@ -49,6 +51,7 @@ devices:
     baudrate: 460800      # serial line rate [bit/s]; >= 230400 for 250 Hz of 39-byte frames
     body_axes: [+x, +y, +z]    # body x fwd, y left, z up as signed IMU axes (FRD-mounted IMU: [+x, -y, -z])
     buffer_bytes: 4096    # preallocated receive buffer [bytes]
+    stale_s: 0.05              # health STALE when no sample was accepted for this long [s]
     reopen_interval_s: 0.5     # pause between attempts to reopen a vanished port [s]
     latency_s: 0.003           # known sampling-to-read latency of a frame, from commissioning (paper: < 4 ms) [s]
   yrc:          # YRC1000 micro real-time interface (the controller is the server on every port)
@@ -63,10 +66,12 @@ devices:
     first_state_timeout_s: 30.0 # wait for the first IDLE state after the hello [s] (start-up takes up to ~20 s)
     status_timeout_s: 1.0       # wait for the first ROBOT_STATUS message [s]
     require_motion_possible: true # refuse to start when ROBOT_STATUS says motion_possible = 0 (DEMO_MODE)
+    restart_delay_s: 0.5        # maintain(): wait between closing a lost link and START again (the controller must see the old connection close) [s]
+    restart_interval_s: 2.0     # maintain(): pause between failed restart attempts [s]
     link_timeout_s: 0.1         # no state packet for this long: health LINK_LOST (a fault) [s]
     sync_grace_cycles: 4        # cycles after (re)entering RUN before a not-IN_SYNC axis counts as OUT_OF_SYNC
     follow_tolerance_rad: 0.002 # feedback-follows-command check: allowed |pos_set - pos_fb| at rest [rad]
-    follow_lag_s: 0.1           # allowed lag of pos_fb behind pos_set; adds lag * recent speed to the tolerance [s]
+    follow_lag_s: 0.25          # allowed lag of pos_fb behind pos_set [s]; adds lag * recent speed to the tolerance; >= dead time + v/(2a) of the servo (~0.18 s with the aircraft)
     follow_fault_s: 0.1         # feedback not following this long: health FEEDBACK_NOT_FOLLOWING (DEMO_MODE) [s]
     frozen_motion_rad: 3.0e-4   # frozen-encoder check: pos_set moved this far while pos_fb stayed bit-identical [rad]
     frozen_s: 0.15              # ... for at least this long (more than the servo dead time): FEEDBACK_NOT_FOLLOWING [s]
@@ -78,6 +83,7 @@ devices:
     port: /dev/ttyUSB1          # serial device or pyserial URL (the IMU modem is on ttyUSB0)
     baudrate: 115200            # serial speed [baud]
     feedback_timeout_s: 0.1     # no valid feedback frame for this long: health LINK_LOST [s]
+    reopen_interval_s: 0.5      # pause between attempts to reopen a vanished port [s]
     close_torque: 0.6           # default torque limit of a close command, fraction of the servos' maximum (0, 1]
     closed_load: 0.5            # a jaw counts as holding when its load reaches this fraction of the torque limit
 
@@ -122,7 +128,10 @@ robot:
   inc_factor: 1.0     # INC_FACTOR in every command: per-cycle increment cap = maxIncrement * inc_factor, (0, 1]; 1.0 = the HC10DTP's rated joint speeds (0.5 saturates S when tracking the hover, benchmarks/tracking.py)
   acc_factor: 0.05    # ACC_FACTOR in every command: cap on the increment change = 2 * maxIncrement * acc_factor, (0, 1]
   # Smoother limits: the smoother uses min(these, controller_cap_fraction * controller cap).
-  max_acceleration_radps2: [56.0, 56.0, 78.0, 78.0, 108.0, 108.0] # arm-side joint acceleration (Yaskawa publishes none) [rad/s^2]
+  # Arm-side joint acceleration [rad/s^2]. Yaskawa publishes none: 92 % of the servo's torque limit with the
+  # gripper as payload (sim.robot.servo_*acceleration_radps2 at payload_kg 2), so that commands stay inside
+  # the axis limits (beyond them the servo lags up to ~50 ms more, DESIGN.md §3). Measure on the station.
+  max_acceleration_radps2: [10.0, 10.0, 12.5, 21.3, 21.3, 25.7]
   max_jerk_radps3: [10000.0, 10000.0, 10000.0, 10000.0, 10000.0, 10000.0] # joint jerk; the controller has none, benchmarks/tracking.py chose these [rad/s^3]
   controller_cap_fraction: 0.95 # share of INC_MAX/ACC_MAX (less 1 and 2 pulses of rounding) the smoother may use, 0.1..1
   flange_from_tcp:        # gripper TCP expressed in the flange frame (TCP z along the flange x axis, TCP x = -flange z)
@@ -149,10 +158,11 @@ catch:
     margin_m: 0.05        # how far the TCP may stray outside T before a setpoint is refused [m]
   # Geometry of the catch (station frame unless said otherwise; README "The catch").
   catch_point_body_m: [0.0, 0.0, 0.0] # where the closed jaws hold the fuselage, aircraft body frame, from the QTM rigid body origin [m]: measure on the aircraft
-  robot_latency_s: 0.04   # setpoint-to-TCP dead time the catch inputs are predicted across [s] (source paper: 40 ms)
+  robot_latency_s: 0.044  # setpoint-to-TCP latency the catch inputs are predicted across [s]: ~40 ms servo dead time (source paper) + one 4 ms cycle
   wait_position_m: [0.6, 0.0, 1.45] # ARMED: TCP waiting point while there is no estimate, inside T [m]
   wait_inset_m: 0.05      # P_T0 keeps this far inside T's faces [m]
   entry_horizon_s: 2.0    # P_T0 looks this far ahead along the estimated velocity [s]
+  wait_speed_mps: 0.5     # ARMED: the TCP target moves toward P_T0 at most this fast [m/s] (P_T0 follows the noisy velocity)
   sync_offset_m: 0.12     # SYNC: TCP this far below the catch point, open jaws clear the fuselage [m]
   grip_offset_m: 0.0      # TCP below the catch point with the fuselage in the closed jaws (Δz = 0) [m]
   capture_rise_s: 0.25    # CAPTURE: quintic rise from sync offset to grip height [s] (0.12 m: peak 0.9 m/s, 11.1 m/s^2)
@@ -168,6 +178,8 @@ catch:
   tolerance_roll_rad: [-0.3490658503988659, 0.3490658503988659]    # Δroll ±20 deg [rad]
   tolerance_pitch_rad: [-0.08726646259971647, 0.08726646259971647] # Δpitch ±5 deg [rad]
   tolerance_yaw_rad: [-0.17453292519943295, 0.17453292519943295]   # Δyaw ±10 deg [rad]
+  wall_decel_mps2: 5.0    # SYNC/CAPTURE: near a face of T the outward target velocity allows a stop at this deceleration inside T + margin [m/s^2] (the last check refuses beyond)
+  capture_clearance_m: 0.02 # F_t's room check before CAPTURE wants the capture's targets this far inside the box whose leaving aborts it [m] (prediction error over the rise)
   tracking_sigma_m: 0.003 # F_t: 1 sigma per axis of the TCP following error at contact beyond today's tracking error [m] (assumed)
   max_tracking_gap_s: 0.308 # abort after this long without a fused QTM position [s] (source paper: ~308 ms to the 20 mm y tolerance)
   # Deceleration of the held aircraft (phase 3). The paper gives no force figures ("determined by
@@ -192,6 +204,12 @@ catch:
   rest_speed_mps: 0.01    # the TCP counts as at rest below this speed [m/s]
   retreat_speed_mps: 0.25 # peak TCP speed of the retreat [m/s]
   retreat_tolerance_m: 0.02 # the retreat is done this close to P_T0 [m]
+
+# ---- the tick handler (medportd/station.py) -----------------------------------------------
+station:
+  jerk_time_constant_s: 0.02    # low-pass of the jerk estimate for the constant-jerk prediction (0: none) [s]
+  qtm_min_rate_hz: 100.0        # QTM frames slower than this over 0.5 s, or No-More-Data: "QTM not measuring" [Hz]
+  stall_streak_ticks: 5         # consecutive RUN_STALL states that count as a robot link fault
 
 # ---- simulated station --------------------------------------------------------------------
 sim:
@@ -277,3 +295,25 @@ sim:
     opening_time_s: 0.15        # full closed-to-open travel time of the jaws [s]
     contact_position: 0.35      # jaw position (1 open, 0 closed) where the jaws meet the fuselage
     feedback_rate_hz: 200.0     # feedback frames per second [Hz]
+  world:           # the world of `medportd sim`: start pose, geometry (contact, capture), cameras, held aircraft, run
+    robot_start_tcp_m: [0.6, 0.0, 1.35] # the arm starts with its TCP here (station frame, IK); null: sim.robot.initial_joint_rad [m]
+    robot_start_yaw_rad: 0.0    # TCP yaw of that start pose [rad]
+    aircraft_mass_kg: 7.5       # aircraft mass (source paper) [kg]
+    thrust_after_capture: 0.0   # fraction of hover thrust left once held (0: cut; assumption: the autopilot cuts on capture)
+    thrust_cut_s: 0.3           # time the thrust takes to fall to that fraction [s] (assumption)
+    impact_s: 0.05              # foam absorbs the relative velocity at the catch over this time [s] (assumption)
+    fuselage_half_width_m: 0.06 # fuselage half width at the catch point [m] (assumption)
+    fuselage_half_height_m: 0.06 # fuselage half height there [m] (assumption)
+    jaw_open_half_width_m: 0.11 # lateral distance of an open jaw from the gripper axis [m] (assumption)
+    jaw_height_m: 0.04          # open jaw tips above the jaws' grip centre (TCP + catch.grip_offset_m) [m] (assumption; in SYNC they clear the fuselage by sync_offset - b - this)
+    palm_clearance_m: 0.005     # the cradle (b + 45 mm below the grip centre) may push this far into the underside (foam) [m]
+    occlusion: true             # gripper and arm hide markers from the cameras
+    camera_center_m: [0.3, 0.0] # centre of the square of four cameras, station x, y [m] (assumption)
+    camera_square_m: 4.0        # edge of the camera square [m] (source paper)
+    camera_height_m: 1.2        # camera height, station z [m] (assumption)
+    min_markers: 3              # QTM tracks the body with at least this many markers seen by two cameras
+    gripper_radius_m: 0.10      # the gripper hides lines of sight within this distance of its axis, cradle to tips [m] (assumption)
+    arm_radius_m: 0.07          # the arm hides lines of sight within this distance, elbow-wrist-cradle [m] (assumption)
+    arm_after_s: 0.5            # first arm request this long after the start, repeated every 0.1 s [s]
+    settle_s: 1.0               # the run goes on this long after its outcome (without --seconds) [s]
+    max_seconds: 40.0           # longest run without --seconds (then: timeout) [s]

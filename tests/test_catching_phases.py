@@ -115,13 +115,31 @@ def test_armed_waits_below_where_the_predicted_trajectory_enters_t():
     rig = armed_rig(aircraft=lambda t: ((1.5 - 0.5 * t, 0.1, 1.6), (-0.5, 0.0, 0.0),
                                         (0.0, 0.0, 0.0)))
     rig.run(3)
-    assert rig.machine.phase == Phase.ARMED
-    target = rig.commands[-1][3]
     inset = config.catch.wait_inset_m
     x_entry = config.catch.task_space.x_m[1] - inset
-    np.testing.assert_allclose(target, (x_entry, 0.1, 1.6 - config.catch.sync_offset_m),
-                               atol=1e-12)
-    np.testing.assert_allclose(rig.machine.p_t0_m, target)
+    p_t0 = (x_entry, 0.1, 1.6 - config.catch.sync_offset_m)
+    np.testing.assert_allclose(rig.machine.p_t0_m, p_t0, atol=1e-12)
+    # The target moves there from the TCP at arm, at most at wait_speed_mps.
+    rig.run(150)
+    assert set(rig.phases) == {Phase.ARMED}
+    targets = np.array([c[3] for c in rig.commands])
+    steps = np.linalg.norm(np.diff(targets, axis=0), axis=1)
+    assert steps.max() <= config.catch.wait_speed_mps * PERIOD_S + 1e-12
+    np.testing.assert_allclose(targets[-1], p_t0, atol=1e-12)
+    assert np.all(np.array([c[4] for c in rig.commands]) == 0.0)
+
+
+def test_a_non_finite_estimate_never_reaches_the_target():
+    rig = armed_rig(aircraft=None)
+    rig.inputs.catch_position_m[0] = math.nan
+    rig.inputs.tcp_position_m[1] = math.nan
+    rig.run(20)
+    assert set(rig.phases) == {Phase.ARMED}
+    assert all(np.isfinite(c[3]).all() for c in rig.commands)
+    rig.inputs.catch_position_m[0] = 0.6
+    rig.run_until(Phase.SYNC)
+    rig.inputs.catch_velocity_mps[2] = math.inf
+    assert _abort_reason_after(rig) == TRACKING_LOST
 
 
 def test_armed_enters_sync_when_the_aircraft_enters_t():
@@ -130,7 +148,17 @@ def test_armed_enters_sync_when_the_aircraft_enters_t():
     rig.inputs.catch_position_cov[:] = np.eye(3) * 0.05 ** 2      # keep F_t low
     rig.run_until(Phase.SYNC)
     x_at_sync = rig.inputs.catch_position_m[0]
-    assert 0.895 <= x_at_sync <= 0.9
+    assert 0.9 - 0.003 <= x_at_sync <= 0.9
+
+
+def test_an_aircraft_too_low_to_follow_with_the_sync_offset_is_waited_for():
+    config = Config().catch
+    low = config.task_space.z_m[0] + config.sync_offset_m - 0.03    # sync target below T
+    rig = armed_rig(aircraft=lambda t: ((0.6, 0.0, low), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+    rig.run(150)
+    assert set(rig.phases) == {Phase.ARMED}
+    target = rig.commands[-1][3]
+    assert target[2] == pytest.approx(config.task_space.z_m[0])     # waiting clipped into T
 
 
 # ---- SYNC --------------------------------------------------------------------------------
@@ -143,6 +171,18 @@ def test_sync_follows_the_catch_point_below_with_feed_forward():
     np.testing.assert_allclose(target, np.array(p) - (0, 0, Config().catch.sync_offset_m))
     np.testing.assert_allclose(velocity, v)
     np.testing.assert_allclose(accel, a)
+
+
+def test_sync_near_a_face_limits_the_outward_velocity_to_a_stop_inside_t_plus_margin():
+    config = Config().catch
+    face = config.task_space.x_m[1]
+    rig = synced_rig(aircraft=lambda t: ((face - 0.01, 0.0, 1.6), (0.8, 0.3, 0.0),
+                                         (2.0, 0.0, 0.0)))
+    t, motion, gripper, target, velocity, accel, ff = rig.commands[-1]
+    d = face + config.task_space.margin_m - target[0]
+    assert velocity[0] == pytest.approx(math.sqrt(2 * config.wall_decel_mps2 * d))
+    assert velocity[0] < 0.8 and accel[0] == 0.0
+    assert velocity[1] == 0.3                       # far from the y faces: untouched
 
 
 def test_direct_method_passes_no_feed_forward():
@@ -186,6 +226,41 @@ def test_capture_starts_only_after_f_t_held_above_the_threshold():
     assert ticks_above == config.catch.f_t_hold_ticks - 1
 
 
+def test_capture_waits_until_the_tcp_has_caught_up_with_the_aircraft():
+    """The TCP waits at P_T0 while the aircraft is outside T, then the aircraft appears inside
+    T 0.4 m away. The target commanded one latency ago (the waiting point, where the TCP is)
+    says nothing about following: F_t measures the TCP against the sync target of now and
+    stays low until the TCP is there."""
+    config = Config().catch
+    rig = armed_rig(aircraft=lambda t: ((1.2, 0.3, 1.6), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+    rig.run(300)                                    # waiting at P_T0, on target
+    assert set(rig.phases) == {Phase.ARMED}
+    inside = (0.6, -0.1, 1.6)
+    rig.aircraft = lambda t: (inside, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    rig.run_until(Phase.SYNC, 5)
+    first_sync = len(rig.phases) - 1
+    tcp_at_sync = rig.inputs.tcp_position_m.copy()
+    rig.run_until(Phase.CAPTURE, 500)
+    sync_target = np.array(inside) - (0.0, 0.0, config.sync_offset_m)
+    assert np.linalg.norm(tcp_at_sync - sync_target) > 0.3
+    assert np.linalg.norm(rig.inputs.tcp_position_m - sync_target) < 0.01
+    assert len(rig.phases) - 1 - first_sync >= rig.delay + config.f_t_hold_ticks
+
+
+def test_no_capture_without_room_to_decelerate():
+    """Near T's y face and moving toward it at 0.5 m/s: the stop would end outside T, so F_t is
+    0 however well the TCP tracks, and the capture never starts."""
+    face = Config().catch.task_space.y_m[1]
+    rig = armed_rig(aircraft=lambda t: ((0.6, face - 0.02, 1.6), (0.0, 0.5, 0.0),
+                                        (0.0, 0.0, 0.0)))
+    rig.inputs.catch_position_cov[:] = np.eye(3) * 0.001 ** 2
+    rig.run(300)
+    assert Phase.CAPTURE not in rig.phases and rig.machine.phase == Phase.SYNC
+    assert rig.machine.f_t == 0.0 and not rig.machine.success.room_ok
+    rig.aircraft = lambda t: ((0.6, face - 0.02, 1.6), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    rig.run_until(Phase.CAPTURE, 100)                # the same place, at rest: room
+
+
 # ---- CAPTURE, DECELERATE, HOLD ---------------------------------------------------------------
 
 def test_capture_rises_then_closes_at_the_planned_moment_then_decelerates_and_holds():
@@ -208,8 +283,19 @@ def test_capture_rises_then_closes_at_the_planned_moment_then_decelerates_and_ho
     vz = [c[4][2] for c in rig.commands if c[0] >= t0]
     assert max(abs(b - a) for a, b in zip(vz, vz[1:])) < 0.2
     rig.run_until(Phase.HOLD, 500)
-    rig.tick()
-    assert rig.commands[-1][1] == MotionRequest.IDLE
+    # HOLD tracks the rest point until the TCP is at rest there, then hands over to IDLE.
+    rest = np.array(rig.machine.stop.final_position_m)
+    rig.run(40)
+    holds = [c for c, ph in zip(rig.commands, rig.phases) if ph == Phase.HOLD]
+    motions = [c[1] for c in holds]
+    first_idle = motions.index(MotionRequest.IDLE)
+    assert set(motions[:first_idle]) == {MotionRequest.TRACK}
+    assert set(motions[first_idle:]) == {MotionRequest.IDLE}
+    for c in holds[:first_idle]:
+        np.testing.assert_allclose(c[3], rest)
+        np.testing.assert_allclose(c[4], 0.0)
+    assert first_idle * PERIOD_S >= Config().catch.robot_latency_s
+    np.testing.assert_allclose(rig.inputs.tcp_position_m, rest, atol=1e-9)
     assert rig.machine.abort_reason is None
 
 
@@ -432,6 +518,17 @@ def test_losing_the_hold_during_deceleration_aborts_without_opening():
     rig.auto_grip = False
     rig.inputs.gripper_holding = False
     assert _abort_reason_after(rig) == REASON_HOLD_LOST
+
+
+def test_losing_the_hold_in_hold_aborts_without_opening():
+    rig = capturing_rig()
+    rig.auto_grip = True
+    rig.run_until(Phase.HOLD, 800)
+    rig.auto_grip = False
+    rig.inputs.gripper_holding = False
+    assert _abort_reason_after(rig) == REASON_HOLD_LOST
+    rig.run(5)
+    assert not any(c[2] == GripperRequest.OPEN for c in rig.commands[:-6])
 
 
 # ---- ABORT: stop, retreat, disarm ---------------------------------------------------------

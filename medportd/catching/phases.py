@@ -6,7 +6,8 @@ I/O, no allocation in steady state. Times are `inputs.now_s` [s]; positions in t
 frame [m]; the TCP target is what the motion stage should track (its target reaches the TCP
 one `catch.robot_latency_s` later, which is why the catch inputs are predicted that far ahead).
 
-Transition table (first matching row wins; "armed" = ARMED, SYNC, CAPTURE, DECELERATE, HOLD):
+Transition table (first matching row wins; "armed" = ARMED, SYNC, CAPTURE, DECELERATE, HOLD;
+"in T": the TCP target that goes with the aircraft inside T, see task_space.py):
 
 | from | condition | to | reason (abort_reason / last_fault) |
 |---|---|---|---|
@@ -19,12 +20,12 @@ Transition table (first matching row wins; "armed" = ARMED, SYNC, CAPTURE, DECEL
 | ARMED, SYNC, CAPTURE, DECELERATE | `setpoint_refused` | ABORT | "setpoint refused by the last check" |
 | SYNC, CAPTURE | QTM not measuring | ABORT | "QTM not measuring" |
 | SYNC, CAPTURE | no valid estimate, or `tracking_age_s` > `catch.max_tracking_gap_s` | ABORT | "tracking lost longer than 0.308 s" |
-| CAPTURE | aircraft (its grip point) outside T | ABORT | "aircraft left the task space during capture" |
+| CAPTURE | the CAPTURE target (catch point - the rise profile's offset) outside T | ABORT | "aircraft left the task space during capture" |
 | CAPTURE | jaws past `jaws_missed_position` without holding, or no hold by contact + `grip_confirm_s` | ABORT | "jaws closed without holding the aircraft" |
 | CAPTURE | at the planned close moment F_t < `f_t_close_threshold` for longer than `close_wait_s` | ABORT | "capture window lost: F_t below the close threshold" |
 | DECELERATE, HOLD | the gripper stops reporting holding | ABORT | "gripper lost its hold on the aircraft" |
-| ARMED | estimate valid, tracking fresh, QTM measuring, aircraft in T | SYNC | |
-| SYNC | aircraft outside T | ARMED | (not an abort: wait for it again) |
+| ARMED | estimate valid, tracking fresh, QTM measuring, SYNC target in T | SYNC | |
+| SYNC | SYNC target outside T | ARMED | (not an abort: wait for it again) |
 | SYNC | F_t >= `f_t_threshold` for `f_t_hold_ticks` consecutive ticks | CAPTURE | |
 | CAPTURE | the gripper reports holding | DECELERATE | |
 | DECELERATE | the force-limited profile has reached rest | HOLD | |
@@ -36,12 +37,15 @@ Transition table (first matching row wins; "armed" = ARMED, SYNC, CAPTURE, DECEL
 What each phase commands (`CatchCommand`):
 
 - DISARMED: motion IDLE (hold where the robot is), nothing else; F_t is still computed.
-- ARMED: TRACK to the waiting point: P_T0 (`task_space.TaskSpace.entry_point`, the catch point
-  predicted forward along its velocity into T) less `sync_offset_m` vertically, or
-  `wait_position_m` while there is no fresh estimate; zero target velocity (feed_forward False);
-  yaw = the aircraft's (the gripper is pre-aligned) or the TCP's yaw at arm.
+- ARMED: TRACK toward P_T0, the waiting point (`task_space.TaskSpace.entry_point`: the catch
+  point predicted forward along its velocity into T, less `sync_offset_m` vertically), or
+  `wait_position_m` while there is no fresh estimate; the target moves toward it at most at
+  `wait_speed_mps` (from the TCP at arm), with zero target velocity (feed_forward False); yaw =
+  the aircraft's (the gripper is pre-aligned) or the TCP's yaw at arm.
 - SYNC (phase 1): TRACK p_c = catch point - `sync_offset_m` z (clipped into T), target
-  velocity and acceleration = the aircraft's (feed-forward), yaw and yaw rate = the aircraft's.
+  velocity and acceleration = the aircraft's (feed-forward; near a face of T the outward
+  velocity is limited so that a stop at `wall_decel_mps2` ends inside T + the task-space
+  margin, where the last check would refuse), yaw and yaw rate = the aircraft's.
 - CAPTURE (phase 2): as SYNC, but the vertical offset follows a quintic (jerk-limited) profile
   over `capture_rise_s` from the current offset to the grip height (aiming at the middle of
   the Δz tolerance; its velocity and acceleration are added to the aircraft's). The TCP arrives
@@ -50,7 +54,9 @@ What each phase commands (`CatchCommand`):
   `gripper_latency_s` + (1 - contact) x closing time later: the contact horizon of F_t).
 - DECELERATE (phase 3): TRACK the force-limited, jerk-limited stop of
   `deceleration.CartesianStop` planned from the target state at the catch (feed-forward).
-- HOLD: motion IDLE; the gripper stays closed.
+- HOLD: TRACK the profile's rest point until the TCP is at rest there (>= latency + 20 ms and
+  speed < `rest_speed_mps`: an IDLE earlier would hand a still-moving smoother to the motion
+  stage's joint-limited stop, a jolt on the fuselage), then IDLE; the gripper stays closed.
 - ABORT: motion STOP (the motion stage's jerk-limited stop) until at rest; then, if nothing is
   held, TRACK a quintic retreat (peak `retreat_speed_mps`) to P_T0, then DISARMED. The gripper
   gets OPEN on entry only if nothing is held.
@@ -64,9 +70,13 @@ where the station also feeds a non-predicted estimate); ARMED is always False (a
 DECELERATE and the retreat are the machine's own profiles and always carry their velocity and
 acceleration. `last_fault` latches (time, reason) of every abort and fault, and of a robot or
 gripper fault appearing while disarmed, until the next successful `arm()`. `arm()` refusals
-are, in order: the station's `not_ready` verbatim (it names the controller's not-ready
-condition), "QTM not measuring", "robot fault: ...", "gripper fault: ...", "gripper jaws are
-not open", "already armed (PHASE)".
+are, in order: "already armed (PHASE)", the station's `not_ready` verbatim (it names the
+controller's not-ready condition), "QTM not measuring", "robot fault: ...", "gripper fault:
+...", "gripper jaws are not open".
+
+An abort during DECELERATE (IK failure, refused setpoint, overrun streak, medportctl abort)
+hands the held aircraft to the motion stage's STOP, which keeps the joint limits but knows
+nothing of the force budget on the fuselage.
 """
 
 from __future__ import annotations
@@ -225,12 +235,16 @@ class CatchStateMachine:
         self.yaw_error_rad = 0.0
         self.p_t0_m = list(c.wait_position_m)     # P_T0: where the TCP waits in ARMED
         self.entry_point_m = [0.0, 0.0, 0.0]       # where the catch point enters T
+        self._wait_target = [0.0, 0.0, 0.0]        # the ARMED target, moving toward P_T0
+        self._wait_step_m = c.wait_speed_mps * self.period_s
         self.latency_s = c.robot_latency_s
         self.gripper_contact_s = c.gripper_latency_s + \
             (1.0 - c.gripper_contact_position) * c.gripper_closing_time_s
         self.contact_horizon_s = c.capture_rise_s + c.robot_latency_s + self.gripper_contact_s
         self.grip_aim_offset_m = c.grip_offset_m + self.success.z_aim   # TCP below catch point
-        self._clip_grow_m = 0.5 * task_space.margin_m
+        self._wall_decel = c.wall_decel_mps2
+        self._follow_velocity = [0.0, 0.0, 0.0]
+        self._follow_acceleration = [0.0, 0.0, 0.0]
         self._reason_tracking = f"tracking lost longer than {c.max_tracking_gap_s:g} s"
         self._reason_overrun = f"overrun streak of {c.max_overrun_streak} ticks"
         # Ring of the commanded targets (x, y, z, yaw), one per tick, for the tracking error.
@@ -238,7 +252,7 @@ class CatchStateMachine:
         self._ring_size = self._delay_ticks + 1
         self._ring = [[0.0, 0.0, 0.0, 0.0] for _ in range(self._ring_size)]
         self._ring_index = 0
-        self._ring_filled = 0
+        self._follow_ticks = 0       # consecutive ticks whose command followed the aircraft
         self._point = [0.0, 0.0, 0.0]
         self._target = [0.0, 0.0, 0.0]
         self._last_robot_fault: str | None = None
@@ -252,6 +266,7 @@ class CatchStateMachine:
         self._close_at_s = 0.0
         self._closed_at_s = -1.0
         self._decel_t0 = 0.0
+        self._hold_settled = False
         self._armed_yaw = 0.0
         self._abort_stage = 0     # 0 stopping, 1 retreating, 2 final stop
         self._retreat_from = [0.0, 0.0, 0.0]
@@ -279,7 +294,8 @@ class CatchStateMachine:
         self.last_fault = None
         self._abort_request = None
         self._armed_yaw = float(inputs.tcp_yaw_rad)
-        self._ring_filled = 0
+        self._follow_ticks = 0
+        self._start_waiting_from(inputs.tcp_position_m)
         self._enter(_ARMED, inputs.now_s)
         return None
 
@@ -332,8 +348,7 @@ class CatchStateMachine:
         elif phase == _SYNC or phase == _CAPTURE:
             if not inputs.qtm_measuring:
                 reason = REASON_QTM_NOT_MEASURING
-            elif not inputs.estimate_valid \
-                    or not inputs.tracking_age_s <= self.config.max_tracking_gap_s:
+            elif not self._tracking_fresh(inputs):
                 reason = self._reason_tracking
         if reason is not None:
             self._abort(now, reason, inputs)
@@ -353,16 +368,23 @@ class CatchStateMachine:
     # ---- phases ----------------------------------------------------------------------------
 
     def _tracking_fresh(self, inputs: CatchInputs) -> bool:
-        return bool(inputs.estimate_valid and inputs.qtm_measuring
-                    and inputs.tracking_age_s <= self.config.max_tracking_gap_s)
+        """A valid, finite estimate with QTM measuring and tracking younger than the limit."""
+        if not (inputs.estimate_valid and inputs.qtm_measuring
+                and inputs.tracking_age_s <= self.config.max_tracking_gap_s):
+            return False
+        p, v = inputs.catch_position_m, inputs.catch_velocity_mps
+        return math.isfinite(p.item(0) + p.item(1) + p.item(2) + v.item(0) + v.item(1)
+                             + v.item(2) + inputs.yaw_rad)
 
-    def _aircraft_in_t(self, inputs: CatchInputs) -> bool:
+    def _target_in_t(self, inputs: CatchInputs, offset_m: float) -> bool:
+        """Following the aircraft `offset_m` below its catch point keeps the TCP target in T
+        (the region `medportd taskspace` analysed for reach): the SYNC target with
+        the sync offset, the CAPTURE target with the rise profile's offset of the moment."""
         p = inputs.catch_position_m
-        return self.task_space.contains(float(p[0]), float(p[1]),
-                                        float(p[2]) - self.config.grip_offset_m)
+        return self.task_space.contains(p.item(0), p.item(1), p.item(2) - offset_m)
 
     def _step_armed(self, inputs: CatchInputs) -> None:
-        if self._tracking_fresh(inputs) and self._aircraft_in_t(inputs):
+        if self._tracking_fresh(inputs) and self._target_in_t(inputs, self.config.sync_offset_m):
             self._hold_count = 0
             self._offset_m = self.config.sync_offset_m
             self._enter(_SYNC, inputs.now_s)
@@ -370,54 +392,84 @@ class CatchStateMachine:
             return
         self._command_wait(inputs)
 
-    def _command_wait(self, inputs: CatchInputs) -> None:
-        """TRACK to P_T0, the waiting point below where the predicted trajectory enters T (or
-        the configured one without a fresh estimate); a still target."""
+    def _update_p_t0(self, inputs: CatchInputs) -> float:
+        """P_T0 into `p_t0_m`: the waiting point below where the predicted trajectory enters T
+        (or the configured one without a fresh estimate). Returns the yaw to wait with."""
         c = self.config
-        cmd = self.command
         entry = self.entry_point_m
         if self._tracking_fresh(inputs):
             p, v = inputs.catch_position_m, inputs.catch_velocity_mps
-            self.task_space.entry_point(float(p[0]), float(p[1]), float(p[2]),
-                                        float(v[0]), float(v[1]), float(v[2]),
+            self.task_space.entry_point(p.item(0), p.item(1), p.item(2),
+                                        v.item(0), v.item(1), v.item(2),
                                         c.entry_horizon_s, c.wait_inset_m, entry)
             yaw = float(inputs.yaw_rad)
         else:
             w = c.wait_position_m
             entry[0], entry[1], entry[2] = w[0], w[1], w[2] + c.sync_offset_m
             yaw = self._armed_yaw
-        t = self.p_t0_m
-        self.task_space.clip_into(entry[0], entry[1], entry[2] - c.sync_offset_m, t, 0.0)
+        self.task_space.clip_into(entry[0], entry[1], entry[2] - c.sync_offset_m, self.p_t0_m,
+                                  0.0)
+        return yaw
+
+    def _command_wait(self, inputs: CatchInputs) -> None:
+        """TRACK toward P_T0, a still target that moves at most `catch.wait_speed_mps` (P_T0
+        follows the noisy velocity estimate; the TCP need not jump with it)."""
+        yaw = self._update_p_t0(inputs)
+        goal, w = self.p_t0_m, self._wait_target
+        dx, dy, dz = goal[0] - w[0], goal[1] - w[1], goal[2] - w[2]
+        dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+        step = self._wait_step_m
+        if dist <= step:
+            w[0], w[1], w[2] = goal[0], goal[1], goal[2]
+        else:
+            k = step / dist
+            w[0] += dx * k
+            w[1] += dy * k
+            w[2] += dz * k
+        cmd = self.command
         cmd.motion = _TRACK
         cmd.feed_forward = False
-        _set3(cmd.target_position_m, t[0], t[1], t[2])
+        _set3(cmd.target_position_m, w[0], w[1], w[2])
         _set3(cmd.target_velocity_mps, 0.0, 0.0, 0.0)
         _set3(cmd.target_acceleration_mps2, 0.0, 0.0, 0.0)
         cmd.target_yaw_rad = yaw
         cmd.target_yaw_rate_radps = 0.0
 
+    def _start_waiting_from(self, position) -> None:
+        """The ARMED target starts here (a non-finite position: at P_T0 at once)."""
+        w = self._wait_target
+        x, y, z = position.item(0), position.item(1), position.item(2)
+        if not math.isfinite(x + y + z):
+            x, y, z = self.p_t0_m
+        w[0], w[1], w[2] = x, y, z
+
     def _command_follow(self, inputs: CatchInputs, offset: float, offset_rate: float,
                         offset_accel: float) -> None:
-        """TRACK the catch point less `offset` vertically, with the aircraft's motion."""
+        """TRACK the catch point less `offset` vertically, with the aircraft's motion: the
+        position clipped into T, the outward velocity near a face limited so that a stop at
+        `catch.wall_decel_mps2` ends inside T + `task_space.margin_m` (TaskSpace.limit_outward)."""
         cmd = self.command
         p, v, a = inputs.catch_position_m, inputs.catch_velocity_mps, \
             inputs.catch_acceleration_mps2
         t = self._target
-        self.task_space.clip_into(float(p[0]), float(p[1]), float(p[2]) - offset, t,
-                                  -self._clip_grow_m)
+        self.task_space.clip_into(p.item(0), p.item(1), p.item(2) - offset, t, 0.0)
+        fv, fa = self._follow_velocity, self._follow_acceleration
+        fv[0], fv[1], fv[2] = v.item(0), v.item(1), v.item(2) - offset_rate
+        fa[0], fa[1], fa[2] = a.item(0), a.item(1), a.item(2) - offset_accel
+        self.task_space.limit_outward(t, fv, fa, self._wall_decel)
         cmd.motion = _TRACK
         cmd.feed_forward = self.feed_forward
         _set3(cmd.target_position_m, t[0], t[1], t[2])
-        _set3(cmd.target_velocity_mps, float(v[0]), float(v[1]), float(v[2]) - offset_rate)
-        _set3(cmd.target_acceleration_mps2, float(a[0]), float(a[1]),
-              float(a[2]) - offset_accel)
+        _set3(cmd.target_velocity_mps, fv[0], fv[1], fv[2])
+        _set3(cmd.target_acceleration_mps2, fa[0], fa[1], fa[2])
         cmd.target_yaw_rad = float(inputs.yaw_rad)
         cmd.target_yaw_rate_radps = float(inputs.yaw_rate_radps)
-        self._offset_m = float(p[2]) - t[2]
+        self._offset_m = p.item(2) - t[2]
 
     def _step_sync(self, inputs: CatchInputs) -> None:
-        if not self._aircraft_in_t(inputs):
+        if not self._target_in_t(inputs, self.config.sync_offset_m):
             self._enter(_ARMED, inputs.now_s)
+            self._start_waiting_from(self.command.target_position_m)
             self._command_wait(inputs)
             return
         if self.f_t >= self.config.f_t_threshold:
@@ -441,14 +493,14 @@ class CatchStateMachine:
     def _step_capture(self, inputs: CatchInputs) -> None:
         c = self.config
         now = inputs.now_s
-        if not self._aircraft_in_t(inputs):
-            self._abort(now, REASON_LEFT_T, inputs)
-            return
         rise = c.capture_rise_s
         s, ds, dds = _quintic((now - self._capture_t0) / rise)
         span = self.grip_aim_offset_m - self._offset_start_m
-        self._command_follow(inputs, self._offset_start_m + span * s, span * ds / rise,
-                             span * dds / (rise * rise))
+        offset = self._offset_start_m + span * s
+        if not self._target_in_t(inputs, offset):
+            self._abort(now, REASON_LEFT_T, inputs)
+            return
+        self._command_follow(inputs, offset, span * ds / rise, span * dds / (rise * rise))
         if self._closed_at_s < 0.0:
             if now >= self._close_at_s:
                 if self.f_t >= c.f_t_close_threshold:
@@ -468,8 +520,8 @@ class CatchStateMachine:
         now = inputs.now_s
         cmd = self.command
         p, v, a = cmd.target_position_m, cmd.target_velocity_mps, cmd.target_acceleration_mps2
-        self.stop.plan(float(p[0]), float(p[1]), float(p[2]), float(v[0]), float(v[1]),
-                       float(v[2]), float(a[0]), float(a[1]), float(a[2]),
+        self.stop.plan(p.item(0), p.item(1), p.item(2), v.item(0), v.item(1),
+                       v.item(2), a.item(0), a.item(1), a.item(2),
                        cmd.target_yaw_rad, cmd.target_yaw_rate_radps)
         self._decel_t0 = now
         self._enter(_DECELERATE, now)
@@ -493,6 +545,7 @@ class CatchStateMachine:
         cmd.target_yaw_rad = stop.yaw_rad
         cmd.target_yaw_rate_radps = stop.yaw_rate_radps
         if tau >= stop.duration_s:
+            self._hold_settled = False
             self._enter(_HOLD, now)
 
     def _step_hold(self, inputs: CatchInputs) -> None:
@@ -500,10 +553,23 @@ class CatchStateMachine:
             self._abort(inputs.now_s, REASON_HOLD_LOST, inputs)
             return
         cmd = self.command
-        cmd.motion = _IDLE
         _set3(cmd.target_velocity_mps, 0.0, 0.0, 0.0)
         _set3(cmd.target_acceleration_mps2, 0.0, 0.0, 0.0)
         cmd.target_yaw_rate_radps = 0.0
+        if self._hold_settled:
+            cmd.motion = _IDLE
+            return
+        # Keep tracking the profile's rest point until the TCP is at rest there: an IDLE now
+        # would hand a still-moving smoother to the motion stage's (joint-limited) stop.
+        rest = self.stop.final_position_m
+        cmd.motion = _TRACK
+        cmd.feed_forward = True
+        _set3(cmd.target_position_m, rest[0], rest[1], rest[2])
+        v = inputs.tcp_velocity_mps
+        speed = math.sqrt(v.item(0) ** 2 + v.item(1) ** 2 + v.item(2) ** 2)
+        if inputs.now_s - self._t_phase >= self.latency_s + 0.02 \
+                and speed < self.config.rest_speed_mps:
+            self._hold_settled = True
 
     def _step_abort(self, inputs: CatchInputs) -> None:
         c = self.config
@@ -517,8 +583,8 @@ class CatchStateMachine:
                 self._command_retreat(now)
                 tcp = inputs.tcp_position_m
                 goal = self._retreat_to
-                dist = math.sqrt((float(tcp[0]) - goal[0]) ** 2 + (float(tcp[1]) - goal[1]) ** 2
-                                 + (float(tcp[2]) - goal[2]) ** 2)
+                dist = math.sqrt((tcp.item(0) - goal[0]) ** 2 + (tcp.item(1) - goal[1]) ** 2
+                                 + (tcp.item(2) - goal[2]) ** 2)
                 elapsed = now - self._t_phase
                 if (elapsed >= self._retreat_s and dist <= c.retreat_tolerance_m) \
                         or elapsed >= self._retreat_s + 2.0:
@@ -528,7 +594,7 @@ class CatchStateMachine:
         cmd.motion = _STOP
         cmd.feed_forward = False
         v = inputs.tcp_velocity_mps
-        speed = math.sqrt(float(v[0]) ** 2 + float(v[1]) ** 2 + float(v[2]) ** 2)
+        speed = math.sqrt(v.item(0) ** 2 + v.item(1) ** 2 + v.item(2) ** 2)
         if now - self._t_phase >= self.latency_s + 0.02 and speed < c.rest_speed_mps:
             if self._abort_stage == 2 or inputs.gripper_holding:
                 self._enter(_DISARMED, now)
@@ -541,11 +607,10 @@ class CatchStateMachine:
         now = inputs.now_s
         tcp = inputs.tcp_position_m
         src, dst = self._retreat_from, self._retreat_to
-        src[0], src[1], src[2] = float(tcp[0]), float(tcp[1]), float(tcp[2])
-        self._command_wait(inputs)       # computes P_T0
+        src[0], src[1], src[2] = tcp.item(0), tcp.item(1), tcp.item(2)
+        self._retreat_yaw = self._update_p_t0(inputs)
         t = self.p_t0_m
         dst[0], dst[1], dst[2] = t[0], t[1], t[2]
-        self._retreat_yaw = self.command.target_yaw_rad
         dist = math.sqrt((dst[0] - src[0]) ** 2 + (dst[1] - src[1]) ** 2
                          + (dst[2] - src[2]) ** 2)
         self._retreat_s = max(1.875 * dist / c.retreat_speed_mps, 0.2)  # quintic peak 1.875
@@ -609,21 +674,23 @@ class CatchStateMachine:
     # ---- F_t and the tracking error -----------------------------------------------------------
 
     def _update_f_t(self, inputs: CatchInputs) -> None:
-        """Tracking error against the target commanded one latency ago (or, outside SYNC and
-        CAPTURE, against the sync target of now), then F_t (success.py)."""
+        """Tracking error against the follow target commanded one latency ago (or, before the
+        TCP has followed for one latency, against the sync target of now: a TCP still on its
+        way from P_T0 has the error of where it is), then F_t (success.py)."""
         c = self.config
         p, v, a = inputs.catch_position_m, inputs.catch_velocity_mps, \
             inputs.catch_acceleration_mps2
-        px, py, pz = float(p[0]), float(p[1]), float(p[2])
-        vx, vy, vz = float(v[0]), float(v[1]), float(v[2])
-        ax, ay, az = float(a[0]), float(a[1]), float(a[2])
+        px, py, pz = p.item(0), p.item(1), p.item(2)
+        vx, vy, vz = v.item(0), v.item(1), v.item(2)
+        ax, ay, az = a.item(0), a.item(1), a.item(2)
         tcp = inputs.tcp_position_m
-        tx, ty, tz = float(tcp[0]), float(tcp[1]), float(tcp[2])
+        tx, ty, tz = tcp.item(0), tcp.item(1), tcp.item(2)
         tyaw = float(inputs.tcp_yaw_rad)
         yaw = float(inputs.yaw_rad)
         err = self.tracking_error_m
         phase = self.phase
-        if (phase == _SYNC or phase == _CAPTURE) and self._ring_filled >= self._ring_size:
+        if (phase == _SYNC or phase == _CAPTURE) and self._follow_ticks > self._delay_ticks:
+            # The target commanded one latency ago was already a follow target.
             ref = self._ring[(self._ring_index - self._delay_ticks) % self._ring_size]
             err[0], err[1], err[2] = tx - ref[0], ty - ref[1], tz - ref[2]
             self.yaw_error_rad = wrap_pi(tyaw - ref[3])
@@ -640,9 +707,12 @@ class CatchStateMachine:
             self.success.reset()
             self.f_t = 0.0
             return
+        rise = c.capture_rise_s
         if phase == _CAPTURE:
             horizon = self._capture_t0 + self.contact_horizon_s - inputs.now_s
             horizon = horizon if horizon > 0.0 else 0.0
+            rise = self._capture_t0 + rise - inputs.now_s
+            rise = rise if rise > 0.0 else 0.0
         else:
             horizon = self.contact_horizon_s
         dt = horizon - self.latency_s
@@ -652,10 +722,18 @@ class CatchStateMachine:
         cx, cy, cz = px + vx * dt + ax * half, py + vy * dt + ay * half, pz + vz * dt + az * half
         yaw_contact = yaw + float(inputs.yaw_rate_radps) * dt
         gripper_yaw = yaw_contact + self.yaw_error_rad
-        grip_z = cz - c.grip_offset_m
-        room = self.task_space.contains(cx, cy, grip_z) and self.task_space.room_to_decelerate(
-            self._room_stop, cx + err[0], cy + err[1], cz - self.grip_aim_offset_m + err[2],
-            vx + ax * dt, vy + ay * dt, vz + az * dt, ax, ay, az, gripper_yaw)
+        # Room: the target at the end of the rise (the offset change is done) and the TCP at
+        # contact inside T, and the stop from contact ending inside T; before CAPTURE with
+        # `capture_clearance_m` to spare against the abort's box (the prediction is not exact).
+        half_rise = 0.5 * rise * rise
+        # The clearance is for starting a capture; once it runs, its own abort box counts.
+        grow = 0.0 if phase == _CAPTURE else -self.config.capture_clearance_m
+        room = self.task_space.contains(
+            px + vx * rise + ax * half_rise, py + vy * rise + ay * half_rise,
+            pz + vz * rise + az * half_rise - self.grip_aim_offset_m, grow) \
+            and self.task_space.room_to_decelerate(
+                self._room_stop, cx + err[0], cy + err[1], cz - self.grip_aim_offset_m + err[2],
+                vx + ax * dt, vy + ay * dt, vz + az * dt, ax, ay, az, gripper_yaw, grow)
         self.f_t = self.success.evaluate(
             err[0], err[1], err[2], inputs.catch_position_cov, dt, inputs.catch_velocity_cov,
             gripper_yaw, float(inputs.roll_rad), float(inputs.pitch_rad), -self.yaw_error_rad,
@@ -666,11 +744,14 @@ class CatchStateMachine:
         cmd = self.command
         slot = self._ring[self._ring_index]
         tp = cmd.target_position_m
-        slot[0], slot[1], slot[2], slot[3] = float(tp[0]), float(tp[1]), float(tp[2]), \
+        slot[0], slot[1], slot[2], slot[3] = tp.item(0), tp.item(1), tp.item(2), \
             cmd.target_yaw_rad
         self._ring_index = (self._ring_index + 1) % self._ring_size
-        if self._ring_filled < self._ring_size:
-            self._ring_filled += 1
+        phase = self.phase
+        if phase == _SYNC or phase == _CAPTURE:
+            self._follow_ticks += 1
+        else:
+            self._follow_ticks = 0
         return cmd
 
 

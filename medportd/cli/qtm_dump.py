@@ -70,12 +70,13 @@ def run(args, config) -> int:
                  if value is not None}
     qtm_config = dataclasses.replace(config.devices.qtm, **overrides)
     client = QtmClient(qtm_config)
-    client.open()
+    client.open(strict=True)
     printed, status = 0, 1
     try:
         emit = (lambda pose: print(json.dumps(pose_record(pose)))) if args.json else _print_pose
         link = LinkWatch("qtm-dump", up=lambda: client.state == LinkState.STREAMING,
-                         why=lambda: str(client.last_failure or "") or None)
+                         why=lambda: str(client.last_error or "") or None,
+                         maintain=client.maintain)     # QTM reconnects in maintain()
         printed, status = stream(client, args.frames, args.timeout, emit, link)
     finally:
         summary = dataclasses.asdict(client.counters)
