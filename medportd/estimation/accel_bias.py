@@ -3,8 +3,8 @@
 The position stage models the rotated specific force as `a + a_off` with a world-frame offset
 that is a slow random walk (source paper §3: gravity and the tilt of QTM's z axis against gravity
 are constant in the world frame). An accelerometer bias b is constant in the *body* frame: in the
-world frame it is R(t) b and turns with the attitude. A hover's yaw wanders by ~0.13 rad 1 sigma,
-so a 0.07 m/s^2 horizontal bias moves by ~0.01 m/s^2 within seconds; a random walk slow enough
+world frame it is R(t) b and turns with the attitude. A hover's yaw wanders by ~0.1 rad 1 sigma
+(paper: 3 sigma 0.31 rad), so a 0.07 m/s^2 horizontal bias moves by ~0.007 m/s^2 within seconds; a random walk slow enough
 to be quiet cannot follow that and one fast enough to follow it is noisy
 (benchmarks/filter_eval.py, bias+tilt rows: offset error p95 0.014 m/s^2 with the walk alone).
 
@@ -16,6 +16,9 @@ enters the stage as R (f - b_hat), so the stage's offset only has to follow
 g_world + R (b - b_hat), a constant once the fit has converged. When b_hat moves by d, the
 caller moves the stage's offsets by -R d (`update`'s `shift_out`), so the total offset does not
 jump; without that transfer the fit would read its own correction back from z and run away.
+The price of this simple loop: b_hat converges only as fast as the stage's offset follows the
+rotating residual R (b - b_hat) (time constant ~2 s at the default offset_psd), not at once;
+a large bias takes minutes (README, Estimation).
 
 Only the body x and y components are fitted. A body z bias appears in the world as
 b_z (theta, -phi, 1) and would be told from the world offset by roll and pitch alone, but in
@@ -65,7 +68,7 @@ class BodyAccelBias:
     def to_world(self, roll: float, pitch: float, yaw: float, body_mps2, out: list) -> None:
         """out = R(roll, pitch, yaw) (body - b) [m/s^2]: the bias-corrected body specific force
         (3,) rotated into the world frame with Z-Y-X angles [rad] (R is kept for `update` and
-        `world_bias`)."""
+        `add_world_bias`)."""
         cr, sr = math.cos(roll), math.sin(roll)
         cp, sp = math.cos(pitch), math.sin(pitch)
         cy, sy = math.cos(yaw), math.sin(yaw)
