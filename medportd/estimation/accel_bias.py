@@ -4,8 +4,9 @@ The position stage models the rotated specific force as `a + a_off` with a world
 that is a slow random walk (source paper §3: gravity and the tilt of QTM's z axis against gravity
 are constant in the world frame). An accelerometer bias b is constant in the *body* frame: in the
 world frame it is R(t) b and turns with the attitude. A hover's yaw wanders by ~0.1 rad 1 sigma
-(paper: 3 sigma 0.31 rad), so a 0.07 m/s^2 horizontal bias moves by ~0.007 m/s^2 within seconds; a random walk slow enough
-to be quiet cannot follow that and one fast enough to follow it is noisy
+(paper: 3 sigma 0.31 rad), so a 0.07 m/s^2 horizontal bias moves by ~0.007 m/s^2 within
+seconds; a random walk slow enough to be quiet cannot follow that and one fast enough to follow
+it is noisy
 (benchmarks/filter_eval.py, bias+tilt rows: offset error p95 0.014 m/s^2 with the walk alone).
 
 So the total offset is split into its physical parts, o_total(t) = g_world + R(t) b, fitted by
