@@ -134,7 +134,7 @@ def run_realtime(config, *, seed: int, method: str = "predictive",
     _keep_off_daemon_cpus(config)
     previous_policy = os.sched_getscheduler(0), os.sched_getparam(0)
     previous_switch = sys.getswitchinterval()
-    world.scheduling = _simulators_in_real_time(config)
+    _simulators_in_real_time(config)
     with tempfile.TemporaryDirectory(prefix="medportd-sim-rt-") as tmp:
         workdir = Path(tmp)
         world.start()

@@ -46,11 +46,8 @@ LAG_RANGE_S = (-0.05, 0.3)
 
 
 def phase_names() -> dict[int, str]:
-    """Phase value -> name (catching.phases.Phase when it exists)."""
-    try:
-        from medportd.catching.phases import Phase
-    except ImportError:
-        return {}
+    """Phase value (the recorder's `phase` field) -> name."""
+    from medportd.catching.phases import Phase
     return {int(p): p.name for p in Phase}
 
 

@@ -96,8 +96,9 @@ class _View:
 
 class World:
     """Owns the truth and the simulators. `start()`, then `daemon_overrides()` (what the daemon's
-    config must say to reach the simulators), `step_to(t_s)` (lockstep) or `run_realtime()`,
-    `observe_station(...)` after every tick, `close()`.
+    config must say to reach the simulators); `step_to(t_s)` in lockstep, or `begin_realtime`
+    and `update_realtime(t_s)` in real time; `observe_station(...)` after every tick;
+    `close()`.
 
     Logged every step (`log`, a dict of lists, SI units, station frame): t_s, the catch point
     and attitude of the aircraft, the actual joints, the TCP pose, the mean jaw position, held,
@@ -179,7 +180,6 @@ class World:
         self._free_cache: AircraftTruth | None = None
         self._peer_gripper_seq = None
         self._peer_seq_seen = None
-        self._started = False
         self.log: dict[str, list] = {k: [] for k in LOG_KEYS}
 
     # ---- set-up ---------------------------------------------------------------------------
@@ -210,7 +210,6 @@ class World:
         if self.realtime:
             self.robot.start_realtime()
             self.gripper.start_realtime()
-        self._started = True
         return self
 
     def begin_realtime(self, t0_ns: int) -> None:
