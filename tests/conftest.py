@@ -53,15 +53,38 @@ class RunningDaemon:
         self.proc = subprocess.Popen(args, cwd=REPO, stdout=subprocess.PIPE,
                                      stderr=subprocess.PIPE, text=True,
                                      env={**os.environ, **(env or {})})
-        deadline = time.monotonic() + 20
+        try:
+            self._wait_ticking(time.monotonic() + 20)
+        except BaseException:
+            self.kill()       # a daemon that did not come up must not outlive its test
+            raise
+
+    def _wait_ticking(self, deadline: float) -> None:
+        import time
         while not self.socket.exists():
             if self.proc.poll() is not None or time.monotonic() > deadline:
-                out, err = self.proc.communicate(timeout=5)
-                raise RuntimeError(f"daemon did not start: {err}")
+                raise RuntimeError(f"daemon did not start: {self.kill()}")
             time.sleep(0.02)
-        # The socket exists before READY; wait until the loop ticks.
-        while self.status().get("ticks", 0) < 1:
+        # The socket exists before it listens and before READY; wait until the loop ticks.
+        while True:
+            try:
+                if self.status().get("ticks", 0) >= 1:
+                    return
+            except OSError:
+                if self.proc.poll() is not None or time.monotonic() > deadline:
+                    raise RuntimeError(f"daemon did not answer: {self.kill()}") from None
             time.sleep(0.02)
+
+    def kill(self) -> str:
+        """Kill the daemon (if it still runs) and return what it wrote on stderr."""
+        import subprocess
+        if self.proc.poll() is None:
+            self.proc.kill()
+        try:
+            _out, err = self.proc.communicate(timeout=5)
+        except subprocess.TimeoutExpired:
+            err = ""
+        return err or ""
 
     def status(self) -> dict:
         from medportd.devices.control import request
