@@ -128,9 +128,9 @@ def test_paper_wind_catch_through_the_motion_stage(seed):
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "motion stage: Ruckig's finish of a tracked profile coming to rest jerks the joints "
-    "(joint accelerations jump, e.g. -4.5, -9.8, -7.4, +17.7 rad/s^2 in the last 20 ms), "
-    "up to ~2x the lateral force budget on the fuselage; the commanded profile is within it"))
+    "motion stage: the smoother's finish of a tracked profile coming to rest jerks the joints "
+    "(joint accelerations jump by 10-20 rad/s^2 from tick to tick): 41-64 N lateral against "
+    "37.5 N on the fuselage around the profile's end; the commanded profile is within it"))
 @pytest.mark.parametrize("seed", range(1, 5))
 def test_executed_deceleration_keeps_the_force_on_the_fuselage_inside_the_limits(seed):
     config = load_config(CONFIG_PATH).catch
