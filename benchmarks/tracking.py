@@ -9,7 +9,10 @@ controller follows an in-limits stream exactly, then the servo adds the dead tim
 - error p99 [mm]: |catch position(t) - TCP feedback(t)| (3-D and y only), after a settling time;
 - lag [ms]: the shift that best aligns the TCP's y with the target's y (least squares, 0.5 ms
   steps) — the paper's "TCP behind aircraft" delay;
-- holds: setpoints the validator refused (each replaced by its jerk-limited hold).
+- holds: setpoints the validator refused (each replaced by its jerk-limited hold);
+- a p99.9: the commanded joint acceleration (second difference of the sent setpoints), p99.9
+  of the joint closest to its limit, as a share of `robot.max_acceleration_radps2` (100 %:
+  bursts at the limit, which the hover itself, ~8 rad/s^2 at most, does not need).
 
 The truth source is anything with `truth(t_s) -> AircraftTruth` (`medportd.sim.truth`); the
 default is `ScriptedHover` below, a sum of sinusoids with the paper's hover statistics scaled to
@@ -190,7 +193,12 @@ def run_case(config, truth_source, seconds: float, dead_time_s: float, predictio
     settle = int(settle_s / CYCLE_S)
     error = np.linalg.norm(target_m[settle:] - feedback_m[settle:], axis=1)
     error_y = np.abs(target_m[settle:, 1] - feedback_m[settle:, 1])
+    # The commanded joint acceleration the servo sees (second difference of the setpoints):
+    # p99.9 per joint as a share of the smoother's limit, the largest joint's.
+    commanded = np.diff(sent[settle:], n=2, axis=0) / CYCLE_S ** 2
+    share = np.percentile(np.abs(commanded), 99.9, axis=0) / stage.limits.acceleration_radps2
     return {
+        "accel_p999_share": float(share.max()),
         "error_p99_mm": 1e3 * float(np.percentile(error, 99)),
         "error_y_p99_mm": 1e3 * float(np.percentile(error_y, 99)),
         "lag_ms": 1e3 * best_lag_s(target_m[settle:, 1], feedback_m[settle:, 1]),
@@ -232,8 +240,9 @@ def main(argv=None) -> int:
           f"{robot.inc_factor}/{robot.acc_factor}, dead time {args.dead_time_ms:g} ms, "
           f"feedback: {servo}")
     print(f"{'setpoint fed to Ruckig':<34} {'prediction':>14} {'err p99':>8} {'y p99':>7} "
-          f"{'lag':>7} {'holds':>6} {'ik fail':>7}")
-    print(f"{'':<34} {'':>14} {'[mm]':>8} {'[mm]':>7} {'[ms]':>7}")
+          f"{'lag':>7} {'holds':>6} {'ik fail':>7} {'a p99.9':>8}")
+    print(f"{'':<34} {'':>14} {'[mm]':>8} {'[mm]':>7} {'[ms]':>7} {'':>6} {'':>7} "
+          f"{'[limit]':>8}")
     cases = [("(a) position only", False, False), ("(b) + target velocity", True, False),
              ("(c) + target acceleration", True, True)]
     ahead = args.prediction_ms
@@ -249,12 +258,14 @@ def main(argv=None) -> int:
             f"{prediction_ms:.0f} ms {'c.jerk' if predictor == 'jerk' else 'c.acc'}"
         print(f"{name:<34} {label:>14} {row['error_p99_mm']:>8.1f} "
               f"{row['error_y_p99_mm']:>7.1f} {row['lag_ms']:>7.1f} {row['holds']:>6d} "
-              f"{row['ik_failures']:>7d}", flush=True)
+              f"{row['ik_failures']:>7d} {row['accel_p999_share']:>7.0%}", flush=True)
         if use_acceleration and prediction_ms > 0 and predictor == "jerk":
             judged_row = row
     print("prediction: c.jerk = constant-jerk extrapolation of the true state (p, v, a and the "
           "change of a over one tick); c.acc = constant acceleration (its target acceleration "
-          "is stale by jerk * prediction, which Ruckig's re-planning turns into spikes)")
+          "is stale by jerk * prediction); a p99.9 = the commanded joint acceleration (second "
+          "difference of the setpoints), p99.9 of the joint closest to its limit, as a share of "
+          "robot.max_acceleration_radps2")
     if judged_row is not None:
         print(f"(c) + {ahead:g} ms c.jerk prediction: TCP lag [ms] "
               f"{judged(judged_row['lag_ms'], LAG_AIM)}, y error p99 [mm] "

@@ -132,12 +132,17 @@ robot:
   # gripper as payload (sim.robot.servo_*acceleration_radps2 at payload_kg 2), so that commands stay inside
   # the axis limits (beyond them the servo lags up to ~50 ms more, DESIGN.md §3). Measure on the station.
   max_acceleration_radps2: [10.0, 10.0, 12.5, 21.3, 21.3, 25.7]
-  max_jerk_radps3: [10000.0, 10000.0, 10000.0, 10000.0, 10000.0, 10000.0] # joint jerk; the controller has none, benchmarks/tracking.py chose these [rad/s^3]
+  # Joint jerk [rad/s^3]; the controller has none. benchmarks/tracking.py (servo 2 kg, 30 ms horizon): at 10000 the
+  # fixed-duration plans still command 4-8 tick bursts at the acceleration limit (10 % of the ticks on S/U);
+  # at 1000-3000 the commanded accelerations follow the target's (p99.9 8 rad/s^2 on S) and y p99 stays 1.3-1.4 mm.
+  max_jerk_radps3: [3000.0, 3000.0, 3000.0, 3000.0, 3000.0, 3000.0]
   # Smoother planning horizon for a moving target [s]: Ruckig plans to the target state this far ahead and takes
   # at least this long (0: re-plan time-optimally one cycle ahead, which arrives early, coasts past the target and
-  # then loops back at full acceleration). From benchmarks/tracking.py through the simulated servo (2 kg): 12 ms
-  # tracks a consistent feed-forward best (y p99 1.1 mm), 40 ms also absorbs a noisy or stale one (2-9 mm).
-  tracking_horizon_s: 0.04
+  # then loops back at full acceleration). From benchmarks/tracking.py through the simulated servo (2 kg): 12-30 ms
+  # track a consistent feed-forward to y p99 1.1-1.4 mm; a noisy one (white noise added to p, v, a in a variant of
+  # it, jerk 10000) needs >= 30 ms (20 ms: 31 mm, 30 ms: 19 mm, 40 ms: 9 mm);
+  # above 30 ms SYNC converges too slowly for tests/test_catching_motion_loop.py (seed 4 loses the capture window).
+  tracking_horizon_s: 0.03
   controller_cap_fraction: 0.95 # share of INC_MAX/ACC_MAX (less 1 and 2 pulses of rounding) the smoother may use, 0.1..1
   flange_from_tcp:        # gripper TCP expressed in the flange frame (TCP z along the flange x axis, TCP x = -flange z)
     xyz_m: [0.2, 0.0, 0.0]                  # TCP 0.2 m out of the flange [m]: measure on the station

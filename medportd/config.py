@@ -408,15 +408,18 @@ class RobotConfig:
         "smoother uses the smaller of these and the controller's ACC cap", unit="rad/s^2", length=6, lo=1.0,
         hi=1e4)
     max_jerk_radps3: tuple[float, ...] = setting(
-        (10000.0, 10000.0, 10000.0, 10000.0, 10000.0, 10000.0),
-        "joint jerk limits of the smoother (the controller has none; the tracking benchmark "
-        "chose them)", unit="rad/s^3", length=6, lo=1.0, hi=1e6)
+        (3000.0, 3000.0, 3000.0, 3000.0, 3000.0, 3000.0),
+        "joint jerk limits of the smoother (the controller has none): benchmarks/tracking.py "
+        "with the 30 ms horizon through the simulated servo; at 10000 the plans still command "
+        "bursts at the acceleration limit, at 3000 the commanded accelerations follow the "
+        "target's", unit="rad/s^3", length=6, lo=1.0, hi=1e6)
     tracking_horizon_s: float = setting(
-        0.04, "planning horizon of the smoother for a moving target: Ruckig plans to the target "
+        0.03, "planning horizon of the smoother for a moving target: Ruckig plans to the target "
         "state extrapolated this far ahead and takes at least this long (medportd.motion."
-        "smoothing); 0: the time-optimal one-cycle re-plan. 0.04 from benchmarks/tracking.py "
-        "through the simulated servo: 12 ms tracks a consistent feed-forward best, 40 ms also "
-        "absorbs a noisy one", unit="s", lo=0.0, hi=0.5)
+        "smoothing); 0: the time-optimal one-cycle re-plan. 0.03 from benchmarks/tracking.py "
+        "through the simulated servo: 12-30 ms track a consistent feed-forward best, >= 30 ms "
+        "also absorbs a noisy one, > 30 ms makes SYNC converge too slowly "
+        "(tests/test_catching_motion_loop.py)", unit="s", lo=0.0, hi=0.5)
     controller_cap_fraction: float = setting(
         0.95, "fraction of the controller's INC_MAX/ACC_MAX (after one and two pulses of "
         "rounding) that the smoother may use", lo=0.1, hi=1.0)
