@@ -35,20 +35,24 @@ pokes out (coming from the parked pose, or after a hold), pokes out no further t
 sent setpoint's. Checking the position alone let the TCP leave at full speed: the stop from
 there overshot T + margin by ~0.1 m with the servo's real accelerations.
 
-The stop box (`stop_reach_m`), a conservative Cartesian bound of the brake under the joint
-limits: in the brake's stop every joint moves monotonically (it never reverses) by at most
-s_i = `stopping_distance_rad` of its speed and outward acceleration (the same bound the range
-check uses), in the direction sigma_i of its motion. With J the TCP Jacobian at the setpoint and
-R_i the reach bounds below, every point of the stop lies within
+The stop box, a conservative Cartesian bound of the brake under the joint limits: in the
+brake's stop every joint moves monotonically (it never reverses) by at most s_i =
+`stopping_distance_rad` of its speed and outward acceleration (the same bound the range check
+uses), in the direction sigma_i of its motion. With J the TCP Jacobian at the setpoint, c = sigma
+J_k (row k: x, y or z) and R_i the reach bounds below, every point of the stop lies within
 
-    along +e_k:  sum_i s_i max(0, sigma_i J_ki) + rem      along -e_k:  sum_i s_i max(0, -sigma_i J_ki) + rem
-    rem = (sum_i sqrt(R_i) s_i)^2 / 2
+    along +e_k:  sum_i s_i max(0, c_i) + rem        along -e_k:  sum_i s_i max(0, -c_i) + rem
+    rem = 1/2 sum_ij s_i s_j C_max(i,j),   C_m = min(R_m, rho_m + sum_{n>m} R_n s_n)
 
-of the setpoint's TCP (Taylor to first order along the monotone joint path; the second
-derivative d2p/dq_i dq_j of a revolute chain is z_i x (z_j x (p - o_j)), of norm at most
-R_max(i,j) = min(R_i, R_j) <= sqrt(R_i R_j)), and, from the reach bound alone, within
-sum_i R_i s_i in any direction (the smaller of the two is taken per face). The Cartesian speed
-toward a face enters through J s: a TCP moving away from a face has nothing but rem toward it.
+of the setpoint's TCP: Taylor to first order at each point of the monotone joint path, the
+remainder bounded by the second derivative of a revolute chain, d2p/dq_i dq_j = z_i x (z_j x
+(p - o_j)) for i <= j, whose norm is the TCP's distance rho_j from axis j (the norm of J's
+linear column j at the setpoint; the later joints' stop changes it by at most their reach).
+When that box pokes out of T + margin, the first-order part is refined with the joints' timing
+(`_stop_profile`: a joint moving the TCP back toward T is still moving while the others brake).
+Every bound is also capped by the reach bound alone, sum_i R_i s_i in any direction (with S's
+lever arm, the TCP's distance from the S axis, in place of R_1). The Cartesian speed toward a
+face enters through J s: a TCP moving away from a face has nothing but rem toward it.
 
 The FK (and the Jacobian) are skipped when a bound proves the answer: no joint motion moves the
 TCP further than sum_i R_i |q_i - q_ref_i|, with R_i the summed link lengths from joint i to the
