@@ -254,10 +254,22 @@ def _run_given(run: RunFunction, seed: int) -> dict:
     return slim(run(seed))
 
 
-def _failed(seed: int, exc: BaseException) -> CampaignError:
-    return CampaignError(f"the run with seed {seed} failed: {type(exc).__name__}: {exc} "
-                         f"(reproduce it with `medportd sim --fast --seed {seed}` and the "
-                         f"same options)")
+def _collect(records: dict[int, dict], seed: int, result: Callable[[], dict],
+             on_result: Callable[[int, dict], None] | None) -> None:
+    """records[seed] = result(), then on_result; a run that raised (or a worker that died)
+    becomes one CampaignError naming the seed."""
+    try:
+        records[seed] = result()
+    except CampaignError:
+        raise
+    except BrokenProcessPool as exc:
+        raise CampaignError(f"a worker process died while running seed {seed} ({exc})") from exc
+    except Exception as exc:
+        raise CampaignError(f"the run with seed {seed} failed: {type(exc).__name__}: {exc} "
+                            f"(reproduce it with `medportd sim --fast --seed {seed}` and the "
+                            f"same options)") from exc
+    if on_result:
+        on_result(seed, records[seed])
 
 
 def _mp_context():
@@ -272,14 +284,7 @@ def run_local(run: RunFunction, seeds: list[int], jobs: int,
     records: dict[int, dict] = {}
     if jobs == 1:
         for seed in seeds:
-            try:
-                records[seed] = _run_given(run, seed)
-            except CampaignError:
-                raise
-            except Exception as exc:
-                raise _failed(seed, exc) from exc
-            if on_result:
-                on_result(seed, records[seed])
+            _collect(records, seed, lambda: _run_given(run, seed), on_result)
         return records
     executor = ProcessPoolExecutor(max_workers=jobs, mp_context=_mp_context(),
                                    initializer=_install, initargs=(run,))
@@ -288,18 +293,7 @@ def run_local(run: RunFunction, seeds: list[int], jobs: int,
         while pending:
             done, _ = wait(pending, return_when=FIRST_EXCEPTION)
             for future in sorted(done, key=pending.get):
-                seed = pending.pop(future)
-                try:
-                    records[seed] = future.result()
-                except CampaignError:
-                    raise
-                except BrokenProcessPool as exc:
-                    raise CampaignError(f"a worker process died while running seed {seed} "
-                                        f"({exc})") from exc
-                except Exception as exc:
-                    raise _failed(seed, exc) from exc
-                if on_result:
-                    on_result(seed, records[seed])
+                _collect(records, pending.pop(future), future.result, on_result)
     finally:
         executor.shutdown(wait=True, cancel_futures=True)
     return records
@@ -337,15 +331,7 @@ def run_dask(run: RunFunction, seeds: list[int], client,
                for seed in seeds}
     try:
         for future in as_completed(list(futures), loop=client.loop):
-            seed = futures[future]
-            try:
-                records[seed] = future.result()
-            except CampaignError:
-                raise
-            except Exception as exc:
-                raise _failed(seed, exc) from exc
-            if on_result:
-                on_result(seed, records[seed])
+            _collect(records, futures[future], future.result, on_result)
     finally:
         client.cancel(list(futures))
     return records
