@@ -71,7 +71,7 @@ devices:
     link_timeout_s: 0.1         # no state packet for this long: health LINK_LOST (a fault) [s]
     sync_grace_cycles: 4        # cycles after (re)entering RUN before a not-IN_SYNC axis counts as OUT_OF_SYNC
     follow_tolerance_rad: 0.002 # feedback-follows-command check: allowed |pos_set - pos_fb| at rest [rad]
-    follow_lag_s: 0.1           # allowed lag of pos_fb behind pos_set; adds lag * recent speed to the tolerance [s]
+    follow_lag_s: 0.25          # allowed lag of pos_fb behind pos_set [s]; adds lag * recent speed to the tolerance; >= dead time + v/(2a) of the servo (~0.18 s with the aircraft)
     follow_fault_s: 0.1         # feedback not following this long: health FEEDBACK_NOT_FOLLOWING (DEMO_MODE) [s]
     frozen_motion_rad: 3.0e-4   # frozen-encoder check: pos_set moved this far while pos_fb stayed bit-identical [rad]
     frozen_s: 0.15              # ... for at least this long (more than the servo dead time): FEEDBACK_NOT_FOLLOWING [s]
@@ -105,6 +105,8 @@ filter:                         # two-stage Kalman filter; noise defaults are th
   jerk_psd: 30.0                # process noise: white jerk driving the acceleration states [(m/s^3)^2/Hz]
   angular_accel_psd: 1.0        # process noise: white angular acceleration driving the body rates [(rad/s^2)^2/Hz]
   offset_psd: 1.0e-5            # process noise: random walk of the acceleration offsets [(m/s^2)^2/Hz]
+  accel_bias_window_s: 20.0     # window (time constant) of the fit of the IMU's body-frame specific-force bias [s]; 0 disables
+  accel_bias_min_excursion_rad: 0.03 # RMS attitude excursion below which a bias direction is not fitted [rad]
   gravity_mps2: 9.80665         # initial z acceleration offset (gravity) [m/s^2]
   initial_velocity_sigma_mps: 1.5 # 1 sigma of the velocity at initialisation [m/s]
   initial_accel_sigma_mps2: 3.5 # 1 sigma of the acceleration at initialisation [m/s^2]
@@ -162,11 +164,15 @@ catch:
   entry_horizon_s: 2.0    # P_T0 looks this far ahead along the estimated velocity [s]
   wait_speed_mps: 0.5     # ARMED: the TCP target moves toward P_T0 at most this fast [m/s] (P_T0 follows the noisy velocity)
   sync_offset_m: 0.12     # SYNC: TCP this far below the catch point, open jaws clear the fuselage [m]
+  approach_offset_m: 0.1  # SYNC: this much deeper while the TCP is off to the side: the open jaws pass under the fuselage [m]
+  approach_error_lo_m: 0.01 # ... none of it up to this horizontal tracking error [m]
+  approach_error_hi_m: 0.04 # ... all of it from this one on [m] (the jaws open to 0.11 m beside a 0.06 m half-wide fuselage: 0.05 m free)
   grip_offset_m: 0.0      # TCP below the catch point with the fuselage in the closed jaws (Δz = 0) [m]
-  capture_rise_s: 0.25    # CAPTURE: quintic rise from sync offset to grip height [s] (0.12 m: peak 0.9 m/s, 11.1 m/s^2)
+  capture_rise_s: 0.35    # CAPTURE: quintic rise from sync offset to grip height [s] (0.1425 m: peak 0.76 m/s, 6.7 m/s^2; 0.25 s outran the joint accelerations of robot.max_acceleration_radps2: the TCP lagged the rise)
   # F_t and when the capture starts (README "The catch": how F_t is computed).
   f_t_threshold: 0.9      # CAPTURE starts when F_t stays >= this ...
   f_t_hold_ticks: 5       # ... for this many consecutive ticks
+  min_sync_s: 0.5         # ... and SYNC has lasted this long [s]: the arm's catch-up transients settle before the grip (the simulated station measured up to 15 m/s^2 in the first 0.2 s)
   f_t_close_threshold: 0.5 # the jaws close at the planned moment only if F_t for the remaining time is >= this
   close_wait_s: 0.1       # ... else they wait up to this long for it before the capture aborts [s]
   # Tolerances, gripper frame (x along the fuselage, y lateral, z up): source paper §2.3.5.
@@ -177,7 +183,8 @@ catch:
   tolerance_pitch_rad: [-0.08726646259971647, 0.08726646259971647] # Δpitch ±5 deg [rad]
   tolerance_yaw_rad: [-0.17453292519943295, 0.17453292519943295]   # Δyaw ±10 deg [rad]
   wall_decel_mps2: 5.0    # SYNC/CAPTURE: near a face of T the outward target velocity allows a stop at this deceleration inside T + margin [m/s^2] (the last check refuses beyond)
-  capture_clearance_m: 0.02 # F_t's room check wants the capture's targets this far inside the box whose leaving aborts it [m] (prediction error over the rise)
+  capture_clearance_m: 0.02 # F_t's room check before CAPTURE wants the capture's targets this far inside the box whose leaving aborts it [m] (prediction error over the rise)
+  max_contact_speed_mps: [0.3, 0.15, 0.2] # F_t 0 while the TCP velocity error exceeds this along gripper x, y, z [m/s]: the jaws meet the fuselage at that speed (m v / 0.05 s of foam ~ 0.8 max_force_n; assumed)
   tracking_sigma_m: 0.003 # F_t: 1 sigma per axis of the TCP following error at contact beyond today's tracking error [m] (assumed)
   max_tracking_gap_s: 0.308 # abort after this long without a fused QTM position [s] (source paper: ~308 ms to the 20 mm y tolerance)
   # Deceleration of the held aircraft (phase 3). The paper gives no force figures ("determined by

@@ -247,6 +247,25 @@ def test_capture_waits_until_the_tcp_has_caught_up_with_the_aircraft():
     assert len(rig.phases) - 1 - first_sync >= rig.delay + config.f_t_hold_ticks
 
 
+def test_no_capture_while_the_tcp_velocity_does_not_match_the_aircraft():
+    """The jaws would meet the fuselage at the TCP's velocity error: above
+    catch.max_contact_speed_mps on any gripper axis F_t is 0."""
+    limit = Config().catch.max_contact_speed_mps
+    rig = armed_rig(aircraft=hover(amplitude=(0.0, 0.0, 0.0)))
+    rig.inputs.catch_position_cov[:] = np.eye(3) * 0.05 ** 2   # stay in SYNC meanwhile
+    rig.run_until(Phase.SYNC)
+    rig.run(30)
+    rig.inputs.catch_position_cov[:] = np.eye(3) * 0.002 ** 2
+    machine, inputs = rig.machine, rig.inputs
+    for vy, expect_zero in ((limit[1] * 0.9, False), (limit[1] * 1.1, True)):
+        inputs.now_s = rig.t
+        inputs.tcp_velocity_mps[:] = (0.0, vy, 0.0)
+        machine.step(inputs)
+        assert (machine.f_t == 0.0) == expect_zero, (vy, machine.f_t)
+        assert machine.contact_speed_ok == (not expect_zero)
+        rig.t += PERIOD_S
+
+
 def test_no_capture_without_room_to_decelerate():
     """Near T's y face and moving toward it at 0.5 m/s: the stop would end outside T, so F_t is
     0 however well the TCP tracks, and the capture never starts."""
@@ -283,8 +302,19 @@ def test_capture_rises_then_closes_at_the_planned_moment_then_decelerates_and_ho
     vz = [c[4][2] for c in rig.commands if c[0] >= t0]
     assert max(abs(b - a) for a, b in zip(vz, vz[1:])) < 0.2
     rig.run_until(Phase.HOLD, 500)
-    rig.tick()
-    assert rig.commands[-1][1] == MotionRequest.IDLE
+    # HOLD tracks the rest point until the TCP is at rest there, then hands over to IDLE.
+    rest = np.array(rig.machine.stop.final_position_m)
+    rig.run(40)
+    holds = [c for c, ph in zip(rig.commands, rig.phases) if ph == Phase.HOLD]
+    motions = [c[1] for c in holds]
+    first_idle = motions.index(MotionRequest.IDLE)
+    assert set(motions[:first_idle]) == {MotionRequest.TRACK}
+    assert set(motions[first_idle:]) == {MotionRequest.IDLE}
+    for c in holds[:first_idle]:
+        np.testing.assert_allclose(c[3], rest)
+        np.testing.assert_allclose(c[4], 0.0)
+    assert first_idle * PERIOD_S >= Config().catch.robot_latency_s
+    np.testing.assert_allclose(rig.inputs.tcp_position_m, rest, atol=1e-9)
     assert rig.machine.abort_reason is None
 
 
@@ -583,7 +613,9 @@ def test_deceleration_profile_keeps_the_force_on_the_fuselage_inside_the_limits(
     def aircraft(t):
         return ((0.6 + velocity[0] * (t - 1.0), velocity[1] * (t - 1.0),
                  1.55 + velocity[2] * (t - 1.0)), tuple(velocity), (0.0, 0.0, 0.0))
-    rig = armed_rig(aircraft=aircraft)
+    full = Config()
+    quick = dataclasses.replace(full, catch=dataclasses.replace(full.catch, min_sync_s=0.0))
+    rig = armed_rig(aircraft=aircraft, config=quick)     # it crosses T: capture at once
     rig.t = 1.0 - 0.5
     rig.inputs.yaw_rad = yaw
     rig.inputs.tcp_yaw_rad = yaw

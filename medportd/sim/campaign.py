@@ -27,6 +27,7 @@ all samples, which would need every run's samples (percentiles do not merge); `m
 
 from __future__ import annotations
 
+import logging
 import math
 import multiprocessing
 import signal
@@ -78,15 +79,24 @@ def wilson_interval(successes: int, trials: int, z: float = Z95) -> tuple[float,
 
 @dataclass(frozen=True)
 class SimulationRun:
-    """The production run function: one fast `simulate()` of `config` for a seed."""
+    """The production run function: one fast `simulate()` of `config` for a seed. The
+    daemon's operator log (phase changes, aborts) is silenced below ERROR during the run: a
+    campaign reports every run's outcome and abort reason itself, and hundreds of runs' log
+    lines would bury the progress bar."""
     config: Config
     method: str = "predictive"
     seconds: float | None = None
 
     def __call__(self, seed: int) -> dict:
         from medportd.sim.world import simulate
-        return simulate(self.config, seed=seed, method=self.method, seconds=self.seconds,
-                        fast=True)
+        logger = logging.getLogger("medportd")
+        level = logger.level
+        logger.setLevel(logging.ERROR)
+        try:
+            return simulate(self.config, seed=seed, method=self.method, seconds=self.seconds,
+                            fast=True)
+        finally:
+            logger.setLevel(level)
 
 
 def slim(result: dict) -> dict:
@@ -178,7 +188,8 @@ def details(records: Mapping[int, dict]) -> dict:
 
 class ProgressBar:
     """Runs done, by outcome, on a stream (stderr). On a terminal one line redrawn in place (at
-    most 10 times a second, and at the end); elsewhere (a log, a pipe) one line per 10 %."""
+    most 10 times a second, and at the end); elsewhere (a log, a pipe) one line per 10 % and
+    at least one a minute."""
 
     def __init__(self, total: int, stream: TextIO | None = None, width: int = 30):
         self.total = total
@@ -188,7 +199,7 @@ class ProgressBar:
         self.done = 0
         self.counts: Counter = Counter()
         self._started = time.monotonic()
-        self._drawn = -math.inf
+        self._drawn = self._started if not self.tty else -math.inf
         self._next_tenth = 1
 
     def update(self, seed: int, record: dict) -> None:
@@ -200,9 +211,10 @@ class ProgressBar:
                 self._drawn = now
                 self.stream.write("\r" + self._line(now))
                 self.stream.flush()
-        elif self.done * 10 >= self._next_tenth * self.total:
+        elif self.done * 10 >= self._next_tenth * self.total or now - self._drawn >= 60.0:
             while self.done * 10 >= self._next_tenth * self.total:
                 self._next_tenth += 1
+            self._drawn = now
             self.stream.write(self._line(now) + "\n")
             self.stream.flush()
 
