@@ -39,8 +39,11 @@ class LockstepBackend:
         return self.link.tick(q)
 
     def wait(self, seconds):
-        """Time passes with no state answered (the controller is not stepped)."""
+        """Time passes with no state answered (the controller is not stepped). The
+        controller's TCP server and its RT task's pre-loop (hello wait, first IDLE state) run
+        in their own threads in real time, as on the robot: give them a moment too."""
         self.clock.advance_by(int(seconds * 1e9))
+        time.sleep(0.001)
 
     def close(self):
         self.link.client = self.client
