@@ -178,7 +178,8 @@ def build_report(client, yrc, args, hold, missed, last_sync_all, sync_available,
     checked_by = [name for name, on in (("robot_status", client.status_available),
                                         ("probe", bool(args.probe_rad))) if on]
     demo_by_status = status is not None and status.motion_possible == 0
-    demo_by_follow = fault == YrcHealth.FEEDBACK_NOT_FOLLOWING
+    # seen at any time, even when another fault (a link loss on a busy machine) came first
+    demo_by_follow = YrcHealth.FEEDBACK_NOT_FOLLOWING in client.faults_seen
     if demo_by_status or demo_by_follow:
         demo_mode = True
     else:
@@ -204,6 +205,7 @@ def build_report(client, yrc, args, hold, missed, last_sync_all, sync_available,
         "demo_mode": demo_mode,
         "demo_mode_checked_by": checked_by,
         "fault": fault.name if fault is not None else None,
+        "faults_seen": sorted(f.name for f in client.faults_seen),
         "first_sequence": client.first_state.seq if client.first_state is not None else None,
         "start_position_rad": [round(float(v), 6) for v in hold],
         "busy_restarts": client.busy_restarts,

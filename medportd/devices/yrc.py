@@ -217,6 +217,7 @@ class YrcClient(Device):
         self.status_available = False
         self.stop_result: MotionResult | None = None
         self.fault: YrcHealth | None = None
+        self.faults_seen: set[YrcHealth] = set()    # every fault raised since the last start
         self._health = YrcHealth.STOPPED
         self._tcp: socket.socket | None = None
         self._status: socket.socket | None = None
@@ -402,6 +403,7 @@ class YrcClient(Device):
         self._streaming = True
         self._health = YrcHealth.STARTING
         self.fault = None
+        self.faults_seen.clear()
         self.last_error = None
         self._phase = _IDLE
         self._hold_commands = START_HOLD_COMMANDS
@@ -827,6 +829,7 @@ class YrcClient(Device):
     def _set_fault(self, health: YrcHealth) -> None:
         if self.fault is None:
             self.fault = health
+        self.faults_seen.add(health)       # every fault since the start, not only the first
         self._health = health
 
     @property
