@@ -132,6 +132,15 @@ class HoverAircraft:
         self._amp = np.array(amp)          # (6, n)
         self._omega = np.array(om)
         self._phase = np.array(ph)
+        # truth(t) at one instant (the simulators' path): the channels and the envelope as one
+        # (7, n) set of sinusoids, with the products of _deviations precomputed in its order,
+        # so that it gives bit for bit what sample() gives
+        ea, ew, ep = self._env
+        self._omega7 = np.vstack([self._omega, ew])
+        self._phase7 = np.vstack([self._phase, ep])
+        self._amp7 = np.vstack([self._amp, ea])
+        self._amp_w7 = self._amp7 * self._omega7
+        self._amp_ww7 = self._amp_w7 * self._omega7
 
     @classmethod
     def from_config(cls, config) -> "HoverAircraft":
@@ -226,13 +235,68 @@ class HoverAircraft:
         }
 
     def truth(self, t_s: float) -> AircraftTruth:
-        """The aircraft state at time t_s [s] (any rate, any order)."""
-        s = self.sample(np.array([float(t_s)]))
+        """The aircraft state at time t_s [s] (any rate, any order): `sample` at one instant,
+        the same figures bit for bit (tests/test_aircraft.py), without the vectorised form's
+        per-call overhead: one numpy pass over the sinusoids, the rest on floats."""
+        t = float(t_s)
+        arg = self._omega7 * t + self._phase7
+        c, s = np.cos(arg), np.sin(arg)
+        x = np.sum(self._amp7 * c, axis=1)
+        dx = -np.sum(self._amp_w7 * s, axis=1)
+        ddx = -np.sum(self._amp_ww7 * c, axis=1)
+        xi, dxi, ddxi = x[:6], dx[:6], ddx[:6]
+        eta = float(x[6]) - _ENVELOPE_SIGMA ** 2
+        deta, ddeta = float(dx[6]), float(ddx[6])
+        env = float(np.exp(eta))
+        denv = env * deta
+        ddenv = env * (ddeta + deta * deta)
+        value = env * xi
+        rate = denv * xi + env * dxi
+        accel = ddenv * xi + 2.0 * denv * dxi + env * ddxi
+        position = self.setpoint_m + value[:3]
+        velocity = rate[:3]
+        acceleration = accel[:3]
+        if self.approach_duration_s > 0.0:
+            ap, av, aa = self._approach_at(t)
+            position = position + ap
+            velocity = velocity + av
+            acceleration = acceleration + aa
+        roll, pitch = float(value[3]), float(value[4])
+        yaw = float(np.mod(value[5] + self.heading_rad + math.pi, 2 * math.pi) - math.pi)
+        droll, dpitch, dyaw = float(rate[3]), float(rate[4]), float(rate[5])
+        sr, cr = math.sin(roll), math.cos(roll)
+        sp, cp = math.sin(pitch), math.cos(pitch)
+        sy, cy = math.sin(yaw), math.cos(yaw)
+        rotation = np.array([
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr]])
+        specific_force = np.einsum("ji,j->i", rotation, acceleration + _GRAVITY_UP)
         return AircraftTruth(
-            t_s=float(t_s), position_m=s["position_m"][0], velocity_mps=s["velocity_mps"][0],
-            acceleration_mps2=s["acceleration_mps2"][0], rotation=s["rotation"][0],
-            euler_rad=s["euler_rad"][0], body_rates_radps=s["body_rates_radps"][0],
-            specific_force_mps2=s["specific_force_mps2"][0], tracked=True)
+            t_s=t, position_m=position, velocity_mps=velocity,
+            acceleration_mps2=acceleration, rotation=rotation,
+            euler_rad=np.array([roll, pitch, yaw]),
+            body_rates_radps=np.array([droll - sp * dyaw, cr * dpitch + sr * cp * dyaw,
+                                       -sr * dpitch + cr * cp * dyaw]),
+            specific_force_mps2=specific_force, tracked=True)
+
+    def _approach_at(self, t: float):
+        """`_approach` at one instant: offsets (3,) of position, velocity, acceleration (the
+        same operations on floats; the powers above 2 by numpy's power, as there)."""
+        T = self.approach_duration_s
+        tau = min(max(t / T, 0.0), 1.0)
+        inside = 1.0 if 0.0 < t < T else 0.0
+        tau2 = tau * tau
+        tau3, tau4, tau5 = np.power(tau, _POWERS_345).tolist()
+        r = 1.0 - (10 * tau3 - 15 * tau4 + 6 * tau5)
+        dr = -(30 * tau2 - 60 * tau3 + 30 * tau4) / T * inside
+        ddr = -(60 * tau - 180 * tau2 + 120 * tau3) / (T * T) * inside
+        d = self.approach_from_m
+        return d * r, d * dr, d * ddr
+
+
+_GRAVITY_UP = np.array([0.0, 0.0, GRAVITY_MPS2])
+_POWERS_345 = np.array([3.0, 4.0, 5.0])
 
 
 def ideal_sensor_log(aircraft, t_s, rng: np.random.Generator, *, qtm_position_sigma_m=5e-3,
