@@ -66,6 +66,7 @@ from medportd.sim.yrc_controller import YrcControllerSim
 OUTCOMES = ("caught", "missed", "aborted", "timeout")
 STATUS_PERIOD_S = 0.025            # the controller's ROBOT_STATUS check (lockstep: virtual)
 SETTLE_TIMEOUT_S = 0.5             # longest wall-clock wait for bytes in flight (lockstep)
+SETTLE_SPIN_POLLS = 40             # FIONREAD polls (~1 us each) before the first sleep
 
 
 def _seed(seed: int, stream: int) -> int:
@@ -331,17 +332,20 @@ class World:
         self._update_aircraft(t_s)
         if lockstep:
             self._settle_gripper_commands()
-            before = self._pty_waiting(self.gripper)
-            written = self.gripper.bytes_written
+            gripper_before = self._pty_waiting(self.gripper)
+            gripper_written = self.gripper.bytes_written
             self.gripper.step_to(t_s)
-            self._settle_pty(self.gripper, before, self.gripper.bytes_written - written)
         self._judge_jaws(t_s)
         if lockstep:
-            self.qtm.step_to(t_s)
-            before = self._pty_waiting(self.imu)
-            written = self.imu.counters.bytes_written
+            imu_before = self._pty_waiting(self.imu)
+            imu_written = self.imu.counters.bytes_written
             self.imu.step_to(t_s)
-            self._settle_pty(self.imu, before, self.imu.counters.bytes_written - written)
+            # QTM's frame while the kernel hands the ptys' bytes over (its own RNG and truth:
+            # the order does not change what either produces), then wait for those bytes
+            self.qtm.step_to(t_s)
+            self._settle_pty(self.gripper, gripper_before,
+                             self.gripper.bytes_written - gripper_written)
+            self._settle_pty(self.imu, imu_before, self.imu.counters.bytes_written - imu_written)
             self._settle_qtm()
         self._log(t_s)
 
@@ -473,9 +477,11 @@ class World:
 
     # ---- lockstep settling ----------------------------------------------------------------
 
+    _FIONREAD_BUFFER = array.array("i", [0])
+
     @staticmethod
     def _fionread(fd: int) -> int:
-        waiting = array.array("i", [0])
+        waiting = World._FIONREAD_BUFFER
         try:
             fcntl.ioctl(fd, termios.FIONREAD, waiting, True)
         except OSError:
@@ -490,6 +496,11 @@ class World:
         """Wait until `written` more bytes wait on the reader's side of the simulator's pty."""
         if before < 0 or written <= 0:
             return
+        # the pty hands bytes over in a kernel worker: mostly done at once or within
+        # microseconds, so poll before sleeping (a sleep costs a trip through the scheduler)
+        for _ in range(SETTLE_SPIN_POLLS):
+            if self._pty_waiting(sim) >= before + written:
+                return
         deadline = time.monotonic() + SETTLE_TIMEOUT_S
         while self._pty_waiting(sim) < before + written and time.monotonic() < deadline:
             select.select([], [], [], 0.00005)
