@@ -3,10 +3,11 @@
 For each seed: one fast run of the scenario (default `paper`), its outcome, catch time,
 tracking error in SYNC (y p99), lag, Δ at the catch and the force; then the wall-clock and CPU
 time it took and the speed against real time (simulated seconds / wall seconds). The aim: at
-least 2x real time per process, so that a 200-run campaign on two cores fits 10 minutes
-(issue 11). On a shared machine the wall figure depends on the neighbours: the CPU figure
+least 5x real time per process, so that a 200-run campaign of 10-15 s runs on two cores
+(`--jobs 2`) fits 10 minutes (issue 11); the last line projects that campaign's length from the
+measured speed. On a shared machine the wall figure depends on the neighbours: the CPU figure
 (simulated seconds / this process's CPU seconds) says what an idle core would give, less the
-kernel's pty hand-overs.
+kernel's pty hand-overs. Compare two trees with wall-clock A/B pairs, not one figure alone.
 
     python benchmarks/sim_speed.py [--seeds 1 2 3] [--scenario paper] [--method predictive]
 """
@@ -24,7 +25,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from bench_common import Aim, add_config_arguments, judged  # noqa: E402
 from medportd.config import load_config  # noqa: E402
 
-SPEED_AIM = Aim(">=", 2.0, "x")
+SPEED_AIM = Aim(">=", 5.0, "x")
+CAMPAIGN_AIM = Aim("<=", 10.0, "min")     # 200 runs, --jobs 2 (issue 11)
+CAMPAIGN_RUNS, CAMPAIGN_JOBS = 200, 2
 
 
 def main(argv=None) -> int:
@@ -59,7 +62,13 @@ def main(argv=None) -> int:
               f"{r['simulated_s']:>6.1f} {dw:>6.1f} {dc:>6.1f} {r['simulated_s'] / dw:>7.2f} "
               f"{r['simulated_s'] / dc:>6.2f}  {r['outcome_detail'] or ''}", flush=True)
     print(f"speed against real time (wall, all seeds): {judged(simulated / wall, SPEED_AIM, 2)}")
-    print(f"speed against real time (CPU of this process): {simulated / cpu:.2f}x")
+    print(f"speed against real time (CPU of this process): "
+          f"{judged(simulated / cpu, SPEED_AIM, 2)}")
+    per_run_s = simulated / len(args.seeds)
+    for label, seconds in (("wall", wall), ("CPU", cpu)):
+        minutes = CAMPAIGN_RUNS * per_run_s / (simulated / seconds) / CAMPAIGN_JOBS / 60.0
+        print(f"{CAMPAIGN_RUNS}-run campaign, --jobs {CAMPAIGN_JOBS}, at the {label} speed "
+              f"({per_run_s:.1f} s per run): {judged(minutes, CAMPAIGN_AIM, 1)}")
     return 0
 
 
