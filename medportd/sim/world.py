@@ -340,14 +340,16 @@ class World:
             imu_before = self._pty_waiting(self.imu)
             imu_written = self.imu.counters.bytes_written
             self.imu.step_to(t_s)
-            # QTM's frame while the kernel hands the ptys' bytes over (its own RNG and truth:
-            # the order does not change what either produces), then wait for those bytes
+            # QTM's frame and the log while the kernel hands the ptys' bytes over (QTM has its
+            # own RNG and truth: the order does not change what either produces), then wait
+            # for those bytes
             self.qtm.step_to(t_s)
+        self._log(t_s)
+        if lockstep:
             self._settle_pty(self.gripper, gripper_before,
                              self.gripper.bytes_written - gripper_written)
             self._settle_pty(self.imu, imu_before, self.imu.counters.bytes_written - imu_written)
             self._settle_qtm()
-        self._log(t_s)
 
     def _update_arm(self, t_s: float) -> None:
         fb = self.robot.servo.fb_pulses
