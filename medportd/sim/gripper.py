@@ -167,7 +167,9 @@ class GripperSim:
                 return
             self._read_commands()
             self.sim_time_s += dt_s
-            present = self.object_present()
+            # only closing jaws ask whether the fuselage is between them (opening ones never
+            # use the answer): the world's hook judges the true pose, the costliest part here
+            present = self.object_present() if self.commanded_closed else False
             stop_at = self.config.contact_position if present else 0.0
             moving = False
             for j in range(JAWS):
