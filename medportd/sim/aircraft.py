@@ -236,8 +236,9 @@ class HoverAircraft:
 
     def truth(self, t_s: float) -> AircraftTruth:
         """The aircraft state at time t_s [s] (any rate, any order): `sample` at one instant,
-        the same figures bit for bit (tests/test_sim_aircraft_truth.py), without the vectorised form's
-        per-call overhead: one numpy pass over the sinusoids, the rest on floats."""
+        the same figures bit for bit (tests/test_sim_aircraft_truth.py), without the
+        vectorised form's per-call overhead: one numpy pass over the sinusoids, the rest on
+        floats."""
         t = float(t_s)
         arg = self._omega7 * t + self._phase7
         c, s = np.cos(arg), np.sin(arg)
