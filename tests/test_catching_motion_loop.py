@@ -127,11 +127,16 @@ def test_paper_wind_catch_through_the_motion_stage(seed):
         assert lo <= value <= hi, (seed, delta)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "motion stage: the smoother's finish of a tracked profile coming to rest jerks the joints "
-    "(joint accelerations jump by 10-20 rad/s^2 from tick to tick): 41-64 N lateral against "
-    "37.5 N on the fuselage around the profile's end; the commanded profile is within it"))
-@pytest.mark.parametrize("seed", range(1, 5))
+_FINISH_JERK = pytest.mark.xfail(strict=True, reason=(
+    "motion stage: with the profile sampled one cycle ahead the finish still jerks the joints on "
+    "these seeds, seen in 4 ms second differences: 117 N vertical (seed 2, against 110 N), "
+    "38-41 and 50.5 N lateral (seeds 3, 4, against 37.5 N); over 12 ms (the simulated "
+    "station's measure) 28-31 N lateral. Sampled at tau itself (before): 41-64 N lateral"))
+
+
+@pytest.mark.parametrize("seed", [1, pytest.param(2, marks=_FINISH_JERK),
+                                  pytest.param(3, marks=_FINISH_JERK),
+                                  pytest.param(4, marks=_FINISH_JERK)])
 def test_executed_deceleration_keeps_the_force_on_the_fuselage_inside_the_limits(seed):
     config = load_config(CONFIG_PATH).catch
     result = _run(seed, 5.8)

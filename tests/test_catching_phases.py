@@ -318,6 +318,32 @@ def test_capture_rises_then_closes_at_the_planned_moment_then_decelerates_and_ho
     assert rig.machine.abort_reason is None
 
 
+def test_deceleration_commands_the_profile_one_command_cycle_ahead():
+    """Changed behaviour (was: the profile at tau itself, where the motion-loop test and the
+    simulated station measured 41-64 N lateral on the held fuselage as Ruckig re-planned a
+    target it had passed): the DECELERATE target of the tick tau after the catch is the stop
+    profile's state at tau + one period, the state the smoother's one-cycle setpoint reaches."""
+    rig = capturing_rig()
+    rig.auto_grip = True
+    rig.run_until(Phase.DECELERATE, 400)
+    first = len(rig.phases) - 1
+    rig.run_until(Phase.HOLD, 500)
+    machine_stop = rig.machine.stop
+    decel = [k for k in range(first, len(rig.phases)) if rig.phases[k] == Phase.DECELERATE]
+    assert len(decel) >= 3
+    t_catch = rig.commands[first][0]
+    for k in decel:
+        t, _, _, target, velocity, _, ff = rig.commands[k]
+        assert ff
+        machine_stop.sample(t - t_catch + PERIOD_S)
+        assert target == pytest.approx(machine_stop.position_m, abs=1e-12)
+        assert velocity == pytest.approx(machine_stop.velocity_mps, abs=1e-12)
+    # ... which is not the profile at tau (the aircraft was moving at the catch).
+    machine_stop.sample(0.0)
+    assert np.linalg.norm(machine_stop.velocity_mps) > 1e-3
+    assert np.linalg.norm(rig.commands[first][3] - np.array(machine_stop.position_m)) > 1e-6
+
+
 def test_every_phase_is_reached():
     # The aircraft approaches from outside T (x > 0.9) and slows into a hover.
     def approach(t):

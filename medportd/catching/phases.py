@@ -551,7 +551,11 @@ class CatchStateMachine:
             self._abort(now, REASON_HOLD_LOST, inputs)
             return
         stop = self.stop
-        tau = now - self._decel_t0
+        # The profile one command cycle ahead: the smoother takes one cycle toward its target,
+        # so the setpoint it sends is the profile's state when the cycle ends (sampled at tau
+        # itself, Ruckig re-plans a target it has already passed and finishes with joint
+        # acceleration jumps of 10-20 rad/s^2: 41-64 N lateral on the held fuselage).
+        tau = now - self._decel_t0 + self.period_s
         stop.sample(tau)
         cmd = self.command
         cmd.motion = _TRACK
