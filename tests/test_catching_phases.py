@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from catch_rig import PERIOD_S, Rig, hover, ready_inputs
-from medportd.catching.phases import (REASON_IK_FAILED, REASON_JAWS_MISSED,
+from medportd.catching.phases import (SYNC_ENTRY_TICKS, REASON_IK_FAILED, REASON_JAWS_MISSED,
                                       REASON_JAWS_NOT_OPEN, REASON_LEFT_T,
                                       REASON_QTM_NOT_MEASURING, REASON_SETPOINT_REFUSED,
                                       REASON_WINDOW_LOST, REASON_HOLD_LOST, GripperRequest,
@@ -142,13 +142,47 @@ def test_a_non_finite_estimate_never_reaches_the_target():
     assert _abort_reason_after(rig) == TRACKING_LOST
 
 
-def test_armed_enters_sync_when_the_aircraft_enters_t():
+def test_armed_follows_the_aircraft_in_t_and_enters_sync_once_the_tcp_converged():
+    """Changed behaviour (was: SYNC as the aircraft enters T, the TCP still on its way from
+    P_T0, ~235 mm p99 of x error in SYNC on the simulated station): once the sync target is in
+    T, ARMED follows the aircraft with feed-forward; SYNC starts when the horizontal tracking
+    error has stayed within `sync_entry_error_m` for SYNC_ENTRY_TICKS ticks."""
+    config = Config().catch
     rig = armed_rig(aircraft=lambda t: ((1.0 - 0.5 * t, 0.0, 1.6), (-0.5, 0.0, 0.0),
                                         (0.0, 0.0, 0.0)))
     rig.inputs.catch_position_cov[:] = np.eye(3) * 0.05 ** 2      # keep F_t low
     rig.run_until(Phase.SYNC)
-    x_at_sync = rig.inputs.catch_position_m[0]
-    assert 0.9 - 0.003 <= x_at_sync <= 0.9
+    first_sync = len(rig.phases) - 1
+    # Following began as the aircraft entered T (x = 0.9), well before SYNC.
+    follow = [i for i, c in enumerate(rig.commands) if c[6] and rig.phases[i] == Phase.ARMED]
+    assert follow, "ARMED never followed the aircraft"
+    t_entry = (1.0 - 0.9) / 0.5
+    assert rig.commands[follow[0]][0] == pytest.approx(t_entry, abs=2 * PERIOD_S)
+    assert first_sync - follow[0] >= rig.delay + SYNC_ENTRY_TICKS
+    for i in follow:
+        target = rig.commands[i][3]
+        velocity = rig.commands[i][4]
+        assert velocity[0] == pytest.approx(-0.5)          # the aircraft's velocity
+        assert target[1] == pytest.approx(0.0)
+    e = rig.machine.tracking_error_m
+    assert math.hypot(e[0], e[1]) <= config.sync_entry_error_m
+
+
+def test_sync_is_not_entered_while_the_tcp_has_not_converged():
+    """A TCP that cannot follow (it stays where it is) keeps the machine ARMED."""
+    rig = armed_rig(aircraft=lambda t: ((0.7, 0.1, 1.6), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+    rig.delay = 10 ** 6                     # the TCP never executes a target
+    rig.run(300)
+    assert set(rig.phases) == {Phase.ARMED}
+    assert rig.commands[-1][6]              # following, feed-forward on
+    # The gate is catch.sync_entry_error_m: wide enough, the same TCP enters SYNC.
+    config = Config()
+    wide = dataclasses.replace(config, catch=dataclasses.replace(config.catch,
+                                                                 sync_entry_error_m=0.5))
+    rig = armed_rig(config=wide, aircraft=lambda t: ((0.7, 0.1, 1.6), (0.0, 0.0, 0.0),
+                                                     (0.0, 0.0, 0.0)))
+    rig.delay = 10 ** 6
+    rig.run_until(Phase.SYNC, 300)
 
 
 def test_an_aircraft_too_low_to_follow_with_the_sync_offset_is_waited_for():
@@ -237,12 +271,18 @@ def test_capture_waits_until_the_tcp_has_caught_up_with_the_aircraft():
     assert set(rig.phases) == {Phase.ARMED}
     inside = (0.6, -0.1, 1.6)
     rig.aircraft = lambda t: (inside, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
-    rig.run_until(Phase.SYNC, 5)
+    appeared = len(rig.phases)
+    tcp_at_appearance = rig.inputs.tcp_position_m.copy()
+    rig.run_until(Phase.SYNC, 500)
+    # Changed: SYNC starts once the TCP has converged on the aircraft (the catch-up from P_T0
+    # happens in ARMED), no longer as the aircraft appears in T.
     first_sync = len(rig.phases) - 1
     tcp_at_sync = rig.inputs.tcp_position_m.copy()
     rig.run_until(Phase.CAPTURE, 500)
     sync_target = np.array(inside) - (0.0, 0.0, config.sync_offset_m)
-    assert np.linalg.norm(tcp_at_sync - sync_target) > 0.3
+    assert np.linalg.norm(tcp_at_appearance - sync_target) > 0.3
+    assert np.linalg.norm((tcp_at_sync - sync_target)[:2]) <= config.sync_entry_error_m
+    assert first_sync - appeared >= rig.delay + SYNC_ENTRY_TICKS
     assert np.linalg.norm(rig.inputs.tcp_position_m - sync_target) < 0.01
     assert len(rig.phases) - 1 - first_sync >= rig.delay + config.f_t_hold_ticks
 

@@ -24,7 +24,7 @@ Transition table (first matching row wins; "armed" = ARMED, SYNC, CAPTURE, DECEL
 | CAPTURE | jaws past `jaws_missed_position` without holding, or no hold by contact + `grip_confirm_s` | ABORT | "jaws closed without holding the aircraft" |
 | CAPTURE | at the planned close moment F_t < `f_t_close_threshold` for longer than `close_wait_s` | ABORT | "capture window lost: F_t below the close threshold" |
 | DECELERATE, HOLD | the gripper stops reporting holding | ABORT | "gripper lost its hold on the aircraft" |
-| ARMED | estimate valid, tracking fresh, QTM measuring, SYNC target in T | SYNC | |
+| ARMED | estimate valid, tracking fresh, QTM measuring, SYNC target in T, and the TCP converged on it (horizontal tracking error <= `sync_entry_error_m` for `SYNC_ENTRY_TICKS` = 5 ticks) | SYNC | |
 | SYNC | SYNC target outside T | ARMED | (not an abort: wait for it again) |
 | SYNC | F_t >= `f_t_threshold` for `f_t_hold_ticks` consecutive ticks, and SYNC lasted `min_sync_s` | CAPTURE | |
 | CAPTURE | the gripper reports holding | DECELERATE | |
@@ -41,7 +41,10 @@ What each phase commands (`CatchCommand`):
   point predicted forward along its velocity into T, less `sync_offset_m` vertically), or
   `wait_position_m` while there is no fresh estimate; the target moves toward it at most at
   `wait_speed_mps` (from the TCP at arm), with zero target velocity (feed_forward False); yaw =
-  the aircraft's (the gripper is pre-aligned) or the TCP's yaw at arm.
+  the aircraft's (the gripper is pre-aligned) or the TCP's yaw at arm. Once the SYNC target is
+  in T, ARMED shadows the aircraft: it commands what SYNC would (below), and SYNC starts only
+  when the TCP has converged on it, so SYNC begins with a small error instead of the catch-up
+  from P_T0 (which the simulated station measured at ~235 mm p99 in x).
 - SYNC (phase 1): TRACK p_c = catch point - `sync_offset_m` z (clipped into T; deeper by up
   to `approach_offset_m` while the horizontal tracking error is above `approach_error_lo_m`,
   fully at `approach_error_hi_m`: the open jaws come in under the fuselage), target
@@ -131,6 +134,7 @@ REASON_JAWS_MISSED = "jaws closed without holding the aircraft"
 REASON_WINDOW_LOST = "capture window lost: F_t below the close threshold"
 REASON_HOLD_LOST = "gripper lost its hold on the aircraft"
 REASON_JAWS_NOT_OPEN = "gripper jaws are not open"
+SYNC_ENTRY_TICKS = 5           # ARMED -> SYNC: converged for this many consecutive ticks
 JAWS_OPEN_POSITION = 0.9        # arm() needs the jaws at least this open (1 = fully open)
 
 
@@ -258,6 +262,8 @@ class CatchStateMachine:
         self._contact_speed = c.max_contact_speed_mps
         self._ring_index = 0
         self._follow_ticks = 0       # consecutive ticks whose command followed the aircraft
+        self._shadowing = False      # ARMED, following the aircraft until the TCP converges
+        self._converged_ticks = 0
         self._point = [0.0, 0.0, 0.0]
         self._target = [0.0, 0.0, 0.0]
         self._last_robot_fault: str | None = None
@@ -300,6 +306,7 @@ class CatchStateMachine:
         self._abort_request = None
         self._armed_yaw = float(inputs.tcp_yaw_rad)
         self._follow_ticks = 0
+        self._shadowing = False
         self._start_waiting_from(inputs.tcp_position_m)
         self._enter(_ARMED, inputs.now_s)
         return None
@@ -389,12 +396,28 @@ class CatchStateMachine:
         return self.task_space.contains(p.item(0), p.item(1), p.item(2) - offset_m)
 
     def _step_armed(self, inputs: CatchInputs) -> None:
-        if self._tracking_fresh(inputs) and self._target_in_t(inputs, self.config.sync_offset_m):
-            self._hold_count = 0
-            self._offset_m = self.config.sync_offset_m
-            self._enter(_SYNC, inputs.now_s)
-            self._step_sync(inputs)
+        c = self.config
+        if self._tracking_fresh(inputs) and self._target_in_t(inputs, c.sync_offset_m):
+            # Shadow: follow the aircraft as SYNC would, but enter SYNC only once the TCP has
+            # converged on it (SYNC then starts with a small error, not the catch-up from P_T0).
+            if not self._shadowing:
+                self._shadowing = True
+                self._converged_ticks = 0
+            e = self.tracking_error_m
+            converged = self._follow_ticks > self._delay_ticks and \
+                math.sqrt(e[0] * e[0] + e[1] * e[1]) <= c.sync_entry_error_m
+            self._converged_ticks = self._converged_ticks + 1 if converged else 0
+            if self._converged_ticks >= SYNC_ENTRY_TICKS:
+                self._shadowing = False
+                self._hold_count = 0
+                self._enter(_SYNC, inputs.now_s)
+                self._step_sync(inputs)
+                return
+            self._command_follow(inputs, self._sync_offset(), 0.0, 0.0)
             return
+        if self._shadowing:
+            self._shadowing = False
+            self._start_waiting_from(self.command.target_position_m)
         self._command_wait(inputs)
 
     def _update_p_t0(self, inputs: CatchInputs) -> float:
@@ -473,6 +496,7 @@ class CatchStateMachine:
 
     def _step_sync(self, inputs: CatchInputs) -> None:
         if not self._target_in_t(inputs, self.config.sync_offset_m):
+            self._shadowing = False
             self._enter(_ARMED, inputs.now_s)
             self._start_waiting_from(self.command.target_position_m)
             self._command_wait(inputs)
@@ -658,6 +682,8 @@ class CatchStateMachine:
     # ---- transitions -------------------------------------------------------------------------
 
     def _enter(self, phase: Phase, now: float) -> None:
+        if phase != _ARMED:
+            self._shadowing = False
         self.phase = phase
         self._t_phase = now
 
@@ -711,7 +737,8 @@ class CatchStateMachine:
         yaw = float(inputs.yaw_rad)
         err = self.tracking_error_m
         phase = self.phase
-        if (phase == _SYNC or phase == _CAPTURE) and self._follow_ticks > self._delay_ticks:
+        if (phase == _SYNC or phase == _CAPTURE or self._shadowing) \
+                and self._follow_ticks > self._delay_ticks:
             # The target commanded one latency ago was already a follow target.
             ref = self._ring[(self._ring_index - self._delay_ticks) % self._ring_size]
             err[0], err[1], err[2] = tx - ref[0], ty - ref[1], tz - ref[2]
@@ -783,7 +810,7 @@ class CatchStateMachine:
         slot[4], slot[5], slot[6] = tv.item(0), tv.item(1), tv.item(2)
         self._ring_index = (self._ring_index + 1) % self._ring_size
         phase = self.phase
-        if phase == _SYNC or phase == _CAPTURE:
+        if phase == _SYNC or phase == _CAPTURE or (phase == _ARMED and self._shadowing):
             self._follow_ticks += 1
         else:
             self._follow_ticks = 0
