@@ -275,7 +275,9 @@ def test_robot_link_loss_faults_and_the_link_comes_back_on_its_own(rig):
     assert reason is not None and "robot" in reason
     r.loop.run(max_ticks=100)
     r.restart_robot()
-    assert _run_until(r.loop, lambda: robot.health() == DeviceHealth.OK, 500), \
+    # 6 s of virtual time: the new controller's server threads run in real time, and once in a
+    # full-suite run the link was still RESTARTING ("connection refused") after 2 s.
+    assert _run_until(r.loop, lambda: robot.health() == DeviceHealth.OK, 1500), \
         robot.health_detail()
     assert robot.counters.restarts == 1
     assert _run_until(r.loop, lambda: station.not_ready_reason is None, 200), \
