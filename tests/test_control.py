@@ -16,7 +16,8 @@ from medportd.devices.control import ControlServer
 @pytest.fixture
 def server(tmp_path):
     config = dataclasses.replace(Config().control, socket=str(tmp_path / "sub" / "c.sock"),
-                                 max_clients=3, max_line_bytes=256, max_bytes_per_tick=1024)
+                                 max_clients=3, max_line_bytes=256, max_bytes_per_tick=1024,
+                                 max_us_per_tick=4000.0)   # counts, not the clock, bound these tests
     srv = ControlServer(config, lambda req: {"ok": True, "cmd": req["cmd"]})
     srv.open()
     yield srv
