@@ -27,8 +27,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench_common import Aim, add_config_arguments, figure_text, verdict_word  # noqa: E402
 from medportd.config import load_config  # noqa: E402
-from medportd.hc10 import CYCLE_S, PULSES_PER_RAD  # noqa: E402
-from medportd.sim.yrc_servo import ServoModel  # noqa: E402
+from medportd.hc10 import CYCLE_S  # noqa: E402
+from medportd.sim.yrc_servo import ServoModel, follow_command  # noqa: E402
 
 AIRCRAFT_KG = 7.5
 
@@ -38,18 +38,6 @@ def servo(cfg, payload_kg: float) -> ServoModel:
                       acceleration_radps2=cfg.servo_acceleration_radps2,
                       rated_payload_acceleration_radps2=cfg.servo_rated_payload_acceleration_radps2,
                       rated_payload_kg=cfg.rated_payload_kg, payload_kg=payload_kg)
-
-
-def follow(model: ServoModel, command: np.ndarray) -> np.ndarray:
-    fb = np.empty_like(command)
-    sent = np.zeros(6, dtype=np.int64)
-    for k, q in enumerate(command):
-        pulses = np.round(q * PULSES_PER_RAD).astype(np.int64)
-        model.apply_increments((pulses - sent).tolist())
-        sent = pulses
-        model.step()
-        fb[k] = np.array(model.fb_pulses) / PULSES_PER_RAD
-    return fb
 
 
 def judge(label: str, value: float, aims: list, decimals: int = 1) -> tuple[str, bool]:
@@ -71,7 +59,7 @@ def main() -> int:
 
     command = 0.08 * (1.0 - np.cos(2 * np.pi * t / 1.2))[:, None] * np.ones(6)
     model = servo(cfg, cfg.payload_kg)
-    fb = follow(model, command)
+    fb = follow_command(model, command)
     errors = [np.sqrt(np.mean((fb[50 + d:] - command[50:len(t) - d]) ** 2)) for d in range(20)]
     delay_ms = int(np.argmin(errors)) * CYCLE_S * 1e3
     rows.append(judge("inside the limits: delay of pos_fb behind the command", delay_ms,
@@ -84,7 +72,7 @@ def main() -> int:
     for label, kg in (("gripper", cfg.payload_kg),
                       ("gripper + aircraft", cfg.payload_kg + AIRCRAFT_KG)):
         model = servo(cfg, kg)
-        fb = follow(model, command)
+        fb = follow_command(model, command)
         for axis, name in ((0, "S"), (1, "L")):
             moving = fb[:, axis] > 1e-3
             lag = t[moving] - np.interp(fb[moving, axis], command[:, axis], t)

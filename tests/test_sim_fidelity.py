@@ -23,7 +23,7 @@ from medportd.sim.imu_modem import ImuModem
 from medportd.sim.qtm_server import QtmServer
 from medportd.sim.yrc_controller import YrcControllerSim
 from medportd.sim.yrc_lockstep import YrcLockstep
-from medportd.sim.yrc_servo import ServoModel, payload_acceleration_radps2
+from medportd.sim.yrc_servo import ServoModel, follow_command, payload_acceleration_radps2
 
 ROBOT = SimRobotConfig()
 GRIPPER_KG = ROBOT.payload_kg
@@ -36,20 +36,6 @@ def servo(payload_kg=GRIPPER_KG) -> ServoModel:
                       acceleration_radps2=ROBOT.servo_acceleration_radps2,
                       rated_payload_acceleration_radps2=ROBOT.servo_rated_payload_acceleration_radps2,
                       rated_payload_kg=ROBOT.rated_payload_kg, payload_kg=payload_kg)
-
-
-def follow(model: ServoModel, command_rad: np.ndarray) -> np.ndarray:
-    """Feed a joint command (n, 6) [rad] as the controller would (pulse increments, one per
-    cycle) and return the encoder position (n, 6) [rad] after each cycle."""
-    fb = np.empty_like(command_rad)
-    sent = np.zeros(6, dtype=np.int64)
-    for k, q in enumerate(command_rad):
-        pulses = np.round(q * PULSES_PER_RAD).astype(np.int64)
-        model.apply_increments((pulses - sent).tolist())
-        sent = pulses
-        model.step()
-        fb[k] = np.array(model.fb_pulses) / PULSES_PER_RAD
-    return fb
 
 
 def lag_s(command: np.ndarray, fb: np.ndarray, axis: int) -> np.ndarray:
@@ -65,7 +51,7 @@ def test_a_command_inside_the_limits_is_followed_after_the_dead_time_exactly():
     # inside every joint's limit
     command = 0.08 * (1.0 - np.cos(2 * np.pi * T / 1.2))[:, None] * np.ones(6)
     model = servo()
-    fb = follow(model, command)
+    fb = follow_command(model, command)
     assert model.limited_cycles == 0
     # the ideal chain: 9 cycles of dead time, then the first-order lag (following error)
     pulses = np.round(command * PULSES_PER_RAD)
@@ -85,7 +71,7 @@ def test_a_velocity_step_outside_the_limits_costs_up_to_the_papers_50_ms_then_re
     v = 1.0                          # rad/s: the hover's top speed (~1 m/s) at a ~1 m lever
     command = np.clip(T - 0.2, 0.0, None)[:, None] * v * np.ones(6)
     model = servo(GRIPPER_KG)
-    fb = follow(model, command)
+    fb = follow_command(model, command)
     for axis in (0, 1):              # S and L carry the arm: their limit decides
         lag = lag_s(command, fb, axis)
         base = lag[-1]
@@ -114,7 +100,7 @@ def test_the_payload_lowers_the_acceleration_and_lengthens_the_lag():
     peaks, extras = {}, {}
     for kg in (GRIPPER_KG, CAUGHT_KG):
         model = servo(kg)
-        fb = follow(model, command)
+        fb = follow_command(model, command)
         acceleration = np.diff(fb[:, 0], 2) / CYCLE_S ** 2
         peaks[kg] = np.abs(acceleration).max()
         assert peaks[kg] <= model.acceleration_radps2[0] * 1.05 + 2 / PULSES_PER_RAD[0] / \

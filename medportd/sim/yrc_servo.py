@@ -175,3 +175,19 @@ class ServoModel:
     def in_motion(self) -> bool:
         """ROBOT_STATUS in_motion: feedback and command differ by more than 30 pulses."""
         return any(abs(self.fb_pulses[a] - self.pulse_pos[a]) > 30 for a in range(JOINTS))
+
+
+def follow_command(model: ServoModel, command_rad):
+    """Feed a joint command (n, 6) [rad] to `model` as the controller does (pulse increments,
+    one step per cycle) and return the encoder position (n, 6) [rad] after each cycle (for the
+    fidelity tests and benchmarks; the controller simulator feeds the model itself)."""
+    import numpy as np
+    fb = np.empty_like(command_rad)
+    sent = np.zeros(JOINTS, dtype=np.int64)
+    for k, q in enumerate(command_rad):
+        pulses = np.round(q * PULSES_PER_RAD).astype(np.int64)
+        model.apply_increments((pulses - sent).tolist())
+        sent = pulses
+        model.step()
+        fb[k] = np.array(model.fb_pulses) / PULSES_PER_RAD
+    return fb
