@@ -66,6 +66,7 @@ from medportd.estimation.catch_point import CatchPointPredictor
 from medportd.estimation.filter import HealthFlag, TwoStageFilter
 from medportd.estimation.sample_age import SampleAge
 from medportd.flight_dumps import FlightDumps
+from medportd.motion.commanded import CommandedTcp
 from medportd.motion.ik import IkStatus
 from medportd.motion.limits import ValidationStatus
 from medportd.motion.model import yaw_of
@@ -208,6 +209,7 @@ class Station:
         period_s = 1.0 / config.loop.rate_hz
         self.filter = TwoStageFilter.from_config(config)
         self.motion = MotionStage(config)
+        self.commanded_tcp = CommandedTcp(self.motion)   # evaluated only when the stop is planned
         self.predictor = CatchPointPredictor(config.frames.station_from_world,
                                              config.catch.catch_point_body_m,
                                              period_s, config.station.jerk_time_constant_s)
@@ -431,6 +433,9 @@ class Station:
         inputs.ik_failed = self._engaged and ik is not _IK_OK and ik is not _IK_NEAR
         inputs.setpoint_refused = self._engaged and motion.validation_status != _VALID_OK
         inputs.overrun_streak = loop.late_streak
+        # What the robot has been commanded: the motion stage's sent state while it owns the
+        # setpoint (the state machine plans the stop of the held aircraft from it).
+        inputs.commanded_tcp = self.commanded_tcp if self._engaged else None
 
         # ---- the state machine, then motion
         catch = self.catch

@@ -80,6 +80,10 @@ def stop_displacement(v0: float, a0: float, a_lo: float, a_hi: float, jerk: floa
     return p + v * t3 + 0.5 * acc * t3 * t3 + s * jerk * t3 * t3 * t3 / 6.0
 
 
+def _clamp(value: float, lo: float, hi: float) -> float:
+    return lo if value < lo else (hi if value > hi else value)
+
+
 class StopProfile:
     """One axis: the jerk-limited stop from (p0, v0, a0) to rest within [a_lo, a_hi].
 
@@ -197,9 +201,12 @@ class CartesianStop:
         o = self.origin_m
         o[0], o[1], o[2] = px, py, pz
         gx, gy = self.axes[0], self.axes[1]
-        gx.plan(0.0, c * vx + s * vy, c * ax + s * ay, lim.a_lo[0], lim.a_hi[0], lim.jerk)
-        gy.plan(0.0, -s * vx + c * vy, -s * ax + c * ay, lim.a_lo[1], lim.a_hi[1], lim.jerk)
-        self.axes[2].plan(0.0, vz, az, lim.a_lo[2], lim.a_hi[2], lim.jerk)
+        lo, hi = lim.a_lo, lim.a_hi
+        gx.plan(0.0, c * vx + s * vy, _clamp(c * ax + s * ay, lo[0], hi[0]), lo[0], hi[0],
+                lim.jerk)
+        gy.plan(0.0, -s * vx + c * vy, _clamp(-s * ax + c * ay, lo[1], hi[1]), lo[1], hi[1],
+                lim.jerk)
+        self.axes[2].plan(0.0, vz, _clamp(az, lo[2], hi[2]), lo[2], hi[2], lim.jerk)
         self.yaw.plan(yaw_rad, yaw_rate_radps, 0.0, -lim.yaw_accel, lim.yaw_accel,
                       lim.yaw_jerk)
         self.duration_s = max(gx.duration_s, gy.duration_s, self.axes[2].duration_s,
@@ -217,9 +224,11 @@ class CartesianStop:
         lim = self.limits
         c, s = math.cos(yaw_rad), math.sin(yaw_rad)
         lo, hi, jerk = lim.a_lo, lim.a_hi, lim.jerk
-        dx = stop_displacement(c * vx + s * vy, c * ax + s * ay, lo[0], hi[0], jerk)
-        dy = stop_displacement(-s * vx + c * vy, -s * ax + c * ay, lo[1], hi[1], jerk)
-        dz = stop_displacement(vz, az, lo[2], hi[2], jerk)
+        dx = stop_displacement(c * vx + s * vy, _clamp(c * ax + s * ay, lo[0], hi[0]),
+                               lo[0], hi[0], jerk)
+        dy = stop_displacement(-s * vx + c * vy, _clamp(-s * ax + c * ay, lo[1], hi[1]),
+                               lo[1], hi[1], jerk)
+        dz = stop_displacement(vz, _clamp(az, lo[2], hi[2]), lo[2], hi[2], jerk)
         f = self.final_position_m
         f[0] = px + c * dx - s * dy
         f[1] = py + s * dx + c * dy

@@ -143,7 +143,14 @@ class CatchInputs:
 
     The catch_* values are the aircraft's catch point (`catch.catch_point_body_m` in the body
     frame) predicted at now + `catch.robot_latency_s`; `catch_velocity_cov` (optional, zeros
-    by default) lets F_t grow the covariance to the contact time."""
+    by default) lets F_t grow the covariance to the contact time.
+
+    `commanded_tcp` (optional, None by default): the TCP motion the robot has been commanded
+    so far (the motion stage's last sent joint state), read on demand: an object whose
+    `update()` returns True when it could fill `position_m`, `velocity_mps`,
+    `acceleration_mps2` (station frame), `yaw_rad`, `yaw_rate_radps` (e.g.
+    `motion.commanded.CommandedTcp`). The stop of the held aircraft starts from it; None (or
+    False from `update()`) starts it from this tick's follow target instead."""
 
     __slots__ = ("now_s", "estimate_valid", "catch_position_m", "catch_velocity_mps",
                  "catch_acceleration_mps2", "catch_position_cov", "catch_velocity_cov",
@@ -151,7 +158,7 @@ class CatchInputs:
                  "tracking_age_s", "qtm_measuring", "tcp_position_m", "tcp_velocity_mps",
                  "tcp_yaw_rad", "not_ready", "robot_fault", "gripper_fault",
                  "gripper_holding", "jaw_position", "ik_failed", "setpoint_refused",
-                 "overrun_streak")
+                 "overrun_streak", "commanded_tcp")
 
     def __init__(self):
         self.now_s = 0.0
@@ -179,6 +186,7 @@ class CatchInputs:
         self.ik_failed = False
         self.setpoint_refused = False
         self.overrun_streak = 0
+        self.commanded_tcp = None
 
 
 class CatchCommand:
@@ -559,12 +567,27 @@ class CatchStateMachine:
             self._abort(now, REASON_JAWS_MISSED, inputs)
 
     def _start_deceleration(self, inputs: CatchInputs) -> None:
+        """Plan the stop from the motion the robot has been commanded (`inputs.commanded_tcp`:
+        the last sent setpoint's state, which is the profile at tau = 0, as the tick's target
+        is the profile one cycle ahead), so that the stop continues the sent sequence. Planned
+        from this tick's follow target instead, it starts where the prediction is now: at the
+        hold the held aircraft's jolt reaches the prediction (seed 19 of the paper campaign:
+        2.4 mm in one tick, the smoother 3.3 mm behind the profile's start), and the smoother
+        catching up doubled the commanded speed in 40 ms, ~5 m/s^2 lateral (40-56 N on the
+        fuselage) while the profile itself stayed inside its 4 m/s^2. Without a commanded
+        state (None, or `update()` False) the follow target is used."""
         now = inputs.now_s
-        cmd = self.command
-        p, v, a = cmd.target_position_m, cmd.target_velocity_mps, cmd.target_acceleration_mps2
+        commanded = inputs.commanded_tcp
+        if commanded is not None and commanded.update():
+            p, v, a = commanded.position_m, commanded.velocity_mps, commanded.acceleration_mps2
+            yaw, yaw_rate = commanded.yaw_rad, commanded.yaw_rate_radps
+        else:
+            cmd = self.command
+            p, v, a = cmd.target_position_m, cmd.target_velocity_mps, \
+                cmd.target_acceleration_mps2
+            yaw, yaw_rate = cmd.target_yaw_rad, cmd.target_yaw_rate_radps
         self.stop.plan(p.item(0), p.item(1), p.item(2), v.item(0), v.item(1),
-                       v.item(2), a.item(0), a.item(1), a.item(2),
-                       cmd.target_yaw_rad, cmd.target_yaw_rate_radps)
+                       v.item(2), a.item(0), a.item(1), a.item(2), float(yaw), float(yaw_rate))
         self._decel_t0 = now
         self._enter(_DECELERATE, now)
         self._step_decelerate(inputs)
