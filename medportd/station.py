@@ -450,7 +450,9 @@ class Station:
             self._engaged = False      # the link went down: restart from the new seed
         if request == _TRACK:
             if self._engage():
-                if self.method == "predictive" and cmd.feed_forward:
+                if cmd.exact:     # the stop of the held aircraft: sent as planned (both methods)
+                    motion.follow(cmd.target_position_m, cmd.target_yaw_rad)
+                elif self.method == "predictive" and cmd.feed_forward:
                     motion.track(cmd.target_position_m, cmd.target_yaw_rad,
                                  cmd.target_velocity_mps, cmd.target_yaw_rate_radps,
                                  cmd.target_acceleration_mps2, 0.0)

@@ -19,6 +19,7 @@ from medportd.catching.deceleration import GRAVITY_MPS2
 from medportd.catching.phases import (CatchInputs, CatchStateMachine, GripperRequest,
                                       MotionRequest, Phase)
 from medportd.config import load_config
+from medportd.motion.commanded import CommandedTcp
 from medportd.motion.limits import ValidationStatus
 from medportd.motion.model import yaw_of
 from medportd.motion.stage import MotionStage, MotionStatus
@@ -29,7 +30,10 @@ Q_REST_IN_T = np.array([-0.2734, 0.3606, -0.4875, 0.0, 2.4189, -0.2734])
 
 
 @functools.lru_cache(maxsize=None)
-def _run(seed: int, wind_mps: float, seconds: float = 25.0):
+def _run(seed: int, wind_mps: float, seconds: float = 25.0, jolt_m: float = 0.0):
+    """One catch; `jolt_m`: from the tick the gripper first reports holding, the catch point
+    (the prediction) jumps by this much along the gripper's y (the held aircraft's jolt
+    reaching the filter, as the simulated station saw it: 2.4 mm in one tick, seed 19)."""
     config = load_config(CONFIG_PATH)
     catch = config.catch
     latency = catch.robot_latency_s
@@ -53,6 +57,8 @@ def _run(seed: int, wind_mps: float, seconds: float = 25.0):
     inputs.catch_position_cov[:] = np.eye(3) * 0.004 ** 2
     inputs.catch_velocity_cov[:] = np.eye(3) * 0.02 ** 2
     inputs.attitude_sigma_rad[:] = 0.003
+    inputs.commanded_tcp = CommandedTcp(stage)     # as the station gives it
+    jolt = np.zeros(3)
     sent = [Q_REST_IN_T.copy()] * (delay + 2)
     tcp_history = []
     result = {"contact_delta": None, "phases": [], "decel_tcp": []}
@@ -62,7 +68,7 @@ def _run(seed: int, wind_mps: float, seconds: float = 25.0):
     while t < seconds:
         k = at(t + latency)
         inputs.now_s = t
-        inputs.catch_position_m[:] = position[k]
+        inputs.catch_position_m[:] = position[k] + jolt
         inputs.catch_velocity_mps[:] = velocity[k]
         inputs.catch_acceleration_mps2[:] = acceleration[k]
         inputs.roll_rad, inputs.pitch_rad, inputs.yaw_rad = euler[k]
@@ -79,12 +85,18 @@ def _run(seed: int, wind_mps: float, seconds: float = 25.0):
             inputs.jaw_position = max(catch.gripper_contact_position,
                                       1.0 - elapsed / catch.gripper_closing_time_s)
             inputs.gripper_holding = elapsed >= machine.gripper_contact_s
+            if inputs.gripper_holding and jolt_m and not jolt.any():
+                yaw = inputs.tcp_yaw_rad
+                jolt[:] = (-math.sin(yaw) * jolt_m, math.cos(yaw) * jolt_m, 0.0)
+                inputs.catch_position_m += jolt
         if t == 0.0:
             assert machine.arm(inputs) is None
         command = machine.step(inputs)
         if command.gripper == GripperRequest.CLOSE:
             closed_at = t
-        if command.motion == MotionRequest.TRACK:
+        if command.motion == MotionRequest.TRACK and command.exact:
+            stage.follow(command.target_position_m, command.target_yaw_rad)
+        elif command.motion == MotionRequest.TRACK:
             stage.track(command.target_position_m, command.target_yaw_rad,
                         command.target_velocity_mps, command.target_yaw_rate_radps,
                         command.target_acceleration_mps2, 0.0)
@@ -144,11 +156,35 @@ _FINISH_JERK = pytest.mark.xfail(strict=True, reason=(
 def test_executed_deceleration_keeps_the_force_on_the_fuselage_inside_the_limits(seed):
     config = load_config(CONFIG_PATH).catch
     result = _run(seed, 5.8)
+    forces = _held_force_n(config, result, 1)
+    assert np.all(forces <= np.array(config.max_force_n)), forces
+
+
+def _held_force_n(config, result, base_ticks: int) -> np.ndarray:
+    """Peak |force| on the held fuselage along gripper x, y, z [N] from the executed TCP in
+    DECELERATE and HOLD: m times second differences over `base_ticks` ticks (1: 4 ms; 3:
+    12 ms, the simulated station's measure), the weight carried as configured."""
     tcp = result["decel_tcp"]
-    accel = np.diff(tcp, n=2, axis=0) / PERIOD_S ** 2
+    n, h = base_ticks, base_ticks * PERIOD_S
+    accel = (tcp[2 * n:] - 2.0 * tcp[n:-n] + tcp[:-2 * n]) / (h * h)
     c, s = math.cos(result["yaw"]), math.sin(result["yaw"])
     gx = c * accel[:, 0] + s * accel[:, 1]
     gy = -s * accel[:, 0] + c * accel[:, 1]
     m, f = config.aircraft_mass_kg, config.weight_carried_fraction
-    forces = np.abs(np.stack([m * gx, m * gy, m * (accel[:, 2] + f * GRAVITY_MPS2)]))
-    assert np.all(forces.max(axis=1) <= np.array(config.max_force_n)), forces.max(axis=1)
+    return np.abs(np.stack([m * gx, m * gy, m * (accel[:, 2] + f * GRAVITY_MPS2)])).max(axis=1)
+
+
+@pytest.mark.parametrize("seed", range(1, 5))
+def test_a_jolt_of_the_prediction_at_the_hold_does_not_reach_the_held_fuselage(seed):
+    """Changed behaviour (was: the stop was planned from the tick's follow target, so a jump
+    of the prediction at the hold became a jump of the profile's start, and the smoother's
+    catch-up put 40-56 N lateral on the fuselage in the simulated station, seed 19). The stop
+    is planned from the commanded TCP state: the executed stop is the same with and without
+    the jolt, and its lateral force over 12 ms stays inside the limit."""
+    config = load_config(CONFIG_PATH).catch
+    calm, jolted = _run(seed, 5.8), _run(seed, 5.8, jolt_m=0.0024)
+    assert "abort_reason" not in jolted, jolted.get("abort_reason")
+    assert jolted["phases"][-1] == Phase.HOLD
+    np.testing.assert_allclose(jolted["decel_tcp"], calm["decel_tcp"], rtol=0.0, atol=1e-9)
+    forces = _held_force_n(config, jolted, 3)
+    assert forces[1] <= config.max_force_n[1], forces

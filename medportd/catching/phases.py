@@ -190,11 +190,15 @@ class CatchInputs:
 
 
 class CatchCommand:
-    """What the state machine asks of the motion stage and the gripper this tick."""
+    """What the state machine asks of the motion stage and the gripper this tick.
+
+    `exact` (TRACK only): the target is the machine's own jerk- and force-limited stop of the
+    held aircraft (DECELERATE, HOLD), to be sent as it is (`MotionStage.follow`: IK, no
+    smoothing), since its accelerations are the force on the fuselage; False: smooth it."""
 
     __slots__ = ("motion", "target_position_m", "target_velocity_mps",
                  "target_acceleration_mps2", "target_yaw_rad", "target_yaw_rate_radps",
-                 "feed_forward", "gripper")
+                 "feed_forward", "gripper", "exact")
 
     def __init__(self):
         self.motion = _IDLE
@@ -205,6 +209,7 @@ class CatchCommand:
         self.target_yaw_rate_radps = 0.0
         self.feed_forward = False
         self.gripper = _NONE
+        self.exact = False
 
 
 def _quintic(tau: float):
@@ -333,6 +338,7 @@ class CatchStateMachine:
         now = inputs.now_s
         cmd = self.command
         cmd.gripper = _NONE
+        cmd.exact = False
         self._update_f_t(inputs)
         phase = self.phase
         robot_fault = inputs.robot_fault
@@ -607,6 +613,7 @@ class CatchStateMachine:
         cmd = self.command
         cmd.motion = _TRACK
         cmd.feed_forward = True
+        cmd.exact = True
         p, v, a = stop.position_m, stop.velocity_mps, stop.acceleration_mps2
         _set3(cmd.target_position_m, p[0], p[1], p[2])
         _set3(cmd.target_velocity_mps, v[0], v[1], v[2])
@@ -633,6 +640,7 @@ class CatchStateMachine:
         rest = self.stop.final_position_m
         cmd.motion = _TRACK
         cmd.feed_forward = True
+        cmd.exact = True
         _set3(cmd.target_position_m, rest[0], rest[1], rest[2])
         v = inputs.tcp_velocity_mps
         speed = math.sqrt(v.item(0) ** 2 + v.item(1) ** 2 + v.item(2) ** 2)

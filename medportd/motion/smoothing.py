@@ -256,6 +256,28 @@ class JointSmoother:
         self.status = _SMOOTHER_STOPPED if nxt == h1 == self._h3 else _SMOOTHER_STOPPING
         return self.status
 
+    def take(self, q_rad) -> SmootherStatus:
+        """Send `q_rad` (6 finite floats) as this cycle's setpoint without smoothing: for a
+        path that is already jerk-limited and must be executed as planned (the catch's stop of
+        the held aircraft, `MotionStage.follow`). The commanded velocity and acceleration
+        follow from the last three setpoints (as the brake reads a sent sequence), so that a
+        later `update()` or `stop()` continues from it."""
+        q = _as_list(q_rad)
+        h1 = self._h1
+        self._h3, self._h2, self._h1 = self._h2, h1, q
+        v, a = self._stop_v, self._stop_a
+        JerkLimitedBrake.stop_state(q, h1, self._h3, self.limits.cycle_s, v, a)
+        self.q_setpoint[:] = q
+        self._qd_list = v
+        self._qdd_list = a
+        self._qd_stale = self._qdd_stale = True
+        inp = self.inp
+        inp.current_position = q
+        inp.current_velocity = v
+        inp.current_acceleration = a
+        self.status = _SMOOTHER_TRACKING
+        return self.status
+
     def _take_output(self) -> None:
         out = self.out
         position = out.new_position

@@ -14,6 +14,7 @@ that aborts. Everything is preallocated in `__init__`.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 
 import numpy as np
@@ -48,6 +49,10 @@ _SMOOTHER_REACHED = SmootherStatus.REACHED
 _SMOOTHER_STOPPED = SmootherStatus.STOPPED
 _SMOOTHER_TRACKING = SmootherStatus.TRACKING
 _VALIDATION_OK = ValidationStatus.OK
+# `follow` solves the IK this tightly: a path sent as it is carries the IK's residual into its
+# second differences (the tracking tolerance, 0.1 mm, would be up to 12 m/s^2 at 4 ms; 1e-8 m
+# is 1e-3 m/s^2). Newton converges quadratically from the last solution: one or two steps.
+FOLLOW_TOLERANCE = 1e-8
 
 
 class MotionStage:
@@ -61,6 +66,9 @@ class MotionStage:
         self.model = Hc10dtpModel(robot, config.frames.station_from_base)
         self.limits = motion_limits(robot)
         self.ik = IkSolver(self.model, robot)
+        self.follow_ik = IkSolver(self.model, robot, dataclasses.replace(
+            robot.ik, position_tolerance_m=FOLLOW_TOLERANCE,
+            rotation_tolerance_rad=FOLLOW_TOLERANCE))
         self.differential = DifferentialMap(self.ik)
         self.smoother = JointSmoother(self.limits, robot.config_lower_rad, robot.config_upper_rad,
                                       synchronization=synchronization,
@@ -112,6 +120,29 @@ class MotionStage:
             self.status = _MOTION_TRACKING \
                 if self.smoother_status in (_SMOOTHER_TRACKING, _SMOOTHER_REACHED) \
                 else _MOTION_STOPPING
+        return self.status
+
+    def follow(self, position_m, yaw_rad: float) -> MotionStatus:
+        """One tick of a TCP path that is already jerk-limited, sent as it is: IK (to
+        `FOLLOW_TOLERANCE`, warm-started from the last solution), no smoothing, then the last
+        check. For the catch's stop of the held aircraft, whose accelerations are the force on
+        the fuselage: re-planned through Ruckig's horizon (which extrapolates a target at
+        constant acceleration, while the profile's jerk segments change it) they came out up
+        to ~7 m/s^2 off the profile's 4 m/s^2 lateral (tests/test_catching_motion_loop.py).
+        The path must start from the commanded state (`motion.commanded.CommandedTcp`); after
+        it `track()` or `stop()` continue from what was sent."""
+        result = self.follow_ik.solve_yaw(position_m, yaw_rad, self.q_ik)
+        status = self.ik_status = result.status
+        self.ik_condition = result.condition
+        if status is not _IK_OK and status is not _IK_NEAR_SINGULAR:
+            self.smoother_status = self.smoother.stop()
+            self._validate()
+            if self.status != _MOTION_HOLD:
+                self.status = _MOTION_IK_FAILED
+            return self.status
+        self.q_ik[:] = result.q_rad
+        self.smoother_status = self.smoother.take(result.q_rad)
+        self._validate()
         return self.status
 
     def stop(self) -> MotionStatus:
