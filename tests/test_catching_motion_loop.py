@@ -2,9 +2,9 @@
 paper's hover model at its 5.8 m/s wind: the joint setpoints reach the TCP one latency
 later (an ideal servo with dead time; FK gives the feedback), the prediction is exact. Every
 seed must catch without an abort, the jaws must meet the fuselage inside the tolerances, and
-HOLD must be reached. The force the executed setpoints put on the held fuselage is a known
-miss of the motion stage (see the xfail below): the commanded profile keeps the limits
-(test_catching_phases, test_catching_task_space), the smoother's finish does not."""
+HOLD must be reached, and the force the executed setpoints put on the held fuselage must stay
+inside `catch.max_force_n` (the stop is planned from the commanded state and sent as planned,
+like the station does: `CommandedTcp`, `MotionStage.follow`)."""
 
 from __future__ import annotations
 
@@ -139,21 +139,14 @@ def test_paper_wind_catch_through_the_motion_stage(seed):
         assert lo <= value <= hi, (seed, delta)
 
 
-_FINISH_JERK = pytest.mark.xfail(strict=True, reason=(
-    "motion stage: with the profile sampled one cycle ahead the finish still jerks the joints on "
-    "these seeds, seen in 4 ms second differences: 117 N vertical (seed 2, against 110 N), "
-    "38-41 and 50.5 N lateral (seeds 3, 4, against 37.5 N); over 12 ms (the simulated "
-    "station's measure) 28-31 N lateral. Sampled at tau itself (before): 41-64 N lateral. "
-    "Seed 1 passed with the smoother of 10,000 rad/s^3 and no planning horizon; with the "
-    "motion stage's 30 ms horizon and 3,000 rad/s^3 (robot.tracking_horizon_s, max_jerk_radps3) "
-    "it shows 46 N lateral against 37.5 N"))
-
-
-@pytest.mark.parametrize("seed", [pytest.param(1, marks=_FINISH_JERK),
-                                  pytest.param(2, marks=_FINISH_JERK),
-                                  pytest.param(3, marks=_FINISH_JERK),
-                                  pytest.param(4, marks=_FINISH_JERK)])
+@pytest.mark.parametrize("seed", range(1, 5))
 def test_executed_deceleration_keeps_the_force_on_the_fuselage_inside_the_limits(seed):
+    """Changed behaviour (was a strict xfail on all four seeds: the stop re-planned through
+    Ruckig's 30 ms horizon jerked the joints, 4 ms second differences up to 46-57 N lateral and
+    117 N vertical). The stop now starts from the commanded state and is sent as planned
+    (`MotionStage.follow`): the executed accelerations are the profile's, inside
+    `force_use_fraction` x `max_force_n` (observed: 30 N lateral, <= 42 N along, <= 88 N
+    vertical, in 4 ms second differences)."""
     config = load_config(CONFIG_PATH).catch
     result = _run(seed, 5.8)
     forces = _held_force_n(config, result, 1)

@@ -1,17 +1,21 @@
-"""The TCP motion the robot has been commanded: the motion stage's sent joint state in Cartesian terms.
+"""The TCP motion the robot has been commanded: the sent setpoint sequence in Cartesian terms.
 
-`CommandedTcp(stage).update()` reads the smoother's last commanded state (q, qd, qdd: what was
-sent; after a refused setpoint the smoother holds the validator's sent state) and writes, in
-the station frame, the TCP position (FK of q), velocity (J qd), acceleration (J qdd + Jdot qd,
-the classical acceleration of the TCP point), yaw (Z-Y-X) and yaw rate (the angular velocity
-about station z; the gripper is level). This is where the sent sequence is: the catch state
-machine plans the stop of the held aircraft from it, so that the stop continues the sequence
-instead of starting from the predicted target, which the smoother would have to catch up with.
+`CommandedTcp(stage).update()` takes the last three joint setpoints the motion stage sent (its
+last check's history, `SetpointValidator.q_out` with the sequence's velocity and acceleration:
+what really went to the controller, a hold included) and writes, in the station frame, the
+state that continues that sequence (the convention of `JerkLimitedBrake.stop_state`): TCP
+position p1 = FK(q1), acceleration a = (p1 - 2 p2 + p3) / dt^2, velocity (p1 - p2) / dt +
+a dt / 2, and likewise the yaw (Z-Y-X) and yaw rate. A path planned from this state and
+sampled one cycle later continues the samples the controller has received, with no catch-up.
 
-It costs one pinocchio kinematics pass with velocity and acceleration (~10-20 us), so it runs
-on demand (the state machine calls `update()` on the tick it plans the stop), on its own
-pinocchio data (the model's `fk` and the IK solver keep theirs). Preallocated; no allocation
-beyond pinocchio's small temporaries.
+Why the samples and not the smoother's own (q, qd, qdd): Ruckig plans each tick over the 30 ms
+horizon with jerk ramps shorter than a cycle (3,000 rad/s^3 reaches 10 rad/s^2 in 3.3 ms), so
+the acceleration it reports at the sample instant is mostly 0 or at a limit, not what the
+samples do between ticks; the controller only sees the samples.
+
+It costs three FKs, so it runs on demand (the state machine calls `update()` on the tick it
+plans the stop of the held aircraft), on its own pinocchio data (the model's `fk` and the IK
+solver keep theirs).
 """
 
 from __future__ import annotations
@@ -20,6 +24,9 @@ import math
 
 import numpy as np
 import pinocchio as pin
+
+from medportd.frames import wrap_pi
+from medportd.motion.brake import JerkLimitedBrake
 
 
 class CommandedTcp:
@@ -33,7 +40,10 @@ class CommandedTcp:
         self._model = model.model
         self._data = model.model.createData()
         self._tcp = model.tcp_frame_id
-        self._lwa = pin.LOCAL_WORLD_ALIGNED
+        self._dt = stage.limits.cycle_s
+        self._q = np.zeros(6)
+        self._p = np.zeros((3, 3))
+        self._yaw = [0.0, 0.0, 0.0]
         self.position_m = np.zeros(3)
         self.velocity_mps = np.zeros(3)
         self.acceleration_mps2 = np.zeros(3)
@@ -41,19 +51,25 @@ class CommandedTcp:
         self.yaw_rate_radps = 0.0
 
     def update(self) -> bool:
-        smoother = self.stage.smoother
-        model, data, tcp, lwa = self._model, self._data, self._tcp, self._lwa
-        pin.forwardKinematics(model, data, smoother.q_setpoint, smoother.qd_setpoint,
-                              smoother.qdd_setpoint)
-        placement = pin.updateFramePlacement(model, data, tcp)
-        self.position_m[:] = placement.translation
-        rotation = placement.rotation
-        self.yaw_rad = math.atan2(rotation[1, 0], rotation[0, 0])
-        twist = pin.getFrameVelocity(model, data, tcp, lwa)
-        self.velocity_mps[:] = twist.linear
-        self.yaw_rate_radps = float(twist.angular[2])
-        self.acceleration_mps2[:] = pin.getFrameClassicalAcceleration(model, data, tcp,
-                                                                      lwa).linear
-        return math.isfinite(float(self.position_m.sum() + self.velocity_mps.sum()
-                                   + self.acceleration_mps2.sum())
-                             + self.yaw_rad + self.yaw_rate_radps)
+        validator = self.stage.validator
+        dt = self._dt
+        sent = JerkLimitedBrake.history(validator.q_out, validator.velocity_radps,
+                                        validator.acceleration_radps2, dt)
+        model, data, tcp, q, p, yaw = self._model, self._data, self._tcp, self._q, self._p, \
+            self._yaw
+        for k in range(3):
+            q[:] = sent[k]
+            pin.forwardKinematics(model, data, q)
+            placement = pin.updateFramePlacement(model, data, tcp)
+            p[k] = placement.translation
+            rotation = placement.rotation
+            yaw[k] = math.atan2(rotation[1, 0], rotation[0, 0])
+        p1, p2, p3 = p[0], p[1], p[2]
+        a = self.acceleration_mps2
+        a[:] = (p1 - 2.0 * p2 + p3) / (dt * dt)
+        self.velocity_mps[:] = (p1 - p2) / dt + 0.5 * dt * a
+        self.position_m[:] = p1
+        d1, d2 = wrap_pi(yaw[0] - yaw[1]), wrap_pi(yaw[1] - yaw[2])
+        self.yaw_rad = yaw[0]
+        self.yaw_rate_radps = d1 / dt + 0.5 * (d1 - d2) / dt
+        return math.isfinite(float(p.sum() + a.sum()) + self.yaw_rad + self.yaw_rate_radps)
