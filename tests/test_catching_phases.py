@@ -384,6 +384,59 @@ def test_deceleration_commands_the_profile_one_command_cycle_ahead():
     assert np.linalg.norm(rig.commands[first][3] - np.array(machine_stop.position_m)) > 1e-6
 
 
+class _Commanded:
+    """A commanded TCP state as the station's CommandedTcp gives it (fixed values)."""
+
+    def __init__(self, position, velocity, acceleration, yaw, yaw_rate):
+        self.position_m = np.array(position, dtype=float)
+        self.velocity_mps = np.array(velocity, dtype=float)
+        self.acceleration_mps2 = np.array(acceleration, dtype=float)
+        self.yaw_rad, self.yaw_rate_radps = yaw, yaw_rate
+        self.updates = 0
+
+    def update(self):
+        self.updates += 1
+        return True
+
+
+def test_deceleration_starts_from_the_commanded_state_and_is_sent_exactly():
+    """The stop is planned from `inputs.commanded_tcp` (read once, at the plan), not from the
+    tick's follow target; DECELERATE and HOLD's TRACK carry `exact`, the other phases not."""
+    rig = capturing_rig()
+    rig.auto_grip = True
+    exact = []
+    while rig.machine.phase != Phase.DECELERATE:
+        target = rig.machine.command.target_position_m.copy()
+        commanded = _Commanded(target + (0.003, -0.002, 0.001), (0.05, 0.12, -0.02),
+                               (0.5, 9.0, 0.0), 0.05, 0.1)
+        rig.inputs.commanded_tcp = commanded
+        rig.tick()
+        exact.append((rig.machine.phase, rig.machine.command.exact))
+    assert commanded.updates == 1
+    stop = rig.machine.stop
+    np.testing.assert_allclose(stop.origin_m, commanded.position_m)
+    stop.sample(0.0)
+    np.testing.assert_allclose(stop.velocity_mps, commanded.velocity_mps, atol=1e-12)
+    assert stop.yaw_rate_radps == pytest.approx(0.1)
+    # The lateral 9 m/s^2 commanded is clamped into the 4 m/s^2 budget at the start.
+    c, s = math.cos(0.05), math.sin(0.05)
+    a = stop.acceleration_mps2
+    assert -s * a[0] + c * a[1] == pytest.approx(stop.limits.a_hi[1])
+    stop.sample(PERIOD_S)
+    np.testing.assert_allclose(rig.commands[-1][3], stop.position_m, atol=1e-12)
+    for _ in range(300):
+        rig.tick()
+        exact.append((rig.machine.phase, rig.machine.command.exact))
+        if rig.machine.command.motion == MotionRequest.IDLE:
+            break
+    assert commanded.updates == 1
+    assert all(e for ph, e in exact if ph == Phase.DECELERATE)
+    assert not any(e for ph, e in exact if ph == Phase.CAPTURE)
+    assert [e for ph, e in exact if ph == Phase.HOLD][:-1] == \
+        [True] * (sum(1 for ph, _ in exact if ph == Phase.HOLD) - 1)
+    assert rig.machine.command.exact is False       # IDLE: nothing to send exactly
+
+
 def test_every_phase_is_reached():
     # The aircraft approaches from outside T (x > 0.9) and slows into a hover.
     def approach(t):

@@ -180,3 +180,30 @@ def test_cartesian_stop_respects_the_force_limits_in_the_gripper_frame():
         assert stop.velocity_mps == pytest.approx([0.0, 0.0, 0.0], abs=1e-9)
         assert stop.yaw_rate_radps == pytest.approx(0.0, abs=1e-9)
         assert stop.position_m == pytest.approx(stop.final_position_m, abs=1e-12)
+
+
+def test_cartesian_stop_clamps_an_initial_acceleration_beyond_the_budget():
+    """Changed behaviour (was: ramped back at decel_jerk_mps3, 14 ms above the lateral budget
+    from the 6.1 m/s^2 commanded at the hold in seed 19 of the paper campaign). The stop of the
+    held aircraft starts inside the force budget, and the room check's stop point agrees."""
+    config = Config().catch
+    limits = DecelerationLimits(config)
+    stop = CartesianStop(limits)
+    yaw = 0.4
+    c, s = math.cos(yaw), math.sin(yaw)
+    # 6.1 m/s^2 along gripper y, 12 m/s^2 along x (budget 4 and 8), 5 m/s^2 up (budget 1.9).
+    ax, ay = c * 12.0 - s * 6.1, s * 12.0 + c * 6.1
+    stop.plan(0.6, 0.0, 1.5, 0.1, 0.2, 0.05, ax, ay, 5.0, yaw, 0.0)
+    final = list(stop.final_position_m)
+    for k in range(300):
+        stop.sample(stop.duration_s * k / 299)
+        a = stop.acceleration_mps2
+        gx, gy = c * a[0] + s * a[1], -s * a[0] + c * a[1]
+        assert limits.a_lo[0] - 1e-9 <= gx <= limits.a_hi[0] + 1e-9, k
+        assert limits.a_lo[1] - 1e-9 <= gy <= limits.a_hi[1] + 1e-9, k
+        assert limits.a_lo[2] - 1e-9 <= a[2] <= limits.a_hi[2] + 1e-9, k
+    stop.sample(0.0)
+    assert -s * stop.acceleration_mps2[0] + c * stop.acceleration_mps2[1] == \
+        pytest.approx(limits.a_hi[1])
+    assert stop.stop_point(0.6, 0.0, 1.5, 0.1, 0.2, 0.05, ax, ay, 5.0, yaw) == \
+        pytest.approx(final, abs=1e-12)

@@ -23,9 +23,13 @@ catch (v0, a0) to rest (v = 0, a = 0) with jerk +-J (`catch.decel_jerk_mps3`) an
 segments: ramp the acceleration to the braking value -Ap, hold it, ramp it back to zero. The
 braking direction is the sign of the velocity left after ramping a0 to zero,
 v0 + a0 |a0| / (2J); Ap is the bound of that direction, or less when the stop is short
-(Ap = sqrt(J |v| + a0^2 / 2), no constant segment). An initial acceleration beyond the bound is
-ramped back into it at the jerk limit (it cannot be removed faster). Closed form, no iteration;
-every value of the profile is inside the bounds except such an initial excess. The yaw rate is
+(Ap = sqrt(J |v| + a0^2 / 2), no constant segment). `StopProfile` ramps an initial acceleration
+beyond the bound back into it at the jerk limit; `CartesianStop` clamps it to the bound first
+(the held aircraft's stop starts from the commanded state, whose acceleration can be beyond the
+budget after the smoother's last ticks: ramped at 150 m/s^3 it stayed above for 14 ms, seed 19
+of the paper campaign; the clamp is one step of the sent sequence, well inside the joints'
+jerk limit). Closed form, no iteration; every value of the profile is inside the bounds except,
+in `StopProfile`, such an initial excess. The yaw rate is
 brought to zero the same way with `catch.decel_yaw_*`; the x/y split uses the gripper yaw at the
 catch (the yaw changes by omega^2 / (2 alpha) during the stop: < 0.01 rad at 0.3 rad/s).
 

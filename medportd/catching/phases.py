@@ -58,10 +58,13 @@ What each phase commands (`CatchCommand`):
   >= `f_t_close_threshold`, the gripper gets CLOSE (the jaws meet the fuselage
   `gripper_latency_s` + (1 - contact) x closing time later: the contact horizon of F_t).
 - DECELERATE (phase 3): TRACK the force-limited, jerk-limited stop of
-  `deceleration.CartesianStop` planned from the target state at the catch (feed-forward).
-- HOLD: TRACK the profile's rest point until the TCP is at rest there (>= latency + 20 ms and
-  speed < `rest_speed_mps`: an IDLE earlier would hand a still-moving smoother to the motion
-  stage's joint-limited stop, a jolt on the fuselage), then IDLE; the gripper stays closed.
+  `deceleration.CartesianStop` with `exact` (the station sends it as planned,
+  `MotionStage.follow`), planned from the commanded TCP state (`inputs.commanded_tcp`; without
+  one, from this tick's follow target) and sampled one command cycle ahead.
+- HOLD: TRACK (exact) the profile's rest point until the TCP is at rest there (>= latency +
+  20 ms and speed < `rest_speed_mps`: an IDLE earlier would hand a still-moving sequence to the
+  motion stage's joint-limited stop, a jolt on the fuselage), then IDLE; the gripper stays
+  closed.
 - ABORT: motion STOP (the motion stage's jerk-limited stop) until at rest; then, if nothing is
   held, TRACK a quintic retreat (peak `retreat_speed_mps`) to P_T0, then DISARMED. The gripper
   gets OPEN on entry only if nothing is held.
