@@ -10,6 +10,7 @@ import pytest
 
 from medportd.catching.deceleration import CartesianStop, DecelerationLimits
 from medportd.config import Config
+from medportd.frames import euler_from_rotation, rotation_from_euler
 from medportd.motion.commanded import CommandedTcp
 from medportd.motion.limits import ValidationStatus
 from medportd.motion.stage import MotionStage, MotionStatus
@@ -124,3 +125,20 @@ def test_a_stop_after_follow_brakes_from_the_sent_motion_without_a_jump(stage):
     change = (stage.q_setpoint - q[-1]) - increment
     assert np.all(np.abs(change) <= stage.limits.acceleration_radps2 * PERIOD_S ** 2 * 1.01)
     assert np.all((stage.q_setpoint - q[-1]) * increment >= 0.0)
+
+
+def test_follow_keeps_the_sent_tilt_of_the_gripper(stage):
+    """Ruckig smooths in joint space, so the sent TCP is slightly off level; follow turns the
+    sent orientation to the new yaw instead of levelling it in one cycle (a joint step the last
+    check refused: INCREMENT_CHANGE, 22 of 40 paper runs aborted at the hold)."""
+    tilted = stage.ik.solve(CENTER, rotation_from_euler(0.004, -0.003, 0.1), stage.q_ik)
+    stage.reset(tilted.q_rad.copy())
+    before = euler_from_rotation(stage.model.fk(stage.q_setpoint)[1].copy())
+    assert stage.follow(CENTER + (0.0, 0.0001, 0.0), 0.1002) == MotionStatus.TRACKING
+    assert stage.validation_status == ValidationStatus.OK
+    position, rotation = stage.model.fk(stage.q_setpoint)
+    after = euler_from_rotation(rotation.copy())
+    np.testing.assert_allclose(after[:2], before[:2], atol=1e-8)
+    assert after[2] == pytest.approx(0.1002, abs=1e-8)
+    np.testing.assert_allclose(position, CENTER + (0.0, 0.0001, 0.0), atol=2e-8)
+

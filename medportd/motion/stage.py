@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import math
 
 import numpy as np
 
@@ -83,6 +84,7 @@ class MotionStage:
         self.validation_status = _VALIDATION_OK
         self.ik_condition = float("nan")
         self._zero3 = np.zeros(3)
+        self._follow_rotation = np.eye(3)
 
     def reset(self, q_rad) -> None:
         """Start at rest from the robot's commanded joint position (call at arm time)."""
@@ -124,14 +126,27 @@ class MotionStage:
 
     def follow(self, position_m, yaw_rad: float) -> MotionStatus:
         """One tick of a TCP path that is already jerk-limited, sent as it is: IK (to
-        `FOLLOW_TOLERANCE`, warm-started from the last solution), no smoothing, then the last
-        check. For the catch's stop of the held aircraft, whose accelerations are the force on
+        `FOLLOW_TOLERANCE`, warm-started from the last solution; position and yaw as given,
+        roll and pitch those of the last sent setpoint), no smoothing, then the last check. For the catch's stop of the held aircraft, whose accelerations are the force on
         the fuselage: re-planned through Ruckig's horizon (which extrapolates a target at
         constant acceleration, while the profile's jerk segments change it) they came out up
         to ~7 m/s^2 off the profile's 4 m/s^2 lateral (tests/test_catching_motion_loop.py).
         The path must start from the commanded state (`motion.commanded.CommandedTcp`); after
         it `track()` or `stop()` continue from what was sent."""
-        result = self.follow_ik.solve_yaw(position_m, yaw_rad, self.q_ik)
+        # The gripper keeps the tilt (roll, pitch) of the last sent setpoint, turned to the new
+        # yaw: Ruckig smooths in joint space, so the sent TCP is off level by ~1e-3 rad, and
+        # levelling it in one cycle is a joint step the last check refuses (INCREMENT_CHANGE:
+        # 22 of 40 paper runs aborted so).
+        _, sent = self.model.fk(self.validator.q_out)
+        turn = yaw_rad - math.atan2(sent[1, 0], sent[0, 0])
+        c, s = math.cos(turn), math.sin(turn)
+        rotation = self._follow_rotation
+        rotation[2] = sent[2]
+        for k in range(3):
+            a, b = sent.item(0, k), sent.item(1, k)
+            rotation[0, k] = c * a - s * b
+            rotation[1, k] = s * a + c * b
+        result = self.follow_ik.solve(position_m, rotation, self.q_ik)
         status = self.ik_status = result.status
         self.ik_condition = result.condition
         if status is not _IK_OK and status is not _IK_NEAR_SINGULAR:
