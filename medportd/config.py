@@ -589,6 +589,15 @@ class CatchConfig:
         hi=1000.0)
     decel_yaw_jerk_radps3: float = setting(
         100.0, "angular jerk of the yaw deceleration", unit="rad/s^3", lo=0.1, hi=1e5)
+    decel_recover_jerk_mps3: float = setting(
+        500.0, "jerk that brings a commanded acceleration beyond the force budget back inside "
+        "at the start of the deceleration, per axis (about a third of the joints' "
+        "robot.max_jerk_radps3 at the TCP's shortest lever in T)", unit="m/s^3", lo=1.0,
+        hi=1e5)
+    decel_yaw_recover_jerk_radps3: float = setting(
+        500.0, "angular jerk that brings a commanded yaw acceleration beyond "
+        "decel_yaw_accel_radps2 back inside at the start of the deceleration (a sixth of the "
+        "T joint's robot.max_jerk_radps3)", unit="rad/s^3", lo=0.1, hi=1e5)
     max_overrun_streak: int = setting(
         5, "abort after this many consecutive overrun ticks", lo=1, hi=100000)
     gripper_closing_time_s: float = setting(

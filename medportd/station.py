@@ -11,8 +11,10 @@ update  the filter tick (QTM pose in the world frame, IMU gyro and specific forc
         `catch.robot_latency_s` ahead with a constant-jerk term (`CatchPointPredictor`);
         the TCP feedback pose by FK of the robot's pos_fb; `not_ready` / `robot_fault` /
         `gripper_fault` from the devices' health; fill `CatchInputs`, step the
-        `CatchStateMachine`, and turn its `CatchCommand` into `MotionStage.track()` / `stop()`
-        and a gripper request.
+        `CatchStateMachine` (with `commanded_tcp`, the motion stage's sent state, read by the
+        machine only when it plans the stop of the held aircraft), and turn its `CatchCommand`
+        into `MotionStage.track()` / `follow()` (an `exact` target: that stop, sent as
+        planned) / `stop()` and a gripper request.
 write   answer the robot's state packet (every state gets exactly one command: the motion
         stage's validated setpoint while it runs; otherwise the hold of the last commanded
         position, so the RT link keeps streaming while DISARMED -- starting RT mode takes up to

@@ -392,6 +392,7 @@ class _Commanded:
         self.velocity_mps = np.array(velocity, dtype=float)
         self.acceleration_mps2 = np.array(acceleration, dtype=float)
         self.yaw_rad, self.yaw_rate_radps = yaw, yaw_rate
+        self.yaw_acceleration_radps2 = 0.0
         self.updates = 0
 
     def update(self):
@@ -418,10 +419,14 @@ def test_deceleration_starts_from_the_commanded_state_and_is_sent_exactly():
     stop.sample(0.0)
     np.testing.assert_allclose(stop.velocity_mps, commanded.velocity_mps, atol=1e-12)
     assert stop.yaw_rate_radps == pytest.approx(0.1)
-    # The lateral 9 m/s^2 commanded is clamped into the 4 m/s^2 budget at the start.
+    # The lateral 9 m/s^2 commanded is brought back into the 4 m/s^2 budget at the recovery
+    # jerk, then kept there.
     c, s = math.cos(0.05), math.sin(0.05)
     a = stop.acceleration_mps2
-    assert -s * a[0] + c * a[1] == pytest.approx(stop.limits.a_hi[1])
+    assert -s * a[0] + c * a[1] == pytest.approx(9.0 * c - 0.5 * s)
+    back = (9.0 * c - 0.5 * s - stop.limits.a_hi[1]) / stop.limits.recover_jerk
+    stop.sample(back + 1e-6)
+    assert -s * a[0] + c * a[1] <= stop.limits.a_hi[1] + 1e-6
     stop.sample(PERIOD_S)
     np.testing.assert_allclose(rig.commands[-1][3], stop.position_m, atol=1e-12)
     for _ in range(300):

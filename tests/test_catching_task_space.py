@@ -182,28 +182,44 @@ def test_cartesian_stop_respects_the_force_limits_in_the_gripper_frame():
         assert stop.position_m == pytest.approx(stop.final_position_m, abs=1e-12)
 
 
-def test_cartesian_stop_clamps_an_initial_acceleration_beyond_the_budget():
-    """Changed behaviour (was: ramped back at decel_jerk_mps3, 14 ms above the lateral budget
-    from the 6.1 m/s^2 commanded at the hold in seed 19 of the paper campaign). The stop of the
-    held aircraft starts inside the force budget, and the room check's stop point agrees."""
+def test_cartesian_stop_brings_an_initial_acceleration_beyond_the_budget_back_quickly():
+    """Changed behaviour (was: ramped back at decel_jerk_mps3, which kept the 6.1 m/s^2
+    commanded at the hold in seed 19 of the paper campaign above the 4 m/s^2 lateral budget for
+    14 ms). The stop of the held aircraft ramps it back at `decel_recover_jerk_mps3` (a step
+    would be a joint jerk the last check refuses), then stays inside the budget; the room
+    check's stop point agrees with the plan."""
     config = Config().catch
     limits = DecelerationLimits(config)
     stop = CartesianStop(limits)
     yaw = 0.4
     c, s = math.cos(yaw), math.sin(yaw)
-    # 6.1 m/s^2 along gripper y, 12 m/s^2 along x (budget 4 and 8), 5 m/s^2 up (budget 1.9).
+    # 6.1 m/s^2 along gripper y, 12 m/s^2 along x (budget 4 and 8), 5 m/s^2 up (budget 1.9),
+    # and a yaw acceleration of -16 rad/s^2 (budget 5).
     ax, ay = c * 12.0 - s * 6.1, s * 12.0 + c * 6.1
-    stop.plan(0.6, 0.0, 1.5, 0.1, 0.2, 0.05, ax, ay, 5.0, yaw, 0.0)
+    stop.plan(0.6, 0.0, 1.5, 0.1, 0.2, 0.05, ax, ay, 5.0, yaw, 0.2, -16.0)
     final = list(stop.final_position_m)
-    for k in range(300):
-        stop.sample(stop.duration_s * k / 299)
+    recover = limits.recover_jerk
+    back = max(4.0 / recover, 2.1 / recover, 3.1 / recover)     # the longest excess, x
+    samples = np.linspace(0.0, stop.duration_s, 600)
+    previous = None
+    for t in samples:
+        stop.sample(t)
         a = stop.acceleration_mps2
-        gx, gy = c * a[0] + s * a[1], -s * a[0] + c * a[1]
-        assert limits.a_lo[0] - 1e-9 <= gx <= limits.a_hi[0] + 1e-9, k
-        assert limits.a_lo[1] - 1e-9 <= gy <= limits.a_hi[1] + 1e-9, k
-        assert limits.a_lo[2] - 1e-9 <= a[2] <= limits.a_hi[2] + 1e-9, k
-    stop.sample(0.0)
-    assert -s * stop.acceleration_mps2[0] + c * stop.acceleration_mps2[1] == \
-        pytest.approx(limits.a_hi[1])
+        g = (c * a[0] + s * a[1], -s * a[0] + c * a[1], a[2])
+        if t >= back + 1e-9:
+            for k in range(3):
+                assert limits.a_lo[k] - 1e-9 <= g[k] <= limits.a_hi[k] + 1e-9, (t, k, g)
+        if previous is not None:         # the jerk: the recovery's at most
+            assert max(abs(x - y) for x, y in zip(g, previous)) <= \
+                recover * (samples[1] - samples[0]) * (1 + 1e-6) + 1e-9
+        previous = g
+    assert stop.velocity_mps == pytest.approx([0.0, 0.0, 0.0], abs=1e-9)
+    assert stop.yaw_rate_radps == pytest.approx(0.0, abs=1e-9)
+    assert stop.position_m == pytest.approx(final, abs=1e-12)
     assert stop.stop_point(0.6, 0.0, 1.5, 0.1, 0.2, 0.05, ax, ay, 5.0, yaw) == \
         pytest.approx(final, abs=1e-12)
+    # The yaw acceleration comes back inside at the yaw recovery jerk.
+    t_yaw = (16.0 - limits.yaw_accel) / limits.yaw_recover_jerk
+    stop.sample(t_yaw * 0.5)
+    assert stop.yaw.acceleration == pytest.approx(-16.0 + 0.5 * t_yaw
+                                                  * limits.yaw_recover_jerk)

@@ -24,12 +24,14 @@ segments: ramp the acceleration to the braking value -Ap, hold it, ramp it back 
 braking direction is the sign of the velocity left after ramping a0 to zero,
 v0 + a0 |a0| / (2J); Ap is the bound of that direction, or less when the stop is short
 (Ap = sqrt(J |v| + a0^2 / 2), no constant segment). `StopProfile` ramps an initial acceleration
-beyond the bound back into it at the jerk limit; `CartesianStop` clamps it to the bound first
-(the held aircraft's stop starts from the commanded state, whose acceleration can be beyond the
-budget after the smoother's last ticks: ramped at 150 m/s^3 it stayed above for 14 ms, seed 19
-of the paper campaign; the clamp is one step of the sent sequence, well inside the joints'
-jerk limit). Closed form, no iteration; every value of the profile is inside the bounds except,
-in `StopProfile`, such an initial excess. The yaw rate is
+beyond the bound back into it at the jerk limit; `CartesianStop` (`RecoveringStop` per axis)
+first ramps it to the bound at `catch.decel_recover_jerk_mps3` (the yaw's at
+`decel_yaw_recover_jerk_radps3`), then plans the StopProfile from there: the held aircraft's
+stop starts from the commanded state, whose acceleration can be beyond the budget after the
+smoother's last ticks (6.1 m/s^2 lateral in seed 19 of the paper campaign: ramped at
+150 m/s^3 it stayed above the 4 m/s^2 for 14 ms), and a step back into the budget is a joint
+jerk the last check refuses (seed 8: JERK). Closed form, no iteration; every value of the
+profile is inside the bounds except such an initial excess while it is ramped back. The yaw rate is
 brought to zero the same way with `catch.decel_yaw_*`; the x/y split uses the gripper yaw at the
 catch (the yaw changes by omega^2 / (2 alpha) during the stop: < 0.01 rad at 0.3 rad/s).
 
@@ -84,8 +86,68 @@ def stop_displacement(v0: float, a0: float, a_lo: float, a_hi: float, jerk: floa
     return p + v * t3 + 0.5 * acc * t3 * t3 + s * jerk * t3 * t3 * t3 / 6.0
 
 
-def _clamp(value: float, lo: float, hi: float) -> float:
-    return lo if value < lo else (hi if value > hi else value)
+def _recovery(v0: float, a0: float, lo: float, hi: float, jerk: float):
+    """(t, j, p, v, a) of the ramp that brings an initial acceleration a0 beyond [lo, hi] back
+    to the bound at `jerk`: its duration, its jerk, and the displacement, velocity and
+    acceleration at its end (t = 0 and the start state when a0 is inside)."""
+    if a0 > hi:
+        j = -jerk
+        t = (a0 - hi) / jerk
+    elif a0 < lo:
+        j = jerk
+        t = (lo - a0) / jerk
+    else:
+        return 0.0, 0.0, 0.0, v0, a0
+    return (t, j, v0 * t + 0.5 * a0 * t * t + j * t * t * t / 6.0,
+            v0 + a0 * t + 0.5 * j * t * t, a0 + j * t)
+
+
+class RecoveringStop:
+    """One axis: a `StopProfile` preceded by the recovery ramp of an initial acceleration
+    beyond the bounds (at `recover_jerk`, faster than the profile's jerk). Same attributes and
+    `sample(t)` as StopProfile."""
+
+    __slots__ = ("profile", "recover_s", "recover_jerk", "p0", "v0", "a0", "duration_s",
+                 "final_position", "position", "velocity", "acceleration")
+
+    def __init__(self):
+        self.profile = StopProfile()
+        self.recover_s = self.recover_jerk = 0.0
+        self.p0 = self.v0 = self.a0 = 0.0
+        self.duration_s = 0.0
+        self.final_position = self.position = self.velocity = self.acceleration = 0.0
+
+    def plan(self, p0: float, v0: float, a0: float, a_lo: float, a_hi: float, jerk: float,
+             recover_jerk: float) -> None:
+        t, j, dp, v, a = _recovery(v0, a0, a_lo, a_hi, recover_jerk)
+        self.recover_s, self.recover_jerk = t, j
+        self.p0, self.v0, self.a0 = p0, v0, a0
+        profile = self.profile
+        profile.plan(p0 + dp, v, a, a_lo, a_hi, jerk)
+        self.duration_s = t + profile.duration_s
+        self.final_position = profile.final_position
+        self.position, self.velocity, self.acceleration = p0, v0, a0
+
+    def sample(self, t: float) -> None:
+        if t < self.recover_s:
+            if t < 0.0:
+                t = 0.0
+            a0, j = self.a0, self.recover_jerk
+            self.position = self.p0 + self.v0 * t + 0.5 * a0 * t * t + j * t * t * t / 6.0
+            self.velocity = self.v0 + a0 * t + 0.5 * j * t * t
+            self.acceleration = a0 + j * t
+            return
+        profile = self.profile
+        profile.sample(t - self.recover_s)
+        self.position, self.velocity, self.acceleration = \
+            profile.position, profile.velocity, profile.acceleration
+
+
+def _recovered_displacement(v0: float, a0: float, lo: float, hi: float, jerk: float,
+                            recover_jerk: float) -> float:
+    """`RecoveringStop`'s travel: the recovery ramp's, then the stop's."""
+    _, _, dp, v, a = _recovery(v0, a0, lo, hi, recover_jerk)
+    return dp + stop_displacement(v, a, lo, hi, jerk)
 
 
 class StopProfile:
@@ -157,7 +219,8 @@ class StopProfile:
 class DecelerationLimits:
     """The per-gripper-axis acceleration bounds of the deceleration (module docstring)."""
 
-    __slots__ = ("a_lo", "a_hi", "jerk", "yaw_accel", "yaw_jerk")
+    __slots__ = ("a_lo", "a_hi", "jerk", "yaw_accel", "yaw_jerk", "recover_jerk",
+                 "yaw_recover_jerk")
 
     def __init__(self, catch_config):
         c = catch_config
@@ -172,6 +235,8 @@ class DecelerationLimits:
         self.jerk = c.decel_jerk_mps3
         self.yaw_accel = c.decel_yaw_accel_radps2
         self.yaw_jerk = c.decel_yaw_jerk_radps3
+        self.recover_jerk = c.decel_recover_jerk_mps3
+        self.yaw_recover_jerk = c.decel_yaw_recover_jerk_radps3
 
 
 class CartesianStop:
@@ -183,8 +248,8 @@ class CartesianStop:
 
     def __init__(self, limits: DecelerationLimits):
         self.limits = limits
-        self.axes = (StopProfile(), StopProfile(), StopProfile())
-        self.yaw = StopProfile()
+        self.axes = (RecoveringStop(), RecoveringStop(), RecoveringStop())
+        self.yaw = RecoveringStop()
         self.cos_yaw = 1.0
         self.sin_yaw = 0.0
         self.origin_m = [0.0, 0.0, 0.0]
@@ -197,22 +262,22 @@ class CartesianStop:
         self.duration_s = 0.0
 
     def plan(self, px: float, py: float, pz: float, vx: float, vy: float, vz: float,
-             ax: float, ay: float, az: float, yaw_rad: float, yaw_rate_radps: float) -> None:
-        """Plan from the TCP state at the catch (station frame) and the gripper yaw."""
+             ax: float, ay: float, az: float, yaw_rad: float, yaw_rate_radps: float,
+             yaw_acceleration_radps2: float = 0.0) -> None:
+        """Plan from the TCP state at the catch (station frame) and the gripper yaw, yaw rate
+        and yaw acceleration."""
         lim = self.limits
         c, s = math.cos(yaw_rad), math.sin(yaw_rad)
         self.cos_yaw, self.sin_yaw = c, s
         o = self.origin_m
         o[0], o[1], o[2] = px, py, pz
         gx, gy = self.axes[0], self.axes[1]
-        lo, hi = lim.a_lo, lim.a_hi
-        gx.plan(0.0, c * vx + s * vy, _clamp(c * ax + s * ay, lo[0], hi[0]), lo[0], hi[0],
-                lim.jerk)
-        gy.plan(0.0, -s * vx + c * vy, _clamp(-s * ax + c * ay, lo[1], hi[1]), lo[1], hi[1],
-                lim.jerk)
-        self.axes[2].plan(0.0, vz, _clamp(az, lo[2], hi[2]), lo[2], hi[2], lim.jerk)
-        self.yaw.plan(yaw_rad, yaw_rate_radps, 0.0, -lim.yaw_accel, lim.yaw_accel,
-                      lim.yaw_jerk)
+        lo, hi, jerk, recover = lim.a_lo, lim.a_hi, lim.jerk, lim.recover_jerk
+        gx.plan(0.0, c * vx + s * vy, c * ax + s * ay, lo[0], hi[0], jerk, recover)
+        gy.plan(0.0, -s * vx + c * vy, -s * ax + c * ay, lo[1], hi[1], jerk, recover)
+        self.axes[2].plan(0.0, vz, az, lo[2], hi[2], jerk, recover)
+        self.yaw.plan(yaw_rad, yaw_rate_radps, yaw_acceleration_radps2, -lim.yaw_accel,
+                      lim.yaw_accel, lim.yaw_jerk, lim.yaw_recover_jerk)
         self.duration_s = max(gx.duration_s, gy.duration_s, self.axes[2].duration_s,
                               self.yaw.duration_s)
         dx, dy, dz = gx.final_position, gy.final_position, self.axes[2].final_position
@@ -227,12 +292,12 @@ class CartesianStop:
         (returned; the yaw profile is not planned)."""
         lim = self.limits
         c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-        lo, hi, jerk = lim.a_lo, lim.a_hi, lim.jerk
-        dx = stop_displacement(c * vx + s * vy, _clamp(c * ax + s * ay, lo[0], hi[0]),
-                               lo[0], hi[0], jerk)
-        dy = stop_displacement(-s * vx + c * vy, _clamp(-s * ax + c * ay, lo[1], hi[1]),
-                               lo[1], hi[1], jerk)
-        dz = stop_displacement(vz, _clamp(az, lo[2], hi[2]), lo[2], hi[2], jerk)
+        lo, hi, jerk, recover = lim.a_lo, lim.a_hi, lim.jerk, lim.recover_jerk
+        dx = _recovered_displacement(c * vx + s * vy, c * ax + s * ay, lo[0], hi[0], jerk,
+                                     recover)
+        dy = _recovered_displacement(-s * vx + c * vy, -s * ax + c * ay, lo[1], hi[1], jerk,
+                                     recover)
+        dz = _recovered_displacement(vz, az, lo[2], hi[2], jerk, recover)
         f = self.final_position_m
         f[0] = px + c * dx - s * dy
         f[1] = py + s * dx + c * dy

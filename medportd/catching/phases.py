@@ -151,7 +151,8 @@ class CatchInputs:
     `commanded_tcp` (optional, None by default): the TCP motion the robot has been commanded
     so far (the motion stage's last sent joint state), read on demand: an object whose
     `update()` returns True when it could fill `position_m`, `velocity_mps`,
-    `acceleration_mps2` (station frame), `yaw_rad`, `yaw_rate_radps` (e.g.
+    `acceleration_mps2` (station frame), `yaw_rad`, `yaw_rate_radps`,
+    `yaw_acceleration_radps2` (e.g.
     `motion.commanded.CommandedTcp`). The stop of the held aircraft starts from it; None (or
     False from `update()`) starts it from this tick's follow target instead."""
 
@@ -590,13 +591,15 @@ class CatchStateMachine:
         if commanded is not None and commanded.update():
             p, v, a = commanded.position_m, commanded.velocity_mps, commanded.acceleration_mps2
             yaw, yaw_rate = commanded.yaw_rad, commanded.yaw_rate_radps
+            yaw_accel = commanded.yaw_acceleration_radps2
         else:
             cmd = self.command
             p, v, a = cmd.target_position_m, cmd.target_velocity_mps, \
                 cmd.target_acceleration_mps2
-            yaw, yaw_rate = cmd.target_yaw_rad, cmd.target_yaw_rate_radps
+            yaw, yaw_rate, yaw_accel = cmd.target_yaw_rad, cmd.target_yaw_rate_radps, 0.0
         self.stop.plan(p.item(0), p.item(1), p.item(2), v.item(0), v.item(1),
-                       v.item(2), a.item(0), a.item(1), a.item(2), float(yaw), float(yaw_rate))
+                       v.item(2), a.item(0), a.item(1), a.item(2), float(yaw), float(yaw_rate),
+                       float(yaw_accel))
         self._decel_t0 = now
         self._enter(_DECELERATE, now)
         self._step_decelerate(inputs)

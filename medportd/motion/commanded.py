@@ -5,7 +5,7 @@ last check's history, `SetpointValidator.q_out` with the sequence's velocity and
 what really went to the controller, a hold included) and writes, in the station frame, the
 state that continues that sequence (the convention of `JerkLimitedBrake.stop_state`): TCP
 position p1 = FK(q1), acceleration a = (p1 - 2 p2 + p3) / dt^2, velocity (p1 - p2) / dt +
-a dt / 2, and likewise the yaw (Z-Y-X) and yaw rate. A path planned from this state and
+a dt / 2, and likewise the yaw (Z-Y-X), yaw rate and yaw acceleration. A path planned from this state and
 sampled one cycle later continues the samples the controller has received, with no catch-up.
 
 Why the samples and not the smoother's own (q, qd, qdd): Ruckig plans each tick over the 30 ms
@@ -32,7 +32,7 @@ from medportd.motion.brake import JerkLimitedBrake
 class CommandedTcp:
     """The commanded TCP state of `stage` (a `MotionStage`). After `update()` (True when every
     value is finite): `position_m`, `velocity_mps`, `acceleration_mps2` (3,), `yaw_rad`,
-    `yaw_rate_radps`; station frame, SI units."""
+    `yaw_rate_radps`, `yaw_acceleration_radps2`; station frame, SI units."""
 
     def __init__(self, stage):
         self.stage = stage
@@ -49,6 +49,7 @@ class CommandedTcp:
         self.acceleration_mps2 = np.zeros(3)
         self.yaw_rad = 0.0
         self.yaw_rate_radps = 0.0
+        self.yaw_acceleration_radps2 = 0.0
 
     def update(self) -> bool:
         validator = self.stage.validator
@@ -71,5 +72,6 @@ class CommandedTcp:
         self.position_m[:] = p1
         d1, d2 = wrap_pi(yaw[0] - yaw[1]), wrap_pi(yaw[1] - yaw[2])
         self.yaw_rad = yaw[0]
+        self.yaw_acceleration_radps2 = (d1 - d2) / (dt * dt)
         self.yaw_rate_radps = d1 / dt + 0.5 * (d1 - d2) / dt
         return math.isfinite(float(p.sum() + a.sum()) + self.yaw_rad + self.yaw_rate_radps)

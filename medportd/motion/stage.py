@@ -16,11 +16,12 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-import math
 
 import numpy as np
 
 from medportd.config import Config
+from medportd.frames import euler_from_rotation, rotation_from_euler_into
+from medportd.motion.brake import JerkLimitedBrake
 from medportd.motion.differential import DifferentialMap
 from medportd.motion.ik import IkSolver, IkStatus
 from medportd.motion.limits import SetpointValidator, ValidationStatus, motion_limits
@@ -54,6 +55,11 @@ _VALIDATION_OK = ValidationStatus.OK
 # second differences (the tracking tolerance, 0.1 mm, would be up to 12 m/s^2 at 4 ms; 1e-8 m
 # is 1e-3 m/s^2). Newton converges quadratically from the last solution: one or two steps.
 FOLLOW_TOLERANCE = 1e-8
+# `follow` brakes the gripper's tilt (which the smoother left moving) to rest within these:
+# the catch's yaw deceleration (catch.decel_yaw_accel_radps2) and a sixth of the wrist joints'
+# jerk limit (robot.max_jerk_radps3), as catch.decel_yaw_recover_jerk_radps3.
+TILT_ACCEL_RADPS2 = 5.0
+TILT_JERK_RADPS3 = 500.0
 
 
 class MotionStage:
@@ -85,6 +91,13 @@ class MotionStage:
         self.ik_condition = float("nan")
         self._zero3 = np.zeros(3)
         self._follow_rotation = np.eye(3)
+        dt = self.limits.cycle_s
+        self._tilt_brake = JerkLimitedBrake.from_steps(
+            [TILT_ACCEL_RADPS2 * dt * dt] * 6, [TILT_JERK_RADPS3 * dt ** 3] * 6)
+        self._tilt = ([0.0] * 6, [0.0] * 6, [0.0] * 6)
+        self._following = False
+        self._q_tilt = np.zeros(6)
+        self._euler = np.zeros(3)
 
     def reset(self, q_rad) -> None:
         """Start at rest from the robot's commanded joint position (call at arm time)."""
@@ -92,11 +105,13 @@ class MotionStage:
         self.smoother.reset(q_rad)
         self.validator.reset(q_rad)
         self.status = _MOTION_STOPPED
+        self._following = False
 
     def track(self, position_m, yaw_rad: float, velocity_mps=None, yaw_rate_radps: float = 0.0,
               acceleration_mps2=None, yaw_acceleration_radps2: float = 0.0) -> MotionStatus:
         """One tick toward the TCP target. Leave `velocity_mps` None to give Ruckig a zero target
         velocity, `acceleration_mps2` None for a zero target acceleration."""
+        self._following = False
         result = self.ik.solve_yaw(position_m, yaw_rad, self.q_ik)
         status = self.ik_status = result.status
         self.ik_condition = result.condition
@@ -133,23 +148,23 @@ class MotionStage:
         to ~7 m/s^2 off the profile's 4 m/s^2 lateral (tests/test_catching_motion_loop.py).
         The path must start from the commanded state (`motion.commanded.CommandedTcp`); after
         it `track()` or `stop()` continue from what was sent."""
-        # The gripper keeps the tilt (roll, pitch) of the last sent setpoint, turned to the new
-        # yaw: Ruckig smooths in joint space, so the sent TCP is off level by ~1e-3 rad, and
-        # levelling it in one cycle is a joint step the last check refuses (INCREMENT_CHANGE:
-        # 22 of 40 paper runs aborted so).
-        _, sent = self.model.fk(self.validator.q_out)
-        turn = yaw_rad - math.atan2(sent[1, 0], sent[0, 0])
-        c, s = math.cos(turn), math.sin(turn)
+        # The gripper's tilt (roll, pitch) continues from the sent sequence and is braked to
+        # rest, not levelled: Ruckig smooths in joint space, so the sent TCP is off level by
+        # ~1e-3 rad and its tilt still moves (seed 8 of the paper campaign: -21 rad/s^2 of
+        # pitch); levelling or freezing it in one cycle is a joint step or jerk the last check
+        # refuses (INCREMENT_CHANGE / JERK: 22 of 40 paper runs aborted at the hold so).
+        if not self._following:
+            self._start_tilt()
+        t1, t2, t3 = self._tilt
+        nxt = self._tilt_brake.next(t1, t2, t3)
+        self._tilt = (nxt, t1, t2)
         rotation = self._follow_rotation
-        rotation[2] = sent[2]
-        for k in range(3):
-            a, b = sent.item(0, k), sent.item(1, k)
-            rotation[0, k] = c * a - s * b
-            rotation[1, k] = s * a + c * b
+        rotation_from_euler_into(nxt[0], nxt[1], yaw_rad, rotation)
         result = self.follow_ik.solve(position_m, rotation, self.q_ik)
         status = self.ik_status = result.status
         self.ik_condition = result.condition
         if status is not _IK_OK and status is not _IK_NEAR_SINGULAR:
+            self._following = False
             self.smoother_status = self.smoother.stop()
             self._validate()
             if self.status != _MOTION_HOLD:
@@ -158,10 +173,27 @@ class MotionStage:
         self.q_ik[:] = result.q_rad
         self.smoother_status = self.smoother.take(result.q_rad)
         self._validate()
+        if self.status == _MOTION_HOLD:
+            self._following = False      # the hold was sent: the tilt restarts from it
         return self.status
+
+    def _start_tilt(self) -> None:
+        """The gripper's roll and pitch at the last three sent setpoints (newest first), in
+        the brake's six-axis lists (the other four stay 0)."""
+        validator = self.validator
+        sent = JerkLimitedBrake.history(validator.q_out, validator.velocity_radps,
+                                        validator.acceleration_radps2, self.limits.cycle_s)
+        tilt = []
+        for q in sent:
+            self._q_tilt[:] = q
+            euler_from_rotation(self.model.fk(self._q_tilt)[1], self._euler)
+            tilt.append([self._euler.item(0), self._euler.item(1), 0.0, 0.0, 0.0, 0.0])
+        self._tilt = tuple(tilt)
+        self._following = True
 
     def stop(self) -> MotionStatus:
         """One tick of the jerk-limited stop."""
+        self._following = False
         self.smoother_status = self.smoother.stop()
         self._validate()
         if self.status != _MOTION_HOLD:
