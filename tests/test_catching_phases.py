@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
-import gc
 import math
-import tracemalloc
 
 import numpy as np
 import pytest
 
 from catch_rig import PERIOD_S, Rig, hover, ready_inputs
+from steady_state import collections, frozen_gc, traced_growth
 from medportd.catching.phases import (SYNC_ENTRY_TICKS, REASON_IK_FAILED, REASON_JAWS_MISSED,
                                       REASON_JAWS_NOT_OPEN, REASON_LEFT_T,
                                       REASON_QTM_NOT_MEASURING, REASON_SETPOINT_REFUSED,
@@ -710,42 +709,24 @@ def test_steady_state_step_allocates_nothing():
     rig = synced_rig()
     machine, inputs = rig.machine, rig.inputs
     motion = hover()
-    collections = [0]
+    clock = {"t": rig.t}
 
-    def count(phase, info):
-        if phase == "start":
-            collections[0] += 1
-    t = rig.t
-    for _ in range(500):                       # warm-up
-        inputs.now_s = t
-        t += PERIOD_S
-        machine.step(inputs)
-    was_enabled = gc.isenabled()
-    gc.collect()
-    gc.freeze()
-    gc.enable()
-    gc.callbacks.append(count)
-    try:
-        tracemalloc.start()
-        before = tracemalloc.take_snapshot()
-        for _ in range(2500):
+    def steps(n):
+        for _ in range(n):
+            t = clock["t"]
             inputs.now_s = t
             p, v, a = motion(t)
             inputs.catch_position_m[0] = p[0]
-            t += PERIOD_S
+            clock["t"] = t + PERIOD_S
             machine.step(inputs)
-        after = tracemalloc.take_snapshot()
-        tracemalloc.stop()
-    finally:
-        gc.callbacks.remove(count)
-        gc.unfreeze()
-        if not was_enabled:
-            gc.disable()
+    steps(500)                                 # warm-up
+    with frozen_gc():
+        collections_before = collections()
+        growth, top = traced_growth(lambda: steps(2500))
+        collected = collections() - collections_before
     assert machine.phase == Phase.SYNC
-    assert collections[0] == 0
-    growth = sum(stat.size_diff for stat in after.compare_to(before, "filename")
-                 if "tracemalloc" not in stat.traceback[0].filename)
-    assert growth < 4096, f"memory grew by {growth} bytes over 2,500 steps"
+    assert collected == 0
+    assert growth < 4096, f"memory grew by {growth} bytes over 2,500 steps: {top}"
 
 
 def test_config_keys_reach_the_machine():

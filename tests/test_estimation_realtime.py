@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import tracemalloc
-
 import numpy as np
 
 from medportd.config import FilterConfig
 from medportd.estimation.filter import Prediction, TwoStageFilter
 from medportd.sim.aircraft import HoverAircraft, ideal_sensor_log
+from steady_state import traced_peak
 
 
 def _samples(n):
@@ -33,18 +32,10 @@ def test_steady_state_ticks_and_predictions_allocate_nothing():
             filt.estimate
 
     run(0, 500)                        # warm-up: initialisation, caches
-    tracemalloc.start()
-    try:
-        run(500, 600)
-        base, _ = tracemalloc.get_traced_memory()
-        tracemalloc.reset_peak()
-        run(600, n)
-        current, peak = tracemalloc.get_traced_memory()
-    finally:
-        tracemalloc.stop()
+    grown, peak = traced_peak(lambda: run(500, 600), lambda: run(600, n))
     # 1900 ticks: a single object kept per tick would be >= 40 kB; an array made per tick
     # (>= 100 bytes each for the object alone) would add to the peak. What remains is the few
     # live float objects of the state and tracemalloc's own bookkeeping.
-    assert current - base < 2048, f"memory grew by {current - base} bytes over 1900 ticks"
-    assert peak - base < 2048, f"peak {peak - base} bytes above the steady state"
+    assert grown < 2048, f"memory grew by {grown} bytes over 1900 ticks"
+    assert peak < 2048, f"peak {peak} bytes above the steady state"
     assert filt.initialized and np.all(np.isfinite(out.position_m))

@@ -107,7 +107,7 @@ def test_compensating_the_sample_age_removes_the_sensor_lag_in_lockstep():
 
 
 def test_aged_ticks_and_the_age_estimate_allocate_nothing_in_steady_state():
-    import tracemalloc
+    from steady_state import traced_peak
     n = 2500
     t = np.arange(n) * PERIOD_S
     from medportd.sim.aircraft import ideal_sensor_log
@@ -127,15 +127,7 @@ def test_aged_ticks_and_the_age_estimate_allocate_nothing_in_steady_state():
                       qtm_age_s=qa, imu_age_s=0.003)
 
     run(0, 500)
-    tracemalloc.start()
-    try:
-        run(500, 600)
-        base, _ = tracemalloc.get_traced_memory()
-        tracemalloc.reset_peak()
-        run(600, n)
-        current, peak = tracemalloc.get_traced_memory()
-    finally:
-        tracemalloc.stop()
-    assert current - base < 2048, f"memory grew by {current - base} bytes over 1900 ticks"
-    assert peak - base < 2048, f"peak {peak - base} bytes above the steady state"
+    grown, peak = traced_peak(lambda: run(500, 600), lambda: run(600, n))
+    assert grown < 2048, f"memory grew by {grown} bytes over 1900 ticks"
+    assert peak < 2048, f"peak {peak} bytes above the steady state"
     assert filt.initialized

@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import gc
 import socket
-import tracemalloc
-
 
 from medportd.loop import TickLoop
 from medportd.rt.clock import MonotonicClock, VirtualClock
 from medportd.rt.recorder import Recorder, read_records
+from steady_state import frozen_gc, traced_growth
 
 PERIOD = 4_000_000
 
@@ -169,28 +167,16 @@ def test_steady_state_is_allocation_free_and_collection_free(tmp_path):
     loop = TickLoop(clock, config.period_ns, station, recorder)
     station.loop = loop
     station.state = State.RUNNING
-    was_enabled = gc.isenabled()
     try:
-        gc.collect()
-        gc.freeze()
-        gc.enable()
-        loop.run(max_ticks=500)                  # warm-up: caches, first-call paths
-        tracemalloc.start()
-        before = tracemalloc.take_snapshot()
-        collections_before = loop.gc_collections
-        loop.run(max_ticks=2500)
-        after = tracemalloc.take_snapshot()
-        tracemalloc.stop()
+        with frozen_gc():
+            loop.run(max_ticks=500)              # warm-up: caches, first-call paths
+            collections_before = loop.gc_collections
+            growth, top = traced_growth(lambda: loop.run(max_ticks=2500))
     finally:
-        gc.unfreeze()
-        if not was_enabled:
-            gc.disable()
         station.control.close()
         recorder.close()
     assert loop.gc_collections - collections_before == 0
-    growth = sum(stat.size_diff for stat in after.compare_to(before, "filename")
-                 if "tracemalloc" not in stat.traceback[0].filename)
-    assert growth < 4096, f"memory grew by {growth} bytes over 2,500 ticks"
+    assert growth < 4096, f"memory grew by {growth} bytes over 2,500 ticks: {top}"
 
 
 def test_sigterm_stops_the_daemon_cleanly(daemon):

@@ -4,10 +4,8 @@ steady-state allocation test of the whole tick, and the daemon's config refusal.
 
 from __future__ import annotations
 
-import gc
 import logging
 import math
-import tracemalloc
 
 import numpy as np
 import pytest
@@ -22,6 +20,7 @@ from medportd.sim.truth import StillAircraft
 from medportd.station import Station, controller_not_ready
 
 from conftest import CONFIG_PATH
+from steady_state import collections, frozen_gc, traced_growth
 
 # The rest pose of the simulated robot: TCP at (0.6, 0, 1.4) m in the station frame, inside T
 # (from the zero pose the joint-space path to P_T0 leaves T + margin, and the validator holds).
@@ -375,10 +374,6 @@ def test_arm_abort_and_phase_changes_are_logged_outside_the_timed_phases(rig):
 
 # ---- the whole tick in steady state -----------------------------------------------------------
 
-def _collections() -> int:
-    return sum(generation["collections"] for generation in gc.get_stats())
-
-
 def test_steady_state_whole_wired_tick_is_collection_free_and_does_not_grow(rig):
     """The tick with every device, the filter, the catch state machine and the motion stage,
     ARMED and tracking, GC enabled after a freeze: no collection over 2,000 ticks, and no
@@ -389,38 +384,21 @@ def test_steady_state_whole_wired_tick_is_collection_free_and_does_not_grow(rig)
     r, station = rig(NO_CAPTURE)
     _armed_and_tracking(r, station)
     loop = r.loop
-    was_enabled = gc.isenabled()
     engaged = 0
-    try:
-        gc.collect()                    # (also empties the free lists: the warm-up refills them)
-        gc.freeze()
-        gc.enable()
-        loop.run(max_ticks=3000)        # warm-up: caches, free lists, the simulators' histories
-        collections_before = _collections()
+    with frozen_gc():                   # (the collect also empties the free lists: the warm-up
+        loop.run(max_ticks=3000)        # refills them) warm-up: caches, the simulators' histories
+        collections_before = collections()
         for _ in range(2000):
             loop.step()
             engaged += station._engaged and station.phase.name in ("ARMED", "SYNC")
-        collections = _collections() - collections_before
-        tracemalloc.start(4)
-        before = tracemalloc.take_snapshot()
-        loop.run(max_ticks=200)
-        gc.collect()                    # empties the free lists (they are not growth)
-        after = tracemalloc.take_snapshot()
-        tracemalloc.stop()
-    finally:
-        gc.unfreeze()
-        if not was_enabled:
-            gc.disable()
+        collected = collections() - collections_before
+        # Objects allocated before tracemalloc started are not traced, so the simulators'
+        # bounded histories (rings of the last 1000 frames) show as "growth" as they turn
+        # over: leave out every allocation made on behalf of a simulator.
+        growth, top = traced_growth(lambda: loop.run(max_ticks=200), frames=4,
+                                    leave_out=("/sim/",), collect=True)
     assert engaged > 1900, engaged
-    assert collections == 0
-    # Objects allocated before tracemalloc started are not traced, so the simulators' bounded
-    # histories (rings of the last 1000 frames) show as "growth" as they turn over: leave out
-    # every allocation made on behalf of a simulator.
-    own = [stat for stat in after.compare_to(before, "traceback")
-           if not any("/sim/" in frame.filename or "tracemalloc" in frame.filename
-                      for frame in stat.traceback)]
-    growth = sum(stat.size_diff for stat in own)
-    top = [(str(stat.traceback[-1]), stat.size_diff, stat.count_diff) for stat in own[:6]]
+    assert collected == 0
     assert growth < 8192, f"memory grew by {growth} bytes over 200 ticks: {top}"
     assert loop.faults == 0
 

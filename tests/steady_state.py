@@ -1,0 +1,74 @@
+"""The steady-state harness of the allocation tests: what a tick (or a step) allocates once
+warmed up, and whether the garbage collector runs.
+
+- `frozen_gc()`: collect, freeze what exists, enable the collector (as the daemon does at start,
+  `rt.scheduling`), and undo it afterwards; `collections()` counts the collections so far.
+- `traced_growth(work, frames=1, leave_out=...)`: bytes still allocated after `work()` that
+  were not before (snapshot difference), without tracemalloc's own bookkeeping and any
+  allocation whose traceback passes through a file whose path contains one of `leave_out`;
+  returns (growth, the largest few rows for the assertion message).
+- `traced_peak(work)`: (growth, peak above the start) of `work()`: an array made and dropped
+  every tick shows in the peak, not in the growth.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import tracemalloc
+from typing import Callable, Iterable
+
+
+@contextlib.contextmanager
+def frozen_gc():
+    was_enabled = gc.isenabled()
+    gc.collect()
+    gc.freeze()
+    gc.enable()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+        if not was_enabled:
+            gc.disable()
+
+
+def collections() -> int:
+    """Collections of every generation so far."""
+    return sum(generation["collections"] for generation in gc.get_stats())
+
+
+def traced_growth(work: Callable[[], object], *, frames: int = 1,
+                  leave_out: Iterable[str] = (), collect: bool = False
+                  ) -> tuple[int, list[tuple[str, int, int]]]:
+    """(bytes grown, top rows) over `work()`; `collect`: empty the free lists before the
+    second snapshot (they are not growth)."""
+    excluded = ("tracemalloc", *leave_out)
+    tracemalloc.start(frames)
+    try:
+        before = tracemalloc.take_snapshot()
+        work()
+        if collect:
+            gc.collect()
+        after = tracemalloc.take_snapshot()
+    finally:
+        tracemalloc.stop()
+    rows = [stat for stat in after.compare_to(before, "traceback")
+            if not any(part in frame.filename for frame in stat.traceback for part in excluded)]
+    top = [(str(stat.traceback[-1]), stat.size_diff, stat.count_diff) for stat in rows[:6]]
+    return sum(stat.size_diff for stat in rows), top
+
+
+def traced_peak(warm: Callable[[], object], work: Callable[[], object]) -> tuple[int, int]:
+    """(growth, peak above the start) of `work()`, traced from after `warm()` (the first
+    traced calls fill tracemalloc's own tables)."""
+    tracemalloc.start()
+    try:
+        warm()
+        base, _ = tracemalloc.get_traced_memory()
+        tracemalloc.reset_peak()
+        work()
+        current, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    return current - base, peak - base
