@@ -93,11 +93,11 @@ class AttitudeStage:
         y2 = float(z[2]) - x[b + 2]
         if wrap:
             y0, y1, y2 = wrap_pi(y0), wrap_pi(y1), wrap_pi(y2)
-            verdict = _correct_angles(x, self.P, y0, y1, y2, variance, gate)
+            verdict = _correct_block(x, self.P, 3, y0, y1, y2, variance, gate)
             if verdict == ACCEPT:
                 x[3], x[5] = wrap_pi(x[3]), wrap_pi(x[5])
         else:
-            verdict = _correct_rates(x, self.P, y0, y1, y2, variance, gate)
+            verdict = _correct_block(x, self.P, 0, y0, y1, y2, variance, gate)
         if verdict == GateVerdict.RESET:
             y = self._y
             y[0], y[1], y[2] = x[b] + y0, x[b + 1] + y1, x[b + 2] + y2
@@ -138,104 +138,16 @@ class AttitudeStage:
 # matrix forms (test_attitude_correction_equals_the_textbook_update) and with finite differences
 # (test_attitude_propagation_jacobian_matches_finite_differences).
 
-def _correct_rates(x, P, y0, y1, y2, variance, gate):
-    """Block update of the rates (indices 0..2) with innovation y and isotropic
-    measurement variance; returns the gate verdict (state untouched unless ACCEPT)."""
-    R0, R1, R2 = P[0], P[1], P[2]
+def _correct_block(x, P, b, y0, y1, y2, variance, gate):
+    """Block update of the state indices b..b+2 (0: the rates, 3: the angles) with innovation
+    y and isotropic measurement variance; returns the gate verdict (state untouched unless
+    ACCEPT)."""
+    R0, R1, R2 = P[b], P[b + 1], P[b + 2]
     a0, a1, a2, a3, a4, a5 = R0
     b0, b1, b2, b3, b4, b5 = R1
     c0, c1, c2, c3, c4, c5 = R2
-    sa, sb, sc = a0 + variance, a1, a2
-    sd, se, sf = b1 + variance, b2, c2 + variance
-    c00 = sd * sf - se * se
-    c01 = sc * se - sb * sf
-    c02 = sb * se - sc * sd
-    det = sa * c00 + sb * c01 + sc * c02
-    if not det > 0.0:
-        return gate.judge(math.nan)
-    inv = 1.0 / det
-    s00, s01, s02 = c00 * inv, c01 * inv, c02 * inv
-    s11 = (sa * sf - sc * sc) * inv
-    s12 = (sb * sc - sa * se) * inv
-    s22 = (sa * sd - sb * sb) * inv
-    w0 = s00 * y0 + s01 * y1 + s02 * y2
-    w1 = s01 * y0 + s11 * y1 + s12 * y2
-    w2 = s02 * y0 + s12 * y1 + s22 * y2
-    verdict = gate.judge(y0 * w0 + y1 * w1 + y2 * w2)
-    if verdict != ACCEPT:
-        return verdict
-    # K = P[:, b:b+3] S^-1 (P[i, b+k] = P[b+k, i]); x += K y
-    k00 = a0 * s00 + b0 * s01 + c0 * s02
-    k01 = a0 * s01 + b0 * s11 + c0 * s12
-    k02 = a0 * s02 + b0 * s12 + c0 * s22
-    k10 = a1 * s00 + b1 * s01 + c1 * s02
-    k11 = a1 * s01 + b1 * s11 + c1 * s12
-    k12 = a1 * s02 + b1 * s12 + c1 * s22
-    k20 = a2 * s00 + b2 * s01 + c2 * s02
-    k21 = a2 * s01 + b2 * s11 + c2 * s12
-    k22 = a2 * s02 + b2 * s12 + c2 * s22
-    k30 = a3 * s00 + b3 * s01 + c3 * s02
-    k31 = a3 * s01 + b3 * s11 + c3 * s12
-    k32 = a3 * s02 + b3 * s12 + c3 * s22
-    k40 = a4 * s00 + b4 * s01 + c4 * s02
-    k41 = a4 * s01 + b4 * s11 + c4 * s12
-    k42 = a4 * s02 + b4 * s12 + c4 * s22
-    k50 = a5 * s00 + b5 * s01 + c5 * s02
-    k51 = a5 * s01 + b5 * s11 + c5 * s12
-    k52 = a5 * s02 + b5 * s12 + c5 * s22
-    x[0] += k00 * y0 + k01 * y1 + k02 * y2
-    x[1] += k10 * y0 + k11 * y1 + k12 * y2
-    x[2] += k20 * y0 + k21 * y1 + k22 * y2
-    x[3] += k30 * y0 + k31 * y1 + k32 * y2
-    x[4] += k40 * y0 + k41 * y1 + k42 * y2
-    x[5] += k50 * y0 + k51 * y1 + k52 * y2
-    # P -= K P[b:b+3, :]
-    # (symmetric: the upper triangle is computed, both halves are written)
-    p00, p01, p02, p03, p04, p05 = P[0]
-    p10, p11, p12, p13, p14, p15 = P[1]
-    p20, p21, p22, p23, p24, p25 = P[2]
-    p30, p31, p32, p33, p34, p35 = P[3]
-    p40, p41, p42, p43, p44, p45 = P[4]
-    p50, p51, p52, p53, p54, p55 = P[5]
-    u00 = p00 - (k00 * a0 + k01 * b0 + k02 * c0)
-    u01 = p01 - (k00 * a1 + k01 * b1 + k02 * c1)
-    u02 = p02 - (k00 * a2 + k01 * b2 + k02 * c2)
-    u03 = p03 - (k00 * a3 + k01 * b3 + k02 * c3)
-    u04 = p04 - (k00 * a4 + k01 * b4 + k02 * c4)
-    u05 = p05 - (k00 * a5 + k01 * b5 + k02 * c5)
-    u11 = p11 - (k10 * a1 + k11 * b1 + k12 * c1)
-    u12 = p12 - (k10 * a2 + k11 * b2 + k12 * c2)
-    u13 = p13 - (k10 * a3 + k11 * b3 + k12 * c3)
-    u14 = p14 - (k10 * a4 + k11 * b4 + k12 * c4)
-    u15 = p15 - (k10 * a5 + k11 * b5 + k12 * c5)
-    u22 = p22 - (k20 * a2 + k21 * b2 + k22 * c2)
-    u23 = p23 - (k20 * a3 + k21 * b3 + k22 * c3)
-    u24 = p24 - (k20 * a4 + k21 * b4 + k22 * c4)
-    u25 = p25 - (k20 * a5 + k21 * b5 + k22 * c5)
-    u33 = p33 - (k30 * a3 + k31 * b3 + k32 * c3)
-    u34 = p34 - (k30 * a4 + k31 * b4 + k32 * c4)
-    u35 = p35 - (k30 * a5 + k31 * b5 + k32 * c5)
-    u44 = p44 - (k40 * a4 + k41 * b4 + k42 * c4)
-    u45 = p45 - (k40 * a5 + k41 * b5 + k42 * c5)
-    u55 = p55 - (k50 * a5 + k51 * b5 + k52 * c5)
-    P[0][:] = (u00, u01, u02, u03, u04, u05)
-    P[1][:] = (u01, u11, u12, u13, u14, u15)
-    P[2][:] = (u02, u12, u22, u23, u24, u25)
-    P[3][:] = (u03, u13, u23, u33, u34, u35)
-    P[4][:] = (u04, u14, u24, u34, u44, u45)
-    P[5][:] = (u05, u15, u25, u35, u45, u55)
-    return verdict
-
-
-def _correct_angles(x, P, y0, y1, y2, variance, gate):
-    """Block update of the angles (indices 3..5) with innovation y and isotropic
-    measurement variance; returns the gate verdict (state untouched unless ACCEPT)."""
-    R0, R1, R2 = P[3], P[4], P[5]
-    a0, a1, a2, a3, a4, a5 = R0
-    b0, b1, b2, b3, b4, b5 = R1
-    c0, c1, c2, c3, c4, c5 = R2
-    sa, sb, sc = a3 + variance, a4, a5
-    sd, se, sf = b4 + variance, b5, c5 + variance
+    sa, sb, sc = R0[b] + variance, R0[b + 1], R0[b + 2]
+    sd, se, sf = R1[b + 1] + variance, R1[b + 2], R2[b + 2] + variance
     c00 = sd * sf - se * se
     c01 = sc * se - sb * sf
     c02 = sb * se - sc * sd
