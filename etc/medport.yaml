@@ -209,6 +209,7 @@ catch:
   decel_jerk_mps3: 150.0  # jerk of the profile per axis [m/s^3]
   decel_yaw_accel_radps2: 5.0 # angular deceleration of the yaw rate [rad/s^2]
   decel_yaw_jerk_radps3: 100.0 # angular jerk of the yaw deceleration [rad/s^3]
+  decel_at_contact: false  # true: the stop of the held aircraft starts one robot latency before the planned contact (every setpoint executed while the jaws hold is the stop's); false: when the gripper reports holding (then the last ~44 ms of CAPTURE's tracking are executed on the held aircraft)
   decel_recover_jerk_mps3: 500.0 # the stop starts from the commanded state: an acceleration beyond the force budget there is brought back inside at this jerk, per axis [m/s^3] (a step would be a joint jerk the last check refuses; 500 is ~1/3 of robot.max_jerk_radps3 at the TCP's shortest lever in T; assumed)
   decel_yaw_recover_jerk_radps3: 500.0 # likewise for a commanded yaw acceleration beyond decel_yaw_accel_radps2 [rad/s^3] (~1/6 of the T joint's robot.max_jerk_radps3)
   max_overrun_streak: 5   # abort after this many consecutive overrun ticks

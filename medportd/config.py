@@ -589,6 +589,10 @@ class CatchConfig:
         hi=1000.0)
     decel_yaw_jerk_radps3: float = setting(
         100.0, "angular jerk of the yaw deceleration", unit="rad/s^3", lo=0.1, hi=1e5)
+    decel_at_contact: bool = setting(
+        False, "start the stop of the held aircraft one robot latency before the planned "
+        "contact (every setpoint executed once the jaws hold is then the stop's), not when "
+        "the gripper reports holding")
     decel_recover_jerk_mps3: float = setting(
         500.0, "jerk that brings a commanded acceleration beyond the force budget back inside "
         "at the start of the deceleration, per axis (about a third of the joints' "

@@ -441,6 +441,35 @@ def test_deceleration_starts_from_the_commanded_state_and_is_sent_exactly():
     assert rig.machine.command.exact is False       # IDLE: nothing to send exactly
 
 
+def test_decel_at_contact_starts_the_stop_one_latency_before_the_planned_contact():
+    full = Config()
+    config = dataclasses.replace(full, catch=dataclasses.replace(full.catch,
+                                                                  decel_at_contact=True))
+    rig = capturing_rig(config=config)
+    rig.auto_grip = True
+    rig.run_until(Phase.DECELERATE, 400)
+    t_close = next(c[0] for c in rig.commands if c[2] == GripperRequest.CLOSE)
+    machine = rig.machine
+    planned = t_close + machine.gripper_contact_s - config.catch.robot_latency_s
+    assert planned - 1e-9 <= rig.commands[-1][0] <= planned + PERIOD_S + 1e-9
+    assert not rig.inputs.gripper_holding            # before the jaws hold
+    rig.run_until(Phase.HOLD, 500)                   # the hold arrives: the stop goes on
+    assert machine.abort_reason is None
+
+
+def test_decel_at_contact_aborts_when_the_hold_never_comes():
+    full = Config()
+    config = dataclasses.replace(full, catch=dataclasses.replace(full.catch,
+                                                                  decel_at_contact=True))
+    rig = capturing_rig(config=config)
+    rig.auto_grip = True
+    rig.run_until(Phase.DECELERATE, 400)
+    rig.auto_grip = False                            # the jaws never report holding
+    rig.run_until(Phase.ABORT, 200)
+    assert rig.machine.abort_reason == REASON_JAWS_MISSED
+    assert rig.commands[-1][2] == GripperRequest.OPEN
+
+
 def test_every_phase_is_reached():
     # The aircraft approaches from outside T (x > 0.9) and slows into a hover.
     def approach(t):

@@ -294,6 +294,8 @@ class CatchStateMachine:
         self._close_at_s = 0.0
         self._closed_at_s = -1.0
         self._decel_t0 = 0.0
+        self._held = False                    # DECELERATE: the gripper has reported holding
+        self._decel_at_contact = c.decel_at_contact
         self._hold_settled = False
         self._armed_yaw = 0.0
         self._abort_stage = 0     # 0 stopping, 1 retreating, 2 final stop
@@ -569,9 +571,17 @@ class CatchStateMachine:
                 elif now > self._close_at_s + c.close_wait_s:
                     self._abort(now, REASON_WINDOW_LOST, inputs)
             return
-        if inputs.gripper_holding:
+        if inputs.gripper_holding or (self._decel_at_contact and now >= self._closed_at_s
+                                      + self.gripper_contact_s - self.latency_s):
             self._start_deceleration(inputs)
             return
+        self._check_jaws(inputs)
+
+    def _check_jaws(self, inputs: CatchInputs) -> None:
+        """Jaws closing, no hold yet: abort once they are past the fuselage or the hold is
+        overdue (contact + `grip_confirm_s`)."""
+        c = self.config
+        now = inputs.now_s
         if inputs.jaw_position < c.jaws_missed_position or \
                 now > self._closed_at_s + self.gripper_contact_s + c.grip_confirm_s:
             self._abort(now, REASON_JAWS_MISSED, inputs)
@@ -601,14 +611,21 @@ class CatchStateMachine:
                        v.item(2), a.item(0), a.item(1), a.item(2), float(yaw), float(yaw_rate),
                        float(yaw_accel))
         self._decel_t0 = now
+        self._held = inputs.gripper_holding
         self._enter(_DECELERATE, now)
         self._step_decelerate(inputs)
 
     def _step_decelerate(self, inputs: CatchInputs) -> None:
         now = inputs.now_s
-        if not inputs.gripper_holding:
+        if inputs.gripper_holding:
+            self._held = True
+        elif self._held:
             self._abort(now, REASON_HOLD_LOST, inputs)
             return
+        else:                # started before the contact (decel_at_contact): the hold is due
+            self._check_jaws(inputs)
+            if self.phase != _DECELERATE:
+                return
         stop = self.stop
         # The profile one command cycle ahead: the smoother takes one cycle toward its target,
         # so the setpoint it sends is the profile's state when the cycle ends (sampled at tau
@@ -631,9 +648,15 @@ class CatchStateMachine:
             self._enter(_HOLD, now)
 
     def _step_hold(self, inputs: CatchInputs) -> None:
-        if not inputs.gripper_holding:
+        if inputs.gripper_holding:
+            self._held = True
+        elif self._held:
             self._abort(inputs.now_s, REASON_HOLD_LOST, inputs)
             return
+        else:                # the stop began before the contact and is over: the hold is due
+            self._check_jaws(inputs)
+            if self.phase != _HOLD:
+                return
         cmd = self.command
         _set3(cmd.target_velocity_mps, 0.0, 0.0, 0.0)
         _set3(cmd.target_acceleration_mps2, 0.0, 0.0, 0.0)
