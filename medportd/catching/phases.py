@@ -23,11 +23,12 @@ Transition table (first matching row wins; "armed" = ARMED, SYNC, CAPTURE, DECEL
 | CAPTURE | the CAPTURE target (catch point - the rise profile's offset) outside T | ABORT | "aircraft left the task space during capture" |
 | CAPTURE | jaws past `jaws_missed_position` without holding, or no hold by contact + `grip_confirm_s` | ABORT | "jaws closed without holding the aircraft" |
 | CAPTURE | at the planned close moment F_t < `f_t_close_threshold` for longer than `close_wait_s` | ABORT | "capture window lost: F_t below the close threshold" |
-| DECELERATE, HOLD | the gripper stops reporting holding | ABORT | "gripper lost its hold on the aircraft" |
+| DECELERATE, HOLD | the gripper stops reporting holding (after it reported it) | ABORT | "gripper lost its hold on the aircraft" |
+| DECELERATE, HOLD | (`decel_at_contact`, no hold yet) as CAPTURE's jaws check | ABORT | "jaws closed without holding the aircraft" |
 | ARMED | estimate valid, tracking fresh, QTM measuring, SYNC target in T, and the TCP converged on it (horizontal tracking error <= `sync_entry_error_m` for `SYNC_ENTRY_TICKS` = 5 ticks) | SYNC | |
 | SYNC | SYNC target outside T | ARMED | (not an abort: wait for it again) |
 | SYNC | F_t >= `f_t_threshold` for `f_t_hold_ticks` consecutive ticks, and SYNC lasted `min_sync_s` | CAPTURE | |
-| CAPTURE | the gripper reports holding | DECELERATE | |
+| CAPTURE | the gripper reports holding (`decel_at_contact`: one latency before the planned contact) | DECELERATE | |
 | DECELERATE | the force-limited profile has reached rest | HOLD | |
 | ABORT | stopped (>= latency + 20 ms in STOP, TCP speed < `rest_speed_mps`) and holding | DISARMED | (a held aircraft stays where it stopped) |
 | ABORT | stopped, nothing held | ABORT (retreat) | |
@@ -60,7 +61,9 @@ What each phase commands (`CatchCommand`):
 - DECELERATE (phase 3): TRACK the force-limited, jerk-limited stop of
   `deceleration.CartesianStop` with `exact` (the station sends it as planned,
   `MotionStage.follow`), planned from the commanded TCP state (`inputs.commanded_tcp`; without
-  one, from this tick's follow target) and sampled one command cycle ahead.
+  one, from this tick's follow target) and sampled one command cycle ahead; entered when the
+  gripper reports holding, or with `catch.decel_at_contact` one latency before the planned
+  contact (the hold is then confirmed in DECELERATE/HOLD).
 - HOLD: TRACK (exact) the profile's rest point until the TCP is at rest there (>= latency +
   20 ms and speed < `rest_speed_mps`: an IDLE earlier would hand a still-moving sequence to the
   motion stage's joint-limited stop, a jolt on the fuselage), then IDLE; the gripper stays
