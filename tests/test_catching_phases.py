@@ -441,10 +441,14 @@ def test_deceleration_starts_from_the_commanded_state_and_is_sent_exactly():
     assert rig.machine.command.exact is False       # IDLE: nothing to send exactly
 
 
-def test_decel_at_contact_starts_the_stop_one_latency_before_the_planned_contact():
+def _decel_at_contact_config() -> Config:
     full = Config()
-    config = dataclasses.replace(full, catch=dataclasses.replace(full.catch,
-                                                                  decel_at_contact=True))
+    return dataclasses.replace(full, catch=dataclasses.replace(full.catch,
+                                                               decel_at_contact=True))
+
+
+def test_decel_at_contact_starts_the_stop_one_latency_before_the_planned_contact():
+    config = _decel_at_contact_config()
     rig = capturing_rig(config=config)
     rig.auto_grip = True
     rig.run_until(Phase.DECELERATE, 400)
@@ -458,10 +462,7 @@ def test_decel_at_contact_starts_the_stop_one_latency_before_the_planned_contact
 
 
 def test_decel_at_contact_aborts_when_the_hold_never_comes():
-    full = Config()
-    config = dataclasses.replace(full, catch=dataclasses.replace(full.catch,
-                                                                  decel_at_contact=True))
-    rig = capturing_rig(config=config)
+    rig = capturing_rig(config=_decel_at_contact_config())
     rig.auto_grip = True
     rig.run_until(Phase.DECELERATE, 400)
     rig.auto_grip = False                            # the jaws never report holding

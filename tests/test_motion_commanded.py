@@ -9,25 +9,14 @@ import numpy as np
 import pytest
 
 from medportd.catching.deceleration import CartesianStop, DecelerationLimits
-from medportd.config import Config
 from medportd.frames import euler_from_rotation, rotation_from_euler
 from medportd.motion.commanded import CommandedTcp
 from medportd.motion.limits import ValidationStatus
-from medportd.motion.stage import MotionStage, MotionStatus
+from medportd.motion.stage import MotionStatus
 
-CONFIG = Config()
-CENTER = np.array([0.6, 0.0, 1.5])
+from test_motion_stage import CENTER, CONFIG, stage  # noqa: F401  (stage: the fixture)
+
 PERIOD_S = 0.004
-
-
-@pytest.fixture
-def stage():
-    stage = MotionStage(CONFIG)
-    stage.ik.max_iterations = 200
-    q0 = stage.ik.solve_yaw(CENTER, 0.1, 0.5 * (stage.ik.lower_rad + stage.ik.upper_rad)).q_rad
-    stage.ik.max_iterations = CONFIG.robot.ik.max_iterations
-    stage.reset(q0.copy())
-    return stage
 
 
 def _track_a_swing(stage, ticks: int = 200):

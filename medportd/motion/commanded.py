@@ -5,8 +5,9 @@ last check's history, `SetpointValidator.q_out` with the sequence's velocity and
 what really went to the controller, a hold included) and writes, in the station frame, the
 state that continues that sequence (the convention of `JerkLimitedBrake.stop_state`): TCP
 position p1 = FK(q1), acceleration a = (p1 - 2 p2 + p3) / dt^2, velocity (p1 - p2) / dt +
-a dt / 2, and likewise the yaw (Z-Y-X), yaw rate and yaw acceleration. A path planned from this state and
-sampled one cycle later continues the samples the controller has received, with no catch-up.
+a dt / 2, and likewise the yaw (Z-Y-X), yaw rate and yaw acceleration. A path planned from
+this state and sampled one cycle later continues the samples the controller has received, with
+no catch-up.
 
 Why the samples and not the smoother's own (q, qd, qdd): Ruckig plans each tick over the 30 ms
 horizon with jerk ramps shorter than a cycle (3,000 rad/s^3 reaches 10 rad/s^2 in 3.3 ms), so

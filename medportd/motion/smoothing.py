@@ -240,19 +240,8 @@ class JointSmoother:
     def stop(self) -> SmootherStatus:
         """One cycle of the jerk-limited stop (`JerkLimitedBrake` from the last three commanded
         positions); STOPPED once at rest. Ruckig's input follows, so `update()` can resume."""
-        h1 = self._h1
-        nxt = self.brake.next(h1, self._h2, self._h3)
-        self._h3, self._h2, self._h1 = self._h2, h1, nxt
-        v, a = self._stop_v, self._stop_a
-        self.brake.stop_state(nxt, h1, self._h3, self.limits.cycle_s, v, a)
-        self.q_setpoint[:] = nxt
-        self._qd_list = v
-        self._qdd_list = a
-        self._qd_stale = self._qdd_stale = True
-        inp = self.inp
-        inp.current_position = nxt
-        inp.current_velocity = v
-        inp.current_acceleration = a
+        nxt = self.brake.next(self._h1, self._h2, self._h3)
+        h1 = self._send_sequence(nxt)
         self.status = _SMOOTHER_STOPPED if nxt == h1 == self._h3 else _SMOOTHER_STOPPING
         return self.status
 
@@ -262,7 +251,14 @@ class JointSmoother:
         the held aircraft, `MotionStage.follow`). The commanded velocity and acceleration
         follow from the last three setpoints (as the brake reads a sent sequence), so that a
         later `update()` or `stop()` continues from it."""
-        q = _as_list(q_rad)
+        self._send_sequence(_as_list(q_rad))
+        self.status = _SMOOTHER_TRACKING
+        return self.status
+
+    def _send_sequence(self, q: list) -> list:
+        """`q` as the next commanded setpoint outside Ruckig (the brake's, or taken as it is):
+        the history shifts, the commanded velocity and acceleration follow from the last three
+        setpoints, and Ruckig's input follows. Returns the setpoint before `q`."""
         h1 = self._h1
         self._h3, self._h2, self._h1 = self._h2, h1, q
         v, a = self._stop_v, self._stop_a
@@ -275,8 +271,7 @@ class JointSmoother:
         inp.current_position = q
         inp.current_velocity = v
         inp.current_acceleration = a
-        self.status = _SMOOTHER_TRACKING
-        return self.status
+        return h1
 
     def _take_output(self) -> None:
         out = self.out

@@ -120,11 +120,7 @@ class MotionStage:
                 # A target far from the last solution (the first target after arming) takes
                 # more than one tick's iterations: go on from where this tick's ended.
                 self.q_ik[:] = result.q_rad
-            self.smoother_status = self.smoother.stop()
-            self._validate()
-            if self.status != _MOTION_HOLD:
-                self.status = _MOTION_IK_FAILED
-            return self.status
+            return self._stop_for_ik()
         self.q_ik[:] = result.q_rad
         if velocity_mps is None:
             qd, qdd = self.differential.map(self._zero3, 0.0)
@@ -142,10 +138,11 @@ class MotionStage:
     def follow(self, position_m, yaw_rad: float) -> MotionStatus:
         """One tick of a TCP path that is already jerk-limited, sent as it is: IK (to
         `FOLLOW_TOLERANCE`, warm-started from the last solution; position and yaw as given,
-        roll and pitch those of the last sent setpoint), no smoothing, then the last check. For the catch's stop of the held aircraft, whose accelerations are the force on
-        the fuselage: re-planned through Ruckig's horizon (which extrapolates a target at
-        constant acceleration, while the profile's jerk segments change it) they came out up
-        to ~7 m/s^2 off the profile's 4 m/s^2 lateral (tests/test_catching_motion_loop.py).
+        roll and pitch continuing the sent sequence's, braked to rest), no smoothing, then the
+        last check. For the catch's stop of the held aircraft, whose accelerations are the
+        force on the fuselage: re-planned through Ruckig's horizon (which extrapolates a target
+        at constant acceleration, while the profile's jerk segments change it) they came out
+        up to ~7 m/s^2 off the profile's 4 m/s^2 lateral (tests/test_catching_motion_loop.py).
         The path must start from the commanded state (`motion.commanded.CommandedTcp`); after
         it `track()` or `stop()` continue from what was sent."""
         # The gripper's tilt (roll, pitch) continues from the sent sequence and is braked to
@@ -164,17 +161,21 @@ class MotionStage:
         status = self.ik_status = result.status
         self.ik_condition = result.condition
         if status is not _IK_OK and status is not _IK_NEAR_SINGULAR:
-            self._following = False
-            self.smoother_status = self.smoother.stop()
-            self._validate()
-            if self.status != _MOTION_HOLD:
-                self.status = _MOTION_IK_FAILED
-            return self.status
+            return self._stop_for_ik()
         self.q_ik[:] = result.q_rad
         self.smoother_status = self.smoother.take(result.q_rad)
         self._validate()
         if self.status == _MOTION_HOLD:
             self._following = False      # the hold was sent: the tilt restarts from it
+        return self.status
+
+    def _stop_for_ik(self) -> MotionStatus:
+        """IK gave no usable solution: a stop cycle instead (IK_FAILED unless it was held)."""
+        self._following = False
+        self.smoother_status = self.smoother.stop()
+        self._validate()
+        if self.status != _MOTION_HOLD:
+            self.status = _MOTION_IK_FAILED
         return self.status
 
     def _start_tilt(self) -> None:
