@@ -536,7 +536,18 @@ class SetpointValidator:
 
     def validate(self, q_setpoint) -> ValidationStatus:
         """Check one setpoint; afterwards send `q_out` (the setpoint, or the hold)."""
-        status = self.check(q_setpoint)
+        return self.send(self.check(q_setpoint))
+
+    def brake_sample(self) -> list:
+        """The brake's next sample from the sent history (a new list): what a refusal sends
+        as the hold. A planner that would be refused can propose it instead (`check` it
+        first: the motion stage does when Ruckig's step would break a stopping bound)."""
+        return self.brake.next(self._q1, self._q2, self._q3)
+
+    def send(self, status: ValidationStatus) -> ValidationStatus:
+        """Send the candidate of the last `check`, whose result `status` is: OK sends it, any
+        other status sends the hold instead and counts the refusal. `validate(q)` is
+        `send(check(q))`; call `send` only right after the `check` it belongs to."""
         if status == _VALIDATION_OK:
             # The oldest pulse list drops out of the history: reuse it for the next candidate.
             spare = self._p2
@@ -546,7 +557,7 @@ class SetpointValidator:
             self.holding = False
         else:
             self.counts[status] += 1
-            q = self.brake.next(self._q1, self._q2, self._q3)
+            q = self.brake_sample()
             self._commit(q, [_pulses(v, axis[2]) for v, axis in zip(q, self._axes)])
             self._outside_m_sent = self._sent_stop_outside_m()
             self.holding = True

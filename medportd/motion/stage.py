@@ -6,6 +6,20 @@ velocity and acceleration to joint space, runs one Ruckig cycle and validates th
 `MotionStage.stop()` runs one cycle of the jerk-limited stop instead. Either way `q_setpoint`
 is the value to write (already validated: on any violation it is the validator's hold).
 
+Ruckig knows the joint limits but not T: catching up with a moving target near a face of T,
+its time-optimal plan can carry the TCP toward the face faster than a stop from there could
+end inside T + margin, and the last check would refuse it (the refusal aborts the catch). So
+`track` asks the last check first (`SetpointValidator.check`, the same stopping model): when
+Ruckig's step breaks a stopping bound (OUTSIDE_TASK_SPACE or OUT_OF_RANGE, the joint range
+with the stopping distance), the stage proposes the brake's step instead
+(`JerkLimitedBrake`, the one planner of stops: exactly the sample a refusal would send as the
+hold), the last check validates that, and Ruckig continues from it next tick (status
+BRAKING, counted in `braking_count`). The last check is not weakened: every sent setpoint is
+still one it passed, or its hold. Only when the brake's step itself is refused (its stop
+pokes out further than the last sent one's) is the setpoint refused. The other refusals
+(INCREMENT, INCREMENT_CHANGE, JERK, NOT_FINITE) mean Ruckig broke its own limits: they are
+never braked around.
+
 After a refused setpoint the smoother is re-synchronised to what was actually sent, so that
 its next outputs continue the sent sequence (jerk-limited). If IK fails (any status but OK or
 NEAR_SINGULAR) the stage stops instead of tracking; the catch state machine decides whether
@@ -32,10 +46,12 @@ class MotionStatus(enum.IntEnum):
     STOPPED = 2      # at rest
     IK_FAILED = 3    # IK did not give a usable solution: a stop cycle was taken
     HOLD = 4         # the validator refused the setpoint: its jerk-limited hold was sent
+    BRAKING = 5      # Ruckig's step would break a stopping bound: the brake's step was sent
 
 
 # Enum members as module constants: an Enum attribute lookup costs ~0.2 us, which the
 # tick pays a dozen times.
+_MOTION_BRAKING = MotionStatus.BRAKING
 _MOTION_HOLD = MotionStatus.HOLD
 _MOTION_IK_FAILED = MotionStatus.IK_FAILED
 _MOTION_STOPPED = MotionStatus.STOPPED
@@ -48,13 +64,17 @@ _SMOOTHER_REACHED = SmootherStatus.REACHED
 _SMOOTHER_STOPPED = SmootherStatus.STOPPED
 _SMOOTHER_TRACKING = SmootherStatus.TRACKING
 _VALIDATION_OK = ValidationStatus.OK
+_VALIDATION_OUT_OF_RANGE = ValidationStatus.OUT_OF_RANGE
+_VALIDATION_OUTSIDE_TASK_SPACE = ValidationStatus.OUTSIDE_TASK_SPACE
 
 
 class MotionStage:
     """IK + smoothing + validation for the HC10DT P TCP (station frame, SI units).
 
     Attributes after each call: `q_setpoint` (what to write), `status`, `ik_status`,
-    `smoother_status`, `validation_status`, `ik_condition`. Never raises on bad numbers."""
+    `smoother_status`, `validation_status`, `ik_condition`; `braking_count` counts the ticks
+    whose Ruckig step was replaced by the brake's (module docstring). Never raises on bad
+    numbers."""
 
     def __init__(self, config: Config, synchronization: str = "time"):
         robot = config.robot
@@ -74,6 +94,7 @@ class MotionStage:
         self.smoother_status = _SMOOTHER_STOPPED
         self.validation_status = _VALIDATION_OK
         self.ik_condition = float("nan")
+        self.braking_count = 0
         self._zero3 = np.zeros(3)
 
     def reset(self, q_rad) -> None:
@@ -107,7 +128,8 @@ class MotionStage:
             qd, qdd = self.differential.map(velocity_mps, yaw_rate_radps, acceleration_mps2,
                                             yaw_acceleration_radps2)
         self.smoother_status = self.smoother.update(result.q_rad, qd, qdd)
-        self._validate()
+        if self._validate_or_brake():
+            return self.status
         if self.status != _MOTION_HOLD:
             self.status = _MOTION_TRACKING \
                 if self.smoother_status in (_SMOOTHER_TRACKING, _SMOOTHER_REACHED) \
@@ -123,9 +145,32 @@ class MotionStage:
                 else _MOTION_STOPPING
         return self.status
 
-    def _validate(self) -> None:
+    def _validate_or_brake(self) -> bool:
+        """Validate Ruckig's step, or the brake's step when Ruckig's breaks a stopping bound
+        (module docstring). True when the brake's step was sent (status BRAKING)."""
         validator = self.validator
-        self.validation_status = validator.validate(self.smoother.q_setpoint)
+        smoother = self.smoother
+        status = validator.check(smoother.q_setpoint)
+        if status is not _VALIDATION_OUTSIDE_TASK_SPACE and status is not _VALIDATION_OUT_OF_RANGE:
+            self._send(status)
+            return False
+        # The brake's step from what was sent (the smoother's history already holds
+        # Ruckig's refused step): if the last check refuses that too, it is the hold anyway.
+        self._send(validator.check(validator.brake_sample()))
+        if self.status == _MOTION_HOLD:
+            return False
+        smoother.reset(validator.q_out, validator.velocity_radps, validator.acceleration_radps2)
+        self.smoother_status = smoother.status
+        self.braking_count += 1
+        self.status = _MOTION_BRAKING
+        return True
+
+    def _validate(self) -> None:
+        self._send(self.validator.check(self.smoother.q_setpoint))
+
+    def _send(self, status) -> None:
+        validator = self.validator
+        self.validation_status = validator.send(status)
         if self.validation_status != _VALIDATION_OK:
             self.smoother.reset(validator.q_out, validator.velocity_radps,
                                 validator.acceleration_radps2)
