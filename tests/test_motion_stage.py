@@ -9,6 +9,8 @@ import pytest
 
 from medportd.config import Config
 from medportd.motion.ik import IkStatus
+from medportd.motion.brake import JerkLimitedBrake
+from medportd.motion.limits import SetpointValidator, ValidationStatus
 from medportd.motion.stage import MotionStage, MotionStatus
 
 CONFIG = Config()
@@ -89,3 +91,44 @@ def test_stop_from_motion_is_jerk_limited_and_comes_to_rest(stage):
     assert stage.stop() == MotionStatus.STOPPED
     assert np.array_equal(stage.q_setpoint, at_rest)
     assert stage.validator.counts.sum() == 0
+
+
+def test_catching_up_toward_a_face_of_t_brakes_instead_of_being_refused():
+    """The SYNC catch-up of seeds 10/18/32/33 (paper scenario): the TCP at rest 12 cm above a
+    target that moves at 0.8 m/s and sits on T's floor (z 1.3 m, clipped as the state machine
+    clips it). Ruckig's time-optimal catch-up carries the TCP down toward the floor faster than
+    a stop from there could end inside T + margin: the last check used to refuse those steps
+    (which aborts the catch). Now the stage sends the brake's step instead, and an independent
+    validator fed what was sent passes every setpoint (nothing the check refuses is sent; a
+    braking step is exactly the hold a refusal would have sent)."""
+    stage = MotionStage(CONFIG)
+    stage.ik.max_iterations = 200
+    middle = 0.5 * (stage.ik.lower_rad + stage.ik.upper_rad)
+    q0 = stage.ik.solve_yaw(np.array([0.85, -0.23, 1.5]), 0.0, middle).q_rad
+    stage.ik.max_iterations = CONFIG.robot.ik.max_iterations
+    stage.reset(q0.copy())
+    shadow = SetpointValidator(CONFIG.robot, CONFIG.catch.task_space, stage.model, stage.limits)
+    shadow.reset(q0)
+    start, velocity = np.array([0.85, -0.23, 1.38]), np.array([-0.8, -0.2, -0.15])
+    floor = CONFIG.catch.task_space.z_m[0]
+    brake = JerkLimitedBrake(stage.limits)
+    sent = [q0.tolist()] * 3                     # the last three sent setpoints, newest first
+    braked = []
+    for k in range(130):
+        p = start + velocity * 0.004 * k
+        v = velocity.copy()
+        if p[2] < floor:
+            p[2], v[2] = floor, 0.0
+        hold = brake.next(*sent)                 # what a refusal would send
+        status = stage.track(p, 0.0, v, 0.0, np.zeros(3))
+        assert stage.validation_status == ValidationStatus.OK, k
+        assert shadow.validate(stage.q_setpoint) == ValidationStatus.OK, k
+        sent = [stage.q_setpoint.tolist()] + sent[:2]
+        braked.append((status, np.abs(stage.q_setpoint - hold).max()))
+    braking = [gap for status, gap in braked if status == MotionStatus.BRAKING]
+    assert len(braking) == stage.braking_count > 0
+    assert max(braking) < 1e-12                  # a braking step is the hold, exactly
+    assert stage.validator.counts.sum() == 0
+    # ... and it still catches up: the TCP on the target within 4 cm (x lags most), 1 cm in z
+    error = np.array(stage.model.tcp_position(stage.q_setpoint)) - p
+    assert abs(error[2]) < 0.01 and np.linalg.norm(error) < 0.04
