@@ -104,7 +104,7 @@ def test_catching_up_toward_a_face_of_t_brakes_instead_of_being_refused():
     stage = MotionStage(CONFIG)
     stage.ik.max_iterations = 200
     middle = 0.5 * (stage.ik.lower_rad + stage.ik.upper_rad)
-    q0 = stage.ik.solve_yaw(np.array([0.85, -0.23, 1.5]), 0.0, middle).q_rad
+    q0 = stage.ik.solve_yaw(np.array([0.85, -0.23, 1.5]), 0.0, middle).q_rad.copy()
     stage.ik.max_iterations = CONFIG.robot.ik.max_iterations
     stage.reset(q0.copy())
     shadow = SetpointValidator(CONFIG.robot, CONFIG.catch.task_space, stage.model, stage.limits)
@@ -132,3 +132,21 @@ def test_catching_up_toward_a_face_of_t_brakes_instead_of_being_refused():
     # ... and it still catches up: the TCP on the target within 4 cm (x lags most), 1 cm in z
     error = np.array(stage.model.tcp_position(stage.q_setpoint)) - p
     assert abs(error[2]) < 0.01 and np.linalg.norm(error) < 0.04
+
+
+def test_a_step_out_of_t_from_rest_is_still_refused_not_braked_forever():
+    """At rest the brake's step is to stay where the arm is, which the check passes: braking
+    there would stall the arm for good. So a refused first step from rest stays a refusal
+    (the catch aborts, as before): here the TCP parked just outside T + margin and a target
+    further out."""
+    stage = MotionStage(CONFIG)
+    stage.ik.max_iterations = 200
+    middle = 0.5 * (stage.ik.lower_rad + stage.ik.upper_rad)
+    outside = CONFIG.catch.task_space.x_m[1] + CONFIG.catch.task_space.margin_m + 0.02
+    q0 = stage.ik.solve_yaw(np.array([outside, 0.0, 1.5]), 0.0, middle).q_rad.copy()
+    stage.ik.max_iterations = CONFIG.robot.ik.max_iterations
+    stage.reset(q0.copy())
+    assert stage.track(np.array([outside + 0.1, 0.0, 1.5]), 0.0) == MotionStatus.HOLD
+    assert stage.validation_status == ValidationStatus.OUTSIDE_TASK_SPACE
+    assert stage.braking_count == 0
+    assert np.array_equal(stage.q_setpoint, q0)

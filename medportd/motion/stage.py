@@ -16,7 +16,8 @@ with the stopping distance), the stage proposes the brake's step instead
 hold), the last check validates that, and Ruckig continues from it next tick (status
 BRAKING, counted in `braking_count`). The last check is not weakened: every sent setpoint is
 still one it passed, or its hold. Only when the brake's step itself is refused (its stop
-pokes out further than the last sent one's) is the setpoint refused. The other refusals
+pokes out further than the last sent one's), or the arm is at rest (the brake's step is to
+stay: braking would stall the arm for good), is the setpoint refused. The other refusals
 (INCREMENT, INCREMENT_CHANGE, JERK, NOT_FINITE) mean Ruckig broke its own limits: they are
 never braked around.
 
@@ -151,7 +152,10 @@ class MotionStage:
         validator = self.validator
         smoother = self.smoother
         status = validator.check(smoother.q_setpoint)
-        if status is not _VALIDATION_OUTSIDE_TASK_SPACE and status is not _VALIDATION_OUT_OF_RANGE:
+        if (status is not _VALIDATION_OUTSIDE_TASK_SPACE
+                and status is not _VALIDATION_OUT_OF_RANGE) or validator.at_rest:
+            # At rest the brake's step is to stay: braking would stall the arm for good
+            # instead of reporting that the planner asks for what the check refuses.
             self._send(status)
             return False
         # The brake's step from what was sent (the smoother's history already holds
