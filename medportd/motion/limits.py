@@ -198,6 +198,10 @@ class SetpointValidator:
     smoother). `counts[status]` counts refusals per reason; `fk_skipped` counts checks whose
     task-space FK the reach bound made unnecessary. Never raises on bad values.
 
+    `validate(q)` is `send(check(q))`: a planner may `check` first and, refused, propose
+    `brake_sample()` (the hold a refusal would send) instead; whatever it `send`s is what its
+    last `check` judged (the motion stage's BRAKING, `motion.stage`).
+
     The per-axis checks run in plain Python over lists: numpy's reductions cost several
     microseconds each on 6-element arrays, a loop over six floats about one."""
 
