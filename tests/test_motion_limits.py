@@ -123,6 +123,30 @@ def test_leaving_the_task_space_is_refused(model, q_center):
     assert outside_t_m(model, stage.q_setpoint) < 0.05     # stopped within a margin past it
 
 
+def test_brake_sample_is_the_hold_a_refusal_sends_and_send_sends_what_check_judged(model,
+                                                                                   q_center):
+    """`brake_sample()` is the sample a refusal sends; `send(check(q))` is `validate(q)`.
+    S starts from rest 3 mm below its upper limit with a jerk-limited ramp toward it."""
+    split = SetpointValidator(CONFIG.robot, CONFIG.catch.task_space, model, LIMITS)
+    whole = SetpointValidator(CONFIG.robot, CONFIG.catch.task_space, model, LIMITS)
+    q0 = q_center.copy()
+    q0[0] = UPPER[0] - 0.003
+    split.reset(q0)
+    whole.reset(q0)
+    statuses = []
+    for k in range(1, 6):
+        candidate = q0.copy()
+        candidate[0] += JERK_STEP[0] * k ** 3 / 6.0
+        hold = split.brake_sample()
+        status = split.send(split.check(candidate))
+        assert whole.validate(candidate) == status
+        assert np.array_equal(split.q_out, whole.q_out)
+        assert split.q_out.tolist() == (candidate.tolist() if status == ValidationStatus.OK
+                                        else hold)
+        statuses.append(status)
+    assert statuses[0] == ValidationStatus.OK and ValidationStatus.OUT_OF_RANGE in statuses
+
+
 def test_a_valid_step_passes_and_is_sent(model, q_center):
     validator = fresh_validator(model, q_center)
     step = q_center + 0.4 * JERK_STEP
