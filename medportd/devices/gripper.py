@@ -29,10 +29,12 @@ import numpy as np
 from medportd.config import GripperConfig
 from medportd.devices import gripper_codec as codec
 from medportd.devices.base import Device, DeviceHealth, reopen_when_due
+from medportd.devices.serial_fd import descriptor_reader
 from medportd.errors import DeviceError
 from medportd.rt.clock import as_clock
 
 JAWS = codec.JAWS
+RX_CHUNK = 4096
 
 
 class GripperHealth(enum.IntEnum):
@@ -108,6 +110,8 @@ class GripperClient(Device):
         self.latest = GripperFeedback()
         self._have = False
         self._serial = None
+        self._readinto = None              # the descriptor's readinto while a tty is open
+        self._rx = memoryview(bytearray(RX_CHUNK))
         self._parser = codec.FrameParser()
         self._cmd_seq = 0
         self._torque = config.close_torque
@@ -135,6 +139,7 @@ class GripperClient(Device):
             self._next_reopen_ns = self.clock_ns() + int(self.config.reopen_interval_s * 1e9)
             return
         self.lost = False
+        self._readinto = descriptor_reader(self._serial)[1]
         self._parser = codec.FrameParser()
         self._started_ns = self.clock_ns()
 
@@ -153,17 +158,36 @@ class GripperClient(Device):
         if self._serial is None:
             return None
         c = self.counters
+        p = self._parser
+        readinto = self._readinto
         try:
-            n = self._serial.in_waiting
-            data = self._serial.read(n) if n else b""
+            if readinto is not None:
+                # The usual case (a tty): straight from the descriptor, see serial_fd.
+                rx = self._rx
+                n = readinto(rx)
+                if n is None:               # EAGAIN: nothing waiting
+                    return None
+                while True:
+                    if n == 0:
+                        raise OSError("end of file: the port hung up")
+                    p.feed(rx[:n])
+                    if n < RX_CHUNK:
+                        break
+                    n = readinto(rx)
+                    if n is None:
+                        break
+                data = True
+            else:
+                n = self._serial.in_waiting
+                data = self._serial.read(n) if n else b""
+                if data:
+                    p.feed(data)
         except (OSError, Exception) as exc:     # pyserial raises SerialException on I/O errors
             c.read_errors += 1
             self._mark_lost(exc)
             return None
         newest = None
         if data:
-            p = self._parser
-            p.feed(data)
             while True:
                 frame = p.next_frame()
                 if frame is None:
@@ -197,8 +221,11 @@ class GripperClient(Device):
         s.moving = fb.moving
         s.commanded_closed = fb.commanded_closed
         s.fault = fb.fault
-        s.holding = bool(fb.commanded_closed and not fb.moving and
-                         (s.load >= self.config.closed_load * self._torque).all())
+        # Four float comparisons in Python: a numpy reduction over four elements costs more.
+        least = self.config.closed_load * self._torque
+        l0, l1, l2, l3 = fb.load
+        s.holding = bool(fb.commanded_closed and not fb.moving and l0 >= least and
+                         l1 >= least and l2 >= least and l3 >= least)
         self._have = True
         self.counters.feedback += 1
 
@@ -268,6 +295,7 @@ class GripperClient(Device):
         self._release()
 
     def _release(self) -> None:
+        self._readinto = None
         if self._serial is not None:
             try:
                 self._serial.close()

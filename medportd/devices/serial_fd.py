@@ -1,0 +1,38 @@
+"""Reading a pyserial port straight from its file descriptor, inside the tick.
+
+pyserial stays the way ports are opened and configured (URLs, baud rate, termios); in the tick
+its `in_waiting` (an ioctl) and `read` (a select, then a read, then pyserial's own checks) cost
+two or three system calls and several Python frames per poll. A port with a descriptor of its
+own (a tty, a pty) is read instead with one `readinto` of an unbuffered `io.FileIO` on that
+descriptor: no copy, no allocation, and None rather than an exception when nothing waits.
+
+On a tty pyserial leaves VMIN = VTIME = 0, where an empty read means "no data" and a hang-up
+cannot be told apart. `descriptor_reader` sets VMIN = 1 (with O_NONBLOCK): no data is None
+(EAGAIN), an empty read (0) or an OSError (EIO) is a vanished port.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+
+
+def descriptor_reader(port):
+    """(fd, readinto) for a pyserial port with a descriptor of its own, made non-blocking;
+    (-1, None) for a URL handler without one (`socket://`, `loop://`: use the port's methods).
+    `readinto(buffer)` returns the bytes read, None when nothing waits, 0 when the port hung
+    up (and raises OSError when it is gone)."""
+    if getattr(port, "_socket", None) is not None:      # socket:// has no fd of its own
+        return -1, None
+    try:
+        fd = port.fileno()
+        os.set_blocking(fd, False)
+    except Exception:                 # a URL handler without a descriptor of its own
+        return -1, None
+    if os.isatty(fd):
+        import termios
+        attributes = termios.tcgetattr(fd)
+        attributes[6][termios.VMIN] = 1
+        attributes[6][termios.VTIME] = 0
+        termios.tcsetattr(fd, termios.TCSANOW, attributes)
+    return fd, io.FileIO(fd, "rb", closefd=False).readinto
