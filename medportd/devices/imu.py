@@ -31,8 +31,6 @@ STARTING (no sample yet), STALE (none for `stale_s`), OK.
 from __future__ import annotations
 
 import dataclasses
-import io
-import os
 import struct
 from dataclasses import dataclass
 
@@ -43,6 +41,7 @@ from medportd.devices import imu_codec
 from medportd.devices.axes import axes_matrix, is_identity
 from medportd.devices.base import Device, DeviceHealth, reopen_when_due
 from medportd.devices.imu_codec import FrameDecoder
+from medportd.devices.serial_fd import descriptor_reader
 from medportd.errors import DeviceError
 from medportd.rt.clock import as_clock
 
@@ -152,24 +151,9 @@ class ImuReader(Device):
             return
         self._port = port
         self._socket = getattr(port, "_socket", None)     # socket:// has no fd of its own
-        self._fd = -1
-        if self._socket is None:
-            try:
-                self._fd = port.fileno()
-                os.set_blocking(self._fd, False)
-            except Exception:             # a URL handler without a descriptor of its own
-                self._fd = -1
-            if self._fd >= 0 and os.isatty(self._fd):
-                # pyserial leaves VMIN = VTIME = 0, where an empty read means "no data" and a
-                # hang-up cannot be told apart. VMIN = 1 with O_NONBLOCK: no data is EAGAIN,
-                # an empty read or EIO is a vanished port.
-                import termios
-                attributes = termios.tcgetattr(self._fd)
-                attributes[6][termios.VMIN] = 1
-                attributes[6][termios.VTIME] = 0
-                termios.tcsetattr(self._fd, termios.TCSANOW, attributes)
-            if self._fd >= 0:
-                self._readinto = io.FileIO(self._fd, "rb", closefd=False).readinto
+        # a tty: O_NONBLOCK and VMIN = 1, so no data is EAGAIN, an empty read or EIO a
+        # vanished port (devices/serial_fd)
+        self._fd, self._readinto = descriptor_reader(port)
         self._decoder.reset()
         self.lost = False
 
