@@ -229,7 +229,7 @@ class YrcClient(Device):
         self._txbuf = bytearray(codec.COMMAND_SIZE)
         self._latest = StateSample()
         self._scratch = StateSample()
-        self._prev_fb = np.zeros(JOINTS)
+        self._prev_fb = (0.0,) * JOINTS             # pos_fb of the last state
         self._prev_set = (0.0,) * JOINTS
         self._ppr = [float(p) for p in PULSES_PER_RAD]
         self._vel_peak = [0.0] * JOINTS
@@ -712,13 +712,20 @@ class YrcClient(Device):
         if had_state and dseq > 1:
             c.lost_states += dseq - 1
         dt = dseq * CYCLE_S
+        f = s.floats
+        # pos_fb differences in Python floats from the packet's tuple (the same float64
+        # arithmetic as numpy's subtract and in-place multiply, one array write instead of three
+        # ufunc calls, each of which costs more than the six subtractions when cold)
+        fb = f[POS_FB:POS_FB + JOINTS]
         if had_state:
-            np.subtract(s.pos_fb_rad, self._prev_fb, out=s.vel_fb_rad_s)
-            s.vel_fb_rad_s *= 1.0 / dt
+            inv = 1.0 / dt
+            p0, p1, p2, p3, p4, p5 = self._prev_fb
+            b0, b1, b2, b3, b4, b5 = fb
+            s.vel_fb_rad_s[:] = ((b0 - p0) * inv, (b1 - p1) * inv, (b2 - p2) * inv,
+                                 (b3 - p3) * inv, (b4 - p4) * inv, (b5 - p5) * inv)
         else:
             s.vel_fb_rad_s[:] = 0.0
-        self._prev_fb[:] = s.pos_fb_rad
-        f = s.floats
+        self._prev_fb = fb
         if not self._streaming:
             self._prev_set = f[POS_SET:POS_SET + JOINTS]
             return
@@ -792,6 +799,8 @@ class YrcClient(Device):
         decay = self._peak_decay
         check_cmd = s.msg_state != RtMsgState.IDLE      # IDLE's pos_cmd is stale or zero
         bad = False
+        fb_last, set_at_fb, moving_since = self._fb_last, self._set_at_fb, self._moving_since_ns
+        rx_ns = s.rx_ns
         for a in range(JOINTS):
             pset = f[POS_SET + a]
             v = abs(pset - prev[a]) / dt
@@ -807,15 +816,15 @@ class YrcClient(Device):
                     (check_cmd and abs(f[POS_CMD + a] - pset) > allow):
                 bad = True
             # DEMO_MODE at any speed: the encoder stands bit-still while pos_set moves on.
-            if fb != self._fb_last[a]:
-                self._fb_last[a] = fb
-                self._set_at_fb[a] = pset
-                self._moving_since_ns[a] = -1
-            elif self._moving_since_ns[a] < 0:
-                if pset != self._set_at_fb[a]:
-                    self._moving_since_ns[a] = s.rx_ns      # pos_set starts to move
-            elif abs(pset - self._set_at_fb[a]) > y.frozen_motion_rad and \
-                    s.rx_ns - self._moving_since_ns[a] >= y.frozen_s * 1e9:
+            if fb != fb_last[a]:
+                fb_last[a] = fb
+                set_at_fb[a] = pset
+                moving_since[a] = -1
+            elif moving_since[a] < 0:
+                if pset != set_at_fb[a]:
+                    moving_since[a] = rx_ns      # pos_set starts to move
+            elif abs(pset - set_at_fb[a]) > y.frozen_motion_rad and \
+                    rx_ns - moving_since[a] >= y.frozen_s * 1e9:
                 self._set_fault(YrcHealth.FEEDBACK_NOT_FOLLOWING)
         self._prev_set = f[POS_SET:POS_SET + JOINTS]
         if bad:
