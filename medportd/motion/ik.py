@@ -262,9 +262,11 @@ class IkSolver:
             if largest > self.max_step_rad:
                 scale = self.max_step_rad / largest
                 steps = [change * scale for change in steps]
-            q[:] = joints = [lo if value < lo else hi if value > hi else value
-                             for value, lo, hi in zip(map(float.__add__, joints, steps), lower,
-                                                      upper)]
+            joints = [lo if value < lo else hi if value > hi else value
+                      for value, lo, hi in zip(map(float.__add__, joints, steps), lower, upper)]
+            # Six scalar writes: numpy's sequence conversion (q[:] = list) is a code path the
+            # rest of the tick does not keep warm; it costs ~2 us more cold.
+            q[0], q[1], q[2], q[3], q[4], q[5] = joints
 
         # The linear part of log6 equals the Euclidean position error to second order (within
         # 1e-8 m at the tolerances), so it is reported as such.
