@@ -99,8 +99,14 @@ class DifferentialMap:
             accel[:3] = acceleration_mps2
             a0, a1, a2 = accel[:3].tolist()
         # a - Jdot qd in plain Python (a numpy ufunc costs more, cold, than six subtractions).
+        # Six scalar writes (cheaper, cold, than numpy's conversion of a tuple).
         rhs = self._rhs
-        rhs[:] = (a0 - d0, a1 - d1, a2 - d2, -d3, -d4, yaw_acceleration_radps2 - d5)
+        rhs[0] = a0 - d0
+        rhs[1] = a1 - d1
+        rhs[2] = a2 - d2
+        rhs[3] = -d3
+        rhs[4] = -d4
+        rhs[5] = yaw_acceleration_radps2 - d5
         qdd = self.qdd_radps2
         qdd[:] = solve(rhs)
         return qd, qdd
