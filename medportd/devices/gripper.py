@@ -215,15 +215,17 @@ class GripperClient(Device):
         s.seq = fb.fb_seq
         s.rx_ns = self.last_sample_ns = self.clock_ns()
         s.last_cmd_seq = fb.last_cmd_seq
-        s.position[:] = fb.position
-        s.load[:] = fb.load
+        # Scalar writes: cheaper, cold, than numpy's conversion of the codec's tuples.
+        position, load = s.position, s.load
+        position[0], position[1], position[2], position[3] = fb.position
+        load[0], load[1], load[2], load[3] = fb.load
         s.closed_on_object = fb.closed_on_object
         s.moving = fb.moving
         s.commanded_closed = fb.commanded_closed
         s.fault = fb.fault
         # Four float comparisons in Python: a numpy reduction over four elements costs more.
         least = self.config.closed_load * self._torque
-        l0, l1, l2, l3 = fb.load
+        l0, l1, l2, l3 = fb.load       # JAWS = 4
         s.holding = bool(fb.commanded_closed and not fb.moving and l0 >= least and
                          l1 >= least and l2 >= least and l3 >= least)
         self._have = True
