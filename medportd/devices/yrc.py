@@ -223,6 +223,7 @@ class YrcClient(Device):
         self._status: socket.socket | None = None
         self._status_reader = codec.SimpleMessageReader()
         self._udp: socket.socket | None = None
+        self._udp_more = None
         self._peer = None
         self._rxbuf = bytearray(2048)
         self._rxview = memoryview(self._rxbuf)
@@ -349,6 +350,9 @@ class YrcClient(Device):
         self._udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._udp.bind(("0.0.0.0" if peer_ip != "127.0.0.1" else "127.0.0.1", 0))
         self._udp.setblocking(False)
+        poller = select.poll()
+        poller.register(self._udp.fileno(), select.POLLIN)
+        self._udp_more = poller.poll           # poll(0): does another datagram wait?
         # Until the first state: hear ICMP port-unreachable for the hello (an unconnected UDP
         # socket reports it only with IP_RECVERR), so a wrong udp_port is said at once.
         self._report_icmp(True)
@@ -651,7 +655,14 @@ class YrcClient(Device):
             return None
         c = self.counters
         newest = None
+        more = self._udp_more
+        received = False
         while True:
+            # After a datagram, poll(0) says whether another waits: cheaper than the
+            # would-block exception of one more recvfrom (as the QTM client drains).
+            if received and not more(0):
+                break
+            received = True
             try:
                 nbytes, addr = udp.recvfrom_into(self._rxbuf)
             except (BlockingIOError, InterruptedError):
