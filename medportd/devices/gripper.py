@@ -21,8 +21,11 @@ gripper reports a fault), OK; `health_detail()` names the GripperHealth.
 
 from __future__ import annotations
 
+import array
 import enum
 from dataclasses import dataclass, fields
+from fcntl import ioctl
+from termios import FIONREAD
 
 import numpy as np
 
@@ -110,8 +113,10 @@ class GripperClient(Device):
         self.latest = GripperFeedback()
         self._have = False
         self._serial = None
+        self._fd = -1
         self._readinto = None              # the descriptor's readinto while a tty is open
         self._rx = memoryview(bytearray(RX_CHUNK))
+        self._inq = array.array("i", [0])  # FIONREAD's answer, preallocated
         self._parser = codec.FrameParser()
         self._cmd_seq = 0
         self._torque = config.close_torque
@@ -139,7 +144,7 @@ class GripperClient(Device):
             self._next_reopen_ns = self.clock_ns() + int(self.config.reopen_interval_s * 1e9)
             return
         self.lost = False
-        self._readinto = descriptor_reader(self._serial)[1]
+        self._fd, self._readinto = descriptor_reader(self._serial)
         self._parser = codec.FrameParser()
         self._started_ns = self.clock_ns()
 
@@ -162,20 +167,21 @@ class GripperClient(Device):
         readinto = self._readinto
         try:
             if readinto is not None:
-                # The usual case (a tty): straight from the descriptor, see serial_fd.
-                rx = self._rx
-                n = readinto(rx)
-                if n is None:               # EAGAIN: nothing waiting
+                # The usual case (a tty): straight from the descriptor, see serial_fd. Read only
+                # what FIONREAD says the line discipline holds (never waits).
+                ioctl(self._fd, FIONREAD, self._inq, True)
+                waiting = self._inq[0]
+                if not waiting:
                     return None
-                while True:
-                    if n == 0:
-                        raise OSError("end of file: the port hung up")
-                    p.feed(rx[:n])
-                    if n < RX_CHUNK:
-                        break
+                rx = self._rx
+                while waiting > 0:
                     n = readinto(rx)
                     if n is None:
                         break
+                    if n == 0:
+                        raise OSError("end of file: the port hung up")
+                    p.feed(rx[:n])
+                    waiting -= n
                 data = True
             else:
                 n = self._serial.in_waiting
@@ -297,6 +303,7 @@ class GripperClient(Device):
         self._release()
 
     def _release(self) -> None:
+        self._fd = -1
         self._readinto = None
         if self._serial is not None:
             try:

@@ -6,6 +6,13 @@ two or three system calls and several Python frames per poll. A port with a desc
 own (a tty, a pty) is read instead with one `readinto` of an unbuffered `io.FileIO` on that
 descriptor: no copy, no allocation, and None rather than an exception when nothing waits.
 
+A read that finds a tty's line discipline empty is not free: Linux's n_tty_read first waits for
+the tty layer's pending hand-over of received bytes (tty_buffer_flush_work, a kworker), which
+under load took milliseconds (the gripper poll's p99 went from 67 us to 1.2 ms when it read
+without asking first). A caller that must never wait asks FIONREAD first (what the line
+discipline already holds; an ioctl that does not wait) and reads only when it is > 0, as
+pyserial's in_waiting + read did.
+
 On a tty pyserial leaves VMIN = VTIME = 0, where an empty read means "no data" and a hang-up
 cannot be told apart. `descriptor_reader` sets VMIN = 1 (with O_NONBLOCK): no data is None
 (EAGAIN), an empty read (0) or an OSError (EIO) is a vanished port.
