@@ -5,8 +5,9 @@ The port is opened with `serial.serial_for_url(url, baudrate, timeout=0)`, so a 
 (`/dev/ttyUSB0`), a pty path and `socket://host:port` all work. Reads go straight to the file
 descriptor (or, for `socket://`, the handler's socket) into the decoder's preallocated buffer:
 for a descriptor, one `readinto` of an unbuffered `io.FileIO` on it (no copy, no allocation,
-and None rather than an exception when nothing waits); pyserial's `in_waiting` and `read` are
-not used in the tick.
+and None rather than an exception when nothing waits), only after FIONREAD says bytes wait (a
+read of an empty tty waits for the tty layer's pending hand-over: `devices/serial_fd`);
+pyserial's `in_waiting` and `read` are not used in the tick.
 
 `poll()` returns the newest valid sample per tick; the estimation stage runs one IMU correction
 per tick at 250 Hz (decided with the estimation issue). Every frame is still checked, counted and
@@ -30,9 +31,12 @@ STARTING (no sample yet), STALE (none for `stale_s`), OK.
 
 from __future__ import annotations
 
+import array
 import dataclasses
 import struct
 from dataclasses import dataclass
+from fcntl import ioctl
+from termios import FIONREAD
 
 import numpy as np
 
@@ -121,6 +125,7 @@ class ImuReader(Device):
         self._port = None
         self._fd = -1
         self._readinto = None             # io.FileIO(fd).readinto while a descriptor is open
+        self._inq = array.array("i", [0])  # FIONREAD's answer, preallocated
         self._socket = None
         self._last_seq = -1
         self._last_timestamp_low = 0
@@ -222,6 +227,7 @@ class ImuReader(Device):
             best = None
             accepted = 0
             readinto = self._readinto
+            inq = self._inq
             while True:
                 if decoder.start == decoder.end:     # the usual case: everything consumed
                     decoder.start = decoder.end = 0
@@ -229,6 +235,11 @@ class ImuReader(Device):
                 else:
                     space = decoder.space()
                 if readinto is not None:    # the usual case, inlined: a tty descriptor
+                    # FIONREAD first: a read that finds the line discipline empty would wait for
+                    # the tty layer's pending hand-over (devices/serial_fd); the ioctl never does
+                    ioctl(self._fd, FIONREAD, inq, True)
+                    if not inq[0]:
+                        break
                     n = readinto(space)
                     if n is None:           # EAGAIN: nothing (more) waiting
                         break

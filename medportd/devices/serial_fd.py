@@ -11,7 +11,11 @@ the tty layer's pending hand-over of received bytes (tty_buffer_flush_work, a kw
 under load took milliseconds (the gripper poll's p99 went from 67 us to 1.2 ms when it read
 without asking first). A caller that must never wait asks FIONREAD first (what the line
 discipline already holds; an ioctl that does not wait) and reads only when it is > 0, as
-pyserial's in_waiting + read did.
+pyserial's in_waiting + read did. Both clients (gripper, IMU) do. The price: bytes still in the
+hand-over at poll time are read at the next poll (one tick later) instead of after the wait. A
+pty with a writer every 4 ms, polled at random offsets under SCHED_FIFO on one CPU: read-only
+polls p99 90-343 us, p99.9 1.4-3.0 ms, max 2.7-13 ms; FIONREAD first p99 18-21 us, p99.9
+87-159 us, max 160-177 us (two pairs each, load ~5).
 
 On a tty pyserial leaves VMIN = VTIME = 0, where an empty read means "no data" and a hang-up
 cannot be told apart. `descriptor_reader` sets VMIN = 1 (with O_NONBLOCK): no data is None
