@@ -29,11 +29,14 @@ that aborts. Everything is preallocated in `__init__`.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 
 import numpy as np
 
 from medportd.config import Config
+from medportd.frames import euler_from_rotation, rotation_from_euler_into
+from medportd.motion.brake import JerkLimitedBrake
 from medportd.motion.differential import DifferentialMap
 from medportd.motion.ik import IkSolver, IkStatus
 from medportd.motion.limits import SetpointValidator, ValidationStatus, motion_limits
@@ -67,6 +70,15 @@ _SMOOTHER_TRACKING = SmootherStatus.TRACKING
 _VALIDATION_OK = ValidationStatus.OK
 _VALIDATION_OUT_OF_RANGE = ValidationStatus.OUT_OF_RANGE
 _VALIDATION_OUTSIDE_TASK_SPACE = ValidationStatus.OUTSIDE_TASK_SPACE
+# `follow` solves the IK this tightly: a path sent as it is carries the IK's residual into its
+# second differences (the tracking tolerance, 0.1 mm, would be up to 12 m/s^2 at 4 ms; 1e-8 m
+# is 1e-3 m/s^2). Newton converges quadratically from the last solution: one or two steps.
+FOLLOW_TOLERANCE = 1e-8
+# `follow` brakes the gripper's tilt (which the smoother left moving) to rest within these:
+# the catch's yaw deceleration (catch.decel_yaw_accel_radps2) and a sixth of the wrist joints'
+# jerk limit (robot.max_jerk_radps3), as catch.decel_yaw_recover_jerk_radps3.
+TILT_ACCEL_RADPS2 = 5.0
+TILT_JERK_RADPS3 = 500.0
 
 
 class MotionStage:
@@ -82,6 +94,9 @@ class MotionStage:
         self.model = Hc10dtpModel(robot, config.frames.station_from_base)
         self.limits = motion_limits(robot)
         self.ik = IkSolver(self.model, robot)
+        self.follow_ik = IkSolver(self.model, robot, dataclasses.replace(
+            robot.ik, position_tolerance_m=FOLLOW_TOLERANCE,
+            rotation_tolerance_rad=FOLLOW_TOLERANCE))
         self.differential = DifferentialMap(self.ik)
         self.smoother = JointSmoother(self.limits, robot.config_lower_rad, robot.config_upper_rad,
                                       synchronization=synchronization,
@@ -97,6 +112,14 @@ class MotionStage:
         self.ik_condition = float("nan")
         self.braking_count = 0
         self._zero3 = np.zeros(3)
+        self._follow_rotation = np.eye(3)
+        dt = self.limits.cycle_s
+        self._tilt_brake = JerkLimitedBrake.from_steps(
+            [TILT_ACCEL_RADPS2 * dt * dt] * 6, [TILT_JERK_RADPS3 * dt ** 3] * 6)
+        self._tilt = ([0.0] * 6, [0.0] * 6, [0.0] * 6)
+        self._following = False
+        self._q_tilt = np.zeros(6)
+        self._euler = np.zeros(3)
 
     def reset(self, q_rad) -> None:
         """Start at rest from the robot's commanded joint position (call at arm time)."""
@@ -104,11 +127,13 @@ class MotionStage:
         self.smoother.reset(q_rad)
         self.validator.reset(q_rad)
         self.status = _MOTION_STOPPED
+        self._following = False
 
     def track(self, position_m, yaw_rad: float, velocity_mps=None, yaw_rate_radps: float = 0.0,
               acceleration_mps2=None, yaw_acceleration_radps2: float = 0.0) -> MotionStatus:
         """One tick toward the TCP target. Leave `velocity_mps` None to give Ruckig a zero target
         velocity, `acceleration_mps2` None for a zero target acceleration."""
+        self._following = False
         result = self.ik.solve_yaw(position_m, yaw_rad, self.q_ik)
         status = self.ik_status = result.status
         self.ik_condition = result.condition
@@ -117,11 +142,7 @@ class MotionStage:
                 # A target far from the last solution (the first target after arming) takes
                 # more than one tick's iterations: go on from where this tick's ended.
                 self.q_ik[:] = result.q_rad
-            self.smoother_status = self.smoother.stop()
-            self._validate()
-            if self.status != _MOTION_HOLD:
-                self.status = _MOTION_IK_FAILED
-            return self.status
+            return self._stop_for_ik()
         self.q_ik[:] = result.q_rad
         if velocity_mps is None:
             qd, qdd = self.differential.map(self._zero3, 0.0)
@@ -137,8 +158,66 @@ class MotionStage:
                 else _MOTION_STOPPING
         return self.status
 
+    def follow(self, position_m, yaw_rad: float) -> MotionStatus:
+        """One tick of a TCP path that is already jerk-limited, sent as it is: IK (to
+        `FOLLOW_TOLERANCE`, warm-started from the last solution; position and yaw as given,
+        roll and pitch continuing the sent sequence's, braked to rest), no smoothing, then the
+        last check. For the catch's stop of the held aircraft, whose accelerations are the
+        force on the fuselage: re-planned through Ruckig's horizon (which extrapolates a target
+        at constant acceleration, while the profile's jerk segments change it) they came out
+        up to ~7 m/s^2 off the profile's 4 m/s^2 lateral (tests/test_catching_motion_loop.py).
+        The path must start from the commanded state (`motion.commanded.CommandedTcp`); after
+        it `track()` or `stop()` continue from what was sent."""
+        # The gripper's tilt (roll, pitch) continues from the sent sequence and is braked to
+        # rest, not levelled: Ruckig smooths in joint space, so the sent TCP is off level by
+        # ~1e-3 rad and its tilt still moves (seed 8 of the paper campaign: -21 rad/s^2 of
+        # pitch); levelling or freezing it in one cycle is a joint step or jerk the last check
+        # refuses (INCREMENT_CHANGE / JERK: 22 of 40 paper runs aborted at the hold so).
+        if not self._following:
+            self._start_tilt()
+        t1, t2, t3 = self._tilt
+        nxt = self._tilt_brake.next(t1, t2, t3)
+        self._tilt = (nxt, t1, t2)
+        rotation = self._follow_rotation
+        rotation_from_euler_into(nxt[0], nxt[1], yaw_rad, rotation)
+        result = self.follow_ik.solve(position_m, rotation, self.q_ik)
+        status = self.ik_status = result.status
+        self.ik_condition = result.condition
+        if status is not _IK_OK and status is not _IK_NEAR_SINGULAR:
+            return self._stop_for_ik()
+        self.q_ik[:] = result.q_rad
+        self.smoother_status = self.smoother.take(result.q_rad)
+        self._validate()
+        if self.status == _MOTION_HOLD:
+            self._following = False      # the hold was sent: the tilt restarts from it
+        return self.status
+
+    def _stop_for_ik(self) -> MotionStatus:
+        """IK gave no usable solution: a stop cycle instead (IK_FAILED unless it was held)."""
+        self._following = False
+        self.smoother_status = self.smoother.stop()
+        self._validate()
+        if self.status != _MOTION_HOLD:
+            self.status = _MOTION_IK_FAILED
+        return self.status
+
+    def _start_tilt(self) -> None:
+        """The gripper's roll and pitch at the last three sent setpoints (newest first), in
+        the brake's six-axis lists (the other four stay 0)."""
+        validator = self.validator
+        sent = JerkLimitedBrake.history(validator.q_out, validator.velocity_radps,
+                                        validator.acceleration_radps2, self.limits.cycle_s)
+        tilt = []
+        for q in sent:
+            self._q_tilt[:] = q
+            euler_from_rotation(self.model.fk(self._q_tilt)[1], self._euler)
+            tilt.append([self._euler.item(0), self._euler.item(1), 0.0, 0.0, 0.0, 0.0])
+        self._tilt = tuple(tilt)
+        self._following = True
+
     def stop(self) -> MotionStatus:
         """One tick of the jerk-limited stop."""
+        self._following = False
         self.smoother_status = self.smoother.stop()
         self._validate()
         if self.status != _MOTION_HOLD:
