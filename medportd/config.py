@@ -499,6 +499,19 @@ class CatchConfig:
     sync_offset_m: float = setting(
         0.12, "SYNC: the TCP follows this far below the catch point (the open jaws clear the "
         "fuselage)", unit="m", lo=0.0, hi=1.0)
+    wait_backoff_m: float = setting(
+        0.7, "ARMED: an aircraft too low for the open jaws to wait sync_offset_m below it (T's "
+        "floor) is waited for this far along its fuselage's axis from the catch point, as far "
+        "as T allows (the fuselage's half length plus the jaws' plus a margin)", unit="m",
+        lo=0.0, hi=5.0)
+    wait_backoff_ramp_m: float = setting(
+        0.02, "... the back-off grows from none at a vertical clearance of sync_offset_m to all "
+        "of it at this much less (the jaw tips are under the fuselage up to "
+        "sync_offset_m - half height - jaw tips, 0.02 m)", unit="m", lo=0.001, hi=1.0)
+    approach_speed_mps: float = setting(
+        1.0, "ARMED, following the aircraft in T: the target closes the gap from where it "
+        "waited to the follow target at this speed relative to the aircraft (a step of up to "
+        "T's size is refused by the last check)", unit="m/s", lo=0.01, hi=10.0)
     approach_offset_m: float = setting(
         0.1, "SYNC: extra depth below the sync offset while the TCP is off to the side of the "
         "aircraft (the open jaws pass under the fuselage, not into its side)", unit="m",
@@ -890,6 +903,12 @@ class SimWorldConfig:
                                            hi=1.0)
     fuselage_half_height_m: float = setting(0.06, "half the fuselage's height there",
                                             unit="m", lo=0.005, hi=1.0)
+    fuselage_half_length_m: float = setting(
+        0.55, "the fuselage reaches this far fore and aft of the catch point (along the "
+        "gripper's x; the strike test's length)", unit="m", lo=0.005, hi=5.0)
+    jaw_half_length_m: float = setting(
+        0.05, "the open jaws and the cradle reach this far fore and aft of the jaws' grip "
+        "centre (along the gripper's x)", unit="m", lo=0.0, hi=1.0)
     jaw_open_half_width_m: float = setting(
         0.11, "lateral distance of an open jaw from the gripper axis (y)", unit="m", lo=0.01,
         hi=1.0)

@@ -162,8 +162,13 @@ def test_armed_follows_the_aircraft_in_t_and_enters_sync_once_the_tcp_converged(
     for i in follow:
         target = rig.commands[i][3]
         velocity = rig.commands[i][4]
-        assert velocity[0] == pytest.approx(-0.5)          # the aircraft's velocity
+        # the aircraft's velocity, plus the closing of the gap from P_T0 at approach_speed_mps
+        relative = np.asarray(velocity) - (-0.5, 0.0, 0.0)
+        assert np.linalg.norm(relative) <= config.approach_speed_mps + 1e-9
         assert target[1] == pytest.approx(0.0)
+    # SYNC starts only with the gap closed for a latency: the TCP follows the aircraft itself.
+    for i in range(first_sync - rig.delay - 1, first_sync):
+        assert rig.commands[i][4][0] == pytest.approx(-0.5)
     e = rig.machine.tracking_error_m
     assert math.hypot(e[0], e[1]) <= config.sync_entry_error_m
 

@@ -79,6 +79,10 @@ def test_tolerances_follow_the_station_config(config):
     ((0.0, 0.045, 0.0), None),                # off to one side, still between the open jaws
     ((0.0, 0.06, 0.05), "jaw"),               # came down on a jaw
     ((0.0, 0.3, 0.0), None),                  # far beside the gripper
+    ((0.55, 0.06, 0.05), "jaw"),              # the jaw on the fuselage's side near its nose
+    ((-0.55, 0.0, -0.06), "cradle"),          # ... the cradle under its tail
+    ((0.61, 0.06, 0.05), None),               # beyond the nose (0.55 + 0.05 jaws): clear
+    ((-0.61, 0.0, -0.3), None),               # beyond the tail, the fuselage below: clear
 ])
 def test_strike_geometry(config, delta, struck):
     reason = StrikeModel(config.sim.world, Tolerances.from_catch_config(config.catch)).check(

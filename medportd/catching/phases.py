@@ -243,6 +243,7 @@ class CatchStateMachine:
         self.entry_point_m = [0.0, 0.0, 0.0]       # where the catch point enters T
         self._wait_target = [0.0, 0.0, 0.0]        # the ARMED target, moving toward P_T0
         self._wait_step_m = c.wait_speed_mps * self.period_s
+        self._approach_step_m = c.approach_speed_mps * self.period_s
         self.latency_s = c.robot_latency_s
         self.gripper_contact_s = c.gripper_latency_s + \
             (1.0 - c.gripper_contact_position) * c.gripper_closing_time_s
@@ -264,6 +265,8 @@ class CatchStateMachine:
         self._follow_ticks = 0       # consecutive ticks whose command followed the aircraft
         self._shadowing = False      # ARMED, following the aircraft until the TCP converges
         self._converged_ticks = 0
+        self._gap = [0.0, 0.0, 0.0]     # shadowing: target at its start less the follow target
+        self._gap_closed_ticks = 0
         self._point = [0.0, 0.0, 0.0]
         self._target = [0.0, 0.0, 0.0]
         self._last_robot_fault: str | None = None
@@ -400,11 +403,16 @@ class CatchStateMachine:
         if self._tracking_fresh(inputs) and self._target_in_t(inputs, c.sync_offset_m):
             # Shadow: follow the aircraft as SYNC would, but enter SYNC only once the TCP has
             # converged on it (SYNC then starts with a small error, not the catch-up from P_T0).
-            if not self._shadowing:
+            start = not self._shadowing
+            if start:
                 self._shadowing = True
                 self._converged_ticks = 0
+                self._gap_closed_ticks = 0
+                gap, w = self._gap, self._wait_target     # the ARMED target so far
+                gap[0], gap[1], gap[2] = w[0], w[1], w[2]
             e = self.tracking_error_m
             converged = self._follow_ticks > self._delay_ticks and \
+                self._gap_closed_ticks > self._delay_ticks and \
                 math.sqrt(e[0] * e[0] + e[1] * e[1]) <= c.sync_entry_error_m
             self._converged_ticks = self._converged_ticks + 1 if converged else 0
             if self._converged_ticks >= SYNC_ENTRY_TICKS:
@@ -413,7 +421,15 @@ class CatchStateMachine:
                 self._enter(_SYNC, inputs.now_s)
                 self._step_sync(inputs)
                 return
-            self._command_follow(inputs, self._sync_offset(), 0.0, 0.0)
+            self._command_follow(inputs, self._sync_offset(self._aside_m(inputs)), 0.0, 0.0)
+            if start:         # the gap: where the target was, less the follow target
+                gap, target = self._gap, self.command.target_position_m
+                gap[0] -= target.item(0)
+                gap[1] -= target.item(1)
+                gap[2] -= target.item(2)
+                if not math.isfinite(gap[0] + gap[1] + gap[2]):
+                    gap[0] = gap[1] = gap[2] = 0.0
+            self._close_gap()
             return
         if self._shadowing:
             self._shadowing = False
@@ -425,19 +441,52 @@ class CatchStateMachine:
         (or the configured one without a fresh estimate). Returns the yaw to wait with."""
         c = self.config
         entry = self.entry_point_m
+        t0 = self.p_t0_m
         if self._tracking_fresh(inputs):
             p, v = inputs.catch_position_m, inputs.catch_velocity_mps
-            self.task_space.entry_point(p.item(0), p.item(1), p.item(2),
-                                        v.item(0), v.item(1), v.item(2),
+            px, py, pz = p.item(0), p.item(1), p.item(2)
+            self.task_space.entry_point(px, py, pz, v.item(0), v.item(1), v.item(2),
                                         c.entry_horizon_s, c.wait_inset_m, entry)
             yaw = float(inputs.yaw_rad)
-        else:
-            w = c.wait_position_m
-            entry[0], entry[1], entry[2] = w[0], w[1], w[2] + c.sync_offset_m
-            yaw = self._armed_yaw
-        self.task_space.clip_into(entry[0], entry[1], entry[2] - c.sync_offset_m, self.p_t0_m,
-                                  0.0)
-        return yaw
+            # Below the aircraft where it is and where it enters T, whichever is lower: the
+            # open jaws must not wait at the height of a fuselage that is still beside them.
+            low = (entry[2] if entry[2] < pz else pz) - c.sync_offset_m
+            self.task_space.clip_into(entry[0], entry[1], low, t0, 0.0)
+            deficit = t0[2] - low            # > 0: T's floor keeps the jaws too high
+            if deficit > 0.0:
+                self._back_off(px, py, yaw, deficit)
+            return yaw
+        w = c.wait_position_m
+        entry[0], entry[1], entry[2] = w[0], w[1], w[2] + c.sync_offset_m
+        self.task_space.clip_into(w[0], w[1], w[2], t0, 0.0)
+        return self._armed_yaw
+
+    def _back_off(self, px: float, py: float, yaw: float, deficit: float) -> None:
+        """P_T0 for an aircraft too low to wait under (T's floor keeps the jaws `deficit` higher
+        than `sync_offset_m` below it): k = min(1, deficit / `wait_backoff_ramp_m`) of the way
+        to the point on the fuselage's axis (the aircraft's yaw through the catch point
+        (px, py)) `wait_backoff_m` from the catch point, clipped into T shrunk by
+        `wait_inset_m`, on T's floor. On the axis the fuselage is between the open jaws, and
+        beyond its end it is clear of them. The side is the one the ARMED target is on (stable
+        against noise), or, right at the catch point, the one with more room in T."""
+        c = self.config
+        k = deficit / c.wait_backoff_ramp_m
+        k = k if k < 1.0 else 1.0
+        ux, uy = math.cos(yaw), math.sin(yaw)
+        t0, w = self.p_t0_m, self._wait_target
+        along = (t0[0] - px) * ux + (t0[1] - py) * uy
+        lateral = (1.0 - k) * (-(t0[0] - px) * uy + (t0[1] - py) * ux)
+        want = c.wait_backoff_m * k
+        if abs(along) < want:
+            side = (w[0] - px) * ux + (w[1] - py) * uy
+            if abs(side) < 1e-3:
+                centre = self.task_space.center_m
+                side = (centre[0] - px) * ux + (centre[1] - py) * uy
+            along = want if side > 0.0 else -want
+        z = t0[2]                    # T's floor itself, not the inset one: as low as T allows
+        self.task_space.clip_into(px + along * ux - lateral * uy, py + along * uy + lateral * ux,
+                                  z, t0, c.wait_inset_m)
+        t0[2] = z
 
     def _command_wait(self, inputs: CatchInputs) -> None:
         """TRACK toward P_T0, a still target that moves at most `catch.wait_speed_mps` (P_T0
@@ -454,6 +503,14 @@ class CatchStateMachine:
             w[0] += dx * k
             w[1] += dy * k
             w[2] += dz * k
+        if self._tracking_fresh(inputs):
+            # Never higher than sync_offset_m below the aircraft (as low as T allows), at once:
+            # the speed limit is for following P_T0, not for getting out of the fuselage's way.
+            cap = inputs.catch_position_m.item(2) - self.config.sync_offset_m
+            floor = self.task_space.lower_m[2]
+            cap = cap if cap > floor else floor
+            if w[2] > cap:
+                w[2] = cap
         cmd = self.command
         cmd.motion = _TRACK
         cmd.feed_forward = False
@@ -511,14 +568,53 @@ class CatchStateMachine:
             return
         self._command_follow(inputs, self._sync_offset(), 0.0, 0.0)
 
-    def _sync_offset(self) -> float:
+    def _aside_m(self, inputs: CatchInputs) -> float:
+        """How far the TCP is off to the side of the aircraft now: the horizontal distance
+        from the TCP to the catch point (the input is one latency ahead: taken back), or to
+        the target while the gap toward it is still being closed, whichever is larger."""
+        p, v = inputs.catch_position_m, inputs.catch_velocity_mps
+        tcp = inputs.tcp_position_m
+        lat = self.latency_s
+        dx = tcp.item(0) - (p.item(0) - v.item(0) * lat)
+        dy = tcp.item(1) - (p.item(1) - v.item(1) * lat)
+        g = self._gap
+        aside = math.sqrt(dx * dx + dy * dy)
+        gap = math.sqrt(g[0] * g[0] + g[1] * g[1])
+        return aside if aside > gap else gap
+
+    def _close_gap(self) -> None:
+        """Shadowing: the commanded follow target plus the gap left from where the target was
+        when shadowing began, the gap shrinking at `approach_speed_mps` (its rate in the target
+        velocity, the result clipped into T): the TCP closes in on the aircraft at that speed
+        relative to it instead of a step of up to T's size (which the last check refuses)."""
+        g = self._gap
+        norm = math.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2])
+        if norm <= self._approach_step_m:
+            g[0] = g[1] = g[2] = 0.0
+            self._gap_closed_ticks += 1
+            return
+        self._gap_closed_ticks = 0
+        k = (norm - self._approach_step_m) / norm
+        g[0] *= k
+        g[1] *= k
+        g[2] *= k
+        cmd = self.command
+        p, v = cmd.target_position_m, cmd.target_velocity_mps
+        t = self._target
+        self.task_space.clip_into(p.item(0) + g[0], p.item(1) + g[1], p.item(2) + g[2], t, 0.0)
+        rate = self.config.approach_speed_mps / norm
+        _set3(p, t[0], t[1], t[2])
+        _set3(v, v.item(0) - g[0] * rate, v.item(1) - g[1] * rate, v.item(2) - g[2] * rate)
+
+    def _sync_offset(self, aside_m: float = 0.0) -> float:
         """The SYNC offset below the catch point, deeper while the TCP is off to the side:
         + `approach_offset_m` x a ramp from 0 at `approach_error_lo_m` horizontal tracking
-        error to 1 at `approach_error_hi_m` (open jaws moving in beside the fuselage pass
-        under it, not into its side)."""
+        error (or `aside_m`, if larger) to 1 at `approach_error_hi_m` (open jaws moving in
+        beside the fuselage pass under it, not into its side)."""
         c = self.config
         e = self.tracking_error_m
         horizontal = math.sqrt(e[0] * e[0] + e[1] * e[1])
+        horizontal = horizontal if horizontal > aside_m else aside_m
         k = (horizontal - c.approach_error_lo_m) / (c.approach_error_hi_m - c.approach_error_lo_m)
         k = 0.0 if not k > 0.0 else (1.0 if k > 1.0 else k)
         return c.sync_offset_m + c.approach_offset_m * k

@@ -27,8 +27,12 @@ relative to the jaws' centre, the fuselage an ellipse of half axes (a, b) =
 - an open jaw (the vertical segment y = ±`jaw_open_half_width_m` from the palm up to
   `jaw_height_m` above the jaws' centre) inside the ellipse is a strike: the fuselage came down
   on a jaw, off to one side.
-Along x the fuselage is long and the jaws are short: a displacement along x is judged by the
-tolerance when the jaws close, not as a strike. Roll is not part of the strike model.
+Along x the fuselage is long and the jaws are short: the fuselage reaches
+`fuselage_half_length_m` fore and aft of the catch point, the jaws and the cradle
+`jaw_half_length_m` fore and aft of their centre, so nothing is struck while |Δx| ≥ the sum (the
+jaws are beyond the nose or the tail); within it, a displacement along x is judged by the
+tolerance when the jaws close, not as a strike. The fuselage's axis is taken along the gripper's
+x (the gripper follows the aircraft's yaw). Roll is not part of the strike model.
 
 **Occlusion** (QTM's view): ten markers on the fuselage around the catch point in a fixed,
 irregular pattern (the paper's "randomized pattern", `markers_body`), four cameras on the
@@ -101,8 +105,11 @@ class StrikeModel:
         self.palm_z = -(self.b - tolerances.z_m[0])      # below the jaws' centre
         self.tip_z = w.jaw_height_m
         self.clearance = w.palm_clearance_m
+        self.reach_x = w.fuselage_half_length_m + w.jaw_half_length_m
 
     def check(self, delta_m) -> str | None:
+        if not abs(float(delta_m[0])) < self.reach_x:
+            return None                                # beyond the nose or the tail
         yc, zc = float(delta_m[1]), float(delta_m[2])   # the fuselage's centre
         a, b = self.a, self.b
         underside = zc - b
