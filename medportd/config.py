@@ -509,7 +509,7 @@ class CatchConfig:
         "of it at this much less (the jaw tips are under the fuselage up to "
         "sync_offset_m - half height - jaw tips, 0.02 m)", unit="m", lo=0.001, hi=1.0)
     approach_speed_mps: float = setting(
-        1.0, "ARMED, following the aircraft in T: the target closes the gap from where it "
+        0.5, "ARMED, following the aircraft in T: the target closes the gap from where it "
         "waited to the follow target at this speed relative to the aircraft (a step of up to "
         "T's size is refused by the last check)", unit="m/s", lo=0.01, hi=10.0)
     approach_offset_m: float = setting(

@@ -200,6 +200,94 @@ def test_an_aircraft_too_low_to_follow_with_the_sync_offset_is_waited_for():
     assert target[2] == pytest.approx(config.task_space.z_m[0])     # waiting clipped into T
 
 
+def _strikes(rig, yaw_rad, config):
+    """The sim's strike test (true geometry) on every tick of the rig: the TCP (the target one
+    latency late, yaw the commanded one) against the scripted catch point at `yaw_rad`."""
+    from medportd.frames import rotation_from_euler
+    from medportd.sim.catch_geometry import StrikeModel, Tolerances, relative_pose
+    strike = StrikeModel(config.sim.world, Tolerances.from_catch_config(config.catch))
+    r_aircraft = rotation_from_euler(0.0, 0.0, yaw_rad)
+    delta_m, delta_rad = np.zeros(3), np.zeros(3)
+    found = []
+    for i, (t, *_rest) in enumerate(rig.commands):
+        tcp = rig.sent[max(0, i - rig.delay)]
+        catch = np.asarray(rig.aircraft(t)[0])
+        relative_pose(tcp, rotation_from_euler(0.0, 0.0, yaw_rad), catch, r_aircraft, delta_m,
+                      delta_rad)
+        reason = strike.check(delta_m)
+        if reason is not None:
+            found.append((round(t, 3), reason))
+    return found
+
+
+@pytest.mark.parametrize("yaw", [0.45, -0.5])
+def test_open_jaws_never_wait_beside_a_fuselage_too_low_to_pass_under(yaw):
+    """Reproduces `medportd sim --fast` seeds 27 and 38 (paper, predictive): the aircraft
+    hovers just outside T's +x face, 70 mm above T's floor (too low for the TCP to wait
+    `sync_offset_m` below it), yawed. Before: P_T0 was the point of T nearest to it, clipped
+    onto the floor, 0.17 m from the catch point with the jaw tips above the fuselage's
+    underside; a yaw turns that into an open jaw in the fuselage's side (the world's strike).
+    Now P_T0 slides along the fuselage's axis (never across it) to `wait_backoff_m`."""
+    config = Config()
+    c = config.catch
+    floor = c.task_space.z_m[0]
+    catch = (1.02, 0.0, floor + 0.07)
+    inputs = ready_inputs(catch)
+    inputs.tcp_position_m[:] = (0.35, 0.0, floor)         # armed clear of the fuselage
+    inputs.yaw_rad = yaw
+    rig = armed_rig(inputs=inputs, aircraft=lambda t: (catch, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+    rig.run(750)                                          # 3 s: the TCP is where it waits
+    assert set(rig.phases) == {Phase.ARMED}
+    assert _strikes(rig, yaw, config) == []
+    t0 = np.array(rig.machine.p_t0_m)
+    assert t0[2] == pytest.approx(floor)
+    axis = np.array([math.cos(yaw), math.sin(yaw)])
+    along = float((t0[:2] - catch[:2]) @ axis)
+    w = config.sim.world
+    assert along < -(w.fuselage_half_length_m + w.jaw_half_length_m)   # behind its tail
+    np.testing.assert_allclose(rig.commands[-1][3], t0, atol=1e-9)
+
+
+def test_the_waiting_target_is_never_higher_than_the_sync_offset_below_a_descending_aircraft():
+    """The waiting target drops with the aircraft at once (as low as T allows), not at
+    `wait_speed_mps` along its way to P_T0 (seed 27: the jaws rose to the fuselage's height
+    while the target moved sideways)."""
+    config = Config().catch
+    floor = config.task_space.z_m[0]
+    rig = armed_rig(aircraft=lambda t: ((0.25, 0.3, 1.55 - 0.15 * t), (0.0, 0.0, -0.15),
+                                        (0.0, 0.0, 0.0)))
+    rig.run(400)
+    assert set(rig.phases) == {Phase.ARMED}
+    for t, _, _, target, *_ in rig.commands[1:]:
+        catch_z = 1.55 - 0.15 * t
+        assert target[2] <= max(catch_z - config.sync_offset_m, floor) + 1e-9
+
+
+def test_shadowing_closes_the_gap_from_p_t0_at_the_approach_speed():
+    """The aircraft enters T far from where the TCP waits: the target does not step there
+    (seed 27: a 0.45 m step, refused by the last check), it closes in at
+    `approach_speed_mps` relative to the aircraft, deep (the approach offset) while aside."""
+    config = Config().catch
+    rig = armed_rig(aircraft=lambda t: ((0.5, 0.3, 1.5 if t >= 1.0 else 1.38), (0.0, 0.0, 0.0),
+                                        (0.0, 0.0, 0.0)))
+    rig.inputs.catch_position_cov[:] = np.eye(3) * 0.05 ** 2      # keep F_t low
+    rig.run(250)                      # too low until t = 1 s: the TCP backs off along x
+    before = np.array(rig.commands[-1][3])
+    assert np.hypot(before[0] - 0.5, before[1] - 0.3) > 0.2
+    rig.run_until(Phase.SYNC, 1000)
+    steps = np.array([b[3] - a[3] for a, b in zip(rig.commands[249:], rig.commands[250:])])
+    step = config.approach_speed_mps * PERIOD_S
+    assert np.hypot(steps[:, 0], steps[:, 1]).max() <= step * 1.01 + 1e-9
+    assert steps[:, 2].max() <= step * 1.01 + 1e-9         # rising: at most at that speed too
+    follow = [c for c, ph in zip(rig.commands[250:], rig.phases[250:]) if ph == Phase.ARMED]
+    for t, _, _, target, *_ in follow:
+        aside = math.hypot(target[0] - 0.5, target[1] - 0.3)
+        if aside >= config.approach_error_hi_m:
+            assert target[2] == pytest.approx(max(1.5 - config.sync_offset_m
+                                                  - config.approach_offset_m,
+                                                  config.task_space.z_m[0]))
+
+
 # ---- SYNC --------------------------------------------------------------------------------
 
 def test_sync_follows_the_catch_point_below_with_feed_forward():
@@ -685,7 +773,8 @@ def test_deceleration_profile_keeps_the_force_on_the_fuselage_inside_the_limits(
         return ((0.6 + velocity[0] * (t - 1.0), velocity[1] * (t - 1.0),
                  1.55 + velocity[2] * (t - 1.0)), tuple(velocity), (0.0, 0.0, 0.0))
     full = Config()
-    quick = dataclasses.replace(full, catch=dataclasses.replace(full.catch, min_sync_s=0.0))
+    quick = dataclasses.replace(full, catch=dataclasses.replace(full.catch, min_sync_s=0.0,
+                                                                approach_speed_mps=5.0))
     rig = armed_rig(aircraft=aircraft, config=quick)     # it crosses T: capture at once
     rig.t = 1.0 - 0.5
     rig.inputs.yaw_rad = yaw

@@ -267,6 +267,7 @@ class CatchStateMachine:
         self._converged_ticks = 0
         self._gap = [0.0, 0.0, 0.0]     # shadowing: target at its start less the follow target
         self._gap_closed_ticks = 0
+        self._shadow_offset = c.sync_offset_m   # shadowing: the offset below the catch point
         self._point = [0.0, 0.0, 0.0]
         self._target = [0.0, 0.0, 0.0]
         self._last_robot_fault: str | None = None
@@ -410,8 +411,14 @@ class CatchStateMachine:
                 self._gap_closed_ticks = 0
                 gap, w = self._gap, self._wait_target     # the ARMED target so far
                 gap[0], gap[1], gap[2] = w[0], w[1], w[2]
+                self._shadow_offset = inputs.catch_position_m.item(2) - w[2]
+            # Deeper at once, higher at most at approach_speed_mps: no rush at the fuselage.
+            offset = self._sync_offset(self._aside_m(inputs))
+            rise = self._shadow_offset - self._approach_step_m
+            settled = offset >= rise
+            self._shadow_offset = offset if settled else rise
             e = self.tracking_error_m
-            converged = self._follow_ticks > self._delay_ticks and \
+            converged = settled and self._follow_ticks > self._delay_ticks and \
                 self._gap_closed_ticks > self._delay_ticks and \
                 math.sqrt(e[0] * e[0] + e[1] * e[1]) <= c.sync_entry_error_m
             self._converged_ticks = self._converged_ticks + 1 if converged else 0
@@ -421,7 +428,7 @@ class CatchStateMachine:
                 self._enter(_SYNC, inputs.now_s)
                 self._step_sync(inputs)
                 return
-            self._command_follow(inputs, self._sync_offset(self._aside_m(inputs)), 0.0, 0.0)
+            self._command_follow(inputs, self._shadow_offset, 0.0, 0.0)
             if start:         # the gap: where the target was, less the follow target
                 gap, target = self._gap, self.command.target_position_m
                 gap[0] -= target.item(0)
@@ -463,22 +470,23 @@ class CatchStateMachine:
 
     def _back_off(self, px: float, py: float, yaw: float, deficit: float) -> None:
         """P_T0 for an aircraft too low to wait under (T's floor keeps the jaws `deficit` higher
-        than `sync_offset_m` below it): k = min(1, deficit / `wait_backoff_ramp_m`) of the way
-        to the point on the fuselage's axis (the aircraft's yaw through the catch point
-        (px, py)) `wait_backoff_m` from the catch point, clipped into T shrunk by
-        `wait_inset_m`, on T's floor. On the axis the fuselage is between the open jaws, and
-        beyond its end it is clear of them. The side is the one the ARMED target is on (stable
-        against noise), or, right at the catch point, the one with more room in T."""
+        than `sync_offset_m` below it). In the fuselage's frame (its axis: the aircraft's yaw
+        through the catch point (px, py)) the ARMED target slides along the axis, never
+        across it: its lateral offset stays (a jaw beside the fuselage stays beside it, a
+        fuselage between the open jaws stays between them), its distance along the axis grows
+        to at least `wait_backoff_m` x min(1, deficit / `wait_backoff_ramp_m`), beyond the
+        fuselage's end, on the side it is on (right at the catch point: the side with more room
+        in T); clipped into T shrunk by `wait_inset_m`, on T's floor."""
         c = self.config
         k = deficit / c.wait_backoff_ramp_m
-        k = k if k < 1.0 else 1.0
+        want = c.wait_backoff_m * (k if k < 1.0 else 1.0)
         ux, uy = math.cos(yaw), math.sin(yaw)
         t0, w = self.p_t0_m, self._wait_target
-        along = (t0[0] - px) * ux + (t0[1] - py) * uy
-        lateral = (1.0 - k) * (-(t0[0] - px) * uy + (t0[1] - py) * ux)
-        want = c.wait_backoff_m * k
+        dx, dy = w[0] - px, w[1] - py
+        along = dx * ux + dy * uy
+        lateral = -dx * uy + dy * ux
         if abs(along) < want:
-            side = (w[0] - px) * ux + (w[1] - py) * uy
+            side = along
             if abs(side) < 1e-3:
                 centre = self.task_space.center_m
                 side = (centre[0] - px) * ux + (centre[1] - py) * uy
@@ -599,12 +607,18 @@ class CatchStateMachine:
         g[1] *= k
         g[2] *= k
         cmd = self.command
-        p, v = cmd.target_position_m, cmd.target_velocity_mps
+        p = cmd.target_position_m
         t = self._target
         self.task_space.clip_into(p.item(0) + g[0], p.item(1) + g[1], p.item(2) + g[2], t, 0.0)
         rate = self.config.approach_speed_mps / norm
+        fv, fa = self._follow_velocity, self._follow_acceleration   # as _command_follow left them
+        fv[0] -= g[0] * rate
+        fv[1] -= g[1] * rate
+        fv[2] -= g[2] * rate
+        self.task_space.limit_outward(t, fv, fa, self._wall_decel)
         _set3(p, t[0], t[1], t[2])
-        _set3(v, v.item(0) - g[0] * rate, v.item(1) - g[1] * rate, v.item(2) - g[2] * rate)
+        _set3(cmd.target_velocity_mps, fv[0], fv[1], fv[2])
+        _set3(cmd.target_acceleration_mps2, fa[0], fa[1], fa[2])
 
     def _sync_offset(self, aside_m: float = 0.0) -> float:
         """The SYNC offset below the catch point, deeper while the TCP is off to the side:
