@@ -174,7 +174,9 @@ catch:
   entry_horizon_s: 2.0    # P_T0 looks this far ahead along the estimated velocity [s]
   wait_speed_mps: 0.5     # ARMED: the TCP target moves toward P_T0 at most this fast [m/s] (P_T0 follows the noisy velocity)
   sync_offset_m: 0.12     # SYNC: TCP this far below the catch point, open jaws clear the fuselage [m]
-  wait_backoff_m: 0.7     # ARMED: an aircraft too low for the open jaws to wait sync_offset_m below it (T's floor) is waited for this far along its fuselage's axis from the catch point, as far as T allows [m] (the fuselage's half length 0.55 + the jaws' 0.05 + 0.1 margin: sim.world)
+  fuselage_reach_m: 0.6   # ARMED: the fuselage reaches this far along its axis from the catch point, plus the open jaws' own reach [m] (assumption, as sim.world: half length 0.55 + jaws 0.05; measure on the aircraft and gripper)
+  fuselage_clearance_m: 0.25 # ARMED: the open jaws are clear of the fuselage's side this far across its axis from the catch point [m] (as sim.world: half width 0.06 + open jaw 0.11 + 0.08 margin)
+  wait_backoff_m: 0.7     # ARMED: an aircraft too low for the open jaws to wait sync_offset_m below it (T's floor) is waited for this far along its fuselage's axis from the catch point, as far as T allows; beyond fuselage_reach_m the jaws move onto its axis [m] (fuselage_reach_m + 0.1 margin)
   wait_backoff_ramp_m: 0.02 # ... none of it at a vertical clearance of sync_offset_m, all of it from this much less on [m] (the jaw tips clear the underside up to sync_offset_m - fuselage half height - jaw tips: 0.12 - 0.06 - 0.04)
   approach_speed_mps: 0.5 # ARMED, following the aircraft in T: the target closes the gap from where it waited to the follow target at this speed relative to the aircraft [m/s] (a step of up to T's size: 'setpoint refused by the last check')
   approach_offset_m: 0.1  # SYNC: this much deeper while the TCP is off to the side: the open jaws pass under the fuselage [m]

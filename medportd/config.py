@@ -499,11 +499,18 @@ class CatchConfig:
     sync_offset_m: float = setting(
         0.12, "SYNC: the TCP follows this far below the catch point (the open jaws clear the "
         "fuselage)", unit="m", lo=0.0, hi=1.0)
+    fuselage_reach_m: float = setting(
+        0.6, "ARMED: the fuselage reaches this far along its axis from the catch point, plus "
+        "the open jaws' own reach (beyond it the jaws are past the nose or the tail)",
+        unit="m", lo=0.0, hi=5.0)
+    fuselage_clearance_m: float = setting(
+        0.25, "ARMED: the open jaws are clear of the fuselage's side this far across its axis "
+        "from the catch point (half its width plus an open jaw's distance from the gripper's "
+        "axis plus a margin)", unit="m", lo=0.0, hi=5.0)
     wait_backoff_m: float = setting(
         0.7, "ARMED: an aircraft too low for the open jaws to wait sync_offset_m below it (T's "
         "floor) is waited for this far along its fuselage's axis from the catch point, as far "
-        "as T allows (the fuselage's half length plus the jaws' plus a margin)", unit="m",
-        lo=0.0, hi=5.0)
+        "as T allows (fuselage_reach_m plus a margin)", unit="m", lo=0.0, hi=5.0)
     wait_backoff_ramp_m: float = setting(
         0.02, "... the back-off grows from none at a vertical clearance of sync_offset_m to all "
         "of it at this much less (the jaw tips are under the fuselage up to "
@@ -641,6 +648,9 @@ class CatchConfig:
         if self.force_use_fraction * self.max_force_n[2] <= weight_n:
             problems.append(("max_force_n", f"force_use_fraction x z force must exceed the "
                              f"carried weight ({weight_n:.1f} N)"))
+        if self.wait_backoff_m < self.fuselage_reach_m:
+            problems.append(("wait_backoff_m", "must be at least fuselage_reach_m (the jaws "
+                             "wait beyond the fuselage's end)"))
         if self.approach_error_hi_m <= self.approach_error_lo_m:
             problems.append(("approach_error_hi_m", "must exceed approach_error_lo_m"))
         if self.jaws_missed_position >= self.gripper_contact_position:

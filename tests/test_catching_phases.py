@@ -227,7 +227,8 @@ def test_open_jaws_never_wait_beside_a_fuselage_too_low_to_pass_under(yaw):
     `sync_offset_m` below it), yawed. Before: P_T0 was the point of T nearest to it, clipped
     onto the floor, 0.17 m from the catch point with the jaw tips above the fuselage's
     underside; a yaw turns that into an open jaw in the fuselage's side (the world's strike).
-    Now P_T0 slides along the fuselage's axis (never across it) to `wait_backoff_m`."""
+    Now P_T0 slides along the fuselage's axis (never across it) to `wait_backoff_m`, or stays
+    where it is clear of the fuselage's side (`fuselage_clearance_m`)."""
     config = Config()
     c = config.catch
     floor = c.task_space.z_m[0]
@@ -243,8 +244,11 @@ def test_open_jaws_never_wait_beside_a_fuselage_too_low_to_pass_under(yaw):
     assert t0[2] == pytest.approx(floor)
     axis = np.array([math.cos(yaw), math.sin(yaw)])
     along = float((t0[:2] - catch[:2]) @ axis)
+    lateral = float((t0[:2] - catch[:2]) @ (-axis[1], axis[0]))
     w = config.sim.world
-    assert along < -(w.fuselage_half_length_m + w.jaw_half_length_m)   # behind its tail
+    # Behind its tail, or clear of its side (the world's geometry, not the station's belief).
+    assert along < -(w.fuselage_half_length_m + w.jaw_half_length_m) or \
+        abs(lateral) > w.jaw_open_half_width_m + w.fuselage_half_width_m
     np.testing.assert_allclose(rig.commands[-1][3], t0, atol=1e-9)
 
 

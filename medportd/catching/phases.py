@@ -24,7 +24,7 @@ Transition table (first matching row wins; "armed" = ARMED, SYNC, CAPTURE, DECEL
 | CAPTURE | jaws past `jaws_missed_position` without holding, or no hold by contact + `grip_confirm_s` | ABORT | "jaws closed without holding the aircraft" |
 | CAPTURE | at the planned close moment F_t < `f_t_close_threshold` for longer than `close_wait_s` | ABORT | "capture window lost: F_t below the close threshold" |
 | DECELERATE, HOLD | the gripper stops reporting holding | ABORT | "gripper lost its hold on the aircraft" |
-| ARMED | estimate valid, tracking fresh, QTM measuring, SYNC target in T, and the TCP converged on it (horizontal tracking error <= `sync_entry_error_m` for `SYNC_ENTRY_TICKS` = 5 ticks) | SYNC | |
+| ARMED | estimate valid, tracking fresh, QTM measuring, SYNC target in T, the approach gap closed and the offset settled for a latency, and the TCP converged on it (horizontal tracking error <= `sync_entry_error_m` for `SYNC_ENTRY_TICKS` = 5 ticks) | SYNC | |
 | SYNC | SYNC target outside T | ARMED | (not an abort: wait for it again) |
 | SYNC | F_t >= `f_t_threshold` for `f_t_hold_ticks` consecutive ticks, and SYNC lasted `min_sync_s` | CAPTURE | |
 | CAPTURE | the gripper reports holding | DECELERATE | |
@@ -38,13 +38,24 @@ What each phase commands (`CatchCommand`):
 
 - DISARMED: motion IDLE (hold where the robot is), nothing else; F_t is still computed.
 - ARMED: TRACK toward P_T0, the waiting point (`task_space.TaskSpace.entry_point`: the catch
-  point predicted forward along its velocity into T, less `sync_offset_m` vertically), or
-  `wait_position_m` while there is no fresh estimate; the target moves toward it at most at
-  `wait_speed_mps` (from the TCP at arm), with zero target velocity (feed_forward False); yaw =
-  the aircraft's (the gripper is pre-aligned) or the TCP's yaw at arm. Once the SYNC target is
-  in T, ARMED shadows the aircraft: it commands what SYNC would (below), and SYNC starts only
-  when the TCP has converged on it, so SYNC begins with a small error instead of the catch-up
-  from P_T0 (which the simulated station measured at ~235 mm p99 in x).
+  point predicted forward along its velocity into T, less `sync_offset_m` below the lower of
+  that entry point and the catch point now), or `wait_position_m` while there is no fresh
+  estimate; the target moves toward it at most at `wait_speed_mps` (from the TCP at arm), with
+  zero target velocity (feed_forward False), but is never higher than `sync_offset_m` below
+  the catch point (as low as T allows), at once; yaw = the aircraft's (the gripper is
+  pre-aligned) or the TCP's yaw at arm. An aircraft too low to wait under (T's floor keeps
+  the jaws less than `sync_offset_m` below it): P_T0 slides along the fuselage's axis, never
+  across it, to `wait_backoff_m` from the catch point (fully once the clearance is
+  `wait_backoff_ramp_m` short; as far as T allows), so open jaws never wait beside the
+  fuselage at its height (the simulated station's strikes before SYNC). Once the SYNC target
+  is in T, ARMED shadows the aircraft: it commands what SYNC would (below), with two
+  differences: the gap from where the target waited to the follow target closes at
+  `approach_speed_mps` relative to the aircraft (not a step of up to T's size, which the last
+  check refuses), and the offset below the catch point deepens at once but rises at most at
+  `approach_speed_mps` (the approach offset counting the TCP's horizontal distance from the
+  aircraft too). SYNC starts only when the gap is closed, the offset settled and the TCP has
+  converged, so SYNC begins with a small error instead of the catch-up from P_T0 (which the
+  simulated station measured at ~235 mm p99 in x).
 - SYNC (phase 1): TRACK p_c = catch point - `sync_offset_m` z (clipped into T; deeper by up
   to `approach_offset_m` while the horizontal tracking error is above `approach_error_lo_m`,
   fully at `approach_error_hi_m`: the open jaws come in under the fuselage), target
@@ -470,30 +481,58 @@ class CatchStateMachine:
 
     def _back_off(self, px: float, py: float, yaw: float, deficit: float) -> None:
         """P_T0 for an aircraft too low to wait under (T's floor keeps the jaws `deficit` higher
-        than `sync_offset_m` below it). In the fuselage's frame (its axis: the aircraft's yaw
-        through the catch point (px, py)) the ARMED target slides along the axis, never
-        across it: its lateral offset stays (a jaw beside the fuselage stays beside it, a
-        fuselage between the open jaws stays between them), its distance along the axis grows
-        to at least `wait_backoff_m` x min(1, deficit / `wait_backoff_ramp_m`), beyond the
-        fuselage's end, on the side it is on (right at the catch point: the side with more room
-        in T); clipped into T shrunk by `wait_inset_m`, on T's floor."""
+        than `sync_offset_m` below it), on T's floor, from where the ARMED target is, in the
+        fuselage's frame (its axis: the aircraft's yaw through the catch point (px, py)):
+        - `fuselage_clearance_m` or more across the axis: clear of its side; it stays;
+        - `fuselage_reach_m` or more along it: beyond the nose or the tail, it may cross:
+          out to `fuselage_clearance_m` across (on its side; right on the axis, the side with
+          more room in T) and at least `wait_backoff_m` along;
+        - else it slides along the axis, never across it (a jaw beside the fuselage stays
+          beside it, a fuselage between the open jaws stays between them), to at least
+          `wait_backoff_m` x min(1, deficit / `wait_backoff_ramp_m`) along, on the side it is
+          on (right at the catch point: the side with more room in T).
+        Along, as far as T shrunk by `wait_inset_m` allows on the line of that lateral offset."""
         c = self.config
-        k = deficit / c.wait_backoff_ramp_m
-        want = c.wait_backoff_m * (k if k < 1.0 else 1.0)
-        ux, uy = math.cos(yaw), math.sin(yaw)
         t0, w = self.p_t0_m, self._wait_target
+        ux, uy = math.cos(yaw), math.sin(yaw)
         dx, dy = w[0] - px, w[1] - py
         along = dx * ux + dy * uy
         lateral = -dx * uy + dy * ux
-        if abs(along) < want:
-            side = along
-            if abs(side) < 1e-3:
-                centre = self.task_space.center_m
-                side = (centre[0] - px) * ux + (centre[1] - py) * uy
-            along = want if side > 0.0 else -want
+        ts, inset = self.task_space, c.wait_inset_m
+        centre = ts.center_m
+        if abs(lateral) < c.fuselage_clearance_m:
+            if abs(along) >= c.fuselage_reach_m:
+                side = lateral
+                if abs(side) < 1e-3:
+                    side = -(centre[0] - px) * uy + (centre[1] - py) * ux
+                lateral = c.fuselage_clearance_m if side > 0.0 else -c.fuselage_clearance_m
+                k = 1.0
+            else:
+                k = deficit / c.wait_backoff_ramp_m
+            want = c.wait_backoff_m * (k if k < 1.0 else 1.0)
+            if abs(along) < want:
+                side = along
+                if abs(side) < 1e-3:
+                    side = (centre[0] - px) * ux + (centre[1] - py) * uy
+                along = want if side > 0.0 else -want
+        # The line of that lateral offset, cut with T shrunk (slab method on x and y).
+        ox, oy = px - lateral * uy, py + lateral * ux      # the line's point at along 0
+        lo, hi = -math.inf, math.inf
+        for o, u, a, b in ((ox, ux, ts.lower_m[0] + inset, ts.upper_m[0] - inset),
+                           (oy, uy, ts.lower_m[1] + inset, ts.upper_m[1] - inset)):
+            if abs(u) < 1e-12:
+                if o < a or o > b:
+                    lo, hi = math.inf, -math.inf
+                continue
+            s0, s1 = (a - o) / u, (b - o) / u
+            if s0 > s1:
+                s0, s1 = s1, s0
+            lo = s0 if s0 > lo else lo
+            hi = s1 if s1 < hi else hi
+        if lo <= hi:
+            along = lo if along < lo else (hi if along > hi else along)
         z = t0[2]                    # T's floor itself, not the inset one: as low as T allows
-        self.task_space.clip_into(px + along * ux - lateral * uy, py + along * uy + lateral * ux,
-                                  z, t0, c.wait_inset_m)
+        ts.clip_into(ox + along * ux, oy + along * uy, z, t0, inset)
         t0[2] = z
 
     def _command_wait(self, inputs: CatchInputs) -> None:
