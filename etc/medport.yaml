@@ -199,6 +199,7 @@ catch:
   tolerance_pitch_rad: [-0.08726646259971647, 0.08726646259971647] # Δpitch ±5 deg [rad]
   tolerance_yaw_rad: [-0.17453292519943295, 0.17453292519943295]   # Δyaw ±10 deg [rad]
   wall_decel_mps2: 5.0    # SYNC/CAPTURE: near a face of T the outward target velocity allows a stop at this deceleration inside T + margin [m/s^2] (the last check refuses beyond)
+  capture_z_slack_m: 0.015 # CAPTURE: the follow target may be clipped onto T's floor or ceiling by up to this much before the capture counts as leaving T [m] (the Δz tolerance leaves 22.5 mm either side of the grip aim; paper seeds 29, 39 left T by 1-8 mm just before or after CLOSE)
   capture_clearance_m: 0.02 # F_t's room check before CAPTURE wants the capture's targets this far inside the box whose leaving aborts it [m] (prediction error over the rise)
   max_contact_speed_mps: [0.3, 0.15, 0.2] # F_t 0 while the TCP velocity error exceeds this along gripper x, y, z [m/s]: the jaws meet the fuselage at that speed (m v / 0.05 s of foam ~ 0.8 max_force_n; assumed)
   tracking_sigma_m: 0.003 # F_t: 1 sigma per axis of the TCP following error at contact beyond today's tracking error [m] (assumed)

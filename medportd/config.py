@@ -572,6 +572,10 @@ class CatchConfig:
         5.0, "SYNC/CAPTURE: near a face of T the target's outward velocity is limited so that "
         "a stop at this deceleration ends inside T + task_space.margin_m", unit="m/s^2",
         lo=0.1, hi=100.0)
+    capture_z_slack_m: float = setting(
+        0.015, "CAPTURE: the follow target may be clipped onto T's floor or ceiling by up to "
+        "this much before the capture counts as leaving T (the Δz tolerance leaves 22.5 mm on "
+        "either side of the grip aim)", unit="m", lo=0.0, hi=0.1)
     capture_clearance_m: float = setting(
         0.02, "F_t's room check before CAPTURE wants the capture's targets this far inside the "
         "box whose leaving aborts it (the prediction over the rise is not exact)", unit="m",
@@ -648,6 +652,10 @@ class CatchConfig:
         if self.force_use_fraction * self.max_force_n[2] <= weight_n:
             problems.append(("max_force_n", f"force_use_fraction x z force must exceed the "
                              f"carried weight ({weight_n:.1f} N)"))
+        half_z = 0.5 * (self.tolerance_z_m[1] - self.tolerance_z_m[0])
+        if self.capture_z_slack_m >= half_z:
+            problems.append(("capture_z_slack_m", f"must be below half the Δz tolerance "
+                             f"({half_z * 1e3:g} mm): the fuselage must stay in the jaws"))
         if self.wait_backoff_m < self.fuselage_reach_m:
             problems.append(("wait_backoff_m", "must be at least fuselage_reach_m (the jaws "
                              "wait beyond the fuselage's end)"))

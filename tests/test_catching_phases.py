@@ -557,6 +557,26 @@ def test_aircraft_leaving_t_during_capture_aborts():
     assert _abort_reason_after(rig) == REASON_LEFT_T
 
 
+@pytest.mark.parametrize("above_mm, aborts", [(10.0, False), (20.0, True)])
+def test_a_capture_target_clipped_by_t_s_ceiling_within_the_slack_goes_on(above_mm, aborts):
+    """`paper` seeds 29 and 39: the aircraft rose during the rise, the CAPTURE target (22.5 mm
+    above the catch point: the grip aim) went 1-8 mm over T's ceiling and the capture aborted,
+    once while the jaws closed. The follow target is clipped into T, which costs Δz no more
+    than `capture_z_slack_m` (15 mm of the 22.5 mm the aim leaves): it goes on; beyond it,
+    the capture still aborts."""
+    config = Config().catch
+    rig = capturing_rig()
+    ceiling = config.task_space.z_m[1]
+    catch = (0.6, 0.0, ceiling + rig.machine.grip_aim_offset_m + above_mm * 1e-3)
+    rig.aircraft = lambda t: (catch, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    rig.run(120)                         # past the rise: the target at the grip aim
+    if aborts:
+        assert rig.machine.abort_reason == REASON_LEFT_T
+    else:
+        assert rig.machine.abort_reason is None and Phase.ABORT not in rig.phases
+        assert rig.commands[-1][3][2] == pytest.approx(ceiling)       # clipped into T
+
+
 @pytest.mark.parametrize("make", [armed_rig, synced_rig, capturing_rig])
 def test_ik_failure_aborts(make):
     rig = make()

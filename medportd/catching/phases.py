@@ -405,12 +405,24 @@ class CatchStateMachine:
         return math.isfinite(p.item(0) + p.item(1) + p.item(2) + v.item(0) + v.item(1)
                              + v.item(2) + inputs.yaw_rad)
 
-    def _target_in_t(self, inputs: CatchInputs, offset_m: float) -> bool:
+    def _target_in_t(self, inputs: CatchInputs, offset_m: float, z_slack_m: float = 0.0) -> bool:
         """Following the aircraft `offset_m` below its catch point keeps the TCP target in T
         (the region `medportd taskspace` analysed for reach): the SYNC target with
-        the sync offset, the CAPTURE target with the rise profile's offset of the moment."""
+        the sync offset, the CAPTURE target with the rise profile's offset of the moment (and
+        `catch.capture_z_slack_m`: the follow target is clipped onto T's floor or ceiling by
+        up to that much before it counts as outside)."""
         p = inputs.catch_position_m
-        return self.task_space.contains(p.item(0), p.item(1), p.item(2) - offset_m)
+        return self.task_space.contains(p.item(0), p.item(1),
+                                        self._clamp_z(p.item(2) - offset_m, z_slack_m))
+
+    def _clamp_z(self, z: float, slack_m: float) -> float:
+        """z onto T's floor or ceiling when it is outside by at most `slack_m`, else z."""
+        lo, hi = self.task_space.lower_m[2], self.task_space.upper_m[2]
+        if lo - slack_m <= z < lo:
+            return lo
+        if hi < z <= hi + slack_m:
+            return hi
+        return z
 
     def _step_armed(self, inputs: CatchInputs) -> None:
         c = self.config
@@ -690,7 +702,7 @@ class CatchStateMachine:
         s, ds, dds = _quintic((now - self._capture_t0) / rise)
         span = self.grip_aim_offset_m - self._offset_start_m
         offset = self._offset_start_m + span * s
-        if not self._target_in_t(inputs, offset):
+        if not self._target_in_t(inputs, offset, c.capture_z_slack_m):
             self._abort(now, REASON_LEFT_T, inputs)
             return
         self._command_follow(inputs, offset, span * ds / rise, span * dds / (rise * rise))
@@ -932,12 +944,17 @@ class CatchStateMachine:
         # `capture_clearance_m` to spare against the abort's box (the prediction is not exact).
         half_rise = 0.5 * rise * rise
         # The clearance is for starting a capture; once it runs, its own abort box counts.
+        # In CAPTURE, the follow target clipped onto T's floor or ceiling by up to
+        # `capture_z_slack_m` is inside (the Δz tolerance leaves room for that).
         grow = 0.0 if phase == _CAPTURE else -self.config.capture_clearance_m
+        slack = self.config.capture_z_slack_m if phase == _CAPTURE else 0.0
         room = self.task_space.contains(
             px + vx * rise + ax * half_rise, py + vy * rise + ay * half_rise,
-            pz + vz * rise + az * half_rise - self.grip_aim_offset_m, grow) \
+            self._clamp_z(pz + vz * rise + az * half_rise - self.grip_aim_offset_m, slack),
+            grow) \
             and self.task_space.room_to_decelerate(
-                self._room_stop, cx + err[0], cy + err[1], cz - self.grip_aim_offset_m + err[2],
+                self._room_stop, cx + err[0], cy + err[1],
+                self._clamp_z(cz - self.grip_aim_offset_m + err[2], slack),
                 vx + ax * dt, vy + ay * dt, vz + az * dt, ax, ay, az, gripper_yaw, grow)
         # The jaws meet the fuselage at the TCP's velocity error: an impact on the foam.
         cg, sg = math.cos(gripper_yaw), math.sin(gripper_yaw)
