@@ -20,7 +20,7 @@ Transition table (first matching row wins; "armed" = ARMED, SYNC, CAPTURE, DECEL
 | ARMED, SYNC, CAPTURE, DECELERATE | `setpoint_refused` | ABORT | "setpoint refused by the last check" |
 | SYNC, CAPTURE | QTM not measuring | ABORT | "QTM not measuring" |
 | SYNC, CAPTURE | no valid estimate, or `tracking_age_s` > `catch.max_tracking_gap_s` | ABORT | "tracking lost longer than 0.308 s" |
-| CAPTURE | the CAPTURE target (catch point - the rise profile's offset) outside T | ABORT | "aircraft left the task space during capture" |
+| CAPTURE | the CAPTURE target (catch point - the rise profile's offset) outside T (vertically: by more than `capture_z_slack_m`) | ABORT | "aircraft left the task space during capture" |
 | CAPTURE | jaws past `jaws_missed_position` without holding, or no hold by contact + `grip_confirm_s` | ABORT | "jaws closed without holding the aircraft" |
 | CAPTURE | at the planned close moment F_t < `f_t_close_threshold` for longer than `close_wait_s` | ABORT | "capture window lost: F_t below the close threshold" |
 | DECELERATE, HOLD | the gripper stops reporting holding | ABORT | "gripper lost its hold on the aircraft" |
