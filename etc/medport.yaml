@@ -178,7 +178,7 @@ catch:
   fuselage_clearance_m: 0.25 # ARMED: the open jaws are clear of the fuselage's side this far across its axis from the catch point [m] (as sim.world: half width 0.06 + open jaw 0.11 + 0.08 margin)
   wait_backoff_m: 0.7     # ARMED: an aircraft too low for the open jaws to wait sync_offset_m below it (T's floor) is waited for this far along its fuselage's axis from the catch point, as far as T allows; beyond fuselage_reach_m the jaws move onto its axis [m] (fuselage_reach_m + 0.1 margin)
   wait_backoff_ramp_m: 0.02 # ... none of it at a vertical clearance of sync_offset_m, all of it from this much less on [m] (the jaw tips clear the underside up to sync_offset_m - fuselage half height - jaw tips: 0.12 - 0.06 - 0.04)
-  approach_speed_mps: 0.5 # ARMED, following the aircraft in T: the target closes the gap from where it waited to the follow target at this speed relative to the aircraft [m/s] (a step of up to T's size: 'setpoint refused by the last check')
+  approach_speed_mps: 0.5 # ARMED, following the aircraft in T: the target closes the gap from where it waited to the follow target at this speed relative to the aircraft, and the offset below it rises at most this fast [m/s] (a step of up to T's size: 'setpoint refused by the last check'; paper seeds 1-40 at 1.0: 24 caught against 29, 5 refused, 2 strikes)
   approach_offset_m: 0.1  # SYNC: this much deeper while the TCP is off to the side: the open jaws pass under the fuselage [m]
   approach_error_lo_m: 0.01 # ... none of it up to this horizontal tracking error [m]
   approach_error_hi_m: 0.04 # ... all of it from this one on [m] (the jaws open to 0.11 m beside a 0.06 m half-wide fuselage: 0.05 m free)
