@@ -517,8 +517,9 @@ class CatchConfig:
         "sync_offset_m - half height - jaw tips, 0.02 m)", unit="m", lo=0.001, hi=1.0)
     approach_speed_mps: float = setting(
         0.5, "ARMED, following the aircraft in T: the target closes the gap from where it "
-        "waited to the follow target at this speed relative to the aircraft (a step of up to "
-        "T's size is refused by the last check)", unit="m/s", lo=0.01, hi=10.0)
+        "waited to the follow target at this speed relative to the aircraft, and the offset "
+        "below the catch point rises at most this fast (a step of up to T's size is refused "
+        "by the last check)", unit="m/s", lo=0.01, hi=10.0)
     approach_offset_m: float = setting(
         0.1, "SYNC: extra depth below the sync offset while the TCP is off to the side of the "
         "aircraft (the open jaws pass under the fuselage, not into its side)", unit="m",

@@ -92,6 +92,15 @@ def test_cross_field_check_names_the_key():
         parse_config("robot:\n  joint_upper_rad: [-4, -4, -4, -4, -4, -4]\n", "m.yaml")
 
 
+@pytest.mark.parametrize("text, message", [
+    ("catch:\n  wait_backoff_m: 0.5\n", "catch.wait_backoff_m: must be at least fuselage_reach_m"),
+    ("catch:\n  capture_z_slack_m: 0.03\n", "catch.capture_z_slack_m: must be below half the Δz"),
+])
+def test_the_approach_keys_cross_checks_name_the_key(text, message):
+    with pytest.raises(ConfigError, match=r"^m.yaml:2: " + message):
+        parse_config(text, "m.yaml")
+
+
 def test_overrides_are_parsed_as_yaml_and_validated():
     config = parse_config("", "m.yaml", ["rt.priority=42", "rt.cpus=[0, 1]", "loop.rate_hz=100"])
     assert config.rt.priority == 42 and config.rt.cpus == (0, 1)
