@@ -847,6 +847,41 @@ def test_steady_state_step_allocates_nothing():
     assert growth < 4096, f"memory grew by {growth} bytes over 2,500 steps: {top}"
 
 
+@pytest.mark.parametrize("z", [1.37, 1.5])      # too low: the back-off; in T: shadowing
+def test_armed_back_off_and_shadowing_allocate_nothing(z):
+    rig = armed_rig(aircraft=lambda t: ((1.0 - 0.6 * math.sin(0.5 * t), 0.2 * math.sin(t), z),
+                                        (-0.3 * math.cos(0.5 * t), 0.2 * math.cos(t), 0.0),
+                                        (0.0, 0.0, 0.0)))
+    rig.inputs.catch_position_cov[:] = np.eye(3) * 0.05 ** 2      # keep F_t low: no SYNC
+    rig.inputs.yaw_rad = 0.3
+    rig.inputs.catch_position_m[2] = z
+    machine, inputs = rig.machine, rig.inputs
+    clock = {"t": rig.t}
+
+    def steps(n):
+        for _ in range(n):
+            t = clock["t"]
+            inputs.now_s = t
+            p, v, _ = rig.aircraft(t)
+            inputs.catch_position_m[0] = p[0]
+            inputs.catch_position_m[1] = p[1]
+            inputs.catch_velocity_mps[0] = v[0]
+            inputs.catch_velocity_mps[1] = v[1]
+            inputs.tcp_position_m[0] = machine.command.target_position_m.item(0)
+            clock["t"] = t + PERIOD_S
+            machine.step(inputs)
+    steps(500)                                 # warm-up
+    with frozen_gc():
+        collections_before = collections()
+        growth, top = traced_growth(lambda: steps(2500))
+        collected = collections() - collections_before
+    assert machine.phase in (Phase.ARMED, Phase.SYNC)
+    if z < 1.42:                               # the back-off ran: P_T0 on T's floor
+        assert machine.p_t0_m[2] == machine.task_space.lower_m[2]
+    assert collected == 0
+    assert growth < 4096, f"memory grew by {growth} bytes over 2,500 steps: {top}"
+
+
 def test_config_keys_reach_the_machine():
     config = Config()
     catch = dataclasses.replace(config.catch, f_t_hold_ticks=1, sync_offset_m=0.2)

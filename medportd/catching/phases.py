@@ -531,14 +531,21 @@ class CatchStateMachine:
                 along = want if side > 0.0 else -want
         # The line of that lateral offset, cut with T shrunk (slab method on x and y).
         ox, oy = px - lateral * uy, py + lateral * ux      # the line's point at along 0
-        lo, hi = -math.inf, math.inf
-        for o, u, a, b in ((ox, ux, ts.lower_m[0] + inset, ts.upper_m[0] - inset),
-                           (oy, uy, ts.lower_m[1] + inset, ts.upper_m[1] - inset)):
-            if abs(u) < 1e-12:
-                if o < a or o > b:
-                    lo, hi = math.inf, -math.inf
-                continue
-            s0, s1 = (a - o) / u, (b - o) / u
+        lo, hi = -math.inf, math.inf      # unrolled: no tuples in the tick
+        a, b = ts.lower_m[0] + inset, ts.upper_m[0] - inset
+        if abs(ux) < 1e-12:
+            if ox < a or ox > b:
+                lo = math.inf
+        else:
+            lo, hi = (a - ox) / ux, (b - ox) / ux
+            if lo > hi:
+                lo, hi = hi, lo
+        a, b = ts.lower_m[1] + inset, ts.upper_m[1] - inset
+        if abs(uy) < 1e-12:
+            if oy < a or oy > b:
+                lo = math.inf
+        else:
+            s0, s1 = (a - oy) / uy, (b - oy) / uy
             if s0 > s1:
                 s0, s1 = s1, s0
             lo = s0 if s0 > lo else lo
