@@ -14,8 +14,8 @@ shrunk by `catch.wait_inset_m` (slab method); the first point inside is P_T0. A 
 enters (or an aircraft already inside) gives the point of the line closest to T's centre within
 the horizon, clipped into the shrunk T. The TCP waits `catch.sync_offset_m` below it (clipped
 into T as well): that is the ARMED target (phases.py lowers it to the catch point's height now
-when that is lower, and moves it along the fuselage's axis when T's floor keeps it too high). Without an estimate the waiting point is
-`catch.wait_position_m`.
+when that is lower, and moves it away along the fuselage's axis when T's floor keeps it too
+high). Without an estimate the waiting point is `catch.wait_position_m`.
 
 The room left to decelerate (`room_to_decelerate`): the force-limited stop of
 `deceleration.CartesianStop`, planned from the state the TCP would have when the jaws meet the
