@@ -83,6 +83,7 @@ def test_tolerances_follow_the_station_config(config):
     ((-0.55, 0.0, -0.06), "cradle"),          # ... the cradle under its tail
     ((0.61, 0.06, 0.05), None),               # beyond the nose (0.55 + 0.05 jaws): clear
     ((-0.61, 0.0, -0.3), None),               # beyond the tail, the fuselage below: clear
+    ((0.3, 0.02, -0.3), "body"),              # below the cradle: the gripper's body is there
 ])
 def test_strike_geometry(config, delta, struck):
     reason = StrikeModel(config.sim.world, Tolerances.from_catch_config(config.catch)).check(

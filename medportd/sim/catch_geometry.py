@@ -23,7 +23,8 @@ relative to the jaws' centre, the fuselage an ellipse of half axes (a, b) =
 (`fuselage_half_width_m`, `fuselage_half_height_m`) centred at (Δy, Δz):
 - the cradle (the palm, |y| ≤ `jaw_open_half_width_m`) lies b + 45 mm below the jaws' centre,
   deep enough for the whole Δz tolerance; the fuselage's underside reaching more than
-  `palm_clearance_m` (foam) below it is a strike: the gripper rose into the fuselage;
+  `palm_clearance_m` (foam) below it is a strike: the gripper rose into the fuselage (or, with
+  all of the fuselage below the cradle, the gripper's body and the wrist beneath it are there);
 - an open jaw (the vertical segment y = ±`jaw_open_half_width_m` from the palm up to
   `jaw_height_m` above the jaws' centre) inside the ellipse is a strike: the fuselage came down
   on a jaw, off to one side.
@@ -114,6 +115,10 @@ class StrikeModel:
         a, b = self.a, self.b
         underside = zc - b
         if underside < self.palm_z - self.clearance and abs(yc) < self.jaw_y:
+            if zc + b < self.palm_z:       # all of it below: the gripper's body and wrist
+                return (f"the gripper's body below the cradle struck the fuselage (dz "
+                        f"{zc * 1e3:+.1f} mm, its top {(self.palm_z - zc - b) * 1e3:.1f} mm "
+                        f"below the cradle)")
             return (f"the cradle struck the fuselage's underside (dz {zc * 1e3:+.1f} mm, "
                     f"{(self.palm_z - underside) * 1e3:.1f} mm into it)")
         for side in (-1.0, 1.0):
