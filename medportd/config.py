@@ -499,6 +499,27 @@ class CatchConfig:
     sync_offset_m: float = setting(
         0.12, "SYNC: the TCP follows this far below the catch point (the open jaws clear the "
         "fuselage)", unit="m", lo=0.0, hi=1.0)
+    fuselage_reach_m: float = setting(
+        0.6, "ARMED: the fuselage reaches this far along its axis from the catch point, plus "
+        "the open jaws' own reach (beyond it the jaws are past the nose or the tail)",
+        unit="m", lo=0.0, hi=5.0)
+    fuselage_clearance_m: float = setting(
+        0.25, "ARMED: the open jaws are clear of the fuselage's side this far across its axis "
+        "from the catch point (half its width plus an open jaw's distance from the gripper's "
+        "axis plus a margin)", unit="m", lo=0.0, hi=5.0)
+    wait_backoff_m: float = setting(
+        0.7, "ARMED: an aircraft too low for the open jaws to wait sync_offset_m below it (T's "
+        "floor) is waited for this far along its fuselage's axis from the catch point, as far "
+        "as T allows (fuselage_reach_m plus a margin)", unit="m", lo=0.0, hi=5.0)
+    wait_backoff_ramp_m: float = setting(
+        0.02, "... the back-off grows from none at a vertical clearance of sync_offset_m to all "
+        "of it at this much less (the jaw tips are under the fuselage up to "
+        "sync_offset_m - half height - jaw tips, 0.02 m)", unit="m", lo=0.001, hi=1.0)
+    approach_speed_mps: float = setting(
+        0.5, "ARMED, following the aircraft in T: the target closes the gap from where it "
+        "waited to the follow target at this speed relative to the aircraft, and the offset "
+        "below the catch point rises at most this fast (a step of up to T's size is refused "
+        "by the last check)", unit="m/s", lo=0.01, hi=10.0)
     approach_offset_m: float = setting(
         0.1, "SYNC: extra depth below the sync offset while the TCP is off to the side of the "
         "aircraft (the open jaws pass under the fuselage, not into its side)", unit="m",
@@ -552,6 +573,10 @@ class CatchConfig:
         5.0, "SYNC/CAPTURE: near a face of T the target's outward velocity is limited so that "
         "a stop at this deceleration ends inside T + task_space.margin_m", unit="m/s^2",
         lo=0.1, hi=100.0)
+    capture_z_slack_m: float = setting(
+        0.015, "CAPTURE: the follow target may be clipped onto T's floor or ceiling by up to "
+        "this much before the capture counts as leaving T (the Δz tolerance leaves 22.5 mm on "
+        "either side of the grip aim)", unit="m", lo=0.0, hi=0.1)
     capture_clearance_m: float = setting(
         0.02, "F_t's room check before CAPTURE wants the capture's targets this far inside the "
         "box whose leaving aborts it (the prediction over the rise is not exact)", unit="m",
@@ -641,6 +666,13 @@ class CatchConfig:
         if self.force_use_fraction * self.max_force_n[2] <= weight_n:
             problems.append(("max_force_n", f"force_use_fraction x z force must exceed the "
                              f"carried weight ({weight_n:.1f} N)"))
+        half_z = 0.5 * (self.tolerance_z_m[1] - self.tolerance_z_m[0])
+        if self.capture_z_slack_m >= half_z:
+            problems.append(("capture_z_slack_m", f"must be below half the Δz tolerance "
+                             f"({half_z * 1e3:g} mm): the fuselage must stay in the jaws"))
+        if self.wait_backoff_m < self.fuselage_reach_m:
+            problems.append(("wait_backoff_m", "must be at least fuselage_reach_m (the jaws "
+                             "wait beyond the fuselage's end)"))
         if self.approach_error_hi_m <= self.approach_error_lo_m:
             problems.append(("approach_error_hi_m", "must exceed approach_error_lo_m"))
         if self.jaws_missed_position >= self.gripper_contact_position:
@@ -903,6 +935,12 @@ class SimWorldConfig:
                                            hi=1.0)
     fuselage_half_height_m: float = setting(0.06, "half the fuselage's height there",
                                             unit="m", lo=0.005, hi=1.0)
+    fuselage_half_length_m: float = setting(
+        0.55, "the fuselage reaches this far fore and aft of the catch point (along the "
+        "gripper's x; the strike test's length)", unit="m", lo=0.005, hi=5.0)
+    jaw_half_length_m: float = setting(
+        0.05, "the open jaws and the cradle reach this far fore and aft of the jaws' grip "
+        "centre (along the gripper's x)", unit="m", lo=0.0, hi=1.0)
     jaw_open_half_width_m: float = setting(
         0.11, "lateral distance of an open jaw from the gripper axis (y)", unit="m", lo=0.01,
         hi=1.0)

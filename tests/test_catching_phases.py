@@ -161,8 +161,13 @@ def test_armed_follows_the_aircraft_in_t_and_enters_sync_once_the_tcp_converged(
     for i in follow:
         target = rig.commands[i][3]
         velocity = rig.commands[i][4]
-        assert velocity[0] == pytest.approx(-0.5)          # the aircraft's velocity
+        # the aircraft's velocity, plus the closing of the gap from P_T0 at approach_speed_mps
+        relative = np.asarray(velocity) - (-0.5, 0.0, 0.0)
+        assert np.linalg.norm(relative) <= config.approach_speed_mps + 1e-9
         assert target[1] == pytest.approx(0.0)
+    # SYNC starts only with the gap closed for a latency: the TCP follows the aircraft itself.
+    for i in range(first_sync - rig.delay - 1, first_sync):
+        assert rig.commands[i][4][0] == pytest.approx(-0.5)
     e = rig.machine.tracking_error_m
     assert math.hypot(e[0], e[1]) <= config.sync_entry_error_m
 
@@ -192,6 +197,98 @@ def test_an_aircraft_too_low_to_follow_with_the_sync_offset_is_waited_for():
     assert set(rig.phases) == {Phase.ARMED}
     target = rig.commands[-1][3]
     assert target[2] == pytest.approx(config.task_space.z_m[0])     # waiting clipped into T
+
+
+def _strikes(rig, yaw_rad, config):
+    """The sim's strike test (true geometry) on every tick of the rig: the TCP (the target one
+    latency late, yaw the commanded one) against the scripted catch point at `yaw_rad`."""
+    from medportd.frames import rotation_from_euler
+    from medportd.sim.catch_geometry import StrikeModel, Tolerances, relative_pose
+    strike = StrikeModel(config.sim.world, Tolerances.from_catch_config(config.catch))
+    r_aircraft = rotation_from_euler(0.0, 0.0, yaw_rad)
+    delta_m, delta_rad = np.zeros(3), np.zeros(3)
+    found = []
+    for i, (t, *_rest) in enumerate(rig.commands):
+        tcp = rig.sent[max(0, i - rig.delay)]
+        catch = np.asarray(rig.aircraft(t)[0])
+        relative_pose(tcp, rotation_from_euler(0.0, 0.0, yaw_rad), catch, r_aircraft, delta_m,
+                      delta_rad)
+        reason = strike.check(delta_m)
+        if reason is not None:
+            found.append((round(t, 3), reason))
+    return found
+
+
+@pytest.mark.parametrize("yaw", [0.45, -0.5])
+def test_open_jaws_never_wait_beside_a_fuselage_too_low_to_pass_under(yaw):
+    """Reproduces `medportd sim --fast` seeds 27 and 38 (paper, predictive): the aircraft
+    hovers just outside T's +x face, 70 mm above T's floor (too low for the TCP to wait
+    `sync_offset_m` below it), yawed. Before: P_T0 was the point of T nearest to it, clipped
+    onto the floor, 0.17 m from the catch point with the jaw tips above the fuselage's
+    underside; a yaw turns that into an open jaw in the fuselage's side (the world's strike).
+    Now P_T0 slides along the fuselage's axis (never across it) to `wait_backoff_m`, or stays
+    where it is clear of the fuselage's side (`fuselage_clearance_m`)."""
+    config = Config()
+    c = config.catch
+    floor = c.task_space.z_m[0]
+    catch = (1.02, 0.0, floor + 0.07)
+    inputs = ready_inputs(catch)
+    inputs.tcp_position_m[:] = (0.35, 0.0, floor)         # armed clear of the fuselage
+    inputs.yaw_rad = yaw
+    rig = armed_rig(inputs=inputs, aircraft=lambda t: (catch, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+    rig.run(750)                                          # 3 s: the TCP is where it waits
+    assert set(rig.phases) == {Phase.ARMED}
+    assert _strikes(rig, yaw, config) == []
+    t0 = np.array(rig.machine.p_t0_m)
+    assert t0[2] == pytest.approx(floor)
+    axis = np.array([math.cos(yaw), math.sin(yaw)])
+    along = float((t0[:2] - catch[:2]) @ axis)
+    lateral = float((t0[:2] - catch[:2]) @ (-axis[1], axis[0]))
+    w = config.sim.world
+    # Behind its tail, or clear of its side (the world's geometry, not the station's belief).
+    assert along < -(w.fuselage_half_length_m + w.jaw_half_length_m) or \
+        abs(lateral) > w.jaw_open_half_width_m + w.fuselage_half_width_m
+    np.testing.assert_allclose(rig.commands[-1][3], t0, atol=1e-9)
+
+
+def test_the_waiting_target_is_never_higher_than_the_sync_offset_below_a_descending_aircraft():
+    """The waiting target drops with the aircraft at once (as low as T allows), not at
+    `wait_speed_mps` along its way to P_T0 (seed 27: the jaws rose to the fuselage's height
+    while the target moved sideways)."""
+    config = Config().catch
+    floor = config.task_space.z_m[0]
+    rig = armed_rig(aircraft=lambda t: ((0.25, 0.3, 1.55 - 0.15 * t), (0.0, 0.0, -0.15),
+                                        (0.0, 0.0, 0.0)))
+    rig.run(400)
+    assert set(rig.phases) == {Phase.ARMED}
+    for t, _, _, target, *_ in rig.commands[1:]:
+        catch_z = 1.55 - 0.15 * t
+        assert target[2] <= max(catch_z - config.sync_offset_m, floor) + 1e-9
+
+
+def test_shadowing_closes_the_gap_from_p_t0_at_the_approach_speed():
+    """The aircraft enters T far from where the TCP waits: the target does not step there
+    (seed 27: a 0.45 m step, refused by the last check), it closes in at
+    `approach_speed_mps` relative to the aircraft, deep (the approach offset) while aside."""
+    config = Config().catch
+    rig = armed_rig(aircraft=lambda t: ((0.5, 0.3, 1.5 if t >= 1.0 else 1.38), (0.0, 0.0, 0.0),
+                                        (0.0, 0.0, 0.0)))
+    rig.inputs.catch_position_cov[:] = np.eye(3) * 0.05 ** 2      # keep F_t low
+    rig.run(250)                      # too low until t = 1 s: the TCP backs off along x
+    before = np.array(rig.commands[-1][3])
+    assert np.hypot(before[0] - 0.5, before[1] - 0.3) > 0.2
+    rig.run_until(Phase.SYNC, 1000)
+    steps = np.array([b[3] - a[3] for a, b in zip(rig.commands[249:], rig.commands[250:])])
+    step = config.approach_speed_mps * PERIOD_S
+    assert np.hypot(steps[:, 0], steps[:, 1]).max() <= step * 1.01 + 1e-9
+    assert steps[:, 2].max() <= step * 1.01 + 1e-9         # rising: at most at that speed too
+    follow = [c for c, ph in zip(rig.commands[250:], rig.phases[250:]) if ph == Phase.ARMED]
+    for t, _, _, target, *_ in follow:
+        aside = math.hypot(target[0] - 0.5, target[1] - 0.3)
+        if aside >= config.approach_error_hi_m:
+            assert target[2] == pytest.approx(max(1.5 - config.sync_offset_m
+                                                  - config.approach_offset_m,
+                                                  config.task_space.z_m[0]))
 
 
 # ---- SYNC --------------------------------------------------------------------------------
@@ -547,6 +644,26 @@ def test_aircraft_leaving_t_during_capture_aborts():
     assert _abort_reason_after(rig) == REASON_LEFT_T
 
 
+@pytest.mark.parametrize("above_mm, aborts", [(10.0, False), (20.0, True)])
+def test_a_capture_target_clipped_by_t_s_ceiling_within_the_slack_goes_on(above_mm, aborts):
+    """`paper` seeds 29 and 39: the aircraft rose during the rise, the CAPTURE target (22.5 mm
+    above the catch point: the grip aim) went 1-8 mm over T's ceiling and the capture aborted,
+    once while the jaws closed. The follow target is clipped into T, which costs Δz no more
+    than `capture_z_slack_m` (15 mm of the 22.5 mm the aim leaves): it goes on; beyond it,
+    the capture still aborts."""
+    config = Config().catch
+    rig = capturing_rig()
+    ceiling = config.task_space.z_m[1]
+    catch = (0.6, 0.0, ceiling + rig.machine.grip_aim_offset_m + above_mm * 1e-3)
+    rig.aircraft = lambda t: (catch, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    rig.run(120)                         # past the rise: the target at the grip aim
+    if aborts:
+        assert rig.machine.abort_reason == REASON_LEFT_T
+    else:
+        assert rig.machine.abort_reason is None and Phase.ABORT not in rig.phases
+        assert rig.commands[-1][3][2] == pytest.approx(ceiling)       # clipped into T
+
+
 @pytest.mark.parametrize("make", [armed_rig, synced_rig, capturing_rig])
 def test_ik_failure_aborts(make):
     rig = make()
@@ -767,7 +884,8 @@ def test_deceleration_profile_keeps_the_force_on_the_fuselage_inside_the_limits(
         return ((0.6 + velocity[0] * (t - 1.0), velocity[1] * (t - 1.0),
                  1.55 + velocity[2] * (t - 1.0)), tuple(velocity), (0.0, 0.0, 0.0))
     full = Config()
-    quick = dataclasses.replace(full, catch=dataclasses.replace(full.catch, min_sync_s=0.0))
+    quick = dataclasses.replace(full, catch=dataclasses.replace(full.catch, min_sync_s=0.0,
+                                                                approach_speed_mps=5.0))
     rig = armed_rig(aircraft=aircraft, config=quick)     # it crosses T: capture at once
     rig.t = 1.0 - 0.5
     rig.inputs.yaw_rad = yaw
@@ -813,6 +931,41 @@ def test_steady_state_step_allocates_nothing():
         growth, top = traced_growth(lambda: steps(2500))
         collected = collections() - collections_before
     assert machine.phase == Phase.SYNC
+    assert collected == 0
+    assert growth < 4096, f"memory grew by {growth} bytes over 2,500 steps: {top}"
+
+
+@pytest.mark.parametrize("z", [1.37, 1.5])      # too low: the back-off; in T: shadowing
+def test_armed_back_off_and_shadowing_allocate_nothing(z):
+    rig = armed_rig(aircraft=lambda t: ((1.0 - 0.6 * math.sin(0.5 * t), 0.2 * math.sin(t), z),
+                                        (-0.3 * math.cos(0.5 * t), 0.2 * math.cos(t), 0.0),
+                                        (0.0, 0.0, 0.0)))
+    rig.inputs.catch_position_cov[:] = np.eye(3) * 0.05 ** 2      # keep F_t low: no SYNC
+    rig.inputs.yaw_rad = 0.3
+    rig.inputs.catch_position_m[2] = z
+    machine, inputs = rig.machine, rig.inputs
+    clock = {"t": rig.t}
+
+    def steps(n):
+        for _ in range(n):
+            t = clock["t"]
+            inputs.now_s = t
+            p, v, _ = rig.aircraft(t)
+            inputs.catch_position_m[0] = p[0]
+            inputs.catch_position_m[1] = p[1]
+            inputs.catch_velocity_mps[0] = v[0]
+            inputs.catch_velocity_mps[1] = v[1]
+            inputs.tcp_position_m[0] = machine.command.target_position_m.item(0)
+            clock["t"] = t + PERIOD_S
+            machine.step(inputs)
+    steps(500)                                 # warm-up
+    with frozen_gc():
+        collections_before = collections()
+        growth, top = traced_growth(lambda: steps(2500))
+        collected = collections() - collections_before
+    assert machine.phase in (Phase.ARMED, Phase.SYNC)
+    if z < 1.42:                               # the back-off ran: P_T0 on T's floor
+        assert machine.p_t0_m[2] == machine.task_space.lower_m[2]
     assert collected == 0
     assert growth < 4096, f"memory grew by {growth} bytes over 2,500 steps: {top}"
 
