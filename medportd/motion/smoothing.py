@@ -21,6 +21,20 @@ of a plan that stays ahead of the arm, and a feed-forward that is not quite cons
 a stale acceleration) is absorbed instead of triggering a loop. A target at rest (zero velocity
 and acceleration) is reached time-optimally as before.
 
+Intercept: H is the plan's horizon only while the target state H ahead can be reached in H
+(the steady state of following). Far from a moving target (the catch-up from P_T0 when the
+catch starts shadowing the aircraft, up to ~0.3 m away from a target moving at up to 0.65 m/s)
+Ruckig's plan to that state takes longer than H and so aims at where the target *was* meant to
+be, not where it will be when the plan arrives; re-planned every tick, such plans lag, then
+overshoot and oscillate at the acceleration limits (the same ~10 rad/s^2 loops, now 0.05-0.1
+rad on L and U: 40-90 mm of x error p99 in SYNC in the campaign). The horizon is then
+lengthened to the earliest h >= H at which the target extrapolated h ahead is reachable in h
+(`_intercept`: raise h to the plan's own duration until reachable, then halve the bracket,
+INTERCEPT_BISECTIONS times; each try is one `Ruckig.calculate`, ~6 us), so that the plan
+arrives at the target's state when the target does: the catch-up converges without
+overshooting. `intercept=False` keeps H fixed. `plan_horizon_s` is the horizon of the last
+plan, `intercept_count` counts the plans lengthened.
+
 `stop()` is one cycle of the jerk-limited stop; call it every tick until STOPPED. The stop is
 planned by the one planner of stops, `motion.brake.JerkLimitedBrake`, from the last three
 commanded setpoints (not by Ruckig: the same brake serves the validator's hold and the robot
@@ -69,6 +83,12 @@ _SMOOTHER_REACHED = SmootherStatus.REACHED
 _SMOOTHER_STOPPED = SmootherStatus.STOPPED
 _SMOOTHER_STOPPING = SmootherStatus.STOPPING
 _SMOOTHER_TRACKING = SmootherStatus.TRACKING
+# Intercepting a target the plan cannot reach within the horizon (module docstring): at most
+# this many extra plans per tick, done once a plan's duration exceeds its horizon by less than
+# the tolerance.
+INTERCEPT_ITERATIONS = 4
+INTERCEPT_BISECTIONS = 3
+INTERCEPT_TOLERANCE_S = 0.002
 
 
 def _as_list(values) -> list:
@@ -82,7 +102,8 @@ class JointSmoother:
     Ruckig errors and `invalid_target_count` refused targets. Never raises."""
 
     def __init__(self, limits: MotionLimits, joint_lower_rad, joint_upper_rad,
-                 synchronization: str = "time", horizon_s: float = 0.0):
+                 synchronization: str = "time", horizon_s: float = 0.0,
+                 intercept: bool = True):
         self.limits = limits
         self.dofs = 6
         self.otg = ruckig.Ruckig(self.dofs, limits.cycle_s)
@@ -122,6 +143,10 @@ class JointSmoother:
         self.horizon_s = float(horizon_s) if synchronization != "none" else 0.0
         self._extrapolate_s = max(self.horizon_s - limits.cycle_s, 0.0)
         self._horizon_set = False
+        self.intercept = intercept and self.horizon_s > 0.0
+        self._trajectory = ruckig.Trajectory(self.dofs)
+        self.plan_horizon_s = 0.0        # the horizon of the last moving-target plan [s]
+        self.intercept_count = 0         # plans lengthened to intercept the target
         self.error_count = 0
         self.invalid_target_count = 0
         self.status = _SMOOTHER_STOPPED
@@ -181,50 +206,31 @@ class JointSmoother:
         # elements cost about a microsecond each). Target velocity within 98 % of the limit;
         # target acceleration within what that velocity allows, sqrt(2 j (v_max - |v|)), so
         # Ruckig can reach and hold the target state (issue #74).
-        h = self._extrapolate_s
-        moving = h > 0.0 and (any(qd) or any(qdd))
-        i = 0
-        for lower, upper, v_max, v_cap, a_cap, jerk2, v_free in self._axes:
-            velocity = qd[i]
-            if moving:
-                # The target state H ahead (module docstring), with an acceleration inside
-                # the limit.
-                acceleration = qdd[i]
-                if acceleration < -a_cap:
-                    acceleration = qdd[i] = -a_cap
-                elif acceleration > a_cap:
-                    acceleration = qdd[i] = a_cap
-                q[i] += h * (velocity + 0.5 * h * acceleration)
-                velocity = qd[i] = velocity + h * acceleration
-            value = q[i]
-            if value < lower:
-                q[i] = lower
-            elif value > upper:
-                q[i] = upper
-            if velocity < -v_cap:
-                velocity = qd[i] = -v_cap
-            elif velocity > v_cap:
-                velocity = qd[i] = v_cap
-            speed = velocity if velocity >= 0.0 else -velocity
-            if speed > v_free:
-                bound = 0.98 * math.sqrt(jerk2 * (v_max - speed))
-                if bound > a_cap:
-                    bound = a_cap
-            else:
-                bound = a_cap
-            acceleration = qdd[i]
-            if acceleration < -bound:
-                qdd[i] = -bound
-            elif acceleration > bound:
-                qdd[i] = bound
-            i += 1
+        moving = self._extrapolate_s > 0.0 and (any(qd) or any(qdd))
         inp = self.inp
-        if moving is not self._horizon_set:
-            inp.minimum_duration = self.horizon_s if moving else None
-            self._horizon_set = moving
-        inp.target_position = q
-        inp.target_velocity = qd
-        inp.target_acceleration = qdd
+        if not moving:
+            self._set_target(q, qd, qdd, 0.0)
+            if self._horizon_set:
+                inp.minimum_duration = None
+                self._horizon_set = False
+        else:
+            # The target acceleration inside the limit, then the target state H ahead
+            # (module docstring).
+            i = 0
+            for axis in self._axes:
+                a_cap = axis[4]
+                if qdd[i] < -a_cap:
+                    qdd[i] = -a_cap
+                elif qdd[i] > a_cap:
+                    qdd[i] = a_cap
+                i += 1
+            horizon = self.horizon_s
+            self._set_target(q, qd, qdd, horizon - self.limits.cycle_s)
+            inp.minimum_duration = horizon
+            self._horizon_set = True
+            if self.intercept:
+                horizon = self._intercept(q, qd, qdd, horizon)
+            self.plan_horizon_s = horizon
         try:
             result = self.otg.update(inp, self.out)
         except ruckig.RuckigError:
@@ -236,6 +242,93 @@ class JointSmoother:
         self.status = _SMOOTHER_REACHED if result == self._finished \
             else _SMOOTHER_TRACKING
         return self.status
+
+    def _set_target(self, q, qd, qdd, h: float) -> None:
+        """Ruckig's target: the state (q, qd, qdd) extrapolated h ahead with a constant
+        acceleration (h = 0: as given), clamped into the joint range and the velocity limit, its
+        acceleration within what that velocity allows."""
+        tq, tqd, tqdd = list(q), list(qd), list(qdd)
+        i = 0
+        for lower, upper, v_max, v_cap, a_cap, jerk2, v_free in self._axes:
+            velocity = tqd[i]
+            acceleration = tqdd[i]
+            if h > 0.0:
+                tq[i] += h * (velocity + 0.5 * h * acceleration)
+                velocity = tqd[i] = velocity + h * acceleration
+            value = tq[i]
+            if value < lower:
+                tq[i] = lower
+            elif value > upper:
+                tq[i] = upper
+            if velocity < -v_cap:
+                velocity = tqd[i] = -v_cap
+            elif velocity > v_cap:
+                velocity = tqd[i] = v_cap
+            speed = velocity if velocity >= 0.0 else -velocity
+            if speed > v_free:
+                bound = 0.98 * math.sqrt(jerk2 * (v_max - speed))
+                if bound > a_cap:
+                    bound = a_cap
+            else:
+                bound = a_cap
+            if acceleration < -bound:
+                tqdd[i] = -bound
+            elif acceleration > bound:
+                tqdd[i] = bound
+            i += 1
+        inp = self.inp
+        inp.target_position = tq
+        inp.target_velocity = tqd
+        inp.target_acceleration = tqdd
+
+    def _intercept(self, q, qd, qdd, horizon: float) -> float:
+        """The plan's horizon when the target state H ahead cannot be reached in H (module
+        docstring, "intercept"): the earliest h >= H at which the target state extrapolated h
+        ahead can be reached in h (a plan that arrives when the target does), found by raising
+        h to the plan's own duration until it is reachable, then halving the bracket. Leaves
+        Ruckig's input set for that h and returns it."""
+        inp, trajectory, otg = self.inp, self._trajectory, self.otg
+        cycle = self.limits.cycle_s
+        try:
+            otg.calculate(inp, trajectory)
+        except ruckig.RuckigError:
+            return horizon                   # update() raises it again and stops
+        duration = trajectory.duration
+        if duration <= horizon + INTERCEPT_TOLERANCE_S:
+            return horizon                   # reachable within H: the steady state
+        low = horizon                        # not reachable in low; reachable in high
+        high = 0.0
+        h = duration
+        for _ in range(INTERCEPT_ITERATIONS):
+            self._set_target(q, qd, qdd, h - cycle)
+            try:
+                otg.calculate(inp, trajectory)
+            except ruckig.RuckigError:
+                break
+            duration = trajectory.duration
+            if duration <= h + INTERCEPT_TOLERANCE_S:
+                high = h
+                break
+            low, h = h, duration
+        if high > 0.0:
+            for _ in range(INTERCEPT_BISECTIONS):
+                if high - low <= INTERCEPT_TOLERANCE_S:
+                    break
+                h = 0.5 * (low + high)
+                self._set_target(q, qd, qdd, h - cycle)
+                try:
+                    otg.calculate(inp, trajectory)
+                except ruckig.RuckigError:
+                    break
+                if trajectory.duration <= h + INTERCEPT_TOLERANCE_S:
+                    high = h
+                else:
+                    low = h
+            h = high
+        self._set_target(q, qd, qdd, h - cycle)
+        inp.minimum_duration = h
+        self.intercept_count += 1
+        return h
 
     def stop(self) -> SmootherStatus:
         """One cycle of the jerk-limited stop (`JerkLimitedBrake` from the last three commanded
