@@ -104,6 +104,7 @@ _G_CLOSE = GripperRequest.CLOSE
 _G_NONE = GripperRequest.NONE
 _SYNC = Phase.SYNC
 _CAPTURE = Phase.CAPTURE
+_ARMED = Phase.ARMED
 _ABORT = Phase.ABORT
 _FAULT = Phase.FAULT
 _OK = DeviceHealth.OK
@@ -446,9 +447,12 @@ class Station:
         if request == _TRACK:
             if self._engage():
                 if self.method == "predictive" and cmd.feed_forward:
+                    # intercept the aircraft while following it; the machine's own profiles
+                    # (DECELERATE, HOLD, the retreat) come to rest: planned as given
                     motion.track(cmd.target_position_m, cmd.target_yaw_rad,
                                  cmd.target_velocity_mps, cmd.target_yaw_rate_radps,
-                                 cmd.target_acceleration_mps2, 0.0)
+                                 cmd.target_acceleration_mps2, 0.0,
+                                 phase == _ARMED or phase == _SYNC or phase == _CAPTURE)
                 else:
                     motion.track(cmd.target_position_m, cmd.target_yaw_rad)
                 self._commanding = True

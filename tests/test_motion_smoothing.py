@@ -131,3 +131,48 @@ def test_target_velocity_beyond_the_limit_is_clipped_not_an_error():
     states = run(s, targets)
     assert s.error_count == 0
     assert_within_limits(states)
+
+
+def catch_up(intercept: bool) -> tuple[np.ndarray, np.ndarray, JointSmoother]:
+    """The catch-up from a waiting pose to a moving target, as when the catch starts shadowing
+    the aircraft from P_T0: the arm at rest at Q0, the target 0.12 rad away on L and U (0.05 on
+    S) and coming toward the arm at 0.35 rad/s (0.2 on S), so that the arm must first move
+    toward it and then turn to its velocity. Returns the target and the commanded positions
+    per tick, and the smoother."""
+    s = JointSmoother(LIMITS, CONFIG.robot.config_lower_rad, CONFIG.robot.config_upper_rad,
+                      horizon_s=CONFIG.robot.tracking_horizon_s, intercept=intercept)
+    s.reset(Q0)
+    offset = np.array([0.05, 0.12, -0.12, 0.0, 0.0, 0.0])
+    speed = np.array([-0.2, -0.35, 0.35, 0.0, 0.0, 0.0])
+    targets, commanded = [], []
+    for k in range(300):
+        q = Q0 + offset + speed * k * DT
+        s.update(q, speed, np.zeros(6))
+        targets.append(q)
+        commanded.append(s.q_setpoint.copy())
+    return np.array(targets), np.array(commanded), s
+
+
+def settled_tick(error: np.ndarray, tolerance: float = 1e-3) -> int:
+    """The first tick from which |error| stays within the tolerance on every joint."""
+    outside = np.nonzero(np.any(np.abs(error) > tolerance, axis=1))[0]
+    return int(outside[-1]) + 1 if len(outside) else 0
+
+
+def test_a_moving_target_out_of_reach_within_the_horizon_is_intercepted_without_overshoot():
+    """Far from a moving target the plan to its state H ahead takes longer than H; aimed at
+    that stale state and re-planned every tick, the catch-up crosses the target's path (37 mrad
+    on L) and settles late. Intercepting (the plan's horizon lengthened until the target
+    extrapolated that far is reachable in it) meets the target without crossing it, sooner."""
+    direction = np.sign(np.array([0.05, 0.12, -0.12]))
+    target, commanded, s = catch_up(intercept=True)
+    error = commanded - target
+    assert s.intercept_count > 0
+    assert (error[:, :3] * direction).max() <= 0.001          # never > 1 mrad past it
+    new_settled = settled_tick(error)
+    assert np.abs(error[new_settled:]).max() <= 1e-3
+    old_target, old_commanded, old = catch_up(intercept=False)
+    old_error = old_commanded - old_target
+    assert old.intercept_count == 0
+    assert (old_error[:, :3] * direction).max() > 0.02         # the old plans: > 20 mrad past
+    assert new_settled < 0.8 * settled_tick(old_error)

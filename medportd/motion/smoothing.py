@@ -188,9 +188,11 @@ class JointSmoother:
             self.q_setpoint, self._qd_setpoint, self._qdd_setpoint, self.limits.cycle_s)
         self.status = _SMOOTHER_STOPPED
 
-    def update(self, q_target, qd_target, qdd_target) -> SmootherStatus:
+    def update(self, q_target, qd_target, qdd_target, intercept: bool = True) -> SmootherStatus:
         """One cycle toward the target state (rad, rad/s, rad/s^2; sequences of 6 floats).
-        Non-finite targets give INVALID_TARGET and a stop cycle."""
+        Non-finite targets give INVALID_TARGET and a stop cycle. `intercept` False plans to the
+        target state H ahead even when it takes longer than H (a target whose constant-
+        acceleration extrapolation is wrong, e.g. a stop profile near its end)."""
         try:
             q, qd, qdd = _as_list(q_target), _as_list(qd_target), _as_list(qdd_target)
             finite = len(q) == len(qd) == len(qdd) == self.dofs and \
@@ -228,7 +230,7 @@ class JointSmoother:
             self._set_target(q, qd, qdd, horizon - self.limits.cycle_s)
             inp.minimum_duration = horizon
             self._horizon_set = True
-            if self.intercept:
+            if intercept and self.intercept:
                 horizon = self._intercept(q, qd, qdd, horizon)
             self.plan_horizon_s = horizon
         try:

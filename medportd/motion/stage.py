@@ -84,9 +84,13 @@ class MotionStage:
         self.status = _MOTION_STOPPED
 
     def track(self, position_m, yaw_rad: float, velocity_mps=None, yaw_rate_radps: float = 0.0,
-              acceleration_mps2=None, yaw_acceleration_radps2: float = 0.0) -> MotionStatus:
+              acceleration_mps2=None, yaw_acceleration_radps2: float = 0.0,
+              intercept: bool = True) -> MotionStatus:
         """One tick toward the TCP target. Leave `velocity_mps` None to give Ruckig a zero target
-        velocity, `acceleration_mps2` None for a zero target acceleration."""
+        velocity, `acceleration_mps2` None for a zero target acceleration. `intercept`: let the
+        smoother lengthen its horizon to intercept a moving target it cannot reach within it
+        (`JointSmoother.update`; for a target that moves on as extrapolated, e.g. the aircraft,
+        not for a profile that comes to rest)."""
         result = self.ik.solve_yaw(position_m, yaw_rad, self.q_ik)
         status = self.ik_status = result.status
         self.ik_condition = result.condition
@@ -106,7 +110,7 @@ class MotionStage:
         else:
             qd, qdd = self.differential.map(velocity_mps, yaw_rate_radps, acceleration_mps2,
                                             yaw_acceleration_radps2)
-        self.smoother_status = self.smoother.update(result.q_rad, qd, qdd)
+        self.smoother_status = self.smoother.update(result.q_rad, qd, qdd, intercept)
         self._validate()
         if self.status != _MOTION_HOLD:
             self.status = _MOTION_TRACKING \
