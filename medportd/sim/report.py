@@ -12,13 +12,29 @@ formulas below, so the log reproduces the JSON (README: "Recomputing the figures
   follows p_c = catch point − `catch.sync_offset_m` z); p50, p99 and max of |e| in mm
   (numpy.percentile, linear interpolation). The sign is that of Δ (catch point minus gripper);
 - yaw error, in SYNC ticks: |wrap(ac_yaw − tcp_yaw)| in degrees;
-- lag: the delay τ that maximises the normalised cross-correlation of the catch point and the
-  TCP in x and y, Σ_axes Σ_t (ac(t − τ) − mean)(tcp(t) − mean) / (|ac| |tcp|), over the
-  longest stretch of SYNC and CAPTURE ticks, where the TCP follows the aircraft (at least
-  0.5 s; z is left out: CAPTURE closes the vertical gap on purpose; the TCP's window fixed, τ
-  in whole ticks from −50 to +300 ms but at most a third of the stretch, refined by a parabola
-  through the peak; no figure when the peak lies at an end of the range); positive: the TCP
-  follows behind the aircraft.
+- lag: the delay τ of the model tcp(t) = ac(t − τ) + c + r(t) (c a constant offset per axis,
+  r what no delay explains) fitted by least squares in x and y over the longest stretch of SYNC
+  and CAPTURE ticks, where the TCP follows the aircraft (at least 0.5 s; z is left out: CAPTURE
+  closes the vertical gap on purpose): τ in whole ticks from −50 to +300 ms but at most a third
+  of the stretch (the TCP's window fixed), minimising Σ |tcp − mean − (ac(t − τ) − mean)|²,
+  refined by a parabola through the minimum; positive: the TCP follows behind the aircraft.
+  The delay is only determined by the part of the aircraft's motion that is not a constant
+  velocity: a stretch flown at constant velocity looks the same after any shift once the means
+  are removed, and a residual r of a few mm then moves the estimate by tens of ms. So the fit
+  comes with its standard error σ_τ (`lag_sigma_ms`), linearised (∂ac(t − τ)/∂τ = −v_ac, v_ac
+  the aircraft's velocity less its mean): σ_τ² = Σ_ij v_i·v_j γ(i − j) / (Σ |v_ac|²)², γ the
+  autocovariance of r taken as first-order autoregressive (its variance and lag-1 correlation:
+  r is smooth, its samples far from independent); σ_τ is the root of that times
+  LAG_SIGMA_CALIBRATION = 1.5: on
+  synthetic stretches of 1-2 s (tests/test_sim_report_lag.py, smooth errors of 50-200 ms
+  correlation time) the formula alone came out 1.2-1.6 times smaller than the actual scatter
+  of the estimate (a short window's mean and lag-1 correlation understate the error's slow
+  part), so it is scaled to cover it (the test checks the coverage);
+  `lag_ms` is reported only when σ_τ <= LAG_MAX_SIGMA_S (2 ms, a quarter of
+  issue 11's 8 ms aim); else null, as when the stretch is shorter than 0.5 s or the minimum lies
+  at an end of the range. (Before: the delay maximising the normalised cross-correlation over the
+  same stretch, without a standard error; on a 0.5-1 s stretch of near-constant velocity it
+  ranged from −44 to +81 ms across runs whose TCP trailed the aircraft by a few mm.)
 """
 
 from __future__ import annotations
@@ -43,6 +59,8 @@ _WORLD_COLUMNS = ("ac_x_m", "ac_y_m", "ac_z_m", "ac_roll_rad", "ac_pitch_rad", "
 LAG_MIN_S = 0.5
 LAG_PHASES = ("SYNC", "CAPTURE")
 LAG_RANGE_S = (-0.05, 0.3)
+LAG_MAX_SIGMA_S = 0.002
+LAG_SIGMA_CALIBRATION = 1.5
 
 
 def phase_names() -> dict[int, str]:
@@ -113,33 +131,61 @@ def longest_run(mask: np.ndarray) -> slice:
     return best_slice
 
 
-def lag_s(t_s, aircraft, tcp) -> float | None:
-    """TCP-behind-aircraft delay by cross-correlation (module docstring); None if the stretch
-    is shorter than LAG_MIN_S or the correlation peaks at an end of the range."""
+def lag_fit(t_s, aircraft, tcp) -> tuple[float | None, float | None]:
+    """(τ [s], σ_τ [s]): the TCP-behind-aircraft delay fitted by least squares and its
+    standard error (module docstring); (None, None) if the stretch is shorter than LAG_MIN_S or
+    the minimum lies at an end of the range. `aircraft`, `tcp`: (n, axes) positions [m]."""
     n = len(t_s)
     if n < 3 or t_s[-1] - t_s[0] < LAG_MIN_S:
-        return None
+        return None, None
     dt = float(np.median(np.diff(t_s)))
     k_lo, k_hi = int(round(LAG_RANGE_S[0] / dt)), int(round(LAG_RANGE_S[1] / dt))
     k_hi = min(k_hi, n // 3)
     lo, hi = max(k_hi, 0), n + min(k_lo, 0)        # the TCP window, the same for every shift
     b = tcp[lo:hi] - tcp[lo:hi].mean(axis=0)
-    b_norm = math.sqrt(float(np.sum(b * b))) or 1.0
     lags = range(k_lo, k_hi + 1)
-    scores = []
+    sse = []
     for k in lags:                                 # aircraft k ticks earlier than the TCP
         a = aircraft[lo - k:hi - k]
-        a = a - a.mean(axis=0)
-        scores.append(float(np.sum(a * b)) / ((math.sqrt(float(np.sum(a * a))) or 1.0)
-                                              * b_norm))
-    scores = np.array(scores)
-    i = int(np.argmax(scores))
-    if not 0 < i < len(scores) - 1:
-        return None                   # no peak inside the range: no delay to speak of
-    y0, y1, y2 = scores[i - 1], scores[i], scores[i + 1]
-    denominator = y0 - 2 * y1 + y2
-    shift = 0.5 * (y0 - y2) / denominator if denominator < 0 else 0.0
-    return (lags[0] + i + shift) * dt
+        d = b - (a - a.mean(axis=0))
+        sse.append(float(np.sum(d * d)))
+    sse = np.array(sse)
+    i = int(np.argmin(sse))
+    if not 0 < i < len(sse) - 1:
+        return None, None             # no minimum inside the range: no delay to speak of
+    y0, y1, y2 = sse[i - 1], sse[i], sse[i + 1]
+    curvature = y0 - 2 * y1 + y2
+    shift = 0.5 * (y0 - y2) / curvature if curvature > 0 else 0.0
+    k = lags[0] + i
+    a = aircraft[lo - k:hi - k]
+    residual = b - (a - a.mean(axis=0))
+    velocity = np.gradient(a, dt, axis=0)
+    velocity = velocity - velocity.mean(axis=0)
+    information = float(np.sum(velocity * velocity))
+    if not information > 0.0:
+        return (k + shift) * dt, math.inf
+    # The residual as a first-order autoregressive process (variance s2, lag-1 correlation
+    # rho): Var(tau) = sum_ij v_i . v_j s2 rho^|i-j| / (sum |v|^2)^2.
+    centred = residual - residual.mean(axis=0)
+    s2 = float(np.sum(centred * centred)) / centred.size
+    r1 = float(np.sum(centred[1:] * centred[:-1]))
+    r0 = float(np.sum(centred[:-1] * centred[:-1]))
+    rho = min(max(r1 / r0, 0.0), 1.0) if r0 > 0.0 else 0.0
+    m = len(velocity)
+    autocov = sum(np.correlate(velocity[:, j], velocity[:, j], "full")[m - 1:]
+                  for j in range(velocity.shape[1]))      # sum_t v_t . v_t+j, j = 0..m-1
+    weights = rho ** np.arange(m)
+    variance = s2 * (float(autocov[0]) + 2.0 * float(np.sum(weights[1:] * autocov[1:])))
+    sigma = LAG_SIGMA_CALIBRATION * math.sqrt(variance) / information \
+        if variance > 0.0 else 0.0
+    return (k + shift) * dt, sigma
+
+
+def lag_s(t_s, aircraft, tcp) -> float | None:
+    """The lag [s] when it is determined (σ_τ <= LAG_MAX_SIGMA_S), else None (module
+    docstring)."""
+    lag, sigma = lag_fit(t_s, aircraft, tcp)
+    return lag if sigma is not None and sigma <= LAG_MAX_SIGMA_S else None
 
 
 def build_report(run, config, *, seed: int, method: str, scenario: str | None,
@@ -152,7 +198,9 @@ def build_report(run, config, *, seed: int, method: str, scenario: str | None,
     stretch = longest_run(np.isin(table["phase"], LAG_PHASES))
     ac = np.stack([table[k] for k in ("ac_x_m", "ac_y_m")], axis=1)[stretch]
     tcp = np.stack([table[k] for k in ("tcp_x_m", "tcp_y_m")], axis=1)[stretch]
-    lag = lag_s(table["t_s"][stretch], ac, tcp)
+    lag, lag_sigma = lag_fit(table["t_s"][stretch], ac, tcp)
+    if lag_sigma is None or not lag_sigma <= LAG_MAX_SIGMA_S:
+        lag = None
     latency = latency_report(run.header, run.records, "medportd sim")
     records = run.records
     capture = None
@@ -182,6 +230,8 @@ def build_report(run, config, *, seed: int, method: str, scenario: str | None,
         "simulated_s": round(run.simulated_s, 4),
         "ticks": int(len(records)),
         "outcome_detail": run.outcome_detail,
+        "lag_sigma_ms": None if lag_sigma is None or not math.isfinite(lag_sigma) else
+        round(lag_sigma * 1e3, 2),
         "outcome_time_s": None if run.outcome_t_s is None else round(run.outcome_t_s, 4),
         "capture_delta": capture,
         "capture_relative_speed_mps": None if run.capture_relative_speed_mps is None else
@@ -305,9 +355,14 @@ def format_report(report: dict, wall_s: float | None = None) -> str:
         ye = r["yaw_error_deg"]
         lines.append(f"    yaw [deg]  {ye['p50']:8.2f} {ye['p99']:8.2f} {ye['max']:8.2f}"
                      f"   tolerance +-10")
-        lag = r["lag_ms"]
-        lag_text = "-" if lag is None else f"{lag:.1f} ms"
-        lines.append(f"  lag          {lag_text} (TCP behind the aircraft, cross-correlation; "
+        lag, sigma = r["lag_ms"], r.get("lag_sigma_ms")
+        if lag is not None:
+            lag_text = f"{lag:.1f} ms +- {sigma:.1f} ms"
+        elif sigma is not None:
+            lag_text = f"not determined (its standard error {sigma:.1f} ms > 2 ms)"
+        else:
+            lag_text = "-"
+        lines.append(f"  lag          {lag_text} (TCP behind the aircraft, least-squares delay; "
                      f"the paper's direct method: ~116 ms)")
     tick = r["tick"]
     cu, wu = tick["compute_us"], tick["wake_us"]
