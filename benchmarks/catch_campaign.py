@@ -13,7 +13,8 @@ the two (the direct column is for comparison: its verdicts say how the baseline 
 Figures (medportd.sim.campaign and README "Monte Carlo campaigns"): success rate (the point
 estimate, with its 95 % Wilson interval); SYNC tracking error p99 = the p99 of the runs' p99s;
 Δz where the jaws meet the fuselage = the range of `capture_delta.z_mm` over the runs that
-closed the jaws; yaw p99 = p99 of the runs' p99s; lag = the p99 of the runs' lags.
+closed the jaws; yaw p99 = p99 of the runs' p99s; lag = the p99 of the runs' lags (runs whose
+lag is not determined, standard error > 2 ms, report none and are left out; the count is printed).
 
     python benchmarks/catch_campaign.py [--runs 200] [--jobs 2] [--seed 1] [--other-runs N]
 """
@@ -87,7 +88,8 @@ def figures(summary: dict, extra: dict) -> list[tuple[str, str, str, bool | None
          None if z_lo is None else DZ_BOTTOM.met(z_lo) and DZ_TOP.met(z_hi)),
         ("yaw p99 [deg]", text(extra["yaw_error_deg"]["p99"], 2, YAW_P99), str(YAW_P99),
          judge([YAW_P99], extra["yaw_error_deg"]["p99"])),
-        ("lag, p99 of the runs [ms]", text(extra["lag_ms"]["p99"], 1, LAG), str(LAG),
+        (f"lag, p99 of the runs that determine it [ms] ({extra['lag_ms']['runs']} runs)",
+         text(extra["lag_ms"]["p99"], 1, LAG), str(LAG),
          judge([LAG], extra["lag_ms"]["p99"])),
     ]
 

@@ -173,6 +173,7 @@ def test_details_aggregate_yaw_lag_and_force():
     extra = campaign.details(records)
     lags = [r["lag_ms"] for r in records.values() if r["lag_ms"] is not None]
     assert extra["lag_ms"]["max"] == max(lags)
+    assert extra["lag_ms"]["runs"] == len(lags) < len(records)
     assert extra["max_force_n"] == max(r["max_force_n"] for r in records.values())
     assert extra["yaw_error_deg"]["max"] == max(r["yaw_error_deg"]["max"]
                                                 for r in records.values() if r["yaw_error_deg"])

@@ -99,7 +99,8 @@ def format_report(summary: dict, extra: dict) -> str:
                  f"{_fmt(yaw['p99'], '.2f')}, max {_fmt(yaw['max'], '.2f')}")
     lag = extra["lag_ms"]
     lines.append(f"lag TCP behind aircraft [ms]: median {_fmt(lag['p50'], '.1f')}, p99 "
-                 f"{_fmt(lag['p99'], '.1f')}, max {_fmt(lag['max'], '.1f')}")
+                 f"{_fmt(lag['p99'], '.1f')}, max {_fmt(lag['max'], '.1f')} (the {lag['runs']} "
+                 f"runs that determine it)")
     capture = extra["capture_mm"]
     if capture["closed"]:
         lines.append(f"where the jaws met the fuselage ({capture['closed']} runs), TCP - catch "

@@ -161,7 +161,9 @@ def summarize(records: Mapping[int, dict]) -> dict:
 
 def details(records: Mapping[int, dict]) -> dict:
     """Figures beyond the `--json` contract, for the readable report and the benchmark:
-    yaw error (merged like the tracking error), lag {p50, p99, max} over the runs' lags, the
+    yaw error (merged like the tracking error), lag {p50, p99, max} over the runs' lags and
+    `runs`, how many runs determined one (`medportd sim` reports none when its standard error
+    is above 2 ms: sim/report.py), the
     largest force, and the pose error where the jaws met the fuselage (`capture_delta`, TCP
     minus catch point, gripper frame) over the runs that closed the jaws: the largest |x|, |y|
     and the range of z [mm] (null when no run closed them)."""
@@ -173,7 +175,8 @@ def details(records: Mapping[int, dict]) -> dict:
         "yaw_error_deg": _merge_percentiles((row.get("yaw_error_deg") for row in rows), 3),
         "lag_ms": {"p50": _round(_percentile(lags, 50), 2),
                    "p99": _round(_percentile(lags, 99), 2),
-                   "max": _round(max(lags, default=None), 2)},
+                   "max": _round(max(lags, default=None), 2),
+                   "runs": len(lags)},
         "max_force_n": _round(max(forces, default=None), 2),
         "capture_mm": {
             "closed": len(captures),
