@@ -14,7 +14,8 @@ Figures (medportd.sim.campaign and README "Monte Carlo campaigns"): success rate
 estimate, with its 95 % Wilson interval); SYNC tracking error p99 = the p99 of the runs' p99s;
 Δz where the jaws meet the fuselage = the range of `capture_delta.z_mm` over the runs that
 closed the jaws; yaw p99 = p99 of the runs' p99s; lag = the p99 of the runs' lags (runs whose
-lag is not determined, standard error > 2 ms, report none and are left out; the count is printed).
+lag is not determined, standard error > 2 ms, report none and are left out; the count is printed)
+and the lag pooled over every run's fit (inverse-variance weighted, judged on estimate + 2 sigma).
 
     python benchmarks/catch_campaign.py [--runs 200] [--jobs 2] [--seed 1] [--other-runs N]
 """
@@ -73,6 +74,7 @@ def figures(summary: dict, extra: dict) -> list[tuple[str, str, str, bool | None
     rate = 100 * summary["success_rate"]
     capture = extra["capture_mm"]
     z_lo, z_hi = capture["z_min"], capture["z_max"]
+    pooled = extra["lag_pooled_ms"]
     return [
         ("success rate [%] [95 % Wilson interval]",
          f"{text(rate, 1, SUCCESS_PAPER)} [{100 * lo:.1f}, {100 * hi:.1f}]", str(SUCCESS_PAPER),
@@ -91,6 +93,10 @@ def figures(summary: dict, extra: dict) -> list[tuple[str, str, str, bool | None
         (f"lag, p99 of the runs that determine it [ms] ({extra['lag_ms']['runs']} runs)",
          text(extra["lag_ms"]["p99"], 1, LAG), str(LAG),
          judge([LAG], extra["lag_ms"]["p99"])),
+        (f"lag pooled over {pooled['runs']} runs, estimate + 2 sigma [ms]",
+         f"{text(pooled['estimate'], 1)} +- {text(pooled['sigma'], 1)}", str(LAG),
+         None if pooled["estimate"] is None else
+         judge([LAG], pooled["estimate"] + 2 * pooled["sigma"])),
     ]
 
 

@@ -303,3 +303,20 @@ def test_an_unreachable_scheduler_is_a_one_line_campaign_error():
         campaign.run_campaign(FakeRun(), [1], scheduler=f"tcp://127.0.0.1:{port}",
                               progress=False, connect_timeout_s=1.0)
     assert "\n" not in str(caught.value)
+
+
+def test_the_pooled_lag_is_the_inverse_variance_mean_and_grows_its_error_with_the_scatter():
+    rows = [{"lag_estimate_ms": 10.0, "lag_sigma_ms": 2.0}, {"lag_estimate_ms": 12.0,
+            "lag_sigma_ms": 2.0}, {"lag_estimate_ms": 8.0, "lag_sigma_ms": 4.0},
+            {"lag_estimate_ms": None, "lag_sigma_ms": None}, {"lag_ms": None}]
+    pooled = campaign.pooled_lag(rows)
+    assert pooled["runs"] == 3
+    assert pooled["estimate"] == round(6.0 / 0.5625, 2)
+    assert pooled["chi2_dof"] == 0.5                  # consistent: the error is not scaled
+    assert pooled["sigma"] == round(0.5625 ** -0.5, 2)
+    scattered = campaign.pooled_lag([{"lag_estimate_ms": v, "lag_sigma_ms": 1.0}
+                                     for v in (0.0, 10.0, -10.0, 20.0)])
+    assert scattered["chi2_dof"] > 1
+    assert abs(scattered["sigma"] - 0.5 * scattered["chi2_dof"] ** 0.5) < 0.01
+    assert campaign.pooled_lag([{"lag_ms": 3.0}]) == {"estimate": None, "sigma": None,
+                                                      "chi2_dof": None, "runs": 0}

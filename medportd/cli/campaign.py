@@ -101,6 +101,10 @@ def format_report(summary: dict, extra: dict) -> str:
     lines.append(f"lag TCP behind aircraft [ms]: median {_fmt(lag['p50'], '.1f')}, p99 "
                  f"{_fmt(lag['p99'], '.1f')}, max {_fmt(lag['max'], '.1f')} (the {lag['runs']} "
                  f"runs that determine it)")
+    pooled = extra["lag_pooled_ms"]
+    lines.append(f"lag pooled over the {pooled['runs']} runs that fit one [ms]: "
+                 f"{_fmt(pooled['estimate'], '.1f')} +- {_fmt(pooled['sigma'], '.1f')} "
+                 f"(chi2/dof {_fmt(pooled['chi2_dof'], '.2f')})")
     capture = extra["capture_mm"]
     if capture["closed"]:
         lines.append(f"where the jaws met the fuselage ({capture['closed']} runs), TCP - catch "

@@ -51,7 +51,7 @@ AXES = ("x", "y", "z")
 Z95 = 1.959963984540054
 # What a worker keeps of a run's report (the rest stays in the worker).
 SLIM_KEYS = ("outcome", "abort_reason", "catch_time_s", "max_force_n", "tracking_error_mm",
-             "yaw_error_deg", "lag_ms", "capture_delta")
+             "yaw_error_deg", "lag_ms", "lag_estimate_ms", "lag_sigma_ms", "capture_delta")
 
 RunFunction = Callable[[int], dict]
 
@@ -163,7 +163,8 @@ def details(records: Mapping[int, dict]) -> dict:
     """Figures beyond the `--json` contract, for the readable report and the benchmark:
     yaw error (merged like the tracking error), lag {p50, p99, max} over the runs' lags and
     `runs`, how many runs determined one (`medportd sim` reports none when its standard error
-    is above 2 ms: sim/report.py), the
+    is above 2 ms: sim/report.py), the lag pooled over every run that fitted one
+    (`lag_pooled_ms`, below), the
     largest force, and the pose error where the jaws met the fuselage (`capture_delta`, TCP
     minus catch point, gripper frame) over the runs that closed the jaws: the largest |x|, |y|
     and the range of z [mm] (null when no run closed them)."""
@@ -177,6 +178,7 @@ def details(records: Mapping[int, dict]) -> dict:
                    "p99": _round(_percentile(lags, 99), 2),
                    "max": _round(max(lags, default=None), 2),
                    "runs": len(lags)},
+        "lag_pooled_ms": pooled_lag(rows),
         "max_force_n": _round(max(forces, default=None), 2),
         "capture_mm": {
             "closed": len(captures),
@@ -185,6 +187,30 @@ def details(records: Mapping[int, dict]) -> dict:
             "z_min": _round(min((c["z_mm"] for c in captures), default=None), 3),
             "z_max": _round(max((c["z_mm"] for c in captures), default=None), 3)},
     }
+
+
+def pooled_lag(rows: list[dict]) -> dict:
+    """The TCP-behind-aircraft delay common to the runs: the inverse-variance weighted mean of
+    the runs' fits (`lag_estimate_ms`, weight 1 / `lag_sigma_ms`^2) and its standard error,
+    scaled up by sqrt(chi^2 / (n - 1)) when the runs scatter more than their errors say (the
+    delay is then not quite common to them: `chi2_dof` > 1). A run's lag is mostly undetermined
+    on its own (0.5-1 s of SYNC and CAPTURE); pooled, n runs shrink the error by about sqrt(n).
+    {estimate, sigma, chi2_dof, runs}, null figures without runs."""
+    fits = [(row["lag_estimate_ms"], row["lag_sigma_ms"]) for row in rows
+            if row.get("lag_estimate_ms") is not None and row.get("lag_sigma_ms")]
+    if not fits:
+        return {"estimate": None, "sigma": None, "chi2_dof": None, "runs": 0}
+    weights = [1.0 / (sigma * sigma) for _, sigma in fits]
+    total = sum(weights)
+    estimate = sum(w * lag for w, (lag, _) in zip(weights, fits)) / total
+    sigma = total ** -0.5
+    chi2_dof = None
+    if len(fits) > 1:
+        chi2_dof = sum(w * (lag - estimate) ** 2 for w, (lag, _) in zip(weights, fits)) \
+            / (len(fits) - 1)
+        sigma *= max(1.0, chi2_dof) ** 0.5
+    return {"estimate": _round(estimate, 2), "sigma": _round(sigma, 2),
+            "chi2_dof": _round(chi2_dof, 2), "runs": len(fits)}
 
 
 # ---- progress ---------------------------------------------------------------------------------

@@ -22,14 +22,15 @@ formulas below, so the log reproduces the JSON (README: "Recomputing the figures
   velocity: a stretch flown at constant velocity looks the same after any shift once the means
   are removed, and a residual r of a few mm then moves the estimate by tens of ms. So the fit
   comes with its standard error σ_τ (`lag_sigma_ms`), linearised (∂ac(t − τ)/∂τ = −v_ac, v_ac
-  the aircraft's velocity less its mean): σ_τ² = Σ_ij v_i·v_j γ(i − j) / (Σ |v_ac|²)², γ the
-  autocovariance of r taken as first-order autoregressive (its variance and lag-1 correlation:
-  r is smooth, its samples far from independent); σ_τ is the root of that times
-  LAG_SIGMA_CALIBRATION = 1.5: on
-  synthetic stretches of 1-2 s (tests/test_sim_report_lag.py, smooth errors of 50-200 ms
-  correlation time) the formula alone came out 1.2-1.6 times smaller than the actual scatter
-  of the estimate (a short window's mean and lag-1 correlation understate the error's slow
-  part), so it is scaled to cover it (the test checks the coverage);
+  the aircraft's velocity less its mean): σ_τ = C √(s² T / Σ |v_ac|²), s² the residual's
+  variance and T its integrated autocorrelation time in ticks (1 + 2 Σ of its sample
+  autocorrelations up to the first negative one: r is smooth, its samples far from
+  independent), C = LAG_SIGMA_CALIBRATION = 2: on synthetic stretches of 0.6-2 s
+  (tests/test_sim_report_lag.py: hover-like motion, smooth following errors of 20-200 ms
+  correlation time) the formula alone came out up to 2 times smaller than the actual scatter of
+  the estimate (a short window understates the error's slow part); with C the estimate lies
+  within 2 σ_τ of the true delay in 93-100 % of the trials (the test checks >= 90 %).
+  `lag_estimate_ms` is the fit whatever its error, for pooling runs (`medportd campaign`);
   `lag_ms` is reported only when σ_τ <= LAG_MAX_SIGMA_S (2 ms, a quarter of
   issue 11's 8 ms aim); else null, as when the stretch is shorter than 0.5 s or the minimum lies
   at an end of the range. (Before: the delay maximising the normalised cross-correlation over the
@@ -60,7 +61,7 @@ LAG_MIN_S = 0.5
 LAG_PHASES = ("SYNC", "CAPTURE")
 LAG_RANGE_S = (-0.05, 0.3)
 LAG_MAX_SIGMA_S = 0.002
-LAG_SIGMA_CALIBRATION = 1.5
+LAG_SIGMA_CALIBRATION = 2.0
 
 
 def phase_names() -> dict[int, str]:
@@ -164,20 +165,21 @@ def lag_fit(t_s, aircraft, tcp) -> tuple[float | None, float | None]:
     information = float(np.sum(velocity * velocity))
     if not information > 0.0:
         return (k + shift) * dt, math.inf
-    # The residual as a first-order autoregressive process (variance s2, lag-1 correlation
-    # rho): Var(tau) = sum_ij v_i . v_j s2 rho^|i-j| / (sum |v|^2)^2.
+    # The residual's samples are far from independent (it is smooth): the white-noise variance
+    # s2 / sum |v|^2 times its integrated autocorrelation time (1 + 2 sum of the sample
+    # autocorrelations up to the first negative one).
     centred = residual - residual.mean(axis=0)
-    s2 = float(np.sum(centred * centred)) / centred.size
-    r1 = float(np.sum(centred[1:] * centred[:-1]))
-    r0 = float(np.sum(centred[:-1] * centred[:-1]))
-    rho = min(max(r1 / r0, 0.0), 1.0) if r0 > 0.0 else 0.0
-    m = len(velocity)
-    autocov = sum(np.correlate(velocity[:, j], velocity[:, j], "full")[m - 1:]
-                  for j in range(velocity.shape[1]))      # sum_t v_t . v_t+j, j = 0..m-1
-    weights = rho ** np.arange(m)
-    variance = s2 * (float(autocov[0]) + 2.0 * float(np.sum(weights[1:] * autocov[1:])))
-    sigma = LAG_SIGMA_CALIBRATION * math.sqrt(variance) / information \
-        if variance > 0.0 else 0.0
+    r0 = float(np.sum(centred * centred))
+    if not r0 > 0.0:
+        return (k + shift) * dt, 0.0
+    correlation_time = 1.0
+    for j in range(1, len(centred) // 2):
+        rho = float(np.sum(centred[j:] * centred[:-j])) / r0
+        if rho < 0.0:
+            break
+        correlation_time += 2.0 * rho
+    s2 = r0 / centred.size
+    sigma = LAG_SIGMA_CALIBRATION * math.sqrt(s2 * correlation_time / information)
     return (k + shift) * dt, sigma
 
 
@@ -198,9 +200,8 @@ def build_report(run, config, *, seed: int, method: str, scenario: str | None,
     stretch = longest_run(np.isin(table["phase"], LAG_PHASES))
     ac = np.stack([table[k] for k in ("ac_x_m", "ac_y_m")], axis=1)[stretch]
     tcp = np.stack([table[k] for k in ("tcp_x_m", "tcp_y_m")], axis=1)[stretch]
-    lag, lag_sigma = lag_fit(table["t_s"][stretch], ac, tcp)
-    if lag_sigma is None or not lag_sigma <= LAG_MAX_SIGMA_S:
-        lag = None
+    lag_estimate, lag_sigma = lag_fit(table["t_s"][stretch], ac, tcp)
+    lag = lag_estimate if lag_sigma is not None and lag_sigma <= LAG_MAX_SIGMA_S else None
     latency = latency_report(run.header, run.records, "medportd sim")
     records = run.records
     capture = None
@@ -230,6 +231,7 @@ def build_report(run, config, *, seed: int, method: str, scenario: str | None,
         "simulated_s": round(run.simulated_s, 4),
         "ticks": int(len(records)),
         "outcome_detail": run.outcome_detail,
+        "lag_estimate_ms": None if lag_estimate is None else round(lag_estimate * 1e3, 2),
         "lag_sigma_ms": None if lag_sigma is None or not math.isfinite(lag_sigma) else
         round(lag_sigma * 1e3, 2),
         "outcome_time_s": None if run.outcome_t_s is None else round(run.outcome_t_s, 4),
