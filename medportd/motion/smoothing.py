@@ -30,7 +30,8 @@ overshoot and oscillate at the acceleration limits (the same ~10 rad/s^2 loops, 
 rad on L and U: 40-90 mm of x error p99 in SYNC in the campaign). The horizon is then
 lengthened to the earliest h >= H at which the target extrapolated h ahead is reachable in h
 (`_intercept`: raise h to the plan's own duration until reachable, then halve the bracket,
-INTERCEPT_BISECTIONS times; each try is one `Ruckig.calculate`, ~6 us), so that the plan
+INTERCEPT_BISECTIONS times; each try is one `Ruckig.calculate`, ~6 us: up to ~35 us more on
+a catch-up tick, none in the steady state, where the tick's one plan fits), so that the plan
 arrives at the target's state when the target does: the catch-up converges without
 overshooting. `intercept=False` keeps H fixed. `plan_horizon_s` is the horizon of the last
 plan, `intercept_count` counts the plans lengthened.
@@ -230,11 +231,15 @@ class JointSmoother:
             self._set_target(q, qd, qdd, horizon - self.limits.cycle_s)
             inp.minimum_duration = horizon
             self._horizon_set = True
-            if intercept and self.intercept:
-                horizon = self._intercept(q, qd, qdd, horizon)
             self.plan_horizon_s = horizon
         try:
             result = self.otg.update(inp, self.out)
+            if moving and intercept and self.intercept and \
+                    self.out.trajectory.duration > horizon + INTERCEPT_TOLERANCE_S:
+                # not reachable within H: plan to the intercept instead (steady state: never)
+                self.plan_horizon_s = self._intercept(q, qd, qdd, horizon,
+                                                      self.out.trajectory.duration)
+                result = self.otg.update(inp, self.out)
         except ruckig.RuckigError:
             self.error_count += 1
             self.stop()
@@ -283,21 +288,14 @@ class JointSmoother:
         inp.target_velocity = tqd
         inp.target_acceleration = tqdd
 
-    def _intercept(self, q, qd, qdd, horizon: float) -> float:
-        """The plan's horizon when the target state H ahead cannot be reached in H (module
-        docstring, "intercept"): the earliest h >= H at which the target state extrapolated h
-        ahead can be reached in h (a plan that arrives when the target does), found by raising
-        h to the plan's own duration until it is reachable, then halving the bracket. Leaves
-        Ruckig's input set for that h and returns it."""
+    def _intercept(self, q, qd, qdd, horizon: float, duration: float) -> float:
+        """The plan's horizon when the target state H ahead cannot be reached in H (`duration`,
+        that plan's, is longer; module docstring, "intercept"): the earliest h >= H at which the
+        target state extrapolated h ahead can be reached in h (a plan that arrives when the
+        target does), found by raising h to the plan's own duration until it is reachable, then
+        halving the bracket. Leaves Ruckig's input set for that h and returns it."""
         inp, trajectory, otg = self.inp, self._trajectory, self.otg
         cycle = self.limits.cycle_s
-        try:
-            otg.calculate(inp, trajectory)
-        except ruckig.RuckigError:
-            return horizon                   # update() raises it again and stops
-        duration = trajectory.duration
-        if duration <= horizon + INTERCEPT_TOLERANCE_S:
-            return horizon                   # reachable within H: the steady state
         low = horizon                        # not reachable in low; reachable in high
         high = 0.0
         h = duration
