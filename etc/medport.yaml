@@ -169,6 +169,10 @@ catch:
   # Geometry of the catch (station frame unless said otherwise; README "The catch").
   catch_point_body_m: [0.0, 0.0, 0.0] # where the closed jaws hold the fuselage, aircraft body frame, from the QTM rigid body origin [m]: measure on the aircraft
   robot_latency_s: 0.044  # setpoint-to-TCP latency the catch inputs are predicted across [s]: ~40 ms servo dead time (source paper) + one 4 ms cycle
+  # It must also cover what the estimate still trails the truth by. In the simulated station the command -> TCP chain is 42.3 ms and the
+  # estimate trails the truth by ~2.4 ms (what sample-age compensation leaves; sample_age.py: a wait all samples share, e.g. for the tick,
+  # is invisible to it), 44.75 +- 0.8 ms in all (benchmarks/command_chain_delay.py, 4 seeds); 0.0423 (the chain alone) left the TCP
+  # 1.7 +- 0.8 ms behind the aircraft and SYNC |dy| p99 at 9.1 mm against 7.9 (seeds 1-40). Measure both on the station the same way.
   wait_position_m: [0.6, 0.0, 1.45] # ARMED: TCP waiting point while there is no estimate, inside T [m]
   wait_inset_m: 0.05      # P_T0 keeps this far inside T's faces [m]
   entry_horizon_s: 2.0    # P_T0 looks this far ahead along the estimated velocity [s]
