@@ -158,7 +158,10 @@ def lag_fit(t_s, aircraft, tcp) -> tuple[float | None, float | None]:
     curvature = y0 - 2 * y1 + y2
     shift = 0.5 * (y0 - y2) / curvature if curvature > 0 else 0.0
     k = lags[0] + i
+    # the aircraft at the refined delay (linear between the neighbouring whole-tick shifts)
     a = aircraft[lo - k:hi - k]
+    step = 1 if shift >= 0.0 else -1
+    a = a + abs(shift) * (aircraft[lo - k - step:hi - k - step] - a)
     residual = b - (a - a.mean(axis=0))
     velocity = np.gradient(a, dt, axis=0)
     velocity = velocity - velocity.mean(axis=0)
