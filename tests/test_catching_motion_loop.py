@@ -108,6 +108,8 @@ def _run(seed: int, wind_mps: float, seconds: float = 25.0):
             result["yaw"] = inputs.tcp_yaw_rad
         if machine.phase in (Phase.DECELERATE, Phase.HOLD):
             tcp_history.append(tcp)
+        if machine.phase == Phase.SYNC:         # the TCP against the aircraft (now), x and y
+            result.setdefault("sync_error", []).append(position[at(t), :2] - tcp[:2])
         if machine.phase == Phase.HOLD and len(result["phases"]) > 2 \
                 and result["phases"][-50:].count(Phase.HOLD) == 50:
             break
@@ -135,6 +137,16 @@ def test_paper_wind_catch_through_the_motion_stage(seed):
     for value, (lo, hi) in zip(delta, (config.tolerance_x_m, config.tolerance_y_m,
                                        config.tolerance_z_m)):
         assert lo <= value <= hi, (seed, delta)
+
+
+@pytest.mark.parametrize("seed", range(1, 5))
+def test_the_tcp_follows_the_aircraft_in_sync_within_10_mm(seed):
+    """SYNC's aim (issue 11: |Δy| p99 <= 10 mm, |Δx| <= 30 mm; here both within 10 mm, station
+    x and y): the catch-up from P_T0 ends before SYNC, without crossing the aircraft's path
+    (the smoother intercepts it). Before the intercept: x p99 15.7, 11.5, 36.6, 94.7 mm."""
+    error = np.abs(np.array(_run(seed, 5.8)["sync_error"]))
+    assert len(error) >= 100
+    assert np.all(np.percentile(error, 99, axis=0) <= 0.010), np.percentile(error, 99, axis=0)
 
 
 _FINISH_JERK = pytest.mark.xfail(strict=True, reason=(
