@@ -360,11 +360,12 @@ def format_report(report: dict, wall_s: float | None = None) -> str:
         ye = r["yaw_error_deg"]
         lines.append(f"    yaw [deg]  {ye['p50']:8.2f} {ye['p99']:8.2f} {ye['max']:8.2f}"
                      f"   tolerance +-10")
-        lag, sigma = r["lag_ms"], r.get("lag_sigma_ms")
+        lag, sigma, estimate = r["lag_ms"], r.get("lag_sigma_ms"), r.get("lag_estimate_ms")
         if lag is not None:
-            lag_text = f"{lag:.1f} ms +- {sigma:.1f} ms"
-        elif sigma is not None:
-            lag_text = f"not determined (its standard error {sigma:.1f} ms > 2 ms)"
+            lag_text = f"{lag:.1f} +- {sigma:.1f} ms"
+        elif sigma is not None and estimate is not None:
+            lag_text = (f"not determined: {estimate:.1f} +- {sigma:.1f} ms, an error above "
+                        f"{LAG_MAX_SIGMA_S * 1e3:g} ms")
         else:
             lag_text = "-"
         lines.append(f"  lag          {lag_text} (TCP behind the aircraft, least-squares delay; "
