@@ -181,7 +181,9 @@ catch:
   approach_offset_m: 0.1  # SYNC: this much deeper while the TCP is off to the side: the open jaws pass under the fuselage [m]
   approach_error_lo_m: 0.01 # ... none of it up to this horizontal tracking error [m]
   approach_error_hi_m: 0.04 # ... all of it from this one on [m] (the jaws open to 0.11 m beside a 0.06 m half-wide fuselage: 0.05 m free)
-  sync_entry_error_m: 0.01 # ARMED -> SYNC: with the aircraft in T the TCP already follows it; SYNC starts once its horizontal tracking error stays <= this for 5 ticks [m] (SYNC's aim: |Δy| p99 <= 10 mm, issue 11)
+  sync_entry_error_m: 0.005 # ARMED -> SYNC: with the aircraft in T the TCP already follows it; SYNC starts once its horizontal tracking error stays <= this for 5 ticks [m] (SYNC's aim: |Δy| p99 <= 10 mm, issue 11)
+  # 5 mm, not 10: at 10 mm SYNC began while the approach offset was still being taken back (the TCP rising 60-70 mm in SYNC's first 0.15 s,
+  # moving x/y by up to 8 mm); seeds 1-40 (paper): SYNC |dy| p99 7.9 -> 5.9 mm, |dx| 11.5 -> 8.4, caught 24 -> 26, missed 13 -> 11 (README, sim).
   grip_offset_m: 0.0      # TCP below the catch point with the fuselage in the closed jaws (Δz = 0) [m]
   capture_rise_s: 0.35    # CAPTURE: quintic rise from sync offset to grip height [s] (0.1425 m: peak 0.76 m/s, 6.7 m/s^2; 0.25 s outran the joint accelerations of robot.max_acceleration_radps2: the TCP lagged the rise)
   # F_t and when the capture starts (README "The catch": how F_t is computed).

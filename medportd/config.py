@@ -509,7 +509,7 @@ class CatchConfig:
         0.04, "... all of it from this horizontal tracking error on", unit="m", lo=0.001,
         hi=1.0)
     sync_entry_error_m: float = setting(
-        0.01, "ARMED -> SYNC: with the aircraft in T the TCP follows it (still ARMED) and SYNC "
+        0.005, "ARMED -> SYNC: with the aircraft in T the TCP follows it (still ARMED) and SYNC "
         "starts once the horizontal tracking error stays at or below this for 5 ticks", unit="m", lo=0.0005, hi=1.0)
     grip_offset_m: float = setting(
         0.0, "the TCP's distance below the catch point when the fuselage sits in the closed "
