@@ -120,7 +120,9 @@ def test_catching_up_toward_a_face_of_t_brakes_instead_of_being_refused():
         if p[2] < floor:
             p[2], v[2] = floor, 0.0
         hold = brake.next(*sent)                 # what a refusal would send
-        status = stage.track(p, 0.0, v, 0.0, np.zeros(3))
+        # intercept=False: Ruckig's catch-up aimed at the target state 30 ms ahead, which
+        # dives toward the floor (intercepting, the stage stays clear of it: the test below)
+        status = stage.track(p, 0.0, v, 0.0, np.zeros(3), 0.0, False)
         assert stage.validation_status == ValidationStatus.OK, k
         assert shadow.validate(stage.q_setpoint) == ValidationStatus.OK, k
         sent = [stage.q_setpoint.tolist()] + sent[:2]
@@ -130,6 +132,31 @@ def test_catching_up_toward_a_face_of_t_brakes_instead_of_being_refused():
     assert max(braking) < 1e-12                  # a braking step is the hold, exactly
     assert stage.validator.counts.sum() == 0
     # ... and it still catches up: the TCP on the target within 4 cm (x lags most), 1 cm in z
+    error = np.array(stage.model.tcp_position(stage.q_setpoint)) - p
+    assert abs(error[2]) < 0.01 and np.linalg.norm(error) < 0.04
+
+
+def test_intercepting_the_same_catch_up_neither_brakes_nor_is_refused():
+    """The catch-up above with the smoother intercepting the target (the station's way while
+    it follows the aircraft): the plan arrives at the target's state when the target does, so
+    it never dives toward the floor faster than a stop could end inside T + margin."""
+    stage = MotionStage(CONFIG)
+    stage.ik.max_iterations = 200
+    middle = 0.5 * (stage.ik.lower_rad + stage.ik.upper_rad)
+    q0 = stage.ik.solve_yaw(np.array([0.85, -0.23, 1.5]), 0.0, middle).q_rad.copy()
+    stage.ik.max_iterations = CONFIG.robot.ik.max_iterations
+    stage.reset(q0.copy())
+    start, velocity = np.array([0.85, -0.23, 1.38]), np.array([-0.8, -0.2, -0.15])
+    floor = CONFIG.catch.task_space.z_m[0]
+    for k in range(130):
+        p = start + velocity * 0.004 * k
+        v = velocity.copy()
+        if p[2] < floor:
+            p[2], v[2] = floor, 0.0
+        stage.track(p, 0.0, v, 0.0, np.zeros(3))
+        assert stage.validation_status == ValidationStatus.OK, k
+    assert stage.braking_count == 0 and stage.validator.counts.sum() == 0
+    assert stage.smoother.intercept_count > 0
     error = np.array(stage.model.tcp_position(stage.q_setpoint)) - p
     assert abs(error[2]) < 0.01 and np.linalg.norm(error) < 0.04
 
