@@ -1,18 +1,25 @@
 """`medportd robot-check` against a healthy simulated controller, many times in a row.
 
-Issue 9 §3: robot-check failed about two runs in three at start-up ("missed": 1,
-"superseded": 1), and any probe of 0.05 rad or more was reported as DEMO_MODE. Here the
-controller simulator runs as its own program and `medportd robot-check --json` as another, as an
-operator would run them, for --runs consecutive runs of --seconds each, without a probe and with
-one (cycling through --probes), first at normal priority, then with both programs under
-SCHED_FIFO (chrt; needs root or CAP_SYS_NICE). Every run of a healthy controller must exit 0.
+Issue 9 §3: 20 consecutive 3 s runs, with and without a probe, against the simulator at normal
+priority and under SCHED_FIFO, all exit 0. The controller simulator runs as its own program and
+`medportd robot-check --json` as another, as an operator would run them, for --runs consecutive
+runs of --seconds each, without a probe and with one (cycling through --probes), per mode:
 
-Prints each configuration's pass count, the failed checks of any run that failed (with the
-times of its missed deadlines), the number of runs with the start-up signature of the issue
-(every miss within STARTUP_S of the start-up's state; misses spread over a run are the
-machine's scheduling, not the link's start-up), the runs in which any state was superseded (the
-old start-up superseded the first IDLE state in every run), and a verdict computed from the
-counts (aim: every run exits 0).
+- normal: both programs started as an operator starts them, without chrt. Each takes
+  SCHED_FIFO by itself when allowed (robot-check: rt.priority on rt.cpus, as the daemon;
+  the simulator: its --rt-priority on the other CPUs, as a real controller's RT task has
+  the top priority on its own CPU) and says what it got; without the privilege they stay at
+  normal priority;
+- fifo: both under `chrt -f --priority` (needs root or CAP_SYS_NICE);
+- nort: both with --no-rt: really SCHED_OTHER, unpinned (what a machine without the privilege
+  gives; not in the default modes).
+
+Prints each configuration's pass count, what each program ran at, the simulated controller's
+own clock lateness (from the simulator: how late its 4 ms clock woke, p99 / max, cycles woken
+2 ms late or more), the failed checks of any run that failed with the late states (kernel
+arrival time, by the controller's sequence number) and this host's lateness (state arrival ->
+read, a figure), the number of runs with the start-up signature of the issue, and a verdict
+computed from the counts (aim: every run of a healthy controller exits 0).
 
     python benchmarks/robot_check_repeat.py [--runs 20] [--seconds 3] [--modes normal,fifo]
 """
@@ -35,7 +42,7 @@ STARTUP_S = 0.05          # a missed deadline this soon after the start-up's sta
 
 
 def chrt_prefix(mode: str, priority: int) -> list[str]:
-    if mode == "normal":
+    if mode != "fifo":
         return []
     chrt = shutil.which("chrt")
     if chrt is None:
@@ -43,35 +50,38 @@ def chrt_prefix(mode: str, priority: int) -> list[str]:
     return [chrt, "-f", str(priority)]
 
 
-def start_simulator(prefix: list[str]):
+def start_simulator(prefix: list[str], extra: list[str]):
     proc = subprocess.Popen(
         [*prefix, sys.executable, "-m", "medportd.sim.yrc_controller", "--motion-port", "0",
-         "--status-port", "0", "--udp-port", "0"],
+         "--status-port", "0", "--udp-port", "0", *extra],
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     line = proc.stdout.readline()
-    m = re.search(r"motion_port=(\d+) status_port=(\d+) udp_port=(\d+)", line)
+    m = re.search(r"motion_port=(\d+) status_port=(\d+) udp_port=(\d+) clock: (.*)", line)
     if not m:
         proc.kill()
         raise SystemExit(f"robot_check_repeat: the simulator did not start: {line!r} "
                          f"{proc.stderr.read()!r}")
-    return proc, tuple(map(int, m.groups()))
+    return proc, tuple(map(int, m.groups()[:3])), m.group(4)
 
 
-def stop_simulator(proc) -> None:
+def stop_simulator(proc) -> dict:
+    """SIGINT; the counters and clock figures the simulator printed on its way out."""
+    out = ""
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
         try:
-            proc.communicate(timeout=10)
+            out, _ = proc.communicate(timeout=10)
         except subprocess.TimeoutExpired:
             proc.kill()
-            proc.communicate()
+            out, _ = proc.communicate()
+    return {k: int(v) for k, v in re.findall(r"(\w+)=(\d+)", out or "")}
 
 
-def one_run(prefix, ports, seconds, probe_rad) -> tuple[int, dict | None, str]:
+def one_run(prefix, extra, ports, seconds, probe_rad) -> tuple[int, dict | None, str]:
     motion, status, udp = ports
     command = [*prefix, sys.executable, "-m", "medportd", "robot-check", "--host", "127.0.0.1",
                "--motion-port", str(motion), "--status-port", str(status), "--udp-port",
-               str(udp), "--seconds", str(seconds), "--json"]
+               str(udp), "--seconds", str(seconds), "--json", *extra]
     if probe_rad:
         command += ["--probe-rad", str(probe_rad)]
     done = subprocess.run(command, cwd=REPO, capture_output=True, text=True,
@@ -87,6 +97,18 @@ def one_run(prefix, ports, seconds, probe_rad) -> tuple[int, dict | None, str]:
     return done.returncode, report, errors[-1] if errors else ""
 
 
+def describe_failure(k, probe, rc, report, last_err) -> str:
+    if not report:
+        return f"run {k + 1} (probe {probe:g}): rc {rc}: {last_err}"
+    late = report.get("late_at", [])
+    host = report.get("host_late_us", {})
+    return (f"run {k + 1} (probe {probe:g}): rc {rc}: " + "; ".join(report["failed_checks"])
+            + (f"; late states at {[(x['t_s'], x['seq'], x['late_us']) for x in late]}"
+               f" (s, seq, us late)" if late else "")
+            + f"; this host: arrival -> read max {host.get('max')} us, read -> command max "
+              f"{report['respond_us']['max']} us")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=20, help="consecutive runs per configuration")
@@ -94,48 +116,61 @@ def main(argv=None) -> int:
     parser.add_argument("--probes", default="0.05,0.2,-0.05",
                         help="probe sizes [rad] the probe runs cycle through")
     parser.add_argument("--modes", default="normal,fifo",
-                        help="normal (SCHED_OTHER) and/or fifo (both programs under chrt -f)")
+                        help="normal (no chrt: each program takes SCHED_FIFO itself when "
+                             "allowed), fifo (both under chrt -f), nort (both --no-rt)")
     parser.add_argument("--priority", type=int, default=90,
                         help="SCHED_FIFO priority for fifo (default 90: above the daemon's 80, "
                              "so that a daemon left running on the machine cannot preempt it)")
     args = parser.parse_args(argv)
     probes = [float(p) for p in args.probes.split(",") if p.strip()]
     modes = [m.strip() for m in args.modes.split(",") if m.strip()]
+    unknown = [m for m in modes if m not in ("normal", "fifo", "nort")]
+    if unknown or args.runs < 1:
+        parser.error(f"--modes takes normal, fifo, nort (got {unknown}); --runs >= 1")
     print(f"robot_check_repeat: {args.runs} runs x {args.seconds:g} s per configuration, "
           f"modes {modes}, probes {probes}; {os.cpu_count()} CPUs, load average "
-          f"{os.getloadavg()[0]:.2f}", flush=True)
+          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}", flush=True)
     total = passed_total = startup_total = 0
     for mode in modes:
         prefix = chrt_prefix(mode, args.priority)
+        extra = ["--no-rt"] if mode == "nort" else []
         for probe_runs in (False, True):
-            proc, ports = start_simulator(prefix)
+            proc, ports, sim_clock = start_simulator(prefix, extra)
             passed = 0
             startup_misses = 0
-            superseded_runs = 0
+            late_runs = 0
+            checker = set()
+            host_max = 0.0
             failures = []
             started = time.monotonic()
             try:
                 for k in range(args.runs):
                     probe = probes[k % len(probes)] if probe_runs else 0.0
-                    rc, report, last_err = one_run(prefix, ports, args.seconds, probe)
-                    if report and report.get("superseded"):
-                        superseded_runs += 1
+                    rc, report, last_err = one_run(prefix, extra, ports, args.seconds, probe)
+                    if report:
+                        checker.add(report.get("realtime", "?"))
+                        host_max = max(host_max, report["host_late_us"]["max"] or 0.0)
+                        late_runs += bool(report["late_states"])
                     if rc == 0:
                         passed += 1
                     else:
-                        checks = report["failed_checks"] if report else [last_err]
                         at = report.get("missed_at_s", []) if report else []
                         if at and report["missed"] == len(at) and max(at) <= STARTUP_S:
                             startup_misses += 1
-                        failures.append(f"run {k + 1} (probe {probe:g}): rc {rc}: "
-                                        + "; ".join(checks)
-                                        + (f" (missed at {at} s)" if at else ""))
+                        failures.append(describe_failure(k, probe, rc, report, last_err))
             finally:
-                stop_simulator(proc)
+                clock = stop_simulator(proc)
             name = f"{mode:6s} {'probe ' + args.probes if probe_runs else 'no probe':>22s}"
-            print(f"{name}: {passed}/{args.runs} exit 0, start-up failures {startup_misses}, "
-                  f"runs with a superseded state {superseded_runs}  "
-                  f"({time.monotonic() - started:.0f} s)", flush=True)
+            print(f"{name}: {passed}/{args.runs} exit 0, runs with late states {late_runs}, "
+                  f"start-up failures {startup_misses}  ({time.monotonic() - started:.0f} s, "
+                  f"load average {os.getloadavg()[0]:.2f})", flush=True)
+            print(f"    simulator ({sim_clock}): its clock woke late p99 "
+                  f"{clock.get('clock_late_p99_us')} us, max {clock.get('clock_late_max_us')} "
+                  f"us, {clock.get('clock_late_over_2ms')} of {clock.get('clock_cycles')} "
+                  f"cycles >= 2 ms late, {clock.get('clock_ticks_skipped')} ticks skipped",
+                  flush=True)
+            print(f"    robot-check ({'; '.join(sorted(checker))}): state arrival -> read max "
+                  f"{host_max:.0f} us over the runs", flush=True)
             for line in failures:
                 print(f"    {line}", flush=True)
             total += args.runs

@@ -175,11 +175,16 @@ def test_a_wrong_udp_port_says_what_is_wrong_within_seconds(sim, capsys):
 def test_a_report_names_the_check_that_failed():
     from medportd.cli.robot_check import failed_checks
     clean = {"interrupted": False, "missed": 0, "stall_cycles": 0, "run_out_cycles": 0,
+             "lost_states": 0, "states": 750, "late_states": 0, "late_allowed": 7,
+             "late_max_us": 0.0, "host_late_us": {"max": 80.0},
              "sync_state_available": True, "in_sync": True, "out_of_sync_cycles": 0,
              "fault": None, "demo_mode": False}
     assert failed_checks(clean) == []
     assert failed_checks({**clean, "demo_mode": None}) == []     # not checked is not failed
-    assert failed_checks({**clean, "missed": 2}) == ["missed cycles: 2 deadlines without a state"]
+    # a deadline of this host without a state is a figure: the controller's states are judged
+    assert failed_checks({**clean, "missed": 2}) == []
+    assert failed_checks({**clean, "lost_states": 2}) == [
+        "lost states: 2 (gaps in the controller's sequence numbers)"]
     assert failed_checks({**clean, "fault": "FEEDBACK_NOT_FOLLOWING", "demo_mode": True}) == [
         "fault: FEEDBACK_NOT_FOLLOWING", "DEMO_MODE: the robot does not move"]
     assert failed_checks({**clean, "in_sync": False, "out_of_sync_cycles": 3}) == [

@@ -5,13 +5,22 @@ moves joint T by --probe-rad and back to prove that the encoder follows: the DEM
 when the status port is not served), ramps to rest, stops, and prints what it saw. The loop is
 the daemon's: it answers the state the start-up returns at once (in IDLE the controller waits
 for that answer before it sends its next state), then waits on the state socket with a timeout
-to an absolute deadline one and a half periods after the last state's arrival; a deadline
-without a state is a missed cycle.
+to an absolute deadline one and a half periods after the last state's arrival, and answers
+every state at once. It runs as the daemon does (SCHED_FIFO rt.priority, mlockall, CPUs
+rt.cpus) when allowed, else at normal priority (said in the report), or so with --no-rt.
 
-Exit status: 0 when the link is clean (no missed or stalled cycles, all axes IN_SYNC, no fault,
-no DEMO_MODE), 1 otherwise (the report names every check that failed; Ctrl-C ends the run
-early, still ramps to rest and prints what was seen, and counts as a failure: "interrupted"),
-2 when RT mode could not be started (the error says why).
+The link is judged by what the controller says and when its states arrived, not by when this
+program woke (issue 9 §3: on a shared machine the checker's and the simulator's wake-ups are
+late now and then): the controller's sequence numbers (gaps: lost states), its state
+(RUN_STALL / RUN_OUT: it ran a cycle without our command), the kernel's arrival time of each
+state against its sequence number (late states: `robot_check_timing`), the axes' sync state,
+the link's faults and DEMO_MODE. How late this host took each state off the socket, and its
+deadlines that passed without a state, are reported as figures.
+
+Exit status: 0 when the link is clean (no lost, stalled or late states, all axes IN_SYNC, no
+fault, no DEMO_MODE), 1 otherwise (the report names every check that failed; Ctrl-C ends the
+run early, still ramps to rest and prints what was seen, and counts as a failure:
+"interrupted"), 2 when RT mode could not be started (the error says why).
 """
 
 from __future__ import annotations
@@ -42,6 +51,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--probe-rad", type=finite_float, default=0.0,
                         help="after the hold, move joint T (6) by this much and back over 1 s "
                              "to check that pos_fb follows (default 0: the robot does not move)")
+    parser.add_argument("--no-rt", action="store_true",
+                        help="stay at normal priority (default: SCHED_FIFO rt.priority, "
+                             "mlockall, CPUs rt.cpus, as far as allowed)")
 
 
 def probe_offset_rad(t_s: float, probe_rad: float, probe_s: float = PROBE_S) -> float:
@@ -52,27 +64,27 @@ def probe_offset_rad(t_s: float, probe_rad: float, probe_s: float = PROBE_S) -> 
     return probe_rad * 0.5 * (1 - math.cos(2 * math.pi * t_s / probe_s))
 
 
-def _percentiles_us(samples_ns) -> dict:
-    import numpy as np
-    if len(samples_ns) == 0:
-        return {"p50": None, "p99": None, "p999": None, "max": None}
-    us = np.asarray(samples_ns, dtype=np.float64) / 1000.0
-    return {"p50": round(float(np.percentile(us, 50)), 1),
-            "p99": round(float(np.percentile(us, 99)), 1),
-            "p999": round(float(np.percentile(us, 99.9)), 1),
-            "max": round(float(us.max()), 1)}
-
-
 def failed_checks(report: dict) -> list[str]:
-    """Every check of the report that failed, in words (empty: the link is clean)."""
+    """Every check of the report that failed, in words (empty: the link is clean). The link is
+    judged by what the controller reports and when its states arrived (kernel time), not by
+    when this program woke: `missed` and `host_late_us` are figures of the host."""
     failed = []
     if report["interrupted"]:
         failed.append("interrupted (Ctrl-C): the run is incomplete")
-    if report["missed"]:
-        failed.append(f"missed cycles: {report['missed']} deadlines without a state")
+    if report["lost_states"]:
+        failed.append(f"lost states: {report['lost_states']} (gaps in the controller's "
+                      f"sequence numbers)")
     if report["stall_cycles"]:
+        host = report["host_late_us"]["max"]
         failed.append(f"stalled cycles: {report['stall_cycles']} RUN_STALL/RUN_OUT states "
-                      f"({report['run_out_cycles']} RUN_OUT)")
+                      f"({report['run_out_cycles']} RUN_OUT): the controller ran without our "
+                      f"command" + (f" (this host took a state off the socket up to "
+                                    f"{host:.0f} us after it arrived)" if host else ""))
+    if report["late_states"] > report["late_allowed"]:
+        failed.append(f"late states: {report['late_states']} of {report['states']} arrived "
+                      f"more than half a cycle after their sequence number was due (latest "
+                      f"{report['late_max_us']:.0f} us late; {report['late_allowed']} "
+                      f"tolerated)")
     if report["sync_state_available"] and not report["in_sync"]:
         failed.append(f"not in sync: {report['out_of_sync_cycles']} out-of-sync cycles")
     if report["fault"] is not None:
@@ -82,11 +94,37 @@ def failed_checks(report: dict) -> list[str]:
     return failed
 
 
+def _realtime(args, config):
+    """SCHED_FIFO (rt.priority), mlockall (rt.lock_memory) and the CPUs (rt.cpus), as the
+    daemon, but only when allowed (a refusal is reported, not fatal); none with --no-rt.
+    Returns (description, refusals, restore): restore() puts the calling process back as it
+    was (robot-check also runs inside other programs: the tests)."""
+    import os
+
+    from medportd.rt.scheduling import apply_realtime_when_allowed
+    if args.no_rt:
+        return "normal priority (--no-rt)", [], lambda: None
+    policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    cpus = os.sched_getaffinity(0)
+    report, refused = apply_realtime_when_allowed(config.rt.priority, tuple(config.rt.cpus),
+                                                  config.rt.lock_memory)
+
+    def restore():
+        try:
+            os.sched_setscheduler(0, policy, param)
+            os.sched_setaffinity(0, cpus)
+        except OSError:
+            pass
+        if report.memory_locked:
+            import ctypes
+            import ctypes.util
+            ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").munlockall()
+    return report.describe_scheduling(), refused, restore
+
+
 def run(args, config) -> int:
 
     from medportd.devices.yrc import YrcClient
-    from medportd.hc10 import CYCLE_S
-    from medportd.rt.scheduling import freeze_gc
 
     changes = {k: v for k, v in {"host": args.host, "motion_port": args.motion_port,
                                  "status_port": args.status_port,
@@ -98,7 +136,20 @@ def run(args, config) -> int:
     if not math.isfinite(args.probe_rad):
         print("medportd robot-check: --probe-rad must be a finite number", file=sys.stderr)
         return 2
-    client = YrcClient(yrc, config.robot)
+    realtime, refused, restore = _realtime(args, config)
+    for line in refused:
+        print(f"medportd robot-check: not applied: {line}", file=sys.stderr, flush=True)
+    try:
+        return _run(args, yrc, YrcClient(yrc, config.robot), realtime, refused)
+    finally:
+        restore()
+
+
+def _run(args, yrc, client, realtime: str, refused: list[str]) -> int:
+    from medportd.cli.robot_check_timing import ArrivalMonitor, KernelRxStamp
+    from medportd.hc10 import CYCLE_S
+    from medportd.rt.scheduling import freeze_gc
+
     freeze_gc()          # as the daemon does: no collection pauses from here to the report
     try:
         client.start(waiting=lambda text: print(f"medportd robot-check: {text}",
@@ -106,6 +157,9 @@ def run(args, config) -> int:
     except BaseException:
         gc.enable()
         raise
+    fd = client.fileno()
+    stamps = KernelRxStamp(fd)
+    stamps.enable()
     seed = client.latest
     period_ns = int(CYCLE_S * 1e9)
     hold = seed.pos_set_rad.copy()
@@ -113,8 +167,8 @@ def run(args, config) -> int:
     client.command(hold)               # answer the start-up's state at once
     print(f"medportd robot-check: RT mode started (first sequence {client.first_state.seq}); "
           f"holding for {args.seconds:g} s" + (f", then probing joint T by {args.probe_rad:g} rad"
-                                              if args.probe_rad else "") + "; Ctrl-C ends early",
-          file=sys.stderr, flush=True)
+                                              if args.probe_rad else "") + "; Ctrl-C ends early; "
+          f"{realtime}", file=sys.stderr, flush=True)
     missed = 0
     missed_at_s: list[float] = []
     last_sync_all = None
@@ -125,23 +179,41 @@ def run(args, config) -> int:
     t_start = seed.rx_ns
     t_end = t_start + int((args.seconds + probe_s) * 1e9)
     deadline = seed.rx_ns + period_ns + period_ns // 2
-    fd = client.fileno()
+    arrivals = ArrivalMonitor(period_ns, t_start)
+    arrivals.reference(seed.seq, seed.rx_ns)
+    c = client.counters
+
+    def rejected() -> int:
+        return c.bad_source + c.bad_length + c.malformed + c.duplicate + c.stale + c.resyncs
+
     try:
         try:
             while True:
                 now = time.monotonic_ns()
-                if now >= t_end:
-                    break
-                timeout = max(0.0, (deadline - now) / 1e9)
-                select.select([fd], [], [], timeout)
+                last_look = now >= t_end            # one more look, then judge the silence
+                if not last_look:
+                    select.select([fd], [], [], max(0.0, (deadline - now) / 1e9))
+                before, states_before = rejected(), c.states
                 sample = client.poll()
                 if sample is None:
+                    if last_look:
+                        break
                     if time.monotonic_ns() >= deadline:
                         missed += 1
                         if len(missed_at_s) < MISSED_LISTED:
                             missed_at_s.append(round((deadline - t_start) / 1e9, 4))
                         deadline += period_ns            # the local clock ticks on
                     continue
+                arrived = stamps.read() if rejected() == before else None
+                if arrived is None or not stamps.available:
+                    if stamps.available:
+                        arrivals.unstamped(sample.seq)
+                    else:
+                        arrivals.arrival(sample.seq, sample.rx_ns, sample.rx_ns,
+                                         c.states - states_before)
+                else:
+                    arrivals.arrival(sample.seq, min(arrived, sample.rx_ns), sample.rx_ns,
+                                     c.states - states_before)
                 deadline = sample.rx_ns + period_ns + period_ns // 2
                 t = (sample.rx_ns - t_start) / 1e9 - args.seconds
                 target[:] = hold
@@ -149,6 +221,9 @@ def run(args, config) -> int:
                 client.command(target)
                 last_sync_all = sample.all_in_sync
                 sync_available = sync_available or any(sample.sync_bytes)
+                if last_look:
+                    break
+            arrivals.finish(t_end)
         except KeyboardInterrupt:
             interrupted = True
         # ramp to rest, in the loop (a second Ctrl-C leaves it to close(), which ramps too)
@@ -164,14 +239,15 @@ def run(args, config) -> int:
         gc.enable()
         client.close()
     report = build_report(client, yrc, args, hold, missed, last_sync_all, sync_available,
-                          interrupted, status)
+                          interrupted, status, arrivals, stamps.available, realtime, refused)
     report["missed_at_s"] = missed_at_s
     print_report(report, args.json)
     return 0 if not report["failed_checks"] else 1
 
 
 def build_report(client, yrc, args, hold, missed, last_sync_all, sync_available, interrupted,
-                 status) -> dict:
+                 status, arrivals, kernel_stamps: bool, realtime: str, refused: list[str]) -> dict:
+    from medportd.cli.robot_check_timing import _percentiles_us
     from medportd.devices.yrc import YrcHealth
     c = client.counters
     fault = client.fault
@@ -193,13 +269,23 @@ def build_report(client, yrc, args, hold, missed, last_sync_all, sync_available,
         "interrupted": interrupted,
         "states": c.states,
         "commands": c.commands,
-        "missed": missed,
         "lost_states": c.lost_states,
-        "superseded": c.superseded,
         "stall_cycles": c.stall_states + c.run_out_states,
         "run_out_cycles": c.run_out_states,
+        "late_states": arrivals.late_states,
+        "late_allowed": arrivals.late_allowed(c.states),
+        "late_max_us": round(arrivals.max_late_ns / 1e3, 1),
+        "late_at": arrivals.late_at,
+        "arrival_timestamps": "kernel" if kernel_stamps else "host",
+        "unstamped_states": arrivals.unstamped_states,
+        "state_interval_us": arrivals.interval_us(),
+        "host_late_us": arrivals.host_late_us(),
+        "missed": missed,
+        "superseded": c.superseded,
         "out_of_sync_cycles": c.out_of_sync_states,
         "respond_us": _percentiles_us(client.respond_samples_ns()),
+        "realtime": realtime,
+        "realtime_refused": refused,
         "in_sync": in_sync,
         "sync_state_available": sync_available,
         "demo_mode": demo_mode,
@@ -223,14 +309,20 @@ def print_report(report: dict, as_json: bool) -> None:
         print(json.dumps(report), flush=True)
         return
     r = report["respond_us"]
+    h = report["host_late_us"]
+    iv = report["state_interval_us"]
     failed = report["failed_checks"]
     verdict = "OK" if not failed else "FAILED: " + "; ".join(failed)
     print(f"robot-check {report['host']}: {verdict}")
-    print(f"  states {report['states']}  commands {report['commands']}  missed "
-          f"{report['missed']}  lost {report['lost_states']}  superseded "
-          f"{report['superseded']}  stall/run-out cycles {report['stall_cycles']}")
-    print(f"  respond (state arrival -> command sent) us: p50 {r['p50']}  p99 {r['p99']}  "
-          f"p99.9 {r['p999']}  max {r['max']}")
+    print(f"  controller: states {report['states']}  lost {report['lost_states']}  "
+          f"stall/run-out cycles {report['stall_cycles']}  late {report['late_states']} "
+          f"(tolerated {report['late_allowed']}) "
+          f"(arrival by {report['arrival_timestamps']} time; interval per cycle us p50 "
+          f"{iv['p50']}  p99 {iv['p99']}  max {iv['max']})")
+    print(f"  this host ({report['realtime']}): commands {report['commands']}  state arrival "
+          f"-> read us p50 {h['p50']}  p99 {h['p99']}  max {h['max']};  read -> command sent "
+          f"us p50 {r['p50']}  p99 {r['p99']}  max {r['max']};  deadlines without a state "
+          f"{report['missed']}, superseded {report['superseded']} (figures, not checks)")
     if report["sync_state_available"]:
         print(f"  in sync: {'yes' if report['in_sync'] else 'NO'} (out-of-sync cycles "
               f"{report['out_of_sync_cycles']})")

@@ -32,10 +32,12 @@ class RealtimeReport:
     gc_frozen: int = 0
 
     def describe(self) -> str:
+        return f"{self.describe_scheduling()}, {self.gc_frozen} objects frozen out of the GC"
+
+    def describe_scheduling(self) -> str:
         return (f"SCHED_FIFO {self.priority if self.priority is not None else 'off'}, "
                 f"memory {'locked' if self.memory_locked else 'not locked'}, "
-                f"CPUs {list(self.cpus) if self.cpus else 'any'}, "
-                f"{self.gc_frozen} objects frozen out of the GC")
+                f"CPUs {list(self.cpus) if self.cpus else 'any'}")
 
 
 def set_fifo_priority(priority: int) -> None:
@@ -106,3 +108,40 @@ def apply_realtime(rt_config, enforce: bool = True) -> RealtimeReport:
     set_fifo_priority(rt_config.priority)
     report.priority = rt_config.priority
     return report
+
+
+def apply_realtime_when_allowed(priority: int, cpus: tuple[int, ...] = (),
+                                lock: bool = True) -> tuple[RealtimeReport, list[str]]:
+    """Best effort, for the commissioning tools and simulators (not the daemon, which enforces):
+    pin to `cpus` (those of them this process may use; none: leave as is), mlockall when
+    `lock`, then SCHED_FIFO `priority`, each step on its own. A process already SCHED_FIFO/RR
+    at `priority` or above (started under `chrt`) keeps its priority. Returns the report of
+    what was applied and one line per step that was refused (why, from RealtimeSetupError).
+    Applies to the calling thread and every thread it starts afterwards."""
+    report = RealtimeReport()
+    refused: list[str] = []
+    wanted = tuple(c for c in cpus if c in os.sched_getaffinity(0))
+    if cpus and not wanted:
+        refused.append(f"CPU affinity {list(cpus)}: this process may use only CPUs "
+                       f"{sorted(os.sched_getaffinity(0))}")
+    try:
+        set_affinity(wanted)
+    except RealtimeSetupError as exc:
+        refused.append(str(exc))
+    report.cpus = tuple(sorted(os.sched_getaffinity(0)))
+    if lock:
+        try:
+            lock_memory()
+            report.memory_locked = True
+        except RealtimeSetupError as exc:
+            refused.append(str(exc))
+    current = os.sched_getscheduler(0)
+    if current in (os.SCHED_FIFO, os.SCHED_RR) and os.sched_getparam(0).sched_priority >= priority:
+        report.priority = os.sched_getparam(0).sched_priority
+        return report, refused
+    try:
+        set_fifo_priority(priority)
+        report.priority = priority
+    except RealtimeSetupError as exc:
+        refused.append(str(exc))
+    return report, refused

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import random
 import select
 import socket
@@ -55,6 +56,8 @@ from medportd.config import SimRobotConfig
 from medportd.devices import yrc_codec as codec
 from medportd.devices.yrc_codec import MotionResult, RtMsgState
 from medportd.hc10 import CYCLE_S, PULSES_PER_RAD, rad_to_pulses
+from medportd.rt.clock import MonotonicClock
+from medportd.rt.scheduling import apply_realtime_when_allowed
 from medportd.sim.run import run_until_stopped
 from medportd.sim.yrc_servo import ServoModel
 from medportd.sim.yrc_sync import (CodeQueue, MotionFactors, MotionSync, MotionType,
@@ -66,6 +69,7 @@ SEQUENCE_DRAIN_READS = 255
 RUN_OUT_AFTER_MISSES = 100        # timeoutCounter > 100
 STATUS_PERIOD_S = 0.025
 ALARM_MID_RUN = 4321
+CLOCK_PRIORITY = 90               # the program's SCHED_FIFO priority (the daemon's is 80)
 
 
 @dataclasses.dataclass
@@ -78,6 +82,53 @@ class Faults:
     silent_for_s: float | None = None
     drop_next_states: int = 0          # drop exactly this many next state packets
     ignore_next_commands: int = 0      # the socket eats this many datagrams unseen
+    stall_after_s: float | None = None  # real-time clock: once the loop has run this long,
+    stall_for_s: float = 0.0            # it stops for this long (a stalled controller: no
+                                        # states, no sequence numbers used), then goes on
+
+
+class ClockLateness:
+    """How late the controller's own clock woke for each cycle (wake time - tick time):
+    a histogram in 100 us bins up to 50 ms (the last bin holds anything later), the maximum,
+    and the ticks skipped after a cycle that ended more than a period late. Preallocated,
+    O(1) per cycle. A real controller's clock is hardware; on a shared PC this says whether the
+    simulated controller itself was late."""
+
+    BIN_NS = 100_000
+    BINS = 501
+
+    def __init__(self):
+        self.hist = np.zeros(self.BINS, dtype=np.int64)
+        self.cycles = 0
+        self.max_ns = 0
+        self.skipped_ticks = 0
+
+    def add(self, late_ns: int) -> None:
+        late_ns = max(0, late_ns)
+        self.hist[min(late_ns // self.BIN_NS, self.BINS - 1)] += 1
+        self.cycles += 1
+        if late_ns > self.max_ns:
+            self.max_ns = late_ns
+
+    def percentile_us(self, q: float) -> int:
+        """The upper edge of the bin holding the q-th percentile [us] (0 without cycles)."""
+        if self.cycles == 0:
+            return 0
+        rank = q / 100.0 * self.cycles
+        i = int(np.searchsorted(np.cumsum(self.hist), rank, side="left"))
+        return min((i + 1) * self.BIN_NS, max(self.max_ns, self.BIN_NS)) // 1000
+
+    def over(self, late_ns: int) -> int:
+        """Cycles that woke at least `late_ns` late (bin resolution: a multiple of 100 us)."""
+        return int(self.hist[late_ns // self.BIN_NS:].sum())
+
+    def summary(self) -> dict:
+        return {"clock_cycles": self.cycles, "clock_late_p50_us": self.percentile_us(50),
+                "clock_late_p99_us": self.percentile_us(99),
+                "clock_late_p999_us": self.percentile_us(99.9),
+                "clock_late_max_us": self.max_ns // 1000,
+                "clock_late_over_2ms": self.over(2_000_000),
+                "clock_ticks_skipped": self.skipped_ticks}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -400,6 +451,7 @@ class YrcControllerSim:
         self.lock = threading.RLock()
         self.events: list[str] = []
         self.realtime_clock: threading.Thread | None = None
+        self.clock_lateness = ClockLateness()
         self.lockstep = True
         self._closed = False
         self._threads: list[threading.Thread] = []
@@ -540,17 +592,23 @@ class YrcControllerSim:
         return False
 
     def _realtime_loop(self) -> None:
+        """The controller's interpolation clock: absolute deadlines on CLOCK_MONOTONIC
+        (clock_nanosleep TIMER_ABSTIME), one cycle per 4 ms tick. How late each wake-up came is
+        recorded in `clock_lateness` (against the first tick due, also when ticks were
+        skipped). A cycle that ends more than a period late skips the ticks that passed (no cycle runs for them, so no burst of states and no sequence number is
+        skipped: every state sent carries the next sequence); the skipped ticks are counted."""
+        clock = MonotonicClock()
         period_ns = int(CYCLE_S * 1e9)
-        next_tick = time.monotonic_ns() + period_ns
+        next_tick = due = clock.now_ns() + period_ns
+        lateness = self.clock_lateness
         while not self._closed:
-            now = time.monotonic_ns()
-            if now < next_tick:
-                time.sleep((next_tick - now) / 1e9)
+            clock.sleep_until(next_tick)
+            lateness.add(clock.now_ns() - due)       # late against the first tick now due
             window_end = next_tick + period_ns
             with self.lock:
                 task = self.task
                 if task is not None and task.in_loop:
-                    timeout = max(0.0, (window_end - time.monotonic_ns()) / 1e9)
+                    timeout = max(0.0, (window_end - clock.now_ns()) / 1e9)
                     servo_cycles = self.servo.cycles
                     try:
                         task.cycle(min(CYCLE_S, timeout))
@@ -562,10 +620,18 @@ class YrcControllerSim:
                         self.servo.step()
                 else:
                     self.servo.step()             # the arm keeps its own time
+            f = self.faults
+            if f.stall_for_s > 0 and f.stall_after_s is not None and task is not None and \
+                    task.cycles * CYCLE_S >= f.stall_after_s:
+                stall_ns, f.stall_for_s = int(f.stall_for_s * 1e9), 0.0    # once
+                clock.sleep_until(clock.now_ns() + stall_ns)
             next_tick += period_ns
-            now = time.monotonic_ns()
-            if now > next_tick + period_ns:                # late: skip whole periods
-                next_tick += ((now - next_tick) // period_ns) * period_ns
+            due = next_tick
+            now = clock.now_ns()
+            if now >= next_tick + period_ns:               # late: skip whole periods
+                skipped = (now - next_tick) // period_ns
+                next_tick += skipped * period_ns
+                lateness.skipped_ticks += skipped
 
     def _cycle_faults(self, task: _RtTask) -> None:
         t = task.cycles * CYCLE_S
@@ -803,7 +869,28 @@ def build_parser() -> argparse.ArgumentParser:
                    help="StartTrajMode time")
     p.add_argument("--initial-sequence", type=types.integer, metavar="N",
                    help="u8 sequence at boot")
+    p.add_argument("--stall-after", type=types.non_negative_float, metavar="S",
+                   help="the controller's clock stops once the loop has run S seconds ...")
+    p.add_argument("--stall-for", type=types.non_negative_float, default=0.0, metavar="S",
+                   help="... for S seconds, then goes on (no states meanwhile, no sequence "
+                        "number skipped; default 0: never)")
+    p.add_argument("--rt-priority", type=types.integer, default=CLOCK_PRIORITY, metavar="P",
+                   help=f"SCHED_FIFO priority of the simulator (all its threads: no GIL "
+                        f"handover to a thread of lower priority), when allowed (default "
+                        f"{CLOCK_PRIORITY}, above the daemon's rt.priority)")
+    p.add_argument("--cpu", type=types.non_negative_int, metavar="N",
+                   help="pin the simulator to CPU N (default: the CPUs outside rt.cpus, "
+                        "the daemon's and robot-check's, when the machine has any)")
+    p.add_argument("--no-rt", action="store_true",
+                   help="run at normal priority, unpinned, memory not locked")
     return p
+
+
+def clock_cpus(rt_cpus, available) -> tuple[int, ...]:
+    """The CPUs for the simulated controller: those of `available` outside `rt_cpus` (where the
+    daemon or robot-check runs), or none (leave as is) when that leaves nothing."""
+    apart = tuple(sorted(set(available) - set(rt_cpus)))
+    return apart if apart and len(apart) < len(set(available)) else ()
 
 
 # argparse dest -> (flag, sim.robot field)
@@ -828,6 +915,22 @@ def main(argv: list[str] | None = None) -> int:
             rename={dest: field for dest, (_, field) in _FLAGS.items()})
     except ConfigError as exc:
         return fail(parser.prog, str(exc))
+    if not 1 <= args.rt_priority <= 99:
+        return fail(parser.prog, f"--rt-priority must be 1..99, got {args.rt_priority}")
+    if args.cpu is not None and args.cpu not in os.sched_getaffinity(0):
+        return fail(parser.prog, f"--cpu {args.cpu}: this process may use CPUs "
+                                 f"{sorted(os.sched_getaffinity(0))}")
+    if args.no_rt:
+        clock = "normal priority (--no-rt)"
+    else:
+        # The real controller's RT task runs at the highest priority on its own CPU; here the
+        # whole process (set before any thread starts: they inherit it) when allowed.
+        cpus = (args.cpu,) if args.cpu is not None else clock_cpus(config.rt.cpus,
+                                                                   os.sched_getaffinity(0))
+        report, refused = apply_realtime_when_allowed(args.rt_priority, cpus)
+        clock = report.describe_scheduling()
+        for line in refused:
+            print(f"{parser.prog}: not applied: {line}", file=sys.stderr, flush=True)
     sim = YrcControllerSim(cfg, host=args.host, motion_port=args.motion_port,
                            status_port=args.status_port, udp_port=args.udp_port,
                            seed=config.sim.seed if args.seed is None else args.seed)
@@ -842,14 +945,17 @@ def main(argv: list[str] | None = None) -> int:
                  ("--status-port", args.status_port if cfg.status_server else 0, "tcp"),
                  ("--udp-port", args.udp_port, "udp")]
         return fail(parser.prog, bind_failure(exc, args.host, ports))
+    sim.faults.stall_after_s, sim.faults.stall_for_s = args.stall_after, args.stall_for
     sim.start_realtime()
     print(f"yrc_controller: motion_port={sim.motion_port} status_port={sim.status_port} "
-          f"udp_port={sim.udp_port}", flush=True)
+          f"udp_port={sim.udp_port} clock: {clock}", flush=True)
     run_until_stopped(sim.close)
+    clock_figures = " ".join(f"{k}={v}" for k, v in sim.clock_lateness.summary().items())
     print(f"yrc_controller: datagrams_received={sim.datagrams_received} "
           f"hello_datagrams={sim.hello_datagrams} states_sent={sim.states_sent} "
-          f"states_dropped={sim.states_dropped} sequence_fixes={sim.sequence_fixes} "
-          f"echo_mismatches={sim.echo_mismatches}", flush=True)
+          f"states_dropped={sim.states_dropped} states_delayed={sim.states_delayed} "
+          f"sequence_fixes={sim.sequence_fixes} echo_mismatches={sim.echo_mismatches} "
+          f"{clock_figures}", flush=True)
     return 0
 
 
