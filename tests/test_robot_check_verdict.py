@@ -214,3 +214,20 @@ def test_no_rt_stays_at_normal_priority(capsys):
         s.stop()
     assert report["realtime"] == "normal priority (--no-rt)"
     assert report["realtime_refused"] == []
+
+
+def test_a_state_delayed_by_our_late_answer_is_not_the_controllers_lateness():
+    """In RUN the controller waits up to a cycle for our command and sends its next state when
+    the command comes: a state after a late answer is due from the answer, not the grid."""
+    m = ArrivalMonitor(P, 0)
+    m.reference(0, 0)
+    m.answered(100_000)
+    m.arrival(1, P, P + 60_000)
+    m.answered(P + 3_500_000)                     # we answered state 1 3.5 ms late
+    m.arrival(2, P + 3_700_000, P + 3_760_000)    # state 2 came 0.2 ms after our answer
+    m.answered(P + 3_800_000)
+    m.arrival(3, 3 * P + 50_000, 3 * P + 90_000)
+    assert m.late_states == 0
+    m.answered(3 * P + 200_000)
+    m.arrival(4, 4 * P + 2_600_000, 4 * P + 2_700_000)    # on time answer, late state
+    assert m.late_states == 1 and m.late_at[0]["seq"] == 4

@@ -147,6 +147,7 @@ def run(args, config) -> int:
 
 def _run(args, yrc, client, realtime: str, refused: list[str]) -> int:
     from medportd.cli.robot_check_timing import ArrivalMonitor, KernelRxStamp
+    from medportd.devices.yrc import CommandStatus
     from medportd.hc10 import CYCLE_S
     from medportd.rt.scheduling import freeze_gc
 
@@ -165,6 +166,7 @@ def _run(args, yrc, client, realtime: str, refused: list[str]) -> int:
     hold = seed.pos_set_rad.copy()
     target = hold.copy()
     client.command(hold)               # answer the start-up's state at once
+    answered_seed_ns = time.monotonic_ns()
     print(f"medportd robot-check: RT mode started (first sequence {client.first_state.seq}); "
           f"holding for {args.seconds:g} s" + (f", then probing joint T by {args.probe_rad:g} rad"
                                               if args.probe_rad else "") + "; Ctrl-C ends early; "
@@ -181,6 +183,7 @@ def _run(args, yrc, client, realtime: str, refused: list[str]) -> int:
     deadline = seed.rx_ns + period_ns + period_ns // 2
     arrivals = ArrivalMonitor(period_ns, t_start)
     arrivals.reference(seed.seq, seed.rx_ns)
+    arrivals.answered(answered_seed_ns)
     c = client.counters
 
     def rejected() -> int:
@@ -218,7 +221,8 @@ def _run(args, yrc, client, realtime: str, refused: list[str]) -> int:
                 t = (sample.rx_ns - t_start) / 1e9 - args.seconds
                 target[:] = hold
                 target[5] = hold[5] + probe_offset_rad(t, args.probe_rad, probe_s)
-                client.command(target)
+                if client.command(target) == CommandStatus.SENT:
+                    arrivals.answered(time.monotonic_ns())
                 last_sync_all = sample.all_in_sync
                 sync_available = sync_available or any(sample.sync_bytes)
                 if last_look:

@@ -5,11 +5,13 @@ may have woken late. The kernel stamps every datagram as it is received (`SIOCGS
 stamp of the last datagram read on the socket; on loopback that is the sender's `sendto`), so
 two figures come apart:
 
-- the controller's timing: the interval between two states' kernel arrival times, against
-  the controller's own sequence numbers (k states on means k cycles of 4 ms). A state whose
-  interval exceeds k cycles by more than half a cycle is a *late state*: the controller (or
-  the network) was late, whatever the checker did. A silence at the end of the run counts
-  the same way.
+- the controller's timing: each state's kernel arrival against when it was due: k sequence
+  numbers after the previous state, k cycles of 4 ms later, and not before our command
+  answering the previous state was sent (in RUN the controller waits up to a cycle for that
+  command and sends its next state when it comes: a late answer delays the next state, and
+  that is the host's lateness, not the controller's). A state more than half a cycle later
+  than due is a *late state*: the controller (or the network) was late, whatever the
+  checker did. A silence at the end of the run counts the same way.
 - the host's timing: kernel arrival -> taken off the socket (`host_late`), a figure only. A
   checker that is so late that the controller misses its command shows up in the
   controller's own report (RUN_STALL), which is judged. When one read drains several
@@ -101,9 +103,10 @@ class ArrivalMonitor:
     `reference(seq, t_ns)`: a state known to have arrived by t_ns (the start-up's state: its
     read time, an upper bound of its arrival, so a later state is judged leniently).
     `arrival(seq, arrival_ns, read_ns)`: a state, its arrival (kernel) and read time [ns,
-    monotonic]. `unstamped(seq)`: a state whose arrival is not known (the interval to the next
-    one is not judged). `finish(end_ns)`: the end of the run; a silence since the last state
-    longer than allowed is a late state too."""
+    monotonic]. `answered(t_ns)`: our command answering the last state was sent at t_ns.
+    `unstamped(seq)`: a state whose arrival is not known (the interval to the next one is not
+    judged). `finish(end_ns)`: the end of the run; a silence since the last state (or since
+    our answer to it) longer than allowed is a late state too."""
 
     def __init__(self, period_ns: int, t0_ns: int):
         self.period_ns = int(period_ns)
@@ -120,9 +123,13 @@ class ArrivalMonitor:
         self._interval_count = 0
         self._prev_seq: int | None = None
         self._prev_ns = 0
+        self._answered_ns = 0
 
     def reference(self, seq: int, t_ns: int) -> None:
-        self._prev_seq, self._prev_ns = seq, t_ns
+        self._prev_seq, self._prev_ns, self._answered_ns = seq, t_ns, 0
+
+    def answered(self, t_ns: int) -> None:
+        self._answered_ns = t_ns
 
     def _late(self, late_ns: int, seq: int, at_ns: int) -> None:
         self.late_states += 1
@@ -148,20 +155,21 @@ class ArrivalMonitor:
                 j = self._interval_count & (HOST_RING - 1)
                 self._intervals[j] = interval // steps
                 self._interval_count += 1
-                late_ns = interval - steps * self.period_ns
+                due = max(self._prev_ns + steps * self.period_ns, self._answered_ns)
+                late_ns = arrival_ns - due
                 if late_ns > self.slack_ns:
                     self._late(late_ns, seq, arrival_ns)
-        self._prev_seq, self._prev_ns = seq, arrival_ns
+        self._prev_seq, self._prev_ns, self._answered_ns = seq, arrival_ns, 0
 
     def unstamped(self, seq: int) -> None:
         self.unstamped_states += 1
-        self._prev_seq = None
+        self._prev_seq, self._answered_ns = None, 0
 
     def finish(self, end_ns: int) -> None:
         """The silence after the last state, up to end_ns, judged like an interval of one step."""
         if self._prev_seq is None:
             return
-        late_ns = end_ns - self._prev_ns - self.period_ns
+        late_ns = end_ns - max(self._prev_ns + self.period_ns, self._answered_ns)
         if late_ns > self.slack_ns:
             self._late(late_ns, (self._prev_seq + 1) & 0xFF, end_ns)
         self._prev_seq = None
