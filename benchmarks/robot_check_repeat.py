@@ -10,7 +10,10 @@ runs of --seconds each, without a probe and with one (cycling through --probes),
   the simulator: its --rt-priority on the other CPUs, as a real controller's RT task has
   the top priority on its own CPU) and says what it got; without the privilege they stay at
   normal priority;
-- fifo: both under `chrt -f --priority` (needs root or CAP_SYS_NICE);
+- fifo: both under chrt (needs root or CAP_SYS_NICE): robot-check at `--priority`, the
+  simulator one above (a controller's clock is its own hardware: a program started under
+  `chrt -f` runs its start-up, imports included, on whatever CPU it lands, and at the same
+  priority it held the simulator's clock off for ~100 ms);
 - nort: both with --no-rt: really SCHED_OTHER, unpinned (what a machine without the privilege
   gives; not in the default modes).
 
@@ -119,8 +122,9 @@ def main(argv=None) -> int:
                         help="normal (no chrt: each program takes SCHED_FIFO itself when "
                              "allowed), fifo (both under chrt -f), nort (both --no-rt)")
     parser.add_argument("--priority", type=int, default=90,
-                        help="SCHED_FIFO priority for fifo (default 90: above the daemon's 80, "
-                             "so that a daemon left running on the machine cannot preempt it)")
+                        help="robot-check's SCHED_FIFO priority for fifo, the simulator's one "
+                             "above (default 90: above the daemon's 80, so that a daemon left "
+                             "running on the machine cannot preempt it)")
     args = parser.parse_args(argv)
     probes = [float(p) for p in args.probes.split(",") if p.strip()]
     modes = [m.strip() for m in args.modes.split(",") if m.strip()]
@@ -133,12 +137,14 @@ def main(argv=None) -> int:
     total = passed_total = startup_total = 0
     for mode in modes:
         prefix = chrt_prefix(mode, args.priority)
+        sim_prefix = chrt_prefix(mode, args.priority + 1)
         extra = ["--no-rt"] if mode == "nort" else []
         for probe_runs in (False, True):
-            proc, ports, sim_clock = start_simulator(prefix, extra)
+            proc, ports, sim_clock = start_simulator(sim_prefix, extra)
             passed = 0
             startup_misses = 0
-            late_runs = 0
+            late_runs = late_total = 0
+            late_max = 0.0
             checker = set()
             host_max = 0.0
             failures = []
@@ -151,6 +157,8 @@ def main(argv=None) -> int:
                         checker.add(report.get("realtime", "?"))
                         host_max = max(host_max, report["host_late_us"]["max"] or 0.0)
                         late_runs += bool(report["late_states"])
+                        late_total += report["late_states"]
+                        late_max = max(late_max, report["late_max_us"])
                     if rc == 0:
                         passed += 1
                     else:
@@ -161,7 +169,8 @@ def main(argv=None) -> int:
             finally:
                 clock = stop_simulator(proc)
             name = f"{mode:6s} {'probe ' + args.probes if probe_runs else 'no probe':>22s}"
-            print(f"{name}: {passed}/{args.runs} exit 0, runs with late states {late_runs}, "
+            print(f"{name}: {passed}/{args.runs} exit 0, runs with late states {late_runs} "
+                  f"({late_total} late states in all, the latest {late_max:.0f} us late), "
                   f"start-up failures {startup_misses}  ({time.monotonic() - started:.0f} s, "
                   f"load average {os.getloadavg()[0]:.2f})", flush=True)
             print(f"    simulator ({sim_clock}): its clock woke late p99 "
