@@ -231,3 +231,25 @@ def test_a_state_delayed_by_our_late_answer_is_not_the_controllers_lateness():
     m.answered(3 * P + 200_000)
     m.arrival(4, 4 * P + 2_600_000, 4 * P + 2_700_000)    # on time answer, late state
     assert m.late_states == 1 and m.late_at[0]["seq"] == 4
+
+
+# ---- the simulated controller's own clock ---------------------------------------------------
+
+def test_the_simulators_clock_lateness_figures():
+    from medportd.sim.yrc_controller import ClockLateness
+    lateness = ClockLateness()
+    for late_ns in [50_000] * 990 + [2_500_000] * 9 + [60_000_000]:
+        lateness.add(late_ns)
+    figures = lateness.summary()
+    assert figures["clock_cycles"] == 1000 and figures["clock_late_p50_us"] == 100
+    assert figures["clock_late_p999_us"] == 2600 and figures["clock_late_max_us"] == 60_000
+    assert figures["clock_late_over_2ms"] == 10
+
+
+def test_the_simulator_runs_apart_from_the_daemons_cpus():
+    from medportd.sim.yrc_controller import clock_cpus
+    assert clock_cpus((1,), {0, 1}) == (0,)
+    assert clock_cpus((1,), {0, 1, 2, 3}) == (0, 2, 3)
+    assert clock_cpus((0, 1), {0, 1}) == ()       # nothing left: leave it as is
+    assert clock_cpus((), {0, 1}) == ()
+    assert clock_cpus((7,), {0, 1}) == ()          # rt.cpus not on this machine

@@ -26,7 +26,10 @@ Speaks the real bytes over real sockets (`docs/yrc1000-rt-link.md`, §2-§9):
   dropped or delayed state packets, going silent, an alarm.
 
 Clocks: `start_realtime()` runs the controller's own 4 ms clock in a thread (absolute
-deadlines, whole periods skipped when late). For lockstep runs (a virtual clock drives the
+deadlines by clock_nanosleep, whole periods skipped when late, its own lateness recorded in
+`clock_lateness`). The program takes SCHED_FIFO for the whole process (every thread: no GIL
+handed to a thread of lower priority) on the CPUs outside `rt.cpus` when allowed, as a real
+controller's RT task has the top priority on its own CPU. For lockstep runs (a virtual clock drives the
 world faster than real time over the same sockets) leave it off and call `step_to(t_s)`: every
 4 ms controller cycle due by simulated time t_s (cycle k at t = k * 4 ms, k = 1, 2, ...),
 receiving without waiting (loopback delivers a datagram within `sendto`); `step()` is one such
@@ -42,6 +45,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import os
 import random
 import select
@@ -114,7 +118,7 @@ class ClockLateness:
         """The upper edge of the bin holding the q-th percentile [us] (0 without cycles)."""
         if self.cycles == 0:
             return 0
-        rank = q / 100.0 * self.cycles
+        rank = max(1, math.ceil(q * self.cycles / 100.0 - 1e-9))   # at least q % at or below
         i = int(np.searchsorted(np.cumsum(self.hist), rank, side="left"))
         return min((i + 1) * self.BIN_NS, max(self.max_ns, self.BIN_NS)) // 1000
 
@@ -595,8 +599,9 @@ class YrcControllerSim:
         """The controller's interpolation clock: absolute deadlines on CLOCK_MONOTONIC
         (clock_nanosleep TIMER_ABSTIME), one cycle per 4 ms tick. How late each wake-up came is
         recorded in `clock_lateness` (against the first tick due, also when ticks were
-        skipped). A cycle that ends more than a period late skips the ticks that passed (no cycle runs for them, so no burst of states and no sequence number is
-        skipped: every state sent carries the next sequence); the skipped ticks are counted."""
+        skipped). A cycle that ends more than a period late skips the ticks that passed: no
+        cycle runs for them, so there is no burst of states and no sequence number is skipped
+        (every state sent carries the next sequence); the skipped ticks are counted."""
         clock = MonotonicClock()
         period_ns = int(CYCLE_S * 1e9)
         next_tick = due = clock.now_ns() + period_ns
