@@ -178,6 +178,22 @@ def test_a_controller_whose_clock_stalls_fails_without_a_gap_in_its_sequence(unh
     assert int(unhealthy.stop()["clock_late_max_us"]) >= 145_000    # its own clock says so
 
 
+@pytest.mark.parametrize("unhealthy", [("--stall-after", "0.3", "--stall-for", "0.05")],
+                         indirect=True)
+def test_a_short_stall_of_the_controller_is_one_late_state_and_no_stall(unhealthy, capsys):
+    """50 ms without a state (less than link_timeout_s): one late state, within the budget of
+    a 0.8 s run; the cycle after it still gives the checker a full cycle to answer the state it
+    sent late (the simulator used to start that cycle with what was left of a period, and the
+    controller then reported RUN_STALL although the checker had answered within 1 ms)."""
+    rc, report = check(unhealthy, capsys, "--seconds", "0.8")
+    assert report["lost_states"] == 0 and report["fault"] is None
+    assert report["late_states"] >= 1 and report["late_max_us"] >= 40_000
+    assert any(late["late_us"] >= 40_000 for late in report["late_at"])
+    if report["host_late_us"]["max"] < 3_000:     # the checker answered in time
+        assert report["stall_cycles"] == 0, report["failed_checks"]
+    assert int(unhealthy.stop()["clock_late_max_us"]) >= 45_000
+
+
 @pytest.mark.parametrize("unhealthy", [("--delay", "0.2", "--delay-s", "0.005")],
                          indirect=True)
 def test_a_controller_that_sends_its_states_late_fails(unhealthy, capsys):
@@ -253,3 +269,11 @@ def test_the_simulator_runs_apart_from_the_daemons_cpus():
     assert clock_cpus((0, 1), {0, 1}) == ()       # nothing left: leave it as is
     assert clock_cpus((), {0, 1}) == ()
     assert clock_cpus((7,), {0, 1}) == ()          # rt.cpus not on this machine
+
+
+def test_a_late_simulator_cycle_still_gives_the_client_a_cycle_to_answer():
+    from medportd.sim.yrc_controller import command_window_end
+    assert command_window_end(100 * P, 99 * P + 200_000, P) == 101 * P      # on time
+    # the last state went out 3.9 ms after this cycle's tick (the thread woke late): the
+    # client still has a whole cycle to answer it, not 0.1 ms
+    assert command_window_end(100 * P, 100 * P + 3_900_000, P) == 101 * P + 3_900_000

@@ -87,8 +87,17 @@ class Faults:
     drop_next_states: int = 0          # drop exactly this many next state packets
     ignore_next_commands: int = 0      # the socket eats this many datagrams unseen
     stall_after_s: float | None = None  # real-time clock: once the loop has run this long,
-    stall_for_s: float = 0.0            # it stops for this long (a stalled controller: no
-                                        # states, no sequence numbers used), then goes on
+    stall_for_s: float = 0.0            # the next cycle starts this much late (a stalled
+                                        # controller: no states, no sequence numbers used)
+
+
+def command_window_end(tick_ns: int, state_sent_ns: int, period_ns: int) -> int:
+    """Until when the cycle of `tick_ns` waits for the command answering the last state (sent
+    at `state_sent_ns`): a cycle after its tick, and never less than a cycle after that state.
+    The controller sends a state before its next tick and then selects for up to 4 ms, so a
+    client always has a cycle to answer; a simulator thread that woke late must not shorten
+    that window (it made RUN_STALLs that a real controller would not)."""
+    return max(tick_ns, state_sent_ns) + period_ns
 
 
 class ClockLateness:
@@ -606,10 +615,17 @@ class YrcControllerSim:
         period_ns = int(CYCLE_S * 1e9)
         next_tick = due = clock.now_ns() + period_ns
         lateness = self.clock_lateness
+        state_sent = 0
         while not self._closed:
             clock.sleep_until(next_tick)
             lateness.add(clock.now_ns() - due)       # late against the first tick now due
-            window_end = next_tick + period_ns
+            f = self.faults
+            task = self.task
+            if f.stall_for_s > 0 and f.stall_after_s is not None and task is not None and \
+                    task.cycles * CYCLE_S >= f.stall_after_s:
+                stall_ns, f.stall_for_s = int(f.stall_for_s * 1e9), 0.0    # once
+                clock.sleep_until(clock.now_ns() + stall_ns)
+            window_end = command_window_end(next_tick, state_sent, period_ns)
             with self.lock:
                 task = self.task
                 if task is not None and task.in_loop:
@@ -623,13 +639,9 @@ class YrcControllerSim:
                         raise
                     if self.servo.cycles == servo_cycles:
                         self.servo.step()
+                    state_sent = clock.now_ns()
                 else:
                     self.servo.step()             # the arm keeps its own time
-            f = self.faults
-            if f.stall_for_s > 0 and f.stall_after_s is not None and task is not None and \
-                    task.cycles * CYCLE_S >= f.stall_after_s:
-                stall_ns, f.stall_for_s = int(f.stall_for_s * 1e9), 0.0    # once
-                clock.sleep_until(clock.now_ns() + stall_ns)
             next_tick += period_ns
             due = next_tick
             now = clock.now_ns()
