@@ -104,6 +104,7 @@ def test_the_kernel_stamp_is_the_arrival_not_the_read():
 
 def _report(**changes):
     report = {"interrupted": False, "lost_states": 0, "stall_cycles": 0, "run_out_cycles": 0,
+              "host_stall_cycles": 0,
               "states": 750, "late_states": 0, "late_allowed": 7, "late_max_us": 0.0,
               "host_late_us": {"p50": 60.0, "p99": 90.0, "p999": 300.0, "max": 9000.0},
               "sync_state_available": True,
@@ -129,8 +130,10 @@ def test_a_read_that_drains_several_states_counts_the_wait_from_the_oldest():
 def test_host_figures_are_not_checks_and_each_link_check_is_named():
     assert failed_checks(_report(missed=7, superseded=3)) == []
     assert failed_checks(_report(late_states=7, late_max_us=12_000.0)) == []   # the budget
+    assert failed_checks(_report(stall_cycles=6, host_stall_cycles=6)) == []   # the host's
     for changes, words in (({"lost_states": 2}, "lost states: 2"),
                            ({"stall_cycles": 1}, "stalled cycles: 1"),
+                           ({"stall_cycles": 7, "host_stall_cycles": 5}, "stalled cycles: 2"),
                            ({"late_states": 8, "late_max_us": 2500.0}, "late states: 8 of 750"),
                            ({"in_sync": False, "out_of_sync_cycles": 4}, "not in sync"),
                            ({"fault": "LINK_LOST"}, "fault: LINK_LOST"),
@@ -277,3 +280,41 @@ def test_a_late_simulator_cycle_still_gives_the_client_a_cycle_to_answer():
     # the last state went out 3.9 ms after this cycle's tick (the thread woke late): the
     # client still has a whole cycle to answer it, not 0.1 ms
     assert command_window_end(100 * P, 100 * P + 3_900_000, P) == 101 * P + 3_900_000
+
+
+# ---- whose stall ------------------------------------------------------------------------------
+
+def test_stalls_after_states_this_host_slept_through_are_the_hosts():
+    from medportd.cli.robot_check_timing import StallAttribution
+    a = StallAttribution(P)
+    a.answered(0, 100_000)                        # in time
+    a.read(new_stalls=5, drained=6)               # asleep 24 ms: states 2..6 had no answer
+    assert (a.host_stalls, a.link_stalls) == (5, 0)
+    a.read(new_stalls=6, drained=6)               # the first one stalled too: the link's
+    assert (a.host_stalls, a.link_stalls) == (10, 1)
+
+
+def test_a_stall_after_an_answer_in_time_is_the_links_and_after_a_late_one_the_hosts():
+    from medportd.cli.robot_check_timing import StallAttribution
+    a = StallAttribution(P)
+    a.answered(0, 200_000)
+    a.read(new_stalls=1, drained=1)               # we answered at once: a lost command
+    assert (a.host_stalls, a.link_stalls) == (0, 1)
+    a.answered(10 * P, 10 * P + 3_800_000)        # 3.8 ms after the arrival: late
+    a.read(new_stalls=1, drained=1)
+    assert (a.host_stalls, a.link_stalls) == (1, 1)
+    a.unanswered()                                # nothing sent for the newest
+    a.read(new_stalls=2, drained=2)
+    assert (a.host_stalls, a.link_stalls) == (3, 1)
+    a.read(new_stalls=0, drained=1)
+    assert (a.host_stalls, a.link_stalls) == (3, 1)
+
+
+@pytest.mark.parametrize("unhealthy", [("--lose-commands", "0.05",)], indirect=True)
+def test_a_link_that_loses_commands_fails_on_its_stalls(unhealthy, capsys):
+    rc, report = check(unhealthy, capsys, "--seconds", "0.8")
+    lost = int(unhealthy.stop()["commands_lost"])
+    assert lost >= 3                              # ~5 % of ~200
+    assert rc == 1
+    assert report["stall_cycles"] - report["host_stall_cycles"] >= 3
+    assert any(f.startswith("stalled cycles") for f in report["failed_checks"])

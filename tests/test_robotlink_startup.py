@@ -175,6 +175,7 @@ def test_a_wrong_udp_port_says_what_is_wrong_within_seconds(sim, capsys):
 def test_a_report_names_the_check_that_failed():
     from medportd.cli.robot_check import failed_checks
     clean = {"interrupted": False, "missed": 0, "stall_cycles": 0, "run_out_cycles": 0,
+             "host_stall_cycles": 0,
              "lost_states": 0, "states": 750, "late_states": 0, "late_allowed": 7,
              "late_max_us": 0.0, "host_late_us": {"max": 80.0},
              "sync_state_available": True, "in_sync": True, "out_of_sync_cycles": 0,

@@ -74,12 +74,11 @@ def failed_checks(report: dict) -> list[str]:
     if report["lost_states"]:
         failed.append(f"lost states: {report['lost_states']} (gaps in the controller's "
                       f"sequence numbers)")
-    if report["stall_cycles"]:
-        host = report["host_late_us"]["max"]
-        failed.append(f"stalled cycles: {report['stall_cycles']} RUN_STALL/RUN_OUT states "
-                      f"({report['run_out_cycles']} RUN_OUT): the controller ran without our "
-                      f"command" + (f" (this host took a state off the socket up to "
-                                    f"{host:.0f} us after it arrived)" if host else ""))
+    link_stalls = report["stall_cycles"] - report["host_stall_cycles"]
+    if link_stalls:
+        failed.append(f"stalled cycles: {link_stalls} RUN_STALL/RUN_OUT states after a "
+                      f"command sent in time ({report['run_out_cycles']} RUN_OUT in all): "
+                      f"the controller ran without it (lost, or the controller late)")
     if report["late_states"] > report["late_allowed"]:
         failed.append(f"late states: {report['late_states']} of {report['states']} arrived "
                       f"more than half a cycle after their sequence number was due (latest "
@@ -146,7 +145,7 @@ def run(args, config) -> int:
 
 
 def _run(args, yrc, client, realtime: str, refused: list[str]) -> int:
-    from medportd.cli.robot_check_timing import ArrivalMonitor, KernelRxStamp
+    from medportd.cli.robot_check_timing import ArrivalMonitor, KernelRxStamp, StallAttribution
     from medportd.devices.yrc import CommandStatus
     from medportd.hc10 import CYCLE_S
     from medportd.rt.scheduling import freeze_gc
@@ -181,6 +180,8 @@ def _run(args, yrc, client, realtime: str, refused: list[str]) -> int:
     t_start = seed.rx_ns
     t_end = t_start + int((args.seconds + probe_s) * 1e9)
     deadline = seed.rx_ns + period_ns + period_ns // 2
+    stalls = StallAttribution(period_ns)
+    stalls.answered(seed.rx_ns, answered_seed_ns)
     arrivals = ArrivalMonitor(period_ns, t_start)
     arrivals.reference(seed.seq, seed.rx_ns)
     arrivals.answered(answered_seed_ns)
@@ -197,6 +198,7 @@ def _run(args, yrc, client, realtime: str, refused: list[str]) -> int:
                 if not last_look:
                     select.select([fd], [], [], max(0.0, (deadline - now) / 1e9))
                 before, states_before = rejected(), c.states
+                stalls_before = c.stall_states + c.run_out_states
                 sample = client.poll()
                 if sample is None:
                     if last_look:
@@ -207,22 +209,28 @@ def _run(args, yrc, client, realtime: str, refused: list[str]) -> int:
                             missed_at_s.append(round((deadline - t_start) / 1e9, 4))
                         deadline += period_ns            # the local clock ticks on
                     continue
+                drained = c.states - states_before
+                stalls.read(c.stall_states + c.run_out_states - stalls_before, drained)
                 arrived = stamps.read() if rejected() == before else None
                 if arrived is None or not stamps.available:
                     if stamps.available:
                         arrivals.unstamped(sample.seq)
                     else:
-                        arrivals.arrival(sample.seq, sample.rx_ns, sample.rx_ns,
-                                         c.states - states_before)
+                        arrivals.arrival(sample.seq, sample.rx_ns, sample.rx_ns, drained)
+                    arrived = sample.rx_ns
                 else:
-                    arrivals.arrival(sample.seq, min(arrived, sample.rx_ns), sample.rx_ns,
-                                     c.states - states_before)
+                    arrived = min(arrived, sample.rx_ns)
+                    arrivals.arrival(sample.seq, arrived, sample.rx_ns, drained)
                 deadline = sample.rx_ns + period_ns + period_ns // 2
                 t = (sample.rx_ns - t_start) / 1e9 - args.seconds
                 target[:] = hold
                 target[5] = hold[5] + probe_offset_rad(t, args.probe_rad, probe_s)
                 if client.command(target) == CommandStatus.SENT:
-                    arrivals.answered(time.monotonic_ns())
+                    answered = time.monotonic_ns()
+                    arrivals.answered(answered)
+                    stalls.answered(arrived, answered)
+                else:
+                    stalls.unanswered()
                 last_sync_all = sample.all_in_sync
                 sync_available = sync_available or any(sample.sync_bytes)
                 if last_look:
@@ -243,14 +251,16 @@ def _run(args, yrc, client, realtime: str, refused: list[str]) -> int:
         gc.enable()
         client.close()
     report = build_report(client, yrc, args, hold, missed, last_sync_all, sync_available,
-                          interrupted, status, arrivals, stamps.available, realtime, refused)
+                          interrupted, status, arrivals, stalls, stamps.available, realtime,
+                          refused)
     report["missed_at_s"] = missed_at_s
     print_report(report, args.json)
     return 0 if not report["failed_checks"] else 1
 
 
 def build_report(client, yrc, args, hold, missed, last_sync_all, sync_available, interrupted,
-                 status, arrivals, kernel_stamps: bool, realtime: str, refused: list[str]) -> dict:
+                 status, arrivals, stalls, kernel_stamps: bool, realtime: str,
+                 refused: list[str]) -> dict:
     from medportd.cli.robot_check_timing import _percentiles_us
     from medportd.devices.yrc import YrcHealth
     c = client.counters
@@ -275,6 +285,7 @@ def build_report(client, yrc, args, hold, missed, last_sync_all, sync_available,
         "commands": c.commands,
         "lost_states": c.lost_states,
         "stall_cycles": c.stall_states + c.run_out_states,
+        "host_stall_cycles": stalls.host_stalls,
         "run_out_cycles": c.run_out_states,
         "late_states": arrivals.late_states,
         "late_allowed": arrivals.late_allowed(c.states),
@@ -326,7 +337,13 @@ def print_report(report: dict, as_json: bool) -> None:
     print(f"  this host ({report['realtime']}): commands {report['commands']}  state arrival "
           f"-> read us p50 {h['p50']}  p99 {h['p99']}  max {h['max']};  read -> command sent "
           f"us p50 {r['p50']}  p99 {r['p99']}  max {r['max']};  deadlines without a state "
-          f"{report['missed']}, superseded {report['superseded']} (figures, not checks)")
+          f"{report['missed']}, superseded {report['superseded']}, stalled cycles after its "
+          f"late answers {report['host_stall_cycles']} (figures, not checks)")
+    if report["host_stall_cycles"]:
+        print(f"  WARNING: this host answered late and the controller ran "
+              f"{report['host_stall_cycles']} cycles without a command (not counted against "
+              f"the link; the daemon on such a host would lose them too: SCHED_FIFO, an "
+              f"isolated CPU)")
     if report["sync_state_available"]:
         print(f"  in sync: {'yes' if report['in_sync'] else 'NO'} (out-of-sync cycles "
               f"{report['out_of_sync_cycles']})")

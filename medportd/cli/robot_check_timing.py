@@ -184,3 +184,44 @@ class ArrivalMonitor:
     def interval_us(self) -> dict:
         """Arrival interval per controller cycle (kernel time), percentiles [us]."""
         return _percentiles_us(self._intervals[:min(self._interval_count, HOST_RING)])
+
+
+class StallAttribution:
+    """Which of the controller's RUN_STALL / RUN_OUT cycles this host caused.
+
+    The controller stalls a cycle when no command came for its last state. It gives a client at
+    least one cycle from a state's arrival to answer it (it sends each state before its next
+    tick, then waits up to 4 ms for the command), so a stall after a state that this host
+    answered within a cycle of its arrival is the link's: a lost command, or the controller
+    itself. A stall after a state that went unanswered (drained together with a newer one: this
+    host was asleep) or was answered later than that is the host's: a figure
+    (`host_stall_cycles`), like the host's other lateness, not a finding about the link.
+
+    Per read: `read(new_stalls, drained)` with the stalled states among the `drained` states
+    this read took off the socket, then `answered(arrival_ns, answered_ns)` for its newest
+    (or `unanswered()`). Only the newest state of a read is answered, so of n drained states
+    the 2nd..nth followed an unanswered state, and the first followed the previous read's
+    newest: at most n - 1 stalls of a read are the host's, n when that previous answer was
+    late too. "In time" is within 7/8 of a cycle of the arrival (the window is at least a
+    cycle from the state's send, and the arrival is a little after it)."""
+
+    def __init__(self, period_ns: int):
+        self.period_ns = int(period_ns)
+        self.host_stalls = 0
+        self.link_stalls = 0
+        self._prev_late = False
+
+    def read(self, new_stalls: int, drained: int) -> None:
+        if new_stalls <= 0:
+            return
+        # states 2..n of the read followed a state nobody answered; the first one followed
+        # the previous read's newest, answered in time or not
+        host = min(new_stalls, max(0, drained - 1) + (1 if self._prev_late else 0))
+        self.host_stalls += host
+        self.link_stalls += new_stalls - host
+
+    def answered(self, arrival_ns: int, answered_ns: int) -> None:
+        self._prev_late = answered_ns - arrival_ns > self.period_ns - self.period_ns // 8
+
+    def unanswered(self) -> None:
+        self._prev_late = True

@@ -23,7 +23,7 @@ Speaks the real bytes over real sockets (`docs/yrc1000-rt-link.md`, §2-§9):
   acceleration (torque) limits with the payload at the TCP (`set_payload(kg)`), so commands
   outside the limits cost extra lag; `pos_fb` is the encoder of the limited axis.
 - Fault injection (config `sim.robot.*`, or attributes of `faults` at run time): DEMO_MODE,
-  dropped or delayed state packets, going silent, an alarm.
+  dropped or delayed state packets, going silent, an alarm, lost commands, a stalled clock.
 
 Clocks: `start_realtime()` runs the controller's own 4 ms clock in a thread (absolute
 deadlines by clock_nanosleep, whole periods skipped when late, its own lateness recorded in
@@ -86,6 +86,7 @@ class Faults:
     silent_for_s: float | None = None
     drop_next_states: int = 0          # drop exactly this many next state packets
     ignore_next_commands: int = 0      # the socket eats this many datagrams unseen
+    lose_command_probability: float = 0.0   # in the loop: a command is lost on the way
     stall_after_s: float | None = None  # real-time clock: once the loop has run this long,
     stall_for_s: float = 0.0            # the next cycle starts this much late (a stalled
                                         # controller: no states, no sequence numbers used)
@@ -234,6 +235,11 @@ class _RtTask:
                 return False
             if sim.faults.ignore_next_commands > 0:
                 sim.faults.ignore_next_commands -= 1
+                timeout_s = 0.0
+                continue
+            if self.in_loop and sim.faults.lose_command_probability > 0 and \
+                    sim.rng.random() < sim.faults.lose_command_probability:
+                sim.commands_lost += 1
                 timeout_s = 0.0
                 continue
             self.client_addr = addr                # the last sender is adopted every time
@@ -485,6 +491,7 @@ class YrcControllerSim:
         self.states_sent = 0
         self.states_dropped = 0
         self.states_delayed = 0
+        self.commands_lost = 0
         self.sequence_fixes = 0
         self.motion_requests: list[int] = []
         self.second_connections_refused = 0
@@ -886,6 +893,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="StartTrajMode time")
     p.add_argument("--initial-sequence", type=types.integer, metavar="N",
                    help="u8 sequence at boot")
+    p.add_argument("--lose-commands", type=types.probability, default=0.0, metavar="P",
+                   help="lose each command datagram in the loop with P (it never arrives)")
     p.add_argument("--stall-after", type=types.non_negative_float, metavar="S",
                    help="the controller's clock stops once the loop has run S seconds ...")
     p.add_argument("--stall-for", type=types.non_negative_float, default=0.0, metavar="S",
@@ -963,6 +972,7 @@ def main(argv: list[str] | None = None) -> int:
                  ("--udp-port", args.udp_port, "udp")]
         return fail(parser.prog, bind_failure(exc, args.host, ports))
     sim.faults.stall_after_s, sim.faults.stall_for_s = args.stall_after, args.stall_for
+    sim.faults.lose_command_probability = args.lose_commands
     sim.start_realtime()
     print(f"yrc_controller: motion_port={sim.motion_port} status_port={sim.status_port} "
           f"udp_port={sim.udp_port} clock: {clock}", flush=True)
@@ -971,6 +981,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"yrc_controller: datagrams_received={sim.datagrams_received} "
           f"hello_datagrams={sim.hello_datagrams} states_sent={sim.states_sent} "
           f"states_dropped={sim.states_dropped} states_delayed={sim.states_delayed} "
+          f"commands_lost={sim.commands_lost} "
           f"sequence_fixes={sim.sequence_fixes} echo_mismatches={sim.echo_mismatches} "
           f"{clock_figures}", flush=True)
     return 0
