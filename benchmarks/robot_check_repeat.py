@@ -22,7 +22,8 @@ own clock lateness (from the simulator: how late its 4 ms clock woke, p99 / max,
 2 ms late or more), the failed checks of any run that failed with the late states (kernel
 arrival time, by the controller's sequence number) and this host's lateness (state arrival ->
 read, a figure), the number of runs with the start-up signature of the issue, and a verdict
-computed from the counts (aim: every run of a healthy controller exits 0).
+computed from the counts (aim: every run of a healthy controller exits 0). The controller's
+stalls after robot-check's own late answers are the host's (a figure, printed per configuration).
 
     python benchmarks/robot_check_repeat.py [--runs 20] [--seconds 3] [--modes normal,fifo]
 """
@@ -109,7 +110,8 @@ def describe_failure(k, probe, rc, report, last_err) -> str:
             + (f"; late states at {[(x['t_s'], x['seq'], x['late_us']) for x in late]}"
                f" (s, seq, us late)" if late else "")
             + f"; this host: arrival -> read max {host.get('max')} us, read -> command max "
-              f"{report['respond_us']['max']} us")
+              f"{report['respond_us']['max']} us, stalls after its late answers "
+              f"{report.get('host_stall_cycles')}")
 
 
 def main(argv=None) -> int:
@@ -143,7 +145,7 @@ def main(argv=None) -> int:
             proc, ports, sim_clock = start_simulator(sim_prefix, extra)
             passed = 0
             startup_misses = 0
-            late_runs = late_total = 0
+            late_runs = late_total = host_stalls = 0
             late_max = 0.0
             checker = set()
             host_max = 0.0
@@ -159,6 +161,7 @@ def main(argv=None) -> int:
                         late_runs += bool(report["late_states"])
                         late_total += report["late_states"]
                         late_max = max(late_max, report["late_max_us"])
+                        host_stalls += report.get("host_stall_cycles", 0)
                     if rc == 0:
                         passed += 1
                     else:
@@ -179,7 +182,8 @@ def main(argv=None) -> int:
                   f"cycles >= 2 ms late, {clock.get('clock_ticks_skipped')} ticks skipped",
                   flush=True)
             print(f"    robot-check ({'; '.join(sorted(checker))}): state arrival -> read max "
-                  f"{host_max:.0f} us over the runs", flush=True)
+                  f"{host_max:.0f} us over the runs; the controller's stalls after its late "
+                  f"answers {host_stalls} (a figure)", flush=True)
             for line in failures:
                 print(f"    {line}", flush=True)
             total += args.runs
