@@ -23,10 +23,13 @@ Speaks the real bytes over real sockets (`docs/yrc1000-rt-link.md`, §2-§9):
   acceleration (torque) limits with the payload at the TCP (`set_payload(kg)`), so commands
   outside the limits cost extra lag; `pos_fb` is the encoder of the limited axis.
 - Fault injection (config `sim.robot.*`, or attributes of `faults` at run time): DEMO_MODE,
-  dropped or delayed state packets, going silent, an alarm.
+  dropped or delayed state packets, going silent, an alarm, lost commands, a stalled clock.
 
 Clocks: `start_realtime()` runs the controller's own 4 ms clock in a thread (absolute
-deadlines, whole periods skipped when late). For lockstep runs (a virtual clock drives the
+deadlines by clock_nanosleep, whole periods skipped when late, its own lateness recorded in
+`clock_lateness`). The program takes SCHED_FIFO for the whole process (every thread: no GIL
+handed to a thread of lower priority) on the CPUs outside `rt.cpus` when allowed, as a real
+controller's RT task has the top priority on its own CPU. For lockstep runs (a virtual clock drives the
 world faster than real time over the same sockets) leave it off and call `step_to(t_s)`: every
 4 ms controller cycle due by simulated time t_s (cycle k at t = k * 4 ms, k = 1, 2, ...),
 receiving without waiting (loopback delivers a datagram within `sendto`); `step()` is one such
@@ -42,6 +45,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
+import os
 import random
 import select
 import socket
@@ -55,6 +60,8 @@ from medportd.config import SimRobotConfig
 from medportd.devices import yrc_codec as codec
 from medportd.devices.yrc_codec import MotionResult, RtMsgState
 from medportd.hc10 import CYCLE_S, PULSES_PER_RAD, rad_to_pulses
+from medportd.rt.clock import MonotonicClock
+from medportd.rt.scheduling import apply_realtime_when_allowed
 from medportd.sim.run import run_until_stopped
 from medportd.sim.yrc_servo import ServoModel
 from medportd.sim.yrc_sync import (CodeQueue, MotionFactors, MotionSync, MotionType,
@@ -66,6 +73,7 @@ SEQUENCE_DRAIN_READS = 255
 RUN_OUT_AFTER_MISSES = 100        # timeoutCounter > 100
 STATUS_PERIOD_S = 0.025
 ALARM_MID_RUN = 4321
+CLOCK_PRIORITY = 90               # the program's SCHED_FIFO priority (the daemon's is 80)
 
 
 @dataclasses.dataclass
@@ -78,6 +86,63 @@ class Faults:
     silent_for_s: float | None = None
     drop_next_states: int = 0          # drop exactly this many next state packets
     ignore_next_commands: int = 0      # the socket eats this many datagrams unseen
+    lose_command_probability: float = 0.0   # in the loop: a command is lost on the way
+    stall_after_s: float | None = None  # real-time clock: once the loop has run this long,
+    stall_for_s: float = 0.0            # the next cycle starts this much late (a stalled
+                                        # controller: no states, no sequence numbers used)
+
+
+def command_window_end(tick_ns: int, state_sent_ns: int, period_ns: int) -> int:
+    """Until when the cycle of `tick_ns` waits for the command answering the last state (sent
+    at `state_sent_ns`): a cycle after its tick, and never less than a cycle after that state.
+    The controller sends a state before its next tick and then selects for up to 4 ms, so a
+    client always has a cycle to answer; a simulator thread that woke late must not shorten
+    that window (it made RUN_STALLs that a real controller would not)."""
+    return max(tick_ns, state_sent_ns) + period_ns
+
+
+class ClockLateness:
+    """How late the controller's own clock woke for each cycle (wake time - tick time):
+    a histogram in 100 us bins up to 50 ms (the last bin holds anything later), the maximum,
+    and the ticks skipped after a cycle that ended more than a period late. Preallocated,
+    O(1) per cycle. A real controller's clock is hardware; on a shared PC this says whether the
+    simulated controller itself was late."""
+
+    BIN_NS = 100_000
+    BINS = 501
+
+    def __init__(self):
+        self.hist = np.zeros(self.BINS, dtype=np.int64)
+        self.cycles = 0
+        self.max_ns = 0
+        self.skipped_ticks = 0
+
+    def add(self, late_ns: int) -> None:
+        late_ns = max(0, late_ns)
+        self.hist[min(late_ns // self.BIN_NS, self.BINS - 1)] += 1
+        self.cycles += 1
+        if late_ns > self.max_ns:
+            self.max_ns = late_ns
+
+    def percentile_us(self, q: float) -> int:
+        """The upper edge of the bin holding the q-th percentile [us] (0 without cycles)."""
+        if self.cycles == 0:
+            return 0
+        rank = max(1, math.ceil(q * self.cycles / 100.0 - 1e-9))   # at least q % at or below
+        i = int(np.searchsorted(np.cumsum(self.hist), rank, side="left"))
+        return min((i + 1) * self.BIN_NS, max(self.max_ns, self.BIN_NS)) // 1000
+
+    def over(self, late_ns: int) -> int:
+        """Cycles that woke at least `late_ns` late (bin resolution: a multiple of 100 us)."""
+        return int(self.hist[late_ns // self.BIN_NS:].sum())
+
+    def summary(self) -> dict:
+        return {"clock_cycles": self.cycles, "clock_late_p50_us": self.percentile_us(50),
+                "clock_late_p99_us": self.percentile_us(99),
+                "clock_late_p999_us": self.percentile_us(99.9),
+                "clock_late_max_us": self.max_ns // 1000,
+                "clock_late_over_2ms": self.over(2_000_000),
+                "clock_ticks_skipped": self.skipped_ticks}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -170,6 +235,11 @@ class _RtTask:
                 return False
             if sim.faults.ignore_next_commands > 0:
                 sim.faults.ignore_next_commands -= 1
+                timeout_s = 0.0
+                continue
+            if self.in_loop and sim.faults.lose_command_probability > 0 and \
+                    sim.rng.random() < sim.faults.lose_command_probability:
+                sim.commands_lost += 1
                 timeout_s = 0.0
                 continue
             self.client_addr = addr                # the last sender is adopted every time
@@ -400,6 +470,7 @@ class YrcControllerSim:
         self.lock = threading.RLock()
         self.events: list[str] = []
         self.realtime_clock: threading.Thread | None = None
+        self.clock_lateness = ClockLateness()
         self.lockstep = True
         self._closed = False
         self._threads: list[threading.Thread] = []
@@ -420,6 +491,7 @@ class YrcControllerSim:
         self.states_sent = 0
         self.states_dropped = 0
         self.states_delayed = 0
+        self.commands_lost = 0
         self.sequence_fixes = 0
         self.motion_requests: list[int] = []
         self.second_connections_refused = 0
@@ -540,17 +612,31 @@ class YrcControllerSim:
         return False
 
     def _realtime_loop(self) -> None:
+        """The controller's interpolation clock: absolute deadlines on CLOCK_MONOTONIC
+        (clock_nanosleep TIMER_ABSTIME), one cycle per 4 ms tick. How late each wake-up came is
+        recorded in `clock_lateness` (against the first tick due, also when ticks were
+        skipped). A cycle that ends more than a period late skips the ticks that passed: no
+        cycle runs for them, so there is no burst of states and no sequence number is skipped
+        (every state sent carries the next sequence); the skipped ticks are counted."""
+        clock = MonotonicClock()
         period_ns = int(CYCLE_S * 1e9)
-        next_tick = time.monotonic_ns() + period_ns
+        next_tick = due = clock.now_ns() + period_ns
+        lateness = self.clock_lateness
+        state_sent = 0
         while not self._closed:
-            now = time.monotonic_ns()
-            if now < next_tick:
-                time.sleep((next_tick - now) / 1e9)
-            window_end = next_tick + period_ns
+            clock.sleep_until(next_tick)
+            lateness.add(clock.now_ns() - due)       # late against the first tick now due
+            f = self.faults
+            task = self.task
+            if f.stall_for_s > 0 and f.stall_after_s is not None and task is not None and \
+                    task.cycles * CYCLE_S >= f.stall_after_s:
+                stall_ns, f.stall_for_s = int(f.stall_for_s * 1e9), 0.0    # once
+                clock.sleep_until(clock.now_ns() + stall_ns)
+            window_end = command_window_end(next_tick, state_sent, period_ns)
             with self.lock:
                 task = self.task
                 if task is not None and task.in_loop:
-                    timeout = max(0.0, (window_end - time.monotonic_ns()) / 1e9)
+                    timeout = max(0.0, (window_end - clock.now_ns()) / 1e9)
                     servo_cycles = self.servo.cycles
                     try:
                         task.cycle(min(CYCLE_S, timeout))
@@ -560,12 +646,16 @@ class YrcControllerSim:
                         raise
                     if self.servo.cycles == servo_cycles:
                         self.servo.step()
+                    state_sent = clock.now_ns()
                 else:
                     self.servo.step()             # the arm keeps its own time
             next_tick += period_ns
-            now = time.monotonic_ns()
-            if now > next_tick + period_ns:                # late: skip whole periods
-                next_tick += ((now - next_tick) // period_ns) * period_ns
+            due = next_tick
+            now = clock.now_ns()
+            if now >= next_tick + period_ns:               # late: skip whole periods
+                skipped = (now - next_tick) // period_ns
+                next_tick += skipped * period_ns
+                lateness.skipped_ticks += skipped
 
     def _cycle_faults(self, task: _RtTask) -> None:
         t = task.cycles * CYCLE_S
@@ -803,7 +893,30 @@ def build_parser() -> argparse.ArgumentParser:
                    help="StartTrajMode time")
     p.add_argument("--initial-sequence", type=types.integer, metavar="N",
                    help="u8 sequence at boot")
+    p.add_argument("--lose-commands", type=types.probability, default=0.0, metavar="P",
+                   help="lose each command datagram in the loop with P (it never arrives)")
+    p.add_argument("--stall-after", type=types.non_negative_float, metavar="S",
+                   help="the controller's clock stops once the loop has run S seconds ...")
+    p.add_argument("--stall-for", type=types.non_negative_float, default=0.0, metavar="S",
+                   help="... for S seconds, then goes on (no states meanwhile, no sequence "
+                        "number skipped; default 0: never)")
+    p.add_argument("--rt-priority", type=types.integer, default=CLOCK_PRIORITY, metavar="P",
+                   help=f"SCHED_FIFO priority of the simulator (all its threads: no GIL "
+                        f"handover to a thread of lower priority), when allowed (default "
+                        f"{CLOCK_PRIORITY}, above the daemon's rt.priority)")
+    p.add_argument("--cpu", type=types.non_negative_int, metavar="N",
+                   help="pin the simulator to CPU N (default: the CPUs outside rt.cpus, "
+                        "the daemon's and robot-check's, when the machine has any)")
+    p.add_argument("--no-rt", action="store_true",
+                   help="run at normal priority, unpinned, memory not locked")
     return p
+
+
+def clock_cpus(rt_cpus, available) -> tuple[int, ...]:
+    """The CPUs for the simulated controller: those of `available` outside `rt_cpus` (where the
+    daemon or robot-check runs), or none (leave as is) when that leaves nothing."""
+    apart = tuple(sorted(set(available) - set(rt_cpus)))
+    return apart if apart and len(apart) < len(set(available)) else ()
 
 
 # argparse dest -> (flag, sim.robot field)
@@ -828,6 +941,22 @@ def main(argv: list[str] | None = None) -> int:
             rename={dest: field for dest, (_, field) in _FLAGS.items()})
     except ConfigError as exc:
         return fail(parser.prog, str(exc))
+    if not 1 <= args.rt_priority <= 99:
+        return fail(parser.prog, f"--rt-priority must be 1..99, got {args.rt_priority}")
+    if args.cpu is not None and args.cpu not in os.sched_getaffinity(0):
+        return fail(parser.prog, f"--cpu {args.cpu}: this process may use CPUs "
+                                 f"{sorted(os.sched_getaffinity(0))}")
+    if args.no_rt:
+        clock = "normal priority (--no-rt)"
+    else:
+        # The real controller's RT task runs at the highest priority on its own CPU; here the
+        # whole process (set before any thread starts: they inherit it) when allowed.
+        cpus = (args.cpu,) if args.cpu is not None else clock_cpus(config.rt.cpus,
+                                                                   os.sched_getaffinity(0))
+        report, refused = apply_realtime_when_allowed(args.rt_priority, cpus)
+        clock = report.describe_scheduling()
+        for line in refused:
+            print(f"{parser.prog}: not applied: {line}", file=sys.stderr, flush=True)
     sim = YrcControllerSim(cfg, host=args.host, motion_port=args.motion_port,
                            status_port=args.status_port, udp_port=args.udp_port,
                            seed=config.sim.seed if args.seed is None else args.seed)
@@ -842,14 +971,19 @@ def main(argv: list[str] | None = None) -> int:
                  ("--status-port", args.status_port if cfg.status_server else 0, "tcp"),
                  ("--udp-port", args.udp_port, "udp")]
         return fail(parser.prog, bind_failure(exc, args.host, ports))
+    sim.faults.stall_after_s, sim.faults.stall_for_s = args.stall_after, args.stall_for
+    sim.faults.lose_command_probability = args.lose_commands
     sim.start_realtime()
     print(f"yrc_controller: motion_port={sim.motion_port} status_port={sim.status_port} "
-          f"udp_port={sim.udp_port}", flush=True)
+          f"udp_port={sim.udp_port} clock: {clock}", flush=True)
     run_until_stopped(sim.close)
+    clock_figures = " ".join(f"{k}={v}" for k, v in sim.clock_lateness.summary().items())
     print(f"yrc_controller: datagrams_received={sim.datagrams_received} "
           f"hello_datagrams={sim.hello_datagrams} states_sent={sim.states_sent} "
-          f"states_dropped={sim.states_dropped} sequence_fixes={sim.sequence_fixes} "
-          f"echo_mismatches={sim.echo_mismatches}", flush=True)
+          f"states_dropped={sim.states_dropped} states_delayed={sim.states_delayed} "
+          f"commands_lost={sim.commands_lost} "
+          f"sequence_fixes={sim.sequence_fixes} echo_mismatches={sim.echo_mismatches} "
+          f"{clock_figures}", flush=True)
     return 0
 
 
