@@ -5,8 +5,9 @@ The port is opened with `serial.serial_for_url(url, baudrate, timeout=0)`, so a 
 (`/dev/ttyUSB0`), a pty path and `socket://host:port` all work. Reads go straight to the file
 descriptor (or, for `socket://`, the handler's socket) into the decoder's preallocated buffer:
 for a descriptor, one `readinto` of an unbuffered `io.FileIO` on it (no copy, no allocation,
-and None rather than an exception when nothing waits); pyserial's `in_waiting` and `read` are
-not used in the tick.
+and None rather than an exception when nothing waits), only after FIONREAD says bytes wait (a
+read of an empty tty waits for the tty layer's pending hand-over: `devices/serial_fd`);
+pyserial's `in_waiting` and `read` are not used in the tick.
 
 `poll()` returns the newest valid sample per tick; the estimation stage runs one IMU correction
 per tick at 250 Hz (decided with the estimation issue). Every frame is still checked, counted and
@@ -30,11 +31,12 @@ STARTING (no sample yet), STALE (none for `stale_s`), OK.
 
 from __future__ import annotations
 
+import array
 import dataclasses
-import io
-import os
 import struct
 from dataclasses import dataclass
+from fcntl import ioctl
+from termios import FIONREAD
 
 import numpy as np
 
@@ -43,6 +45,7 @@ from medportd.devices import imu_codec
 from medportd.devices.axes import axes_matrix, is_identity
 from medportd.devices.base import Device, DeviceHealth, reopen_when_due
 from medportd.devices.imu_codec import FrameDecoder
+from medportd.devices.serial_fd import descriptor_reader
 from medportd.errors import DeviceError
 from medportd.rt.clock import as_clock
 
@@ -122,6 +125,7 @@ class ImuReader(Device):
         self._port = None
         self._fd = -1
         self._readinto = None             # io.FileIO(fd).readinto while a descriptor is open
+        self._inq = array.array("i", [0])  # FIONREAD's answer, preallocated
         self._socket = None
         self._last_seq = -1
         self._last_timestamp_low = 0
@@ -152,24 +156,9 @@ class ImuReader(Device):
             return
         self._port = port
         self._socket = getattr(port, "_socket", None)     # socket:// has no fd of its own
-        self._fd = -1
-        if self._socket is None:
-            try:
-                self._fd = port.fileno()
-                os.set_blocking(self._fd, False)
-            except Exception:             # a URL handler without a descriptor of its own
-                self._fd = -1
-            if self._fd >= 0 and os.isatty(self._fd):
-                # pyserial leaves VMIN = VTIME = 0, where an empty read means "no data" and a
-                # hang-up cannot be told apart. VMIN = 1 with O_NONBLOCK: no data is EAGAIN,
-                # an empty read or EIO is a vanished port.
-                import termios
-                attributes = termios.tcgetattr(self._fd)
-                attributes[6][termios.VMIN] = 1
-                attributes[6][termios.VTIME] = 0
-                termios.tcsetattr(self._fd, termios.TCSANOW, attributes)
-            if self._fd >= 0:
-                self._readinto = io.FileIO(self._fd, "rb", closefd=False).readinto
+        # a tty: O_NONBLOCK and VMIN = 1, so no data is EAGAIN, an empty read or EIO a
+        # vanished port (devices/serial_fd)
+        self._fd, self._readinto = descriptor_reader(port)
         self._decoder.reset()
         self.lost = False
 
@@ -238,6 +227,7 @@ class ImuReader(Device):
             best = None
             accepted = 0
             readinto = self._readinto
+            inq = self._inq
             while True:
                 if decoder.start == decoder.end:     # the usual case: everything consumed
                     decoder.start = decoder.end = 0
@@ -245,6 +235,11 @@ class ImuReader(Device):
                 else:
                     space = decoder.space()
                 if readinto is not None:    # the usual case, inlined: a tty descriptor
+                    # FIONREAD first: a read that finds the line discipline empty would wait for
+                    # the tty layer's pending hand-over (devices/serial_fd); the ioctl never does
+                    ioctl(self._fd, FIONREAD, inq, True)
+                    if not inq[0]:
+                        break
                     n = readinto(space)
                     if n is None:           # EAGAIN: nothing (more) waiting
                         break
