@@ -178,6 +178,11 @@ catch:
   entry_horizon_s: 2.0    # P_T0 looks this far ahead along the estimated velocity [s]
   wait_speed_mps: 0.5     # ARMED: the TCP target moves toward P_T0 at most this fast [m/s] (P_T0 follows the noisy velocity)
   sync_offset_m: 0.12     # SYNC: TCP this far below the catch point, open jaws clear the fuselage [m]
+  fuselage_reach_m: 0.6   # ARMED: the fuselage reaches this far along its axis from the catch point, plus the open jaws' own reach [m] (assumption, as sim.world: half length 0.55 + jaws 0.05; measure on the aircraft and gripper)
+  fuselage_clearance_m: 0.25 # ARMED: the open jaws are clear of the fuselage's side this far across its axis from the catch point [m] (as sim.world: half width 0.06 + open jaw 0.11 + 0.08 margin)
+  wait_backoff_m: 0.7     # ARMED: an aircraft too low for the open jaws to wait sync_offset_m below it (T's floor) is waited for this far along its fuselage's axis from the catch point, as far as T allows; beyond fuselage_reach_m the jaws move onto its axis [m] (fuselage_reach_m + 0.1 margin)
+  wait_backoff_ramp_m: 0.02 # ... none of it at a vertical clearance of sync_offset_m, all of it from this much less on [m] (the jaw tips clear the underside up to sync_offset_m - fuselage half height - jaw tips: 0.12 - 0.06 - 0.04)
+  approach_speed_mps: 0.5 # ARMED, following the aircraft in T: the target closes the gap from where it waited to the follow target at this speed relative to the aircraft, and the offset below it rises at most this fast [m/s] (a step of up to T's size: 'setpoint refused by the last check'; paper seeds 1-40 at 1.0: 24 caught against 29, 5 refused, 2 strikes)
   approach_offset_m: 0.1  # SYNC: this much deeper while the TCP is off to the side: the open jaws pass under the fuselage [m]
   approach_error_lo_m: 0.01 # ... none of it up to this horizontal tracking error [m]
   approach_error_hi_m: 0.04 # ... all of it from this one on [m] (the jaws open to 0.11 m beside a 0.06 m half-wide fuselage: 0.05 m free)
@@ -200,6 +205,7 @@ catch:
   tolerance_pitch_rad: [-0.08726646259971647, 0.08726646259971647] # Δpitch ±5 deg [rad]
   tolerance_yaw_rad: [-0.17453292519943295, 0.17453292519943295]   # Δyaw ±10 deg [rad]
   wall_decel_mps2: 5.0    # SYNC/CAPTURE: near a face of T the outward target velocity allows a stop at this deceleration inside T + margin [m/s^2] (the last check refuses beyond)
+  capture_z_slack_m: 0.015 # CAPTURE: the follow target may be clipped onto T's floor or ceiling by up to this much before the capture counts as leaving T [m] (the Δz tolerance leaves 22.5 mm either side of the grip aim; paper seeds 29, 39 left T by 1-8 mm just before or after CLOSE)
   capture_clearance_m: 0.02 # F_t's room check before CAPTURE wants the capture's targets this far inside the box whose leaving aborts it [m] (prediction error over the rise)
   max_contact_speed_mps: [0.3, 0.15, 0.2] # F_t 0 while the TCP velocity error exceeds this along gripper x, y, z [m/s]: the jaws meet the fuselage at that speed (m v / 0.05 s of foam ~ 0.8 max_force_n; assumed)
   tracking_sigma_m: 0.003 # F_t: 1 sigma per axis of the TCP following error at contact beyond today's tracking error [m] (assumed)
@@ -215,6 +221,9 @@ catch:
   decel_jerk_mps3: 150.0  # jerk of the profile per axis [m/s^3]
   decel_yaw_accel_radps2: 5.0 # angular deceleration of the yaw rate [rad/s^2]
   decel_yaw_jerk_radps3: 100.0 # angular jerk of the yaw deceleration [rad/s^3]
+  decel_at_contact: false  # true: the stop of the held aircraft starts one robot latency before the planned contact (every setpoint executed while the jaws hold is the stop's); false: when the gripper reports holding (then the last ~44 ms of CAPTURE's tracking are executed on the held aircraft)
+  decel_recover_jerk_mps3: 500.0 # the stop starts from the commanded state: an acceleration beyond the force budget there is brought back inside at this jerk, per axis [m/s^3] (a step would be a joint jerk the last check refuses; 500 is ~1/3 of robot.max_jerk_radps3 at the TCP's shortest lever in T; assumed)
+  decel_yaw_recover_jerk_radps3: 500.0 # likewise for a commanded yaw acceleration beyond decel_yaw_accel_radps2 [rad/s^3] (~1/6 of the T joint's robot.max_jerk_radps3)
   max_overrun_streak: 5   # abort after this many consecutive overrun ticks
   # Gripper timing (the gripper simulator's figures; measure on the gripper).
   gripper_closing_time_s: 0.15   # full open-to-closed travel of the jaws [s]
@@ -326,6 +335,8 @@ sim:
     impact_s: 0.05              # foam absorbs the relative velocity at the catch over this time [s] (assumption)
     fuselage_half_width_m: 0.06 # fuselage half width at the catch point [m] (assumption)
     fuselage_half_height_m: 0.06 # fuselage half height there [m] (assumption)
+    fuselage_half_length_m: 0.55 # the fuselage reaches this far fore and aft of the catch point (gripper x) [m] (assumption: a ~1.1 m fuselage for the paper's 1.8 m span, the catch point near its middle; the markers span +-0.35 m)
+    jaw_half_length_m: 0.05     # the open jaws and the cradle reach this far fore and aft of the grip centre (gripper x) [m] (assumption)
     jaw_open_half_width_m: 0.11 # lateral distance of an open jaw from the gripper axis [m] (assumption)
     jaw_height_m: 0.04          # open jaw tips above the jaws' grip centre (TCP + catch.grip_offset_m) [m] (assumption; in SYNC they clear the fuselage by sync_offset - b - this)
     palm_clearance_m: 0.005     # the cradle (b + 45 mm below the grip centre) may push this far into the underside (foam) [m]
