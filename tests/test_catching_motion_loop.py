@@ -130,16 +130,7 @@ def _run(seed: int, wind_mps: float, seconds: float = 25.0, jolt_m: float = 0.0)
     return result
 
 
-_ROOM_CHECK = pytest.mark.xfail(strict=True, reason=(
-    "catching: F_t's room check lets CAPTURE start 0.3 s before the aircraft leaves T (it "
-    "extrapolates the catch point 0.5 s at constant acceleration): SYNC 6.10 s, CAPTURE 6.85 s, "
-    "the capture target out of T at 7.15 s (abort 'aircraft left the task space during "
-    "capture'). Before the smoother intercepted the aircraft, SYNC's tracking had not met "
-    "F_t's threshold by then; the target left T in SYNC (7.15 s) and the catch came on the "
-    "second approach (HOLD at 9.75 s)"))
-
-
-@pytest.mark.parametrize("seed", [1, 2, 3, pytest.param(4, marks=_ROOM_CHECK)])
+@pytest.mark.parametrize("seed", range(1, 5))
 def test_paper_wind_catch_through_the_motion_stage(seed):
     config = load_config(CONFIG_PATH).catch
     result = _run(seed, 5.8)

@@ -230,14 +230,16 @@ def _armed_and_tracking(r, station, ticks=600):
 def test_armed_station_follows_the_aircraft_and_reports_the_tracking_error(rig):
     r, station = rig(NO_CAPTURE)
     _armed_and_tracking(r, station)
-    r.loop.run(max_ticks=150)           # closing in on the aircraft from P_T0
+    r.loop.run(max_ticks=150)           # closing in on the aircraft from P_T0 (SYNC at 5 mm)
     errors = []
     for _ in range(250):
         r.loop.step()
         if station.phase.name == "SYNC":
             errors.append(station.tracking_error_mm)
     errors = np.array(errors)
-    assert len(errors) > 200 and np.isfinite(errors).all()
+    # SYNC starts once the TCP is within catch.sync_entry_error_m (5 mm) for 5 ticks, later
+    # than at 10 mm (once, on the loaded machine, 64 ticks into the window)
+    assert len(errors) > 150 and np.isfinite(errors).all()
     assert np.percentile(errors, 99) < 20.0, np.percentile(errors, 99)
     status = station.status()
     assert status["tracking_error_mm"] is not None and status["phase"] == "sync"
