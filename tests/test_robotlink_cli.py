@@ -31,14 +31,16 @@ def test_robot_check_json_reports_the_link(sim, capsys):
     assert rc in (0, 1)                          # 1 only if the shared machine made us late
     for key in ("states", "commands", "missed", "stall_cycles", "respond_us", "in_sync",
                 "demo_mode", "lost_states", "fault", "stop_result", "counters", "late_states",
-                "late_allowed", "late_at", "host_late_us", "state_interval_us", "realtime"):
+                "late_allowed", "late_at", "host_late_us", "state_interval_us", "realtime",
+                "host_stall_cycles"):
         assert key in report
     assert set(report["respond_us"]) == {"p50", "p99", "p999", "max"}
     assert report["states"] > 100 and report["commands"] >= report["states"] - 3
     assert isinstance(report["in_sync"], bool) and report["demo_mode"] is False
     assert report["demo_mode_checked_by"] == ["robot_status"]
     assert report["stop_result"] == "SUCCESS" and report["counters"]["hellos"] == 1
-    assert (rc == 0) == (report["lost_states"] == 0 and report["stall_cycles"] == 0
+    assert (rc == 0) == (report["lost_states"] == 0
+                         and report["stall_cycles"] == report["host_stall_cycles"]
                          and report["late_states"] <= report["late_allowed"]
                          and report["in_sync"] and report["fault"] is None)
     assert report["arrival_timestamps"] == "kernel" and report["realtime"]
