@@ -20,14 +20,15 @@ Transition table (first matching row wins; "armed" = ARMED, SYNC, CAPTURE, DECEL
 | ARMED, SYNC, CAPTURE, DECELERATE | `setpoint_refused` | ABORT | "setpoint refused by the last check" |
 | SYNC, CAPTURE | QTM not measuring | ABORT | "QTM not measuring" |
 | SYNC, CAPTURE | no valid estimate, or `tracking_age_s` > `catch.max_tracking_gap_s` | ABORT | "tracking lost longer than 0.308 s" |
-| CAPTURE | the CAPTURE target (catch point - the rise profile's offset) outside T | ABORT | "aircraft left the task space during capture" |
+| CAPTURE | the CAPTURE target (catch point - the rise profile's offset) outside T (vertically: by more than `capture_z_slack_m`) | ABORT | "aircraft left the task space during capture" |
 | CAPTURE | jaws past `jaws_missed_position` without holding, or no hold by contact + `grip_confirm_s` | ABORT | "jaws closed without holding the aircraft" |
 | CAPTURE | at the planned close moment F_t < `f_t_close_threshold` for longer than `close_wait_s` | ABORT | "capture window lost: F_t below the close threshold" |
-| DECELERATE, HOLD | the gripper stops reporting holding | ABORT | "gripper lost its hold on the aircraft" |
-| ARMED | estimate valid, tracking fresh, QTM measuring, SYNC target in T, and the TCP converged on it (horizontal tracking error <= `sync_entry_error_m` for `SYNC_ENTRY_TICKS` = 5 ticks) | SYNC | |
+| DECELERATE, HOLD | the gripper stops reporting holding (after it reported it) | ABORT | "gripper lost its hold on the aircraft" |
+| DECELERATE, HOLD | (`decel_at_contact`, no hold yet) as CAPTURE's jaws check | ABORT | "jaws closed without holding the aircraft" |
+| ARMED | estimate valid, tracking fresh, QTM measuring, SYNC target in T, the approach gap closed and the offset settled for a latency, and the TCP converged on it (horizontal tracking error <= `sync_entry_error_m` for `SYNC_ENTRY_TICKS` = 5 ticks) | SYNC | |
 | SYNC | SYNC target outside T | ARMED | (not an abort: wait for it again) |
 | SYNC | F_t >= `f_t_threshold` for `f_t_hold_ticks` consecutive ticks, and SYNC lasted `min_sync_s` | CAPTURE | |
-| CAPTURE | the gripper reports holding | DECELERATE | |
+| CAPTURE | the gripper reports holding (`decel_at_contact`: one latency before the planned contact) | DECELERATE | |
 | DECELERATE | the force-limited profile has reached rest | HOLD | |
 | ABORT | stopped (>= latency + 20 ms in STOP, TCP speed < `rest_speed_mps`) and holding | DISARMED | (a held aircraft stays where it stopped) |
 | ABORT | stopped, nothing held | ABORT (retreat) | |
@@ -38,13 +39,26 @@ What each phase commands (`CatchCommand`):
 
 - DISARMED: motion IDLE (hold where the robot is), nothing else; F_t is still computed.
 - ARMED: TRACK toward P_T0, the waiting point (`task_space.TaskSpace.entry_point`: the catch
-  point predicted forward along its velocity into T, less `sync_offset_m` vertically), or
-  `wait_position_m` while there is no fresh estimate; the target moves toward it at most at
-  `wait_speed_mps` (from the TCP at arm), with zero target velocity (feed_forward False); yaw =
-  the aircraft's (the gripper is pre-aligned) or the TCP's yaw at arm. Once the SYNC target is
-  in T, ARMED shadows the aircraft: it commands what SYNC would (below), and SYNC starts only
-  when the TCP has converged on it, so SYNC begins with a small error instead of the catch-up
-  from P_T0 (which the simulated station measured at ~235 mm p99 in x).
+  point predicted forward along its velocity into T, less `sync_offset_m` below the lower of
+  that entry point and the catch point now), or `wait_position_m` while there is no fresh
+  estimate; the target moves toward it at most at `wait_speed_mps` (from the TCP at arm), with
+  zero target velocity (feed_forward False), but is never higher than `sync_offset_m` below
+  the catch point (as low as T allows), at once; yaw = the aircraft's (the gripper is
+  pre-aligned) or the TCP's yaw at arm. An aircraft too low to wait under (T's floor keeps
+  the jaws less than `sync_offset_m` below it): P_T0 stays where it is clear of the
+  fuselage's side (`fuselage_clearance_m` across its axis), crosses out to that clearance
+  beyond the fuselage's end (`fuselage_reach_m` along), else slides along the axis, never
+  across it, to `wait_backoff_m` from the catch point (fully once the clearance is
+  `wait_backoff_ramp_m` short; as far as T allows): open jaws never wait beside the fuselage
+  at its height (the simulated station's strikes before SYNC; `_back_off`). Once the SYNC target
+  is in T, ARMED shadows the aircraft: it commands what SYNC would (below), with two
+  differences: the gap from where the target waited to the follow target closes at
+  `approach_speed_mps` relative to the aircraft (not a step of up to T's size, which the last
+  check refuses), and the offset below the catch point deepens at once but rises at most at
+  `approach_speed_mps` (the approach offset counting the TCP's horizontal distance from the
+  aircraft too). SYNC starts only when the gap is closed, the offset settled and the TCP has
+  converged, so SYNC begins with a small error instead of the catch-up from P_T0 (which the
+  simulated station measured at ~235 mm p99 in x).
 - SYNC (phase 1): TRACK p_c = catch point - `sync_offset_m` z (clipped into T; deeper by up
   to `approach_offset_m` while the horizontal tracking error is above `approach_error_lo_m`,
   fully at `approach_error_hi_m`: the open jaws come in under the fuselage), target
@@ -58,10 +72,15 @@ What each phase commands (`CatchCommand`):
   >= `f_t_close_threshold`, the gripper gets CLOSE (the jaws meet the fuselage
   `gripper_latency_s` + (1 - contact) x closing time later: the contact horizon of F_t).
 - DECELERATE (phase 3): TRACK the force-limited, jerk-limited stop of
-  `deceleration.CartesianStop` planned from the target state at the catch (feed-forward).
-- HOLD: TRACK the profile's rest point until the TCP is at rest there (>= latency + 20 ms and
-  speed < `rest_speed_mps`: an IDLE earlier would hand a still-moving smoother to the motion
-  stage's joint-limited stop, a jolt on the fuselage), then IDLE; the gripper stays closed.
+  `deceleration.CartesianStop` with `exact` (the station sends it as planned,
+  `MotionStage.follow`), planned from the commanded TCP state (`inputs.commanded_tcp`; without
+  one, from this tick's follow target) and sampled one command cycle ahead; entered when the
+  gripper reports holding, or with `catch.decel_at_contact` one latency before the planned
+  contact (the hold is then confirmed in DECELERATE/HOLD).
+- HOLD: TRACK (exact) the profile's rest point until the TCP is at rest there (>= latency +
+  20 ms and speed < `rest_speed_mps`: an IDLE earlier would hand a still-moving sequence to the
+  motion stage's joint-limited stop, a jolt on the fuselage), then IDLE; the gripper stays
+  closed.
 - ABORT: motion STOP (the motion stage's jerk-limited stop) until at rest; then, if nothing is
   held, TRACK a quintic retreat (peak `retreat_speed_mps`) to P_T0, then DISARMED. The gripper
   gets OPEN on entry only if nothing is held.
@@ -143,7 +162,15 @@ class CatchInputs:
 
     The catch_* values are the aircraft's catch point (`catch.catch_point_body_m` in the body
     frame) predicted at now + `catch.robot_latency_s`; `catch_velocity_cov` (optional, zeros
-    by default) lets F_t grow the covariance to the contact time."""
+    by default) lets F_t grow the covariance to the contact time.
+
+    `commanded_tcp` (optional, None by default): the TCP motion the robot has been commanded
+    so far (the motion stage's last sent joint state), read on demand: an object whose
+    `update()` returns True when it could fill `position_m`, `velocity_mps`,
+    `acceleration_mps2` (station frame), `yaw_rad`, `yaw_rate_radps`,
+    `yaw_acceleration_radps2` (e.g.
+    `motion.commanded.CommandedTcp`). The stop of the held aircraft starts from it; None (or
+    False from `update()`) starts it from this tick's follow target instead."""
 
     __slots__ = ("now_s", "estimate_valid", "catch_position_m", "catch_velocity_mps",
                  "catch_acceleration_mps2", "catch_position_cov", "catch_velocity_cov",
@@ -151,7 +178,7 @@ class CatchInputs:
                  "tracking_age_s", "qtm_measuring", "tcp_position_m", "tcp_velocity_mps",
                  "tcp_yaw_rad", "not_ready", "robot_fault", "gripper_fault",
                  "gripper_holding", "jaw_position", "ik_failed", "setpoint_refused",
-                 "overrun_streak")
+                 "overrun_streak", "commanded_tcp")
 
     def __init__(self):
         self.now_s = 0.0
@@ -179,14 +206,19 @@ class CatchInputs:
         self.ik_failed = False
         self.setpoint_refused = False
         self.overrun_streak = 0
+        self.commanded_tcp = None
 
 
 class CatchCommand:
-    """What the state machine asks of the motion stage and the gripper this tick."""
+    """What the state machine asks of the motion stage and the gripper this tick.
+
+    `exact` (TRACK only): the target is the machine's own jerk- and force-limited stop of the
+    held aircraft (DECELERATE, HOLD), to be sent as it is (`MotionStage.follow`: IK, no
+    smoothing), since its accelerations are the force on the fuselage; False: smooth it."""
 
     __slots__ = ("motion", "target_position_m", "target_velocity_mps",
                  "target_acceleration_mps2", "target_yaw_rad", "target_yaw_rate_radps",
-                 "feed_forward", "gripper")
+                 "feed_forward", "gripper", "exact")
 
     def __init__(self):
         self.motion = _IDLE
@@ -197,6 +229,7 @@ class CatchCommand:
         self.target_yaw_rate_radps = 0.0
         self.feed_forward = False
         self.gripper = _NONE
+        self.exact = False
 
 
 def _quintic(tau: float):
@@ -243,6 +276,7 @@ class CatchStateMachine:
         self.entry_point_m = [0.0, 0.0, 0.0]       # where the catch point enters T
         self._wait_target = [0.0, 0.0, 0.0]        # the ARMED target, moving toward P_T0
         self._wait_step_m = c.wait_speed_mps * self.period_s
+        self._approach_step_m = c.approach_speed_mps * self.period_s
         self.latency_s = c.robot_latency_s
         self.gripper_contact_s = c.gripper_latency_s + \
             (1.0 - c.gripper_contact_position) * c.gripper_closing_time_s
@@ -264,6 +298,9 @@ class CatchStateMachine:
         self._follow_ticks = 0       # consecutive ticks whose command followed the aircraft
         self._shadowing = False      # ARMED, following the aircraft until the TCP converges
         self._converged_ticks = 0
+        self._gap = [0.0, 0.0, 0.0]     # shadowing: target at its start less the follow target
+        self._gap_closed_ticks = 0
+        self._shadow_offset = c.sync_offset_m   # shadowing: the offset below the catch point
         self._point = [0.0, 0.0, 0.0]
         self._target = [0.0, 0.0, 0.0]
         self._last_robot_fault: str | None = None
@@ -277,6 +314,8 @@ class CatchStateMachine:
         self._close_at_s = 0.0
         self._closed_at_s = -1.0
         self._decel_t0 = 0.0
+        self._held = False                    # DECELERATE: the gripper has reported holding
+        self._decel_at_contact = c.decel_at_contact
         self._hold_settled = False
         self._armed_yaw = 0.0
         self._abort_stage = 0     # 0 stopping, 1 retreating, 2 final stop
@@ -325,6 +364,7 @@ class CatchStateMachine:
         now = inputs.now_s
         cmd = self.command
         cmd.gripper = _NONE
+        cmd.exact = False
         self._update_f_t(inputs)
         phase = self.phase
         robot_fault = inputs.robot_fault
@@ -388,23 +428,46 @@ class CatchStateMachine:
         return math.isfinite(p.item(0) + p.item(1) + p.item(2) + v.item(0) + v.item(1)
                              + v.item(2) + inputs.yaw_rad)
 
-    def _target_in_t(self, inputs: CatchInputs, offset_m: float) -> bool:
+    def _target_in_t(self, inputs: CatchInputs, offset_m: float, z_slack_m: float = 0.0) -> bool:
         """Following the aircraft `offset_m` below its catch point keeps the TCP target in T
         (the region `medportd taskspace` analysed for reach): the SYNC target with
-        the sync offset, the CAPTURE target with the rise profile's offset of the moment."""
+        the sync offset, the CAPTURE target with the rise profile's offset of the moment (and
+        `catch.capture_z_slack_m`: the follow target is clipped onto T's floor or ceiling by
+        up to that much before it counts as outside)."""
         p = inputs.catch_position_m
-        return self.task_space.contains(p.item(0), p.item(1), p.item(2) - offset_m)
+        return self.task_space.contains(p.item(0), p.item(1),
+                                        self._clamp_z(p.item(2) - offset_m, z_slack_m))
+
+    def _clamp_z(self, z: float, slack_m: float) -> float:
+        """z onto T's floor or ceiling when it is outside by at most `slack_m`, else z."""
+        lo, hi = self.task_space.lower_m[2], self.task_space.upper_m[2]
+        if lo - slack_m <= z < lo:
+            return lo
+        if hi < z <= hi + slack_m:
+            return hi
+        return z
 
     def _step_armed(self, inputs: CatchInputs) -> None:
         c = self.config
         if self._tracking_fresh(inputs) and self._target_in_t(inputs, c.sync_offset_m):
             # Shadow: follow the aircraft as SYNC would, but enter SYNC only once the TCP has
             # converged on it (SYNC then starts with a small error, not the catch-up from P_T0).
-            if not self._shadowing:
+            start = not self._shadowing
+            if start:
                 self._shadowing = True
                 self._converged_ticks = 0
+                self._gap_closed_ticks = 0
+                gap, w = self._gap, self._wait_target     # the ARMED target so far
+                gap[0], gap[1], gap[2] = w[0], w[1], w[2]
+                self._shadow_offset = inputs.catch_position_m.item(2) - w[2]
+            # Deeper at once, higher at most at approach_speed_mps: no rush at the fuselage.
+            offset = self._sync_offset(self._aside_m(inputs))
+            rise = self._shadow_offset - self._approach_step_m
+            settled = offset >= rise
+            self._shadow_offset = offset if settled else rise
             e = self.tracking_error_m
-            converged = self._follow_ticks > self._delay_ticks and \
+            converged = settled and self._follow_ticks > self._delay_ticks and \
+                self._gap_closed_ticks > self._delay_ticks and \
                 math.sqrt(e[0] * e[0] + e[1] * e[1]) <= c.sync_entry_error_m
             self._converged_ticks = self._converged_ticks + 1 if converged else 0
             if self._converged_ticks >= SYNC_ENTRY_TICKS:
@@ -413,7 +476,15 @@ class CatchStateMachine:
                 self._enter(_SYNC, inputs.now_s)
                 self._step_sync(inputs)
                 return
-            self._command_follow(inputs, self._sync_offset(), 0.0, 0.0)
+            self._command_follow(inputs, self._shadow_offset, 0.0, 0.0)
+            if start:         # the gap: where the target was, less the follow target
+                gap, target = self._gap, self.command.target_position_m
+                gap[0] -= target.item(0)
+                gap[1] -= target.item(1)
+                gap[2] -= target.item(2)
+                if not math.isfinite(gap[0] + gap[1] + gap[2]):
+                    gap[0] = gap[1] = gap[2] = 0.0
+            self._close_gap()
             return
         if self._shadowing:
             self._shadowing = False
@@ -425,19 +496,88 @@ class CatchStateMachine:
         (or the configured one without a fresh estimate). Returns the yaw to wait with."""
         c = self.config
         entry = self.entry_point_m
+        t0 = self.p_t0_m
         if self._tracking_fresh(inputs):
             p, v = inputs.catch_position_m, inputs.catch_velocity_mps
-            self.task_space.entry_point(p.item(0), p.item(1), p.item(2),
-                                        v.item(0), v.item(1), v.item(2),
+            px, py, pz = p.item(0), p.item(1), p.item(2)
+            self.task_space.entry_point(px, py, pz, v.item(0), v.item(1), v.item(2),
                                         c.entry_horizon_s, c.wait_inset_m, entry)
             yaw = float(inputs.yaw_rad)
+            # Below the aircraft where it is and where it enters T, whichever is lower: the
+            # open jaws must not wait at the height of a fuselage that is still beside them.
+            low = (entry[2] if entry[2] < pz else pz) - c.sync_offset_m
+            self.task_space.clip_into(entry[0], entry[1], low, t0, 0.0)
+            deficit = t0[2] - low            # > 0: T's floor keeps the jaws too high
+            if deficit > 0.0:
+                self._back_off(px, py, yaw, deficit)
+            return yaw
+        w = c.wait_position_m
+        entry[0], entry[1], entry[2] = w[0], w[1], w[2] + c.sync_offset_m
+        self.task_space.clip_into(w[0], w[1], w[2], t0, 0.0)
+        return self._armed_yaw
+
+    def _back_off(self, px: float, py: float, yaw: float, deficit: float) -> None:
+        """P_T0 for an aircraft too low to wait under (T's floor keeps the jaws `deficit` higher
+        than `sync_offset_m` below it), on T's floor, from where the ARMED target is, in the
+        fuselage's frame (its axis: the aircraft's yaw through the catch point (px, py)):
+        - `fuselage_clearance_m` or more across the axis: clear of its side; it stays;
+        - `fuselage_reach_m` or more along it: beyond the nose or the tail, it may cross:
+          out to `fuselage_clearance_m` across (on its side; right on the axis, the side with
+          more room in T) and at least `wait_backoff_m` along;
+        - else it slides along the axis, never across it (a jaw beside the fuselage stays
+          beside it, a fuselage between the open jaws stays between them), to at least
+          `wait_backoff_m` x min(1, deficit / `wait_backoff_ramp_m`) along, on the side it is
+          on (right at the catch point: the side with more room in T).
+        Along, as far as T shrunk by `wait_inset_m` allows on the line of that lateral offset."""
+        c = self.config
+        t0, w = self.p_t0_m, self._wait_target
+        ux, uy = math.cos(yaw), math.sin(yaw)
+        dx, dy = w[0] - px, w[1] - py
+        along = dx * ux + dy * uy
+        lateral = -dx * uy + dy * ux
+        ts, inset = self.task_space, c.wait_inset_m
+        centre = ts.center_m
+        if abs(lateral) < c.fuselage_clearance_m:
+            if abs(along) >= c.fuselage_reach_m:
+                side = lateral
+                if abs(side) < 1e-3:
+                    side = -(centre[0] - px) * uy + (centre[1] - py) * ux
+                lateral = c.fuselage_clearance_m if side > 0.0 else -c.fuselage_clearance_m
+                k = 1.0
+            else:
+                k = deficit / c.wait_backoff_ramp_m
+            want = c.wait_backoff_m * (k if k < 1.0 else 1.0)
+            if abs(along) < want:
+                side = along
+                if abs(side) < 1e-3:
+                    side = (centre[0] - px) * ux + (centre[1] - py) * uy
+                along = want if side > 0.0 else -want
+        # The line of that lateral offset, cut with T shrunk (slab method on x and y).
+        ox, oy = px - lateral * uy, py + lateral * ux      # the line's point at along 0
+        lo, hi = -math.inf, math.inf      # unrolled: no tuples in the tick
+        a, b = ts.lower_m[0] + inset, ts.upper_m[0] - inset
+        if abs(ux) < 1e-12:
+            if ox < a or ox > b:
+                lo = math.inf
         else:
-            w = c.wait_position_m
-            entry[0], entry[1], entry[2] = w[0], w[1], w[2] + c.sync_offset_m
-            yaw = self._armed_yaw
-        self.task_space.clip_into(entry[0], entry[1], entry[2] - c.sync_offset_m, self.p_t0_m,
-                                  0.0)
-        return yaw
+            lo, hi = (a - ox) / ux, (b - ox) / ux
+            if lo > hi:
+                lo, hi = hi, lo
+        a, b = ts.lower_m[1] + inset, ts.upper_m[1] - inset
+        if abs(uy) < 1e-12:
+            if oy < a or oy > b:
+                lo = math.inf
+        else:
+            s0, s1 = (a - oy) / uy, (b - oy) / uy
+            if s0 > s1:
+                s0, s1 = s1, s0
+            lo = s0 if s0 > lo else lo
+            hi = s1 if s1 < hi else hi
+        if lo <= hi:
+            along = lo if along < lo else (hi if along > hi else along)
+        z = t0[2]                    # T's floor itself, not the inset one: as low as T allows
+        ts.clip_into(ox + along * ux, oy + along * uy, z, t0, inset)
+        t0[2] = z
 
     def _command_wait(self, inputs: CatchInputs) -> None:
         """TRACK toward P_T0, a still target that moves at most `catch.wait_speed_mps` (P_T0
@@ -454,6 +594,14 @@ class CatchStateMachine:
             w[0] += dx * k
             w[1] += dy * k
             w[2] += dz * k
+        if self._tracking_fresh(inputs):
+            # Never higher than sync_offset_m below the aircraft (as low as T allows), at once:
+            # the speed limit is for following P_T0, not for getting out of the fuselage's way.
+            cap = inputs.catch_position_m.item(2) - self.config.sync_offset_m
+            floor = self.task_space.lower_m[2]
+            cap = cap if cap > floor else floor
+            if w[2] > cap:
+                w[2] = cap
         cmd = self.command
         cmd.motion = _TRACK
         cmd.feed_forward = False
@@ -511,14 +659,59 @@ class CatchStateMachine:
             return
         self._command_follow(inputs, self._sync_offset(), 0.0, 0.0)
 
-    def _sync_offset(self) -> float:
+    def _aside_m(self, inputs: CatchInputs) -> float:
+        """How far the TCP is off to the side of the aircraft now: the horizontal distance
+        from the TCP to the catch point (the input is one latency ahead: taken back), or to
+        the target while the gap toward it is still being closed, whichever is larger."""
+        p, v = inputs.catch_position_m, inputs.catch_velocity_mps
+        tcp = inputs.tcp_position_m
+        lat = self.latency_s
+        dx = tcp.item(0) - (p.item(0) - v.item(0) * lat)
+        dy = tcp.item(1) - (p.item(1) - v.item(1) * lat)
+        g = self._gap
+        aside = math.sqrt(dx * dx + dy * dy)
+        gap = math.sqrt(g[0] * g[0] + g[1] * g[1])
+        return aside if aside > gap else gap
+
+    def _close_gap(self) -> None:
+        """Shadowing: the commanded follow target plus the gap left from where the target was
+        when shadowing began, the gap shrinking at `approach_speed_mps` (its rate in the target
+        velocity, the result clipped into T): the TCP closes in on the aircraft at that speed
+        relative to it instead of a step of up to T's size (which the last check refuses)."""
+        g = self._gap
+        norm = math.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2])
+        if norm <= self._approach_step_m:
+            g[0] = g[1] = g[2] = 0.0
+            self._gap_closed_ticks += 1
+            return
+        self._gap_closed_ticks = 0
+        k = (norm - self._approach_step_m) / norm
+        g[0] *= k
+        g[1] *= k
+        g[2] *= k
+        cmd = self.command
+        p = cmd.target_position_m
+        t = self._target
+        self.task_space.clip_into(p.item(0) + g[0], p.item(1) + g[1], p.item(2) + g[2], t, 0.0)
+        rate = self.config.approach_speed_mps / norm
+        fv, fa = self._follow_velocity, self._follow_acceleration   # as _command_follow left them
+        fv[0] -= g[0] * rate
+        fv[1] -= g[1] * rate
+        fv[2] -= g[2] * rate
+        self.task_space.limit_outward(t, fv, fa, self._wall_decel)
+        _set3(p, t[0], t[1], t[2])
+        _set3(cmd.target_velocity_mps, fv[0], fv[1], fv[2])
+        _set3(cmd.target_acceleration_mps2, fa[0], fa[1], fa[2])
+
+    def _sync_offset(self, aside_m: float = 0.0) -> float:
         """The SYNC offset below the catch point, deeper while the TCP is off to the side:
         + `approach_offset_m` x a ramp from 0 at `approach_error_lo_m` horizontal tracking
-        error to 1 at `approach_error_hi_m` (open jaws moving in beside the fuselage pass
-        under it, not into its side)."""
+        error (or `aside_m`, if larger) to 1 at `approach_error_hi_m` (open jaws moving in
+        beside the fuselage pass under it, not into its side)."""
         c = self.config
         e = self.tracking_error_m
         horizontal = math.sqrt(e[0] * e[0] + e[1] * e[1])
+        horizontal = horizontal if horizontal > aside_m else aside_m
         k = (horizontal - c.approach_error_lo_m) / (c.approach_error_hi_m - c.approach_error_lo_m)
         k = 0.0 if not k > 0.0 else (1.0 if k > 1.0 else k)
         return c.sync_offset_m + c.approach_offset_m * k
@@ -539,7 +732,7 @@ class CatchStateMachine:
         s, ds, dds = _quintic((now - self._capture_t0) / rise)
         span = self.grip_aim_offset_m - self._offset_start_m
         offset = self._offset_start_m + span * s
-        if not self._target_in_t(inputs, offset):
+        if not self._target_in_t(inputs, offset, c.capture_z_slack_m):
             self._abort(now, REASON_LEFT_T, inputs)
             return
         self._command_follow(inputs, offset, span * ds / rise, span * dds / (rise * rise))
@@ -551,29 +744,61 @@ class CatchStateMachine:
                 elif now > self._close_at_s + c.close_wait_s:
                     self._abort(now, REASON_WINDOW_LOST, inputs)
             return
-        if inputs.gripper_holding:
+        if inputs.gripper_holding or (self._decel_at_contact and now >= self._closed_at_s
+                                      + self.gripper_contact_s - self.latency_s):
             self._start_deceleration(inputs)
             return
+        self._check_jaws(inputs)
+
+    def _check_jaws(self, inputs: CatchInputs) -> None:
+        """Jaws closing, no hold yet: abort once they are past the fuselage or the hold is
+        overdue (contact + `grip_confirm_s`)."""
+        c = self.config
+        now = inputs.now_s
         if inputs.jaw_position < c.jaws_missed_position or \
                 now > self._closed_at_s + self.gripper_contact_s + c.grip_confirm_s:
             self._abort(now, REASON_JAWS_MISSED, inputs)
 
     def _start_deceleration(self, inputs: CatchInputs) -> None:
+        """Plan the stop from the motion the robot has been commanded (`inputs.commanded_tcp`:
+        the last sent setpoint's state, which is the profile at tau = 0, as the tick's target
+        is the profile one cycle ahead), so that the stop continues the sent sequence. Planned
+        from this tick's follow target instead, it starts where the prediction is now: at the
+        hold the held aircraft's jolt reaches the prediction (seed 19 of the paper campaign:
+        2.4 mm in one tick, the smoother 3.3 mm behind the profile's start), and the smoother
+        catching up doubled the commanded speed in 40 ms, ~5 m/s^2 lateral (40-56 N on the
+        fuselage) while the profile itself stayed inside its 4 m/s^2. Without a commanded
+        state (None, or `update()` False) the follow target is used."""
         now = inputs.now_s
-        cmd = self.command
-        p, v, a = cmd.target_position_m, cmd.target_velocity_mps, cmd.target_acceleration_mps2
+        commanded = inputs.commanded_tcp
+        if commanded is not None and commanded.update():
+            p, v, a = commanded.position_m, commanded.velocity_mps, commanded.acceleration_mps2
+            yaw, yaw_rate = commanded.yaw_rad, commanded.yaw_rate_radps
+            yaw_accel = commanded.yaw_acceleration_radps2
+        else:
+            cmd = self.command
+            p, v, a = cmd.target_position_m, cmd.target_velocity_mps, \
+                cmd.target_acceleration_mps2
+            yaw, yaw_rate, yaw_accel = cmd.target_yaw_rad, cmd.target_yaw_rate_radps, 0.0
         self.stop.plan(p.item(0), p.item(1), p.item(2), v.item(0), v.item(1),
-                       v.item(2), a.item(0), a.item(1), a.item(2),
-                       cmd.target_yaw_rad, cmd.target_yaw_rate_radps)
+                       v.item(2), a.item(0), a.item(1), a.item(2), float(yaw), float(yaw_rate),
+                       float(yaw_accel))
         self._decel_t0 = now
+        self._held = inputs.gripper_holding
         self._enter(_DECELERATE, now)
         self._step_decelerate(inputs)
 
     def _step_decelerate(self, inputs: CatchInputs) -> None:
         now = inputs.now_s
-        if not inputs.gripper_holding:
+        if inputs.gripper_holding:
+            self._held = True
+        elif self._held:
             self._abort(now, REASON_HOLD_LOST, inputs)
             return
+        else:                # started before the contact (decel_at_contact): the hold is due
+            self._check_jaws(inputs)
+            if self.phase != _DECELERATE:
+                return
         stop = self.stop
         # The profile one command cycle ahead: the smoother takes one cycle toward its target,
         # so the setpoint it sends is the profile's state when the cycle ends (sampled at tau
@@ -584,6 +809,7 @@ class CatchStateMachine:
         cmd = self.command
         cmd.motion = _TRACK
         cmd.feed_forward = True
+        cmd.exact = True
         p, v, a = stop.position_m, stop.velocity_mps, stop.acceleration_mps2
         _set3(cmd.target_position_m, p[0], p[1], p[2])
         _set3(cmd.target_velocity_mps, v[0], v[1], v[2])
@@ -595,9 +821,15 @@ class CatchStateMachine:
             self._enter(_HOLD, now)
 
     def _step_hold(self, inputs: CatchInputs) -> None:
-        if not inputs.gripper_holding:
+        if inputs.gripper_holding:
+            self._held = True
+        elif self._held:
             self._abort(inputs.now_s, REASON_HOLD_LOST, inputs)
             return
+        else:                # the stop began before the contact and is over: the hold is due
+            self._check_jaws(inputs)
+            if self.phase != _HOLD:
+                return
         cmd = self.command
         _set3(cmd.target_velocity_mps, 0.0, 0.0, 0.0)
         _set3(cmd.target_acceleration_mps2, 0.0, 0.0, 0.0)
@@ -610,6 +842,7 @@ class CatchStateMachine:
         rest = self.stop.final_position_m
         cmd.motion = _TRACK
         cmd.feed_forward = True
+        cmd.exact = True
         _set3(cmd.target_position_m, rest[0], rest[1], rest[2])
         v = inputs.tcp_velocity_mps
         speed = math.sqrt(v.item(0) ** 2 + v.item(1) ** 2 + v.item(2) ** 2)
@@ -781,12 +1014,17 @@ class CatchStateMachine:
         # `capture_clearance_m` to spare against the abort's box (the prediction is not exact).
         half_rise = 0.5 * rise * rise
         # The clearance is for starting a capture; once it runs, its own abort box counts.
+        # In CAPTURE, the follow target clipped onto T's floor or ceiling by up to
+        # `capture_z_slack_m` is inside (the Δz tolerance leaves room for that).
         grow = 0.0 if phase == _CAPTURE else -self.config.capture_clearance_m
+        slack = self.config.capture_z_slack_m if phase == _CAPTURE else 0.0
         room = self.task_space.contains(
             px + vx * rise + ax * half_rise, py + vy * rise + ay * half_rise,
-            pz + vz * rise + az * half_rise - self.grip_aim_offset_m, grow) \
+            self._clamp_z(pz + vz * rise + az * half_rise - self.grip_aim_offset_m, slack),
+            grow) \
             and self.task_space.room_to_decelerate(
-                self._room_stop, cx + err[0], cy + err[1], cz - self.grip_aim_offset_m + err[2],
+                self._room_stop, cx + err[0], cy + err[1],
+                self._clamp_z(cz - self.grip_aim_offset_m + err[2], slack),
                 vx + ax * dt, vy + ay * dt, vz + az * dt, ax, ay, az, gripper_yaw, grow)
         # The jaws meet the fuselage at the TCP's velocity error: an impact on the foam.
         cg, sg = math.cos(gripper_yaw), math.sin(gripper_yaw)

@@ -12,13 +12,30 @@ formulas below, so the log reproduces the JSON (README: "Recomputing the figures
   follows p_c = catch point − `catch.sync_offset_m` z); p50, p99 and max of |e| in mm
   (numpy.percentile, linear interpolation). The sign is that of Δ (catch point minus gripper);
 - yaw error, in SYNC ticks: |wrap(ac_yaw − tcp_yaw)| in degrees;
-- lag: the delay τ that maximises the normalised cross-correlation of the catch point and the
-  TCP in x and y, Σ_axes Σ_t (ac(t − τ) − mean)(tcp(t) − mean) / (|ac| |tcp|), over the
-  longest stretch of SYNC and CAPTURE ticks, where the TCP follows the aircraft (at least
-  0.5 s; z is left out: CAPTURE closes the vertical gap on purpose; the TCP's window fixed, τ
-  in whole ticks from −50 to +300 ms but at most a third of the stretch, refined by a parabola
-  through the peak; no figure when the peak lies at an end of the range); positive: the TCP
-  follows behind the aircraft.
+- lag: the delay τ of the model tcp(t) = ac(t − τ) + c + r(t) (c a constant offset per axis,
+  r what no delay explains) fitted by least squares in x and y over the longest stretch of SYNC
+  and CAPTURE ticks, where the TCP follows the aircraft (at least 0.5 s; z is left out: CAPTURE
+  closes the vertical gap on purpose): τ in whole ticks from −50 to +300 ms but at most a third
+  of the stretch (the TCP's window fixed), minimising Σ |tcp − mean − (ac(t − τ) − mean)|²,
+  refined by a parabola through the minimum; positive: the TCP follows behind the aircraft.
+  The delay is only determined by the part of the aircraft's motion that is not a constant
+  velocity: a stretch flown at constant velocity looks the same after any shift once the means
+  are removed, and a residual r of a few mm then moves the estimate by tens of ms. So the fit
+  comes with its standard error σ_τ (`lag_sigma_ms`), linearised (∂ac(t − τ)/∂τ = −v_ac, v_ac
+  the aircraft's velocity less its mean): σ_τ = C √(s² T / Σ |v_ac|²), s² the residual's
+  variance and T its integrated autocorrelation time in ticks (1 + 2 Σ of its sample
+  autocorrelations up to the first negative one: r is smooth, its samples far from
+  independent), C = LAG_SIGMA_CALIBRATION = 2: on synthetic stretches of 0.6-2 s
+  (tests/test_sim_report_lag.py: hover-like motion, smooth following errors of 20-200 ms
+  correlation time) the formula alone came out up to 2 times smaller than the actual scatter of
+  the estimate (a short window understates the error's slow part); with C the estimate lies
+  within 2 σ_τ of the true delay in 93-100 % of the trials (the test checks >= 90 %).
+  `lag_estimate_ms` is the fit whatever its error, for pooling runs (`medportd campaign`);
+  `lag_ms` is reported only when σ_τ <= LAG_MAX_SIGMA_S (2 ms, a quarter of
+  issue 11's 8 ms aim); else null, as when the stretch is shorter than 0.5 s or the minimum lies
+  at an end of the range. (Before: the delay maximising the normalised cross-correlation over the
+  same stretch, without a standard error; on a 0.5-1 s stretch of near-constant velocity it
+  ranged from −44 to +81 ms across runs whose TCP trailed the aircraft by a few mm.)
 """
 
 from __future__ import annotations
@@ -43,6 +60,8 @@ _WORLD_COLUMNS = ("ac_x_m", "ac_y_m", "ac_z_m", "ac_roll_rad", "ac_pitch_rad", "
 LAG_MIN_S = 0.5
 LAG_PHASES = ("SYNC", "CAPTURE")
 LAG_RANGE_S = (-0.05, 0.3)
+LAG_MAX_SIGMA_S = 0.002
+LAG_SIGMA_CALIBRATION = 2.0
 
 
 def phase_names() -> dict[int, str]:
@@ -113,33 +132,65 @@ def longest_run(mask: np.ndarray) -> slice:
     return best_slice
 
 
-def lag_s(t_s, aircraft, tcp) -> float | None:
-    """TCP-behind-aircraft delay by cross-correlation (module docstring); None if the stretch
-    is shorter than LAG_MIN_S or the correlation peaks at an end of the range."""
+def lag_fit(t_s, aircraft, tcp) -> tuple[float | None, float | None]:
+    """(τ [s], σ_τ [s]): the TCP-behind-aircraft delay fitted by least squares and its
+    standard error (module docstring); (None, None) if the stretch is shorter than LAG_MIN_S or
+    the minimum lies at an end of the range. `aircraft`, `tcp`: (n, axes) positions [m]."""
     n = len(t_s)
     if n < 3 or t_s[-1] - t_s[0] < LAG_MIN_S:
-        return None
+        return None, None
     dt = float(np.median(np.diff(t_s)))
     k_lo, k_hi = int(round(LAG_RANGE_S[0] / dt)), int(round(LAG_RANGE_S[1] / dt))
     k_hi = min(k_hi, n // 3)
     lo, hi = max(k_hi, 0), n + min(k_lo, 0)        # the TCP window, the same for every shift
     b = tcp[lo:hi] - tcp[lo:hi].mean(axis=0)
-    b_norm = math.sqrt(float(np.sum(b * b))) or 1.0
     lags = range(k_lo, k_hi + 1)
-    scores = []
+    sse = []
     for k in lags:                                 # aircraft k ticks earlier than the TCP
         a = aircraft[lo - k:hi - k]
-        a = a - a.mean(axis=0)
-        scores.append(float(np.sum(a * b)) / ((math.sqrt(float(np.sum(a * a))) or 1.0)
-                                              * b_norm))
-    scores = np.array(scores)
-    i = int(np.argmax(scores))
-    if not 0 < i < len(scores) - 1:
-        return None                   # no peak inside the range: no delay to speak of
-    y0, y1, y2 = scores[i - 1], scores[i], scores[i + 1]
-    denominator = y0 - 2 * y1 + y2
-    shift = 0.5 * (y0 - y2) / denominator if denominator < 0 else 0.0
-    return (lags[0] + i + shift) * dt
+        d = b - (a - a.mean(axis=0))
+        sse.append(float(np.sum(d * d)))
+    sse = np.array(sse)
+    i = int(np.argmin(sse))
+    if not 0 < i < len(sse) - 1:
+        return None, None             # no minimum inside the range: no delay to speak of
+    y0, y1, y2 = sse[i - 1], sse[i], sse[i + 1]
+    curvature = y0 - 2 * y1 + y2
+    shift = 0.5 * (y0 - y2) / curvature if curvature > 0 else 0.0
+    k = lags[0] + i
+    # the aircraft at the refined delay (linear between the neighbouring whole-tick shifts)
+    a = aircraft[lo - k:hi - k]
+    step = 1 if shift >= 0.0 else -1
+    a = a + abs(shift) * (aircraft[lo - k - step:hi - k - step] - a)
+    residual = b - (a - a.mean(axis=0))
+    velocity = np.gradient(a, dt, axis=0)
+    velocity = velocity - velocity.mean(axis=0)
+    information = float(np.sum(velocity * velocity))
+    if not information > 0.0:
+        return (k + shift) * dt, math.inf
+    # The residual's samples are far from independent (it is smooth): the white-noise variance
+    # s2 / sum |v|^2 times its integrated autocorrelation time (1 + 2 sum of the sample
+    # autocorrelations up to the first negative one).
+    centred = residual - residual.mean(axis=0)
+    r0 = float(np.sum(centred * centred))
+    if not r0 > 0.0:
+        return (k + shift) * dt, 0.0
+    correlation_time = 1.0
+    for j in range(1, len(centred) // 2):
+        rho = float(np.sum(centred[j:] * centred[:-j])) / r0
+        if rho < 0.0:
+            break
+        correlation_time += 2.0 * rho
+    s2 = r0 / centred.size
+    sigma = LAG_SIGMA_CALIBRATION * math.sqrt(s2 * correlation_time / information)
+    return (k + shift) * dt, sigma
+
+
+def lag_s(t_s, aircraft, tcp) -> float | None:
+    """The lag [s] when it is determined (σ_τ <= LAG_MAX_SIGMA_S), else None (module
+    docstring)."""
+    lag, sigma = lag_fit(t_s, aircraft, tcp)
+    return lag if sigma is not None and sigma <= LAG_MAX_SIGMA_S else None
 
 
 def build_report(run, config, *, seed: int, method: str, scenario: str | None,
@@ -152,7 +203,8 @@ def build_report(run, config, *, seed: int, method: str, scenario: str | None,
     stretch = longest_run(np.isin(table["phase"], LAG_PHASES))
     ac = np.stack([table[k] for k in ("ac_x_m", "ac_y_m")], axis=1)[stretch]
     tcp = np.stack([table[k] for k in ("tcp_x_m", "tcp_y_m")], axis=1)[stretch]
-    lag = lag_s(table["t_s"][stretch], ac, tcp)
+    lag_estimate, lag_sigma = lag_fit(table["t_s"][stretch], ac, tcp)
+    lag = lag_estimate if lag_sigma is not None and lag_sigma <= LAG_MAX_SIGMA_S else None
     latency = latency_report(run.header, run.records, "medportd sim")
     records = run.records
     capture = None
@@ -182,6 +234,9 @@ def build_report(run, config, *, seed: int, method: str, scenario: str | None,
         "simulated_s": round(run.simulated_s, 4),
         "ticks": int(len(records)),
         "outcome_detail": run.outcome_detail,
+        "lag_estimate_ms": None if lag_estimate is None else round(lag_estimate * 1e3, 2),
+        "lag_sigma_ms": None if lag_sigma is None or not math.isfinite(lag_sigma) else
+        round(lag_sigma * 1e3, 2),
         "outcome_time_s": None if run.outcome_t_s is None else round(run.outcome_t_s, 4),
         "capture_delta": capture,
         "capture_relative_speed_mps": None if run.capture_relative_speed_mps is None else
@@ -305,9 +360,15 @@ def format_report(report: dict, wall_s: float | None = None) -> str:
         ye = r["yaw_error_deg"]
         lines.append(f"    yaw [deg]  {ye['p50']:8.2f} {ye['p99']:8.2f} {ye['max']:8.2f}"
                      f"   tolerance +-10")
-        lag = r["lag_ms"]
-        lag_text = "-" if lag is None else f"{lag:.1f} ms"
-        lines.append(f"  lag          {lag_text} (TCP behind the aircraft, cross-correlation; "
+        lag, sigma, estimate = r["lag_ms"], r.get("lag_sigma_ms"), r.get("lag_estimate_ms")
+        if lag is not None:
+            lag_text = f"{lag:.1f} +- {sigma:.1f} ms"
+        elif sigma is not None and estimate is not None:
+            lag_text = (f"not determined: {estimate:.1f} +- {sigma:.1f} ms, an error above "
+                        f"{LAG_MAX_SIGMA_S * 1e3:g} ms")
+        else:
+            lag_text = "-"
+        lines.append(f"  lag          {lag_text} (TCP behind the aircraft, least-squares delay; "
                      f"the paper's direct method: ~116 ms)")
     tick = r["tick"]
     cu, wu = tick["compute_us"], tick["wake_us"]
