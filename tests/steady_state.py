@@ -9,6 +9,10 @@ warmed up, and whether the garbage collector runs.
   returns (growth, the largest few rows for the assertion message).
 - `traced_peak(work)`: (growth, peak above the start) of `work()`: an array made and dropped
   every tick shows in the peak, not in the growth.
+- `tracked_growth(work)`: how many more GC-tracked containers exist after `work()` than
+  before (the generation-0 count, with automatic collection off meanwhile): what would bring
+  on a collection, counted from zero, so the figure does not depend on how close to the
+  threshold (700) a warm-up happened to leave the count.
 """
 
 from __future__ import annotations
@@ -72,3 +76,17 @@ def traced_peak(warm: Callable[[], object], work: Callable[[], object]) -> tuple
     finally:
         tracemalloc.stop()
     return current - base, peak - base
+
+
+def tracked_growth(work: Callable[[], object]) -> int:
+    """Net GC-tracked allocations of `work()` (module docstring)."""
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        gc.collect(0)                     # the count starts from 0
+        before = gc.get_count()[0]
+        work()
+        return gc.get_count()[0] - before
+    finally:
+        if was_enabled:
+            gc.enable()

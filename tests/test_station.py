@@ -4,6 +4,7 @@ steady-state allocation test of the whole tick, and the daemon's config refusal.
 
 from __future__ import annotations
 
+import gc
 import logging
 import math
 
@@ -20,7 +21,7 @@ from medportd.sim.truth import StillAircraft
 from medportd.station import Station, controller_not_ready
 
 from conftest import CONFIG_PATH
-from steady_state import collections, frozen_gc, traced_growth
+from steady_state import frozen_gc, traced_growth, tracked_growth
 
 # The rest pose of the simulated robot: TCP at (0.6, 0, 1.4) m in the station frame, inside T
 # (from the zero pose the joint-space path to P_T0 leaves T + margin, and the validator holds).
@@ -378,7 +379,8 @@ def test_arm_abort_and_phase_changes_are_logged_outside_the_timed_phases(rig):
 
 def test_steady_state_whole_wired_tick_is_collection_free_and_does_not_grow(rig):
     """The tick with every device, the filter, the catch state machine and the motion stage,
-    ARMED and tracking, GC enabled after a freeze: no collection over 2,000 ticks, and no
+    ARMED and tracking, after a freeze: fewer new GC-tracked objects over 2,000 ticks than
+    would bring on a collection (observed: 0-1), and no
     memory growth over 200 traced ticks (a leak of one list per tick is 11 KB; what stays is
     the last value of a few attributes, allocated before the tracing started). The simulators
     run in this process too (their allocations are left out of the growth figure; their
@@ -387,20 +389,24 @@ def test_steady_state_whole_wired_tick_is_collection_free_and_does_not_grow(rig)
     _armed_and_tracking(r, station)
     loop = r.loop
     engaged = 0
-    with frozen_gc():                   # (the collect also empties the free lists: the warm-up
-        loop.run(max_ticks=3000)        # refills them) warm-up: caches, the simulators' histories
-        collections_before = collections()
+
+    def ticks():
+        nonlocal engaged
         for _ in range(2000):
             loop.step()
             engaged += station._engaged and station.phase.name in ("ARMED", "SYNC")
-        collected = collections() - collections_before
+    with frozen_gc():                   # (the collect also empties the free lists: the warm-up
+        loop.run(max_ticks=3000)        # refills them) warm-up: caches, the simulators' histories
+        # Counted from zero: with the GC on, a collection runs once this reaches the
+        # generation-0 threshold; how close to it the warm-up left the count is chance.
+        tracked = tracked_growth(ticks)
         # Objects allocated before tracemalloc started are not traced, so the simulators'
         # bounded histories (rings of the last 1000 frames) show as "growth" as they turn
         # over: leave out every allocation made on behalf of a simulator.
         growth, top = traced_growth(lambda: loop.run(max_ticks=200), frames=4,
                                     leave_out=("/sim/",), collect=True)
     assert engaged > 1900, engaged
-    assert collected == 0
+    assert tracked < gc.get_threshold()[0], f"{tracked} more GC-tracked objects over 2,000 ticks"
     assert growth < 8192, f"memory grew by {growth} bytes over 200 ticks: {top}"
     assert loop.faults == 0
 
