@@ -507,6 +507,10 @@ class CatchConfig:
         0.25, "ARMED: the open jaws are clear of the fuselage's side this far across its axis "
         "from the catch point (half its width plus an open jaw's distance from the gripper's "
         "axis plus a margin)", unit="m", lo=0.0, hi=5.0)
+    jaw_gap_m: float = setting(
+        0.05, "ARMED: the fuselage is between the open jaws while its catch point is at most "
+        "this far across from the gripper's axis (an open jaw's distance from the axis less "
+        "half the fuselage's width)", unit="m", lo=0.0, hi=1.0)
     wait_backoff_m: float = setting(
         0.7, "ARMED: an aircraft too low for the open jaws to wait sync_offset_m below it (T's "
         "floor) is waited for this far along its fuselage's axis from the catch point, as far "
@@ -657,6 +661,8 @@ class CatchConfig:
         if self.capture_z_slack_m >= half_z:
             problems.append(("capture_z_slack_m", f"must be below half the Δz tolerance "
                              f"({half_z * 1e3:g} mm): the fuselage must stay in the jaws"))
+        if self.jaw_gap_m >= self.fuselage_clearance_m:
+            problems.append(("jaw_gap_m", "must be below fuselage_clearance_m"))
         if self.wait_backoff_m < self.fuselage_reach_m:
             problems.append(("wait_backoff_m", "must be at least fuselage_reach_m (the jaws "
                              "wait beyond the fuselage's end)"))

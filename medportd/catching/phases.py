@@ -501,8 +501,10 @@ class CatchStateMachine:
         - `fuselage_reach_m` or more along it: beyond the nose or the tail, it may cross:
           out to `fuselage_clearance_m` across (on its side; right on the axis, the side with
           more room in T) and at least `wait_backoff_m` along;
-        - else it slides along the axis, never across it (a jaw beside the fuselage stays
-          beside it, a fuselage between the open jaws stays between them), to at least
+        - more than `jaw_gap_m` across (the fuselage is not between the open jaws): outward
+          to `fuselage_clearance_m` (the near jaw moves away from the fuselage's side);
+        - else (the fuselage between the open jaws) it slides along the axis, never across it
+          (a fuselage between the open jaws stays between them), to at least
           `wait_backoff_m` x min(1, deficit / `wait_backoff_ramp_m`) along, on the side it is
           on (right at the catch point: the side with more room in T).
         Along, as far as T shrunk by `wait_inset_m` allows on the line of that lateral offset."""
@@ -515,15 +517,18 @@ class CatchStateMachine:
         ts, inset = self.task_space, c.wait_inset_m
         centre = ts.center_m
         if abs(lateral) < c.fuselage_clearance_m:
-            if abs(along) >= c.fuselage_reach_m:
+            beyond = abs(along) >= c.fuselage_reach_m
+            if beyond or abs(lateral) > c.jaw_gap_m:
+                # Out across the axis: beyond the fuselage's end, or outward from its side
+                # (the fuselage is not between the open jaws: the near jaw moves away from it).
                 side = lateral
                 if abs(side) < 1e-3:
                     side = -(centre[0] - px) * uy + (centre[1] - py) * ux
                 lateral = c.fuselage_clearance_m if side > 0.0 else -c.fuselage_clearance_m
-                k = 1.0
+                want = c.wait_backoff_m if beyond else 0.0
             else:
                 k = deficit / c.wait_backoff_ramp_m
-            want = c.wait_backoff_m * (k if k < 1.0 else 1.0)
+                want = c.wait_backoff_m * (k if k < 1.0 else 1.0)
             if abs(along) < want:
                 side = along
                 if abs(side) < 1e-3:
