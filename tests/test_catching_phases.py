@@ -251,6 +251,28 @@ def test_open_jaws_never_wait_beside_a_fuselage_too_low_to_pass_under(yaw):
     np.testing.assert_allclose(rig.commands[-1][3], t0, atol=1e-9)
 
 
+def test_open_jaws_beside_a_sinking_fuselage_move_out_not_along():
+    """`rated` seed 9: the aircraft just outside T's -y face sinks below floor + sync_offset_m
+    with the TCP 0.13-0.17 m beside it (its near open jaw under the fuselage's side). Sliding
+    along the axis (T allows 0.25 m here, not `wait_backoff_m`) kept the jaw there and it
+    struck; beside the fuselage (more than `jaw_gap_m` across) the target moves outward to
+    `fuselage_clearance_m`."""
+    config = Config()
+    c = config.catch
+    floor = c.task_space.z_m[0]
+
+    def aircraft(t):
+        z = max(floor + 0.06, 1.45 - 0.05 * t)
+        return (0.6, -0.6, z), (0.0, 0.0, -0.05 if z > floor + 0.06 else 0.0), (0.0, 0.0, 0.0)
+    inputs = ready_inputs(aircraft(0.0)[0])
+    inputs.tcp_position_m[:] = (0.6, -0.47, floor)
+    rig = armed_rig(inputs=inputs, aircraft=aircraft)
+    rig.run(1000)                                          # 4 s: down to floor + 60 mm
+    assert set(rig.phases) == {Phase.ARMED}
+    assert _strikes(rig, 0.0, config) == []
+    assert rig.commands[-1][3][1] == pytest.approx(-0.6 + c.fuselage_clearance_m)
+
+
 def test_the_waiting_target_is_never_higher_than_the_sync_offset_below_a_descending_aircraft():
     """The waiting target drops with the aircraft at once (as low as T allows), not at
     `wait_speed_mps` along its way to P_T0 (seed 27: the jaws rose to the fuselage's height

@@ -46,8 +46,8 @@ What each phase commands (`CatchCommand`):
   pre-aligned) or the TCP's yaw at arm. An aircraft too low to wait under (T's floor keeps
   the jaws less than `sync_offset_m` below it): P_T0 stays where it is clear of the
   fuselage's side (`fuselage_clearance_m` across its axis), crosses out to that clearance
-  beyond the fuselage's end (`fuselage_reach_m` along), else slides along the axis, never
-  across it, to `wait_backoff_m` from the catch point (fully once the clearance is
+  beyond the fuselage's end (`fuselage_reach_m` along) or from beside it (more than
+  `jaw_gap_m` across), else slides along the axis, never across it, to `wait_backoff_m` from the catch point (fully once the clearance is
   `wait_backoff_ramp_m` short; as far as T allows): open jaws never wait beside the fuselage
   at its height (the simulated station's strikes before SYNC; `_back_off`). Once the SYNC target
   is in T, ARMED shadows the aircraft: it commands what SYNC would (below), with two
