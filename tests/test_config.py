@@ -95,6 +95,7 @@ def test_cross_field_check_names_the_key():
 @pytest.mark.parametrize("text, message", [
     ("catch:\n  wait_backoff_m: 0.5\n", "catch.wait_backoff_m: must be at least fuselage_reach_m"),
     ("catch:\n  capture_z_slack_m: 0.03\n", "catch.capture_z_slack_m: must be below half the Δz"),
+    ("catch:\n  jaw_gap_m: 0.3\n", "catch.jaw_gap_m: must be below fuselage_clearance_m"),
 ])
 def test_the_approach_keys_cross_checks_name_the_key(text, message):
     with pytest.raises(ConfigError, match=r"^m.yaml:2: " + message):
