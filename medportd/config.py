@@ -534,7 +534,7 @@ class CatchConfig:
         0.04, "... all of it from this horizontal tracking error on", unit="m", lo=0.001,
         hi=1.0)
     sync_entry_error_m: float = setting(
-        0.01, "ARMED -> SYNC: with the aircraft in T the TCP follows it (still ARMED) and SYNC "
+        0.005, "ARMED -> SYNC: with the aircraft in T the TCP follows it (still ARMED) and SYNC "
         "starts once the horizontal tracking error stays at or below this for 5 ticks", unit="m", lo=0.0005, hi=1.0)
     grip_offset_m: float = setting(
         0.0, "the TCP's distance below the catch point when the fuselage sits in the closed "
@@ -618,6 +618,19 @@ class CatchConfig:
         hi=1000.0)
     decel_yaw_jerk_radps3: float = setting(
         100.0, "angular jerk of the yaw deceleration", unit="rad/s^3", lo=0.1, hi=1e5)
+    decel_at_contact: bool = setting(
+        False, "start the stop of the held aircraft one robot latency before the planned "
+        "contact (every setpoint executed once the jaws hold is then the stop's), not when "
+        "the gripper reports holding")
+    decel_recover_jerk_mps3: float = setting(
+        500.0, "jerk that brings a commanded acceleration beyond the force budget back inside "
+        "at the start of the deceleration, per axis (about a third of the joints' "
+        "robot.max_jerk_radps3 at the TCP's shortest lever in T)", unit="m/s^3", lo=1.0,
+        hi=1e5)
+    decel_yaw_recover_jerk_radps3: float = setting(
+        500.0, "angular jerk that brings a commanded yaw acceleration beyond "
+        "decel_yaw_accel_radps2 back inside at the start of the deceleration (a sixth of the "
+        "T joint's robot.max_jerk_radps3)", unit="rad/s^3", lo=0.1, hi=1e5)
     max_overrun_streak: int = setting(
         5, "abort after this many consecutive overrun ticks", lo=1, hi=100000)
     gripper_closing_time_s: float = setting(

@@ -11,8 +11,10 @@ update  the filter tick (QTM pose in the world frame, IMU gyro and specific forc
         `catch.robot_latency_s` ahead with a constant-jerk term (`CatchPointPredictor`);
         the TCP feedback pose by FK of the robot's pos_fb; `not_ready` / `robot_fault` /
         `gripper_fault` from the devices' health; fill `CatchInputs`, step the
-        `CatchStateMachine`, and turn its `CatchCommand` into `MotionStage.track()` / `stop()`
-        and a gripper request.
+        `CatchStateMachine` (with `commanded_tcp`, the motion stage's sent state, read by the
+        machine only when it plans the stop of the held aircraft), and turn its `CatchCommand`
+        into `MotionStage.track()` / `follow()` (an `exact` target: that stop, sent as
+        planned) / `stop()` and a gripper request.
 write   answer the robot's state packet (every state gets exactly one command: the motion
         stage's validated setpoint while it runs; otherwise the hold of the last commanded
         position, so the RT link keeps streaming while DISARMED -- starting RT mode takes up to
@@ -66,6 +68,7 @@ from medportd.estimation.catch_point import CatchPointPredictor
 from medportd.estimation.filter import HealthFlag, TwoStageFilter
 from medportd.estimation.sample_age import SampleAge
 from medportd.flight_dumps import FlightDumps
+from medportd.motion.commanded import CommandedTcp
 from medportd.motion.ik import IkStatus
 from medportd.motion.limits import ValidationStatus
 from medportd.motion.model import yaw_of
@@ -104,6 +107,7 @@ _G_CLOSE = GripperRequest.CLOSE
 _G_NONE = GripperRequest.NONE
 _SYNC = Phase.SYNC
 _CAPTURE = Phase.CAPTURE
+_ARMED = Phase.ARMED
 _ABORT = Phase.ABORT
 _FAULT = Phase.FAULT
 _OK = DeviceHealth.OK
@@ -208,6 +212,7 @@ class Station:
         period_s = 1.0 / config.loop.rate_hz
         self.filter = TwoStageFilter.from_config(config)
         self.motion = MotionStage(config)
+        self.commanded_tcp = CommandedTcp(self.motion)   # evaluated only when the stop is planned
         self.predictor = CatchPointPredictor(config.frames.station_from_world,
                                              config.catch.catch_point_body_m,
                                              period_s, config.station.jerk_time_constant_s)
@@ -431,6 +436,9 @@ class Station:
         inputs.ik_failed = self._engaged and ik is not _IK_OK and ik is not _IK_NEAR
         inputs.setpoint_refused = self._engaged and motion.validation_status != _VALID_OK
         inputs.overrun_streak = loop.late_streak
+        # What the robot has been commanded: the motion stage's sent state while it owns the
+        # setpoint (the state machine plans the stop of the held aircraft from it).
+        inputs.commanded_tcp = self.commanded_tcp if self._engaged else None
 
         # ---- the state machine, then motion
         catch = self.catch
@@ -445,10 +453,15 @@ class Station:
             self._engaged = False      # the link went down: restart from the new seed
         if request == _TRACK:
             if self._engage():
-                if self.method == "predictive" and cmd.feed_forward:
+                if cmd.exact:     # the stop of the held aircraft: sent as planned (both methods)
+                    motion.follow(cmd.target_position_m, cmd.target_yaw_rad)
+                elif self.method == "predictive" and cmd.feed_forward:
+                    # intercept the aircraft while following it; the machine's own profiles
+                    # (the retreat) come to rest: planned as given
                     motion.track(cmd.target_position_m, cmd.target_yaw_rad,
                                  cmd.target_velocity_mps, cmd.target_yaw_rate_radps,
-                                 cmd.target_acceleration_mps2, 0.0)
+                                 cmd.target_acceleration_mps2, 0.0,
+                                 phase == _ARMED or phase == _SYNC or phase == _CAPTURE)
                 else:
                     motion.track(cmd.target_position_m, cmd.target_yaw_rad)
                 self._commanding = True

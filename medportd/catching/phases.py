@@ -23,11 +23,12 @@ Transition table (first matching row wins; "armed" = ARMED, SYNC, CAPTURE, DECEL
 | CAPTURE | the CAPTURE target (catch point - the rise profile's offset) outside T (vertically: by more than `capture_z_slack_m`) | ABORT | "aircraft left the task space during capture" |
 | CAPTURE | jaws past `jaws_missed_position` without holding, or no hold by contact + `grip_confirm_s` | ABORT | "jaws closed without holding the aircraft" |
 | CAPTURE | at the planned close moment F_t < `f_t_close_threshold` for longer than `close_wait_s` | ABORT | "capture window lost: F_t below the close threshold" |
-| DECELERATE, HOLD | the gripper stops reporting holding | ABORT | "gripper lost its hold on the aircraft" |
+| DECELERATE, HOLD | the gripper stops reporting holding (after it reported it) | ABORT | "gripper lost its hold on the aircraft" |
+| DECELERATE, HOLD | (`decel_at_contact`, no hold yet) as CAPTURE's jaws check | ABORT | "jaws closed without holding the aircraft" |
 | ARMED | estimate valid, tracking fresh, QTM measuring, SYNC target in T, the approach gap closed and the offset settled for a latency, and the TCP converged on it (horizontal tracking error <= `sync_entry_error_m` for `SYNC_ENTRY_TICKS` = 5 ticks) | SYNC | |
 | SYNC | SYNC target outside T | ARMED | (not an abort: wait for it again) |
 | SYNC | F_t >= `f_t_threshold` for `f_t_hold_ticks` consecutive ticks, and SYNC lasted `min_sync_s` | CAPTURE | |
-| CAPTURE | the gripper reports holding | DECELERATE | |
+| CAPTURE | the gripper reports holding (`decel_at_contact`: one latency before the planned contact) | DECELERATE | |
 | DECELERATE | the force-limited profile has reached rest | HOLD | |
 | ABORT | stopped (>= latency + 20 ms in STOP, TCP speed < `rest_speed_mps`) and holding | DISARMED | (a held aircraft stays where it stopped) |
 | ABORT | stopped, nothing held | ABORT (retreat) | |
@@ -71,10 +72,15 @@ What each phase commands (`CatchCommand`):
   >= `f_t_close_threshold`, the gripper gets CLOSE (the jaws meet the fuselage
   `gripper_latency_s` + (1 - contact) x closing time later: the contact horizon of F_t).
 - DECELERATE (phase 3): TRACK the force-limited, jerk-limited stop of
-  `deceleration.CartesianStop` planned from the target state at the catch (feed-forward).
-- HOLD: TRACK the profile's rest point until the TCP is at rest there (>= latency + 20 ms and
-  speed < `rest_speed_mps`: an IDLE earlier would hand a still-moving smoother to the motion
-  stage's joint-limited stop, a jolt on the fuselage), then IDLE; the gripper stays closed.
+  `deceleration.CartesianStop` with `exact` (the station sends it as planned,
+  `MotionStage.follow`), planned from the commanded TCP state (`inputs.commanded_tcp`; without
+  one, from this tick's follow target) and sampled one command cycle ahead; entered when the
+  gripper reports holding, or with `catch.decel_at_contact` one latency before the planned
+  contact (the hold is then confirmed in DECELERATE/HOLD).
+- HOLD: TRACK (exact) the profile's rest point until the TCP is at rest there (>= latency +
+  20 ms and speed < `rest_speed_mps`: an IDLE earlier would hand a still-moving sequence to the
+  motion stage's joint-limited stop, a jolt on the fuselage), then IDLE; the gripper stays
+  closed.
 - ABORT: motion STOP (the motion stage's jerk-limited stop) until at rest; then, if nothing is
   held, TRACK a quintic retreat (peak `retreat_speed_mps`) to P_T0, then DISARMED. The gripper
   gets OPEN on entry only if nothing is held.
@@ -156,7 +162,15 @@ class CatchInputs:
 
     The catch_* values are the aircraft's catch point (`catch.catch_point_body_m` in the body
     frame) predicted at now + `catch.robot_latency_s`; `catch_velocity_cov` (optional, zeros
-    by default) lets F_t grow the covariance to the contact time."""
+    by default) lets F_t grow the covariance to the contact time.
+
+    `commanded_tcp` (optional, None by default): the TCP motion the robot has been commanded
+    so far (the motion stage's last sent joint state), read on demand: an object whose
+    `update()` returns True when it could fill `position_m`, `velocity_mps`,
+    `acceleration_mps2` (station frame), `yaw_rad`, `yaw_rate_radps`,
+    `yaw_acceleration_radps2` (e.g.
+    `motion.commanded.CommandedTcp`). The stop of the held aircraft starts from it; None (or
+    False from `update()`) starts it from this tick's follow target instead."""
 
     __slots__ = ("now_s", "estimate_valid", "catch_position_m", "catch_velocity_mps",
                  "catch_acceleration_mps2", "catch_position_cov", "catch_velocity_cov",
@@ -164,7 +178,7 @@ class CatchInputs:
                  "tracking_age_s", "qtm_measuring", "tcp_position_m", "tcp_velocity_mps",
                  "tcp_yaw_rad", "not_ready", "robot_fault", "gripper_fault",
                  "gripper_holding", "jaw_position", "ik_failed", "setpoint_refused",
-                 "overrun_streak")
+                 "overrun_streak", "commanded_tcp")
 
     def __init__(self):
         self.now_s = 0.0
@@ -192,14 +206,19 @@ class CatchInputs:
         self.ik_failed = False
         self.setpoint_refused = False
         self.overrun_streak = 0
+        self.commanded_tcp = None
 
 
 class CatchCommand:
-    """What the state machine asks of the motion stage and the gripper this tick."""
+    """What the state machine asks of the motion stage and the gripper this tick.
+
+    `exact` (TRACK only): the target is the machine's own jerk- and force-limited stop of the
+    held aircraft (DECELERATE, HOLD), to be sent as it is (`MotionStage.follow`: IK, no
+    smoothing), since its accelerations are the force on the fuselage; False: smooth it."""
 
     __slots__ = ("motion", "target_position_m", "target_velocity_mps",
                  "target_acceleration_mps2", "target_yaw_rad", "target_yaw_rate_radps",
-                 "feed_forward", "gripper")
+                 "feed_forward", "gripper", "exact")
 
     def __init__(self):
         self.motion = _IDLE
@@ -210,6 +229,7 @@ class CatchCommand:
         self.target_yaw_rate_radps = 0.0
         self.feed_forward = False
         self.gripper = _NONE
+        self.exact = False
 
 
 def _quintic(tau: float):
@@ -294,6 +314,8 @@ class CatchStateMachine:
         self._close_at_s = 0.0
         self._closed_at_s = -1.0
         self._decel_t0 = 0.0
+        self._held = False                    # DECELERATE: the gripper has reported holding
+        self._decel_at_contact = c.decel_at_contact
         self._hold_settled = False
         self._armed_yaw = 0.0
         self._abort_stage = 0     # 0 stopping, 1 retreating, 2 final stop
@@ -342,6 +364,7 @@ class CatchStateMachine:
         now = inputs.now_s
         cmd = self.command
         cmd.gripper = _NONE
+        cmd.exact = False
         self._update_f_t(inputs)
         phase = self.phase
         robot_fault = inputs.robot_fault
@@ -726,29 +749,61 @@ class CatchStateMachine:
                 elif now > self._close_at_s + c.close_wait_s:
                     self._abort(now, REASON_WINDOW_LOST, inputs)
             return
-        if inputs.gripper_holding:
+        if inputs.gripper_holding or (self._decel_at_contact and now >= self._closed_at_s
+                                      + self.gripper_contact_s - self.latency_s):
             self._start_deceleration(inputs)
             return
+        self._check_jaws(inputs)
+
+    def _check_jaws(self, inputs: CatchInputs) -> None:
+        """Jaws closing, no hold yet: abort once they are past the fuselage or the hold is
+        overdue (contact + `grip_confirm_s`)."""
+        c = self.config
+        now = inputs.now_s
         if inputs.jaw_position < c.jaws_missed_position or \
                 now > self._closed_at_s + self.gripper_contact_s + c.grip_confirm_s:
             self._abort(now, REASON_JAWS_MISSED, inputs)
 
     def _start_deceleration(self, inputs: CatchInputs) -> None:
+        """Plan the stop from the motion the robot has been commanded (`inputs.commanded_tcp`:
+        the last sent setpoint's state, which is the profile at tau = 0, as the tick's target
+        is the profile one cycle ahead), so that the stop continues the sent sequence. Planned
+        from this tick's follow target instead, it starts where the prediction is now: at the
+        hold the held aircraft's jolt reaches the prediction (seed 19 of the paper campaign:
+        2.4 mm in one tick, the smoother 3.3 mm behind the profile's start), and the smoother
+        catching up doubled the commanded speed in 40 ms, ~5 m/s^2 lateral (40-56 N on the
+        fuselage) while the profile itself stayed inside its 4 m/s^2. Without a commanded
+        state (None, or `update()` False) the follow target is used."""
         now = inputs.now_s
-        cmd = self.command
-        p, v, a = cmd.target_position_m, cmd.target_velocity_mps, cmd.target_acceleration_mps2
+        commanded = inputs.commanded_tcp
+        if commanded is not None and commanded.update():
+            p, v, a = commanded.position_m, commanded.velocity_mps, commanded.acceleration_mps2
+            yaw, yaw_rate = commanded.yaw_rad, commanded.yaw_rate_radps
+            yaw_accel = commanded.yaw_acceleration_radps2
+        else:
+            cmd = self.command
+            p, v, a = cmd.target_position_m, cmd.target_velocity_mps, \
+                cmd.target_acceleration_mps2
+            yaw, yaw_rate, yaw_accel = cmd.target_yaw_rad, cmd.target_yaw_rate_radps, 0.0
         self.stop.plan(p.item(0), p.item(1), p.item(2), v.item(0), v.item(1),
-                       v.item(2), a.item(0), a.item(1), a.item(2),
-                       cmd.target_yaw_rad, cmd.target_yaw_rate_radps)
+                       v.item(2), a.item(0), a.item(1), a.item(2), float(yaw), float(yaw_rate),
+                       float(yaw_accel))
         self._decel_t0 = now
+        self._held = inputs.gripper_holding
         self._enter(_DECELERATE, now)
         self._step_decelerate(inputs)
 
     def _step_decelerate(self, inputs: CatchInputs) -> None:
         now = inputs.now_s
-        if not inputs.gripper_holding:
+        if inputs.gripper_holding:
+            self._held = True
+        elif self._held:
             self._abort(now, REASON_HOLD_LOST, inputs)
             return
+        else:                # started before the contact (decel_at_contact): the hold is due
+            self._check_jaws(inputs)
+            if self.phase != _DECELERATE:
+                return
         stop = self.stop
         # The profile one command cycle ahead: the smoother takes one cycle toward its target,
         # so the setpoint it sends is the profile's state when the cycle ends (sampled at tau
@@ -759,6 +814,7 @@ class CatchStateMachine:
         cmd = self.command
         cmd.motion = _TRACK
         cmd.feed_forward = True
+        cmd.exact = True
         p, v, a = stop.position_m, stop.velocity_mps, stop.acceleration_mps2
         _set3(cmd.target_position_m, p[0], p[1], p[2])
         _set3(cmd.target_velocity_mps, v[0], v[1], v[2])
@@ -770,9 +826,15 @@ class CatchStateMachine:
             self._enter(_HOLD, now)
 
     def _step_hold(self, inputs: CatchInputs) -> None:
-        if not inputs.gripper_holding:
+        if inputs.gripper_holding:
+            self._held = True
+        elif self._held:
             self._abort(inputs.now_s, REASON_HOLD_LOST, inputs)
             return
+        else:                # the stop began before the contact and is over: the hold is due
+            self._check_jaws(inputs)
+            if self.phase != _HOLD:
+                return
         cmd = self.command
         _set3(cmd.target_velocity_mps, 0.0, 0.0, 0.0)
         _set3(cmd.target_acceleration_mps2, 0.0, 0.0, 0.0)
@@ -785,6 +847,7 @@ class CatchStateMachine:
         rest = self.stop.final_position_m
         cmd.motion = _TRACK
         cmd.feed_forward = True
+        cmd.exact = True
         _set3(cmd.target_position_m, rest[0], rest[1], rest[2])
         v = inputs.tcp_velocity_mps
         speed = math.sqrt(v.item(0) ** 2 + v.item(1) ** 2 + v.item(2) ** 2)

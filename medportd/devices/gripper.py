@@ -21,18 +21,23 @@ gripper reports a fault), OK; `health_detail()` names the GripperHealth.
 
 from __future__ import annotations
 
+import array
 import enum
 from dataclasses import dataclass, fields
+from fcntl import ioctl
+from termios import FIONREAD
 
 import numpy as np
 
 from medportd.config import GripperConfig
 from medportd.devices import gripper_codec as codec
 from medportd.devices.base import Device, DeviceHealth, reopen_when_due
+from medportd.devices.serial_fd import descriptor_reader
 from medportd.errors import DeviceError
 from medportd.rt.clock import as_clock
 
 JAWS = codec.JAWS
+RX_CHUNK = 4096
 
 
 class GripperHealth(enum.IntEnum):
@@ -108,6 +113,10 @@ class GripperClient(Device):
         self.latest = GripperFeedback()
         self._have = False
         self._serial = None
+        self._fd = -1
+        self._readinto = None              # the descriptor's readinto while a tty is open
+        self._rx = memoryview(bytearray(RX_CHUNK))
+        self._inq = array.array("i", [0])  # FIONREAD's answer, preallocated
         self._parser = codec.FrameParser()
         self._cmd_seq = 0
         self._torque = config.close_torque
@@ -135,6 +144,7 @@ class GripperClient(Device):
             self._next_reopen_ns = self.clock_ns() + int(self.config.reopen_interval_s * 1e9)
             return
         self.lost = False
+        self._fd, self._readinto = descriptor_reader(self._serial)
         self._parser = codec.FrameParser()
         self._started_ns = self.clock_ns()
 
@@ -153,17 +163,37 @@ class GripperClient(Device):
         if self._serial is None:
             return None
         c = self.counters
+        p = self._parser
+        readinto = self._readinto
         try:
-            n = self._serial.in_waiting
-            data = self._serial.read(n) if n else b""
+            if readinto is not None:
+                # The usual case (a tty): straight from the descriptor, see serial_fd. Read only
+                # what FIONREAD says the line discipline holds (never waits).
+                ioctl(self._fd, FIONREAD, self._inq, True)
+                waiting = self._inq[0]
+                if not waiting:
+                    return None
+                rx = self._rx
+                while waiting > 0:
+                    n = readinto(rx)
+                    if n is None:
+                        break
+                    if n == 0:
+                        raise OSError("end of file: the port hung up")
+                    p.feed(rx[:n])
+                    waiting -= n
+                data = True
+            else:
+                n = self._serial.in_waiting
+                data = self._serial.read(n) if n else b""
+                if data:
+                    p.feed(data)
         except (OSError, Exception) as exc:     # pyserial raises SerialException on I/O errors
             c.read_errors += 1
             self._mark_lost(exc)
             return None
         newest = None
         if data:
-            p = self._parser
-            p.feed(data)
             while True:
                 frame = p.next_frame()
                 if frame is None:
@@ -191,14 +221,19 @@ class GripperClient(Device):
         s.seq = fb.fb_seq
         s.rx_ns = self.last_sample_ns = self.clock_ns()
         s.last_cmd_seq = fb.last_cmd_seq
-        s.position[:] = fb.position
-        s.load[:] = fb.load
+        # Scalar writes: cheaper, cold, than numpy's conversion of the codec's tuples.
+        position, load = s.position, s.load
+        position[0], position[1], position[2], position[3] = fb.position
+        load[0], load[1], load[2], load[3] = fb.load
         s.closed_on_object = fb.closed_on_object
         s.moving = fb.moving
         s.commanded_closed = fb.commanded_closed
         s.fault = fb.fault
-        s.holding = bool(fb.commanded_closed and not fb.moving and
-                         (s.load >= self.config.closed_load * self._torque).all())
+        # Four float comparisons in Python: a numpy reduction over four elements costs more.
+        least = self.config.closed_load * self._torque
+        l0, l1, l2, l3 = fb.load       # JAWS = 4
+        s.holding = bool(fb.commanded_closed and not fb.moving and l0 >= least and
+                         l1 >= least and l2 >= least and l3 >= least)
         self._have = True
         self.counters.feedback += 1
 
@@ -268,6 +303,8 @@ class GripperClient(Device):
         self._release()
 
     def _release(self) -> None:
+        self._fd = -1
+        self._readinto = None
         if self._serial is not None:
             try:
                 self._serial.close()
