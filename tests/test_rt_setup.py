@@ -58,3 +58,26 @@ def test_refused_mlockall_says_which_limit():
         "from medportd.errors import RealtimeSetupError\n"
         "try:\n    lock_memory()\nexcept RealtimeSetupError as e:\n    print(e)\n")
     assert "LimitMEMLOCK=infinity" in result.stdout, result.stdout + result.stderr
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="needs the privilege to lock memory")
+def test_locked_memory_does_not_grow_by_the_blas_buffer_inside_a_tick():
+    """The first `a @ a.T` (OpenBLAS SYRK) or `numpy.linalg.solve` of a thread maps a 32 MB
+    work buffer; after mlockall(MCL_FUTURE) it would be faulted and locked inside that tick
+    (10-12 ms). `lock_memory` maps it before the lock: the locked size stays put."""
+    code = ("import numpy as np\n"
+            "from medportd.rt.scheduling import lock_memory\n"
+            "def locked_kb():\n"
+            "    for line in open('/proc/self/status'):\n"
+            "        if line.startswith('VmLck:'):\n"
+            "            return int(line.split()[1])\n"
+            "lock_memory()\n"
+            "before = locked_kb()\n"
+            "a = np.random.default_rng(1).random((6, 6))\n"
+            "a @ a.T\n"
+            "np.linalg.solve(a + 6.0 * np.eye(6), np.ones(6))\n"
+            "print(locked_kb() - before)\n")
+    result = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True,
+                            text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert int(result.stdout) < 8 * 1024, f"{result.stdout.strip()} kB more locked"

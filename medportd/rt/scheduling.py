@@ -15,6 +15,8 @@ import os
 import resource
 from dataclasses import dataclass
 
+import numpy as np
+
 from medportd.errors import RealtimeSetupError
 
 MCL_CURRENT = 1
@@ -55,7 +57,21 @@ def set_fifo_priority(priority: int) -> None:
                                  f"Check rt.priority (1..98) and the kernel's RT support.") from None
 
 
+def map_blas_buffers() -> None:
+    """Have numpy's OpenBLAS map its work buffer now. It maps 32 MB the first time a thread
+    calls a level-3 or LAPACK routine (the SYRK behind `a @ a.T`, `numpy.linalg.solve`), and
+    under mlockall(MCL_FUTURE) that first call faults and locks all of it: 10-12 ms inside
+    the first tick that needs it (the first ARMED tick's two overruns in every real-time
+    `medportd sim` before this). Called by `lock_memory` before the lock, so MCL_CURRENT
+    locks the buffer at start-up instead."""
+    a = np.ones((6, 6))
+    a @ a.T
+    np.linalg.solve(a + 6.0 * np.eye(6), np.ones(6))
+
+
 def lock_memory() -> None:
+    """mlockall(MCL_CURRENT | MCL_FUTURE), after `map_blas_buffers`."""
+    map_blas_buffers()
     libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
     if libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0:
         return
