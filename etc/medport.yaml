@@ -207,6 +207,7 @@ catch:
   wall_decel_mps2: 5.0    # SYNC/CAPTURE: near a face of T the outward target velocity allows a stop at this deceleration inside T + margin [m/s^2] (the last check refuses beyond)
   capture_z_slack_m: 0.015 # CAPTURE: the follow target may be clipped onto T's floor or ceiling by up to this much before the capture counts as leaving T [m] (the Δz tolerance leaves 22.5 mm either side of the grip aim; paper seeds 29, 39 left T by 1-8 mm just before or after CLOSE)
   capture_clearance_m: 0.02 # F_t's room check before CAPTURE wants the capture's targets this far inside the box whose leaving aborts it [m] (prediction error over the rise)
+  capture_room_accel_mps2: 0.8 # F_t's room check before CAPTURE: the capture target's whole path to the contact (catch point at constant acceleration) stays inside T by capture_clearance_m + this x t^2/2 at t ahead [m/s^2] (the acceleration the prediction does not know: paper seeds 10, 75 in SYNC, the extrapolation's error over 0.2/0.35/0.5 s is sigma t^2/2 with sigma 0.2-0.55 m/s^2; 0.8 ~ 2 sigma)
   max_contact_speed_mps: [0.3, 0.15, 0.2] # F_t 0 while the TCP velocity error exceeds this along gripper x, y, z [m/s]: the jaws meet the fuselage at that speed (m v / 0.05 s of foam ~ 0.8 max_force_n; assumed)
   tracking_sigma_m: 0.003 # F_t: 1 sigma per axis of the TCP following error at contact beyond today's tracking error [m] (assumed)
   max_tracking_gap_s: 0.308 # abort after this long without a fused QTM position [s] (source paper: ~308 ms to the 20 mm y tolerance)

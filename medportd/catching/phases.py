@@ -153,6 +153,7 @@ REASON_JAWS_MISSED = "jaws closed without holding the aircraft"
 REASON_WINDOW_LOST = "capture window lost: F_t below the close threshold"
 REASON_HOLD_LOST = "gripper lost its hold on the aircraft"
 REASON_JAWS_NOT_OPEN = "gripper jaws are not open"
+_RISE_SAMPLES = 8              # F_t's room: the rise's vertical path sampled at 9 points
 SYNC_ENTRY_TICKS = 5           # ARMED -> SYNC: converged for this many consecutive ticks
 JAWS_OPEN_POSITION = 0.9        # arm() needs the jaws at least this open (1 = fully open)
 
@@ -283,6 +284,11 @@ class CatchStateMachine:
         self.contact_horizon_s = c.capture_rise_s + c.robot_latency_s + self.gripper_contact_s
         self.grip_aim_offset_m = c.grip_offset_m + self.success.z_aim   # TCP below catch point
         self._wall_decel = c.wall_decel_mps2
+        self._room_spread = c.capture_room_accel_mps2
+        # (t, quintic s) over the rise, for the vertical room before CAPTURE.
+        self._rise_samples = [(c.capture_rise_s * k / _RISE_SAMPLES,
+                               _quintic(k / _RISE_SAMPLES)[0])
+                              for k in range(_RISE_SAMPLES + 1)]
         self._follow_velocity = [0.0, 0.0, 0.0]
         self._follow_acceleration = [0.0, 0.0, 0.0]
         self._reason_tracking = f"tracking lost longer than {c.max_tracking_gap_s:g} s"
@@ -1016,12 +1022,20 @@ class CatchStateMachine:
         # The clearance is for starting a capture; once it runs, its own abort box counts.
         # In CAPTURE, the follow target clipped onto T's floor or ceiling by up to
         # `capture_z_slack_m` is inside (the Δz tolerance leaves room for that).
-        grow = 0.0 if phase == _CAPTURE else -self.config.capture_clearance_m
-        slack = self.config.capture_z_slack_m if phase == _CAPTURE else 0.0
-        room = self.task_space.contains(
-            px + vx * rise + ax * half_rise, py + vy * rise + ay * half_rise,
-            self._clamp_z(pz + vz * rise + az * half_rise - self.grip_aim_offset_m, slack),
-            grow) \
+        if phase == _CAPTURE:
+            grow = 0.0
+            slack = self.config.capture_z_slack_m
+            room = self.task_space.contains(
+                px + vx * rise + ax * half_rise, py + vy * rise + ay * half_rise,
+                self._clamp_z(pz + vz * rise + az * half_rise - self.grip_aim_offset_m, slack),
+                grow)
+        else:
+            # Before CAPTURE: the whole path of the capture target to the contact, with the
+            # clearance growing for the acceleration the prediction does not know.
+            slack = 0.0
+            grow = -(self.config.capture_clearance_m + 0.5 * self._room_spread * dt * dt)
+            room = self._capture_path_inside(px, py, pz, vx, vy, vz, ax, ay, az, horizon)
+        room = room \
             and self.task_space.room_to_decelerate(
                 self._room_stop, cx + err[0], cy + err[1],
                 self._clamp_z(cz - self.grip_aim_offset_m + err[2], slack),
@@ -1036,6 +1050,34 @@ class CatchStateMachine:
             err[0], err[1], err[2], inputs.catch_position_cov, dt, inputs.catch_velocity_cov,
             gripper_yaw, float(inputs.roll_rad), float(inputs.pitch_rad), -self.yaw_error_rad,
             inputs.attitude_sigma_rad, room and speed_ok)
+
+    def _capture_path_inside(self, px: float, py: float, pz: float, vx: float, vy: float,
+                             vz: float, ax: float, ay: float, az: float,
+                             horizon_s: float) -> bool:
+        """F_t's room before CAPTURE: a capture started now keeps its target inside T, shrunk
+        by `capture_clearance_m` + `capture_room_accel_mps2` t^2 / 2 at t ahead, from now to
+        the contact (`horizon_s`): horizontally the catch point's path (exact per axis,
+        `TaskSpace.path_inside`), vertically the catch point less the rise profile's offset
+        (from the offset of now to the grip aim: sampled over the rise, exact after it)."""
+        ts = self.task_space
+        c = self.config.capture_clearance_m
+        spread = self._room_spread
+        if not (ts.path_inside(0, px, vx, ax, 0.0, horizon_s, c, spread)
+                and ts.path_inside(1, py, vy, ay, 0.0, horizon_s, c, spread)):
+            return False
+        rise = self.config.capture_rise_s
+        aim = self.grip_aim_offset_m
+        if not ts.path_inside(2, pz - aim, vz, az, rise, horizon_s, c, spread):
+            return False
+        start = self._offset_m
+        span = aim - start
+        lo, hi = ts.lower_m[2], ts.upper_m[2]
+        for t, s in self._rise_samples:
+            z = pz + (vz + 0.5 * az * t) * t - start - span * s
+            m = c + 0.5 * spread * t * t
+            if not (lo + m <= z <= hi - m):
+                return False
+        return True
 
     def _finish(self, inputs: CatchInputs) -> CatchCommand:
         """Record this tick's commanded target in the ring (for the tracking error)."""

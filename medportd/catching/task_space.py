@@ -23,6 +23,14 @@ fuselage, must come to rest inside T (the stop is monotone per axis except for a
 reversal when the initial acceleration points the other way, so the start and end points
 bound it).
 
+The path of a capture (`path_inside`): the aircraft's catch point extrapolated at constant
+acceleration, p + v t + a t^2 / 2, must stay inside T shrunk by a clearance that grows as
+c + s t^2 / 2 (the acceleration the prediction does not know) for every t of the capture, not
+only at its end points: an aircraft near a face, moving out and predicted to turn back, has
+both end points inside while the path between them leaves T (paper seeds 10 and 75, whose
+capture aborted ~60 ms after it started). Per axis the bound is a quadratic in t, so its
+minimum over the interval is at an end or at the vertex: exact, no sampling.
+
 Everything is plain floats on preallocated lists; nothing allocates per call.
 """
 
@@ -120,6 +128,19 @@ class TaskSpace:
                 if (a > 0.0) == (v > 0.0) and a != 0.0:
                     acceleration[axis] = 0.0
 
+    def path_inside(self, axis: int, p: float, v: float, a: float, t0_s: float, t1_s: float,
+                    clearance_m: float, spread_mps2: float) -> bool:
+        """True when p + v t + a t^2 / 2 lies inside T's extent along `axis`, shrunk by
+        `clearance_m` + `spread_mps2` t^2 / 2, for every t in [t0_s, t1_s] (module
+        docstring). NaN is never inside."""
+        lo, hi = self.lower_m[axis], self.upper_m[axis]
+        half_s = 0.5 * spread_mps2
+        # Above the lower face: (p - lo - c) + v t + (a/2 - s/2) t^2 >= 0.
+        low = _quadratic_min(p - lo - clearance_m, v, 0.5 * a - half_s, t0_s, t1_s)
+        # Below the upper face: (hi - c - p) - v t - (a/2 + s/2) t^2 >= 0.
+        high = _quadratic_min(hi - clearance_m - p, -v, -0.5 * a - half_s, t0_s, t1_s)
+        return low >= 0.0 and high >= 0.0
+
     def room_to_decelerate(self, stop, px: float, py: float, pz: float, vx: float, vy: float,
                            vz: float, ax: float, ay: float, az: float, yaw_rad: float,
                            margin_m: float = 0.0) -> bool:
@@ -129,3 +150,18 @@ class TaskSpace:
             return False
         f = stop.stop_point(px, py, pz, vx, vy, vz, ax, ay, az, yaw_rad)
         return self.contains(f[0], f[1], f[2], margin_m)
+
+
+def _quadratic_min(c0: float, c1: float, c2: float, t0: float, t1: float) -> float:
+    """The minimum of c0 + c1 t + c2 t^2 over [t0, t1] (NaN in: NaN out)."""
+    m0 = c0 + (c1 + c2 * t0) * t0
+    m1 = c0 + (c1 + c2 * t1) * t1
+    m = m0 if m0 < m1 else m1
+    if c2 > 0.0:
+        t = -c1 / (2.0 * c2)
+        if t0 < t < t1:
+            mv = c0 + (c1 + c2 * t) * t
+            m = mv if mv < m else m
+    if not (m0 == m0 and m1 == m1):
+        return math.nan
+    return m
