@@ -582,10 +582,10 @@ class CatchConfig:
         "box whose leaving aborts it (the prediction over the rise is not exact)", unit="m",
         lo=0.0, hi=0.5)
     capture_room_accel_mps2: float = setting(
-        0.8, "F_t's room check before CAPTURE: the capture's path (the catch point "
+        0.3, "F_t's room check before CAPTURE: the capture's path (the catch point "
         "extrapolated at constant acceleration, from now to the contact) must stay inside T "
         "by capture_clearance_m + this x t^2 / 2 at t ahead: the aircraft acceleration the "
-        "prediction does not know (~2 sigma; the extrapolation error grows as sigma t^2 / 2)",
+        "prediction does not know (~1 sigma: the extrapolation error grows as sigma t^2 / 2)",
         unit="m/s^2", lo=0.0, hi=100.0)
     max_contact_speed_mps: tuple[float, float, float] = setting(
         (0.3, 0.15, 0.2), "F_t is 0 while the TCP's velocity error (against the target "

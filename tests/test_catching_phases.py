@@ -412,8 +412,12 @@ def test_no_capture_without_room_to_decelerate():
     rig.run(300)
     assert Phase.CAPTURE not in rig.phases and rig.machine.phase == Phase.SYNC
     assert rig.machine.f_t == 0.0 and not rig.machine.success.room_ok
-    rig.aircraft = lambda t: ((0.6, face - 0.02, 1.6), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
-    rig.run_until(Phase.CAPTURE, 100)                # the same place, at rest: room
+    # At rest, as far inside as the clearance grows to by the contact: room.
+    c = Config().catch
+    inside = c.capture_clearance_m + 0.5 * c.capture_room_accel_mps2 * \
+        rig.machine.contact_horizon_s ** 2 + 0.002
+    rig.aircraft = lambda t: ((0.6, face - inside, 1.6), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    rig.run_until(Phase.CAPTURE, 200)
 
 
 # ---- CAPTURE, DECELERATE, HOLD ---------------------------------------------------------------
@@ -979,3 +983,41 @@ def test_config_keys_reach_the_machine():
     rig.run_until(Phase.SYNC)
     t, _, _, target, _, _, _ = rig.commands[-1]
     assert target[2] == pytest.approx(rig.aircraft(t)[0][2] - 0.2)
+
+
+def _crest_beyond_face(crest_t_s: float, over_m: float = 0.0005):
+    """A catch point swinging along x, 0.8 +- 0.1 m at 3 rad/s (0.9 m/s^2 at the crest), its
+    crest `over_m` beyond T's +x face at `crest_t_s`: as `paper` seeds 10 and 75, the aircraft
+    near a face, moving out, predicted to turn back, briefly just outside T."""
+    face = Config().catch.task_space.x_m[1]
+    omega = 3.0
+    amplitude = face + over_m - 0.8
+
+    def motion(t):
+        phase = omega * (t - crest_t_s) + 0.5 * math.pi
+        return ((0.8 + amplitude * math.sin(phase), 0.0, 1.55),
+                (amplitude * omega * math.cos(phase), 0.0, 0.0),
+                (-amplitude * omega * omega * math.sin(phase), 0.0, 0.0))
+    return motion
+
+
+def test_no_capture_starts_whose_path_leaves_t_between_its_end_points():
+    """`paper` seeds 10 and 75: F_t high 0.13 s before the catch point's crest 0.5 mm beyond a
+    face of T. The end of the rise and the contact are inside T (the old room check: CAPTURE
+    started, the crest aborted it "aircraft left the task space during capture" ~60 ms later);
+    the path between them is not: the machine waits in SYNC and catches later."""
+    crest = 3.0
+    rig = armed_rig(aircraft=_crest_beyond_face(crest))
+    rig.auto_grip = True
+    rig.inputs.catch_position_cov[:] = np.eye(3) * 0.05 ** 2      # F_t low: stay in SYNC
+    rig.run_until(Phase.SYNC)
+    while rig.t < crest - 0.15:
+        rig.tick()
+    assert rig.machine.phase == Phase.SYNC
+    rig.inputs.catch_position_cov[:] = np.eye(3) * 0.001 ** 2
+    start = len(rig.phases)
+    rig.run(round(0.3 / PERIOD_S))                  # past the crest
+    assert Phase.CAPTURE not in rig.phases[start:], "a capture started that leaves T"
+    assert Phase.ABORT not in rig.phases
+    rig.run_until(Phase.DECELERATE, round(4.0 / PERIOD_S))   # caught at a better moment
+    assert Phase.ABORT not in rig.phases and rig.machine.abort_reason is None
