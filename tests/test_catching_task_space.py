@@ -223,3 +223,32 @@ def test_cartesian_stop_brings_an_initial_acceleration_beyond_the_budget_back_qu
     stop.sample(t_yaw * 0.5)
     assert stop.yaw.acceleration == pytest.approx(-16.0 + 0.5 * t_yaw
                                                   * limits.yaw_recover_jerk)
+
+
+def test_path_inside_sees_the_vertex_between_two_ends_inside():
+    """`paper` seed 75: 1 mm inside T's +x face (0.9), 0.05 m/s outward, 0.9 m/s^2 back: both
+    ends of a 0.5 s path are inside, its vertex (t 56 ms) 0.4 mm outside."""
+    space = _space()
+    face = space.upper_m[0]
+    p, v, a = face - 0.001, 0.05, -0.9
+    for t in (0.0, 0.5):
+        assert space.contains(p + v * t + 0.5 * a * t * t, 0.0, 1.5)
+    assert not space.path_inside(0, p, v, a, 0.0, 0.5, 0.0, 0.0)
+    assert space.path_inside(0, p, 0.0, a, 0.0, 0.5, 0.0, 0.0)          # no outward motion
+    # Lower face, mirrored; an interval that starts after the vertex is inside.
+    lo = space.lower_m[1]
+    assert not space.path_inside(1, lo + 0.001, -0.05, 0.9, 0.0, 0.5, 0.0, 0.0)
+    assert space.path_inside(1, lo + 0.001, -0.05, 0.9, 0.1, 0.5, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("inside_m, clearance_m, spread, expect", [
+    (0.021, 0.02, 0.0, True), (0.019, 0.02, 0.0, False),
+    (0.02 + 0.5 * 0.3 * 0.25 + 1e-4, 0.02, 0.3, True),
+    (0.02 + 0.5 * 0.3 * 0.25 - 1e-4, 0.02, 0.3, False)])
+def test_path_inside_clearance_grows_as_spread_t_squared(inside_m, clearance_m, spread, expect):
+    """At rest `inside_m` from the +y face over 0.5 s: inside when the clearance + spread t^2/2
+    at the end fits; NaN is never inside."""
+    space = _space()
+    p = space.upper_m[1] - inside_m
+    assert space.path_inside(1, p, 0.0, 0.0, 0.0, 0.5, clearance_m, spread) is expect
+    assert not space.path_inside(1, math.nan, 0.0, 0.0, 0.0, 0.5, clearance_m, spread)

@@ -38,10 +38,13 @@ How it is computed (`SuccessModel.evaluate`; the state machine supplies the inpu
    with `attitude_sigma_rad`: the product of three interval probabilities. Δroll and Δpitch are
    the aircraft's (the gripper is level), Δyaw = aircraft yaw predicted at contact minus the
    gripper yaw at contact (minus the current yaw tracking error).
-6. Room: 1 if the grip target at the end of the rise and the TCP at contact are inside T and
-   the force-limited stop from the state at contact ends inside T (`TaskSpace.contains`,
-   `room_to_decelerate`; before CAPTURE with `catch.capture_clearance_m` to spare: the
-   prediction over the rise is not exact), else 0.
+6. Room (in phases.py, `_update_f_t`): 1 if the capture fits in T, else 0. Before CAPTURE:
+   the capture target's whole path from now to the contact inside T by
+   `catch.capture_clearance_m` + `catch.capture_room_accel_mps2` t^2 / 2 at t ahead
+   (`TaskSpace.path_inside`: the prediction's acceleration is not exact), and the
+   force-limited stop from the state at contact ending inside T (`room_to_decelerate`).
+   During CAPTURE: the grip target at the end of the rise and the TCP at contact inside T
+   (`capture_z_slack_m` at floor and ceiling) and the stop ending inside, no clearance.
 
 7. (in phases.py) Contact speed: 1 if the TCP's velocity error (feedback minus the target
    velocity commanded one latency ago), in the gripper frame, is within
