@@ -587,6 +587,11 @@ class CatchConfig:
         "by capture_clearance_m + this x t^2 / 2 at t ahead: the aircraft acceleration the "
         "prediction does not know (~1 sigma: the extrapolation error grows as sigma t^2 / 2)",
         unit="m/s^2", lo=0.0, hi=100.0)
+    capture_final_accel_mps2: float = setting(
+        1.0, "CAPTURE, the last robot latency before the planned contact (executed on the held "
+        "aircraft): the target's horizontal velocity follows the aircraft's predicted "
+        "acceleration and approaches the fresh prediction's at most at this much more, its "
+        "position by at most this x period^2 per tick", unit="m/s^2", lo=0.0, hi=100.0)
     max_contact_speed_mps: tuple[float, float, float] = setting(
         (0.3, 0.15, 0.2), "F_t is 0 while the TCP's velocity error (against the target "
         "commanded one latency ago) exceeds this along gripper x, y, z: the jaws would meet the "

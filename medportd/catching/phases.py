@@ -285,6 +285,8 @@ class CatchStateMachine:
         self.grip_aim_offset_m = c.grip_offset_m + self.success.z_aim   # TCP below catch point
         self._wall_decel = c.wall_decel_mps2
         self._room_spread = c.capture_room_accel_mps2
+        self._final_accel = c.capture_final_accel_mps2
+        self._final_prev = [0.0, 0.0, 0.0, 0.0]   # last target's x, y, vx, vy (final latency)
         # (t, quintic s) over the rise, for the vertical room before CAPTURE.
         self._rise_samples = [(c.capture_rise_s * k / _RISE_SAMPLES,
                                _quintic(k / _RISE_SAMPLES)[0])
@@ -741,7 +743,16 @@ class CatchStateMachine:
         if not self._target_in_t(inputs, offset, c.capture_z_slack_m):
             self._abort(now, REASON_LEFT_T, inputs)
             return
+        final = self._closed_at_s >= 0.0 and \
+            now >= self._closed_at_s + self.gripper_contact_s - self.latency_s
+        if final:
+            cmd = self.command          # still last tick's target: the limiter's start
+            prev = self._final_prev
+            tp, tv = cmd.target_position_m, cmd.target_velocity_mps
+            prev[0], prev[1], prev[2], prev[3] = tp.item(0), tp.item(1), tv.item(0), tv.item(1)
         self._command_follow(inputs, offset, span * ds / rise, span * dds / (rise * rise))
+        if final:
+            self._limit_final_correction()
         if self._closed_at_s < 0.0:
             if now >= self._close_at_s:
                 if self.f_t >= c.f_t_close_threshold:
@@ -755,6 +766,31 @@ class CatchStateMachine:
             self._start_deceleration(inputs)
             return
         self._check_jaws(inputs)
+
+    def _limit_final_correction(self) -> None:
+        """The last latency before the planned contact: what is commanded now is executed on
+        the held aircraft, where the TCP's acceleration relative to the aircraft's is force on
+        the fuselage (`paper` seed 15: the prediction's tick-to-tick jitter, 0.1-0.7 mm, made
+        Ruckig command +5.8 m/s^2 lateral in CAPTURE's last ticks; the stop started from it and
+        the held fuselage saw 39 N against 37.5). Horizontally the target moves on with the
+        aircraft's predicted acceleration; its velocity approaches the fresh prediction's at
+        most at `catch.capture_final_accel_mps2` beyond that, and its position the fresh
+        prediction's at most by that x period^2 per tick (Δx, Δy budgets are tens of mm)."""
+        cmd = self.command
+        prev = self._final_prev
+        dt = self.period_s
+        limit_v = self._final_accel * dt
+        limit_p = limit_v * dt
+        tp, tv, ta = cmd.target_position_m, cmd.target_velocity_mps, \
+            cmd.target_acceleration_mps2
+        for axis in range(2):
+            v_free = prev[2 + axis] + ta.item(axis) * dt       # with the aircraft
+            dv = tv.item(axis) - v_free
+            v = v_free + (limit_v if dv > limit_v else (-limit_v if dv < -limit_v else dv))
+            p_free = prev[axis] + v * dt
+            dp = tp.item(axis) - p_free
+            tp[axis] = p_free + (limit_p if dp > limit_p else (-limit_p if dp < -limit_p else dp))
+            tv[axis] = v
 
     def _check_jaws(self, inputs: CatchInputs) -> None:
         """Jaws closing, no hold yet: abort once they are past the fuselage or the hold is
