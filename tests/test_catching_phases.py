@@ -1021,3 +1021,39 @@ def test_no_capture_starts_whose_path_leaves_t_between_its_end_points():
     assert Phase.ABORT not in rig.phases
     rig.run_until(Phase.DECELERATE, round(4.0 / PERIOD_S))   # caught at a better moment
     assert Phase.ABORT not in rig.phases and rig.machine.abort_reason is None
+
+
+def test_the_last_latency_before_contact_limits_the_correction_relative_to_the_aircraft():
+    """What CAPTURE commands in the last robot latency before the planned contact is executed
+    on the held aircraft (`paper` seed 15: the prediction's tick jitter, followed, was +5.8 m/s^2
+    lateral, 39 N on the fuselage). A prediction jittering +-0.5 mm and +-0.03 m/s per tick
+    from the close on: before the window the target follows it; in the window its horizontal velocity changes by
+    the aircraft's predicted acceleration plus at most `capture_final_accel_mps2`."""
+    config = Config().catch
+    base = hover()
+    ticks = [0]
+
+    def jittery(t):
+        p, v, a = base(t)
+        ticks[0] += 1
+        sign = 1.0 if ticks[0] % 2 else -1.0
+        return ((p[0], p[1] + sign * 5e-4, p[2]), (v[0] - sign * 0.03, v[1] + sign * 0.03, v[2]),
+                a)
+    rig = capturing_rig(aircraft=base)
+    rig.auto_grip = True
+    while rig.machine.gripper_commanded != GripperRequest.CLOSE:
+        rig.tick()
+    rig.aircraft = jittery                  # from the close on (F_t at the close is not hit)
+    rig.run_until(Phase.DECELERATE, 400)
+    t_close = next(c[0] for c in rig.commands if c[2] == GripperRequest.CLOSE)
+    window = t_close + rig.machine.gripper_contact_s - config.robot_latency_s
+    capture = [c for c, ph in zip(rig.commands, rig.phases) if ph == Phase.CAPTURE]
+    inside = [(a, b) for a, b in zip(capture, capture[1:]) if b[0] >= window - 1e-9]
+    before = [(a, b) for a, b in zip(capture, capture[1:]) if b[0] < window - 1e-9]
+    assert len(inside) >= round(config.robot_latency_s / PERIOD_S) - 1
+
+    def relative_accel(a, b):
+        return max(abs((b[4][k] - a[4][k]) / PERIOD_S - b[5][k]) for k in range(2))
+    assert max(relative_accel(a, b) for a, b in before[-10:]) > 10.0     # the jitter, followed
+    assert max(relative_accel(a, b) for a, b in inside) <= \
+        config.capture_final_accel_mps2 + 1e-6
