@@ -71,6 +71,10 @@ What each phase commands (`CatchCommand`):
   one latency after the profile ends; then, if F_t for the remaining time to contact is
   >= `f_t_close_threshold`, the gripper gets CLOSE (the jaws meet the fuselage
   `gripper_latency_s` + (1 - contact) x closing time later: the contact horizon of F_t).
+  In the last latency before that contact (executed on the held aircraft) the horizontal
+  target's correction relative to the aircraft is limited (`_limit_final_correction`).
+  CAPTURE starts only when F_t's room holds: the capture target's whole path to the contact
+  inside T with a clearance growing for the unknown acceleration (`_capture_path_inside`).
 - DECELERATE (phase 3): TRACK the force-limited, jerk-limited stop of
   `deceleration.CartesianStop` with `exact` (the station sends it as planned,
   `MotionStage.follow`), planned from the commanded TCP state (`inputs.commanded_tcp`; without
