@@ -18,16 +18,12 @@ from medportd.config import Config
 from medportd.sim.aircraft import HoverAircraft
 
 
-_SEED_4 = pytest.param(4, marks=pytest.mark.xfail(strict=True, reason=(
-    "the aircraft sweeps across T at ~0.8 m/s. ARMED now closes the gap from P_T0 at "
-    "catch.approach_speed_mps and raises the offset at that rate instead of stepping the "
-    "target (this rig executes any step at once; on the simulated station the step was "
-    "refused by the last check): SYNC starts 0.13 s later (5.92 s against 5.79 s at 2 m/s), "
-    "min_sync_s ends after F_t's room check has closed at T's -x face, and the capture started "
-    "there at 6.85 s leaves T during the rise")))
+# Seed 4: the aircraft sweeps across T at ~0.8 m/s; the capture F_t's room check let start at
+# 6.85 s (its end points inside T) left T at the -x face during the rise (xfail until F_t's room
+# checked the capture target's whole path, with its clearance growing over the horizon).
 
 
-@pytest.mark.parametrize("seed", [1, 2, 3, _SEED_4, 5, 6, 7, 8])
+@pytest.mark.parametrize("seed", [1, 2, 3, 4, 5, 6, 7, 8])
 def test_the_jaws_meet_the_fuselage_inside_the_tolerances(seed):
     config = Config().catch
     latency = config.robot_latency_s
