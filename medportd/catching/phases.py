@@ -1112,6 +1112,11 @@ class CatchStateMachine:
         start = self._offset_m
         span = aim - start
         lo, hi = ts.lower_m[2], ts.upper_m[2]
+        # The offset stays between its start and the aim: bounded by those, no sampling.
+        deep, shallow = (start, aim) if start > aim else (aim, start)
+        if ts.path_inside(2, pz - deep, vz, az, 0.0, rise, c, spread) \
+                and ts.path_inside(2, pz - shallow, vz, az, 0.0, rise, c, spread):
+            return True
         for t, s in self._rise_samples:
             z = pz + (vz + 0.5 * az * t) * t - start - span * s
             m = c + 0.5 * spread * t * t
