@@ -71,6 +71,10 @@ What each phase commands (`CatchCommand`):
   one latency after the profile ends; then, if F_t for the remaining time to contact is
   >= `f_t_close_threshold`, the gripper gets CLOSE (the jaws meet the fuselage
   `gripper_latency_s` + (1 - contact) x closing time later: the contact horizon of F_t).
+  In the last latency before that contact (executed on the held aircraft) the horizontal
+  target's correction relative to the aircraft is limited (`_limit_final_correction`).
+  CAPTURE starts only when F_t's room holds: the capture target's whole path to the contact
+  inside T with a clearance growing for the unknown acceleration (`_capture_path_inside`).
 - DECELERATE (phase 3): TRACK the force-limited, jerk-limited stop of
   `deceleration.CartesianStop` with `exact` (the station sends it as planned,
   `MotionStage.follow`), planned from the commanded TCP state (`inputs.commanded_tcp`; without
@@ -153,6 +157,7 @@ REASON_JAWS_MISSED = "jaws closed without holding the aircraft"
 REASON_WINDOW_LOST = "capture window lost: F_t below the close threshold"
 REASON_HOLD_LOST = "gripper lost its hold on the aircraft"
 REASON_JAWS_NOT_OPEN = "gripper jaws are not open"
+_RISE_SAMPLES = 8              # F_t's room: the rise's vertical path sampled at 9 points
 SYNC_ENTRY_TICKS = 5           # ARMED -> SYNC: converged for this many consecutive ticks
 JAWS_OPEN_POSITION = 0.9        # arm() needs the jaws at least this open (1 = fully open)
 
@@ -283,6 +288,13 @@ class CatchStateMachine:
         self.contact_horizon_s = c.capture_rise_s + c.robot_latency_s + self.gripper_contact_s
         self.grip_aim_offset_m = c.grip_offset_m + self.success.z_aim   # TCP below catch point
         self._wall_decel = c.wall_decel_mps2
+        self._room_spread = c.capture_room_accel_mps2
+        self._final_accel = c.capture_final_accel_mps2
+        self._final_prev = [0.0, 0.0, 0.0, 0.0]   # last target's x, y, vx, vy (final latency)
+        # (t, quintic s) over the rise, for the vertical room before CAPTURE.
+        self._rise_samples = [(c.capture_rise_s * k / _RISE_SAMPLES,
+                               _quintic(k / _RISE_SAMPLES)[0])
+                              for k in range(_RISE_SAMPLES + 1)]
         self._follow_velocity = [0.0, 0.0, 0.0]
         self._follow_acceleration = [0.0, 0.0, 0.0]
         self._reason_tracking = f"tracking lost longer than {c.max_tracking_gap_s:g} s"
@@ -740,7 +752,16 @@ class CatchStateMachine:
         if not self._target_in_t(inputs, offset, c.capture_z_slack_m):
             self._abort(now, REASON_LEFT_T, inputs)
             return
+        final = self._closed_at_s >= 0.0 and \
+            now >= self._closed_at_s + self.gripper_contact_s - self.latency_s
+        if final:
+            cmd = self.command          # still last tick's target: the limiter's start
+            prev = self._final_prev
+            tp, tv = cmd.target_position_m, cmd.target_velocity_mps
+            prev[0], prev[1], prev[2], prev[3] = tp.item(0), tp.item(1), tv.item(0), tv.item(1)
         self._command_follow(inputs, offset, span * ds / rise, span * dds / (rise * rise))
+        if final:
+            self._limit_final_correction()
         if self._closed_at_s < 0.0:
             if now >= self._close_at_s:
                 if self.f_t >= c.f_t_close_threshold:
@@ -754,6 +775,31 @@ class CatchStateMachine:
             self._start_deceleration(inputs)
             return
         self._check_jaws(inputs)
+
+    def _limit_final_correction(self) -> None:
+        """The last latency before the planned contact: what is commanded now is executed on
+        the held aircraft, where the TCP's acceleration relative to the aircraft's is force on
+        the fuselage (`paper` seed 15: the prediction's tick-to-tick jitter, 0.1-0.7 mm, made
+        Ruckig command +5.8 m/s^2 lateral in CAPTURE's last ticks; the stop started from it and
+        the held fuselage saw 39 N against 37.5). Horizontally the target moves on with the
+        aircraft's predicted acceleration; its velocity approaches the fresh prediction's at
+        most at `catch.capture_final_accel_mps2` beyond that, and its position the fresh
+        prediction's at most by that x period^2 per tick (Δx, Δy budgets are tens of mm)."""
+        cmd = self.command
+        prev = self._final_prev
+        dt = self.period_s
+        limit_v = self._final_accel * dt
+        limit_p = limit_v * dt
+        tp, tv, ta = cmd.target_position_m, cmd.target_velocity_mps, \
+            cmd.target_acceleration_mps2
+        for axis in range(2):
+            v_free = prev[2 + axis] + ta.item(axis) * dt       # with the aircraft
+            dv = tv.item(axis) - v_free
+            v = v_free + (limit_v if dv > limit_v else (-limit_v if dv < -limit_v else dv))
+            p_free = prev[axis] + v * dt
+            dp = tp.item(axis) - p_free
+            tp[axis] = p_free + (limit_p if dp > limit_p else (-limit_p if dp < -limit_p else dp))
+            tv[axis] = v
 
     def _check_jaws(self, inputs: CatchInputs) -> None:
         """Jaws closing, no hold yet: abort once they are past the fuselage or the hold is
@@ -1021,12 +1067,20 @@ class CatchStateMachine:
         # The clearance is for starting a capture; once it runs, its own abort box counts.
         # In CAPTURE, the follow target clipped onto T's floor or ceiling by up to
         # `capture_z_slack_m` is inside (the Δz tolerance leaves room for that).
-        grow = 0.0 if phase == _CAPTURE else -self.config.capture_clearance_m
-        slack = self.config.capture_z_slack_m if phase == _CAPTURE else 0.0
-        room = self.task_space.contains(
-            px + vx * rise + ax * half_rise, py + vy * rise + ay * half_rise,
-            self._clamp_z(pz + vz * rise + az * half_rise - self.grip_aim_offset_m, slack),
-            grow) \
+        if phase == _CAPTURE:
+            grow = 0.0
+            slack = self.config.capture_z_slack_m
+            room = self.task_space.contains(
+                px + vx * rise + ax * half_rise, py + vy * rise + ay * half_rise,
+                self._clamp_z(pz + vz * rise + az * half_rise - self.grip_aim_offset_m, slack),
+                grow)
+        else:
+            # Before CAPTURE: the whole path of the capture target to the contact, with the
+            # clearance growing for the acceleration the prediction does not know.
+            slack = 0.0
+            grow = -(self.config.capture_clearance_m + 0.5 * self._room_spread * dt * dt)
+            room = self._capture_path_inside(px, py, pz, vx, vy, vz, ax, ay, az, horizon)
+        room = room \
             and self.task_space.room_to_decelerate(
                 self._room_stop, cx + err[0], cy + err[1],
                 self._clamp_z(cz - self.grip_aim_offset_m + err[2], slack),
@@ -1041,6 +1095,39 @@ class CatchStateMachine:
             err[0], err[1], err[2], inputs.catch_position_cov, dt, inputs.catch_velocity_cov,
             gripper_yaw, float(inputs.roll_rad), float(inputs.pitch_rad), -self.yaw_error_rad,
             inputs.attitude_sigma_rad, room and speed_ok)
+
+    def _capture_path_inside(self, px: float, py: float, pz: float, vx: float, vy: float,
+                             vz: float, ax: float, ay: float, az: float,
+                             horizon_s: float) -> bool:
+        """F_t's room before CAPTURE: a capture started now keeps its target inside T, shrunk
+        by `capture_clearance_m` + `capture_room_accel_mps2` t^2 / 2 at t ahead, from now to
+        the contact (`horizon_s`): horizontally the catch point's path (exact per axis,
+        `TaskSpace.path_inside`), vertically the catch point less the rise profile's offset
+        (from the offset of now to the grip aim: sampled over the rise, exact after it)."""
+        ts = self.task_space
+        c = self.config.capture_clearance_m
+        spread = self._room_spread
+        if not (ts.path_inside(0, px, vx, ax, 0.0, horizon_s, c, spread)
+                and ts.path_inside(1, py, vy, ay, 0.0, horizon_s, c, spread)):
+            return False
+        rise = self.config.capture_rise_s
+        aim = self.grip_aim_offset_m
+        if not ts.path_inside(2, pz - aim, vz, az, rise, horizon_s, c, spread):
+            return False
+        start = self._offset_m
+        span = aim - start
+        lo, hi = ts.lower_m[2], ts.upper_m[2]
+        # The offset stays between its start and the aim: bounded by those, no sampling.
+        deep, shallow = (start, aim) if start > aim else (aim, start)
+        if ts.path_inside(2, pz - deep, vz, az, 0.0, rise, c, spread) \
+                and ts.path_inside(2, pz - shallow, vz, az, 0.0, rise, c, spread):
+            return True
+        for t, s in self._rise_samples:
+            z = pz + (vz + 0.5 * az * t) * t - start - span * s
+            m = c + 0.5 * spread * t * t
+            if not (lo + m <= z <= hi - m):
+                return False
+        return True
 
     def _finish(self, inputs: CatchInputs) -> CatchCommand:
         """Record this tick's commanded target in the ring (for the tracking error)."""
