@@ -519,6 +519,11 @@ class CatchConfig:
         0.02, "... the back-off grows from none at a vertical clearance of sync_offset_m to all "
         "of it at this much less (the jaw tips are under the fuselage up to "
         "sync_offset_m - half height - jaw tips, 0.02 m)", unit="m", lo=0.001, hi=1.0)
+    backoff_lookahead_s: float = setting(
+        0.3, "ARMED back-off: the aircraft's descent counts this far ahead for whether it is "
+        "too low to wait under, and the clearance across its axis grows by its speed toward "
+        "the jaws' side times this (latency plus the time the TCP needs to follow)",
+        unit="s", lo=0.0, hi=5.0)
     approach_speed_mps: float = setting(
         0.5, "ARMED, following the aircraft in T: the target closes the gap from where it "
         "waited to the follow target at this speed relative to the aircraft, and the offset "

@@ -276,6 +276,7 @@ class CatchStateMachine:
         self.entry_point_m = [0.0, 0.0, 0.0]       # where the catch point enters T
         self._wait_target = [0.0, 0.0, 0.0]        # the ARMED target, moving toward P_T0
         self._wait_step_m = c.wait_speed_mps * self.period_s
+        self._carry_mps = [0.0, 0.0]               # ARMED back-off: the target moves with this
         self._approach_step_m = c.approach_speed_mps * self.period_s
         self.latency_s = c.robot_latency_s
         self.gripper_contact_s = c.gripper_latency_s + \
@@ -505,18 +506,25 @@ class CatchStateMachine:
             yaw = float(inputs.yaw_rad)
             # Below the aircraft where it is and where it enters T, whichever is lower: the
             # open jaws must not wait at the height of a fuselage that is still beside them.
-            low = (entry[2] if entry[2] < pz else pz) - c.sync_offset_m
+            # And where a sinking aircraft will be `backoff_lookahead_s` from now: the jaws do
+            # not go back under a fuselage that is coming down onto them (paper seed 52).
+            low = entry[2] if entry[2] < pz else pz
+            vz = v.item(2)
+            if vz < 0.0 and pz + vz * c.backoff_lookahead_s < low:
+                low = pz + vz * c.backoff_lookahead_s
+            low -= c.sync_offset_m
             self.task_space.clip_into(entry[0], entry[1], low, t0, 0.0)
             deficit = t0[2] - low            # > 0: T's floor keeps the jaws too high
             if deficit > 0.0:
-                self._back_off(px, py, yaw, deficit)
+                self._back_off(px, py, v.item(0), v.item(1), yaw, deficit)
             return yaw
         w = c.wait_position_m
         entry[0], entry[1], entry[2] = w[0], w[1], w[2] + c.sync_offset_m
         self.task_space.clip_into(w[0], w[1], w[2], t0, 0.0)
         return self._armed_yaw
 
-    def _back_off(self, px: float, py: float, yaw: float, deficit: float) -> None:
+    def _back_off(self, px: float, py: float, vx: float, vy: float, yaw: float,
+                  deficit: float) -> None:
         """P_T0 for an aircraft too low to wait under (T's floor keeps the jaws `deficit` higher
         than `sync_offset_m` below it), on T's floor, from where the ARMED target is, in the
         fuselage's frame (its axis: the aircraft's yaw through the catch point (px, py)):
@@ -530,16 +538,30 @@ class CatchStateMachine:
           (a fuselage between the open jaws stays between them), to at least
           `wait_backoff_m` x min(1, deficit / `wait_backoff_ramp_m`) along, on the side it is
           on (right at the catch point: the side with more room in T).
-        Along, as far as T shrunk by `wait_inset_m` allows on the line of that lateral offset."""
+        Along, as far as T shrunk by `wait_inset_m` allows on the line of that lateral offset.
+
+        The aircraft moving across its axis (velocity (vx, vy)) carries the ARMED target with
+        it (`_carry_mps`, the target's move toward P_T0 is then relative to the aircraft): with
+        the fuselage between the open jaws always (P_T0 then centres it between them: a
+        target fixed in the station frame let it drift onto a jaw, paper seed 77), beside it
+        only while the aircraft closes in on the jaws' side, and the clearance across then
+        grows by that closing speed x `backoff_lookahead_s` (paper seed 53)."""
         c = self.config
         t0, w = self.p_t0_m, self._wait_target
         ux, uy = math.cos(yaw), math.sin(yaw)
         dx, dy = w[0] - px, w[1] - py
         along = dx * ux + dy * uy
         lateral = -dx * uy + dy * ux
+        across = -vx * uy + vy * ux          # the aircraft's speed across its axis
+        carry = self._carry_mps
         ts, inset = self.task_space, c.wait_inset_m
         centre = ts.center_m
-        if abs(lateral) < c.fuselage_clearance_m:
+        closing = across if lateral > 0.0 else -across     # > 0: toward the jaws' side
+        clearance = c.fuselage_clearance_m
+        if closing > 0.0 and abs(lateral) > c.jaw_gap_m:
+            clearance += closing * c.backoff_lookahead_s
+            carry[0], carry[1] = -across * uy, across * ux
+        if abs(lateral) < clearance:
             beyond = abs(along) >= c.fuselage_reach_m
             if beyond or abs(lateral) > c.jaw_gap_m:
                 # Out across the axis: beyond the fuselage's end, or outward from its side
@@ -547,9 +569,12 @@ class CatchStateMachine:
                 side = lateral
                 if abs(side) < 1e-3:
                     side = -(centre[0] - px) * uy + (centre[1] - py) * ux
-                lateral = c.fuselage_clearance_m if side > 0.0 else -c.fuselage_clearance_m
+                lateral = clearance if side > 0.0 else -clearance
                 want = c.wait_backoff_m if beyond else 0.0
             else:
+                # Between the open jaws: centred there, moving across with the aircraft.
+                lateral = 0.0
+                carry[0], carry[1] = -across * uy, across * ux
                 k = deficit / c.wait_backoff_ramp_m
                 want = c.wait_backoff_m * (k if k < 1.0 else 1.0)
             if abs(along) < want:
@@ -587,8 +612,12 @@ class CatchStateMachine:
     def _command_wait(self, inputs: CatchInputs) -> None:
         """TRACK toward P_T0, a still target that moves at most `catch.wait_speed_mps` (P_T0
         follows the noisy velocity estimate; the TCP need not jump with it)."""
+        carry = self._carry_mps
+        carry[0] = carry[1] = 0.0
         yaw = self._update_p_t0(inputs)
         goal, w = self.p_t0_m, self._wait_target
+        w[0] += carry[0] * self.period_s     # moving across with the aircraft (_back_off)
+        w[1] += carry[1] * self.period_s
         dx, dy, dz = goal[0] - w[0], goal[1] - w[1], goal[2] - w[2]
         dist = math.sqrt(dx * dx + dy * dy + dz * dz)
         step = self._wait_step_m
