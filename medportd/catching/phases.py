@@ -516,7 +516,9 @@ class CatchStateMachine:
             self.task_space.clip_into(entry[0], entry[1], low, t0, 0.0)
             deficit = t0[2] - low            # > 0: T's floor keeps the jaws too high
             if deficit > 0.0:
-                self._back_off(px, py, v.item(0), v.item(1), yaw, deficit)
+                tcp = inputs.tcp_position_m
+                self._back_off(px, py, v.item(0), v.item(1), yaw, deficit, tcp.item(0),
+                               tcp.item(1))
             return yaw
         w = c.wait_position_m
         entry[0], entry[1], entry[2] = w[0], w[1], w[2] + c.sync_offset_m
@@ -524,7 +526,7 @@ class CatchStateMachine:
         return self._armed_yaw
 
     def _back_off(self, px: float, py: float, vx: float, vy: float, yaw: float,
-                  deficit: float) -> None:
+                  deficit: float, tcp_x: float, tcp_y: float) -> None:
         """P_T0 for an aircraft too low to wait under (T's floor keeps the jaws `deficit` higher
         than `sync_offset_m` below it), on T's floor, from where the ARMED target is, in the
         fuselage's frame (its axis: the aircraft's yaw through the catch point (px, py)):
@@ -545,7 +547,11 @@ class CatchStateMachine:
         the fuselage between the open jaws always (P_T0 then centres it between them: a
         target fixed in the station frame let it drift onto a jaw, paper seed 77), beside it
         only while the aircraft closes in on the jaws' side, and the clearance across then
-        grows by that closing speed x `backoff_lookahead_s` (paper seed 53)."""
+        grows by that closing speed x `backoff_lookahead_s` (paper seed 53). Beyond the
+        fuselage's end means the target and the TCP (at (tcp_x, tcp_y), behind the target it
+        follows) both are, by the aircraft's speed toward them along the axis x
+        `backoff_lookahead_s` more (`rated` seed 19: the target crossed as it passed the tail,
+        the TCP 30 mm short of it, and its jaw struck)."""
         c = self.config
         t0, w = self.p_t0_m, self._wait_target
         ux, uy = math.cos(yaw), math.sin(yaw)
@@ -562,7 +568,15 @@ class CatchStateMachine:
             clearance += closing * c.backoff_lookahead_s
             carry[0], carry[1] = -across * uy, across * ux
         if abs(lateral) < clearance:
-            beyond = abs(along) >= c.fuselage_reach_m
+            tcp_along = (tcp_x - px) * ux + (tcp_y - py) * uy
+            if tcp_along * along < 0.0:
+                tcp_along = 0.0          # the TCP on the other side: not beyond
+            ahead = vx * ux + vy * uy
+            approaching = ahead if along > 0.0 else -ahead   # > 0: toward the target's side
+            reach = c.fuselage_reach_m
+            if approaching > 0.0:
+                reach += approaching * c.backoff_lookahead_s
+            beyond = abs(along) >= reach and abs(tcp_along) >= reach
             if beyond or abs(lateral) > c.jaw_gap_m:
                 # Out across the axis: beyond the fuselage's end, or outward from its side
                 # (the fuselage is not between the open jaws: the near jaw moves away from it).
