@@ -652,9 +652,11 @@ class CatchStateMachine:
                 w[2] = cap
         cmd = self.command
         cmd.motion = _TRACK
-        cmd.feed_forward = False
+        # Moving across with a low aircraft: its velocity across the axis fed forward (as a
+        # still target the TCP trailed it by ~0.1 s, 60 mm at 0.6 m/s: `rated` seed 18).
+        cmd.feed_forward = self.feed_forward and (carry[0] != 0.0 or carry[1] != 0.0)
         _set3(cmd.target_position_m, w[0], w[1], w[2])
-        _set3(cmd.target_velocity_mps, 0.0, 0.0, 0.0)
+        _set3(cmd.target_velocity_mps, carry[0], carry[1], 0.0)
         _set3(cmd.target_acceleration_mps2, 0.0, 0.0, 0.0)
         cmd.target_yaw_rad = yaw
         cmd.target_yaw_rate_radps = 0.0
