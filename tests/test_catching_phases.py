@@ -273,6 +273,54 @@ def test_open_jaws_beside_a_sinking_fuselage_move_out_not_along():
     assert rig.commands[-1][3][1] == pytest.approx(-0.6 + c.fuselage_clearance_m)
 
 
+def test_open_jaws_under_a_low_fuselage_crossing_sideways_move_across_with_it():
+    """Paper seed 77: the aircraft 90 mm above T's floor (too low to wait `sync_offset_m`
+    under), the fuselage between the open jaws, crossing sideways at 0.3 m/s. Before: the
+    back-off slid the target along the axis at a fixed station y, the fuselage drifted onto
+    an open jaw (the world's strike). Now the target moves across with the aircraft, the
+    fuselage centred between the jaws, while it slides along the axis."""
+    config = Config()
+    floor = config.catch.task_space.z_m[0]
+
+    def aircraft(t):
+        return (0.6, -0.1 + 0.3 * t, floor + 0.09), (0.0, 0.3, 0.0), (0.0, 0.0, 0.0)
+    inputs = ready_inputs(aircraft(0.0)[0])
+    inputs.tcp_position_m[:] = (0.6, -0.1, floor)          # under it, between the jaws
+    rig = armed_rig(inputs=inputs, aircraft=aircraft)
+    rig.run(375)                                           # 1.5 s: 0.45 m across
+    assert set(rig.phases) == {Phase.ARMED}
+    assert _strikes(rig, 0.0, config) == []
+    t, *_rest = rig.commands[-1]
+    tcp = rig.sent[-1 - rig.delay]
+    assert abs(tcp[1] - aircraft(t - rig.delay * PERIOD_S)[0][1]) < 0.01    # centred
+    assert rig.commands[-1][4][1] == pytest.approx(0.3)   # its velocity fed forward
+    assert rig.commands[-1][6]
+
+
+def test_open_jaws_beside_a_low_fuselage_closing_in_keep_clear_of_it():
+    """Paper seed 53: the aircraft below T's floor + `sync_offset_m`, the TCP clear beside it
+    (`fuselage_clearance_m` across), the aircraft closing in across its axis at 0.6 m/s. Before:
+    P_T0 kept the clearance, but the target followed it at `wait_speed_mps` (0.5 m/s) and the
+    fuselage reached the near jaw. Now the target moves with the closing aircraft and the
+    clearance grows by its closing speed x `backoff_lookahead_s`."""
+    config = Config()
+    c = config.catch
+    floor = c.task_space.z_m[0]
+
+    def aircraft(t):
+        return (0.6, -0.45 + 0.6 * t, floor + 0.05), (0.0, 0.6, 0.0), (0.0, 0.0, 0.0)
+    inputs = ready_inputs(aircraft(0.0)[0])
+    inputs.tcp_position_m[:] = (0.6, -0.45 + c.fuselage_clearance_m, floor)
+    rig = armed_rig(inputs=inputs, aircraft=aircraft)
+    rig.run(150)                                           # 0.6 s: 0.36 m across
+    assert set(rig.phases) == {Phase.ARMED}
+    assert _strikes(rig, 0.0, config) == []
+    t, *_rest = rig.commands[-1]
+    tcp = rig.sent[-1 - rig.delay]
+    gap = tcp[1] - aircraft(t - rig.delay * PERIOD_S)[0][1]
+    assert gap >= c.fuselage_clearance_m + 0.6 * c.backoff_lookahead_s - 0.01
+
+
 def test_the_waiting_target_is_never_higher_than_the_sync_offset_below_a_descending_aircraft():
     """The waiting target drops with the aircraft at once (as low as T allows), not at
     `wait_speed_mps` along its way to P_T0 (seed 27: the jaws rose to the fuselage's height
