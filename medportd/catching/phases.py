@@ -50,7 +50,12 @@ What each phase commands (`CatchCommand`):
   beyond the fuselage's end (`fuselage_reach_m` along) or from beside it (more than
   `jaw_gap_m` across), else slides along the axis, never across it, to `wait_backoff_m` from the catch point (fully once the clearance is
   `wait_backoff_ramp_m` short; as far as T allows): open jaws never wait beside the fuselage
-  at its height (the simulated station's strikes before SYNC; `_back_off`). Once the SYNC target
+  at its height (the simulated station's strikes before SYNC; `_back_off`). That geometry is
+  the moving fuselage's: between the jaws the target moves across with the aircraft (its
+  velocity across the axis fed forward) and centres it; beside it, while the aircraft closes
+  in, it moves with it and the clearance grows by the closing speed x `backoff_lookahead_s`;
+  beyond the fuselage's end counts once the TCP is too; a sinking aircraft counts as low
+  where it will be `backoff_lookahead_s` ahead. Once the SYNC target
   is in T, ARMED shadows the aircraft: it commands what SYNC would (below), with two
   differences: the gap from where the target waited to the follow target closes at
   `approach_speed_mps` relative to the aircraft (not a step of up to T's size, which the last
