@@ -635,8 +635,16 @@ class CatchStateMachine:
         carry[0] = carry[1] = 0.0
         yaw = self._update_p_t0(inputs)
         goal, w = self.p_t0_m, self._wait_target
-        w[0] += carry[0] * self.period_s     # moving across with the aircraft (_back_off)
-        w[1] += carry[1] * self.period_s
+        # Moving across with the aircraft (_back_off), never out through a face of T (the
+        # last check refuses that: `paper` seed 17); there the aircraft's velocity is dropped.
+        lo, hi = self.task_space.lower_m, self.task_space.upper_m
+        for i in (0, 1):
+            if carry[i] != 0.0:
+                moved = w[i] + carry[i] * self.period_s
+                if (carry[i] > 0.0 and moved > hi[i]) or (carry[i] < 0.0 and moved < lo[i]):
+                    carry[i] = 0.0
+                else:
+                    w[i] = moved
         dx, dy, dz = goal[0] - w[0], goal[1] - w[1], goal[2] - w[2]
         dist = math.sqrt(dx * dx + dy * dy + dz * dz)
         step = self._wait_step_m
