@@ -95,8 +95,9 @@ What each phase commands (`CatchCommand`):
 Gripper requests are edges: OPEN or CLOSE on the one tick the machine decides it, NONE
 otherwise (`gripper_commanded` keeps the last one). `feed_forward` is the constructor's
 `feed_forward` flag in SYNC and CAPTURE (False: the paper's direct baseline, `--method direct`,
-where the station also feeds a non-predicted estimate); ARMED is always False (a still target);
-DECELERATE and the retreat are the machine's own profiles and always carry their velocity and
+where the station also feeds a non-predicted estimate); ARMED waiting is False (a still
+target) except while its back-off moves across with a low aircraft (that velocity), and ARMED
+shadowing is as SYNC; DECELERATE and the retreat are the machine's own profiles and always carry their velocity and
 acceleration. `last_fault` latches (time, reason) of every abort and fault, and of a robot or
 gripper fault appearing while disarmed, until the next successful `arm()`. `arm()` refusals
 are, in order: "already armed (PHASE)", the station's `not_ready` verbatim (it names the
