@@ -512,15 +512,16 @@ class CatchStateMachine:
             yaw = float(inputs.yaw_rad)
             # Below the aircraft where it is and where it enters T, whichever is lower: the
             # open jaws must not wait at the height of a fuselage that is still beside them.
-            # And where a sinking aircraft will be `backoff_lookahead_s` from now: the jaws do
-            # not go back under a fuselage that is coming down onto them (paper seed 52).
-            low = entry[2] if entry[2] < pz else pz
-            vz = v.item(2)
-            if vz < 0.0 and pz + vz * c.backoff_lookahead_s < low:
-                low = pz + vz * c.backoff_lookahead_s
-            low -= c.sync_offset_m
+            low = (entry[2] if entry[2] < pz else pz) - c.sync_offset_m
             self.task_space.clip_into(entry[0], entry[1], low, t0, 0.0)
             deficit = t0[2] - low            # > 0: T's floor keeps the jaws too high
+            # Or will, where a sinking aircraft is `backoff_lookahead_s` from now: the jaws do
+            # not go back under a fuselage that is coming down onto them (paper seed 52).
+            vz = v.item(2)
+            if vz < 0.0:
+                ahead = self.task_space.lower_m[2] - \
+                    (pz + vz * c.backoff_lookahead_s - c.sync_offset_m)
+                deficit = ahead if ahead > deficit else deficit
             if deficit > 0.0:
                 tcp = inputs.tcp_position_m
                 self._back_off(px, py, v.item(0), v.item(1), yaw, deficit, tcp.item(0),
