@@ -50,7 +50,12 @@ What each phase commands (`CatchCommand`):
   beyond the fuselage's end (`fuselage_reach_m` along) or from beside it (more than
   `jaw_gap_m` across), else slides along the axis, never across it, to `wait_backoff_m` from the catch point (fully once the clearance is
   `wait_backoff_ramp_m` short; as far as T allows): open jaws never wait beside the fuselage
-  at its height (the simulated station's strikes before SYNC; `_back_off`). Once the SYNC target
+  at its height (the simulated station's strikes before SYNC; `_back_off`). That geometry is
+  the moving fuselage's: between the jaws the target moves across with the aircraft (its
+  velocity across the axis fed forward) and centres it; beside it, while the aircraft closes
+  in, it moves with it and the clearance grows by the closing speed x `backoff_lookahead_s`;
+  beyond the fuselage's end counts once the TCP is too; a sinking aircraft counts as low
+  where it will be `backoff_lookahead_s` ahead. Once the SYNC target
   is in T, ARMED shadows the aircraft: it commands what SYNC would (below), with two
   differences: the gap from where the target waited to the follow target closes at
   `approach_speed_mps` relative to the aircraft (not a step of up to T's size, which the last
@@ -94,8 +99,9 @@ What each phase commands (`CatchCommand`):
 Gripper requests are edges: OPEN or CLOSE on the one tick the machine decides it, NONE
 otherwise (`gripper_commanded` keeps the last one). `feed_forward` is the constructor's
 `feed_forward` flag in SYNC and CAPTURE (False: the paper's direct baseline, `--method direct`,
-where the station also feeds a non-predicted estimate); ARMED is always False (a still target);
-DECELERATE and the retreat are the machine's own profiles and always carry their velocity and
+where the station also feeds a non-predicted estimate); ARMED waiting is False (a still
+target) except while its back-off moves across with a low aircraft (that velocity), and ARMED
+shadowing is as SYNC; DECELERATE and the retreat are the machine's own profiles and always carry their velocity and
 acceleration. `last_fault` latches (time, reason) of every abort and fault, and of a robot or
 gripper fault appearing while disarmed, until the next successful `arm()`. `arm()` refusals
 are, in order: "already armed (PHASE)", the station's `not_ready` verbatim (it names the
@@ -281,6 +287,7 @@ class CatchStateMachine:
         self.entry_point_m = [0.0, 0.0, 0.0]       # where the catch point enters T
         self._wait_target = [0.0, 0.0, 0.0]        # the ARMED target, moving toward P_T0
         self._wait_step_m = c.wait_speed_mps * self.period_s
+        self._carry_mps = [0.0, 0.0]               # ARMED back-off: the target moves with this
         self._approach_step_m = c.approach_speed_mps * self.period_s
         self.latency_s = c.robot_latency_s
         self.gripper_contact_s = c.gripper_latency_s + \
@@ -520,15 +527,25 @@ class CatchStateMachine:
             low = (entry[2] if entry[2] < pz else pz) - c.sync_offset_m
             self.task_space.clip_into(entry[0], entry[1], low, t0, 0.0)
             deficit = t0[2] - low            # > 0: T's floor keeps the jaws too high
+            # Or will, where a sinking aircraft is `backoff_lookahead_s` from now: the jaws do
+            # not go back under a fuselage that is coming down onto them (paper seed 52).
+            vz = v.item(2)
+            if vz < 0.0:
+                ahead = self.task_space.lower_m[2] - \
+                    (pz + vz * c.backoff_lookahead_s - c.sync_offset_m)
+                deficit = ahead if ahead > deficit else deficit
             if deficit > 0.0:
-                self._back_off(px, py, yaw, deficit)
+                tcp = inputs.tcp_position_m
+                self._back_off(px, py, v.item(0), v.item(1), yaw, deficit, tcp.item(0),
+                               tcp.item(1))
             return yaw
         w = c.wait_position_m
         entry[0], entry[1], entry[2] = w[0], w[1], w[2] + c.sync_offset_m
         self.task_space.clip_into(w[0], w[1], w[2], t0, 0.0)
         return self._armed_yaw
 
-    def _back_off(self, px: float, py: float, yaw: float, deficit: float) -> None:
+    def _back_off(self, px: float, py: float, vx: float, vy: float, yaw: float,
+                  deficit: float, tcp_x: float, tcp_y: float) -> None:
         """P_T0 for an aircraft too low to wait under (T's floor keeps the jaws `deficit` higher
         than `sync_offset_m` below it), on T's floor, from where the ARMED target is, in the
         fuselage's frame (its axis: the aircraft's yaw through the catch point (px, py)):
@@ -542,26 +559,55 @@ class CatchStateMachine:
           (a fuselage between the open jaws stays between them), to at least
           `wait_backoff_m` x min(1, deficit / `wait_backoff_ramp_m`) along, on the side it is
           on (right at the catch point: the side with more room in T).
-        Along, as far as T shrunk by `wait_inset_m` allows on the line of that lateral offset."""
+        Along, as far as T shrunk by `wait_inset_m` allows on the line of that lateral offset.
+
+        The aircraft moving across its axis (velocity (vx, vy)) carries the ARMED target with
+        it (`_carry_mps`, the target's move toward P_T0 is then relative to the aircraft): with
+        the fuselage between the open jaws always (P_T0 then centres it between them: a
+        target fixed in the station frame let it drift onto a jaw, paper seed 77), beside it
+        only while the aircraft closes in on the jaws' side, and the clearance across then
+        grows by that closing speed x `backoff_lookahead_s` (paper seed 53). Beyond the
+        fuselage's end means the target and the TCP (at (tcp_x, tcp_y), behind the target it
+        follows) both are, by the aircraft's speed toward them along the axis x
+        `backoff_lookahead_s` more (`rated` seed 19: the target crossed as it passed the tail,
+        the TCP 30 mm short of it, and its jaw struck)."""
         c = self.config
         t0, w = self.p_t0_m, self._wait_target
         ux, uy = math.cos(yaw), math.sin(yaw)
         dx, dy = w[0] - px, w[1] - py
         along = dx * ux + dy * uy
         lateral = -dx * uy + dy * ux
+        across = -vx * uy + vy * ux          # the aircraft's speed across its axis
+        carry = self._carry_mps
         ts, inset = self.task_space, c.wait_inset_m
         centre = ts.center_m
-        if abs(lateral) < c.fuselage_clearance_m:
-            beyond = abs(along) >= c.fuselage_reach_m
+        closing = across if lateral > 0.0 else -across     # > 0: toward the jaws' side
+        clearance = c.fuselage_clearance_m
+        if closing > 0.0 and abs(lateral) > c.jaw_gap_m:
+            clearance += closing * c.backoff_lookahead_s
+            carry[0], carry[1] = -across * uy, across * ux
+        if abs(lateral) < clearance:
+            tcp_along = (tcp_x - px) * ux + (tcp_y - py) * uy
+            if tcp_along * along < 0.0:
+                tcp_along = 0.0          # the TCP on the other side: not beyond
+            ahead = vx * ux + vy * uy
+            approaching = ahead if along > 0.0 else -ahead   # > 0: toward the target's side
+            reach = c.fuselage_reach_m
+            if approaching > 0.0:
+                reach += approaching * c.backoff_lookahead_s
+            beyond = abs(along) >= reach and abs(tcp_along) >= reach
             if beyond or abs(lateral) > c.jaw_gap_m:
                 # Out across the axis: beyond the fuselage's end, or outward from its side
                 # (the fuselage is not between the open jaws: the near jaw moves away from it).
                 side = lateral
                 if abs(side) < 1e-3:
                     side = -(centre[0] - px) * uy + (centre[1] - py) * ux
-                lateral = c.fuselage_clearance_m if side > 0.0 else -c.fuselage_clearance_m
+                lateral = clearance if side > 0.0 else -clearance
                 want = c.wait_backoff_m if beyond else 0.0
             else:
+                # Between the open jaws: centred there, moving across with the aircraft.
+                lateral = 0.0
+                carry[0], carry[1] = -across * uy, across * ux
                 k = deficit / c.wait_backoff_ramp_m
                 want = c.wait_backoff_m * (k if k < 1.0 else 1.0)
             if abs(along) < want:
@@ -599,8 +645,20 @@ class CatchStateMachine:
     def _command_wait(self, inputs: CatchInputs) -> None:
         """TRACK toward P_T0, a still target that moves at most `catch.wait_speed_mps` (P_T0
         follows the noisy velocity estimate; the TCP need not jump with it)."""
+        carry = self._carry_mps
+        carry[0] = carry[1] = 0.0
         yaw = self._update_p_t0(inputs)
         goal, w = self.p_t0_m, self._wait_target
+        # Moving across with the aircraft (_back_off), never out through a face of T (the
+        # last check refuses that: `paper` seed 17); there the aircraft's velocity is dropped.
+        lo, hi = self.task_space.lower_m, self.task_space.upper_m
+        for i in (0, 1):
+            if carry[i] != 0.0:
+                moved = w[i] + carry[i] * self.period_s
+                if (carry[i] > 0.0 and moved > hi[i]) or (carry[i] < 0.0 and moved < lo[i]):
+                    carry[i] = 0.0
+                else:
+                    w[i] = moved
         dx, dy, dz = goal[0] - w[0], goal[1] - w[1], goal[2] - w[2]
         dist = math.sqrt(dx * dx + dy * dy + dz * dz)
         step = self._wait_step_m
@@ -621,9 +679,11 @@ class CatchStateMachine:
                 w[2] = cap
         cmd = self.command
         cmd.motion = _TRACK
-        cmd.feed_forward = False
+        # Moving across with a low aircraft: its velocity across the axis fed forward (as a
+        # still target the TCP trailed it by ~0.1 s, 60 mm at 0.6 m/s: `rated` seed 18).
+        cmd.feed_forward = self.feed_forward and (carry[0] != 0.0 or carry[1] != 0.0)
         _set3(cmd.target_position_m, w[0], w[1], w[2])
-        _set3(cmd.target_velocity_mps, 0.0, 0.0, 0.0)
+        _set3(cmd.target_velocity_mps, carry[0], carry[1], 0.0)
         _set3(cmd.target_acceleration_mps2, 0.0, 0.0, 0.0)
         cmd.target_yaw_rad = yaw
         cmd.target_yaw_rate_radps = 0.0
