@@ -88,15 +88,27 @@ def test_the_kernel_stamp_is_the_arrival_not_the_read():
         rx.setblocking(False)
         stamp = KernelRxStamp(rx.fileno())
         assert stamp.enable()
-        tx.sendto(b"state", rx.getsockname())
-        sent = time.monotonic_ns()
-        time.sleep(0.02)
+        # The kernel turns receive timestamping on for the whole system from a deferred work
+        # item the first time a socket asks for it; a datagram that arrives before that is
+        # stamped when it is read. Hence a primer, and the best of three tries.
+        tx.sendto(b"primer", rx.getsockname())
+        time.sleep(0.05)
         rx.recv(64)
-        read = time.monotonic_ns()
-        arrived = stamp.read()
-        assert arrived is not None
-        assert arrived <= sent + 1_000_000        # loopback delivers within sendto
-        assert read - arrived >= 19_000_000       # the 20 ms the reader slept
+        tries = []
+        for _ in range(3):
+            tx.sendto(b"state", rx.getsockname())
+            sent = time.monotonic_ns()
+            time.sleep(0.02)
+            rx.recv(64)
+            read = time.monotonic_ns()
+            arrived = stamp.read()
+            assert arrived is not None
+            tries.append((arrived - sent, read - arrived))
+            if arrived <= sent + 1_000_000:       # loopback delivers within sendto
+                break
+        after_send, before_read = tries[-1]
+        assert after_send <= 1_000_000, tries
+        assert before_read >= 19_000_000, tries   # the 20 ms the reader slept
     finally:
         rx.close()
         tx.close()
