@@ -252,3 +252,25 @@ def test_path_inside_clearance_grows_as_spread_t_squared(inside_m, clearance_m, 
     p = space.upper_m[1] - inside_m
     assert space.path_inside(1, p, 0.0, 0.0, 0.0, 0.5, clearance_m, spread) is expect
     assert not space.path_inside(1, math.nan, 0.0, 0.0, 0.0, 0.5, clearance_m, spread)
+
+
+def test_line_cut_xy_is_where_the_horizontal_line_runs_inside_the_shrunk_box():
+    ts = TaskSpace(Config().catch.task_space)
+    cut = [0.0, 0.0]
+    rng = np.random.default_rng(3)
+    s = np.linspace(-3.0, 3.0, 60001)
+    for _ in range(200):
+        ox, oy = rng.uniform(-1.0, 1.5, 2)
+        angle = rng.uniform(-math.pi, math.pi)
+        ux, uy = math.cos(angle), math.sin(angle)
+        x, y = ox + s * ux, oy + s * uy
+        inside = s[(ts.lower_m[0] + 0.05 <= x) & (x <= ts.upper_m[0] - 0.05)
+                   & (ts.lower_m[1] + 0.05 <= y) & (y <= ts.upper_m[1] - 0.05)]
+        hit = ts.line_cut_xy(ox, oy, ux, uy, 0.05, cut)
+        assert hit == (len(inside) > 0)
+        if hit:
+            assert cut[0] == pytest.approx(inside[0], abs=2e-4)
+            assert cut[1] == pytest.approx(inside[-1], abs=2e-4)
+    assert not ts.line_cut_xy(0.6, 2.0, 1.0, 0.0, 0.05, cut)     # along x, beside T in y
+    assert ts.line_cut_xy(0.6, 0.0, 0.0, 1.0, 0.05, cut)         # along y, through T
+    assert cut == pytest.approx([-0.45, 0.45])

@@ -287,6 +287,7 @@ class CatchStateMachine:
         self.entry_point_m = [0.0, 0.0, 0.0]       # where the catch point enters T
         self._wait_target = [0.0, 0.0, 0.0]        # the ARMED target, moving toward P_T0
         self._wait_step_m = c.wait_speed_mps * self.period_s
+        self._line_cut = [0.0, 0.0]                # ARMED back-off: T's range along its line
         self._carry_mps = [0.0, 0.0]               # ARMED back-off: the target moves with this
         self._approach_step_m = c.approach_speed_mps * self.period_s
         self.latency_s = c.robot_latency_s
@@ -617,26 +618,9 @@ class CatchStateMachine:
                 along = want if side > 0.0 else -want
         # The line of that lateral offset, cut with T shrunk (slab method on x and y).
         ox, oy = px - lateral * uy, py + lateral * ux      # the line's point at along 0
-        lo, hi = -math.inf, math.inf      # unrolled: no tuples in the tick
-        a, b = ts.lower_m[0] + inset, ts.upper_m[0] - inset
-        if abs(ux) < 1e-12:
-            if ox < a or ox > b:
-                lo = math.inf
-        else:
-            lo, hi = (a - ox) / ux, (b - ox) / ux
-            if lo > hi:
-                lo, hi = hi, lo
-        a, b = ts.lower_m[1] + inset, ts.upper_m[1] - inset
-        if abs(uy) < 1e-12:
-            if oy < a or oy > b:
-                lo = math.inf
-        else:
-            s0, s1 = (a - oy) / uy, (b - oy) / uy
-            if s0 > s1:
-                s0, s1 = s1, s0
-            lo = s0 if s0 > lo else lo
-            hi = s1 if s1 < hi else hi
-        if lo <= hi:
+        cut = self._line_cut
+        if ts.line_cut_xy(ox, oy, ux, uy, inset, cut):
+            lo, hi = cut
             along = lo if along < lo else (hi if along > hi else along)
         z = t0[2]                    # T's floor itself, not the inset one: as low as T allows
         ts.clip_into(ox + along * ux, oy + along * uy, z, t0, inset)

@@ -107,6 +107,32 @@ class TaskSpace:
         self.clip_into(px + vx * t, py + vy * t, pz + vz * t, out, inset_m)
         return False
 
+    def line_cut_xy(self, ox: float, oy: float, ux: float, uy: float, inset_m: float,
+                    out) -> bool:
+        """Where the horizontal line (ox, oy) + s (ux, uy) runs inside T shrunk by `inset_m`
+        on x and y (slab method, as `entry_point`): the range of s into out[0:2]; False when
+        the line misses it (out is then meaningless)."""
+        lo, hi = self.lower_m, self.upper_m
+        s_lo, s_hi = -math.inf, math.inf
+        for axis in range(2):
+            o = ox if axis == 0 else oy
+            u = ux if axis == 0 else uy
+            a, b = lo[axis] + inset_m, hi[axis] - inset_m
+            if abs(u) < 1e-12:
+                if o < a or o > b:
+                    return False
+                continue
+            s0, s1 = (a - o) / u, (b - o) / u
+            if s0 > s1:
+                s0, s1 = s1, s0
+            if s0 > s_lo:
+                s_lo = s0
+            if s1 < s_hi:
+                s_hi = s1
+        out[0] = s_lo
+        out[1] = s_hi
+        return s_lo <= s_hi
+
     def limit_outward(self, position, velocity, acceleration, decel_mps2: float) -> None:
         """Near a face, limit the velocity toward it (in place, lists of 3) so that a stop at
         `decel_mps2` ends inside T + `margin_m`: |v_out| <= sqrt(2 decel d), d the distance
