@@ -50,6 +50,7 @@ class TaskSpace:
         self.center_m = [0.5 * (lo + hi) for lo, hi in zip(self.lower_m, self.upper_m)]
         self.margin_m = task_space.margin_m
         self._point = [0.0, 0.0, 0.0]
+        self._span = [0.0, 0.0]
 
     def contains(self, x: float, y: float, z: float, margin_m: float = 0.0) -> bool:
         """Inside T grown by `margin_m` (negative: shrunk). NaN is never inside."""
@@ -72,27 +73,9 @@ class TaskSpace:
                     horizon_s: float, inset_m: float, out) -> bool:
         """P_T0 into out[0:3] (module docstring). True when the line enters the shrunk T
         within the horizon (out is that entry point), False when it was clipped."""
-        lo, hi = self.lower_m, self.upper_m
-        t_enter, t_exit = 0.0, horizon_s
-        ok = True
-        # Slab method, unrolled per axis.
-        for axis in range(3):
-            p = px if axis == 0 else (py if axis == 1 else pz)
-            v = vx if axis == 0 else (vy if axis == 1 else vz)
-            a, b = lo[axis] + inset_m, hi[axis] - inset_m
-            if abs(v) < 1e-12:
-                if p < a or p > b:
-                    ok = False
-                continue
-            t0 = (a - p) / v
-            t1 = (b - p) / v
-            if t0 > t1:
-                t0, t1 = t1, t0
-            if t0 > t_enter:
-                t_enter = t0
-            if t1 < t_exit:
-                t_exit = t1
-        if ok and t_enter <= t_exit:
+        span = self._span
+        if self._slab(3, px, py, pz, vx, vy, vz, inset_m, 0.0, horizon_s, span):
+            t_enter = span[0]
             out[0] = px + vx * t_enter
             out[1] = py + vy * t_enter
             out[2] = pz + vz * t_enter
@@ -110,19 +93,25 @@ class TaskSpace:
     def line_cut_xy(self, ox: float, oy: float, ux: float, uy: float, inset_m: float,
                     out) -> bool:
         """Where the horizontal line (ox, oy) + s (ux, uy) runs inside T shrunk by `inset_m`
-        on x and y (slab method, as `entry_point`): the range of s into out[0:2]; False when
+        on x and y (`_slab`, as `entry_point` in 3D): the range of s into out[0:2]; False when
         the line misses it (out is then meaningless)."""
+        return self._slab(2, ox, oy, 0.0, ux, uy, 0.0, inset_m, -math.inf, math.inf, out)
+
+    def _slab(self, axes: int, px: float, py: float, pz: float, vx: float, vy: float,
+              vz: float, inset_m: float, s_lo: float, s_hi: float, out) -> bool:
+        """Slab method over the first `axes` axes of T shrunk by `inset_m`: the range of s in
+        [s_lo, s_hi] where p + s v is inside, into out[0:2]; False when there is none (out is
+        then meaningless). Unrolled into floats: no tuples in the tick."""
         lo, hi = self.lower_m, self.upper_m
-        s_lo, s_hi = -math.inf, math.inf
-        for axis in range(2):
-            o = ox if axis == 0 else oy
-            u = ux if axis == 0 else uy
+        for axis in range(axes):
+            p = px if axis == 0 else (py if axis == 1 else pz)
+            v = vx if axis == 0 else (vy if axis == 1 else vz)
             a, b = lo[axis] + inset_m, hi[axis] - inset_m
-            if abs(u) < 1e-12:
-                if o < a or o > b:
+            if abs(v) < 1e-12:
+                if p < a or p > b:
                     return False
                 continue
-            s0, s1 = (a - o) / u, (b - o) / u
+            s0, s1 = (a - p) / v, (b - p) / v
             if s0 > s1:
                 s0, s1 = s1, s0
             if s0 > s_lo:
