@@ -7,6 +7,8 @@ warmed up, and whether the garbage collector runs.
   were not before (snapshot difference), without tracemalloc's own bookkeeping and any
   allocation whose traceback passes through a file whose path contains one of `leave_out`;
   returns (growth, the largest few rows for the assertion message).
+- `collections_and_growth(work)`: (collections, growth, top rows) of `work()` with the GC
+  frozen and on: what the allocation tests of a step or a tick assert.
 - `traced_peak(work)`: (growth, peak above the start) of `work()`: an array made and dropped
   every tick shows in the peak, not in the growth.
 - `tracked_growth(work)`: how many more GC-tracked containers exist after `work()` than
@@ -61,6 +63,14 @@ def traced_growth(work: Callable[[], object], *, frames: int = 1,
             if not any(part in frame.filename for frame in stat.traceback for part in excluded)]
     top = [(str(stat.traceback[-1]), stat.size_diff, stat.count_diff) for stat in rows[:6]]
     return sum(stat.size_diff for stat in rows), top
+
+
+def collections_and_growth(work: Callable[[], object]) -> tuple[int, int, list]:
+    """(collections, traced growth, top rows) of `work()` inside `frozen_gc()`."""
+    with frozen_gc():
+        before = collections()
+        growth, top = traced_growth(work)
+        return collections() - before, growth, top
 
 
 def traced_peak(warm: Callable[[], object], work: Callable[[], object]) -> tuple[int, int]:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from catch_rig import PERIOD_S, Rig, hover, ready_inputs
-from steady_state import collections, frozen_gc, traced_growth
+from steady_state import collections_and_growth
 from medportd.catching.phases import (SYNC_ENTRY_TICKS, REASON_IK_FAILED, REASON_JAWS_MISSED,
                                       REASON_JAWS_NOT_OPEN, REASON_LEFT_T,
                                       REASON_QTM_NOT_MEASURING, REASON_SETPOINT_REFUSED,
@@ -1000,10 +1000,7 @@ def test_steady_state_step_allocates_nothing():
             clock["t"] = t + PERIOD_S
             machine.step(inputs)
     steps(500)                                 # warm-up
-    with frozen_gc():
-        collections_before = collections()
-        growth, top = traced_growth(lambda: steps(2500))
-        collected = collections() - collections_before
+    collected, growth, top = collections_and_growth(lambda: steps(2500))
     assert machine.phase == Phase.SYNC
     assert collected == 0
     assert growth < 4096, f"memory grew by {growth} bytes over 2,500 steps: {top}"
@@ -1033,10 +1030,7 @@ def test_armed_back_off_and_shadowing_allocate_nothing(z):
             clock["t"] = t + PERIOD_S
             machine.step(inputs)
     steps(500)                                 # warm-up
-    with frozen_gc():
-        collections_before = collections()
-        growth, top = traced_growth(lambda: steps(2500))
-        collected = collections() - collections_before
+    collected, growth, top = collections_and_growth(lambda: steps(2500))
     assert machine.phase in (Phase.ARMED, Phase.SYNC)
     if z < 1.42:                               # the back-off ran: P_T0 on T's floor
         assert machine.p_t0_m[2] == machine.task_space.lower_m[2]

@@ -93,6 +93,32 @@ def test_stop_from_motion_is_jerk_limited_and_comes_to_rest(stage):
     assert stage.validator.counts.sum() == 0
 
 
+def _stage_at_rest_above_the_catch_up():
+    """A motion stage at rest with the TCP at (0.85, -0.23, 1.5) m, and its q."""
+    stage = MotionStage(CONFIG)
+    stage.ik.max_iterations = 200
+    middle = 0.5 * (stage.ik.lower_rad + stage.ik.upper_rad)
+    q0 = stage.ik.solve_yaw(np.array([0.85, -0.23, 1.5]), 0.0, middle).q_rad.copy()
+    stage.ik.max_iterations = CONFIG.robot.ik.max_iterations
+    stage.reset(q0.copy())
+    return stage, q0
+
+
+def _target_on_the_floor(k: int):
+    """Tick k of the catch-up's target: from 0.12 m below the TCP at 0.8 m/s, clipped onto T's
+    floor (z 1.3 m) as the state machine clips it: (position, velocity)."""
+    p = _CATCH_UP_START + _CATCH_UP_VELOCITY * 0.004 * k
+    v = _CATCH_UP_VELOCITY.copy()
+    floor = CONFIG.catch.task_space.z_m[0]
+    if p[2] < floor:
+        p[2], v[2] = floor, 0.0
+    return p, v
+
+
+_CATCH_UP_START = np.array([0.85, -0.23, 1.38])
+_CATCH_UP_VELOCITY = np.array([-0.8, -0.2, -0.15])
+
+
 def test_catching_up_toward_a_face_of_t_brakes_instead_of_being_refused():
     """The SYNC catch-up of seeds 10/18/32/33 (paper scenario): the TCP at rest 12 cm above a
     target that moves at 0.8 m/s and sits on T's floor (z 1.3 m, clipped as the state machine
@@ -101,24 +127,14 @@ def test_catching_up_toward_a_face_of_t_brakes_instead_of_being_refused():
     (which aborts the catch). Now the stage sends the brake's step instead, and an independent
     validator fed what was sent passes every setpoint (nothing the check refuses is sent; a
     braking step is exactly the hold a refusal would have sent)."""
-    stage = MotionStage(CONFIG)
-    stage.ik.max_iterations = 200
-    middle = 0.5 * (stage.ik.lower_rad + stage.ik.upper_rad)
-    q0 = stage.ik.solve_yaw(np.array([0.85, -0.23, 1.5]), 0.0, middle).q_rad.copy()
-    stage.ik.max_iterations = CONFIG.robot.ik.max_iterations
-    stage.reset(q0.copy())
+    stage, q0 = _stage_at_rest_above_the_catch_up()
     shadow = SetpointValidator(CONFIG.robot, CONFIG.catch.task_space, stage.model, stage.limits)
     shadow.reset(q0)
-    start, velocity = np.array([0.85, -0.23, 1.38]), np.array([-0.8, -0.2, -0.15])
-    floor = CONFIG.catch.task_space.z_m[0]
     brake = JerkLimitedBrake(stage.limits)
     sent = [q0.tolist()] * 3                     # the last three sent setpoints, newest first
     braked = []
     for k in range(130):
-        p = start + velocity * 0.004 * k
-        v = velocity.copy()
-        if p[2] < floor:
-            p[2], v[2] = floor, 0.0
+        p, v = _target_on_the_floor(k)
         hold = brake.next(*sent)                 # what a refusal would send
         # intercept=False: Ruckig's catch-up aimed at the target state 30 ms ahead, which
         # dives toward the floor (intercepting, the stage stays clear of it: the test below)
@@ -140,19 +156,9 @@ def test_intercepting_the_same_catch_up_neither_brakes_nor_is_refused():
     """The catch-up above with the smoother intercepting the target (the station's way while
     it follows the aircraft): the plan arrives at the target's state when the target does, so
     it never dives toward the floor faster than a stop could end inside T + margin."""
-    stage = MotionStage(CONFIG)
-    stage.ik.max_iterations = 200
-    middle = 0.5 * (stage.ik.lower_rad + stage.ik.upper_rad)
-    q0 = stage.ik.solve_yaw(np.array([0.85, -0.23, 1.5]), 0.0, middle).q_rad.copy()
-    stage.ik.max_iterations = CONFIG.robot.ik.max_iterations
-    stage.reset(q0.copy())
-    start, velocity = np.array([0.85, -0.23, 1.38]), np.array([-0.8, -0.2, -0.15])
-    floor = CONFIG.catch.task_space.z_m[0]
+    stage, _ = _stage_at_rest_above_the_catch_up()
     for k in range(130):
-        p = start + velocity * 0.004 * k
-        v = velocity.copy()
-        if p[2] < floor:
-            p[2], v[2] = floor, 0.0
+        p, v = _target_on_the_floor(k)
         stage.track(p, 0.0, v, 0.0, np.zeros(3))
         assert stage.validation_status == ValidationStatus.OK, k
     assert stage.braking_count == 0 and stage.validator.counts.sum() == 0
