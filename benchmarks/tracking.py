@@ -126,21 +126,14 @@ def best_lag_s(target: np.ndarray, actual: np.ndarray, max_lag_s: float = 0.3,
 def servo_feedback(config, sent: np.ndarray, payload_kg: float) -> np.ndarray:
     """The encoder positions (n, 6) [rad] of the simulated servo (sim.robot.*) fed `sent`."""
     from medportd.hc10 import PULSES_PER_RAD
-    from medportd.sim.yrc_servo import ServoModel
+    from medportd.sim.yrc_servo import ServoModel, follow_command
     cfg = config.sim.robot
-    previous = np.round(sent[0] * PULSES_PER_RAD).astype(np.int64)
-    servo = ServoModel(previous.tolist(), cfg.servo_dead_time_s, cfg.servo_lag_s,
+    start = np.round(sent[0] * PULSES_PER_RAD).astype(np.int64)
+    servo = ServoModel(start.tolist(), cfg.servo_dead_time_s, cfg.servo_lag_s,
                        acceleration_radps2=cfg.servo_acceleration_radps2,
                        rated_payload_acceleration_radps2=cfg.servo_rated_payload_acceleration_radps2,
                        rated_payload_kg=cfg.rated_payload_kg, payload_kg=payload_kg)
-    feedback = np.empty_like(sent)
-    for k, q in enumerate(sent):
-        pulses = np.round(q * PULSES_PER_RAD).astype(np.int64)
-        servo.apply_increments((pulses - previous).tolist())
-        previous = pulses
-        servo.step()
-        feedback[k] = np.array(servo.fb_pulses) / PULSES_PER_RAD
-    return feedback
+    return follow_command(servo, sent)
 
 
 def run_case(config, truth_source, seconds: float, dead_time_s: float, prediction_s: float,

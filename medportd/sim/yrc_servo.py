@@ -179,11 +179,12 @@ class ServoModel:
 
 def follow_command(model: ServoModel, command_rad):
     """Feed a joint command (n, 6) [rad] to `model` as the controller does (pulse increments,
-    one step per cycle) and return the encoder position (n, 6) [rad] after each cycle (for the
-    fidelity tests and benchmarks; the controller simulator feeds the model itself)."""
+    one step per cycle, from the position it was last commanded) and return the encoder
+    position (n, 6) [rad] after each cycle (for the fidelity tests and benchmarks; the
+    controller simulator feeds the model itself)."""
     import numpy as np
     fb = np.empty_like(command_rad)
-    sent = np.zeros(JOINTS, dtype=np.int64)
+    sent = np.array(model.pulse_pos, dtype=np.int64)
     for k, q in enumerate(command_rad):
         pulses = np.round(q * PULSES_PER_RAD).astype(np.int64)
         model.apply_increments((pulses - sent).tolist())
