@@ -135,6 +135,12 @@ robot:
   # Joint jerk [rad/s^3]; the controller has none. benchmarks/tracking.py (servo 2 kg, 30 ms horizon): at 10000 the
   # fixed-duration plans still command 4-8 tick bursts at the acceleration limit (10 % of the ticks on S/U);
   # at 1000-3000 the commanded accelerations follow the target's (p99.9 8 rad/s^2 on S) and y p99 stays 1.3-1.4 mm.
+  # Joint acceleration while the gripper holds the aircraft [rad/s^2]: 92 % (as above) of the servo's torque
+  # limit with gripper + aircraft as payload (2 + 7.5 kg: 8.1, 8.1, 10.2, 18.3, 18.3, 22.3 in the sim.robot servo
+  # model, 1/a linear in the payload). The stop of the held aircraft is planned inside them
+  # (catch.decel_joint_use_fraction) and, once the gripper holds, the last check refuses a setpoint whose
+  # acceleration grows beyond them. Must not exceed max_acceleration_radps2. Measure on the station.
+  held_max_acceleration_radps2: [7.5, 7.5, 9.4, 16.8, 16.8, 20.5]
   max_jerk_radps3: [3000.0, 3000.0, 3000.0, 3000.0, 3000.0, 3000.0]
   # Smoother planning horizon for a moving target [s]: Ruckig plans to the target state this far ahead and takes
   # at least this long (0: re-plan time-optimally one cycle ahead, which arrives early, coasts past the target and
@@ -225,6 +231,7 @@ catch:
   decel_jerk_mps3: 150.0  # jerk of the profile per axis [m/s^3]
   decel_yaw_accel_radps2: 5.0 # angular deceleration of the yaw rate [rad/s^2]
   decel_yaw_jerk_radps3: 100.0 # angular jerk of the yaw deceleration [rad/s^3]
+  decel_joint_use_fraction: 0.8 # the stop of the held aircraft keeps its joint accelerations (J^-1 at its start, with the velocity term) within this share of robot.held_max_acceleration_radps2: its Cartesian budget is scaled down where the force budget would ask more of the loaded servo (paper seed 67: L at 13 rad/s^2 against 8.1, the axes lagged and braked hard at the end, 39 N lateral); the rest covers the Jacobian's change over the stop and the tilt brake
   decel_at_contact: false  # true: the stop of the held aircraft starts one robot latency before the planned contact (every setpoint executed while the jaws hold is the stop's); false: when the gripper reports holding (then the last ~44 ms of CAPTURE's tracking are executed on the held aircraft)
   decel_recover_jerk_mps3: 500.0 # the stop starts from the commanded state: an acceleration beyond the force budget there is brought back inside at this jerk, per axis [m/s^3] (a step would be a joint jerk the last check refuses; 500 is ~1/3 of robot.max_jerk_radps3 at the TCP's shortest lever in T; assumed)
   decel_yaw_recover_jerk_radps3: 500.0 # likewise for a commanded yaw acceleration beyond decel_yaw_accel_radps2 [rad/s^3] (~1/6 of the T joint's robot.max_jerk_radps3)

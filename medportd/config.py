@@ -407,6 +407,15 @@ class RobotConfig:
         "the axis limits (DESIGN.md §3: beyond them the servo lags up to ~50 ms more); the "
         "smoother uses the smaller of these and the controller's ACC cap", unit="rad/s^2", length=6, lo=1.0,
         hi=1e4)
+    held_max_acceleration_radps2: tuple[float, ...] = setting(
+        (7.5, 7.5, 9.4, 16.8, 16.8, 20.5),
+        "joint acceleration limits while the gripper holds the aircraft: 92 % (as "
+        "max_acceleration_radps2) of the servo's torque limit with the gripper and the aircraft "
+        "as payload (2 + 7.5 kg; sim.robot servo model: 1/a linear in the payload, 8.1, 8.1, "
+        "10.2, 18.3, 18.3, 22.3 rad/s^2); the stop of the held aircraft is planned inside them "
+        "(catch.decel_joint_use_fraction) and the last check refuses a setpoint beyond them "
+        "once the gripper holds (measure on the robot)", unit="rad/s^2", length=6, lo=0.1,
+        hi=1e4)
     max_jerk_radps3: tuple[float, ...] = setting(
         (3000.0, 3000.0, 3000.0, 3000.0, 3000.0, 3000.0),
         "joint jerk limits of the smoother (the controller has none): benchmarks/tracking.py "
@@ -447,6 +456,10 @@ class RobotConfig:
             problems.append(("config_lower_rad", "must not be below joint_lower_rad"))
         if any(c > j for c, j in zip(self.config_upper_rad, self.joint_upper_rad)):
             problems.append(("config_upper_rad", "must not exceed joint_upper_rad"))
+        if any(h > a for h, a in zip(self.held_max_acceleration_radps2,
+                                     self.max_acceleration_radps2)):
+            problems.append(("held_max_acceleration_radps2", "must not exceed "
+                             "max_acceleration_radps2 on any joint (the aircraft adds payload)"))
         return problems
 
 
@@ -634,6 +647,11 @@ class CatchConfig:
         hi=1000.0)
     decel_yaw_jerk_radps3: float = setting(
         100.0, "angular jerk of the yaw deceleration", unit="rad/s^3", lo=0.1, hi=1e5)
+    decel_joint_use_fraction: float = setting(
+        0.8, "share of robot.held_max_acceleration_radps2 the stop of the held aircraft plans "
+        "its joint accelerations with (J^-1 at the stop's start; the rest covers the Jacobian's "
+        "change over the stop and the tilt brake; the last check refuses beyond the full "
+        "limits)", lo=0.05, hi=1.0)
     decel_at_contact: bool = setting(
         False, "start the stop of the held aircraft one robot latency before the planned "
         "contact (every setpoint executed once the jaws hold is then the stop's), not when "

@@ -569,6 +569,9 @@ class _Commanded:
         self.updates += 1
         return True
 
+    def joint_map(self):
+        return False          # no joint map: the force budget alone
+
 
 def test_deceleration_starts_from_the_commanded_state_and_is_sent_exactly():
     """The stop is planned from `inputs.commanded_tcp` (read once, at the plan), not from the

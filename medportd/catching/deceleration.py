@@ -35,6 +35,28 @@ profile is inside the bounds except such an initial excess while it is ramped ba
 brought to zero the same way with `catch.decel_yaw_*`; the x/y split uses the gripper yaw at the
 catch (the yaw changes by omega^2 / (2 alpha) during the stop: < 0.01 rad at 0.3 rad/s).
 
+Within the joints' limits with the aircraft as payload. The force budget is Cartesian; the
+servo's torque limit is per joint and lower once it carries the aircraft (2 + 7.5 kg: S/L about
+8.1 rad/s^2 against ~11 with the gripper alone). Asked for more, the axes lag behind the sent
+stop and brake hard after its end (paper seed 67: L commanded 13 rad/s^2, the held fuselage saw
+39 N lateral 40 ms after the stop's last command). So `plan` can take the joint map of the
+commanded state (`joints`: `motion.commanded.CommandedTcp` after `joint_map()`: J^-1 and the
+velocity term b = -J^-1 Jdot qdot at the stop's start, and the held limits L =
+`robot.held_max_acceleration_radps2`). A joint's acceleration in the stop is
+q''_i = b_i + sum_k M_ik a_k(t) (k: gripper x, y, z and the yaw; M = J^-1 along those axes),
+so with P_k the peak |a_k| of each axis' planned profile (after the recovery ramp)
+
+    |q''_i| <= |b_i| + sum_k |M_ik| P_k    for every t of the stop.
+
+When that exceeds u_j L_i for a joint (u_j = `catch.decel_joint_use_fraction`), every axis'
+braking bound becomes s P_k with s = min_i (u_j L_i - |b_i|) / sum_k |M_ik| P_k (floored at
+`MIN_JOINT_SCALE`) and the stop is planned again: its peaks are then <= s P_k, the bound
+holds (an initial acceleration beyond the new bound is what the joints are already doing; it is
+ramped back at the recovery jerk). `joint_scale` keeps s (1: the force budget ruled). The stop
+gets longer by about 1/s; the room checks (`stop_point`) keep the force budget alone. J is taken
+at the start (the stop travels centimetres) and b at the start's speed (it falls with the speed):
+the rest of 1 - u_j covers both and the tilt brake of `MotionStage.follow`.
+
 Everything is preallocated; `plan` and `sample` use plain floats.
 """
 
@@ -43,6 +65,12 @@ from __future__ import annotations
 import math
 
 GRAVITY_MPS2 = 9.80665
+# The joint fit never slows the stop below this share of its force-limited braking (a velocity
+# term alone beyond a joint's limit would otherwise ask for no braking at all).
+MIN_JOINT_SCALE = 0.1
+# Refinements of the joint fit's scale from the planned profiles' breakpoints before the bound
+# from the peaks alone is taken.
+JOINT_FIT_ITERATIONS = 4
 
 
 def _braking(v0: float, a0: float, a_lo: float, a_hi: float, jerk: float):
@@ -220,7 +248,7 @@ class DecelerationLimits:
     """The per-gripper-axis acceleration bounds of the deceleration (module docstring)."""
 
     __slots__ = ("a_lo", "a_hi", "jerk", "yaw_accel", "yaw_jerk", "recover_jerk",
-                 "yaw_recover_jerk")
+                 "yaw_recover_jerk", "joint_use_fraction")
 
     def __init__(self, catch_config):
         c = catch_config
@@ -237,6 +265,7 @@ class DecelerationLimits:
         self.yaw_jerk = c.decel_yaw_jerk_radps3
         self.recover_jerk = c.decel_recover_jerk_mps3
         self.yaw_recover_jerk = c.decel_yaw_recover_jerk_radps3
+        self.joint_use_fraction = c.decel_joint_use_fraction
 
 
 class CartesianStop:
@@ -260,24 +289,40 @@ class CartesianStop:
         self.yaw_rad = 0.0
         self.yaw_rate_radps = 0.0
         self.duration_s = 0.0
+        self.joint_scale = 1.0
+        # Per joint, |M_ik| along gripper x, y, z and the yaw (module docstring), and the
+        # bounds of a joint-fitted plan (gripper x, y, z, yaw).
+        self._joint_gain = [[0.0] * 4 for _ in range(6)]
+        self._joint_room = [0.0] * 6
+        self._joint_demand = [0.0] * 6
+        self._axis_accel = [0.0] * 4
+        self._force_peaks = [0.0] * 4
+        self._planned_lo = [0.0] * 4      # the bounds of the last plan, per axis
+        self._planned_hi = [0.0] * 4
+        self._fit_lo = [0.0] * 4
+        self._fit_hi = [0.0] * 4
 
     def plan(self, px: float, py: float, pz: float, vx: float, vy: float, vz: float,
              ax: float, ay: float, az: float, yaw_rad: float, yaw_rate_radps: float,
-             yaw_acceleration_radps2: float = 0.0) -> None:
+             yaw_acceleration_radps2: float = 0.0, joints=None) -> None:
         """Plan from the TCP state at the catch (station frame) and the gripper yaw, yaw rate
-        and yaw acceleration."""
+        and yaw acceleration; with `joints` (`inverse_jacobian`, `joint_bias_radps2`,
+        `held_acceleration_radps2` of that state) within the joint limits (module
+        docstring)."""
         lim = self.limits
         c, s = math.cos(yaw_rad), math.sin(yaw_rad)
         self.cos_yaw, self.sin_yaw = c, s
         o = self.origin_m
         o[0], o[1], o[2] = px, py, pz
+        lo, hi = lim.a_lo, lim.a_hi
+        state = (c * vx + s * vy, c * ax + s * ay, -s * vx + c * vy, -s * ax + c * ay, vz, az,
+                 yaw_rad, yaw_rate_radps, yaw_acceleration_radps2)
+        self._plan_axes(state, lo[0], hi[0], lo[1], hi[1], lo[2], hi[2], -lim.yaw_accel,
+                        lim.yaw_accel)
+        self.joint_scale = 1.0
+        if joints is not None:
+            self._fit_joints(joints, state, c, s)
         gx, gy = self.axes[0], self.axes[1]
-        lo, hi, jerk, recover = lim.a_lo, lim.a_hi, lim.jerk, lim.recover_jerk
-        gx.plan(0.0, c * vx + s * vy, c * ax + s * ay, lo[0], hi[0], jerk, recover)
-        gy.plan(0.0, -s * vx + c * vy, -s * ax + c * ay, lo[1], hi[1], jerk, recover)
-        self.axes[2].plan(0.0, vz, az, lo[2], hi[2], jerk, recover)
-        self.yaw.plan(yaw_rad, yaw_rate_radps, yaw_acceleration_radps2, -lim.yaw_accel,
-                      lim.yaw_accel, lim.yaw_jerk, lim.yaw_recover_jerk)
         self.duration_s = max(gx.duration_s, gy.duration_s, self.axes[2].duration_s,
                               self.yaw.duration_s)
         dx, dy, dz = gx.final_position, gy.final_position, self.axes[2].final_position
@@ -285,6 +330,121 @@ class CartesianStop:
         f[0] = px + c * dx - s * dy
         f[1] = py + s * dx + c * dy
         f[2] = pz + dz
+
+    def _plan_axes(self, state, x_lo: float, x_hi: float, y_lo: float, y_hi: float,
+                   z_lo: float, z_hi: float, yaw_lo: float, yaw_hi: float) -> None:
+        """The four profiles from `state` (gripper x v, a; y v, a; z v, a; yaw, rate, accel)
+        within the given bounds."""
+        lim = self.limits
+        jerk, recover = lim.jerk, lim.recover_jerk
+        vgx, agx, vgy, agy, vz, az, yaw, yaw_rate, yaw_accel = state
+        planned_lo, planned_hi = self._planned_lo, self._planned_hi
+        planned_lo[0], planned_lo[1], planned_lo[2], planned_lo[3] = x_lo, y_lo, z_lo, yaw_lo
+        planned_hi[0], planned_hi[1], planned_hi[2], planned_hi[3] = x_hi, y_hi, z_hi, yaw_hi
+        self.axes[0].plan(0.0, vgx, agx, x_lo, x_hi, jerk, recover)
+        self.axes[1].plan(0.0, vgy, agy, y_lo, y_hi, jerk, recover)
+        self.axes[2].plan(0.0, vz, az, z_lo, z_hi, jerk, recover)
+        self.yaw.plan(yaw, yaw_rate, yaw_accel, yaw_lo, yaw_hi, lim.yaw_jerk,
+                      lim.yaw_recover_jerk)
+
+    def _fit_joints(self, joints, state, c: float, s: float) -> None:
+        """Re-plan the profiles just planned within the joints' limits (module docstring):
+        the scale from the breakpoints (`_joint_ratio`), refined a few times; if that does
+        not converge, the bound from the peaks alone, which always holds."""
+        inverse = joints.inverse_jacobian
+        gain = self._joint_gain
+        for i in range(6):
+            jx, jy = inverse.item(i, 0), inverse.item(i, 1)
+            row = gain[i]
+            row[0] = c * jx + s * jy
+            row[1] = -s * jx + c * jy
+            row[2] = inverse.item(i, 2)
+            row[3] = inverse.item(i, 5)
+        use = self.limits.joint_use_fraction
+        room = self._joint_room
+        for i in range(6):
+            room[i] = use * float(joints.held_acceleration_radps2[i]) - \
+                abs(joints.joint_bias_radps2.item(i))
+        axes = (self.axes[0], self.axes[1], self.axes[2], self.yaw)
+        peaks = self._force_peaks
+        for k in range(4):
+            peaks[k] = axes[k].profile.peak_abs_accel
+        scale = 1.0
+        for _ in range(JOINT_FIT_ITERATIONS):
+            ratio = self._joint_ratio()
+            if ratio >= 1.0:
+                break
+            scale *= 0.98 * ratio if ratio > 0.0 else 0.0
+            if not scale >= MIN_JOINT_SCALE:
+                scale = MIN_JOINT_SCALE
+            self._plan_scaled(state, scale)
+        else:
+            if self._joint_ratio() < 1.0:
+                # Not converged: the bound from the peaks, every axis at its peak at once.
+                bound = 1.0
+                for i in range(6):
+                    row = gain[i]
+                    demand = abs(row[0]) * peaks[0] + abs(row[1]) * peaks[1] + \
+                        abs(row[2]) * peaks[2] + abs(row[3]) * peaks[3]
+                    if demand > 0.0 and room[i] < bound * demand:
+                        bound = room[i] / demand
+                scale = min(scale, bound)
+                if not scale >= MIN_JOINT_SCALE:
+                    scale = MIN_JOINT_SCALE
+                self._plan_scaled(state, scale)
+        self.joint_scale = scale
+
+    def _plan_scaled(self, state, scale: float) -> None:
+        """Plan again with every axis' bounds at `scale` x its force-limited peak."""
+        lim = self.limits
+        lo, hi = lim.a_lo, lim.a_hi
+        bounds = (lo[0], hi[0], lo[1], hi[1], lo[2], hi[2], -lim.yaw_accel, lim.yaw_accel)
+        fit_lo, fit_hi = self._fit_lo, self._fit_hi
+        for k in range(4):
+            peak = scale * self._force_peaks[k]
+            if peak < 1e-3:
+                peak = 1e-3
+            fit_lo[k] = max(bounds[2 * k], -peak)
+            fit_hi[k] = min(bounds[2 * k + 1], peak)
+        self._plan_axes(state, fit_lo[0], fit_hi[0], fit_lo[1], fit_hi[1], fit_lo[2],
+                        fit_hi[2], fit_lo[3], fit_hi[3])
+
+    def _joint_ratio(self) -> float:
+        """min over joints of room_i / max_t |sum_k M_ik a_k(t)| for the planned profiles
+        (inf: no demand). Each a_k(t) is piecewise linear, so the maximum is at one of the
+        profiles' breakpoints (the recovery's end, the segment starts, t = 0)."""
+        axes = (self.axes[0], self.axes[1], self.axes[2], self.yaw)
+        demand = self._joint_demand
+        for i in range(6):
+            demand[i] = 0.0
+        gain = self._joint_gain
+        accel = self._axis_accel
+        planned_lo, planned_hi = self._planned_lo, self._planned_hi
+        for axis in axes:
+            r = axis.recover_s
+            starts = axis.profile.t_start
+            for t in (0.0, r, r + starts[1], r + starts[2]):
+                for k in range(4):
+                    axes[k].sample(t)
+                    a = axes[k].acceleration
+                    # An initial acceleration beyond the bounds is the joints' already; its
+                    # ramp back is not the plan's to scale.
+                    lo, hi = planned_lo[k], planned_hi[k]
+                    accel[k] = lo if a < lo else (hi if a > hi else a)
+                for i in range(6):
+                    row = gain[i]
+                    d = abs(row[0] * accel[0] + row[1] * accel[1] + row[2] * accel[2] +
+                            row[3] * accel[3])
+                    if d > demand[i]:
+                        demand[i] = d
+        ratio = math.inf
+        room = self._joint_room
+        for i in range(6):
+            if demand[i] > 0.0:
+                r = room[i] / demand[i] if room[i] > 0.0 else 0.0
+                if r < ratio:
+                    ratio = r
+        return ratio
 
     def stop_point(self, px: float, py: float, pz: float, vx: float, vy: float, vz: float,
                    ax: float, ay: float, az: float, yaw_rad: float) -> list:

@@ -866,10 +866,14 @@ class CatchStateMachine:
         state (None, or `update()` False) the follow target is used."""
         now = inputs.now_s
         commanded = inputs.commanded_tcp
+        joints = None
         if commanded is not None and commanded.update():
             p, v, a = commanded.position_m, commanded.velocity_mps, commanded.acceleration_mps2
             yaw, yaw_rate = commanded.yaw_rad, commanded.yaw_rate_radps
             yaw_accel = commanded.yaw_acceleration_radps2
+            # The joints' limits with the aircraft as payload (deceleration module docstring).
+            if commanded.joint_map():
+                joints = commanded
         else:
             cmd = self.command
             p, v, a = cmd.target_position_m, cmd.target_velocity_mps, \
@@ -877,7 +881,7 @@ class CatchStateMachine:
             yaw, yaw_rate, yaw_accel = cmd.target_yaw_rad, cmd.target_yaw_rate_radps, 0.0
         self.stop.plan(p.item(0), p.item(1), p.item(2), v.item(0), v.item(1),
                        v.item(2), a.item(0), a.item(1), a.item(2), float(yaw), float(yaw_rate),
-                       float(yaw_accel))
+                       float(yaw_accel), joints)
         self._decel_t0 = now
         self._held = inputs.gripper_holding
         self._enter(_DECELERATE, now)

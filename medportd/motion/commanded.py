@@ -14,6 +14,12 @@ horizon with jerk ramps shorter than a cycle (3,000 rad/s^3 reaches 10 rad/s^2 i
 the acceleration it reports at the sample instant is mostly 0 or at a limit, not what the
 samples do between ticks; the controller only sees the samples.
 
+`joint_map()` (after `update()`) gives what maps a TCP acceleration of that state to joint
+accelerations: q'' = J^-1 ([a; alpha] - Jdot qdot), J the TCP Jacobian at q1 (station-aligned,
+linear over angular), Jdot qdot the TCP's classical acceleration at the sequence's joint velocity
+with no joint acceleration. The state machine plans the held aircraft's stop within the joint
+acceleration limits with the aircraft as payload from it (`catching.deceleration`).
+
 It costs three FKs, so it runs on demand (the state machine calls `update()` on the tick it
 plans the stop of the held aircraft), on its own pinocchio data (the model's `fk` and the IK
 solver keep theirs).
@@ -51,12 +57,47 @@ class CommandedTcp:
         self.yaw_rad = 0.0
         self.yaw_rate_radps = 0.0
         self.yaw_acceleration_radps2 = 0.0
+        # joint_map(): J^-1 (joint accelerations per TCP linear, angular acceleration) and the
+        # joint accelerations at zero TCP acceleration; the joint limits with the aircraft held.
+        self.inverse_jacobian = np.zeros((6, 6))
+        self.joint_bias_radps2 = np.zeros(6)
+        self.held_acceleration_radps2 = tuple(
+            float(a) for a in stage.held_acceleration_radps2)
+        self._qd = np.zeros(6)
+        self._zero6 = np.zeros(6)
+        self._sent = None
+
+    def joint_map(self) -> bool:
+        """Fill `inverse_jacobian` and `joint_bias_radps2` at the state of the last `update()`
+        (module docstring). False (and nothing usable) when J is singular or a value is not
+        finite."""
+        if self._sent is None:
+            return False
+        model, data, tcp, q, qd = self._model, self._data, self._tcp, self._q, self._qd
+        dt = self._dt
+        q1, q2, q3 = self._sent
+        for i in range(6):
+            acc = (q1[i] - 2.0 * q2[i] + q3[i]) / (dt * dt)
+            qd[i] = (q1[i] - q2[i]) / dt + 0.5 * dt * acc
+        q[:] = q1
+        jacobian = pin.computeFrameJacobian(model, data, q, tcp, pin.LOCAL_WORLD_ALIGNED)
+        pin.forwardKinematics(model, data, q, qd, self._zero6)
+        bias = pin.getFrameClassicalAcceleration(model, data, tcp, pin.LOCAL_WORLD_ALIGNED)
+        try:
+            inverse = np.linalg.inv(jacobian)
+        except np.linalg.LinAlgError:
+            return False
+        self.inverse_jacobian[:] = inverse
+        self.joint_bias_radps2[:] = -(inverse[:, :3] @ bias.linear + inverse[:, 3:] @ bias.angular)
+        return bool(np.isfinite(self.inverse_jacobian).all()
+                    and np.isfinite(self.joint_bias_radps2).all())
 
     def update(self) -> bool:
         validator = self.stage.validator
         dt = self._dt
         sent = JerkLimitedBrake.history(validator.q_out, validator.velocity_radps,
                                         validator.acceleration_radps2, dt)
+        self._sent = sent
         model, data, tcp, q, p, yaw = self._model, self._data, self._tcp, self._q, self._p, \
             self._yaw
         for k in range(3):

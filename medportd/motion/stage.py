@@ -93,6 +93,11 @@ class MotionStage:
         robot = config.robot
         self.model = Hc10dtpModel(robot, config.frames.station_from_base)
         self.limits = motion_limits(robot)
+        # The joint acceleration limits while the gripper holds the aircraft (the state
+        # machine plans the held stop within them through `CommandedTcp.joint_map`).
+        self.held_acceleration_radps2 = np.minimum(
+            np.array(robot.held_max_acceleration_radps2, dtype=float),
+            self.limits.acceleration_radps2)
         self.ik = IkSolver(self.model, robot)
         self.follow_ik = IkSolver(self.model, robot, dataclasses.replace(
             robot.ik, position_tolerance_m=FOLLOW_TOLERANCE,
