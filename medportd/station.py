@@ -448,6 +448,8 @@ class Station:
             self._phase_changed(phase, now)
         request = cmd.motion
         self._commanding = False
+        # Carrying the aircraft: the joints' limits with it as payload (`MotionStage.carry`).
+        motion.carry(inputs.gripper_holding)
         robot = self._robot
         if self._engaged and (robot is None or not robot.streaming):
             self._engaged = False      # the link went down: restart from the new seed

@@ -94,6 +94,7 @@ def _run(seed: int, wind_mps: float, seconds: float = 25.0, jolt_m: float = 0.0)
         command = machine.step(inputs)
         if command.gripper == GripperRequest.CLOSE:
             closed_at = t
+        stage.carry(inputs.gripper_holding)          # as the station does
         if command.motion == MotionRequest.TRACK and command.exact:
             stage.follow(command.target_position_m, command.target_yaw_rad)
         elif command.motion == MotionRequest.TRACK:
@@ -103,8 +104,11 @@ def _run(seed: int, wind_mps: float, seconds: float = 25.0, jolt_m: float = 0.0)
                         machine.phase in (Phase.ARMED, Phase.SYNC, Phase.CAPTURE))  # as station
         elif command.motion == MotionRequest.STOP or stage.status != MotionStatus.STOPPED:
             stage.stop()
+        if machine.phase == Phase.DECELERATE:
+            result.setdefault("decel_q", []).append(stage.q_setpoint.copy())
         inputs.ik_failed = stage.status == MotionStatus.IK_FAILED
         inputs.setpoint_refused = stage.validation_status != ValidationStatus.OK
+        result["refused"] = int(stage.validator.counts.sum())
         sent.append(stage.q_setpoint.copy())
         del sent[0]
         result["phases"].append(machine.phase)
@@ -197,3 +201,23 @@ def test_a_jolt_of_the_prediction_at_the_hold_does_not_reach_the_held_fuselage(s
     np.testing.assert_allclose(jolted["decel_tcp"], calm["decel_tcp"], rtol=0.0, atol=1e-9)
     forces = _held_force_n(config, jolted, 3)
     assert forces[1] <= config.max_force_n[1], forces
+
+
+@pytest.mark.parametrize("seed", range(1, 5))
+def test_the_held_stop_keeps_the_joints_inside_their_limits_with_the_aircraft(seed):
+    """Changed behaviour (was: the stop was planned with the Cartesian force budget alone and
+    asked the loaded joints for more than their torque gives: seeds 2 and 3 reached 1.16 and
+    1.17 x `robot.held_max_acceleration_radps2` on U; in the simulated station the axes lagged,
+    then braked hard after the stop's last command, paper seed 67: 39 N lateral). The stop is
+    planned within `catch.decel_joint_use_fraction` of the held limits (J^-1 at its start);
+    the sent setpoints' second differences stay inside the held limits, and the last check,
+    which judges them while the gripper holds, refuses none of them."""
+    config = load_config(CONFIG_PATH)
+    result = _run(seed, 5.8)
+    assert "abort_reason" not in result, result.get("abort_reason")
+    q = np.array(result["decel_q"])
+    assert len(q) > 10
+    second = np.abs(q[2:] - 2.0 * q[1:-1] + q[:-2]) / PERIOD_S ** 2
+    held = np.array(config.robot.held_max_acceleration_radps2)
+    assert np.all(second.max(axis=0) <= held), second.max(axis=0) / held
+    assert result["refused"] == 0

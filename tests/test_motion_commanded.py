@@ -131,3 +131,34 @@ def test_follow_keeps_the_sent_tilt_of_the_gripper(stage):
     assert after[2] == pytest.approx(0.1002, abs=1e-8)
     np.testing.assert_allclose(position, CENTER + (0.0, 0.0001, 0.0), atol=2e-8)
 
+
+
+def test_the_joint_map_inverts_the_jacobian_and_gives_the_velocity_term(stage):
+    """`joint_map()` at the commanded state: J^-1 inverts the TCP Jacobian (station-aligned,
+    by central differences of the FK), and the velocity term is -J^-1 Jdot qdot (Jdot qdot
+    by central differences of J along the joint velocity): the joint accelerations of a TCP
+    acceleration a are J^-1 a + b (what the held stop is fitted with)."""
+    import pinocchio as pin
+    _track_a_swing(stage)
+    commanded = CommandedTcp(stage)
+    assert commanded.joint_map() is False          # before update(): nothing to map
+    assert commanded.update() and commanded.joint_map()
+    validator = stage.validator
+    q = np.array(validator.q_out)
+    qd = np.array(validator.velocity_radps)
+    assert np.linalg.norm(qd) > 0.05
+    model, data, frame = stage.model.model, stage.model.model.createData(), \
+        stage.model.tcp_frame_id
+
+    def jacobian(qq):
+        return pin.computeFrameJacobian(model, data, qq, frame, pin.LOCAL_WORLD_ALIGNED).copy()
+
+    np.testing.assert_allclose(commanded.inverse_jacobian @ jacobian(q), np.eye(6), atol=1e-9)
+    h = 1e-5
+    jdot_qd = (jacobian(q + h * qd) - jacobian(q - h * qd)) @ qd / (2.0 * h)
+    np.testing.assert_allclose(commanded.joint_bias_radps2,
+                               -commanded.inverse_jacobian @ jdot_qd, rtol=1e-4, atol=1e-8)
+    assert np.abs(commanded.joint_bias_radps2).max() > 5e-5    # a real velocity term
+    np.testing.assert_array_equal(commanded.held_acceleration_radps2,
+                                  np.minimum(CONFIG.robot.held_max_acceleration_radps2,
+                                             stage.limits.acceleration_radps2))

@@ -63,10 +63,20 @@ when the isotropic reach does not already prove the stop inside. On any violatio
 not sent: `q_out` becomes the next sample of a jerk-limited stop from the last sent state
 (`JerkLimitedBrake`, the one planner of stops, independent of Ruckig), the violation is counted
 in `counts[status]`, and the status says why.
+
+Carrying the aircraft (`carry(True)`, from the tick the gripper reports holding): the joints'
+acceleration limits are `robot.held_max_acceleration_radps2` (the servo's torque limit with the
+aircraft as payload; beyond it the axes lag and then brake hard, which the held fuselage feels).
+The check then also refuses a setpoint whose second difference exceeds a held limit *and* is
+larger than the last sent one's on that joint (ACCELERATION): a sequence that is already beyond
+(the commanded state at the hold, planned with the gripper's limits) may ramp back, never grow.
+The hold after a refusal, and the motion stage's stop, brake at the held limits too (the
+brake's deceleration only ever shrinks an acceleration beyond them, so it is never refused).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 from dataclasses import dataclass
@@ -105,6 +115,13 @@ def motion_limits(robot: RobotConfig, cycle_s: float = hc10.CYCLE_S) -> MotionLi
         cycle_s=cycle_s)
 
 
+def held_motion_limits(robot: RobotConfig, limits: MotionLimits) -> MotionLimits:
+    """`limits` with the joint accelerations carrying the aircraft: the smaller of
+    `robot.held_max_acceleration_radps2` and the free limits."""
+    return dataclasses.replace(limits, acceleration_radps2=np.minimum(
+        np.array(robot.held_max_acceleration_radps2, dtype=float), limits.acceleration_radps2))
+
+
 def stopping_distance_rad(speed_radps: float, outward_acceleration_radps2: float,
                           acceleration_radps2: float, jerk_radps3: float, cycle_s: float) -> float:
     """An upper bound of the distance one joint travels in a jerk-limited stop [rad].
@@ -128,10 +145,13 @@ class ValidationStatus(enum.IntEnum):
     INCREMENT_CHANGE = 4     # |change of increment| > ACC_MAX pulses
     JERK = 5                 # third difference over the jerk limit
     OUTSIDE_TASK_SPACE = 6   # its stop could not end inside T + margin (and is no closer)
+    ACCELERATION = 7         # carrying the aircraft: second difference beyond the held limit,
+                             #   and growing
 
 
 # Enum members as module constants: an Enum attribute lookup costs ~0.2 us, which the
 # tick pays a dozen times.
+_VALIDATION_ACCELERATION = ValidationStatus.ACCELERATION
 _VALIDATION_INCREMENT = ValidationStatus.INCREMENT
 _VALIDATION_INCREMENT_CHANGE = ValidationStatus.INCREMENT_CHANGE
 _VALIDATION_JERK = ValidationStatus.JERK
@@ -211,6 +231,13 @@ class SetpointValidator:
         self.model = model
         dt = self.limits.cycle_s
         self.cycle_s = dt
+        # Carrying the aircraft (module docstring): the held limits, as second differences
+        # (1e-9 rad above: the float rounding of a sequence exactly at the limit), and their
+        # brake.
+        self.held_limits = held_motion_limits(robot, self.limits)
+        self._held_step = (self.held_limits.acceleration_radps2 * dt * dt + 1e-9).tolist()
+        self.held_brake = JerkLimitedBrake(self.held_limits)
+        self.carrying = False
         self.range_lower_rad = np.array(robot.joint_lower_rad, dtype=float)
         self.range_upper_rad = np.array(robot.joint_upper_rad, dtype=float)
         # Ruckig respects its limits to ~1e-12 absolute (~1e-3 relative in rare edge cases).
@@ -269,7 +296,7 @@ class SetpointValidator:
         self._reference_q = None
         self._reference_clearance_m = -1.0
         self.fk_skipped = 0
-        self.brake = JerkLimitedBrake(self.limits)
+        self.free_brake = self.brake = JerkLimitedBrake(self.limits)
         self.counts = np.zeros(len(ValidationStatus), dtype=np.int64)
         self.q_out = np.zeros(6)
         self.holding = False
@@ -285,6 +312,14 @@ class SetpointValidator:
         self._candidate_outside_m = 0.0
         self._outside_m_sent = 0.0
         self._history = [0.0] * 6
+
+    def carry(self, carrying: bool) -> None:
+        """The gripper holds the aircraft (True) or not: the held acceleration limits apply to
+        the check and to the hold's brake (module docstring)."""
+        carrying = bool(carrying)
+        if carrying is not self.carrying:
+            self.carrying = carrying
+            self.brake = self.held_brake if carrying else self.free_brake
 
     def reset(self, q_rad) -> None:
         """Start from rest at q_rad (the robot's commanded position)."""
@@ -366,6 +401,15 @@ class SetpointValidator:
             if not -jerk_step <= value - 3.0 * (q1[i] - q2[i]) - q3[i] <= jerk_step:
                 return _VALIDATION_JERK
             i += 1
+        if self.carrying:
+            i = 0
+            for held_step in self._held_step:
+                second = q[i] - 2.0 * q1[i] + q2[i]
+                if not -held_step <= second <= held_step:
+                    last = q1[i] - 2.0 * q2[i] + q3[i]
+                    if abs(second) > abs(last):
+                        return _VALIDATION_ACCELERATION
+                i += 1
         # The stop's reach, S's part by its lever arm (see `_s_axis`): s_1 min(rho + rest, R_1)
         # + rest, rest = sum over joints 2..6 of R_j s_j (rho: at the reference, plus how far
         # joints 2..6 moved from it).

@@ -39,7 +39,8 @@ from medportd.frames import euler_from_rotation, rotation_from_euler_into
 from medportd.motion.brake import JerkLimitedBrake
 from medportd.motion.differential import DifferentialMap
 from medportd.motion.ik import IkSolver, IkStatus
-from medportd.motion.limits import SetpointValidator, ValidationStatus, motion_limits
+from medportd.motion.limits import (SetpointValidator, ValidationStatus, held_motion_limits,
+                                    motion_limits)
 from medportd.motion.model import Hc10dtpModel
 from medportd.motion.smoothing import JointSmoother, SmootherStatus
 
@@ -95,9 +96,8 @@ class MotionStage:
         self.limits = motion_limits(robot)
         # The joint acceleration limits while the gripper holds the aircraft (the state
         # machine plans the held stop within them through `CommandedTcp.joint_map`).
-        self.held_acceleration_radps2 = np.minimum(
-            np.array(robot.held_max_acceleration_radps2, dtype=float),
-            self.limits.acceleration_radps2)
+        self.held_acceleration_radps2 = held_motion_limits(robot, self.limits) \
+            .acceleration_radps2
         self.ik = IkSolver(self.model, robot)
         self.follow_ik = IkSolver(self.model, robot, dataclasses.replace(
             robot.ik, position_tolerance_m=FOLLOW_TOLERANCE,
@@ -125,6 +125,14 @@ class MotionStage:
         self._following = False
         self._q_tilt = np.zeros(6)
         self._euler = np.zeros(3)
+
+    def carry(self, carrying: bool) -> None:
+        """The gripper holds the aircraft (True) or not (the station calls it every tick): the
+        last check judges joint accelerations against `robot.held_max_acceleration_radps2`
+        and every stop (the validator's hold, `stop()`) brakes within them
+        (`SetpointValidator.carry`)."""
+        self.validator.carry(carrying)
+        self.smoother.brake = self.validator.brake
 
     def reset(self, q_rad) -> None:
         """Start at rest from the robot's commanded joint position (call at arm time)."""
