@@ -83,7 +83,9 @@ What each phase commands (`CatchCommand`):
 - DECELERATE (phase 3): TRACK the force-limited, jerk-limited stop of
   `deceleration.CartesianStop` with `exact` (the station sends it as planned,
   `MotionStage.follow`), planned from the commanded TCP state (`inputs.commanded_tcp`; without
-  one, from this tick's follow target) and sampled one command cycle ahead; entered when the
+  one, from this tick's follow target) and within the joints' acceleration limits with the
+  aircraft as payload (`commanded_tcp.joint_map()`: J^-1 there; without it, the force budget
+  alone), and sampled one command cycle ahead; entered when the
   gripper reports holding, or with `catch.decel_at_contact` one latency before the planned
   contact (the hold is then confirmed in DECELERATE/HOLD).
 - HOLD: TRACK (exact) the profile's rest point until the TCP is at rest there (>= latency +
