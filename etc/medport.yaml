@@ -141,6 +141,12 @@ robot:
   # (catch.decel_joint_use_fraction) and, once the gripper holds, the last check refuses a setpoint whose
   # acceleration grows beyond them. Must not exceed max_acceleration_radps2. Measure on the station.
   held_max_acceleration_radps2: [7.5, 7.5, 9.4, 16.8, 16.8, 20.5]
+  # A path sent as planned (the held aircraft's stop, MotionStage.follow) brakes the gripper's roll and pitch,
+  # which the smoother left moving, to rest within these (as catch.decel_yaw_accel_radps2, and a sixth of the
+  # wrist joints' max_jerk_radps3 as catch.decel_yaw_recover_jerk_radps3; levelling them in one cycle was a
+  # joint step the last check refused).
+  follow_tilt_accel_radps2: 5.0   # [rad/s^2]
+  follow_tilt_jerk_radps3: 500.0  # [rad/s^3]
   max_jerk_radps3: [3000.0, 3000.0, 3000.0, 3000.0, 3000.0, 3000.0]
   # Smoother planning horizon for a moving target [s]: Ruckig plans to the target state this far ahead and takes
   # at least this long (0: re-plan time-optimally one cycle ahead, which arrives early, coasts past the target and

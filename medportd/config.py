@@ -416,6 +416,13 @@ class RobotConfig:
         "(catch.decel_joint_use_fraction) and the last check refuses a setpoint beyond them "
         "once the gripper holds (measure on the robot)", unit="rad/s^2", length=6, lo=0.1,
         hi=1e4)
+    follow_tilt_accel_radps2: float = setting(
+        5.0, "a path sent as planned (the held aircraft's stop, MotionStage.follow) brakes the "
+        "gripper's roll and pitch, which the smoother left moving, to rest within this angular "
+        "acceleration (as catch.decel_yaw_accel_radps2)", unit="rad/s^2", lo=0.01, hi=1000.0)
+    follow_tilt_jerk_radps3: float = setting(
+        500.0, "... and this angular jerk (a sixth of the wrist joints' max_jerk_radps3, as "
+        "catch.decel_yaw_recover_jerk_radps3)", unit="rad/s^3", lo=0.1, hi=1e5)
     max_jerk_radps3: tuple[float, ...] = setting(
         (3000.0, 3000.0, 3000.0, 3000.0, 3000.0, 3000.0),
         "joint jerk limits of the smoother (the controller has none): benchmarks/tracking.py "

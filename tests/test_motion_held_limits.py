@@ -120,3 +120,14 @@ def test_carrying_the_stop_is_never_refused_and_brakes_within_the_held_limits(q_
             break
     assert status == MotionStatus.STOPPED
     assert validator.counts.sum() == 0
+
+
+def test_the_follow_tilt_brake_takes_its_limits_from_the_config():
+    """`robot.follow_tilt_accel_radps2` / `follow_tilt_jerk_radps3` (were constants of
+    motion.stage): the brake of the gripper's roll and pitch in `follow` uses them."""
+    import dataclasses
+    robot = dataclasses.replace(CONFIG.robot, follow_tilt_accel_radps2=2.0,
+                                follow_tilt_jerk_radps3=200.0)
+    stage = MotionStage(dataclasses.replace(CONFIG, robot=robot))
+    assert stage._tilt_brake.acc_step == pytest.approx([2.0 * DT * DT] * 6)
+    assert stage._tilt_brake.jerk_step == pytest.approx([200.0 * DT ** 3] * 6)

@@ -75,11 +75,6 @@ _VALIDATION_OUTSIDE_TASK_SPACE = ValidationStatus.OUTSIDE_TASK_SPACE
 # second differences (the tracking tolerance, 0.1 mm, would be up to 12 m/s^2 at 4 ms; 1e-8 m
 # is 1e-3 m/s^2). Newton converges quadratically from the last solution: one or two steps.
 FOLLOW_TOLERANCE = 1e-8
-# `follow` brakes the gripper's tilt (which the smoother left moving) to rest within these:
-# the catch's yaw deceleration (catch.decel_yaw_accel_radps2) and a sixth of the wrist joints'
-# jerk limit (robot.max_jerk_radps3), as catch.decel_yaw_recover_jerk_radps3.
-TILT_ACCEL_RADPS2 = 5.0
-TILT_JERK_RADPS3 = 500.0
 
 
 class MotionStage:
@@ -119,8 +114,11 @@ class MotionStage:
         self._zero3 = np.zeros(3)
         self._follow_rotation = np.eye(3)
         dt = self.limits.cycle_s
+        # `follow` brakes the gripper's tilt (which the smoother left moving) to rest within
+        # robot.follow_tilt_accel_radps2 and follow_tilt_jerk_radps3.
         self._tilt_brake = JerkLimitedBrake.from_steps(
-            [TILT_ACCEL_RADPS2 * dt * dt] * 6, [TILT_JERK_RADPS3 * dt ** 3] * 6)
+            [robot.follow_tilt_accel_radps2 * dt * dt] * 6,
+            [robot.follow_tilt_jerk_radps3 * dt ** 3] * 6)
         self._tilt = ([0.0] * 6, [0.0] * 6, [0.0] * 6)
         self._following = False
         self._q_tilt = np.zeros(6)
