@@ -142,10 +142,11 @@ robot:
   # acceleration grows beyond them. Must not exceed max_acceleration_radps2. Measure on the station.
   held_max_acceleration_radps2: [7.5, 7.5, 9.4, 16.8, 16.8, 20.5]
   # A path sent as planned (the held aircraft's stop, MotionStage.follow) brakes the gripper's roll and pitch,
-  # which the smoother left moving, to rest within these (as catch.decel_yaw_accel_radps2, and a sixth of the
-  # wrist joints' max_jerk_radps3 as catch.decel_yaw_recover_jerk_radps3; levelling them in one cycle was a
-  # joint step the last check refused).
-  follow_tilt_accel_radps2: 5.0   # [rad/s^2]
+  # which the smoother left moving (~1e-3 rad), to rest within these (levelling them in one cycle was a joint
+  # step the last check refused). The stop's joint fit reserves the tilt brake's joint accelerations: at 5 rad/s^2
+  # (the former constant) it asked U for ~3.6 rad/s^2 more than the fit planned (paper seed 45, refused by the
+  # held check); the jerk is a sixth of the wrist joints' max_jerk_radps3 (as catch.decel_yaw_recover_jerk_radps3).
+  follow_tilt_accel_radps2: 1.0   # [rad/s^2]
   follow_tilt_jerk_radps3: 500.0  # [rad/s^3]
   max_jerk_radps3: [3000.0, 3000.0, 3000.0, 3000.0, 3000.0, 3000.0]
   # Smoother planning horizon for a moving target [s]: Ruckig plans to the target state this far ahead and takes

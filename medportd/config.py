@@ -417,9 +417,11 @@ class RobotConfig:
         "once the gripper holds (measure on the robot)", unit="rad/s^2", length=6, lo=0.1,
         hi=1e4)
     follow_tilt_accel_radps2: float = setting(
-        5.0, "a path sent as planned (the held aircraft's stop, MotionStage.follow) brakes the "
-        "gripper's roll and pitch, which the smoother left moving, to rest within this angular "
-        "acceleration (as catch.decel_yaw_accel_radps2)", unit="rad/s^2", lo=0.01, hi=1000.0)
+        1.0, "a path sent as planned (the held aircraft's stop, MotionStage.follow) brakes the "
+        "gripper's roll and pitch, which the smoother left moving (~1e-3 rad), to rest within "
+        "this angular acceleration; the stop's joint fit reserves its joint accelerations "
+        "(catching.deceleration; 5 asked U for ~3.6 rad/s^2 more than the fit planned, paper "
+        "seed 45, which the held check refused)", unit="rad/s^2", lo=0.01, hi=1000.0)
     follow_tilt_jerk_radps3: float = setting(
         500.0, "... and this angular jerk (a sixth of the wrist joints' max_jerk_radps3, as "
         "catch.decel_yaw_recover_jerk_radps3)", unit="rad/s^3", lo=0.1, hi=1e5)

@@ -27,6 +27,7 @@ class _JointMap:
         self.inverse_jacobian = gain * rng.uniform(-1.0, 1.0, (6, 6))
         self.joint_bias_radps2 = bias * rng.uniform(-1.0, 1.0, 6)
         self.held_acceleration_radps2 = tuple(HELD)
+        self.tilt_acceleration_radps2 = 1.0
 
 
 def _plan(joints=None, **start) -> CartesianStop:

@@ -63,3 +63,23 @@ def test_the_links_stop_ramp_is_the_brake_in_pulses():
             if done:
                 break
         assert done and g.at_rest
+
+
+def test_an_acceleration_beyond_the_limit_is_ramped_back_at_the_jerk_limit_not_stepped():
+    """Changed behaviour (was: accelerating beyond the limit, the next increment change was
+    the limit at once, a step of the excess: a JERK refusal when the limits drop under a moving
+    sequence, e.g. the held limits at the catch or the tilt brake of `follow`). Decelerating
+    beyond it was already ramped back at the jerk limit."""
+    from medportd.motion.brake import JerkLimitedBrake
+    brake = JerkLimitedBrake.from_steps([1.0] * 6, [0.5] * 6)
+    for sign in (1.0, -1.0):
+        # increments 10 then 13 (in the direction of motion): change +3, beyond 1; and a
+        # deceleration beyond it: increments 13 then 10 (change -3)
+        for d1, d2 in ((13.0, 10.0), (10.0, 13.0)):
+            q3 = [0.0] * 6
+            q2 = [sign * d2] * 6
+            q1 = [sign * (d2 + d1)] * 6
+            nxt = brake.next(q1, q2, q3)
+            change = sign * (nxt[0] - q1[0]) - d1
+            assert abs(change - (d1 - d2)) <= 0.5 + 1e-12     # one jerk step from the last
+            assert abs(change) < abs(d1 - d2)                  # back toward the limit

@@ -41,21 +41,25 @@ servo's torque limit is per joint and lower once it carries the aircraft (2 + 7.
 stop and brake hard after its end (paper seed 67: L commanded 13 rad/s^2, the held fuselage saw
 39 N lateral 40 ms after the stop's last command). So `plan` can take the joint map of the
 commanded state (`joints`: `motion.commanded.CommandedTcp` after `joint_map()`: J^-1 and the
-velocity term b = -J^-1 Jdot qdot at the stop's start, and the held limits L =
-`robot.held_max_acceleration_radps2`). A joint's acceleration in the stop is
-q''_i = b_i + sum_k M_ik a_k(t) (k: gripper x, y, z and the yaw; M = J^-1 along those axes),
-so with P_k the peak |a_k| of each axis' planned profile (after the recovery ramp)
+velocity term b = -J^-1 Jdot qdot at the stop's start, the held limits L =
+`robot.held_max_acceleration_radps2`, and a_t = `robot.follow_tilt_accel_radps2`, the largest
+roll/pitch acceleration of the tilt brake in `MotionStage.follow`, whose joint accelerations
+count too). A joint's acceleration in the stop is q''_i = b_i + sum_k M_ik a_k(t) + tilt
+(k: gripper x, y, z and the yaw; M = J^-1 along those axes); its room is
 
-    |q''_i| <= |b_i| + sum_k |M_ik| P_k    for every t of the stop.
+    room_i = u_j L_i - |b_i| - a_t (|J^-1_i,roll| + |J^-1_i,pitch|)
 
-When that exceeds u_j L_i for a joint (u_j = `catch.decel_joint_use_fraction`), every axis'
-braking bound becomes s P_k with s = min_i (u_j L_i - |b_i|) / sum_k |M_ik| P_k (floored at
-`MIN_JOINT_SCALE`) and the stop is planned again: its peaks are then <= s P_k, the bound
-holds (an initial acceleration beyond the new bound is what the joints are already doing; it is
-ramped back at the recovery jerk). `joint_scale` keeps s (1: the force budget ruled). The stop
-gets longer by about 1/s; the room checks (`stop_point`) keep the force budget alone. J is taken
-at the start (the stop travels centimetres) and b at the start's speed (it falls with the speed):
-the rest of 1 - u_j covers both and the tilt brake of `MotionStage.follow`.
+(u_j = `catch.decel_joint_use_fraction`). Each a_k(t) is piecewise linear, so max_t
+|sum_k M_ik a_k(t)| is reached at one of the profiles' breakpoints (an initial acceleration
+beyond the bounds counted at the bound: it is the joints' already, ramped back at the recovery
+jerk, not the plan's to scale). Where it exceeds room_i on some joint, every axis' bounds
+become s x its force-limited peak P_k and the stop is planned again, s refined from the
+breakpoints up to `JOINT_FIT_ITERATIONS` times; if that does not converge, s = min_i room_i /
+sum_k |M_ik| P_k, the bound with every axis at its peak at once (the new peaks are <= s P_k, so
+it always holds); never below `MIN_JOINT_SCALE`. `joint_scale` keeps s (1: the force budget
+ruled). The stop gets longer by about 1/s; the room checks (`stop_point`) keep the force budget
+alone. J is taken at the start (the stop travels centimetres) and b at the start's speed (it
+falls with the speed): the rest of 1 - u_j covers both.
 
 Everything is preallocated; `plan` and `sample` use plain floats.
 """
@@ -362,9 +366,11 @@ class CartesianStop:
             row[3] = inverse.item(i, 5)
         use = self.limits.joint_use_fraction
         room = self._joint_room
+        tilt = joints.tilt_acceleration_radps2
         for i in range(6):
             room[i] = use * float(joints.held_acceleration_radps2[i]) - \
-                abs(joints.joint_bias_radps2.item(i))
+                abs(joints.joint_bias_radps2.item(i)) - \
+                tilt * (abs(inverse.item(i, 3)) + abs(inverse.item(i, 4)))
         axes = (self.axes[0], self.axes[1], self.axes[2], self.yaw)
         peaks = self._force_peaks
         for k in range(4):

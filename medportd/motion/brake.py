@@ -96,6 +96,10 @@ class JerkLimitedBrake:
             c *= sign
             lo = max(c - jerk, -acc)
             hi = min(c + jerk, acc)
+            if lo > hi and c > 0.0:
+                # Accelerating beyond the limit (a sequence planned with other limits, e.g.
+                # before the arm carried the aircraft): ramp back at the jerk limit, no step.
+                hi = lo
             if d == 0.0:
                 c_next = min(max(0.0, lo), hi)
             else:

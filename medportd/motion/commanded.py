@@ -58,11 +58,13 @@ class CommandedTcp:
         self.yaw_rate_radps = 0.0
         self.yaw_acceleration_radps2 = 0.0
         # joint_map(): J^-1 (joint accelerations per TCP linear, angular acceleration) and the
-        # joint accelerations at zero TCP acceleration; the joint limits with the aircraft held.
+        # joint accelerations at zero TCP acceleration; the joint limits with the aircraft held,
+        # and the largest roll/pitch acceleration of `follow`'s tilt brake.
         self.inverse_jacobian = np.zeros((6, 6))
         self.joint_bias_radps2 = np.zeros(6)
         self.held_acceleration_radps2 = tuple(
             float(a) for a in stage.held_acceleration_radps2)
+        self.tilt_acceleration_radps2 = float(stage.tilt_acceleration_radps2)
         self._qd = np.zeros(6)
         self._zero6 = np.zeros(6)
         self._sent = None

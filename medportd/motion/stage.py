@@ -116,6 +116,7 @@ class MotionStage:
         dt = self.limits.cycle_s
         # `follow` brakes the gripper's tilt (which the smoother left moving) to rest within
         # robot.follow_tilt_accel_radps2 and follow_tilt_jerk_radps3.
+        self.tilt_acceleration_radps2 = robot.follow_tilt_accel_radps2
         self._tilt_brake = JerkLimitedBrake.from_steps(
             [robot.follow_tilt_accel_radps2 * dt * dt] * 6,
             [robot.follow_tilt_jerk_radps3 * dt ** 3] * 6)
