@@ -31,10 +31,6 @@ from medportd.sim.yrc_lockstep import CYCLE_NS, YrcLockstep
 PERIOD_NS = 4_000_000
 
 
-def shut(simulator) -> None:
-    (getattr(simulator, "close", None) or simulator.stop)()
-
-
 def wait_readable(device, timeout_s=0.5) -> None:
     """pty and TCP hand bytes over asynchronously: wait (bounded) for the descriptor."""
     fd = device.fileno()
@@ -64,11 +60,11 @@ class QtmRig:
         return self.device.poll()
 
     def peer_away(self):
-        shut(self.peer)
+        self.peer.close()
 
     def close(self):
         self.device.close()
-        shut(self.peer)
+        self.peer.close()
 
 
 class ImuRig:
@@ -90,11 +86,11 @@ class ImuRig:
         return self.device.poll()
 
     def peer_away(self):
-        shut(self.peer)
+        self.peer.close()
 
     def close(self):
         self.device.close()
-        shut(self.peer)
+        self.peer.close()
 
 
 class RobotRig:

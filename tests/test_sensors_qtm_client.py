@@ -25,11 +25,6 @@ PERIOD_S = 1 / 250
 PERIOD_NS = 4_000_000
 
 
-def shut(simulator) -> None:
-    """Close a simulator (close(), or stop() where it has no close() yet)."""
-    (getattr(simulator, "close", None) or simulator.stop)()
-
-
 def client_for(server, clock=None, **overrides):
     config = dataclasses.replace(QtmConfig(), host="127.0.0.1", port=server.port,
                                  reply_timeout_s=2.0, **overrides)
@@ -69,7 +64,7 @@ def qtm():
 
     yield make
     for thing in reversed(made):
-        thing.close() if isinstance(thing, QtmClient) else shut(thing)
+        thing.close()
 
 
 @pytest.fixture
@@ -264,7 +259,7 @@ def test_a_silent_peer_times_out_on_the_tick_clock_not_by_waiting(qtm):
     clock = VirtualClock(1_000_000_000)
     server, client = qtm(clock=clock)
     port = server.port
-    shut(server)                                         # the connection drops
+    server.close()                                       # the connection drops
     silent = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     silent.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     silent.bind(("127.0.0.1", port))
@@ -304,7 +299,7 @@ def test_unknown_body_is_a_setup_error_naming_the_key():
                 client.open(strict=strict)
             assert client.health() == DeviceHealth.CLOSED
     finally:
-        shut(server)
+        server.close()
 
 
 def test_connection_refused_is_a_setup_error_with_strict():
@@ -336,8 +331,8 @@ def test_close_is_idempotent_and_poll_after_close_returns_none(qtm):
     client.close()
     client.close()
     assert client.poll() is None and client.state == LinkState.CLOSED
-    shut(server)
-    shut(server)
+    server.close()
+    server.close()
 
 
 def test_one_wild_timestamp_cannot_lock_the_stream_out(qtm, sender):
@@ -377,7 +372,7 @@ def test_qtm_absent_at_open_is_down_and_maintain_connects_when_it_appears():
         assert client.poll().frame == 1 and client.counters.reconnects == 1
     finally:
         client.close()
-        shut(server)
+        server.close()
 
 
 def test_a_body_count_other_than_the_parameters_is_rejected(qtm):

@@ -4,7 +4,8 @@
 path for the client); then either `start_realtime()` (a thread at feedback_rate_hz) or, in
 lockstep, `step_to(t_s)`: the jaws move to simulated time t_s and one feedback frame goes out
 at every feedback period k / feedback_rate_hz <= t_s (k = 1, 2, ...), commands read at each.
-`step(dt_s)` is one such period of dt_s. `close()` is idempotent.
+`step(dt_s)` is one such period of dt_s. `close()` is idempotent (the lifecycle of every
+simulator: `sim.simulator`).
 
 Jaw model: positions 1 (open) .. 0 (closed). Closing runs at 1/closing_time_s, opening at
 1/opening_time_s (full travel). The world says through `object_between_jaws()` (or
@@ -32,6 +33,7 @@ from dataclasses import dataclass
 
 from medportd.config import SimGripperConfig
 from medportd.devices import gripper_codec as codec
+from medportd.sim.simulator import Simulator
 
 JAWS = codec.JAWS
 FRICTION_LOAD = 0.05
@@ -45,7 +47,7 @@ class GripperFaults:
     fault_flag: bool = False
 
 
-class GripperSim:
+class GripperSim(Simulator):
     def __init__(self, config: SimGripperConfig | None = None, object_between_jaws=None,
                  seed: int = 1):
         self.config = config or SimGripperConfig()
@@ -77,6 +79,7 @@ class GripperSim:
         tty.setraw(self._slave)
         os.set_blocking(self._master, False)
         self.port = os.ttyname(self._slave)
+        self._mark_started()
         return self
 
     def start_realtime(self) -> None:

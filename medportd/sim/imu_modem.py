@@ -19,10 +19,10 @@ to keep a stable name (a symlink re-pointed at each new pty, like /dev/serial/by
 
 Time: `realtime=True` runs a thread against CLOCK_MONOTONIC; `realtime=False` writes only when
 `step_to(t_s)` is called (lockstep with a virtual clock): every frame sampled at t <= t_s is
-sampled, and every frame with t + latency_s <= t_s is written. `close()` (alias of `stop()`) is
-idempotent. A pty hands the bytes to the reader's
-side through the kernel's flip buffer, a few microseconds later: a lockstep driver that must see
-them in the same tick selects on the reader's descriptor (bounded) after `step_to`.
+sampled, and every frame with t + latency_s <= t_s is written. `close()` (or `stop()`, the same
+call: `sim.simulator`) is idempotent. A pty hands the bytes to the reader's side through the
+kernel's flip buffer, a few microseconds later: a lockstep driver that must see them in the same
+tick selects on the reader's descriptor (bounded) after `step_to`.
 
 Run it: `python -m medportd.sim.imu_modem [--link PATH | --tcp PORT] [--seconds N] [faults]`;
 it prints the port URL to open on its first line of stdout.
@@ -46,6 +46,7 @@ import numpy as np
 from medportd.devices import imu_codec
 from medportd.sim.truth import StillAircraft
 from medportd.sim.run import run_until_stopped
+from medportd.sim.simulator import Simulator
 
 MAX_PENDING_BYTES = 1 << 16
 
@@ -86,8 +87,8 @@ class ImuModemCounters:
     bytes_written: int = 0         # bytes the port accepted
 
 
-class ImuModem:
-    """The modem. `start()`/`stop()` (or a `with` block); `url` is what the reader opens."""
+class ImuModem(Simulator):
+    """The modem. `start()`/`close()` (or a `with` block); `url` is what the reader opens."""
 
     def __init__(self, truth=None, *, rate_hz: float = 250.0, gyro_sigma_radps: float = 3e-3,
                  accel_sigma_mps2: float = 3e-2, gyro_bias_radps=(0.0, 0.0, 0.0),
@@ -138,7 +139,6 @@ class ImuModem:
         self._conn: socket.socket | None = None
         self._thread: threading.Thread | None = None
         self._running = False
-        self._t0_ns = 0
 
     @classmethod
     def from_config(cls, cfg, truth=None, *, seed: int = 1, realtime: bool = True, **kwargs):
@@ -178,14 +178,14 @@ class ImuModem:
             listener.setblocking(False)
             self._listener = listener
             self.port = listener.getsockname()[1]
-        self._t0_ns = time.monotonic_ns()
+        self._mark_started()
         self._running = True
         if self.realtime:
             self._thread = threading.Thread(target=self._run, name="imu-modem", daemon=True)
             self._thread.start()
         return self
 
-    def stop(self) -> None:
+    def close(self) -> None:
         """Stop and close everything. Idempotent."""
         self._running = False
         if self._thread is not None:
@@ -201,21 +201,6 @@ class ImuModem:
                 self._listener = None
             if self.link_path and os.path.islink(self.link_path):
                 os.unlink(self.link_path)
-
-    def close(self) -> None:
-        """The same as `stop()` (every simulator closes with `close()`). Idempotent."""
-        self.stop()
-
-    @property
-    def start_ns(self) -> int:
-        """CLOCK_MONOTONIC at `start()`: the simulator's time 0 in real time."""
-        return self._t0_ns
-
-    def __enter__(self):
-        return self.start()
-
-    def __exit__(self, *exc):
-        self.stop()
 
     def inject(self, raw: bytes) -> None:
         """Write raw bytes into the port now (a scripted fault: garbage, hand-made frames)."""
@@ -448,13 +433,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         modem.start()
     except OSError as exc:
-        modem.stop()
+        modem.close()
         if args.tcp is not None:
             return fail(parser.prog, bind_failure(exc, modem.host, [("--tcp", args.tcp, "tcp")]))
         return fail(parser.prog, f"--link {cfg.link_path}: cannot make the link to the pty: "
                                  f"{exc.strerror or exc}")
     print(modem.url, flush=True)
-    run_until_stopped(modem.stop, args.seconds)
+    run_until_stopped(modem.close, args.seconds)
     return 0
 
 

@@ -26,7 +26,7 @@ Time: with `realtime=True` a service thread captures frames against CLOCK_MONOTO
 simulated world with a virtual clock): every frame captured at t <= t_s is captured, and every
 frame whose emission time t + latency_s <= t_s is sent; loopback UDP and TCP deliver
 synchronously, so a client polled right after `step_to` sees the frames. Commands are always
-served by the service thread. `close()` (alias of `stop()`) is idempotent.
+served by the service thread. `close()` (or `stop()`, the same call: `sim.simulator`) is idempotent.
 
 Run it: `python -m medportd.sim.qtm_server --port 22223 [--seconds N] [fault options]`.
 """
@@ -50,6 +50,7 @@ import numpy as np
 from medportd.devices import qtm_codec as codec
 from medportd.sim.truth import StillAircraft
 from medportd.sim.run import run_until_stopped
+from medportd.sim.simulator import Simulator
 
 SIM_QTM_VERSION = "QTM Version is 2024.2 (build 19876)"
 MAX_CLIENTS = 10
@@ -141,8 +142,8 @@ def _version_tuple(text: str) -> tuple[int, int] | None:
     return int(major), int(minor)
 
 
-class QtmServer:
-    """A QTM RT server on (host, port). Use `start()`/`stop()` (or a `with` block)."""
+class QtmServer(Simulator):
+    """A QTM RT server on (host, port). Use `start()`/`close()` (or a `with` block)."""
 
     def __init__(self, truth=None, *, host: str = "127.0.0.1", port: int = 22223,
                  bodies=("aircraft",), frequency_hz: float = 250.0,
@@ -191,7 +192,6 @@ class QtmServer:
         self._schedule: list[tuple[float, int, tuple[str, int], bytes]] = []
         self._schedule_seq = 0
         self._sim_time_s = 0.0
-        self._t0_ns = 0
         self._last_frame: SentFrame | None = None
 
     @classmethod
@@ -221,13 +221,13 @@ class QtmServer:
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_r, False)
         os.set_blocking(self._wake_w, False)
-        self._t0_ns = time.monotonic_ns()
+        self._mark_started()
         self._running = True
         self._thread = threading.Thread(target=self._serve, name="qtm-sim", daemon=True)
         self._thread.start()
         return self
 
-    def stop(self) -> None:
+    def close(self) -> None:
         """Stop serving and close every socket. Idempotent."""
         if not self._running:
             return
@@ -247,21 +247,6 @@ class QtmServer:
             if fd >= 0:
                 os.close(fd)
         self._wake_r = self._wake_w = -1
-
-    def close(self) -> None:
-        """The same as `stop()` (every simulator closes with `close()`). Idempotent."""
-        self.stop()
-
-    @property
-    def start_ns(self) -> int:
-        """CLOCK_MONOTONIC at `start()`: the simulator's time 0 in real time."""
-        return self._t0_ns
-
-    def __enter__(self):
-        return self.start()
-
-    def __exit__(self, *exc):
-        self.stop()
 
     @property
     def address(self) -> tuple[str, int]:
@@ -802,11 +787,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         server.start()
     except OSError as exc:
-        server.stop()
+        server.close()
         return fail(parser.prog, bind_failure(exc, cfg.host, [("--port", cfg.port, "tcp")]))
     print(f"qtm_server: listening on {server.host}:{server.port}, bodies "
           f"{', '.join(server.bodies)}, {server.frequency_hz:g} Hz", file=sys.stderr, flush=True)
-    run_until_stopped(server.stop, args.seconds)
+    run_until_stopped(server.close, args.seconds)
     return 0
 
 

@@ -114,11 +114,10 @@ class StationRig:
         self.robot = robot.start()
 
     def close(self) -> None:
-        for sim, stop in ((self.qtm, "stop"), (self.imu, "stop"), (self.robot, "close"),
-                          (self.gripper, "close")):
-            if sim is not None:
+        for simulator in (self.qtm, self.imu, self.robot, self.gripper):
+            if simulator is not None:
                 try:
-                    getattr(sim, stop)()
+                    simulator.close()
                 except Exception:
                     pass
         if self.recorder is not None:

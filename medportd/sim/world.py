@@ -255,9 +255,9 @@ class World:
         return False
 
     def close(self) -> None:
-        for stop in (self.gripper.close, self.imu.stop, self.qtm.stop, self.robot.close):
+        for simulator in (self.gripper, self.imu, self.qtm, self.robot):
             try:
-                stop()
+                simulator.close()
             except OSError:
                 pass
 

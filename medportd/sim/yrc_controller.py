@@ -63,6 +63,7 @@ from medportd.hc10 import CYCLE_S, PULSES_PER_RAD, rad_to_pulses
 from medportd.rt.clock import MonotonicClock
 from medportd.rt.scheduling import apply_realtime_when_allowed
 from medportd.sim.run import run_until_stopped
+from medportd.sim.simulator import Simulator
 from medportd.sim.yrc_servo import ServoModel
 from medportd.sim.yrc_sync import (CodeQueue, MotionFactors, MotionSync, MotionType,
                                    wire_rad_to_pulses)
@@ -435,10 +436,11 @@ class _RtTask:
         self._send_state()
 
 
-class YrcControllerSim:
+class YrcControllerSim(Simulator):
     """The simulated controller. Construct, `start()` (binds the sockets; port 0 = ephemeral,
     read back `motion_port`, `status_port`, `udp_port`), then either `start_realtime()` or drive
-    `step()` yourself; `close()` is idempotent. Units: rad, s."""
+    `step()` yourself; `close()` is idempotent; a `with` block starts it unless started and
+    closes it (`sim.simulator`). Units: rad, s."""
 
     def __init__(self, config: SimRobotConfig | None = None, host: str = "127.0.0.1",
                  motion_port: int = 0, status_port: int = 0, udp_port: int = 0,
@@ -517,6 +519,7 @@ class YrcControllerSim:
             self._spawn(self._status_accept_loop, "yrc-sim-status-accept")
             if self.status_thread:
                 self._spawn(self._status_push_loop, "yrc-sim-status")
+        self._mark_started()
         return self
 
     def start_realtime(self) -> None:
@@ -544,12 +547,6 @@ class YrcControllerSim:
         for t in self._threads:
             if t is not threading.current_thread():
                 t.join(timeout=max(0.0, deadline - time.monotonic()))
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
 
     def _spawn(self, target, name) -> threading.Thread:
         t = threading.Thread(target=target, name=name, daemon=True)
