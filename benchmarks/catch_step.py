@@ -31,8 +31,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
 from bench_common import RT_HELP, Aim, judged, realtime_like_the_daemon  # noqa: E402
+from catch_rig import ready_inputs  # noqa: E402  (the catch tests' scripted healthy station)
 from medportd.catching.phases import (CatchInputs, CatchStateMachine, MotionRequest,  # noqa: E402
                                       Phase)
 from medportd.config import Config  # noqa: E402
@@ -43,15 +45,10 @@ PERIOD_S = 0.004
 
 
 def _inputs(cov) -> CatchInputs:
-    inputs = CatchInputs()
-    inputs.not_ready = None
-    inputs.qtm_measuring = True
-    inputs.estimate_valid = True
-    inputs.tracking_age_s = 0.004
+    """The catch tests' healthy station (tests/catch_rig.py) with the case's covariance."""
+    inputs = ready_inputs()
     inputs.catch_position_cov[:] = cov
     inputs.catch_velocity_cov[:] = np.eye(3) * 0.01 ** 2
-    inputs.attitude_sigma_rad[:] = 0.005
-    inputs.tcp_position_m[:] = (0.6, 0.0, 1.45)
     return inputs
 
 
