@@ -13,6 +13,7 @@ import sys
 import pytest
 
 from conftest import CONFIG_PATH, REPO
+from readme_contract import assert_documented
 from medportd.sim import campaign
 from medportd.sim.scenarios import scenario_config
 
@@ -46,6 +47,7 @@ def test_a_campaign_of_real_runs_reports_every_field(local_json):
     assert local_json["seeds"] == sorted(local_json["seeds"])
     assert set(local_json["seeds"]) <= {11, 12}
     assert local_json["tracking_error_mm"]["y"]["p99"] is not None, "no run reached SYNC"
+    assert_documented("medportd campaign", local_json, ("tracking_error_mm",))
 
 
 def test_one_process_gives_the_same_json_as_two(local_json):

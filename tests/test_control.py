@@ -11,6 +11,7 @@ import pytest
 
 from medportd.config import Config
 from medportd.devices.control import ControlServer
+from readme_contract import assert_documented
 
 
 @pytest.fixture
@@ -333,11 +334,15 @@ def test_medportctl_status_arm_abort_json(daemon, capsys):
     for key in ("state", "ticks", "overruns", "gc_collections"):
         assert key in status
     assert status["state"] == "disarmed" and status["gc_collections"] == 0
+    assert_documented("medportctl status", status, ("dump_counts", "control"))
     assert ctl(["arm", "--json", "--socket", str(d.socket)]) == 1
     arm = json.loads(capsys.readouterr().out)
     assert arm["ok"] is False and "refused" in arm["error"]
+    assert_documented("medportctl arm", arm)
     assert ctl(["abort", "--json", "--socket", str(d.socket)]) == 0
-    assert json.loads(capsys.readouterr().out)["ok"] is True
+    abort = json.loads(capsys.readouterr().out)
+    assert abort["ok"] is True
+    assert_documented("medportctl abort", abort)
     # the abort dumped the flight recorder
     deadline = time.monotonic() + 5
     while not list(d.dump_dir.glob("flight-*-abort_command.bin")) and time.monotonic() < deadline:

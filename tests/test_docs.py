@@ -3,6 +3,7 @@ are the numbers the code uses (issue 9 §8)."""
 
 from __future__ import annotations
 
+import json
 import re
 
 import numpy as np
@@ -94,3 +95,62 @@ def test_qtm_doc_port_is_the_configured_default(repo_config):
     text = (DOCS / "qtm-rt.md").read_text()
     assert f"default {repo_config.devices.qtm.port}" in text
     assert "column-major" in text and "millimetres" in text
+
+
+# ---- the command line's contract: every flag and every --json field in its README section ----
+
+def test_every_flag_of_every_program_is_in_its_readme_section():
+    from readme_contract import (CONFIG_SECTION, SECTIONS, commands, names_flag, parsers,
+                                 section)
+    configuration = section(CONFIG_SECTION)
+    missing, unmapped = [], []
+    for program, parser in parsers():
+        for command, flags in commands(parser, program):
+            if command not in SECTIONS:
+                unmapped.append(command)
+                continue
+            text = section(SECTIONS[command])
+            for options in flags:
+                shared = command.startswith("medportd ") and options[0] in ("--config", "--set")
+                where = configuration if shared else text
+                if not any(names_flag(where, option) for option in options):
+                    missing.append(f"{command} {'/'.join(options)}")
+    assert not unmapped, f"commands without a README section in readme_contract.SECTIONS: " \
+                         f"{unmapped}"
+    assert not missing, f"flags not in their README section: {missing}"
+
+
+def test_every_medportd_subcommand_is_in_the_commands_at_a_glance():
+    from medportd.cli.main import SUBCOMMANDS
+    from readme_contract import section
+    glance = section("Commands at a glance")
+    assert [name for name in SUBCOMMANDS if f"`medportd {name}" not in glance] == []
+
+
+def test_the_flag_check_names_a_flag_only_as_a_whole():
+    from readme_contract import names_flag, undocumented_fields
+    assert names_flag("`--delay-s S`", "--delay-s") and not names_flag("`--delay-s S`", "--delay")
+    assert names_flag("`--drop P`, `--delay P`", "--delay")
+    assert undocumented_fields({"seed": 1, "seeds": [], "tick": {"overruns": 0, "new": 1}},
+                               "`seeds`, `tick` (`overruns`)", ("tick",)) == ["seed", "tick.new"]
+
+
+def _json(capsys, *argv):
+    from medportd.cli.main import main
+    assert main(["--config", str(REPO / "etc" / "medport.yaml"), *argv, "--json"]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_kinematics_json_fields_are_in_the_readme(capsys):
+    from readme_contract import assert_documented
+    assert_documented("medportd kinematics fk",
+                      _json(capsys, "kinematics", "fk", "0", "0", "0", "0", "1", "0"))
+    assert_documented("medportd kinematics ik",
+                      _json(capsys, "kinematics", "ik", "0.6", "0", "1.5", "0"))
+
+
+def test_taskspace_json_fields_are_in_the_readme(capsys):
+    from readme_contract import assert_documented
+    report = _json(capsys, "taskspace", "--step", "0.2")
+    assert_documented("medportd taskspace", report,
+                      ("task_space", "station_from_base", "slices"))

@@ -22,6 +22,7 @@ from medportd.estimation.sensor_log import (ESTIMATE_COLUMNS, PREDICTION_COLUMNS
 from medportd.sim.aircraft import HoverAircraft, ideal_sensor_log
 
 from conftest import CONFIG_PATH
+from readme_contract import assert_documented
 
 HEADER = ",".join(SENSOR_LOG_COLUMNS)
 
@@ -69,6 +70,7 @@ def test_replay_writes_one_row_per_tick_that_tracks_the_truth(tmp_path, capsys):
     assert summary["input"] == {"rows": 2 * n, "qtm": n, "qtm_untracked": 100, "imu": n,
                                 "malformed": 0, "out_of_order": 0}
     assert summary["filter"]["gates"]["qtm_position"]["accepted"] >= n - 101 - 2
+    assert_documented("medportd replay", summary, ("input", "filter", "filter.gates.*"))
 
 
 def test_replay_predict_adds_the_prediction_columns(tmp_path, capsys):

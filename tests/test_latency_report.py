@@ -9,6 +9,7 @@ import pytest
 
 from medportd.cli.ctl import main as ctl
 from medportd.rt.recorder import Field, Recorder
+from readme_contract import assert_documented
 
 PERIOD = 4_000_000
 
@@ -50,6 +51,8 @@ def test_latency_json_has_the_contract_fields(recorder_file, capsys):
     assert report["phases_us"]["read"]["max"] == pytest.approx(1.0)
     assert 6.0 <= report["compute_us"]["min"] <= report["compute_us"]["max"] < 6.01
     assert sum(b["count"] for b in report["wake_histogram_us"]) == 1000
+    assert_documented("medportctl latency", report,
+                      ("phases_us", "wake_histogram_us", "sensor_age_us"))
 
 
 def test_latency_text_report_and_last_window(recorder_file, capsys):

@@ -12,6 +12,7 @@ import pytest
 from medportd.cli.main import main
 from medportd.config import Config
 from medportd.devices.yrc import YrcClient
+from readme_contract import assert_documented
 from yrc_sim_program import SimProcess
 
 
@@ -44,6 +45,7 @@ def test_robot_check_json_reports_the_link(sim, capsys):
                          and report["late_states"] <= report["late_allowed"]
                          and report["in_sync"] and report["fault"] is None)
     assert report["arrival_timestamps"] == "kernel" and report["realtime"]
+    assert_documented("medportd robot-check", report)
     summary = sim.stop()
     assert summary["hello_datagrams"] == "1"
 

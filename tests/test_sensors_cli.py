@@ -16,6 +16,7 @@ from medportd.sim.qtm_server import QtmFaults, QtmServer
 from medportd.sim.truth import StillAircraft
 
 from conftest import CONFIG_PATH, REPO
+from readme_contract import assert_documented
 
 QTM_FIELDS = {"frame", "timestamp_us", "rx_ns", "tracked", "position_m", "rotation", "residual_mm"}
 QTM_SUMMARY = {"datagrams", "frames", "nan_frames", "drops", "duplicates", "late", "backwards",
@@ -53,6 +54,8 @@ def test_qtm_dump_json_lines_and_summary(capsys):
     assert set(summary) == {"summary"} and set(summary["summary"]) == QTM_SUMMARY
     assert summary["summary"]["printed"] == 4 and summary["summary"]["body_index"] == 0
     assert summary["summary"]["frames"] >= 4 and summary["summary"]["state"] == "STREAMING"
+    assert_documented("medportd qtm-dump", poses[0])
+    assert_documented("medportd qtm-dump", summary["summary"])
 
 
 def test_qtm_dump_prints_null_for_an_untracked_body(capsys):
@@ -95,6 +98,8 @@ def test_imu_dump_json_lines_and_summary(capsys):
     seqs = [s["seq"] for s in samples]
     assert seqs == sorted(seqs)
     assert set(summary["summary"]) == IMU_SUMMARY and summary["summary"]["printed"] == 5
+    assert_documented("medportd imu-dump", samples[0])
+    assert_documented("medportd imu-dump", summary["summary"])
 
 
 def test_imu_dump_unopenable_port_is_status_2(capsys, tmp_path):

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from conftest import CONFIG_PATH, REPO
+from readme_contract import assert_documented
 
 SHORT = ["--set", "sim.aircraft.approach_duration_s=2.0"]
 FAST = [sys.executable, "-m", "medportd", "--config", str(CONFIG_PATH), "sim", "--fast",
@@ -51,6 +52,7 @@ def test_json_has_the_fields_of_the_issue(logged_run):
     assert set(report["tick"]) == {"compute_us", "wake_us", "overruns"}
     assert report["mode"] == "fast" and report["seed"] == 1
     assert report["ticks"] == pytest.approx(5.0 * 250, abs=2)
+    assert_documented("medportd sim", report, ("tracking_error_mm", "tick", "force_n"))
 
 
 def test_the_log_has_the_issue_columns_one_row_per_tick(logged_run):

@@ -21,6 +21,7 @@ from medportd.sim.truth import StillAircraft
 from medportd.station import Station, controller_not_ready
 
 from conftest import CONFIG_PATH
+from readme_contract import assert_documented
 from steady_state import frozen_gc, traced_growth, tracked_growth
 
 # The rest pose of the simulated robot: TCP at (0.6, 0, 1.4) m in the station frame, inside T
@@ -186,6 +187,7 @@ def test_arm_is_refused_with_a_reason_until_every_input_is_fresh_then_accepted(r
     assert set(status["devices"]) == {"qtm", "imu", "robot", "gripper"}
     for device in status["devices"].values():
         assert device["health"] == "ok" and 0 <= device["age_s"] < 0.1
+    assert_documented("medportctl status", status, ("devices.*", "dump_counts", "control"))
 
 
 def test_arm_is_refused_while_qtm_does_not_see_the_body(rig):
