@@ -171,10 +171,7 @@ class ImuModem(Simulator):
         if self.transport == "pty":
             self._open_pty()
         else:
-            listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-            listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            listener.bind((self.host, self.port))
-            listener.listen(4)
+            listener = socket.create_server((self.host, self.port), backlog=4)
             listener.setblocking(False)
             self._listener = listener
             self.port = listener.getsockname()[1]

@@ -209,10 +209,7 @@ class QtmServer(Simulator):
     # ---- lifecycle --------------------------------------------------------------------------
 
     def start(self) -> "QtmServer":
-        listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        listener.bind((self.host, self.port))
-        listener.listen(16)
+        listener = socket.create_server((self.host, self.port), backlog=16)
         listener.setblocking(False)
         self._listener = listener
         self.port = listener.getsockname()[1]
