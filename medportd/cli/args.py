@@ -161,6 +161,15 @@ def add_config_arguments(parser: argparse.ArgumentParser, level: int = 0) -> Non
                         help="override a config key (dotted path; VALUE is YAML); repeatable")
 
 
+def add_recorder_arguments(parser: argparse.ArgumentParser) -> None:
+    """--recorder PATH and --last SECONDS: which ticks a reader of the flight recorder takes
+    (`medportctl latency`, `medportd export-log`; `rt.recorder.load_records(path, last)`)."""
+    parser.add_argument("--recorder", metavar="PATH", default=None,
+                        help="recorder ring or flight dump (default: recorder.path)")
+    parser.add_argument("--last", metavar="SECONDS", type=positive_float, default=None,
+                        help="only the newest SECONDS of ticks")
+
+
 def config_overrides(args) -> list[str]:
     """Every level's --set overrides, outer levels first."""
     return [item for dest in OVERRIDE_DESTS for item in getattr(args, dest, [])]

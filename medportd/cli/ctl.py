@@ -11,8 +11,8 @@ from __future__ import annotations
 import json
 import sys
 
-from medportd.cli.args import (ArgumentParser, closed_stdout, fail, plot_file, positive_float,
-                               write_error)
+from medportd.cli.args import (ArgumentParser, add_recorder_arguments, closed_stdout, fail,
+                               plot_file, positive_float, write_error)
 from medportd.config import load_config, resolve_config_path
 from medportd.errors import MedportError
 
@@ -33,10 +33,7 @@ def build_parser() -> ArgumentParser:
         p.add_argument("--socket", metavar="PATH", default=None,
                        help="control socket (default: control.socket from the config)")
         if name == "latency":
-            p.add_argument("--recorder", metavar="PATH", default=None,
-                           help="recorder file or flight dump (default: recorder.path)")
-            p.add_argument("--last", metavar="SECONDS", type=positive_float, default=None,
-                           help="only the newest SECONDS of ticks")
+            add_recorder_arguments(p)
             p.add_argument("--plot", metavar="FILE.png", type=plot_file, default=None,
                            help="draw histogram and time series (needs the plot extra)")
         p.add_argument("--timeout", metavar="S", type=positive_float, default=2.0,

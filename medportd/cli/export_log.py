@@ -10,16 +10,13 @@ from __future__ import annotations
 
 import sys
 
-from medportd.cli.args import output_file, positive_float, write_error
+from medportd.cli.args import add_recorder_arguments, output_file, write_error
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--recorder", metavar="PATH", default=None,
-                        help="recorder ring or flight dump (default: recorder.path)")
+    add_recorder_arguments(parser)
     parser.add_argument("--output", metavar="LOG.csv", required=True, type=output_file,
                         help="the sensor log to write ('-' for standard output)")
-    parser.add_argument("--last", metavar="SECONDS", type=positive_float, default=None,
-                        help="only the newest SECONDS of ticks")
 
 
 def sensor_samples(header, records):
