@@ -38,13 +38,43 @@ def wait_readable(device, timeout_s=0.5) -> None:
         select.select([fd], [], [], timeout_s)
 
 
-class QtmRig:
-    def __init__(self, clock):
-        self.clock = clock
-        self.peer = QtmServer(port=0, realtime=False, seed=3).start()
-        self.device = QtmClient(dataclasses.replace(QtmConfig(), port=self.peer.port),
-                                clock=clock)
+class SimulatorRig:
+    """A client (`device`) and its simulator (`peer`) on the test's clock."""
+
+    def open(self):
+        self.device.open()
+
+    def peer_away(self):
+        self.peer.close()
+
+    def close(self):
+        self.device.close()
+        self.peer.close()
+
+
+class SensorRig(SimulatorRig):
+    """QTM and IMU: each cycle the clock moves on a period and the simulator steps to it."""
+
+    def __init__(self, clock, peer, device):
+        self.clock, self.peer, self.device = clock, peer, device
         self.t_s = 0.0
+
+    def cycle(self):
+        self.t_s += PERIOD_NS / 1e9
+        self.clock.advance_by(PERIOD_NS)
+        self.peer.step_to(self.t_s)
+        self.settle()
+        return self.device.poll()
+
+    def settle(self):
+        """Loopback UDP is delivered by the time sendto() returns."""
+
+
+class QtmRig(SensorRig):
+    def __init__(self, clock):
+        peer = QtmServer(port=0, realtime=False, seed=3).start()
+        super().__init__(clock, peer, QtmClient(dataclasses.replace(QtmConfig(), port=peer.port),
+                                                clock=clock))
 
     def open(self):
         self.device.open()
@@ -53,44 +83,15 @@ class QtmRig:
                 return
             time.sleep(0.002)
 
-    def cycle(self):
-        self.t_s += PERIOD_NS / 1e9
-        self.clock.advance_by(PERIOD_NS)
-        self.peer.step_to(self.t_s)
-        return self.device.poll()
 
-    def peer_away(self):
-        self.peer.close()
-
-    def close(self):
-        self.device.close()
-        self.peer.close()
-
-
-class ImuRig:
+class ImuRig(SensorRig):
     def __init__(self, clock):
-        self.clock = clock
-        self.peer = ImuModem(realtime=False, seed=3).start()
-        self.device = ImuReader(dataclasses.replace(ImuConfig(), port=self.peer.url),
-                                clock=clock)
-        self.t_s = 0.0
+        peer = ImuModem(realtime=False, seed=3).start()
+        super().__init__(clock, peer, ImuReader(dataclasses.replace(ImuConfig(), port=peer.url),
+                                                clock=clock))
 
-    def open(self):
-        self.device.open()
-
-    def cycle(self):
-        self.t_s += PERIOD_NS / 1e9
-        self.clock.advance_by(PERIOD_NS)
-        self.peer.step_to(self.t_s)
+    def settle(self):
         wait_readable(self.device)
-        return self.device.poll()
-
-    def peer_away(self):
-        self.peer.close()
-
-    def close(self):
-        self.device.close()
-        self.peer.close()
 
 
 class RobotRig:
@@ -128,27 +129,17 @@ class RobotRig:
         self.link.sim.close()
 
 
-class GripperRig:
+class GripperRig(SimulatorRig):
     def __init__(self, clock):
         self.clock = clock
         self.peer = GripperSim(SimGripperConfig()).start()
         self.device = GripperClient(GripperConfig(), clock=clock, port=self.peer.port)
-
-    def open(self):
-        self.device.open()
 
     def cycle(self):
         self.peer.step(PERIOD_NS / 1e9)
         self.clock.advance_by(PERIOD_NS)
         wait_readable(self.device, 0.2)
         return self.device.poll()
-
-    def peer_away(self):
-        self.peer.close()
-
-    def close(self):
-        self.device.close()
-        self.peer.close()
 
 
 RIGS = {"qtm": QtmRig, "imu": ImuRig, "robot": RobotRig, "gripper": GripperRig}
