@@ -259,7 +259,8 @@ def _kf_reference(x, P, F, Q, H, R, z):
     return x + K @ (z - H @ x), (np.eye(len(x)) - K @ H) @ P
 
 
-def test_position_stage_is_the_papers_12_state_kalman_filter():
+def _position_stage_at_rest() -> PositionStage:
+    """The position stage with the default filter config, initialised at (0.6, 0, 1.5) m."""
     cfg = FilterConfig()
     stage = PositionStage(position_sigma_m=cfg.qtm_position_sigma_m,
                           accel_sigma_mps2=cfg.accel_sigma_mps2, jerk_psd=cfg.jerk_psd,
@@ -268,6 +269,11 @@ def test_position_stage_is_the_papers_12_state_kalman_filter():
                           initial_offset_sigma_mps2=0.5, position_gate=Gate("p", 0, 1),
                           accel_gate=Gate("a", 0, 1))
     stage.initialize([0.6, 0.0, 1.5])
+    return stage
+
+
+def test_position_stage_is_the_papers_12_state_kalman_filter():
+    stage = _position_stage_at_rest()
     m = stage.paper_matrices(PERIOD)
     x, P = stage.paper_state(), stage.paper_covariance()
     rng = np.random.default_rng(4)
@@ -287,14 +293,7 @@ def test_position_stage_is_the_papers_12_state_kalman_filter():
 
 def test_position_stage_agrees_with_filterpy():
     import filterpy.kalman as filterpy      # a [test] dependency: never skipped
-    cfg = FilterConfig()
-    stage = PositionStage(position_sigma_m=cfg.qtm_position_sigma_m,
-                          accel_sigma_mps2=cfg.accel_sigma_mps2, jerk_psd=cfg.jerk_psd,
-                          offset_psd=cfg.offset_psd, gravity_mps2=cfg.gravity_mps2,
-                          initial_velocity_sigma_mps=1.5, initial_accel_sigma_mps2=3.5,
-                          initial_offset_sigma_mps2=0.5, position_gate=Gate("p", 0, 1),
-                          accel_gate=Gate("a", 0, 1))
-    stage.initialize([0.6, 0.0, 1.5])
+    stage = _position_stage_at_rest()
     m = stage.paper_matrices(PERIOD)
     kf = filterpy.KalmanFilter(dim_x=12, dim_z=3)
     kf.x, kf.P, kf.F, kf.Q = stage.paper_state(), stage.paper_covariance(), m["F"], m["Q"]
