@@ -425,3 +425,16 @@ def test_garbage_input_never_raises_and_the_filter_recovers(flight):
         assert np.all(np.isfinite(e.euler_rad))
     assert np.abs(filt.estimate.position_m - truth[2999]).max() < 0.01
     assert sum(g.rejected + g.nonfinite for g in filt.gates.values()) > 300
+
+
+def test_health_as_dict_is_strict_json_before_any_fusion():
+    """`medportctl status --json` and `replay --json` carry filt.health.as_dict(): an age or
+    sigma not known yet is null there, never Infinity (not JSON; strict parsers reject it)."""
+    import json
+    filt = TwoStageFilter(FilterConfig(), PERIOD)
+    health = filt.health.as_dict()
+    for key in ("qtm_position_age_s", "qtm_attitude_age_s", "imu_accel_age_s", "imu_gyro_age_s",
+                "position_sigma_m", "attitude_sigma_rad"):
+        assert health[key] is None, key
+    json.dumps(health, allow_nan=False)
+    assert math.isinf(filt.health.qtm_position_age_s)      # the live figure stays inf

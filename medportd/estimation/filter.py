@@ -144,15 +144,16 @@ class FilterHealth:
         return HealthFlag(self.flags)
 
     def as_dict(self) -> dict:
-        """Plain data (for status and reports; allocates)."""
+        """Plain data (for status and reports; allocates). An age or sigma not known yet (inf)
+        is None, so the JSON of `medportctl status` and `replay` stays strict JSON."""
         return {
             "flags": [f.name for f in HealthFlag if f and f in self.flag_set],
-            "qtm_position_age_s": self.qtm_position_age_s,
-            "qtm_attitude_age_s": self.qtm_attitude_age_s,
-            "imu_accel_age_s": self.imu_accel_age_s,
-            "imu_gyro_age_s": self.imu_gyro_age_s,
-            "position_sigma_m": self.position_sigma_m,
-            "attitude_sigma_rad": self.attitude_sigma_rad,
+            "qtm_position_age_s": _known(self.qtm_position_age_s),
+            "qtm_attitude_age_s": _known(self.qtm_attitude_age_s),
+            "imu_accel_age_s": _known(self.imu_accel_age_s),
+            "imu_gyro_age_s": _known(self.imu_gyro_age_s),
+            "position_sigma_m": _known(self.position_sigma_m),
+            "attitude_sigma_rad": _known(self.attitude_sigma_rad),
             "ticks": self.ticks, "resyncs": self.resyncs,
             "clock_steps_back": self.clock_steps_back, "restarts": self.restarts,
             "imu_before_init": self.imu_before_init,
@@ -440,3 +441,8 @@ def _advance_euler(x1: list, dt: float, euler: list) -> None:
 
 def _finite(v) -> bool:
     return math.isfinite(float(v[0]) + float(v[1]) + float(v[2]))
+
+
+def _known(value: float) -> float | None:
+    """A figure for JSON: None (null) while it is not known yet (an age or sigma of inf)."""
+    return value if math.isfinite(value) else None
