@@ -659,12 +659,13 @@ class CatchConfig:
     decel_joint_use_fraction: float = setting(
         0.8, "share of robot.held_max_acceleration_radps2 the stop of the held aircraft plans "
         "its joint accelerations with (J^-1 at the stop's start; the rest covers the Jacobian's "
-        "change over the stop and the tilt brake; the last check refuses beyond the full "
-        "limits)", lo=0.05, hi=1.0)
+        "change over the stop and its falling velocity term; the last check refuses beyond "
+        "the full limits)", lo=0.05, hi=1.0)
     decel_at_contact: bool = setting(
-        False, "start the stop of the held aircraft one robot latency before the planned "
-        "contact (every setpoint executed once the jaws hold is then the stop's), not when "
-        "the gripper reports holding")
+        True, "start the stop of the held aircraft one robot latency before the planned "
+        "contact (every setpoint executed once the jaws hold is then the stop's: the capture's "
+        "last tracking commands, up to -9 m/s^2 lateral from Ruckig, were executed on the held "
+        "aircraft, paper seed 78: 44 N lateral), not when the gripper reports holding")
     decel_recover_jerk_mps3: float = setting(
         500.0, "jerk that brings a commanded acceleration beyond the force budget back inside "
         "at the start of the deceleration, per axis (about a third of the joints' "

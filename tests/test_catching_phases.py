@@ -615,6 +615,13 @@ def test_deceleration_starts_from_the_commanded_state_and_is_sent_exactly():
     assert rig.machine.command.exact is False       # IDLE: nothing to send exactly
 
 
+def _hold_report_config() -> Config:
+    """`catch.decel_at_contact` false: the stop starts when the gripper reports holding."""
+    full = Config()
+    return dataclasses.replace(full, catch=dataclasses.replace(full.catch,
+                                                               decel_at_contact=False))
+
+
 def _decel_at_contact_config() -> Config:
     full = Config()
     return dataclasses.replace(full, catch=dataclasses.replace(full.catch,
@@ -878,7 +885,8 @@ def test_capture_window_lost_when_f_t_falls_before_the_close():
 
 
 def test_losing_the_hold_during_deceleration_aborts_without_opening():
-    rig = capturing_rig(aircraft=hover(amplitude=(0.03, 0.02, 0.0), omega=3.0))
+    rig = capturing_rig(aircraft=hover(amplitude=(0.03, 0.02, 0.0), omega=3.0),
+                        config=_hold_report_config())
     rig.auto_grip = True
     rig.run_until(Phase.DECELERATE, 400)
     rig.auto_grip = False
@@ -886,10 +894,18 @@ def test_losing_the_hold_during_deceleration_aborts_without_opening():
     assert _abort_reason_after(rig) == REASON_HOLD_LOST
 
 
-def test_losing_the_hold_in_hold_aborts_without_opening():
-    rig = capturing_rig()
+@pytest.mark.parametrize("decel_at_contact", [False, True])
+def test_losing_the_hold_in_hold_aborts_without_opening(decel_at_contact):
+    rig = capturing_rig(config=_decel_at_contact_config() if decel_at_contact
+                        else _hold_report_config())
     rig.auto_grip = True
     rig.run_until(Phase.HOLD, 800)
+    for _ in range(100):      # decel_at_contact: the (short) stop can end before the hold
+        if rig.inputs.gripper_holding:
+            break
+        rig.tick()
+    rig.tick()
+    assert rig.machine.phase == Phase.HOLD and rig.inputs.gripper_holding
     rig.auto_grip = False
     rig.inputs.gripper_holding = False
     assert _abort_reason_after(rig) == REASON_HOLD_LOST
@@ -923,7 +939,7 @@ def test_abort_stops_then_retreats_to_p_t0_then_disarms():
 
 
 def test_abort_with_the_aircraft_held_does_not_open_or_retreat():
-    rig = capturing_rig()
+    rig = capturing_rig(config=_hold_report_config())
     rig.auto_grip = True
     rig.run_until(Phase.HOLD, 800)
     rig.machine.request_abort("medportctl abort")
@@ -1096,7 +1112,7 @@ def test_the_last_latency_before_contact_limits_the_correction_relative_to_the_a
     lateral, 39 N on the fuselage). A prediction jittering +-0.5 mm and +-0.03 m/s per tick
     from the close on: before the window the target follows it; in the window its horizontal velocity changes by
     the aircraft's predicted acceleration plus at most `capture_final_accel_mps2`."""
-    config = Config().catch
+    config = _hold_report_config().catch      # the window exists when the hold starts the stop
     base = hover()
     ticks = [0]
 
@@ -1106,7 +1122,7 @@ def test_the_last_latency_before_contact_limits_the_correction_relative_to_the_a
         sign = 1.0 if ticks[0] % 2 else -1.0
         return ((p[0], p[1] + sign * 5e-4, p[2]), (v[0] - sign * 0.03, v[1] + sign * 0.03, v[2]),
                 a)
-    rig = capturing_rig(aircraft=base)
+    rig = capturing_rig(aircraft=base, config=_hold_report_config())
     rig.auto_grip = True
     while rig.machine.gripper_commanded != GripperRequest.CLOSE:
         rig.tick()
