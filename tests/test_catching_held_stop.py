@@ -55,7 +55,7 @@ def _joint_accelerations(stop: CartesianStop, joints, step_s: float = 2.5e-4):
 @pytest.mark.parametrize("seed", range(6))
 def test_the_fitted_stop_keeps_the_joints_inside_the_held_limits(seed):
     """Changed behaviour (was: the force budget alone; with these maps the joints were asked
-    for up to 1.9-4.4 x their held limits)."""
+    for 1.3-2.2 x their held limits; fitted: 0.36-0.53, the rest the tilt brake's reserve)."""
     joints = _JointMap(gain=2.0, seed=seed)
     free = _plan()
     before = np.abs(_joint_accelerations(free, joints)).max(axis=0)
