@@ -317,10 +317,12 @@ class CatchStateMachine:
         self._ring_index = 0
         self._follow_ticks = 0       # consecutive ticks whose command followed the aircraft
         self._shadowing = False      # ARMED, following the aircraft until the TCP converges
+        self._escaping = False       # ARMED, below an aircraft that left T (_step_escape)
         self._converged_ticks = 0
         self._gap = [0.0, 0.0, 0.0]     # shadowing: target at its start less the follow target
         self._gap_closed_ticks = 0
         self._shadow_offset = c.sync_offset_m   # shadowing: the offset below the catch point
+        self._escape_offset = c.sync_offset_m   # escaping: the offset below the catch point
         self._point = [0.0, 0.0, 0.0]
         self._target = [0.0, 0.0, 0.0]
         self._last_robot_fault: str | None = None
@@ -366,6 +368,7 @@ class CatchStateMachine:
         self._armed_yaw = float(inputs.tcp_yaw_rad)
         self._follow_ticks = 0
         self._shadowing = False
+        self._escaping = False
         self._start_waiting_from(inputs.tcp_position_m)
         self._enter(_ARMED, inputs.now_s)
         return None
@@ -469,6 +472,8 @@ class CatchStateMachine:
 
     def _step_armed(self, inputs: CatchInputs) -> None:
         c = self.config
+        if self._escaping and self._step_escape(inputs):    # below an aircraft that left T
+            return
         if self._tracking_fresh(inputs) and self._target_in_t(inputs, c.sync_offset_m):
             # Shadow: follow the aircraft as SYNC would, but enter SYNC only once the TCP has
             # converged on it (SYNC then starts with a small error, not the catch-up from P_T0).
@@ -508,6 +513,8 @@ class CatchStateMachine:
             return
         if self._shadowing:
             self._shadowing = False
+            if self._start_escape(inputs):     # the follow target left T: escape below it
+                return
             self._start_waiting_from(self.command.target_position_m)
         self._command_wait(inputs)
 
@@ -707,6 +714,8 @@ class CatchStateMachine:
         if not self._target_in_t(inputs, self.config.sync_offset_m):
             self._shadowing = False
             self._enter(_ARMED, inputs.now_s)
+            if self._start_escape(inputs):
+                return
             self._start_waiting_from(self.command.target_position_m)
             self._command_wait(inputs)
             return
@@ -719,6 +728,48 @@ class CatchStateMachine:
             self._start_capture(inputs)
             return
         self._command_follow(inputs, self._sync_offset(), 0.0, 0.0)
+
+    def _start_escape(self, inputs: CatchInputs) -> bool:
+        """The follow target has just left T (SYNC, or ARMED shadowing): escape below the
+        aircraft instead of a still wait target (_step_escape). False when there is nothing to
+        escape from this way (no fresh estimate, or it left through T's floor: the ARMED wait
+        and its back-off handle a low aircraft)."""
+        if not self._tracking_fresh(inputs):
+            return False
+        c = self.config
+        if inputs.catch_position_m.item(2) - c.sync_offset_m < self.task_space.lower_m[2]:
+            return False
+        self._escaping = True
+        self._escape_offset = c.sync_offset_m + c.approach_offset_m
+        if self._step_escape(inputs):
+            return True
+        return False
+
+    def _step_escape(self, inputs: CatchInputs) -> bool:
+        """ARMED after the follow target left T: follow the aircraft as SYNC does (clipped
+        into T, the wall braking near its faces, the aircraft's vertical motion fed forward)
+        `_escape_offset` below it, until it is clear of the open jaws. False (and the escape
+        over, the ARMED wait starting from this tick's target) once the follow target is back
+        in T, the aircraft is `fuselage_clearance_m` across from the gripper's axis, T's floor
+        keeps the jaws less than `sync_offset_m` below it, or the estimate is not fresh."""
+        c = self.config
+        done = not self._tracking_fresh(inputs) or self._target_in_t(inputs, c.sync_offset_m)
+        if not done:
+            p, v = inputs.catch_position_m, inputs.catch_velocity_mps
+            tcp = inputs.tcp_position_m
+            lat = self.latency_s
+            dx = p.item(0) - v.item(0) * lat - tcp.item(0)
+            dy = p.item(1) - v.item(1) * lat - tcp.item(1)
+            yaw = float(inputs.tcp_yaw_rad)
+            across = -dx * math.sin(yaw) + dy * math.cos(yaw)
+            done = abs(across) >= c.fuselage_clearance_m or \
+                p.item(2) - c.sync_offset_m < self.task_space.lower_m[2]
+        if done:
+            self._escaping = False
+            self._start_waiting_from(self.command.target_position_m)
+            return False
+        self._command_follow(inputs, self._escape_offset, 0.0, 0.0)
+        return True
 
     def _aside_m(self, inputs: CatchInputs) -> float:
         """How far the TCP is off to the side of the aircraft now: the horizontal distance
@@ -1012,6 +1063,7 @@ class CatchStateMachine:
     def _enter(self, phase: Phase, now: float) -> None:
         if phase != _ARMED:
             self._shadowing = False
+            self._escaping = False
         self.phase = phase
         self._t_phase = now
 
