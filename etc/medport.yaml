@@ -188,6 +188,7 @@ catch:
   approach_offset_m: 0.1  # SYNC: this much deeper while the TCP is off to the side: the open jaws pass under the fuselage [m]
   approach_error_lo_m: 0.01 # ... none of it up to this horizontal tracking error [m]
   approach_error_hi_m: 0.04 # ... all of it from this one on [m] (the jaws open to 0.11 m beside a 0.06 m half-wide fuselage: 0.05 m free)
+  escape_speed_mps: 0.5   # ARMED, after the follow target left T (a face or the ceiling) with the open jaws not yet clear of the fuselage (fuselage_clearance_m across): the TCP follows the aircraft's vertical motion, its offset below the catch point deepening at this speed relative to it to sync_offset_m + approach_offset_m [m/s] (a still wait target there lagged the sinking aircraft: paper 156, rated 8; a step to that depth failed the IK at T's corner, rated 2)
   sync_entry_error_m: 0.005 # ARMED -> SYNC: with the aircraft in T the TCP already follows it; SYNC starts once its horizontal tracking error stays <= this for 5 ticks [m] (SYNC's aim: |Δy| p99 <= 10 mm, issue 11)
   # 5 mm, not 10: at 10 mm SYNC began while the approach offset was still being taken back (the TCP rising 60-70 mm in SYNC's first 0.15 s,
   # moving x/y by up to 8 mm); seeds 1-40 (paper): SYNC |dy| p99 7.9 -> 5.9 mm, |dx| 11.5 -> 8.4, caught 24 -> 26, missed 13 -> 11 (README, sim).

@@ -538,6 +538,12 @@ class CatchConfig:
     approach_error_hi_m: float = setting(
         0.04, "... all of it from this horizontal tracking error on", unit="m", lo=0.001,
         hi=1.0)
+    escape_speed_mps: float = setting(
+        0.5, "ARMED, after the follow target left T (through a face or the ceiling) with the "
+        "open jaws not yet clear of the fuselage: the TCP follows the aircraft's vertical "
+        "motion, its offset below the catch point deepening at this speed relative to it to "
+        "sync_offset_m + approach_offset_m (a step of that depth failed the IK at T's corners)",
+        unit="m/s", lo=0.01, hi=10.0)
     sync_entry_error_m: float = setting(
         0.005, "ARMED -> SYNC: with the aircraft in T the TCP follows it (still ARMED) and SYNC "
         "starts once the horizontal tracking error stays at or below this for 5 ticks", unit="m", lo=0.0005, hi=1.0)

@@ -290,6 +290,7 @@ class CatchStateMachine:
         self._line_cut = [0.0, 0.0]                # ARMED back-off: T's range along its line
         self._carry_mps = [0.0, 0.0]               # ARMED back-off: the target moves with this
         self._approach_step_m = c.approach_speed_mps * self.period_s
+        self._escape_step_m = c.escape_speed_mps * self.period_s
         self.latency_s = c.robot_latency_s
         self.gripper_contact_s = c.gripper_latency_s + \
             (1.0 - c.gripper_contact_position) * c.gripper_closing_time_s
@@ -740,10 +741,9 @@ class CatchStateMachine:
         if inputs.catch_position_m.item(2) - c.sync_offset_m < self.task_space.lower_m[2]:
             return False
         self._escaping = True
-        self._escape_offset = c.sync_offset_m + c.approach_offset_m
-        if self._step_escape(inputs):
-            return True
-        return False
+        offset = self._offset_m          # where the follow target was: no step
+        self._escape_offset = offset if offset > c.sync_offset_m else c.sync_offset_m
+        return self._step_escape(inputs)
 
     def _step_escape(self, inputs: CatchInputs) -> bool:
         """ARMED after the follow target left T: follow the aircraft as SYNC does (clipped
@@ -768,7 +768,33 @@ class CatchStateMachine:
             self._escaping = False
             self._start_waiting_from(self.command.target_position_m)
             return False
-        self._command_follow(inputs, self._escape_offset, 0.0, 0.0)
+        deep = c.sync_offset_m + c.approach_offset_m
+        offset, rate = self._escape_offset, 0.0
+        if offset < deep:
+            offset += self._escape_step_m
+            rate = c.escape_speed_mps
+            if offset >= deep:
+                offset, rate = deep, 0.0
+            self._escape_offset = offset
+        # No deeper than `wait_inset_m` above T's floor (its corner under the robot's base is
+        # just out of reach: rated seed 2), there still with the aircraft's vertical motion.
+        ts = self.task_space
+        lowest = p.item(2) - ts.lower_m[2] - c.wait_inset_m
+        if offset > lowest:
+            if lowest > c.sync_offset_m:
+                offset, rate = lowest, v.item(2)
+            else:
+                offset, rate = c.sync_offset_m, 0.0
+        self._command_follow(inputs, offset, rate, 0.0)
+        # Pinned on a side face the target stands still across it: no outward velocity.
+        cmd = self.command
+        lo, hi = ts.lower_m, ts.upper_m
+        for axis in (0, 1):
+            u = p.item(axis)
+            w = cmd.target_velocity_mps.item(axis)
+            if (u > hi[axis] and w > 0.0) or (u < lo[axis] and w < 0.0):
+                cmd.target_velocity_mps[axis] = 0.0
+                cmd.target_acceleration_mps2[axis] = 0.0
         return True
 
     def _aside_m(self, inputs: CatchInputs) -> float:
