@@ -26,7 +26,7 @@ Transition table (first matching row wins; "armed" = ARMED, SYNC, CAPTURE, DECEL
 | DECELERATE, HOLD | the gripper stops reporting holding (after it reported it) | ABORT | "gripper lost its hold on the aircraft" |
 | DECELERATE, HOLD | (`decel_at_contact`, no hold yet) as CAPTURE's jaws check | ABORT | "jaws closed without holding the aircraft" |
 | ARMED | estimate valid, tracking fresh, QTM measuring, SYNC target in T, the approach gap closed and the offset settled for a latency, and the TCP converged on it (horizontal tracking error <= `sync_entry_error_m` for `SYNC_ENTRY_TICKS` = 5 ticks) | SYNC | |
-| SYNC | SYNC target outside T | ARMED | (not an abort: wait for it again) |
+| SYNC | SYNC target outside T | ARMED (escaping below the aircraft: `_step_escape`) | (not an abort: wait for it again) |
 | SYNC | F_t >= `f_t_threshold` for `f_t_hold_ticks` consecutive ticks, and SYNC lasted `min_sync_s` | CAPTURE | |
 | CAPTURE | the gripper reports holding (`decel_at_contact`: one latency before the planned contact) | DECELERATE | |
 | DECELERATE | the force-limited profile has reached rest | HOLD | |
@@ -63,7 +63,17 @@ What each phase commands (`CatchCommand`):
   `approach_speed_mps` (the approach offset counting the TCP's horizontal distance from the
   aircraft too). SYNC starts only when the gap is closed, the offset settled and the TCP has
   converged, so SYNC begins with a small error instead of the catch-up from P_T0 (which the
-  simulated station measured at ~235 mm p99 in x).
+  simulated station measured at ~235 mm p99 in x). When the follow target leaves T through a
+  side face or the ceiling (SYNC falls back, or shadowing ends) ARMED *escapes* below the
+  aircraft before it waits: it follows it as SYNC does (feed-forward, its vertical motion
+  included), the offset deepening from where it was at `escape_speed_mps` to `sync_offset_m` +
+  `approach_offset_m` (no deeper than `wait_inset_m` above T's floor), the target standing
+  still across a face it is pinned on, until the aircraft is `fuselage_clearance_m` across
+  from the gripper's axis, back in T (shadowing), lower than floor + `sync_offset_m` (the
+  back-off's), or the estimate is stale; then the wait starts from the escape's last target.
+  (A still wait target there was planned to at rest by the smoother, time-synchronised with
+  the braking at the face: the TCP held its height while the aircraft sank past the jaws,
+  `paper` seed 156, or rose, `rated` seed 8.)
 - SYNC (phase 1): TRACK p_c = catch point - `sync_offset_m` z (clipped into T; deeper by up
   to `approach_offset_m` while the horizontal tracking error is above `approach_error_lo_m`,
   fully at `approach_error_hi_m`: the open jaws come in under the fuselage), target
@@ -753,17 +763,18 @@ class CatchStateMachine:
         in T, the aircraft is `fuselage_clearance_m` across from the gripper's axis, T's floor
         keeps the jaws less than `sync_offset_m` below it, or the estimate is not fresh."""
         c = self.config
-        done = not self._tracking_fresh(inputs) or self._target_in_t(inputs, c.sync_offset_m)
+        ts = self.task_space
+        p, v = inputs.catch_position_m, inputs.catch_velocity_mps
+        done = not self._tracking_fresh(inputs) or self._target_in_t(inputs, c.sync_offset_m) \
+            or p.item(2) - c.sync_offset_m < ts.lower_m[2]
         if not done:
-            p, v = inputs.catch_position_m, inputs.catch_velocity_mps
+            # The catch point now (the input is one latency ahead) across the gripper's axis.
             tcp = inputs.tcp_position_m
             lat = self.latency_s
             dx = p.item(0) - v.item(0) * lat - tcp.item(0)
             dy = p.item(1) - v.item(1) * lat - tcp.item(1)
             yaw = float(inputs.tcp_yaw_rad)
-            across = -dx * math.sin(yaw) + dy * math.cos(yaw)
-            done = abs(across) >= c.fuselage_clearance_m or \
-                p.item(2) - c.sync_offset_m < self.task_space.lower_m[2]
+            done = abs(-dx * math.sin(yaw) + dy * math.cos(yaw)) >= c.fuselage_clearance_m
         if done:
             self._escaping = False
             self._start_waiting_from(self.command.target_position_m)
@@ -777,8 +788,7 @@ class CatchStateMachine:
                 offset, rate = deep, 0.0
             self._escape_offset = offset
         # No deeper than `wait_inset_m` above T's floor (its corner under the robot's base is
-        # just out of reach: rated seed 2), there still with the aircraft's vertical motion.
-        ts = self.task_space
+        # just out of reach: rated seed 2), there standing still vertically.
         lowest = p.item(2) - ts.lower_m[2] - c.wait_inset_m
         if offset > lowest:
             if lowest > c.sync_offset_m:
