@@ -19,6 +19,7 @@ import functools
 import math
 
 import numpy as np
+import pytest
 
 from catch_rig import PERIOD_S, Rig
 from conftest import CONFIG_PATH
@@ -226,3 +227,59 @@ def test_the_escape_allocates_nothing():
     assert clock["escaping"] > 100
     assert collected == 0
     assert growth < 4096, f"memory grew by {growth} bytes over 2,500 steps: {top}"
+
+
+def _escaping_rig(z_m: float, vz_mps: float = 0.0) -> Rig:
+    """A rig just past SYNC's fall-back: the aircraft went out through T's y = -0.5 face at
+    0.5 m/s (its height z_m then, sinking at vz_mps)."""
+    def aircraft(t):
+        out = max(t - 1.5, 0.0)
+        return ((0.7, -0.4 - 0.5 * out, z_m + vz_mps * out),
+                (0.0, -0.5 if t > 1.5 else 0.0, vz_mps if t > 1.5 else 0.0), (0.0, 0.0, 0.0))
+    rig = Rig(aircraft=aircraft)
+    rig.inputs.catch_position_cov[:] = np.eye(3) * 0.05 ** 2
+    assert rig.arm() is None
+    rig.run_until(Phase.SYNC)
+    while rig.machine.phase == Phase.SYNC:
+        rig.tick()
+    assert rig.machine._escaping
+    return rig
+
+
+def test_the_escape_keeps_above_t_s_floor_by_the_wait_inset_and_stands_still_there():
+    rig = _escaping_rig(1.52)
+    catch = rig.config.catch
+    lowest = catch.task_space.z_m[0] + catch.wait_inset_m
+    rig.run(60)
+    t, motion, gripper, target, velocity, accel, ff = rig.commands[-1]
+    p, v, a = rig.aircraft(t)
+    assert rig.machine._escaping and ff
+    assert target[2] == pytest.approx(lowest) and velocity[2] == pytest.approx(0.0)
+    assert p[2] - target[2] > catch.sync_offset_m
+
+
+def test_the_escape_ends_clear_of_the_jaws_and_the_wait_starts_from_its_last_target():
+    rig = _escaping_rig(1.65)
+    catch = rig.config.catch
+    for _ in range(500):
+        last = rig.commands[-1][3]
+        rig.tick()
+        if not rig.machine._escaping:
+            break
+    assert not rig.machine._escaping and rig.machine.phase == Phase.ARMED
+    p, v, a = rig.aircraft(rig.t - PERIOD_S)
+    lat = catch.robot_latency_s
+    across = abs(p[1] - v[1] * lat - rig.inputs.tcp_position_m[1])
+    assert across >= catch.fuselage_clearance_m
+    step = np.linalg.norm(rig.commands[-1][3] - last)
+    assert step <= catch.wait_speed_mps * PERIOD_S + 1e-9      # the wait moves on from there
+
+
+def test_an_aircraft_leaving_through_t_s_floor_is_not_escaped_but_waited_for():
+    rig = Rig(aircraft=lambda t: ((0.6, 0.0, 1.60 - 0.1 * t), (0.0, 0.0, -0.1), (0.0, 0.0, 0.0)))
+    rig.inputs.catch_position_cov[:] = np.eye(3) * 0.05 ** 2
+    assert rig.arm() is None
+    rig.run_until(Phase.SYNC)
+    while rig.machine.phase == Phase.SYNC:
+        rig.tick()
+    assert rig.machine.phase == Phase.ARMED and not rig.machine._escaping
