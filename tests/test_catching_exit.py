@@ -21,10 +21,9 @@ import math
 import numpy as np
 import pytest
 
-from catch_rig import PERIOD_S, Rig
+from catch_rig import PERIOD_S, Rig, ready_inputs
 from conftest import CONFIG_PATH
-from steady_state import collections_and_growth
-from medportd.catching.phases import CatchInputs, CatchStateMachine, MotionRequest, Phase
+from medportd.catching.phases import CatchStateMachine, MotionRequest, Phase
 from medportd.config import load_config
 from medportd.motion.limits import ValidationStatus
 from medportd.motion.model import yaw_of
@@ -82,12 +81,8 @@ def _fly(start_m, velocity_mps, yaw_rad: float, move_at_s: float, seconds: float
     stage = MotionStage(config)
     stage.reset(Q_REST_IN_T)
     machine = CatchStateMachine(catch, None, period_s=PERIOD_S)
-    inputs = CatchInputs()
-    inputs.not_ready = None
-    inputs.qtm_measuring = inputs.estimate_valid = True
-    inputs.tracking_age_s = PERIOD_S
+    inputs = ready_inputs()
     inputs.catch_position_cov[:] = np.eye(3) * 0.05 ** 2       # F_t low: it stays in SYNC
-    inputs.attitude_sigma_rad[:] = 0.003
     inputs.yaw_rad = yaw_rad
     sent = [Q_REST_IN_T.copy()] * (delay + 2)
     out = {"phases": [], "strikes": [], "clearance_m": [], "refused": 0}
@@ -195,38 +190,6 @@ def test_the_fall_back_from_sync_follows_the_sinking_aircraft_with_feed_forward(
     assert np.all(steps >= -1e-9)
     np.testing.assert_allclose(steps.max(), catch.escape_speed_mps * PERIOD_S, rtol=1e-6)
     assert offsets[-1] <= catch.sync_offset_m + catch.approach_offset_m + 1e-9
-
-
-def test_the_escape_allocates_nothing():
-    """In and out of T's x = 0.9 face, the escape running on every exit."""
-    rig = Rig(aircraft=lambda t: ((0.8 + 0.2 * math.sin(t), 0.1 * math.sin(0.7 * t), 1.65),
-                                  (0.2 * math.cos(t), 0.07 * math.cos(0.7 * t), 0.0),
-                                  (0.0, 0.0, 0.0)))
-    rig.inputs.catch_position_cov[:] = np.eye(3) * 0.05 ** 2      # F_t low: no capture
-    assert rig.arm() is None
-    machine, inputs = rig.machine, rig.inputs
-    clock = {"t": rig.t, "escaping": 0}
-
-    def steps(n):
-        for _ in range(n):
-            t = clock["t"]
-            inputs.now_s = t
-            p, v, _ = rig.aircraft(t)
-            inputs.catch_position_m[0] = p[0]
-            inputs.catch_position_m[1] = p[1]
-            inputs.catch_velocity_mps[0] = v[0]
-            inputs.catch_velocity_mps[1] = v[1]
-            inputs.tcp_position_m[0] = machine.command.target_position_m.item(0)
-            inputs.tcp_position_m[1] = machine.command.target_position_m.item(1)
-            clock["t"] = t + PERIOD_S
-            machine.step(inputs)
-            clock["escaping"] += machine._escaping
-    steps(1000)                                 # warm-up
-    clock["escaping"] = 0
-    collected, growth, top = collections_and_growth(lambda: steps(2500))
-    assert clock["escaping"] > 100
-    assert collected == 0
-    assert growth < 4096, f"memory grew by {growth} bytes over 2,500 steps: {top}"
 
 
 def _escaping_rig(z_m: float, vz_mps: float = 0.0) -> Rig:

@@ -1006,8 +1006,8 @@ def test_steady_state_step_allocates_nothing():
     assert growth < 4096, f"memory grew by {growth} bytes over 2,500 steps: {top}"
 
 
-@pytest.mark.parametrize("z", [1.37, 1.5])      # too low: the back-off; in T: shadowing
-def test_armed_back_off_and_shadowing_allocate_nothing(z):
+@pytest.mark.parametrize("z", [1.37, 1.5])      # too low: the back-off; in T: shadowing, and
+def test_armed_back_off_and_shadowing_allocate_nothing(z):     # the escape past x = 0.9
     rig = armed_rig(aircraft=lambda t: ((1.0 - 0.6 * math.sin(0.5 * t), 0.2 * math.sin(t), z),
                                         (-0.3 * math.cos(0.5 * t), 0.2 * math.cos(t), 0.0),
                                         (0.0, 0.0, 0.0)))
@@ -1015,7 +1015,7 @@ def test_armed_back_off_and_shadowing_allocate_nothing(z):
     rig.inputs.yaw_rad = 0.3
     rig.inputs.catch_position_m[2] = z
     machine, inputs = rig.machine, rig.inputs
-    clock = {"t": rig.t}
+    clock = {"t": rig.t, "escaping": 0}
 
     def steps(n):
         for _ in range(n):
@@ -1029,11 +1029,14 @@ def test_armed_back_off_and_shadowing_allocate_nothing(z):
             inputs.tcp_position_m[0] = machine.command.target_position_m.item(0)
             clock["t"] = t + PERIOD_S
             machine.step(inputs)
+            clock["escaping"] += machine._escaping
     steps(500)                                 # warm-up
     collected, growth, top = collections_and_growth(lambda: steps(2500))
     assert machine.phase in (Phase.ARMED, Phase.SYNC)
     if z < 1.42:                               # the back-off ran: P_T0 on T's floor
         assert machine.p_t0_m[2] == machine.task_space.lower_m[2]
+    else:                                      # the escape ran (tests/test_catching_exit.py)
+        assert clock["escaping"] > 500
     assert collected == 0
     assert growth < 4096, f"memory grew by {growth} bytes over 2,500 steps: {top}"
 
