@@ -745,15 +745,24 @@ class CatchStateMachine:
         aircraft instead of a still wait target (_step_escape). False when there is nothing to
         escape from this way (no fresh estimate, or it left through T's floor: the ARMED wait
         and its back-off handle a low aircraft)."""
-        if not self._tracking_fresh(inputs):
+        if not self._tracking_fresh(inputs) or self._too_low_to_escape(inputs):
             return False
         c = self.config
-        if inputs.catch_position_m.item(2) - c.sync_offset_m < self.task_space.lower_m[2]:
-            return False
         self._escaping = True
         offset = self._offset_m          # where the follow target was: no step
         self._escape_offset = offset if offset > c.sync_offset_m else c.sync_offset_m
         return self._step_escape(inputs)
+
+    def _too_low_to_escape(self, inputs: CatchInputs) -> bool:
+        """T's floor keeps the jaws less than `sync_offset_m` below the aircraft, now or, for a
+        sinking aircraft, `backoff_lookahead_s` ahead (as the ARMED back-off counts it, which
+        then needs that time: the escape handing a sinking aircraft over only once it was low
+        left the jaws under it, a strike in the closed loop at 0.5 m/s out, 0.4 m/s down)."""
+        c = self.config
+        z, vz = inputs.catch_position_m.item(2), inputs.catch_velocity_mps.item(2)
+        if vz < 0.0:
+            z += vz * c.backoff_lookahead_s
+        return z - c.sync_offset_m < self.task_space.lower_m[2]
 
     def _step_escape(self, inputs: CatchInputs) -> bool:
         """ARMED after the follow target left T: follow the aircraft as SYNC does (clipped
@@ -766,7 +775,7 @@ class CatchStateMachine:
         ts = self.task_space
         p, v = inputs.catch_position_m, inputs.catch_velocity_mps
         done = not self._tracking_fresh(inputs) or self._target_in_t(inputs, c.sync_offset_m) \
-            or p.item(2) - c.sync_offset_m < ts.lower_m[2]
+            or self._too_low_to_escape(inputs)
         if not done:
             # The catch point now (the input is one latency ahead) across the gripper's axis.
             tcp = inputs.tcp_position_m
