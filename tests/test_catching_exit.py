@@ -128,7 +128,7 @@ def _fly(start_m, velocity_mps, yaw_rad: float, move_at_s: float, seconds: float
     return out
 
 
-def _assert_escaped(out):
+def _assert_escaped(out, passes_over: bool = True):
     phases = out["phases"]
     assert Phase.SYNC in phases or Phase.ARMED in phases
     assert Phase.ABORT not in phases and out["refused"] == 0
@@ -136,7 +136,9 @@ def _assert_escaped(out):
     assert not struck, struck[0]
     clearance = np.array(out["clearance_m"])
     over = np.isfinite(clearance)
-    assert over.any()                 # the fuselage did pass over a jaw
+    assert over.any() or not passes_over        # the fuselage did pass over a jaw
+    if not over.any():
+        return
     worst = int(np.argmin(np.where(over, clearance, np.inf)))
     assert clearance[worst] >= MARGIN_M, (worst * PERIOD_S, clearance[worst])
 
@@ -159,6 +161,14 @@ def test_shadowing_leaving_through_a_face_with_a_yawed_aircraft_escapes_below_th
     Here the jaw tips went 19 mm into the fuselage before; now they stay 56 mm below it."""
     out = _fly((0.45, -0.05, 1.92), (0.65, 0.35, -0.25), -0.18, 1.0)
     _assert_escaped(out)
+
+
+def test_an_aircraft_sinking_out_of_t_is_handed_to_the_back_off_in_time():
+    """Out through x = 0.9 (yaw -0.3) at 0.5 m/s while sinking at 0.4 m/s: it will soon be too
+    low to pass over the jaws, so the escape hands it to the ARMED back-off where that counts
+    it as low (`backoff_lookahead_s` ahead), not once it is (then the jaws were still under
+    it, and a jaw struck its side: 34 mm into it)."""
+    _assert_escaped(_fly((0.6, 0.0, 1.8), (0.5, 0.0, -0.4), -0.3, 2.5), passes_over=False)
 
 
 def test_the_fall_back_from_sync_follows_the_sinking_aircraft_with_feed_forward():
