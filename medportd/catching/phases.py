@@ -69,8 +69,9 @@ What each phase commands (`CatchCommand`):
   included), the offset deepening from where it was at `escape_speed_mps` to `sync_offset_m` +
   `approach_offset_m` (no deeper than `wait_inset_m` above T's floor), the target standing
   still across a face it is pinned on, until the aircraft is `fuselage_clearance_m` across
-  from the gripper's axis, back in T (shadowing), lower than floor + `sync_offset_m` (the
-  back-off's), or the estimate is stale; then the wait starts from the escape's last target.
+  from the gripper's axis, back in T (shadowing), low (lower than floor + `sync_offset_m`, a
+  sinking one `backoff_lookahead_s` ahead: the back-off's), or the estimate is stale; then the
+  wait starts from the escape's last target.
   (A still wait target there was planned to at rest by the smoother, time-synchronised with
   the braking at the face: the TCP held its height while the aircraft sank past the jaws,
   `paper` seed 156, or rose, `rated` seed 8.)
@@ -743,8 +744,8 @@ class CatchStateMachine:
     def _start_escape(self, inputs: CatchInputs) -> bool:
         """The follow target has just left T (SYNC, or ARMED shadowing): escape below the
         aircraft instead of a still wait target (_step_escape). False when there is nothing to
-        escape from this way (no fresh estimate, or it left through T's floor: the ARMED wait
-        and its back-off handle a low aircraft)."""
+        escape from this way (no fresh estimate, or it left through T's floor or is about to
+        be that low: the ARMED wait and its back-off handle a low aircraft)."""
         if not self._tracking_fresh(inputs) or self._too_low_to_escape(inputs):
             return False
         c = self.config
@@ -769,8 +770,8 @@ class CatchStateMachine:
         into T, the wall braking near its faces, the aircraft's vertical motion fed forward)
         `_escape_offset` below it, until it is clear of the open jaws. False (and the escape
         over, the ARMED wait starting from this tick's target) once the follow target is back
-        in T, the aircraft is `fuselage_clearance_m` across from the gripper's axis, T's floor
-        keeps the jaws less than `sync_offset_m` below it, or the estimate is not fresh."""
+        in T, the aircraft is `fuselage_clearance_m` across from the gripper's axis, it is too
+        low (`_too_low_to_escape`), or the estimate is not fresh."""
         c = self.config
         ts = self.task_space
         p, v = inputs.catch_position_m, inputs.catch_velocity_mps
