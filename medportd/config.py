@@ -524,6 +524,18 @@ class CatchConfig:
         "too low to wait under, and the clearance across its axis grows by its speed toward "
         "the jaws' side times this (latency plus the time the TCP needs to follow)",
         unit="s", lo=0.0, hi=5.0)
+    backoff_horizon_s: float = setting(
+        0.8, "ARMED back-off: candidate waiting points are scored by the smallest clearance "
+        "the open gripper keeps from the low aircraft's fuselage over this much of its "
+        "predicted path (catching/clearance.py)", unit="s", lo=0.0, hi=5.0)
+    backoff_spread_mps2: float = setting(
+        0.3, "... the clearance needed at time t of that path grows by this x t^2 / 2 (the "
+        "aircraft's acceleration the prediction does not know)", unit="m/s^2", lo=0.0,
+        hi=50.0)
+    backoff_margin_m: float = setting(
+        0.03, "... a candidate keeping this much clearance over the whole horizon is clear "
+        "enough (more is no better): the back-off's own P_T0 stands while it does",
+        unit="m", lo=0.0, hi=1.0)
     approach_speed_mps: float = setting(
         0.5, "ARMED, following the aircraft in T: the target closes the gap from where it "
         "waited to the follow target at this speed relative to the aircraft, and the offset "

@@ -120,6 +120,7 @@ import math
 
 import numpy as np
 
+from medportd.catching.clearance import BETWEEN, LEFT, LEGACY, RIGHT, ClearanceSearch
 from medportd.catching.deceleration import CartesianStop, DecelerationLimits
 from medportd.catching.success import SuccessModel
 from medportd.catching.task_space import TaskSpace
@@ -289,6 +290,8 @@ class CatchStateMachine:
         self._wait_step_m = c.wait_speed_mps * self.period_s
         self._line_cut = [0.0, 0.0]                # ARMED back-off: T's range along its line
         self._carry_mps = [0.0, 0.0]               # ARMED back-off: the target moves with this
+        self._clear = ClearanceSearch(c, self.task_space)   # ARMED back-off: where it is clear
+        self._candidate = [0.0, 0.0, 0.0]
         self._approach_step_m = c.approach_speed_mps * self.period_s
         self.latency_s = c.robot_latency_s
         self.gripper_contact_s = c.gripper_latency_s + \
@@ -539,6 +542,10 @@ class CatchStateMachine:
                 tcp = inputs.tcp_position_m
                 self._back_off(px, py, v.item(0), v.item(1), yaw, deficit, tcp.item(0),
                                tcp.item(1))
+                self._choose_clear(px, py, pz, v.item(0), v.item(1), vz, yaw, tcp.item(0),
+                                   tcp.item(1))
+            else:
+                self._clear.reset()
             return yaw
         w = c.wait_position_m
         entry[0], entry[1], entry[2] = w[0], w[1], w[2] + c.sync_offset_m
@@ -625,6 +632,38 @@ class CatchStateMachine:
         z = t0[2]                    # T's floor itself, not the inset one: as low as T allows
         ts.clip_into(ox + along * ux, oy + along * uy, z, t0, inset)
         t0[2] = z
+
+    def _choose_clear(self, px: float, py: float, pz: float, vx: float, vy: float, vz: float,
+                      yaw: float, tcp_x: float, tcp_y: float) -> None:
+        """The back-off's P_T0 (and carry), or a waiting point that keeps more clearance from
+        the low fuselage over its predicted path (clearance.ClearanceSearch): between the
+        open jaws or `fuselage_clearance_m` to either side, each moving with the aircraft, or
+        a still point of T (paper seeds 17, 53, 164: the back-off's P_T0, clipped by T's y
+        face into the band beside the fuselage, or fleeing ahead of an aircraft crossing T,
+        was struck)."""
+        search, t0, carry = self._clear, self.p_t0_m, self._carry_mps
+        search.set_moving(LEGACY, t0[0], t0[1], carry[0], carry[1])
+        ux, uy = math.cos(yaw), math.sin(yaw)
+        w = self._wait_target
+        along = (w[0] - px) * ux + (w[1] - py) * uy
+        clearance = self.config.fuselage_clearance_m
+        self._set_moving(BETWEEN, px, py, along, 0.0, ux, uy, vx, vy)
+        self._set_moving(LEFT, px, py, along, clearance, ux, uy, vx, vy)
+        self._set_moving(RIGHT, px, py, along, -clearance, ux, uy, vx, vy)
+        row = search.choose(px, py, pz, vx, vy, vz, yaw, tcp_x, tcp_y, t0[2], w[0], w[1])
+        if row != LEGACY:
+            base, velocity = search.base, search.velocity
+            t0[0], t0[1] = base.item(row, 0), base.item(row, 1)
+            carry[0], carry[1] = velocity.item(row, 0), velocity.item(row, 1)
+
+    def _set_moving(self, row: int, px: float, py: float, along: float, lateral: float,
+                    ux: float, uy: float, vx: float, vy: float) -> None:
+        """Clearance candidate `row`: `along` and `lateral` from the catch point in the
+        fuselage's frame, clipped into T shrunk by `wait_inset_m`, moving with the aircraft."""
+        p = self._candidate
+        self.task_space.clip_into(px + along * ux - lateral * uy, py + along * uy + lateral * ux,
+                                  0.0, p, self.config.wait_inset_m)
+        self._clear.set_moving(row, p[0], p[1], vx, vy)
 
     def _command_wait(self, inputs: CatchInputs) -> None:
         """TRACK toward P_T0, a still target that moves at most `catch.wait_speed_mps` (P_T0
