@@ -17,8 +17,9 @@ point's height above the TCP, the jaws' centre): the open gripper is clear when 
 - under it, the fuselage above the open jaws' tips: dz - (`sync_offset_m` -
   `wait_backoff_ramp_m`) (the tips clear the underside from there on);
 - around it, the fuselage between the open jaws and above the cradle: the smaller of
-  `jaw_gap_m` - |lateral| and dz - `tolerance_z_m`[0] (the cradle is deep enough for the
-  whole Δz tolerance: the fuselage sits on it at the tolerance's lower end)
+  `jaw_gap_m` - |lateral| and dz + `floor_drop_m` - `tolerance_z_m`[0] (the cradle is deep
+  enough for the whole Δz tolerance: the fuselage sits on it at the tolerance's lower end;
+  following it there, the TCP may go `floor_drop_m` below T's floor, phases.py `_follow_low`)
 
 is positive; the clearance is the largest of the four (negative: the depth of the strike the
 sim's geometry would judge, sim/catch_geometry.py, with the config's margins).
@@ -27,8 +28,10 @@ sim's geometry would judge, sim/catch_geometry.py, with the config's margins).
 horizon, and at its vertical one for at most `backoff_lookahead_s` (a sinking aircraft
 levels off above the ground; the same lookahead as the back-off's descent), sampled at
 `SAMPLES` instants. The clearance each sample needs grows by `backoff_spread_mps2` t^2 / 2
-(the acceleration the prediction does not know), so a candidate's score is the smallest of
-(clearance - spread) over the samples.
+(the acceleration the prediction does not know; for a candidate that moves with the
+aircraft, which the target follows every tick, only over the TCP's lag behind it,
+`backoff_lookahead_s`), so a candidate's score is the smallest of (clearance - spread) over
+the samples.
 
 **The candidates** (rows of preallocated arrays): 0 the back-off's own P_T0 (phases.py
 `_back_off`, moving with its carry velocity), 1 the point between the open jaws at the
@@ -40,8 +43,10 @@ relative to it (the ARMED target's own limit), in a straight line: a candidate w
 there crosses the fuselage's forbidden band scores that.
 
 **The choice**: every score is capped at `backoff_margin_m` (clear enough: beyond it, more
-clearance is no better), the back-off's own P_T0 wins ties, then the candidate chosen last
-tick (no dithering between two: the target in between could be in the band), then the
+clearance is no better). Among the candidates clear enough, between the open jaws wins
+(the TCP then follows the fuselage as it would in SYNC, `_follow_low`, which no sideways or
+along motion inside T outruns, and SYNC can start as soon as the aircraft rises), then the
+back-off's own P_T0; then the candidate chosen last tick (no dithering between two: the target in between could be in the band), then the
 nearest. So the back-off's rule stands wherever it keeps the margin over the horizon.
 
 Allocation-free: every array is preallocated, every numpy call writes `out=`.
@@ -57,7 +62,8 @@ SAMPLES = 9            # instants over the horizon, from now
 GRID = (6, 11)         # still candidates on T shrunk by wait_inset_m: along x, along y
 LEGACY, BETWEEN, LEFT, RIGHT = 0, 1, 2, 3
 _MOVING = 4            # rows 0..3 move (velocity per row); the grid rows are still
-_PREFER_LEGACY_M = 0.01    # the back-off's own P_T0 wins ties by this much
+_PREFER_BETWEEN_M = 0.02   # between the open jaws wins ties by this much
+_PREFER_LEGACY_M = 0.01    # the back-off's own P_T0 by this much
 _PREFER_LAST_M = 0.005     # the candidate chosen last tick wins ties by this much
 _PREFER_NEAR_PER_M = 0.002  # and the nearer one by this much per metre
 
@@ -72,7 +78,7 @@ class ClearanceSearch:
         self.clearance = c.fuselage_clearance_m
         self.gap = c.jaw_gap_m
         self.over = c.sync_offset_m - c.wait_backoff_ramp_m
-        self.cradle = c.tolerance_z_m[0]
+        self.cradle = c.tolerance_z_m[0] - c.floor_drop_m
         self.margin = c.backoff_margin_m
         self.inset = c.wait_inset_m
         nx, ny = GRID
@@ -81,7 +87,12 @@ class ClearanceSearch:
         t = np.linspace(0.0, c.backoff_horizon_s, SAMPLES)
         self._t = t
         self._t_z = np.minimum(t, c.backoff_lookahead_s)
-        self._spread = 0.5 * c.backoff_spread_mps2 * t * t
+        # The clearance each sample needs beyond its prediction: the still candidates over the
+        # whole horizon, the moving ones (which follow the aircraft every tick) over the
+        # TCP's lag behind it (backoff_lookahead_s) only.
+        self._spread_still = 0.5 * c.backoff_spread_mps2 * t * t
+        lag = np.minimum(t, c.backoff_lookahead_s)
+        self._spread_moving = 0.5 * c.backoff_spread_mps2 * lag * lag
         self._moved = np.maximum(t - c.robot_latency_s, 0.0) * c.wait_speed_mps
         lo, hi, inset = task_space.lower_m, task_space.upper_m, c.wait_inset_m
         gx = np.linspace(lo[0] + inset, hi[0] - inset, nx)
@@ -91,6 +102,9 @@ class ClearanceSearch:
         self.base[_MOVING:, 1] = np.tile(gy, nx)
         self.velocity = np.zeros((n, 2))      # and its velocity (the grid's stays 0)
         self.score = np.zeros(n)              # the smallest clearance less spread
+        self._spread = np.zeros((n, SAMPLES))
+        self._spread[:] = self._spread_still
+        self._spread_rows = [self._spread[row] for row in range(_MOVING)]
         self._utility = np.zeros(n)
         self._dist = np.zeros(n)
         self._fade = np.zeros((n, SAMPLES))   # the TCP's remaining share of its way there
@@ -129,6 +143,8 @@ class ClearanceSearch:
         self.base[row, 1] = y
         self.velocity[row, 0] = vx
         self.velocity[row, 1] = vy
+        moving = vx != 0.0 or vy != 0.0
+        np.copyto(self._spread_rows[row], self._spread_moving if moving else self._spread_still)
 
     def choose(self, px: float, py: float, pz: float, vx: float, vy: float, vz: float,
                yaw: float, tcp_x: float, tcp_y: float, tcp_z: float, wait_x: float,
@@ -201,7 +217,10 @@ class ClearanceSearch:
         np.hypot(gx, gy, out=dist)
         dist *= _PREFER_NEAR_PER_M
         u -= dist
-        u[LEGACY] += _PREFER_LEGACY_M
+        if score.item(BETWEEN) >= self.margin:
+            u[BETWEEN] += _PREFER_BETWEEN_M
+        if score.item(LEGACY) >= self.margin:
+            u[LEGACY] += _PREFER_LEGACY_M
         if self.chosen >= 0:
             u[self.chosen] += _PREFER_LAST_M
         row = int(np.argmax(u))

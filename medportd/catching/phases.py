@@ -292,6 +292,7 @@ class CatchStateMachine:
         self._carry_mps = [0.0, 0.0]               # ARMED back-off: the target moves with this
         self._clear = ClearanceSearch(c, self.task_space)   # ARMED back-off: where it is clear
         self._candidate = [0.0, 0.0, 0.0]
+        self._following_low = False     # ARMED back-off: following the aircraft on T's floor
         self._approach_step_m = c.approach_speed_mps * self.period_s
         self.latency_s = c.robot_latency_s
         self.gripper_contact_s = c.gripper_latency_s + \
@@ -476,6 +477,7 @@ class CatchStateMachine:
             # Shadow: follow the aircraft as SYNC would, but enter SYNC only once the TCP has
             # converged on it (SYNC then starts with a small error, not the catch-up from P_T0).
             start = not self._shadowing
+            self._following_low = False
             if start:
                 self._shadowing = True
                 self._converged_ticks = 0
@@ -671,6 +673,10 @@ class CatchStateMachine:
         carry = self._carry_mps
         carry[0] = carry[1] = 0.0
         yaw = self._update_p_t0(inputs)
+        if self._clear.chosen == BETWEEN:
+            self._follow_low(inputs)
+            return
+        self._following_low = False
         goal, w = self.p_t0_m, self._wait_target
         # Moving across with the aircraft (_back_off), never out through a face of T (the
         # last check refuses that: `paper` seed 17); there the aircraft's velocity is dropped.
@@ -710,6 +716,44 @@ class CatchStateMachine:
         _set3(cmd.target_acceleration_mps2, 0.0, 0.0, 0.0)
         cmd.target_yaw_rad = yaw
         cmd.target_yaw_rate_radps = 0.0
+
+    def _follow_low(self, inputs: CatchInputs) -> None:
+        """The fuselage between the open jaws is where the back-off waits (`_choose_clear`):
+        follow it as shadowing does (`_command_follow`, the gap from the waiting target
+        closing at `approach_speed_mps`, `_close_gap`), the target on T's floor (or up to
+        `floor_drop_m` below it, where the fuselage's underside needs that to stay above the
+        cradle) with the aircraft's horizontal velocity and acceleration fed forward, not its
+        descent. A still
+        target moving at `wait_speed_mps` trailed a fuselage moving across by more than the
+        5 cm between it and a jaw (paper seed 164)."""
+        start = not self._following_low
+        self._following_low = True
+        w, gap = self._wait_target, self._gap
+        if start:
+            gap[0], gap[1], gap[2] = w[0], w[1], w[2]
+        self._command_follow(inputs, self.config.sync_offset_m, 0.0, 0.0)
+        cmd = self.command
+        target = cmd.target_position_m
+        if start:
+            gap[0] -= target.item(0)
+            gap[1] -= target.item(1)
+            gap[2] -= target.item(2)
+            if not math.isfinite(gap[0] + gap[1] + gap[2]):
+                gap[0] = gap[1] = gap[2] = 0.0
+        self._close_gap()
+        floor = self.task_space.lower_m[2]
+        z = target.item(2)
+        if z <= floor:
+            # On T's floor, or below it by up to floor_drop_m where that keeps the catch point
+            # backoff_margin_m above the Δz tolerance's lower end (the cradle): no descent fed.
+            c = self.config
+            keep = inputs.catch_position_m.item(2) - c.tolerance_z_m[0] - c.backoff_margin_m
+            lowest = floor - c.floor_drop_m
+            keep = lowest if keep < lowest else keep
+            target[2] = keep if keep < z else z
+            cmd.target_velocity_mps[2] = 0.0
+            cmd.target_acceleration_mps2[2] = 0.0
+        w[0], w[1], w[2] = target.item(0), target.item(1), target.item(2)
 
     def _start_waiting_from(self, position) -> None:
         """The ARMED target starts here (a non-finite position: at P_T0 at once)."""
