@@ -538,8 +538,8 @@ class CatchConfig:
         unit="m", lo=0.0, hi=1.0)
     floor_drop_m: float = setting(
         0.04, "ARMED back-off, following a low aircraft between the open jaws: the target "
-        "goes down to this far below T's floor (inside its margin) to keep the fuselage's "
-        "underside above the cradle", unit="m", lo=0.0, hi=1.0)
+        "goes down to this far below T's floor (inside its margin) where that keeps the "
+        "fuselage's underside above the cradle", unit="m", lo=0.0, hi=1.0)
     approach_speed_mps: float = setting(
         0.5, "ARMED, following the aircraft in T: the target closes the gap from where it "
         "waited to the follow target at this speed relative to the aircraft, and the offset "

@@ -17,9 +17,12 @@ point's height above the TCP, the jaws' centre): the open gripper is clear when 
 - under it, the fuselage above the open jaws' tips: dz - (`sync_offset_m` -
   `wait_backoff_ramp_m`) (the tips clear the underside from there on);
 - around it, the fuselage between the open jaws and above the cradle: the smaller of
-  `jaw_gap_m` - |lateral| and dz + `floor_drop_m` - `tolerance_z_m`[0] (the cradle is deep
-  enough for the whole Δz tolerance: the fuselage sits on it at the tolerance's lower end;
-  following it there, the TCP may go `floor_drop_m` below T's floor, phases.py `_follow_low`)
+  `jaw_gap_m` - |lateral| and dz - `tolerance_z_m`[0] (the cradle is deep enough for the
+  whole Δz tolerance: the fuselage sits on it at the tolerance's lower end)
+
+(the TCP waits on T's floor; between the open jaws it follows the fuselage down to
+`floor_drop_m` lower where the cradle needs that, phases.py `_follow_low`, and the cradle's
+dz counts that)
 
 is positive; the clearance is the largest of the four (negative: the depth of the strike the
 sim's geometry would judge, sim/catch_geometry.py, with the config's margins).
@@ -78,7 +81,7 @@ class ClearanceSearch:
         self.clearance = c.fuselage_clearance_m
         self.gap = c.jaw_gap_m
         self.over = c.sync_offset_m - c.wait_backoff_ramp_m
-        self.cradle = c.tolerance_z_m[0] - c.floor_drop_m
+        self.cradle = c.tolerance_z_m[0]
         self.margin = c.backoff_margin_m
         self.inset = c.wait_inset_m
         nx, ny = GRID
@@ -117,8 +120,10 @@ class ClearanceSearch:
         self._ax = np.zeros(SAMPLES)          # the catch point at each sample
         self._ay = np.zeros(SAMPLES)
         self._dz = np.zeros(SAMPLES)
-        self._under = np.zeros(SAMPLES)       # the fuselage above the open jaws' tips by
-        self._cradle = np.zeros(SAMPLES)      # ... and above the cradle by
+        self._dz_rows = np.zeros((n, SAMPLES))  # dz per candidate: between the jaws, lower
+        self._drop = np.zeros((n, 1))           # by floor_drop_m (phases.py `_follow_low`)
+        self._drop[BETWEEN, 0] = c.floor_drop_m
+        self._under = np.zeros(SAMPLES)
         self._gx = np.zeros(n)                # the TCP less each candidate, now
         self._gy = np.zeros(n)
         # Column views (n, 1) for broadcasting without new views per call.
@@ -199,12 +204,13 @@ class ClearanceSearch:
         np.subtract(along, self.reach, out=best)                   # beyond an end
         np.subtract(lateral, self.clearance, out=tmp)              # beside
         np.maximum(best, tmp, out=best)
-        under, cradle = self._under, self._cradle
-        np.subtract(dz, self.over, out=under)                      # under, below the tips
-        np.maximum(best, under, out=best)
-        np.subtract(self.gap, lateral, out=tmp)                    # around, on the cradle
-        np.subtract(dz, self.cradle, out=cradle)
-        np.minimum(tmp, cradle, out=tmp)
+        dz_rows = self._dz_rows
+        np.subtract(dz, self.over, out=self._under)                # under, below the tips
+        np.maximum(best, self._under, out=best)
+        np.add(self._drop, dz, out=dz_rows)
+        np.subtract(dz_rows, self.cradle, out=dz_rows)             # around, on the cradle
+        np.subtract(self.gap, lateral, out=tmp)
+        np.minimum(tmp, dz_rows, out=tmp)
         np.maximum(best, tmp, out=best)
         best -= self._spread
         score = self.score

@@ -721,9 +721,9 @@ class CatchStateMachine:
         """The fuselage between the open jaws is where the back-off waits (`_choose_clear`):
         follow it as shadowing does (`_command_follow`, the gap from the waiting target
         closing at `approach_speed_mps`, `_close_gap`), the target on T's floor (or up to
-        `floor_drop_m` below it, where the fuselage's underside needs that to stay above the
-        cradle) with the aircraft's horizontal velocity and acceleration fed forward, not its
-        descent. A still
+        `floor_drop_m` below it, inside T's margin, where the fuselage's underside needs that
+        to stay above the cradle) with the aircraft's horizontal velocity and acceleration fed
+        forward, not its descent. A still
         target moving at `wait_speed_mps` trailed a fuselage moving across by more than the
         5 cm between it and a jaw (paper seed 164)."""
         start = not self._following_low
@@ -745,12 +745,15 @@ class CatchStateMachine:
         z = target.item(2)
         if z <= floor:
             # On T's floor, or below it by up to floor_drop_m where that keeps the catch point
-            # backoff_margin_m above the Δz tolerance's lower end (the cradle): no descent fed.
+            # backoff_margin_m above the Δz tolerance's lower end (the cradle), going down at
+            # most at _DROP_SPEED_MPS; no descent fed. Lower than needed, the arm trailed the
+            # fuselage there (paper seed 164 at 1.26 m: 5 cm behind it, onto a jaw).
             c = self.config
             keep = inputs.catch_position_m.item(2) - c.tolerance_z_m[0] - c.backoff_margin_m
             lowest = floor - c.floor_drop_m
-            keep = lowest if keep < lowest else keep
-            target[2] = keep if keep < z else z
+            keep = lowest if keep < lowest else (z if keep > z else keep)
+            low = w[2] - _DROP_SPEED_MPS * self.period_s
+            target[2] = keep if keep > low else low
             cmd.target_velocity_mps[2] = 0.0
             cmd.target_acceleration_mps2[2] = 0.0
         w[0], w[1], w[2] = target.item(0), target.item(1), target.item(2)
@@ -1272,6 +1275,9 @@ class CatchStateMachine:
         else:
             self._follow_ticks = 0
         return cmd
+
+
+_DROP_SPEED_MPS = 0.1     # _follow_low: the target goes below T's floor at most this fast
 
 
 def _set3(array, x: float, y: float, z: float) -> None:
