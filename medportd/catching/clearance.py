@@ -30,7 +30,7 @@ sim's geometry would judge, sim/catch_geometry.py, with the config's margins).
 **The prediction**: the catch point moves at its estimated horizontal velocity over the
 horizon, and at its vertical one for at most `backoff_lookahead_s` (a sinking aircraft
 levels off above the ground; the same lookahead as the back-off's descent), sampled at
-`SAMPLES` instants. The clearance each sample needs grows by `backoff_spread_mps2` t^2 / 2
+`SAMPLES` instants after now (now, the TCP is where it is whichever candidate it heads for). The clearance each sample needs grows by `backoff_spread_mps2` t^2 / 2
 (the acceleration the prediction does not know; for a candidate that moves with the
 aircraft, which the target follows every tick, only over the TCP's lag behind it,
 `backoff_lookahead_s`), so a candidate's score is the smallest of (clearance - spread) over
@@ -61,7 +61,7 @@ import math
 
 import numpy as np
 
-SAMPLES = 9            # instants over the horizon, from now
+SAMPLES = 8            # instants over the horizon, after now
 GRID = (6, 11)         # still candidates on T shrunk by wait_inset_m: along x, along y
 LEGACY, BETWEEN, LEFT, RIGHT = 0, 1, 2, 3
 _MOVING = 4            # rows 0..3 move (velocity per row); the grid rows are still
@@ -87,7 +87,8 @@ class ClearanceSearch:
         nx, ny = GRID
         n = _MOVING + nx * ny
         self.count = n
-        t = np.linspace(0.0, c.backoff_horizon_s, SAMPLES)
+        # From one sample in (now, where the TCP is, is the same for every candidate).
+        t = np.linspace(c.backoff_horizon_s / SAMPLES, c.backoff_horizon_s, SAMPLES)
         self._t = t
         self._t_z = np.minimum(t, c.backoff_lookahead_s)
         # The clearance each sample needs beyond its prediction: the still candidates over the
@@ -142,14 +143,15 @@ class ClearanceSearch:
         """Forget the last choice (the back-off is not running)."""
         self.chosen = -1
 
-    def set_moving(self, row: int, x: float, y: float, vx: float, vy: float) -> None:
-        """Candidate `row` (0..3) is at (x, y) now and moves at (vx, vy)."""
+    def set_moving(self, row: int, x: float, y: float, vx: float, vy: float,
+                   follows: bool = True) -> None:
+        """Candidate `row` (0..3) is at (x, y) now and moves at (vx, vy); `follows`: the
+        ARMED target follows the aircraft there every tick (its spread is the TCP's lag's)."""
         self.base[row, 0] = x
         self.base[row, 1] = y
         self.velocity[row, 0] = vx
         self.velocity[row, 1] = vy
-        moving = vx != 0.0 or vy != 0.0
-        np.copyto(self._spread_rows[row], self._spread_moving if moving else self._spread_still)
+        np.copyto(self._spread_rows[row], self._spread_moving if follows else self._spread_still)
 
     def choose(self, px: float, py: float, pz: float, vx: float, vy: float, vz: float,
                yaw: float, tcp_x: float, tcp_y: float, tcp_z: float, wait_x: float,
@@ -169,10 +171,12 @@ class ClearanceSearch:
         # Where each candidate is at each sample (the moving ones stop at T's faces).
         np.multiply(self._vel_x, t, out=cx)
         cx += self._base_x
-        np.clip(cx, self._lo_x, self._hi_x, out=cx)
+        np.maximum(cx, self._lo_x, out=cx)
+        np.minimum(cx, self._hi_x, out=cx)
         np.multiply(self._vel_y, t, out=cy)
         cy += self._base_y
-        np.clip(cy, self._lo_y, self._hi_y, out=cy)
+        np.maximum(cy, self._lo_y, out=cy)
+        np.minimum(cy, self._hi_y, out=cy)
         # The TCP on its way there: the gap from the candidate closes at wait_speed_mps.
         gx, gy, dist = self._gx, self._gy, self._dist
         np.subtract(tcp_x, self._base_x_row, out=gx)
@@ -214,7 +218,7 @@ class ClearanceSearch:
         np.maximum(best, tmp, out=best)
         best -= self._spread
         score = self.score
-        np.min(best, axis=1, out=score)
+        np.minimum.reduce(best, axis=1, out=score)
         # The choice: capped, ties to the back-off's own, then the last choice, the nearest.
         u = self._utility
         np.minimum(score, self.margin, out=u)
@@ -229,6 +233,6 @@ class ClearanceSearch:
             u[LEGACY] += _PREFER_LEGACY_M
         if self.chosen >= 0:
             u[self.chosen] += _PREFER_LAST_M
-        row = int(np.argmax(u))
+        row = int(u.argmax())
         self.chosen = row
         return row

@@ -644,7 +644,8 @@ class CatchStateMachine:
         face into the band beside the fuselage, or fleeing ahead of an aircraft crossing T,
         was struck)."""
         search, t0, carry = self._clear, self.p_t0_m, self._carry_mps
-        search.set_moving(LEGACY, t0[0], t0[1], carry[0], carry[1])
+        search.set_moving(LEGACY, t0[0], t0[1], carry[0], carry[1],
+                          carry[0] != 0.0 or carry[1] != 0.0)
         ux, uy = math.cos(yaw), math.sin(yaw)
         w = self._wait_target
         along = (w[0] - px) * ux + (w[1] - py) * uy
