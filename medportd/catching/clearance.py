@@ -39,8 +39,8 @@ the samples.
 **The candidates** (rows of preallocated arrays): 0 the back-off's own P_T0 (phases.py
 `_back_off`, moving with its carry velocity), 1 the point between the open jaws at the
 waiting target's distance along the axis, 2 and 3 the points `fuselage_clearance_m` to
-either side, these three moving with the aircraft (its horizontal velocity, stopped at T's
-faces), and a `GRID` of still points on T shrunk by `wait_inset_m`. The TCP is modelled
+either side, these three moving with the aircraft (its horizontal velocity, stopped at the
+faces of T shrunk by `wait_inset_m`), and a `GRID` of still points on T shrunk by `wait_inset_m`. The TCP is modelled
 leaving where it is for a candidate one `robot_latency_s` from now at `wait_speed_mps`
 relative to it (the ARMED target's own limit), in a straight line: a candidate whose way
 there crosses the fuselage's forbidden band scores that.
@@ -135,8 +135,8 @@ class ClearanceSearch:
         self._scratch = np.zeros(n)
         self._scratch_col = self._scratch[:, None]
         self._base_x_row, self._base_y_row = self.base[:, 0], self.base[:, 1]
-        self._lo_x, self._hi_x = lo[0], hi[0]
-        self._lo_y, self._hi_y = lo[1], hi[1]
+        self._lo_x, self._hi_x = lo[0] + inset, hi[0] - inset
+        self._lo_y, self._hi_y = lo[1] + inset, hi[1] - inset
         self.chosen = -1                      # the row chosen last (-1: none yet)
 
     def reset(self) -> None:

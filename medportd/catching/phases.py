@@ -654,6 +654,10 @@ class CatchStateMachine:
         self._set_moving(LEFT, px, py, along, clearance, ux, uy, vx, vy)
         self._set_moving(RIGHT, px, py, along, -clearance, ux, uy, vx, vy)
         row = search.choose(px, py, pz, vx, vy, vz, yaw, tcp_x, tcp_y, t0[2], w[0], w[1])
+        if row == BETWEEN and pz - self.config.sync_offset_m >= self.task_space.lower_m[2]:
+            # Low only where its descent will take it (or where it enters T): following it now
+            # would lift the jaws to its height (paper seed 19, its nose then came onto them).
+            row = search.chosen = LEGACY
         if row != LEGACY:
             base, velocity = search.base, search.velocity
             t0[0], t0[1] = base.item(row, 0), base.item(row, 1)
@@ -721,7 +725,8 @@ class CatchStateMachine:
     def _follow_low(self, inputs: CatchInputs) -> None:
         """The fuselage between the open jaws is where the back-off waits (`_choose_clear`):
         follow it as shadowing does (`_command_follow`, the gap from the waiting target
-        closing at `approach_speed_mps`, `_close_gap`), the target on T's floor (or up to
+        closing at `approach_speed_mps`, `_close_gap`), the target inside T shrunk by
+        `wait_inset_m` horizontally (as P_T0), on T's floor (or up to
         `floor_drop_m` below it, inside T's margin, where the fuselage's underside needs that
         to stay above the cradle) with the aircraft's horizontal velocity and acceleration fed
         forward, not its descent. A still
@@ -742,6 +747,24 @@ class CatchStateMachine:
             if not math.isfinite(gap[0] + gap[1] + gap[2]):
                 gap[0] = gap[1] = gap[2] = 0.0
         self._close_gap()
+        # Horizontally inside T shrunk by wait_inset_m, as P_T0 (at T's inner bottom edge the
+        # IK fails: paper seed 27), the velocity and acceleration out through it dropped.
+        lo, hi, inset = self.task_space.lower_m, self.task_space.upper_m, self.config.wait_inset_m
+        v, a = cmd.target_velocity_mps, cmd.target_acceleration_mps2
+        for i in (0, 1):
+            p = target.item(i)
+            if p < lo[i] + inset:
+                target[i] = lo[i] + inset
+                if v.item(i) < 0.0:
+                    v[i] = 0.0
+                if a.item(i) < 0.0:
+                    a[i] = 0.0
+            elif p > hi[i] - inset:
+                target[i] = hi[i] - inset
+                if v.item(i) > 0.0:
+                    v[i] = 0.0
+                if a.item(i) > 0.0:
+                    a[i] = 0.0
         floor = self.task_space.lower_m[2]
         z = target.item(2)
         if z <= floor:
