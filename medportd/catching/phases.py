@@ -55,7 +55,12 @@ What each phase commands (`CatchCommand`):
   velocity across the axis fed forward) and centres it; beside it, while the aircraft closes
   in, it moves with it and the clearance grows by the closing speed x `backoff_lookahead_s`;
   beyond the fuselage's end counts once the TCP is too; a sinking aircraft counts as low
-  where it will be `backoff_lookahead_s` ahead. Once the SYNC target
+  where it will be `backoff_lookahead_s` ahead. That P_T0 stands while it keeps the open
+  gripper `backoff_margin_m` clear of the fuselage over its predicted path
+  (`clearance.ClearanceSearch`, over `backoff_horizon_s`); else, or where the fuselage
+  between the open jaws is clear enough, the search's choice: between the open jaws (then
+  followed as shadowing does, `_follow_low`: on T's floor, down to `floor_drop_m` below it
+  where the cradle needs that), beside it moving with it, or a still point of T. Once the SYNC target
   is in T, ARMED shadows the aircraft: it commands what SYNC would (below), with two
   differences: the gap from where the target waited to the follow target closes at
   `approach_speed_mps` relative to the aircraft (not a step of up to T's size, which the last
