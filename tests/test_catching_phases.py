@@ -1173,3 +1173,42 @@ def test_open_jaws_under_a_low_fuselage_follow_it_down_below_t_s_floor_only_as_n
         assert target[2] >= floor - c.floor_drop_m - 1e-9
         assert target[2] >= min(floor, needed) - 1e-9           # no lower than needed
     assert rig.commands[-1][3][2] == pytest.approx(floor - c.floor_drop_m)
+
+
+def test_following_a_low_fuselage_stays_inside_t_shrunk_by_the_wait_inset():
+    """Paper seed 27: following a low fuselage between the open jaws out to T's -x face put
+    the target on T's inner bottom edge, where the IK fails ("IK failed"). The followed target
+    keeps inside T shrunk by `wait_inset_m` horizontally, as P_T0 does."""
+    config = Config()
+    c = config.catch
+    floor = c.task_space.z_m[0]
+
+    def aircraft(t):
+        x = max(0.25, 0.4 - 0.1 * t)
+        return (x, 0.05, floor + 0.07), (-0.1 if x > 0.25 else 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    inputs = ready_inputs(aircraft(0.0)[0])
+    inputs.tcp_position_m[:] = (0.4, 0.05, floor)
+    rig = armed_rig(inputs=inputs, aircraft=aircraft)
+    rig.run(750)
+    assert set(rig.phases) == {Phase.ARMED}
+    lowest_x = c.task_space.x_m[0] + c.wait_inset_m
+    assert min(target[0] for _, _, _, target, *_ in rig.commands) >= lowest_x - 1e-9
+
+
+def test_the_back_off_does_not_lift_the_open_jaws_toward_a_high_aircraft_descending():
+    """Paper seed 19: the aircraft still 0.5 m above T, descending at 0.45 m/s along its
+    approach (here 0.6 m/s), counts as too low where its line enters T; following it between the open jaws
+    there lifted the target toward its height (0.12 m under it, clipped by T's ceiling) and
+    its nose came onto the jaws. Only an aircraft low now is followed: the waiting target
+    does not rise."""
+    config = Config()
+    floor = config.catch.task_space.z_m[0]
+
+    def aircraft(t):
+        return ((2.0 - 0.8 * t, 0.0, 2.1 - 0.6 * t), (-0.8, 0.0, -0.6), (0.0, 0.0, 0.0))
+    inputs = ready_inputs(aircraft(0.0)[0])
+    inputs.tcp_position_m[:] = (0.85, 0.0, floor + 0.1)
+    rig = armed_rig(inputs=inputs, aircraft=aircraft)
+    rig.run(250)                                   # 1 s: from 2.1 m to 1.5 m
+    z = [target[2] for _, _, _, target, *_ in rig.commands]
+    assert max(b - a for a, b in zip(z, z[1:])) <= 1e-9
