@@ -30,8 +30,9 @@ sim's geometry would judge, sim/catch_geometry.py, with the config's margins).
 **The prediction**: the catch point moves at its estimated horizontal velocity over the
 horizon, and at its vertical one for at most `backoff_lookahead_s` (a sinking aircraft
 levels off above the ground; the same lookahead as the back-off's descent), sampled at
-`SAMPLES` instants after now (now, the TCP is where it is whichever candidate it heads for). The clearance each sample needs grows by `backoff_spread_mps2` t^2 / 2
-(the acceleration the prediction does not know; for a candidate that moves with the
+`SAMPLES` instants after now (now, the TCP is where it is whichever candidate it heads
+for). The clearance each sample needs grows by `backoff_spread_mps2` t^2 / 2 (the
+acceleration the prediction does not know; for a candidate that moves with the
 aircraft, which the target follows every tick, only over the TCP's lag behind it,
 `backoff_lookahead_s`), so a candidate's score is the smallest of (clearance - spread) over
 the samples.
@@ -40,8 +41,8 @@ the samples.
 `_back_off`, moving with its carry velocity), 1 the point between the open jaws at the
 waiting target's distance along the axis, 2 and 3 the points `fuselage_clearance_m` to
 either side, these three moving with the aircraft (its horizontal velocity, stopped at the
-faces of T shrunk by `wait_inset_m`), and a `GRID` of still points on T shrunk by `wait_inset_m`. The TCP is modelled
-leaving where it is for a candidate one `robot_latency_s` from now at `wait_speed_mps`
+faces of T shrunk by `wait_inset_m`), and a `GRID` of still points on T shrunk by
+`wait_inset_m`. The TCP is modelled leaving where it is for a candidate one `robot_latency_s` from now at `wait_speed_mps`
 relative to it (the ARMED target's own limit), in a straight line: a candidate whose way
 there crosses the fuselage's forbidden band scores that.
 
@@ -49,8 +50,8 @@ there crosses the fuselage's forbidden band scores that.
 clearance is no better). Among the candidates clear enough, between the open jaws wins
 (the TCP then follows the fuselage as it would in SYNC, `_follow_low`, which no sideways or
 along motion inside T outruns, and SYNC can start as soon as the aircraft rises), then the
-back-off's own P_T0; then the candidate chosen last tick (no dithering between two: the target in between could be in the band), then the
-nearest. So the back-off's rule stands wherever it keeps the margin over the horizon.
+back-off's own P_T0; then the candidate chosen last tick (no dithering between two: the
+target in between could be in the band), then the nearest. So the back-off's rule stands wherever it keeps the margin over the horizon.
 
 Allocation-free: every array is preallocated, every numpy call writes `out=`.
 """
