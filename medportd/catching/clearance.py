@@ -42,16 +42,19 @@ the samples.
 waiting target's distance along the axis, 2 and 3 the points `fuselage_clearance_m` to
 either side, these three moving with the aircraft (its horizontal velocity, stopped at the
 faces of T shrunk by `wait_inset_m`), and a `GRID` of still points on T shrunk by
-`wait_inset_m`. The TCP is modelled leaving where it is for a candidate one `robot_latency_s` from now at `wait_speed_mps`
-relative to it (the ARMED target's own limit), in a straight line: a candidate whose way
-there crosses the fuselage's forbidden band scores that.
+`wait_inset_m`. The TCP is modelled leaving where it is for a candidate one
+`robot_latency_s` from now at `wait_speed_mps` relative to it (the ARMED target's own limit),
+in a straight line: a candidate whose way there crosses the fuselage's forbidden band scores
+that.
 
 **The choice**: every score is capped at `backoff_margin_m` (clear enough: beyond it, more
 clearance is no better). Among the candidates clear enough, between the open jaws wins
 (the TCP then follows the fuselage as it would in SYNC, `_follow_low`, which no sideways or
 along motion inside T outruns, and SYNC can start as soon as the aircraft rises), then the
 back-off's own P_T0; then the candidate chosen last tick (no dithering between two: the
-target in between could be in the band), then the nearest. So the back-off's rule stands wherever it keeps the margin over the horizon.
+target in between could be in the band), then the nearest. So the back-off's rule stands
+wherever it keeps the margin over the horizon (and between the open jaws is not clear
+enough).
 
 Allocation-free: every array is preallocated, every numpy call writes `out=`.
 """
