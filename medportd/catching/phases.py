@@ -26,7 +26,7 @@ Transition table (first matching row wins; "armed" = ARMED, SYNC, CAPTURE, DECEL
 | DECELERATE, HOLD | the gripper stops reporting holding (after it reported it) | ABORT | "gripper lost its hold on the aircraft" |
 | DECELERATE, HOLD | (`decel_at_contact`, no hold yet) as CAPTURE's jaws check | ABORT | "jaws closed without holding the aircraft" |
 | ARMED | estimate valid, tracking fresh, QTM measuring, SYNC target in T, the approach gap closed and the offset settled for a latency, and the TCP converged on it (horizontal tracking error <= `sync_entry_error_m` for `SYNC_ENTRY_TICKS` = 5 ticks) | SYNC | |
-| SYNC | SYNC target outside T | ARMED | (not an abort: wait for it again) |
+| SYNC | SYNC target outside T | ARMED (escaping below the aircraft: `_step_escape`) | (not an abort: wait for it again) |
 | SYNC | F_t >= `f_t_threshold` for `f_t_hold_ticks` consecutive ticks, and SYNC lasted `min_sync_s` | CAPTURE | |
 | CAPTURE | the gripper reports holding (`decel_at_contact`: one latency before the planned contact) | DECELERATE | |
 | DECELERATE | the force-limited profile has reached rest | HOLD | |
@@ -55,7 +55,12 @@ What each phase commands (`CatchCommand`):
   velocity across the axis fed forward) and centres it; beside it, while the aircraft closes
   in, it moves with it and the clearance grows by the closing speed x `backoff_lookahead_s`;
   beyond the fuselage's end counts once the TCP is too; a sinking aircraft counts as low
-  where it will be `backoff_lookahead_s` ahead. Once the SYNC target
+  where it will be `backoff_lookahead_s` ahead. That P_T0 stands while it keeps the open
+  gripper `backoff_margin_m` clear of the fuselage over its predicted path
+  (`clearance.ClearanceSearch`, over `backoff_horizon_s`); else, or where the fuselage
+  between the open jaws is clear enough, the search's choice: between the open jaws (then
+  followed as shadowing does, `_follow_low`: on T's floor, down to `floor_drop_m` below it
+  where the cradle needs that), beside it moving with it, or a still point of T. Once the SYNC target
   is in T, ARMED shadows the aircraft: it commands what SYNC would (below), with two
   differences: the gap from where the target waited to the follow target closes at
   `approach_speed_mps` relative to the aircraft (not a step of up to T's size, which the last
@@ -63,7 +68,18 @@ What each phase commands (`CatchCommand`):
   `approach_speed_mps` (the approach offset counting the TCP's horizontal distance from the
   aircraft too). SYNC starts only when the gap is closed, the offset settled and the TCP has
   converged, so SYNC begins with a small error instead of the catch-up from P_T0 (which the
-  simulated station measured at ~235 mm p99 in x).
+  simulated station measured at ~235 mm p99 in x). When the follow target leaves T through a
+  side face or the ceiling (SYNC falls back, or shadowing ends) ARMED *escapes* below the
+  aircraft before it waits: it follows it as SYNC does (feed-forward, its vertical motion
+  included), the offset deepening from where it was at `escape_speed_mps` to `sync_offset_m` +
+  `approach_offset_m` (no deeper than `wait_inset_m` above T's floor), the target standing
+  still across a face it is pinned on, until the aircraft is `fuselage_clearance_m` across
+  from the gripper's axis, back in T (shadowing), low (lower than floor + `sync_offset_m`, a
+  sinking one `backoff_lookahead_s` ahead: the back-off's), or the estimate is stale; then the
+  wait starts from the escape's last target.
+  (A still wait target there was planned to at rest by the smoother, time-synchronised with
+  the braking at the face: the TCP held its height while the aircraft sank past the jaws,
+  `paper` seed 156, or rose, `rated` seed 8.)
 - SYNC (phase 1): TRACK p_c = catch point - `sync_offset_m` z (clipped into T; deeper by up
   to `approach_offset_m` while the horizontal tracking error is above `approach_error_lo_m`,
   fully at `approach_error_hi_m`: the open jaws come in under the fuselage), target
@@ -122,6 +138,7 @@ import math
 
 import numpy as np
 
+from medportd.catching.clearance import BETWEEN, LEFT, LEGACY, RIGHT, ClearanceSearch
 from medportd.catching.deceleration import CartesianStop, DecelerationLimits
 from medportd.catching.success import SuccessModel
 from medportd.catching.task_space import TaskSpace
@@ -291,7 +308,11 @@ class CatchStateMachine:
         self._wait_step_m = c.wait_speed_mps * self.period_s
         self._line_cut = [0.0, 0.0]                # ARMED back-off: T's range along its line
         self._carry_mps = [0.0, 0.0]               # ARMED back-off: the target moves with this
+        self._clear = ClearanceSearch(c, self.task_space)   # ARMED back-off: where it is clear
+        self._candidate = [0.0, 0.0, 0.0]
+        self._following_low = False     # ARMED back-off: following the aircraft on T's floor
         self._approach_step_m = c.approach_speed_mps * self.period_s
+        self._escape_step_m = c.escape_speed_mps * self.period_s
         self.latency_s = c.robot_latency_s
         self.gripper_contact_s = c.gripper_latency_s + \
             (1.0 - c.gripper_contact_position) * c.gripper_closing_time_s
@@ -319,10 +340,12 @@ class CatchStateMachine:
         self._ring_index = 0
         self._follow_ticks = 0       # consecutive ticks whose command followed the aircraft
         self._shadowing = False      # ARMED, following the aircraft until the TCP converges
+        self._escaping = False       # ARMED, below an aircraft that left T (_step_escape)
         self._converged_ticks = 0
         self._gap = [0.0, 0.0, 0.0]     # shadowing: target at its start less the follow target
         self._gap_closed_ticks = 0
         self._shadow_offset = c.sync_offset_m   # shadowing: the offset below the catch point
+        self._escape_offset = c.sync_offset_m   # escaping: the offset below the catch point
         self._point = [0.0, 0.0, 0.0]
         self._target = [0.0, 0.0, 0.0]
         self._last_robot_fault: str | None = None
@@ -368,6 +391,7 @@ class CatchStateMachine:
         self._armed_yaw = float(inputs.tcp_yaw_rad)
         self._follow_ticks = 0
         self._shadowing = False
+        self._escaping = False
         self._start_waiting_from(inputs.tcp_position_m)
         self._enter(_ARMED, inputs.now_s)
         return None
@@ -471,10 +495,13 @@ class CatchStateMachine:
 
     def _step_armed(self, inputs: CatchInputs) -> None:
         c = self.config
+        if self._escaping and self._step_escape(inputs):    # below an aircraft that left T
+            return
         if self._tracking_fresh(inputs) and self._target_in_t(inputs, c.sync_offset_m):
             # Shadow: follow the aircraft as SYNC would, but enter SYNC only once the TCP has
             # converged on it (SYNC then starts with a small error, not the catch-up from P_T0).
             start = not self._shadowing
+            self._following_low = False
             if start:
                 self._shadowing = True
                 self._converged_ticks = 0
@@ -510,6 +537,8 @@ class CatchStateMachine:
             return
         if self._shadowing:
             self._shadowing = False
+            if self._start_escape(inputs):     # the follow target left T: escape below it
+                return
             self._start_waiting_from(self.command.target_position_m)
         self._command_wait(inputs)
 
@@ -541,6 +570,10 @@ class CatchStateMachine:
                 tcp = inputs.tcp_position_m
                 self._back_off(px, py, v.item(0), v.item(1), yaw, deficit, tcp.item(0),
                                tcp.item(1))
+                self._choose_clear(px, py, pz, v.item(0), v.item(1), vz, yaw, tcp.item(0),
+                                   tcp.item(1))
+            else:
+                self._clear.reset()
             return yaw
         w = c.wait_position_m
         entry[0], entry[1], entry[2] = w[0], w[1], w[2] + c.sync_offset_m
@@ -628,12 +661,53 @@ class CatchStateMachine:
         ts.clip_into(ox + along * ux, oy + along * uy, z, t0, inset)
         t0[2] = z
 
+    def _choose_clear(self, px: float, py: float, pz: float, vx: float, vy: float, vz: float,
+                      yaw: float, tcp_x: float, tcp_y: float) -> None:
+        """The back-off's P_T0 (and carry), or a waiting point that keeps more clearance from
+        the low fuselage over its predicted path (clearance.ClearanceSearch): between the
+        open jaws or `fuselage_clearance_m` to either side, each moving with the aircraft, or
+        a still point of T (paper seeds 17, 53, 164: the back-off's P_T0, clipped by T's y
+        face into the band beside the fuselage, or fleeing ahead of an aircraft crossing T,
+        was struck)."""
+        search, t0, carry = self._clear, self.p_t0_m, self._carry_mps
+        search.set_moving(LEGACY, t0[0], t0[1], carry[0], carry[1],
+                          carry[0] != 0.0 or carry[1] != 0.0)
+        ux, uy = math.cos(yaw), math.sin(yaw)
+        w = self._wait_target
+        along = (w[0] - px) * ux + (w[1] - py) * uy
+        clearance = self.config.fuselage_clearance_m
+        self._set_moving(BETWEEN, px, py, along, 0.0, ux, uy, vx, vy)
+        self._set_moving(LEFT, px, py, along, clearance, ux, uy, vx, vy)
+        self._set_moving(RIGHT, px, py, along, -clearance, ux, uy, vx, vy)
+        row = search.choose(px, py, pz, vx, vy, vz, yaw, tcp_x, tcp_y, t0[2], w[0], w[1])
+        if row == BETWEEN and pz - self.config.sync_offset_m >= self.task_space.lower_m[2]:
+            # Low only where its descent will take it (or where it enters T): following it now
+            # would lift the jaws to its height (paper seed 19, its nose then came onto them).
+            row = search.chosen = LEGACY
+        if row != LEGACY:
+            base, velocity = search.base, search.velocity
+            t0[0], t0[1] = base.item(row, 0), base.item(row, 1)
+            carry[0], carry[1] = velocity.item(row, 0), velocity.item(row, 1)
+
+    def _set_moving(self, row: int, px: float, py: float, along: float, lateral: float,
+                    ux: float, uy: float, vx: float, vy: float) -> None:
+        """Clearance candidate `row`: `along` and `lateral` from the catch point in the
+        fuselage's frame, clipped into T shrunk by `wait_inset_m`, moving with the aircraft."""
+        p = self._candidate
+        self.task_space.clip_into(px + along * ux - lateral * uy, py + along * uy + lateral * ux,
+                                  0.0, p, self.config.wait_inset_m)
+        self._clear.set_moving(row, p[0], p[1], vx, vy)
+
     def _command_wait(self, inputs: CatchInputs) -> None:
         """TRACK toward P_T0, a still target that moves at most `catch.wait_speed_mps` (P_T0
         follows the noisy velocity estimate; the TCP need not jump with it)."""
         carry = self._carry_mps
         carry[0] = carry[1] = 0.0
         yaw = self._update_p_t0(inputs)
+        if self._clear.chosen == BETWEEN:
+            self._follow_low(inputs)
+            return
+        self._following_low = False
         goal, w = self.p_t0_m, self._wait_target
         # Moving across with the aircraft (_back_off), never out through a face of T (the
         # last check refuses that: `paper` seed 17); there the aircraft's velocity is dropped.
@@ -674,6 +748,66 @@ class CatchStateMachine:
         cmd.target_yaw_rad = yaw
         cmd.target_yaw_rate_radps = 0.0
 
+    def _follow_low(self, inputs: CatchInputs) -> None:
+        """The fuselage between the open jaws is where the back-off waits (`_choose_clear`):
+        follow it as shadowing does (`_command_follow`, the gap from the waiting target
+        closing at `approach_speed_mps`, `_close_gap`), the target inside T shrunk by
+        `wait_inset_m` horizontally (as P_T0), on T's floor (or up to
+        `floor_drop_m` below it, inside T's margin, where the fuselage's underside needs that
+        to stay above the cradle) with the aircraft's horizontal velocity and acceleration fed
+        forward, not its descent. A still
+        target moving at `wait_speed_mps` trailed a fuselage moving across by more than the
+        5 cm between it and a jaw (paper seed 164)."""
+        start = not self._following_low
+        self._following_low = True
+        w, gap = self._wait_target, self._gap
+        if start:
+            gap[0], gap[1], gap[2] = w[0], w[1], w[2]
+        self._command_follow(inputs, self.config.sync_offset_m, 0.0, 0.0)
+        cmd = self.command
+        target = cmd.target_position_m
+        if start:
+            gap[0] -= target.item(0)
+            gap[1] -= target.item(1)
+            gap[2] -= target.item(2)
+            if not math.isfinite(gap[0] + gap[1] + gap[2]):
+                gap[0] = gap[1] = gap[2] = 0.0
+        self._close_gap()
+        # Horizontally inside T shrunk by wait_inset_m, as P_T0 (at T's inner bottom edge the
+        # IK fails: paper seed 27), the velocity and acceleration out through it dropped.
+        lo, hi, inset = self.task_space.lower_m, self.task_space.upper_m, self.config.wait_inset_m
+        v, a = cmd.target_velocity_mps, cmd.target_acceleration_mps2
+        for i in (0, 1):
+            p = target.item(i)
+            if p < lo[i] + inset:
+                target[i] = lo[i] + inset
+                if v.item(i) < 0.0:
+                    v[i] = 0.0
+                if a.item(i) < 0.0:
+                    a[i] = 0.0
+            elif p > hi[i] - inset:
+                target[i] = hi[i] - inset
+                if v.item(i) > 0.0:
+                    v[i] = 0.0
+                if a.item(i) > 0.0:
+                    a[i] = 0.0
+        floor = self.task_space.lower_m[2]
+        z = target.item(2)
+        if z <= floor:
+            # On T's floor, or below it by up to floor_drop_m where that keeps the catch point
+            # backoff_margin_m above the Δz tolerance's lower end (the cradle), going down at
+            # most at _DROP_SPEED_MPS; no descent fed. Lower than needed, the arm trailed the
+            # fuselage there (paper seed 164 at 1.26 m: 5 cm behind it, onto a jaw).
+            c = self.config
+            keep = inputs.catch_position_m.item(2) - c.tolerance_z_m[0] - c.backoff_margin_m
+            lowest = floor - c.floor_drop_m
+            keep = lowest if keep < lowest else (z if keep > z else keep)
+            low = w[2] - _DROP_SPEED_MPS * self.period_s
+            target[2] = keep if keep > low else low
+            cmd.target_velocity_mps[2] = 0.0
+            cmd.target_acceleration_mps2[2] = 0.0
+        w[0], w[1], w[2] = target.item(0), target.item(1), target.item(2)
+
     def _start_waiting_from(self, position) -> None:
         """The ARMED target starts here (a non-finite position: at P_T0 at once)."""
         w = self._wait_target
@@ -709,6 +843,8 @@ class CatchStateMachine:
         if not self._target_in_t(inputs, self.config.sync_offset_m):
             self._shadowing = False
             self._enter(_ARMED, inputs.now_s)
+            if self._start_escape(inputs):
+                return
             self._start_waiting_from(self.command.target_position_m)
             self._command_wait(inputs)
             return
@@ -721,6 +857,82 @@ class CatchStateMachine:
             self._start_capture(inputs)
             return
         self._command_follow(inputs, self._sync_offset(), 0.0, 0.0)
+
+    def _start_escape(self, inputs: CatchInputs) -> bool:
+        """The follow target has just left T (SYNC, or ARMED shadowing): escape below the
+        aircraft instead of a still wait target (_step_escape). False when there is nothing to
+        escape from this way (no fresh estimate, or it left through T's floor or is about to
+        be that low: the ARMED wait and its back-off handle a low aircraft)."""
+        if not self._tracking_fresh(inputs) or self._too_low_to_escape(inputs):
+            return False
+        c = self.config
+        self._escaping = True
+        offset = self._offset_m          # where the follow target was: no step
+        self._escape_offset = offset if offset > c.sync_offset_m else c.sync_offset_m
+        return self._step_escape(inputs)
+
+    def _too_low_to_escape(self, inputs: CatchInputs) -> bool:
+        """T's floor keeps the jaws less than `sync_offset_m` below the aircraft, now or, for a
+        sinking aircraft, `backoff_lookahead_s` ahead (as the ARMED back-off counts it, which
+        then needs that time: the escape handing a sinking aircraft over only once it was low
+        left the jaws under it, a strike in the closed loop at 0.5 m/s out, 0.4 m/s down)."""
+        c = self.config
+        z, vz = inputs.catch_position_m.item(2), inputs.catch_velocity_mps.item(2)
+        if vz < 0.0:
+            z += vz * c.backoff_lookahead_s
+        return z - c.sync_offset_m < self.task_space.lower_m[2]
+
+    def _step_escape(self, inputs: CatchInputs) -> bool:
+        """ARMED after the follow target left T: follow the aircraft as SYNC does (clipped
+        into T, the wall braking near its faces, the aircraft's vertical motion fed forward)
+        `_escape_offset` below it, until it is clear of the open jaws. False (and the escape
+        over, the ARMED wait starting from this tick's target) once the follow target is back
+        in T, the aircraft is `fuselage_clearance_m` across from the gripper's axis, it is too
+        low (`_too_low_to_escape`), or the estimate is not fresh."""
+        c = self.config
+        ts = self.task_space
+        p, v = inputs.catch_position_m, inputs.catch_velocity_mps
+        done = not self._tracking_fresh(inputs) or self._target_in_t(inputs, c.sync_offset_m) \
+            or self._too_low_to_escape(inputs)
+        if not done:
+            # The catch point now (the input is one latency ahead) across the gripper's axis.
+            tcp = inputs.tcp_position_m
+            lat = self.latency_s
+            dx = p.item(0) - v.item(0) * lat - tcp.item(0)
+            dy = p.item(1) - v.item(1) * lat - tcp.item(1)
+            yaw = float(inputs.tcp_yaw_rad)
+            done = abs(-dx * math.sin(yaw) + dy * math.cos(yaw)) >= c.fuselage_clearance_m
+        if done:
+            self._escaping = False
+            self._start_waiting_from(self.command.target_position_m)
+            return False
+        deep = c.sync_offset_m + c.approach_offset_m
+        offset, rate = self._escape_offset, 0.0
+        if offset < deep:
+            offset += self._escape_step_m
+            rate = c.escape_speed_mps
+            if offset >= deep:
+                offset, rate = deep, 0.0
+            self._escape_offset = offset
+        # No deeper than `wait_inset_m` above T's floor (its corner under the robot's base is
+        # just out of reach: rated seed 2), there standing still vertically.
+        lowest = p.item(2) - ts.lower_m[2] - c.wait_inset_m
+        if offset > lowest:
+            if lowest > c.sync_offset_m:
+                offset, rate = lowest, v.item(2)
+            else:
+                offset, rate = c.sync_offset_m, 0.0
+        self._command_follow(inputs, offset, rate, 0.0)
+        # Pinned on a side face the target stands still across it: no outward velocity.
+        cmd = self.command
+        lo, hi = ts.lower_m, ts.upper_m
+        for axis in (0, 1):
+            u = p.item(axis)
+            w = cmd.target_velocity_mps.item(axis)
+            if (u > hi[axis] and w > 0.0) or (u < lo[axis] and w < 0.0):
+                cmd.target_velocity_mps[axis] = 0.0
+                cmd.target_acceleration_mps2[axis] = 0.0
+        return True
 
     def _aside_m(self, inputs: CatchInputs) -> float:
         """How far the TCP is off to the side of the aircraft now: the horizontal distance
@@ -1018,6 +1230,7 @@ class CatchStateMachine:
     def _enter(self, phase: Phase, now: float) -> None:
         if phase != _ARMED:
             self._shadowing = False
+            self._escaping = False
         self.phase = phase
         self._t_phase = now
 
@@ -1195,6 +1408,9 @@ class CatchStateMachine:
         else:
             self._follow_ticks = 0
         return cmd
+
+
+_DROP_SPEED_MPS = 0.1     # _follow_low: the target goes below T's floor at most this fast
 
 
 def _set3(array, x: float, y: float, z: float) -> None:
