@@ -546,22 +546,6 @@ class CatchConfig:
         "too low to wait under, and the clearance across its axis grows by its speed toward "
         "the jaws' side times this (latency plus the time the TCP needs to follow)",
         unit="s", lo=0.0, hi=5.0)
-    backoff_horizon_s: float = setting(
-        0.8, "ARMED back-off: candidate waiting points are scored by the smallest clearance "
-        "the open gripper keeps from the low aircraft's fuselage over this much of its "
-        "predicted path (catching/clearance.py)", unit="s", lo=0.0, hi=5.0)
-    backoff_spread_mps2: float = setting(
-        0.3, "... the clearance needed at time t of that path grows by this x t^2 / 2 (the "
-        "aircraft's acceleration the prediction does not know)", unit="m/s^2", lo=0.0,
-        hi=50.0)
-    backoff_margin_m: float = setting(
-        0.03, "... a candidate keeping this much clearance over the whole horizon is clear "
-        "enough (more is no better): the back-off's own P_T0 stands while it does",
-        unit="m", lo=0.0, hi=1.0)
-    floor_drop_m: float = setting(
-        0.04, "ARMED back-off, following a low aircraft between the open jaws: the target "
-        "goes down to this far below T's floor (inside its margin) where that keeps the "
-        "fuselage's underside above the cradle", unit="m", lo=0.0, hi=1.0)
     approach_speed_mps: float = setting(
         0.5, "ARMED, following the aircraft in T: the target closes the gap from where it "
         "waited to the follow target at this speed relative to the aircraft, and the offset "
@@ -745,10 +729,6 @@ class CatchConfig:
         if self.wait_backoff_m < self.fuselage_reach_m:
             problems.append(("wait_backoff_m", "must be at least fuselage_reach_m (the jaws "
                              "wait beyond the fuselage's end)"))
-        if self.floor_drop_m >= self.task_space.margin_m:
-            problems.append(("floor_drop_m", f"must be below task_space.margin_m "
-                             f"({self.task_space.margin_m:g}): the last check refuses a "
-                             f"setpoint outside T + margin"))
         if self.approach_error_hi_m <= self.approach_error_lo_m:
             problems.append(("approach_error_hi_m", "must exceed approach_error_lo_m"))
         if self.jaws_missed_position >= self.gripper_contact_position:

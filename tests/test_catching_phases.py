@@ -270,8 +270,7 @@ def test_open_jaws_beside_a_sinking_fuselage_move_out_not_along():
     rig.run(1000)                                          # 4 s: down to floor + 60 mm
     assert set(rig.phases) == {Phase.ARMED}
     assert _strikes(rig, 0.0, config) == []
-    target = rig.commands[-1][3]
-    assert target[1] >= -0.6 + c.fuselage_clearance_m - 1e-9       # out, clear of its side
+    assert rig.commands[-1][3][1] == pytest.approx(-0.6 + c.fuselage_clearance_m)
 
 
 def test_open_jaws_under_a_low_fuselage_crossing_sideways_move_across_with_it():
@@ -1144,93 +1143,3 @@ def test_the_last_latency_before_contact_limits_the_correction_relative_to_the_a
     assert max(relative_accel(a, b) for a, b in before[-10:]) > 10.0     # the jitter, followed
     assert max(relative_accel(a, b) for a, b in inside) <= \
         config.capture_final_accel_mps2 + 1e-6
-
-
-def test_open_jaws_follow_a_low_fuselage_coming_in_along_its_axis_between_them():
-    """Paper seed 164: the aircraft comes in along -x 80 mm above T's floor (too low to wait
-    `sync_offset_m` under), 0.17 m from T's -y face, the TCP beyond its nose, 20 mm to the -y
-    side of its axis (its side, beside the open jaws). Before: the back-off moved the target out across the axis to
-    `fuselage_clearance_m` on that side, T's y face (less `wait_inset_m`) clipped it 0.12 m
-    across, and the nose came in onto the open jaw there (the world's strike). Now the
-    clearance search sees the nose coming and keeps the fuselage between the open jaws,
-    followed there (`_follow_low`)."""
-    config = Config()
-    floor = config.catch.task_space.z_m[0]
-
-    def aircraft(t):
-        x = max(0.8, 1.6 - 0.5 * t)
-        return (x, -0.33, floor + 0.08), (-0.5 if x > 0.8 else 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
-    inputs = ready_inputs(aircraft(0.0)[0])
-    inputs.tcp_position_m[:] = (0.85, -0.40, floor)
-    rig = armed_rig(inputs=inputs, aircraft=aircraft)
-    rig.run(750)                                           # 3 s: in at 1.6 s, then still
-    assert set(rig.phases) == {Phase.ARMED}
-    assert _strikes(rig, 0.0, config) == []
-    t, *_rest = rig.commands[-1]
-    tcp = rig.sent[-1 - rig.delay]
-    assert abs(tcp[1] - aircraft(t)[0][1]) < config.catch.jaw_gap_m / 2   # between the jaws
-
-
-def test_open_jaws_under_a_low_fuselage_follow_it_down_below_t_s_floor_only_as_needed():
-    """Paper seed 164 later: the fuselage between the open jaws sinks to 80 mm below T's
-    floor. The cradle lies 45 mm (the Δz tolerance) under the catch point's lowest place in
-    the jaws: on T's floor it struck the fuselage's underside. The target goes down below
-    the floor as far as that needs (`backoff_margin_m` to spare), at most `floor_drop_m`,
-    and not while the aircraft is higher."""
-    config = Config()
-    c = config.catch
-    floor = c.task_space.z_m[0]
-
-    def aircraft(t):
-        z = max(floor - 0.08, floor + 0.05 - 0.1 * t)
-        return (0.6, 0.1, z), (0.0, 0.0, -0.1 if z > floor - 0.08 else 0.0), (0.0, 0.0, 0.0)
-    inputs = ready_inputs(aircraft(0.0)[0])
-    inputs.tcp_position_m[:] = (0.6, 0.1, floor)
-    rig = armed_rig(inputs=inputs, aircraft=aircraft)
-    rig.run(750)                                           # 3 s: down at 1.3 s
-    assert set(rig.phases) == {Phase.ARMED}
-    assert _strikes(rig, 0.0, config) == []
-    for t, _, _, target, *_ in rig.commands[1:]:
-        needed = aircraft(t)[0][2] - c.tolerance_z_m[0] - c.backoff_margin_m
-        assert target[2] >= floor - c.floor_drop_m - 1e-9
-        assert target[2] >= min(floor, needed) - 1e-9           # no lower than needed
-    assert rig.commands[-1][3][2] == pytest.approx(floor - c.floor_drop_m)
-
-
-def test_following_a_low_fuselage_stays_inside_t_shrunk_by_the_wait_inset():
-    """Paper seed 27: following a low fuselage between the open jaws out to T's -x face put
-    the target on T's inner bottom edge, where the IK fails ("IK failed"). The followed target
-    keeps inside T shrunk by `wait_inset_m` horizontally, as P_T0 does."""
-    config = Config()
-    c = config.catch
-    floor = c.task_space.z_m[0]
-
-    def aircraft(t):
-        x = max(0.25, 0.4 - 0.1 * t)
-        return (x, 0.05, floor + 0.07), (-0.1 if x > 0.25 else 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
-    inputs = ready_inputs(aircraft(0.0)[0])
-    inputs.tcp_position_m[:] = (0.4, 0.05, floor)
-    rig = armed_rig(inputs=inputs, aircraft=aircraft)
-    rig.run(750)
-    assert set(rig.phases) == {Phase.ARMED}
-    lowest_x = c.task_space.x_m[0] + c.wait_inset_m
-    assert min(target[0] for _, _, _, target, *_ in rig.commands) >= lowest_x - 1e-9
-
-
-def test_the_back_off_does_not_lift_the_open_jaws_toward_a_high_aircraft_descending():
-    """Paper seed 19: the aircraft still 0.5 m above T, descending at 0.45 m/s along its
-    approach (here 0.6 m/s), counts as too low where its line enters T; following it between the open jaws
-    there lifted the target toward its height (0.12 m under it, clipped by T's ceiling) and
-    its nose came onto the jaws. Only an aircraft low now is followed: the waiting target
-    does not rise."""
-    config = Config()
-    floor = config.catch.task_space.z_m[0]
-
-    def aircraft(t):
-        return ((2.0 - 0.8 * t, 0.0, 2.1 - 0.6 * t), (-0.8, 0.0, -0.6), (0.0, 0.0, 0.0))
-    inputs = ready_inputs(aircraft(0.0)[0])
-    inputs.tcp_position_m[:] = (0.85, 0.0, floor + 0.1)
-    rig = armed_rig(inputs=inputs, aircraft=aircraft)
-    rig.run(250)                                   # 1 s: from 2.1 m to 1.5 m
-    z = [target[2] for _, _, _, target, *_ in rig.commands]
-    assert max(b - a for a, b in zip(z, z[1:])) <= 1e-9

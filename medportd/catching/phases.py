@@ -55,12 +55,7 @@ What each phase commands (`CatchCommand`):
   velocity across the axis fed forward) and centres it; beside it, while the aircraft closes
   in, it moves with it and the clearance grows by the closing speed x `backoff_lookahead_s`;
   beyond the fuselage's end counts once the TCP is too; a sinking aircraft counts as low
-  where it will be `backoff_lookahead_s` ahead. That P_T0 stands while it keeps the open
-  gripper `backoff_margin_m` clear of the fuselage over its predicted path
-  (`clearance.ClearanceSearch`, over `backoff_horizon_s`); else, or where the fuselage
-  between the open jaws is clear enough, the search's choice: between the open jaws (then
-  followed as shadowing does, `_follow_low`: on T's floor, down to `floor_drop_m` below it
-  where the cradle needs that), beside it moving with it, or a still point of T. Once the SYNC target
+  where it will be `backoff_lookahead_s` ahead. Once the SYNC target
   is in T, ARMED shadows the aircraft: it commands what SYNC would (below), with two
   differences: the gap from where the target waited to the follow target closes at
   `approach_speed_mps` relative to the aircraft (not a step of up to T's size, which the last
@@ -138,7 +133,6 @@ import math
 
 import numpy as np
 
-from medportd.catching.clearance import BETWEEN, LEFT, LEGACY, RIGHT, ClearanceSearch
 from medportd.catching.deceleration import CartesianStop, DecelerationLimits
 from medportd.catching.success import SuccessModel
 from medportd.catching.task_space import TaskSpace
@@ -308,9 +302,6 @@ class CatchStateMachine:
         self._wait_step_m = c.wait_speed_mps * self.period_s
         self._line_cut = [0.0, 0.0]                # ARMED back-off: T's range along its line
         self._carry_mps = [0.0, 0.0]               # ARMED back-off: the target moves with this
-        self._clear = ClearanceSearch(c, self.task_space)   # ARMED back-off: where it is clear
-        self._candidate = [0.0, 0.0, 0.0]
-        self._following_low = False     # ARMED back-off: following the aircraft on T's floor
         self._approach_step_m = c.approach_speed_mps * self.period_s
         self._escape_step_m = c.escape_speed_mps * self.period_s
         self.latency_s = c.robot_latency_s
@@ -501,7 +492,6 @@ class CatchStateMachine:
             # Shadow: follow the aircraft as SYNC would, but enter SYNC only once the TCP has
             # converged on it (SYNC then starts with a small error, not the catch-up from P_T0).
             start = not self._shadowing
-            self._following_low = False
             if start:
                 self._shadowing = True
                 self._converged_ticks = 0
@@ -570,10 +560,6 @@ class CatchStateMachine:
                 tcp = inputs.tcp_position_m
                 self._back_off(px, py, v.item(0), v.item(1), yaw, deficit, tcp.item(0),
                                tcp.item(1))
-                self._choose_clear(px, py, pz, v.item(0), v.item(1), vz, yaw, tcp.item(0),
-                                   tcp.item(1))
-            else:
-                self._clear.reset()
             return yaw
         w = c.wait_position_m
         entry[0], entry[1], entry[2] = w[0], w[1], w[2] + c.sync_offset_m
@@ -661,53 +647,12 @@ class CatchStateMachine:
         ts.clip_into(ox + along * ux, oy + along * uy, z, t0, inset)
         t0[2] = z
 
-    def _choose_clear(self, px: float, py: float, pz: float, vx: float, vy: float, vz: float,
-                      yaw: float, tcp_x: float, tcp_y: float) -> None:
-        """The back-off's P_T0 (and carry), or a waiting point that keeps more clearance from
-        the low fuselage over its predicted path (clearance.ClearanceSearch): between the
-        open jaws or `fuselage_clearance_m` to either side, each moving with the aircraft, or
-        a still point of T (paper seeds 17, 53, 164: the back-off's P_T0, clipped by T's y
-        face into the band beside the fuselage, or fleeing ahead of an aircraft crossing T,
-        was struck)."""
-        search, t0, carry = self._clear, self.p_t0_m, self._carry_mps
-        search.set_moving(LEGACY, t0[0], t0[1], carry[0], carry[1],
-                          carry[0] != 0.0 or carry[1] != 0.0)
-        ux, uy = math.cos(yaw), math.sin(yaw)
-        w = self._wait_target
-        along = (w[0] - px) * ux + (w[1] - py) * uy
-        clearance = self.config.fuselage_clearance_m
-        self._set_moving(BETWEEN, px, py, along, 0.0, ux, uy, vx, vy)
-        self._set_moving(LEFT, px, py, along, clearance, ux, uy, vx, vy)
-        self._set_moving(RIGHT, px, py, along, -clearance, ux, uy, vx, vy)
-        row = search.choose(px, py, pz, vx, vy, vz, yaw, tcp_x, tcp_y, t0[2], w[0], w[1])
-        if row == BETWEEN and pz - self.config.sync_offset_m >= self.task_space.lower_m[2]:
-            # Low only where its descent will take it (or where it enters T): following it now
-            # would lift the jaws to its height (paper seed 19, its nose then came onto them).
-            row = search.chosen = LEGACY
-        if row != LEGACY:
-            base, velocity = search.base, search.velocity
-            t0[0], t0[1] = base.item(row, 0), base.item(row, 1)
-            carry[0], carry[1] = velocity.item(row, 0), velocity.item(row, 1)
-
-    def _set_moving(self, row: int, px: float, py: float, along: float, lateral: float,
-                    ux: float, uy: float, vx: float, vy: float) -> None:
-        """Clearance candidate `row`: `along` and `lateral` from the catch point in the
-        fuselage's frame, clipped into T shrunk by `wait_inset_m`, moving with the aircraft."""
-        p = self._candidate
-        self.task_space.clip_into(px + along * ux - lateral * uy, py + along * uy + lateral * ux,
-                                  0.0, p, self.config.wait_inset_m)
-        self._clear.set_moving(row, p[0], p[1], vx, vy)
-
     def _command_wait(self, inputs: CatchInputs) -> None:
         """TRACK toward P_T0, a still target that moves at most `catch.wait_speed_mps` (P_T0
         follows the noisy velocity estimate; the TCP need not jump with it)."""
         carry = self._carry_mps
         carry[0] = carry[1] = 0.0
         yaw = self._update_p_t0(inputs)
-        if self._clear.chosen == BETWEEN:
-            self._follow_low(inputs)
-            return
-        self._following_low = False
         goal, w = self.p_t0_m, self._wait_target
         # Moving across with the aircraft (_back_off), never out through a face of T (the
         # last check refuses that: `paper` seed 17); there the aircraft's velocity is dropped.
@@ -747,66 +692,6 @@ class CatchStateMachine:
         _set3(cmd.target_acceleration_mps2, 0.0, 0.0, 0.0)
         cmd.target_yaw_rad = yaw
         cmd.target_yaw_rate_radps = 0.0
-
-    def _follow_low(self, inputs: CatchInputs) -> None:
-        """The fuselage between the open jaws is where the back-off waits (`_choose_clear`):
-        follow it as shadowing does (`_command_follow`, the gap from the waiting target
-        closing at `approach_speed_mps`, `_close_gap`), the target inside T shrunk by
-        `wait_inset_m` horizontally (as P_T0), on T's floor (or up to
-        `floor_drop_m` below it, inside T's margin, where the fuselage's underside needs that
-        to stay above the cradle) with the aircraft's horizontal velocity and acceleration fed
-        forward, not its descent. A still
-        target moving at `wait_speed_mps` trailed a fuselage moving across by more than the
-        5 cm between it and a jaw (paper seed 164)."""
-        start = not self._following_low
-        self._following_low = True
-        w, gap = self._wait_target, self._gap
-        if start:
-            gap[0], gap[1], gap[2] = w[0], w[1], w[2]
-        self._command_follow(inputs, self.config.sync_offset_m, 0.0, 0.0)
-        cmd = self.command
-        target = cmd.target_position_m
-        if start:
-            gap[0] -= target.item(0)
-            gap[1] -= target.item(1)
-            gap[2] -= target.item(2)
-            if not math.isfinite(gap[0] + gap[1] + gap[2]):
-                gap[0] = gap[1] = gap[2] = 0.0
-        self._close_gap()
-        # Horizontally inside T shrunk by wait_inset_m, as P_T0 (at T's inner bottom edge the
-        # IK fails: paper seed 27), the velocity and acceleration out through it dropped.
-        lo, hi, inset = self.task_space.lower_m, self.task_space.upper_m, self.config.wait_inset_m
-        v, a = cmd.target_velocity_mps, cmd.target_acceleration_mps2
-        for i in (0, 1):
-            p = target.item(i)
-            if p < lo[i] + inset:
-                target[i] = lo[i] + inset
-                if v.item(i) < 0.0:
-                    v[i] = 0.0
-                if a.item(i) < 0.0:
-                    a[i] = 0.0
-            elif p > hi[i] - inset:
-                target[i] = hi[i] - inset
-                if v.item(i) > 0.0:
-                    v[i] = 0.0
-                if a.item(i) > 0.0:
-                    a[i] = 0.0
-        floor = self.task_space.lower_m[2]
-        z = target.item(2)
-        if z <= floor:
-            # On T's floor, or below it by up to floor_drop_m where that keeps the catch point
-            # backoff_margin_m above the Δz tolerance's lower end (the cradle), going down at
-            # most at _DROP_SPEED_MPS; no descent fed. Lower than needed, the arm trailed the
-            # fuselage there (paper seed 164 at 1.26 m: 5 cm behind it, onto a jaw).
-            c = self.config
-            keep = inputs.catch_position_m.item(2) - c.tolerance_z_m[0] - c.backoff_margin_m
-            lowest = floor - c.floor_drop_m
-            keep = lowest if keep < lowest else (z if keep > z else keep)
-            low = w[2] - _DROP_SPEED_MPS * self.period_s
-            target[2] = keep if keep > low else low
-            cmd.target_velocity_mps[2] = 0.0
-            cmd.target_acceleration_mps2[2] = 0.0
-        w[0], w[1], w[2] = target.item(0), target.item(1), target.item(2)
 
     def _start_waiting_from(self, position) -> None:
         """The ARMED target starts here (a non-finite position: at P_T0 at once)."""
@@ -1408,9 +1293,6 @@ class CatchStateMachine:
         else:
             self._follow_ticks = 0
         return cmd
-
-
-_DROP_SPEED_MPS = 0.1     # _follow_low: the target goes below T's floor at most this fast
 
 
 def _set3(array, x: float, y: float, z: float) -> None:
