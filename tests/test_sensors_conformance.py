@@ -9,8 +9,12 @@ simulator so every expectation is exact.
 
 from __future__ import annotations
 
+import array
 import dataclasses
+import fcntl
 import select
+import termios
+import time
 
 import pytest
 
@@ -20,7 +24,6 @@ from medportd.devices.imu import ImuReader
 from medportd.rt.clock import VirtualClock
 from medportd.sim.imu_modem import ImuModem
 from medportd.sim.qtm_server import QtmServer
-from medportd.sim.settle import wait_until_waiting
 
 PERIOD_S = 1 / 250
 
@@ -81,8 +84,13 @@ class ImuBackend:
     def settle(self):
         """A pty or TCP socket hands bytes over asynchronously: wait (bounded) until every byte
         written is waiting on the reader's descriptor."""
-        wait_until_waiting(self.device.fileno(),
-                           self.modem.counters.bytes_written - self.device.counters.bytes, 1.0)
+        outstanding = self.modem.counters.bytes_written - self.device.counters.bytes
+        waiting = array.array("i", [0])
+        for _ in range(2000):
+            fcntl.ioctl(self.device.fileno(), termios.FIONREAD, waiting, True)
+            if waiting[0] >= outstanding:
+                return
+            time.sleep(0.0005)
 
     def garbage(self):
         self.modem.inject(b"\xa5\x5a\x22\x01" + bytes(range(60)))

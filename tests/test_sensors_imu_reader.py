@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import array
 import dataclasses
+import fcntl
 import os
+import termios
 import time
 import tty
 
@@ -17,7 +20,6 @@ from medportd.devices.imu import ImuReader
 from medportd.errors import DeviceError
 from medportd.rt.clock import VirtualClock
 from medportd.sim.imu_modem import ImuFaults, ImuModem
-from medportd.sim.settle import wait_until_waiting
 from medportd.sim.truth import GRAVITY_MPS2, StillAircraft
 
 PERIOD_S = 1 / 250
@@ -32,7 +34,14 @@ def reader_for(url, **overrides):
 def wait_waiting(reader, outstanding):
     """Wait (bounded) until `outstanding` bytes wait on the reader's descriptor: a pty hands
     bytes over through the kernel's flip buffer, a socket through the network stack."""
-    wait_until_waiting(reader.fileno(), outstanding, 1.0)
+    waiting = array.array("i", [0])
+    for _ in range(2000):
+        if reader.fileno() < 0:
+            return
+        fcntl.ioctl(reader.fileno(), termios.FIONREAD, waiting, True)
+        if waiting[0] >= outstanding:
+            return
+        time.sleep(0.0005)
 
 
 def step(modem, reader, t_s):

@@ -3,7 +3,10 @@ and the one way every simulator steps (`step_to`) and closes (`close`)."""
 
 from __future__ import annotations
 
+import array
 import dataclasses
+import fcntl
+import termios
 import time
 
 import numpy as np
@@ -18,7 +21,6 @@ from medportd.rt.clock import VirtualClock
 from medportd.sim.gripper import GripperSim
 from medportd.sim.imu_modem import ImuModem
 from medportd.sim.qtm_server import QtmServer
-from medportd.sim.settle import wait_until_waiting
 from medportd.sim.yrc_controller import YrcControllerSim
 from medportd.sim.yrc_lockstep import YrcLockstep
 from medportd.sim.yrc_servo import ServoModel, follow_command, payload_acceleration_radps2
@@ -185,6 +187,15 @@ def test_qtm_frames_leave_after_the_latency_with_qtms_own_clock():
         server.close()
 
 
+def wait_waiting(fd: int, outstanding: int) -> None:
+    waiting = array.array("i", [0])
+    for _ in range(2000):
+        fcntl.ioctl(fd, termios.FIONREAD, waiting, True)
+        if waiting[0] >= outstanding:
+            return
+        time.sleep(0.0005)
+
+
 def test_imu_frames_are_written_after_the_latency_with_the_aircraft_clock():
     config = Config()
     cfg = config.sim.imu
@@ -196,7 +207,7 @@ def test_imu_frames_are_written_after_the_latency_with_the_aircraft_clock():
             modem.step_to(period)
             assert modem.counters.frames == 1 and modem.counters.bytes_written == 0
             modem.step_to(period + cfg.latency_s)
-            wait_until_waiting(reader.fileno(), modem.counters.bytes_written, 1.0)
+            wait_waiting(reader.fileno(), modem.counters.bytes_written)
             sample = reader.poll()
             assert sample is not None and sample.seq == 0
             t = 100.0                                            # the drift shows over time

@@ -23,9 +23,13 @@ tests and `benchmarks/station_tick.py` need.
 
 from __future__ import annotations
 
+import array
 import dataclasses
+import fcntl
 import os
 import tempfile
+import termios
+import time
 
 from medportd.config import parse_config
 from medportd.loop import TickLoop
@@ -34,11 +38,9 @@ from medportd.rt.recorder import Recorder
 from medportd.sim.gripper import GripperSim
 from medportd.sim.imu_modem import ImuModem
 from medportd.sim.qtm_server import QtmServer
-from medportd.sim.settle import wait_until_waiting
 from medportd.sim.yrc_controller import YrcControllerSim
 
 START_NS = 1_000_000_000          # a virtual clock at 0 would read as "no sample yet"
-IMU_SETTLE_TIMEOUT_S = 0.02      # settle_pty: longest wait for the IMU bytes of a step [s]
 
 
 class StationRig:
@@ -55,6 +57,7 @@ class StationRig:
         self.recorder = None
         self.station_handler = None
         self.settle_pty = settle_pty
+        self._waiting = array.array("i", [0])
 
     # ---- lifecycle --------------------------------------------------------------------------
 
@@ -146,7 +149,17 @@ class StationRig:
         reader = station.devices.get("imu") if station is not None else None
         if reader is None:
             return
-        wait_until_waiting(reader.fileno(), outstanding, IMU_SETTLE_TIMEOUT_S)
+        fd = reader.fileno()
+        for _ in range(100):                  # at most ~20 ms
+            if fd < 0 or outstanding <= 0:
+                return
+            try:
+                fcntl.ioctl(fd, termios.FIONREAD, self._waiting, True)
+            except OSError:
+                return
+            if self._waiting[0] >= outstanding:
+                return
+            time.sleep(0.0002)
 
 
 def _with_overrides(config, overrides):

@@ -15,7 +15,10 @@ Host time is `HOST_EPOCH_NS + t_s * 1e9`.
 
 from __future__ import annotations
 
+import array
 import dataclasses
+import fcntl
+import termios
 import time
 
 import numpy as np
@@ -28,10 +31,8 @@ from medportd.estimation.sample_age import SampleAge
 from medportd.rt.clock import VirtualClock
 from medportd.sim.imu_modem import ImuModem
 from medportd.sim.qtm_server import QtmServer
-from medportd.sim.settle import wait_until_waiting
 
 HOST_EPOCH_NS = 5_000_000_000
-PTY_SETTLE_TIMEOUT_S = 0.5       # longest wait for the IMU bytes of a tick [s]
 
 
 @dataclasses.dataclass
@@ -59,6 +60,7 @@ class SensorLockstep:
                                                  port=self.server.port), clock=self.clock)
         self.imu = ImuReader(dataclasses.replace(config.devices.imu, port=self.modem.url),
                              clock=self.clock)
+        self._waiting = array.array("i", [0])
         try:
             self.qtm.open()
             self.imu.open()
@@ -83,7 +85,14 @@ class SensorLockstep:
         return SensorTick(t_s, self.now_ns, self.qtm.poll(), self.imu.poll())
 
     def _wait_pty(self, outstanding: int) -> None:
-        wait_until_waiting(self.imu.fileno(), outstanding, PTY_SETTLE_TIMEOUT_S)
+        fd = self.imu.fileno()
+        for _ in range(2000):
+            if fd < 0:
+                return
+            fcntl.ioctl(fd, termios.FIONREAD, self._waiting, True)
+            if self._waiting[0] >= outstanding:
+                return
+            time.sleep(0.0002)
 
     def close(self) -> None:
         """Close clients and simulators. Idempotent."""

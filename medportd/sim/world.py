@@ -40,9 +40,12 @@ updates the truth at 250 Hz.
 
 from __future__ import annotations
 
+import array
 import dataclasses
+import fcntl
 import math
 import select
+import termios
 import threading
 import time
 import numpy as np
@@ -57,13 +60,13 @@ from medportd.sim.gripper import GripperSim
 from medportd.sim.held import HeldAircraft
 from medportd.sim.imu_modem import ImuModem
 from medportd.sim.qtm_server import QtmServer
-from medportd.sim.settle import bytes_waiting, wait_until_waiting
 from medportd.sim.truth import AircraftTruth
 from medportd.sim.yrc_controller import YrcControllerSim
 
 OUTCOMES = ("caught", "missed", "aborted", "timeout")
 STATUS_PERIOD_S = 0.025            # the controller's ROBOT_STATUS check (lockstep: virtual)
 SETTLE_TIMEOUT_S = 0.5             # longest wall-clock wait for bytes in flight (lockstep)
+SETTLE_SPIN_POLLS = 40             # FIONREAD polls (~1 us each) before the first sleep
 
 
 def _seed(seed: int, stream: int) -> int:
@@ -328,12 +331,12 @@ class World:
         self._update_aircraft(t_s)
         if lockstep:
             self._settle_gripper_commands()
-            gripper_before = bytes_waiting(self.gripper.slave_fd)
+            gripper_before = self._pty_waiting(self.gripper)
             gripper_written = self.gripper.bytes_written
             self.gripper.step_to(t_s)
         self._judge_jaws(t_s)
         if lockstep:
-            imu_before = bytes_waiting(self.imu.slave_fd)
+            imu_before = self._pty_waiting(self.imu)
             imu_written = self.imu.counters.bytes_written
             self.imu.step_to(t_s)
             # QTM's frame and the log while the kernel hands the ptys' bytes over (QTM has its
@@ -475,12 +478,33 @@ class World:
 
     # ---- lockstep settling ----------------------------------------------------------------
 
+    _FIONREAD_BUFFER = array.array("i", [0])
+
     @staticmethod
-    def _settle_pty(sim, before: int, written: int) -> None:
-        """Wait until `written` more bytes than `before` wait on the reader's side of the
-        simulator's pty (the slave it keeps open: `sim.settle`)."""
-        if before >= 0 and written > 0:
-            wait_until_waiting(sim.slave_fd, before + written, SETTLE_TIMEOUT_S)
+    def _fionread(fd: int) -> int:
+        waiting = World._FIONREAD_BUFFER
+        try:
+            fcntl.ioctl(fd, termios.FIONREAD, waiting, True)
+        except OSError:
+            return -1
+        return waiting[0]
+
+    def _pty_waiting(self, sim) -> int:
+        fd = sim.slave_fd
+        return self._fionread(fd) if fd >= 0 else -1
+
+    def _settle_pty(self, sim, before: int, written: int) -> None:
+        """Wait until `written` more bytes wait on the reader's side of the simulator's pty."""
+        if before < 0 or written <= 0:
+            return
+        # the pty hands bytes over in a kernel worker: mostly done at once or within
+        # microseconds, so poll before sleeping (a sleep costs a trip through the scheduler)
+        for _ in range(SETTLE_SPIN_POLLS):
+            if self._pty_waiting(sim) >= before + written:
+                return
+        deadline = time.monotonic() + SETTLE_TIMEOUT_S
+        while self._pty_waiting(sim) < before + written and time.monotonic() < deadline:
+            select.select([], [], [], 0.00005)
 
     def _settle_gripper_commands(self) -> None:
         peer = self._peer_gripper_seq
