@@ -10,6 +10,31 @@ REPO = Path(__file__).resolve().parent.parent
 CONFIG_PATH = REPO / "etc" / "medport.yaml"
 
 
+@pytest.fixture(scope="session")
+def model():
+    """The HC10DT P model of the default config (pinocchio)."""
+    from medportd.config import Config
+    from medportd.motion.model import Hc10dtpModel
+    config = Config()
+    return Hc10dtpModel(config.robot, config.frames.station_from_base)
+
+
+@pytest.fixture(scope="session")
+def q_center():
+    """The joints with the TCP at (0.6, 0, 1.5), T's centre, yaw 0, in the configuration type
+    (the default config); tests copy it before changing it."""
+    import numpy as np
+    from medportd.config import Config
+    from medportd.motion.ik import IkStatus
+    from medportd.motion.stage import MotionStage
+    stage = MotionStage(Config())
+    stage.ik.max_iterations = 200
+    result = stage.ik.solve_yaw(np.array([0.6, 0.0, 1.5]), 0.0,
+                                0.5 * (stage.ik.lower_rad + stage.ik.upper_rad))
+    assert result.status == IkStatus.OK
+    return result.q_rad.copy()
+
+
 @pytest.fixture
 def repo_config():
     """The project's etc/medport.yaml, loaded."""

@@ -8,30 +8,13 @@ import numpy as np
 import pytest
 
 from medportd.config import Config
-from medportd.motion.ik import IkStatus
 from medportd.motion.limits import SetpointValidator, ValidationStatus, motion_limits
-from medportd.motion.model import Hc10dtpModel
 from medportd.motion.stage import MotionStage, MotionStatus
 
 CONFIG = Config()
 LIMITS = motion_limits(CONFIG.robot)
 DT = LIMITS.cycle_s
 HELD = np.array(CONFIG.robot.held_max_acceleration_radps2)
-CENTER = np.array([0.6, 0.0, 1.5])
-
-
-@pytest.fixture(scope="module")
-def model():
-    return Hc10dtpModel(CONFIG.robot, CONFIG.frames.station_from_base)
-
-
-@pytest.fixture(scope="module")
-def q_center():
-    stage = MotionStage(CONFIG)
-    stage.ik.max_iterations = 200
-    result = stage.ik.solve_yaw(CENTER, 0.0, 0.5 * (stage.ik.lower_rad + stage.ik.upper_rad))
-    assert result.status == IkStatus.OK
-    return result.q_rad.copy()
 
 
 def test_the_held_limits_are_below_the_free_ones_and_from_the_payload_model():

@@ -12,10 +12,8 @@ from hypothesis import strategies as st
 
 from medportd import hc10
 from medportd.config import Config
-from medportd.motion.ik import IkStatus
 from medportd.motion.limits import (JerkLimitedBrake, SetpointValidator, ValidationStatus,
                                     motion_limits, tcp_reach_bounds_m)
-from medportd.motion.model import Hc10dtpModel
 from medportd.motion.stage import MotionStage, MotionStatus
 
 CONFIG = Config()
@@ -25,20 +23,6 @@ JERK_STEP = LIMITS.jerk_radps3 * DT ** 3 * 1.01 + 1e-9
 LOWER = np.array(CONFIG.robot.joint_lower_rad)
 UPPER = np.array(CONFIG.robot.joint_upper_rad)
 CENTER = np.array([0.6, 0.0, 1.5])
-
-
-@pytest.fixture(scope="module")
-def model():
-    return Hc10dtpModel(CONFIG.robot, CONFIG.frames.station_from_base)
-
-
-@pytest.fixture(scope="module")
-def q_center(model):
-    stage = MotionStage(CONFIG)
-    stage.ik.max_iterations = 200
-    result = stage.ik.solve_yaw(CENTER, 0.0, 0.5 * (stage.ik.lower_rad + stage.ik.upper_rad))
-    assert result.status == IkStatus.OK
-    return result.q_rad.copy()
 
 
 def controller_pulses(stream: np.ndarray) -> np.ndarray:
