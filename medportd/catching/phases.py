@@ -551,11 +551,8 @@ class CatchStateMachine:
             deficit = t0[2] - low            # > 0: T's floor keeps the jaws too high
             # Or will, where a sinking aircraft is `backoff_lookahead_s` from now: the jaws do
             # not go back under a fuselage that is coming down onto them (paper seed 52).
-            vz = v.item(2)
-            if vz < 0.0:
-                ahead = self.task_space.lower_m[2] - \
-                    (pz + vz * c.backoff_lookahead_s - c.sync_offset_m)
-                deficit = ahead if ahead > deficit else deficit
+            ahead = self._sinking_deficit(pz, v.item(2))
+            deficit = ahead if ahead > deficit else deficit
             if deficit > 0.0:
                 tcp = inputs.tcp_position_m
                 self._back_off(px, py, v.item(0), v.item(1), yaw, deficit, tcp.item(0),
@@ -761,11 +758,17 @@ class CatchStateMachine:
         sinking aircraft, `backoff_lookahead_s` ahead (as the ARMED back-off counts it, which
         then needs that time: the escape handing a sinking aircraft over only once it was low
         left the jaws under it, a strike in the closed loop at 0.5 m/s out, 0.4 m/s down)."""
+        return self._sinking_deficit(inputs.catch_position_m.item(2),
+                                     inputs.catch_velocity_mps.item(2)) > 0.0
+
+    def _sinking_deficit(self, z: float, vz: float) -> float:
+        """How far T's floor keeps the open jaws short of `sync_offset_m` below a catch point at
+        height `z` [m] (> 0: too low to wait under), for a sinking one (vz < 0) where it will
+        be `backoff_lookahead_s` from now: the ARMED back-off and the escape count it alike."""
         c = self.config
-        z, vz = inputs.catch_position_m.item(2), inputs.catch_velocity_mps.item(2)
         if vz < 0.0:
             z += vz * c.backoff_lookahead_s
-        return z - c.sync_offset_m < self.task_space.lower_m[2]
+        return self.task_space.lower_m[2] - (z - c.sync_offset_m)
 
     def _step_escape(self, inputs: CatchInputs) -> bool:
         """ARMED after the follow target left T: follow the aircraft as SYNC does (clipped
