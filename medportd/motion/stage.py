@@ -39,8 +39,7 @@ from medportd.frames import euler_from_rotation, rotation_from_euler_into
 from medportd.motion.brake import JerkLimitedBrake
 from medportd.motion.differential import DifferentialMap
 from medportd.motion.ik import IkSolver, IkStatus
-from medportd.motion.limits import (SetpointValidator, ValidationStatus, held_motion_limits,
-                                    motion_limits)
+from medportd.motion.limits import SetpointValidator, ValidationStatus, motion_limits
 from medportd.motion.model import Hc10dtpModel
 from medportd.motion.smoothing import JointSmoother, SmootherStatus
 
@@ -89,10 +88,6 @@ class MotionStage:
         robot = config.robot
         self.model = Hc10dtpModel(robot, config.frames.station_from_base)
         self.limits = motion_limits(robot)
-        # The joint acceleration limits while the gripper holds the aircraft (the state
-        # machine plans the held stop within them through `CommandedTcp.joint_map`).
-        self.held_acceleration_radps2 = held_motion_limits(robot, self.limits) \
-            .acceleration_radps2
         self.ik = IkSolver(self.model, robot)
         self.follow_ik = IkSolver(self.model, robot, dataclasses.replace(
             robot.ik, position_tolerance_m=FOLLOW_TOLERANCE,
@@ -103,6 +98,9 @@ class MotionStage:
                                       horizon_s=robot.tracking_horizon_s)
         self.validator = SetpointValidator(robot, config.catch.task_space, self.model,
                                            self.limits)
+        # The joint acceleration limits while the gripper holds the aircraft, the last check's
+        # (the state machine plans the held stop within them through `CommandedTcp.joint_map`).
+        self.held_acceleration_radps2 = self.validator.held_limits.acceleration_radps2
         self.q_setpoint = self.validator.q_out
         self.q_ik = np.zeros(6)
         self.status = _MOTION_STOPPED
